@@ -1,0 +1,172 @@
+"""Image files through OpenImageIO, decoded to linear radiance with colour-science.
+
+* Float formats (EXR, HDR, float TIFF) hold linear radiance and are read and written as is
+  (EXR as 32-bit float, never half).
+* Integer formats (PNG, TIFF, TGA, JPEG, ... at 8 or 16 bits) are sRGB-encoded unless told
+  ``encoding="linear"``; they are decoded and encoded with colour-science's sRGB transfer
+  functions (IEC 61966-2-1). Pixels with any channel at the maximum code value are *clipped*:
+  their true radiance is unknown, so :func:`pbrfit.fit` leaves them out.
+* One channel is broadcast to RGB; of two channels (grey + alpha) the first is used; of four
+  (RGBA) the alpha channel is ignored.
+* Arrays are ``(height, width, 3)`` float32, row 0 at the top of the image.
+
+Every write goes to a temporary file beside the target, renamed into place when complete, so
+a failed or interrupted write never leaves a half-written file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+
+import colour
+import numpy as np
+import OpenImageIO as oiio
+
+from .errors import InputError
+
+__all__ = ["ENCODINGS", "Image", "atomic_output", "read_image", "write_image"]
+
+ENCODINGS = ("srgb", "linear")
+_FLOAT_EXTS = {".exr", ".hdr"}
+_INT_EXTS = {".png", ".tif", ".tiff", ".tga", ".jpg", ".jpeg", ".bmp", ".ppm", ".pnm"}
+_WRITE_EXTS = {".exr", ".hdr", ".png", ".tif", ".tiff"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Image:
+    """A decoded image: ``pixels`` (linear, ``(H, W, 3)`` float32), ``clipped`` (``(H, W)``
+    bool, True where an integer image hit its maximum code value), the ``bits`` per channel
+    of the file (32 for float), its ``encoding`` and ``path``."""
+
+    pixels: np.ndarray
+    clipped: np.ndarray
+    bits: int
+    encoding: str
+    path: str
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.pixels.shape[:2]
+
+
+def _check_encoding(encoding):
+    if encoding is not None and encoding not in ENCODINGS:
+        raise InputError(f"unknown encoding {encoding!r}; choose one of {', '.join(ENCODINGS)}")
+
+
+def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image:
+    """Read an image file as linear radiance.
+
+    ``encoding`` applies to integer formats: ``"srgb"`` (default) or ``"linear"``. Float
+    formats are always linear.
+    """
+    _check_encoding(encoding)
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise InputError(f"image file {path} does not exist; check the path")
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        msg = oiio.geterror().splitlines()[0] if oiio.geterror() else "unknown format"
+        raise InputError(f"cannot read image {path} ({msg}); pass an EXR, HDR, PNG or TIFF file")
+    try:
+        spec = inp.spec()
+        is_float = spec.format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
+        native = oiio.FLOAT if is_float else (oiio.UINT16 if spec.format.size() >= 2 else oiio.UINT8)
+        data = inp.read_image(0, 0, 0, spec.nchannels, native)
+        err = inp.geterror()
+    finally:
+        inp.close()
+    if data is None or err:
+        raise InputError(f"cannot read image {path} ({(err or 'no pixel data').splitlines()[0]}); "
+                         "the file may be truncated or corrupt")
+    data = np.asarray(data)
+    if data.ndim == 2:
+        data = data[..., None]
+    nch = data.shape[-1]
+    if nch in (1, 2):
+        data = np.repeat(data[..., :1], 3, axis=-1)
+    elif nch >= 3:
+        data = data[..., :3]
+    if is_float:
+        pixels = data.astype(np.float32)
+        return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path)
+    maxcode = np.iinfo(data.dtype).max
+    clipped = (data == maxcode).any(-1)
+    values = data.astype(np.float64) / maxcode
+    enc = encoding or "srgb"
+    if enc == "srgb":
+        values = colour.cctf_decoding(values, function="sRGB")
+    return Image(np.asarray(values, np.float32), clipped, 8 * data.dtype.itemsize, enc, path)
+
+
+class atomic_output:
+    """Context manager yielding a temporary path beside ``path`` (same extension); on success
+    it is renamed onto ``path``, on error removed. Refuses to overwrite unless ``force``."""
+
+    def __init__(self, path: str | os.PathLike, *, force: bool = False):
+        self.path = os.fspath(path)
+        if os.path.exists(self.path) and not force:
+            raise InputError(f"{self.path} already exists; pass --force (force=True) to overwrite it")
+        directory = os.path.dirname(os.path.abspath(self.path))
+        if not os.path.isdir(directory):
+            raise InputError(f"cannot write {self.path}: folder {directory} does not exist; create it first")
+
+    def __enter__(self) -> str:
+        directory, name = os.path.split(os.path.abspath(self.path))
+        base, ext = os.path.splitext(name)
+        fd, self.tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=f".tmp{ext}", dir=directory)
+        os.close(fd)
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            os.replace(self.tmp, self.path)
+        elif os.path.exists(self.tmp):
+            os.remove(self.tmp)
+        return False
+
+
+def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
+                bits: int | None = None, force: bool = False) -> None:
+    """Write linear radiance ``(H, W, 3)`` (or ``(H, W)``) to ``path``.
+
+    The format follows the extension: ``.exr``/``.hdr`` store float linear radiance;
+    ``.png``/``.tif`` store 16-bit (or ``bits=8``) integers, sRGB-encoded unless
+    ``encoding="linear"``, clipped to [0, 1]; ``.tif`` with ``bits=32`` stores float. An
+    existing file is only replaced with ``force=True``.
+    """
+    _check_encoding(encoding)
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in _WRITE_EXTS:
+        raise InputError(f"cannot write {path}: unsupported extension {ext or '(none)'}; use .exr, .hdr, .png or .tif")
+    pixels = np.asarray(pixels, dtype=np.float32)
+    if pixels.ndim == 2:
+        pixels = pixels[..., None]
+    h, w, nch = pixels.shape
+    float_out = ext in _FLOAT_EXTS or (ext in {".tif", ".tiff"} and bits == 32)
+    if float_out:
+        fmt, data = oiio.FLOAT, pixels
+    else:
+        bits = bits or 16
+        if bits not in (8, 16) or (ext == ".png" and bits == 32):
+            raise InputError(f"cannot write {bits}-bit {ext}; use bits=8 or 16 (or .exr for float)")
+        values = np.clip(pixels.astype(np.float64), 0.0, 1.0)
+        if (encoding or "srgb") == "srgb":
+            values = colour.cctf_encoding(values, function="sRGB")
+        dtype = np.uint16 if bits == 16 else np.uint8
+        fmt = oiio.UINT16 if bits == 16 else oiio.UINT8
+        data = np.round(values * np.iinfo(dtype).max).astype(dtype)
+    spec = oiio.ImageSpec(w, h, nch, fmt)
+    if ext == ".exr":
+        spec.attribute("compression", "zip")
+    with atomic_output(path, force=force) as tmp:
+        out = oiio.ImageOutput.create(tmp)
+        if out is None or not out.open(tmp, spec):
+            raise InputError(f"cannot write {path} ({oiio.geterror() or 'open failed'})")
+        ok = out.write_image(np.ascontiguousarray(data))
+        out.close()
+        if not ok:
+            raise InputError(f"cannot write {path} ({out.geterror()})")

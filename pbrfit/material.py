@@ -1,0 +1,159 @@
+"""Materials in the lecture's two workflows, and the lecture's F0 table.
+
+* ``metallic`` workflow: ``albedo`` (linear RGB), ``metallic`` in [0, 1], ``roughness``;
+  ``F0 = mix(0.04, albedo, metallic)`` and the effective diffuse colour is
+  ``albedo (1 - metallic)``.
+* ``specular`` workflow: ``f0`` (linear RGB), diffuse ``albedo`` (linear RGB), ``roughness``;
+  ``kD = 1 - F``.
+
+``roughness`` is perceptual roughness; ``alpha = roughness**2``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from .brdf import ALPHA_MIN, f0_from_metallic
+from .errors import InputError
+
+__all__ = ["F0_TABLE", "MATERIAL_NAMES", "MODELS", "Material", "lookup_material"]
+
+#: The two parametrisations of the lecture's model.
+MODELS = ("metallic", "specular")
+
+
+@dataclasses.dataclass(frozen=True)
+class TableEntry:
+    """One row of the lecture's F0 table (reference facts) and pbrfit's rendering choice."""
+
+    label: str
+    f0: tuple[float, float, float]
+    f0_srgb: tuple[float, float, float]
+    metal: bool
+    #: Diffuse albedo pbrfit renders a dielectric with (the table gives only F0); None for metals.
+    diffuse: tuple[float, float, float] | None = None
+
+
+#: The lecture's table of F0 (Hoffman, "Physics and Math of Shading"; Real-Time Rendering),
+#: linear and sRGB, in the lecture's order. Metals render with metallic = 1 and albedo = F0;
+#: dielectrics in the specular workflow with the table's F0 and the stated diffuse albedo.
+F0_TABLE: dict[str, TableEntry] = {
+    "water": TableEntry("Water", (0.02, 0.02, 0.02), (0.15, 0.15, 0.15), False, (0.10, 0.25, 0.35)),
+    "plastic_low": TableEntry("Plastic / Glass (Low)", (0.03, 0.03, 0.03), (0.21, 0.21, 0.21), False,
+                              (0.70, 0.15, 0.10)),
+    "plastic_high": TableEntry("Plastic High", (0.05, 0.05, 0.05), (0.24, 0.24, 0.24), False,
+                               (0.10, 0.40, 0.70)),
+    "glass_high": TableEntry("Glass (high) / Ruby", (0.08, 0.08, 0.08), (0.31, 0.31, 0.31), False,
+                             (0.55, 0.03, 0.08)),
+    "diamond": TableEntry("Diamond", (0.17, 0.17, 0.17), (0.45, 0.45, 0.45), False,
+                          (0.30, 0.30, 0.30)),
+    "iron": TableEntry("Iron", (0.56, 0.57, 0.58), (0.77, 0.78, 0.78), True),
+    "copper": TableEntry("Copper", (0.95, 0.64, 0.54), (0.98, 0.82, 0.76), True),
+    "gold": TableEntry("Gold", (1.00, 0.71, 0.29), (1.00, 0.86, 0.57), True),
+    "aluminium": TableEntry("Aluminium", (0.91, 0.92, 0.92), (0.96, 0.96, 0.97), True),
+    "silver": TableEntry("Silver", (0.95, 0.93, 0.88), (0.98, 0.97, 0.95), True),
+}
+_ALIASES = {"plastic": "plastic_low", "glass_low": "plastic_low", "glass": "plastic_low",
+            "ruby": "glass_high", "aluminum": "aluminium"}
+
+#: Names accepted by :meth:`Material.from_table` (aliases included).
+MATERIAL_NAMES = tuple(F0_TABLE) + tuple(_ALIASES)
+
+
+def lookup_material(name: str) -> TableEntry:
+    """The F0 table row of ``name`` (case-insensitive; spaces and dashes read as ``_``)."""
+    key = name.strip().lower().replace(" ", "_").replace("-", "_")
+    key = _ALIASES.get(key, key)
+    if key not in F0_TABLE:
+        raise InputError(f"unknown material {name!r}; choose one of {', '.join(F0_TABLE)}")
+    return F0_TABLE[key]
+
+
+def _rgb(value, name: str) -> tuple[float, float, float]:
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,))
+    if not np.all(np.isfinite(arr)) or arr.min() < 0 or arr.max() > 1:
+        raise InputError(f"{name} must be 3 numbers in [0, 1], got {np.asarray(value).tolist()}")
+    return tuple(float(x) for x in arr)
+
+
+def _unit(value, name: str) -> float:
+    value = float(value)
+    if not 0.0 <= value <= 1.0:
+        raise InputError(f"{name} must be in [0, 1], got {value:g}")
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class Material:
+    """A material of the lecture's model, in the metallic or the specular workflow.
+
+    Build it with :meth:`metallic_workflow`, :meth:`specular_workflow` or :meth:`from_table`.
+    All colours are linear RGB in [0, 1].
+    """
+
+    model: str
+    albedo: tuple[float, float, float]
+    roughness: float
+    metallic: float | None = None
+    specular_f0: tuple[float, float, float] | None = None
+
+    @classmethod
+    def metallic_workflow(cls, albedo, metallic: float, roughness: float) -> Material:
+        """Albedo RGB, metallic and roughness; F0 is derived."""
+        return cls("metallic", _rgb(albedo, "albedo"), _unit(roughness, "roughness"),
+                   metallic=_unit(metallic, "metallic"))
+
+    @classmethod
+    def specular_workflow(cls, f0, diffuse, roughness: float) -> Material:
+        """Free F0 RGB, diffuse albedo RGB and roughness."""
+        return cls("specular", _rgb(diffuse, "diffuse"), _unit(roughness, "roughness"),
+                   specular_f0=_rgb(f0, "f0"))
+
+    @classmethod
+    def from_table(cls, name: str, roughness: float) -> Material:
+        """A material of the lecture's F0 table: metals as metallic = 1, albedo = F0;
+        dielectrics in the specular workflow with the table's F0 and a stated diffuse albedo
+        (``F0_TABLE[name].diffuse``)."""
+        entry = lookup_material(name)
+        if entry.metal:
+            return cls.metallic_workflow(entry.f0, 1.0, roughness)
+        return cls.specular_workflow(entry.f0, entry.diffuse, roughness)
+
+    @property
+    def f0(self) -> tuple[float, float, float]:
+        """Linear RGB reflectance at normal incidence."""
+        if self.model == "specular":
+            return self.specular_f0
+        return tuple(float(x) for x in np.asarray(f0_from_metallic(np.array(self.albedo), self.metallic)))
+
+    @property
+    def diffuse(self) -> tuple[float, float, float]:
+        """Effective diffuse colour: ``albedo (1 - metallic)`` or the specular workflow's albedo."""
+        if self.model == "specular":
+            return self.albedo
+        return tuple(a * (1.0 - self.metallic) for a in self.albedo)
+
+    @property
+    def alpha(self) -> float:
+        """GGX width ``max(roughness**2, ALPHA_MIN)``."""
+        return max(self.roughness ** 2, ALPHA_MIN)
+
+    def shading_params(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(f0, diffuse, roughness)`` as float32 arrays: what the renderer consumes."""
+        return (np.asarray(self.f0, np.float32), np.asarray(self.diffuse, np.float32),
+                np.asarray(self.roughness, np.float32))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"model": self.model, "albedo": list(self.albedo), "metallic": self.metallic,
+                "roughness": self.roughness, "alpha": self.alpha, "f0": list(self.f0),
+                "diffuse": list(self.diffuse)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Material:
+        """Inverse of :meth:`to_dict` (also reads ``pbrfit fit --json`` output)."""
+        if data.get("model") == "specular":
+            return cls.specular_workflow(data["f0"], data["diffuse"], data["roughness"])
+        return cls.metallic_workflow(data["albedo"], data["metallic"], data["roughness"])

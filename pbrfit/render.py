@@ -1,0 +1,145 @@
+"""The point-light rendering equation on a sphere seen by an orthographic camera.
+
+    Lo(p, v) = sum over lights of (kD albedo / pi + D F G / (4 (n.v)(n.l))) * radiance * max(n.l, 0)
+
+exactly the lecture's loop (``light += (diffuse + specular) * radiance * NdotL``); the BRDF
+terms are in :mod:`pbrfit.brdf`. Output is linear radiance, shape ``(height, width, 3)``, row 0
+at the top of the image; pixels off the sphere are 0.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .brdf import GEOMETRIES, brdf
+from .errors import InputError
+from .material import Material
+from .scene import Scene
+
+__all__ = ["Incidence", "LightArrays", "PixelGeometry", "incidence", "light_arrays",
+           "outgoing_radiance", "pixel_geometry", "render", "shade"]
+
+
+class PixelGeometry(NamedTuple):
+    """Where each pixel's camera ray meets the sphere: unit ``normal`` and ``position``
+    (``(H, W, 3)`` float32, world units) and ``mask`` (``(H, W)`` bool, True on the sphere)."""
+
+    normal: np.ndarray
+    position: np.ndarray
+    mask: np.ndarray
+
+
+class LightArrays(NamedTuple):
+    """A scene's lights as arrays, so new light values never recompile: ``vector`` is a point
+    light's position or a directional light's unit direction (``(L, 3)``), ``power`` is
+    ``color * intensity`` or ``color * irradiance`` (``(L, 3)``), ``is_point`` is 1 or 0 (``(L,)``)."""
+
+    vector: np.ndarray
+    power: np.ndarray
+    is_point: np.ndarray
+
+
+def pixel_geometry(scene: Scene) -> PixelGeometry:
+    """Intersect the orthographic camera rays with the sphere (computed in float64)."""
+    cam, sph = scene.camera, scene.sphere
+    s = cam.pixel_size
+    x = (np.arange(cam.width) + 0.5 - cam.width / 2) * s
+    y = (cam.height / 2 - np.arange(cam.height) - 0.5) * s
+    xx, yy = np.meshgrid(x, y)
+    cx, cy, cz = sph.center
+    dx, dy = (xx - cx) / sph.radius, (yy - cy) / sph.radius
+    r2 = dx * dx + dy * dy
+    mask = r2 < 1.0
+    dz = np.sqrt(np.clip(1.0 - r2, 0.0, None))
+    normal = np.where(mask[..., None], np.stack([dx, dy, dz], -1), np.array([0.0, 0.0, 1.0]))
+    position = np.array(sph.center) + sph.radius * normal
+    return PixelGeometry(normal.astype(np.float32), position.astype(np.float32), mask)
+
+
+def light_arrays(scene: Scene) -> LightArrays:
+    """The scene's lights packed as :class:`LightArrays` (float32)."""
+    vector = [l.position if l.type == "point" else l.direction for l in scene.lights]
+    return LightArrays(np.asarray(vector, np.float32),
+                       np.asarray([l.power for l in scene.lights], np.float32),
+                       np.asarray([l.type == "point" for l in scene.lights], np.float32))
+
+
+def _safe_normalize(x):
+    return x / jnp.sqrt(jnp.maximum(jnp.sum(x * x, -1, keepdims=True), 1e-24))
+
+
+class Incidence(NamedTuple):
+    """Everything about the light paths that does not depend on the material, per surface
+    point and light (shape ``(..., L)``): the clamped cosines ``n_dot_v``, ``n_dot_l``,
+    ``n_dot_h``, ``h_dot_v`` and the incoming ``radiance`` (``(..., L, 3)``)."""
+
+    n_dot_v: jax.Array
+    n_dot_l: jax.Array
+    n_dot_h: jax.Array
+    h_dot_v: jax.Array
+    radiance: jax.Array
+
+
+def incidence(normal, position, lights: LightArrays) -> Incidence:
+    """Directions and radiance of every light at surface points ``(..., 3)``.
+
+    The view direction is ``(0, 0, 1)``; a point light's radiance is
+    ``color * intensity / d^2``, a directional light's ``color * irradiance``.
+    """
+    n = normal[..., None, :]                                     # (..., 1, 3)
+    to_light = jnp.where(lights.is_point[:, None] > 0,
+                         lights.vector - position[..., None, :],  # point: towards its position
+                         lights.vector)                           # directional: its direction
+    d2 = jnp.sum(to_light * to_light, -1)                        # (..., L)
+    l = _safe_normalize(to_light)
+    radiance = lights.power * jnp.where(lights.is_point > 0, 1.0 / d2, 1.0)[..., None]
+    v = jnp.array([0.0, 0.0, 1.0], dtype=l.dtype)
+    h = _safe_normalize(v + l)
+    return Incidence(n_dot_v=jnp.broadcast_to(jnp.clip(n[..., 2], 0.0, 1.0), d2.shape),
+                     n_dot_l=jnp.clip(jnp.sum(n * l, -1), 0.0, 1.0),
+                     n_dot_h=jnp.clip(jnp.sum(n * h, -1), 0.0, 1.0),
+                     h_dot_v=jnp.clip(h[..., 2], 0.0, 1.0),
+                     radiance=radiance)
+
+
+def outgoing_radiance(inc: Incidence, f0, diffuse, roughness, geometry="schlick-ggx"):
+    """The lecture's light loop: ``Lo = sum_lights f_r * radiance * max(n.l, 0)``.
+
+    ``f0`` and ``diffuse`` are linear RGB ``(3,)``, ``roughness`` a scalar. Returns ``(..., 3)``.
+    """
+    f_r = brdf(inc.n_dot_v, inc.n_dot_l, inc.n_dot_h, inc.h_dot_v, f0, diffuse, roughness,
+               geometry)
+    return jnp.sum(f_r * inc.radiance * inc.n_dot_l[..., None], axis=-2)
+
+
+def shade(normal, position, lights: LightArrays, f0, diffuse, roughness, geometry="schlick-ggx"):
+    """Outgoing linear radiance towards the camera at surface points ``(..., 3)``:
+    :func:`outgoing_radiance` of :func:`incidence`. Returns ``(..., 3)``."""
+    return outgoing_radiance(incidence(normal, position, lights), f0, diffuse, roughness, geometry)
+
+
+_shade_image = jax.jit(
+    lambda geom, lights, f0, diffuse, roughness, geometry: jnp.where(
+        geom.mask[..., None], shade(geom.normal, geom.position, lights, f0, diffuse, roughness,
+                                    geometry), 0.0),
+    static_argnames="geometry")
+
+
+def check_geometry(geometry: str) -> str:
+    if geometry not in GEOMETRIES:
+        raise InputError(f"unknown geometry {geometry!r}; choose one of {', '.join(GEOMETRIES)}")
+    return geometry
+
+
+def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -> np.ndarray:
+    """Render ``material`` on the scene's sphere: linear radiance, ``(height, width, 3)``
+    float32, row 0 at the top, 0 off the sphere. ``geometry`` is ``"schlick-ggx"`` (the
+    lecture's, default) or ``"smith-ggx"`` (exact Smith G1 of GGX)."""
+    check_geometry(geometry)
+    out = _shade_image(pixel_geometry(scene), light_arrays(scene), *material.shading_params(),
+                       geometry=geometry)
+    return np.asarray(out)

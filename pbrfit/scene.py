@@ -1,0 +1,255 @@
+"""Scenes: an orthographic camera, one sphere and a list of lights, as data.
+
+Conventions (also in the README)
+--------------------------------
+* Right-handed world: x right, y up, z towards the camera. The camera sits on +z and looks
+  towards -z; the view direction (surface to camera) is ``(0, 0, 1)`` at every pixel.
+* The orthographic image spans ``[-extent, extent]`` along its shorter axis; pixels are square,
+  so a non-square image extends the longer axis. Pixel ``(row, col)`` has its centre at
+  ``x = (col + 0.5 - width / 2) * s``, ``y = (height / 2 - row - 0.5) * s`` with
+  ``s = 2 extent / min(width, height)``: row 0 is the top of the image (largest y).
+* Light positions are in world units. A point light delivers ``color * intensity / d^2`` to a
+  surface point at distance ``d``; a directional light delivers ``color * irradiance``, and its
+  ``direction`` points **from the surface towards the light**.
+
+A scene is written as JSON::
+
+    {"camera": {"width": 256, "height": 256, "extent": 1.0},
+     "sphere": {"center": [0, 0, 0], "radius": 1.0},
+     "lights": [{"type": "point", "position": [2, 2, 4], "color": [1, 1, 1], "intensity": 20.0},
+                {"type": "directional", "direction": [0.3, 0.5, 1.0], "color": [1, 1, 1],
+                 "irradiance": 3.0}]}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["Camera", "Light", "Scene", "Sphere", "default_scene", "load_scene"]
+
+_MAX_PIXELS = 8192
+
+
+@dataclasses.dataclass(frozen=True)
+class Camera:
+    """Orthographic camera on +z looking towards -z; see the module docstring."""
+
+    width: int = 256
+    height: int = 256
+    extent: float = 1.0
+
+    @property
+    def pixel_size(self) -> float:
+        """World-space size of one (square) pixel."""
+        return 2.0 * self.extent / min(self.width, self.height)
+
+
+@dataclasses.dataclass(frozen=True)
+class Sphere:
+    """The sphere being measured, in world units."""
+
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    radius: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Light:
+    """A point light (``position``, ``intensity``) or a directional light (``direction``,
+    ``irradiance``). ``color`` is linear RGB. ``direction`` points towards the light."""
+
+    type: str
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    position: tuple[float, float, float] | None = None
+    intensity: float | None = None
+    direction: tuple[float, float, float] | None = None
+    irradiance: float | None = None
+
+    @property
+    def power(self) -> tuple[float, float, float]:
+        """``color * intensity`` (point) or ``color * irradiance`` (directional)."""
+        scale = self.intensity if self.type == "point" else self.irradiance
+        return tuple(c * scale for c in self.color)
+
+    def to_dict(self) -> dict[str, Any]:
+        if self.type == "point":
+            return {"type": "point", "position": list(self.position), "color": list(self.color),
+                    "intensity": self.intensity}
+        return {"type": "directional", "direction": list(self.direction),
+                "color": list(self.color), "irradiance": self.irradiance}
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """Camera, sphere and lights. Build one with :func:`default_scene`, :func:`load_scene` or
+    :meth:`Scene.from_dict`; all three validate their input."""
+
+    camera: Camera
+    sphere: Sphere
+    lights: tuple[Light, ...]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Image shape ``(height, width)``."""
+        return (self.camera.height, self.camera.width)
+
+    def with_size(self, width: int, height: int | None = None) -> Scene:
+        """The same scene seen by a camera of another resolution (same extent)."""
+        height = width if height is None else height
+        camera = dataclasses.replace(self.camera, width=int(width), height=int(height))
+        return Scene.from_dict({**self.to_dict(), "camera": dataclasses.asdict(camera)})
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "camera": dataclasses.asdict(self.camera),
+            "sphere": {"center": list(self.sphere.center), "radius": self.sphere.radius},
+            "lights": [light.to_dict() for light in self.lights],
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "scene") -> Scene:
+        """Validate a parsed JSON scene; every problem raises :class:`InputError`."""
+        return _parse_scene(data, source)
+
+
+def default_scene(width: int = 256, height: int | None = None) -> Scene:
+    """The built-in scene: the unit sphere filling a square image, lit by three white point
+    lights in front of it, all of whose highlights fall on the visible hemisphere:
+
+    * key light, upper right: position (2, 2, 4), intensity 16;
+    * fill light, left: position (-3, 0.5, 3), intensity 8;
+    * low light, below: position (0.5, -2.5, 3), intensity 6.
+    """
+    height = width if height is None else height
+    return Scene.from_dict({
+        "camera": {"width": width, "height": height, "extent": 1.0},
+        "sphere": {"center": [0.0, 0.0, 0.0], "radius": 1.0},
+        "lights": [
+            {"type": "point", "position": [2.0, 2.0, 4.0], "color": [1, 1, 1], "intensity": 16.0},
+            {"type": "point", "position": [-3.0, 0.5, 3.0], "color": [1, 1, 1], "intensity": 8.0},
+            {"type": "point", "position": [0.5, -2.5, 3.0], "color": [1, 1, 1], "intensity": 6.0},
+        ],
+    }, "default scene")
+
+
+def load_scene(path: str | os.PathLike | None) -> Scene:
+    """Read and validate a scene JSON file; ``None`` gives :func:`default_scene`."""
+    if path is None:
+        return default_scene()
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except FileNotFoundError:
+        raise InputError(f"scene file {path} does not exist; check the path") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read scene file {path} ({e}); pass a readable UTF-8 JSON file") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise InputError(f"scene file {path} is not valid JSON (line {e.lineno}, column {e.colno}: "
+                         f"{e.msg}); fix the syntax") from None
+    return _parse_scene(data, path)
+
+
+# --- validation ---------------------------------------------------------------------------
+
+class _Fields:
+    """Reads typed fields of one JSON object, naming the field in every error."""
+
+    def __init__(self, data: Any, where: str, source: str, allowed: set[str]):
+        self.where, self.source = where, source
+        if not isinstance(data, dict):
+            self.fail(f"{where} must be a JSON object, got {type(data).__name__}")
+        unknown = sorted(set(data) - allowed)
+        if unknown:
+            self.fail(f"{where} has unknown field {unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
+        self.data = data
+
+    def fail(self, msg: str):
+        raise InputError(f"{self.source}: {msg}")
+
+    def name(self, key: str) -> str:
+        return f"{self.where}.{key}" if self.where != "scene" else key
+
+    def number(self, key: str, default=None, *, minimum=None, positive=False, integer=False):
+        if key not in self.data:
+            if default is None:
+                self.fail(f"missing field {self.name(key)}; add it")
+            return default
+        value = self.data[key]
+        kind = "an integer" if integer else "a number"
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+                integer and not float(value).is_integer()):
+            self.fail(f"{self.name(key)} must be {kind}, got {json.dumps(value)}")
+        if not math.isfinite(value):
+            self.fail(f"{self.name(key)} must be finite, got {value}")
+        if positive and value <= 0:
+            self.fail(f"{self.name(key)} must be > 0, got {value}")
+        if minimum is not None and value < minimum:
+            self.fail(f"{self.name(key)} must be >= {minimum}, got {value}")
+        return int(value) if integer else float(value)
+
+    def vector(self, key: str, default=None, *, nonnegative=False, nonzero=False):
+        if key not in self.data:
+            if default is None:
+                self.fail(f"missing field {self.name(key)}; add it as [x, y, z]")
+            return default
+        value = self.data[key]
+        if (not isinstance(value, list) or len(value) != 3 or any(
+                isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                for v in value)):
+            self.fail(f"{self.name(key)} must be a list of 3 finite numbers, got {json.dumps(value)}")
+        if nonnegative and min(value) < 0:
+            self.fail(f"{self.name(key)} must have no negative component, got {value}")
+        if nonzero and not any(value):
+            self.fail(f"{self.name(key)} must not be the zero vector")
+        return tuple(float(v) for v in value)
+
+
+def _parse_scene(data: Any, source: str) -> Scene:
+    top = _Fields(data, "scene", source, {"camera", "sphere", "lights"})
+    cam = _Fields(data.get("camera", {}), "camera", source, {"width", "height", "extent"})
+    width = cam.number("width", 256, positive=True, integer=True)
+    height = cam.number("height", width, positive=True, integer=True)
+    if max(width, height) > _MAX_PIXELS:
+        cam.fail(f"camera size {width}x{height} is larger than {_MAX_PIXELS} pixels on a side; use a smaller image")
+    camera = Camera(width, height, cam.number("extent", 1.0, positive=True))
+
+    sph = _Fields(data.get("sphere", {}), "sphere", source, {"center", "radius"})
+    sphere = Sphere(sph.vector("center", (0.0, 0.0, 0.0)), sph.number("radius", 1.0, positive=True))
+
+    if "lights" not in data:
+        top.fail("missing field lights; add a list with at least one light")
+    raw_lights = data["lights"]
+    if not isinstance(raw_lights, list) or not raw_lights:
+        top.fail("lights must be a non-empty list of lights; add at least one light")
+    lights = []
+    for i, raw in enumerate(raw_lights):
+        where = f"lights[{i}]"
+        kind = raw.get("type") if isinstance(raw, dict) else None
+        if kind == "point":
+            f = _Fields(raw, where, source, {"type", "position", "color", "intensity"})
+            position = f.vector("position")
+            distance = math.dist(position, sphere.center)
+            if distance <= sphere.radius:
+                f.fail(f"{where}.position {list(position)} is inside the sphere (distance {distance:g} "
+                       f"<= radius {sphere.radius:g}); move the light outside it")
+            lights.append(Light("point", f.vector("color", (1.0, 1.0, 1.0), nonnegative=True),
+                                position=position, intensity=f.number("intensity", minimum=0.0)))
+        elif kind == "directional":
+            f = _Fields(raw, where, source, {"type", "direction", "color", "irradiance"})
+            d = np.asarray(f.vector("direction", nonzero=True))
+            lights.append(Light("directional", f.vector("color", (1.0, 1.0, 1.0), nonnegative=True),
+                                direction=tuple(float(x) for x in d / np.linalg.norm(d)),
+                                irradiance=f.number("irradiance", minimum=0.0)))
+        else:
+            top.fail(f"{where}.type must be \"point\" or \"directional\", got {json.dumps(kind)}")
+    return Scene(camera, sphere, tuple(lights))
