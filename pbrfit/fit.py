@@ -268,7 +268,7 @@ def _pixels_to_fit(image, scene: Scene, mask):
 
 
 def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlick-ggx",
-        mask=None, max_steps: int = 256, rtol: float = 1e-5, atol: float = 1e-7) -> FitResult:
+        mask=None, max_steps: int = 256, rtol: float = 1e-5, atol: float = 1e-6) -> FitResult:
     """Recover a material from an image of the scene's sphere.
 
     Parameters
@@ -295,6 +295,11 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
     geom, idx, target, weight, n_clipped = _pixels_to_fit(image, scene, mask)
     inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx],
                     light_arrays(scene))
+    # Solve in units of the image's mean radiance, so that tolerances do not depend on the
+    # exposure (radiance is linear in the lights' power; the parameters are unchanged).
+    scale = float(np.mean(target[weight > 0]))
+    target = target / scale
+    inc = inc._replace(radiance=inc.radiance / scale)
     rows, cols = np.divmod(idx, scene.camera.width)
     coarse = np.flatnonzero((rows % 2 == 0) & (cols % 2 == 0))
     p, cost, result, steps, jac = _solve(jnp.asarray(target), jnp.asarray(weight), inc, coarse,
@@ -304,7 +309,7 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
     par = _PARAMS[model]
     p = np.clip(p, par.lo, par.hi)
     n_res = 3 * int(weight.sum())
-    rms = float(np.sqrt(float(cost) / n_res))
+    rms = float(np.sqrt(float(cost) / n_res)) * scale
     stderr = _standard_errors(model, p, np.asarray(jac, np.float64), float(cost), n_res)
     if model == "metallic":
         material = Material.metallic_workflow(p[:3], p[3], p[4])

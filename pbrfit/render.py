@@ -61,10 +61,13 @@ def pixel_geometry(scene: Scene) -> PixelGeometry:
 
 
 def light_arrays(scene: Scene) -> LightArrays:
-    """The scene's lights packed as :class:`LightArrays` (float32)."""
+    """The scene's lights packed as :class:`LightArrays` (float32). The camera's exposure is
+    folded into ``power`` (the image records ``2**exposure`` times the radiance, and radiance
+    is linear in every light's power)."""
     vector = [l.position if l.type == "point" else l.direction for l in scene.lights]
+    gain = 2.0 ** scene.camera.exposure
     return LightArrays(np.asarray(vector, np.float32),
-                       np.asarray([l.power for l in scene.lights], np.float32),
+                       (np.asarray([l.power for l in scene.lights]) * gain).astype(np.float32),
                        np.asarray([l.type == "point" for l in scene.lights], np.float32))
 
 

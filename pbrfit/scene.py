@@ -8,13 +8,15 @@ Conventions (also in the README)
   so a non-square image extends the longer axis. Pixel ``(row, col)`` has its centre at
   ``x = (col + 0.5 - width / 2) * s``, ``y = (height / 2 - row - 0.5) * s`` with
   ``s = 2 extent / min(width, height)``: row 0 is the top of the image (largest y).
+* ``camera.exposure`` (stops, default 0) scales what the image records: ``2**exposure``
+  times the radiance leaving the sphere.
 * Light positions are in world units. A point light delivers ``color * intensity / d^2`` to a
   surface point at distance ``d``; a directional light delivers ``color * irradiance``, and its
   ``direction`` points **from the surface towards the light**.
 
 A scene is written as JSON::
 
-    {"camera": {"width": 256, "height": 256, "extent": 1.0},
+    {"camera": {"width": 256, "height": 256, "extent": 1.0, "exposure": 0.0},
      "sphere": {"center": [0, 0, 0], "radius": 1.0},
      "lights": [{"type": "point", "position": [2, 2, 4], "color": [1, 1, 1], "intensity": 20.0},
                 {"type": "directional", "direction": [0.3, 0.5, 1.0], "color": [1, 1, 1],
@@ -45,6 +47,8 @@ class Camera:
     width: int = 256
     height: int = 256
     extent: float = 1.0
+    #: Exposure in stops: the image records ``2**exposure`` times the scene's radiance.
+    exposure: float = 0.0
 
     @property
     def pixel_size(self) -> float:
@@ -216,12 +220,15 @@ class _Fields:
 
 def _parse_scene(data: Any, source: str) -> Scene:
     top = _Fields(data, "scene", source, {"camera", "sphere", "lights"})
-    cam = _Fields(data.get("camera", {}), "camera", source, {"width", "height", "extent"})
+    cam = _Fields(data.get("camera", {}), "camera", source, {"width", "height", "extent", "exposure"})
     width = cam.number("width", 256, positive=True, integer=True)
     height = cam.number("height", width, positive=True, integer=True)
     if max(width, height) > _MAX_PIXELS:
         cam.fail(f"camera size {width}x{height} is larger than {_MAX_PIXELS} pixels on a side; use a smaller image")
-    camera = Camera(width, height, cam.number("extent", 1.0, positive=True))
+    exposure = cam.number("exposure", 0.0)
+    if abs(exposure) > 64:
+        cam.fail(f"camera.exposure must be within [-64, 64] stops, got {exposure:g}")
+    camera = Camera(width, height, cam.number("extent", 1.0, positive=True), exposure)
 
     sph = _Fields(data.get("sphere", {}), "sphere", source, {"center", "radius"})
     sphere = Sphere(sph.vector("center", (0.0, 0.0, 0.0)), sph.number("radius", 1.0, positive=True))
