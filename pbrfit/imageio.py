@@ -66,10 +66,12 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
     path = os.fspath(path)
     if not os.path.exists(path):
         raise InputError(f"image file {path} does not exist; check the path")
+    if os.path.getsize(path) == 0:
+        raise InputError(f"image file {path} is empty (0 bytes); export the image again")
     inp = oiio.ImageInput.open(path)
     if inp is None:
-        msg = oiio.geterror().splitlines()[0] if oiio.geterror() else "unknown format"
-        raise InputError(f"cannot read image {path} ({msg}); pass an EXR, HDR, PNG or TIFF file")
+        msg = (oiio.geterror().strip().splitlines() or ["unknown format"])[0]
+        raise InputError(f"cannot read image {path} ({msg}); pass a complete EXR, HDR, PNG or TIFF file")
     try:
         spec = inp.spec()
         is_float = spec.format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
@@ -79,7 +81,7 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
     finally:
         inp.close()
     if data is None or err:
-        raise InputError(f"cannot read image {path} ({(err or 'no pixel data').splitlines()[0]}); "
+        raise InputError(f"cannot read image {path} ({(err.strip().splitlines() or ['no pixel data'])[0]}); "
                          "the file may be truncated or corrupt")
     data = np.asarray(data)
     if data.ndim == 2:

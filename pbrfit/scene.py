@@ -196,9 +196,9 @@ class _Fields:
         if not math.isfinite(value):
             self.fail(f"{self.name(key)} must be finite, got {value}")
         if positive and value <= 0:
-            self.fail(f"{self.name(key)} must be > 0, got {value}")
+            self.fail(f"{self.name(key)} must be > 0, got {value:g}")
         if minimum is not None and value < minimum:
-            self.fail(f"{self.name(key)} must be >= {minimum}, got {value}")
+            self.fail(f"{self.name(key)} must be >= {minimum:g}, got {value:g}")
         return int(value) if integer else float(value)
 
     def vector(self, key: str, default=None, *, nonnegative=False, nonzero=False):

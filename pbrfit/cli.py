@@ -1,0 +1,264 @@
+"""The ``pbrfit`` command line: a thin layer over the Python API.
+
+Exit codes: 0 success; 2 bad input (a one-line message, no traceback unless ``--debug``);
+3 the fit ran but did not converge (its results are still printed and written, marked
+``converged: false``); 1 an internal error (a bug: please report it with ``--debug`` output).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import textwrap
+
+from .brdf import GEOMETRIES
+from .errors import InputError
+from .material import F0_TABLE, MODELS, Material
+from .scene import load_scene
+
+EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
+
+_EPILOG_RENDER = """\
+examples:
+  pbrfit render --material gold --roughness 0.35 -o gold.exr
+  pbrfit render --albedo 0.8,0.2,0.1 --metallic 0 --roughness 0.5 --noise 0.01 -o red.png
+  pbrfit render --f0 0.05,0.05,0.05 --diffuse 0.1,0.4,0.7 --roughness 0.3 --scene s.json -o b.tif
+"""
+_EPILOG_FIT = """\
+examples:
+  pbrfit fit gold.exr
+  pbrfit fit photo.png --scene lights.json --model specular --json result.json --plot fit.png
+"""
+_EPILOG_DEMO = """\
+example:
+  pbrfit demo --plot demo.png
+"""
+
+
+def _rgb(text: str) -> tuple[float, float, float]:
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) == 1:
+        values = values * 3
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"expected r,g,b (three numbers), got {text!r}")
+    return tuple(values)
+
+
+def _check_output(path: str | None, force: bool) -> None:
+    """Fail before any work is done if an output cannot be written."""
+    if path is None:
+        return
+    if os.path.exists(path) and not force:
+        raise InputError(f"{path} already exists; pass --force to overwrite it")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise InputError(f"cannot write {path}: folder {folder} does not exist; create it first")
+
+
+def _material_from_args(args) -> Material:
+    if args.material is not None:
+        if any(v is not None for v in (args.albedo, args.metallic, args.f0, args.diffuse)):
+            raise InputError("--material cannot be combined with --albedo/--metallic/--f0/--diffuse; use one way")
+        return Material.from_table(args.material, args.roughness)
+    if args.f0 is not None or args.diffuse is not None:
+        if args.f0 is None or args.diffuse is None or args.albedo is not None or args.metallic is not None:
+            raise InputError("the specular workflow needs both --f0 and --diffuse (and no --albedo/--metallic)")
+        return Material.specular_workflow(args.f0, args.diffuse, args.roughness)
+    if args.albedo is not None or args.metallic is not None:
+        return Material.metallic_workflow(args.albedo if args.albedo is not None else (0.5,) * 3,
+                                          args.metallic if args.metallic is not None else 0.0,
+                                          args.roughness)
+    raise InputError("no material given; pass --material NAME (e.g. gold), --albedo/--metallic, "
+                     "or --f0/--diffuse")
+
+
+def cmd_render(args) -> int:
+    from .imageio import write_image
+    from .render import render
+    from .synthetic import add_noise
+
+    _check_output(args.output, args.force)
+    scene = load_scene(args.scene)
+    material = _material_from_args(args)
+    if args.noise < 0:
+        raise InputError(f"--noise must be >= 0, got {args.noise:g}")
+    image = render(material, scene, geometry=args.geometry)
+    if args.noise > 0:
+        image = add_noise(image, args.noise, args.seed)
+    write_image(args.output, image, encoding=args.encoding, bits=args.bits, force=args.force)
+    print(f"wrote {args.output} ({scene.camera.width}x{scene.camera.height}, {material.model} workflow, "
+          f"F0 {', '.join(f'{v:.3f}' for v in material.f0)}, roughness {material.roughness:g})")
+    return EXIT_OK
+
+
+def _finish_fit(args, image, result, scene, truth=None) -> int:
+    from .imageio import atomic_output
+    from .render import render
+
+    if args.json:
+        with atomic_output(args.json, force=args.force) as tmp:
+            with open(tmp, "w", encoding="utf-8") as f:
+                json.dump(result.to_dict(), f, indent=2)
+                f.write("\n")
+    if args.plot:
+        from .plot import plot_fit
+        fitted = render(result.material, scene, geometry=result.geometry)
+        plot_fit(args.plot, image, fitted, result, truth=truth, force=args.force)
+    if not result.converged:
+        print(f"pbrfit: warning: the fit did not converge ({result.message})", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
+    return EXIT_OK
+
+
+def cmd_fit(args) -> int:
+    from .fit import fit
+    from .imageio import read_image
+
+    for path in (args.json, args.plot):
+        _check_output(path, args.force)
+    scene = load_scene(args.scene)
+    image = read_image(args.image, encoding=args.encoding)
+    mask = None
+    if args.mask:
+        mask = read_image(args.mask, encoding="linear").pixels.mean(-1) > 0.5
+    result = fit(image, scene, model=args.model, geometry=args.geometry, mask=mask)
+    print(f"{args.image}: {result.summary()}")
+    return _finish_fit(args, image.pixels, result, scene)
+
+
+def cmd_demo(args) -> int:
+    from .fit import fit
+    from .render import render
+    from .scene import default_scene
+    from .synthetic import add_noise
+
+    for path in (args.json, args.plot):
+        _check_output(path, args.force)
+    scene = default_scene()
+    truth = Material.from_table("gold", 0.35)
+    print("pbrfit demo: rendering gold (roughness 0.35) in the default scene "
+          f"({scene.camera.width}x{scene.camera.height}, 3 point lights) with 1% noise, then fitting it")
+    image = add_noise(render(truth, scene), 0.01, seed=0)
+    result = fit(image, scene, model="metallic")
+    rows = [("F0 (linear)", truth.f0, result.f0, result.stderr["f0"]),
+            ("albedo", truth.albedo, result.material.albedo, result.stderr["albedo"]),
+            ("metallic", [truth.metallic], [result.material.metallic], [result.stderr["metallic"]]),
+            ("roughness", [truth.roughness], [result.material.roughness], [result.stderr["roughness"]])]
+    print(f"\n  {'':<12}{'truth':<27}fit (± standard error)")
+    for name, t, f, e in rows:
+        print(f"  {name:<12}{'  '.join(f'{v:.4f}' for v in t):<27}"
+              + "  ".join(f"{v:.4f} ± {s:.4f}" for v, s in zip(f, e)))
+    print(f"\n  rms residual {result.rms:.3g}, {result.iterations} iterations, {result.seconds:.1f} s"
+          + ("" if result.converged else f", NOT CONVERGED: {result.message}"))
+    return _finish_fit(args, image, result, scene, truth)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pbrfit",
+        description="Recover PBR material parameters (F0, albedo, metallic, roughness) from images "
+                    "of a sphere under known lights.",
+        epilog=textwrap.dedent("""\
+            commands:
+              render   render a material on the scene's sphere to an image file
+              fit      fit material parameters to an image of the sphere
+              demo     render gold in the default scene, fit it, print truth beside the fit
+
+            exit codes: 0 ok, 2 bad input, 3 fit did not converge, 1 internal error"""),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    from . import __version__
+    parser.add_argument("--version", action="version", version=f"pbrfit {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def common(p):
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show tracebacks of errors")
+        p.add_argument("--force", action="store_true", help="overwrite existing output files")
+
+    def geometry(p):
+        p.add_argument("--geometry", choices=GEOMETRIES, default="schlick-ggx",
+                       help="shadowing-masking term (default: the lecture's schlick-ggx)")
+
+    r = sub.add_parser("render", help="render a material to an image file", epilog=_EPILOG_RENDER,
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Render the scene's sphere. Colours are linear RGB in [0, 1].")
+    r.add_argument("--material", help=f"a material of the lecture's F0 table: {', '.join(F0_TABLE)}")
+    r.add_argument("--roughness", type=float, default=0.5,
+                   help="perceptual roughness in [0, 1], alpha = roughness^2 (default 0.5)")
+    r.add_argument("--albedo", type=_rgb, help="metallic workflow: albedo r,g,b (linear)")
+    r.add_argument("--metallic", type=float, help="metallic workflow: metallic in [0, 1]")
+    r.add_argument("--f0", type=_rgb, help="specular workflow: F0 r,g,b (linear)")
+    r.add_argument("--diffuse", type=_rgb, help="specular workflow: diffuse albedo r,g,b (linear)")
+    r.add_argument("--scene", help="scene JSON file (default: the built-in scene)")
+    geometry(r)
+    r.add_argument("--noise", type=float, default=0.0,
+                   help="Gaussian noise, standard deviation as a fraction of each pixel (e.g. 0.01)")
+    r.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    r.add_argument("--bits", type=int, choices=(8, 16, 32),
+                   help="bits per channel of PNG/TIFF (default 16; 32 = float TIFF)")
+    r.add_argument("--encoding", choices=("srgb", "linear"),
+                   help="encoding of integer formats (default srgb)")
+    r.add_argument("-o", "--output", required=True, help="output image: .exr, .hdr, .png or .tif")
+    common(r)
+    r.set_defaults(func=cmd_render)
+
+    f = sub.add_parser("fit", help="fit material parameters to an image", epilog=_EPILOG_FIT,
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Fit the lecture's model to an image of the scene's sphere, in "
+                                   "linear radiance; clipped pixels of integer images are left out.")
+    f.add_argument("image", help="image file: EXR/HDR (linear) or PNG/TIFF (sRGB unless --encoding linear)")
+    f.add_argument("--scene", help="scene JSON file the image was taken with (default: built-in scene)")
+    f.add_argument("--model", choices=MODELS, default="metallic",
+                   help="metallic (albedo, metallic, roughness) or specular (F0, diffuse, roughness)")
+    geometry(f)
+    f.add_argument("--encoding", choices=("srgb", "linear"),
+                   help="encoding of an integer image (default srgb)")
+    f.add_argument("--mask", help="image whose white pixels are fitted (others left out)")
+    f.add_argument("--json", help="write the result as JSON")
+    f.add_argument("--plot", help="write a figure: input, fit, residual, parameters (.png/.pdf)")
+    common(f)
+    f.set_defaults(func=cmd_fit)
+
+    d = sub.add_parser("demo", help="render gold, fit it, print truth beside the fit",
+                       epilog=_EPILOG_DEMO, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="No arguments needed: renders gold at roughness 0.35 in the "
+                                   "default scene with 1%% noise and fits it.")
+    d.add_argument("--json", help="write the result as JSON")
+    d.add_argument("--plot", help="write the fit figure")
+    common(d)
+    d.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_INPUT
+    try:
+        return args.func(args)
+    except InputError as e:
+        if args.debug:
+            raise
+        print(f"pbrfit: error: {e}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("pbrfit: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # a bug: say so in one line, the traceback is one flag away
+        if args.debug:
+            raise
+        print(f"pbrfit: internal error: {type(e).__name__}: {e}; rerun with --debug and report it",
+              file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,148 @@
+"""Fits: round trips on the synthetic set, options, results and bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import SYNTHETIC
+from pbrfit import InputError, Material, Scene, default_scene, fit, read_image, render
+from pbrfit.synthetic import add_noise, truth_files
+
+TRUTHS = [json.loads(open(p).read()) for p in truth_files(SYNTHETIC)]
+IDS = [t["exr"][:-4] for t in TRUTHS]
+
+
+@pytest.fixture(scope="module")
+def synthetic_scene():
+    from pbrfit import load_scene
+    return load_scene(SYNTHETIC / "scene.json")
+
+
+def _errors(result, truth: Material):
+    return (np.abs(np.subtract(result.f0, truth.f0)).max(),
+            np.abs(np.subtract(result.material.albedo, truth.albedo)).max(),
+            abs(result.material.roughness - truth.roughness))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("truth", TRUTHS, ids=IDS)
+def test_exr_round_trip_within_2e_3(truth, synthetic_scene):
+    material = Material.from_dict(truth["truth"])
+    result = fit(read_image(SYNTHETIC / truth["exr"]), synthetic_scene, model=material.model)
+    f0_err, albedo_err, rough_err = _errors(result, material)
+    assert f0_err < 2e-3 and albedo_err < 2e-3 and rough_err < 2e-3, (f0_err, albedo_err, rough_err)
+    assert result.converged
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("truth", TRUTHS, ids=IDS)
+def test_noisy_png_round_trip(truth, synthetic_scene):
+    material = Material.from_dict(truth["truth"])
+    image = read_image(SYNTHETIC / truth["png"])
+    assert image.bits == 16 and image.encoding == "srgb"
+    result = fit(image, synthetic_scene, model=material.model)
+    f0_err, _, rough_err = _errors(result, material)
+    assert f0_err < 0.02 and rough_err < 0.03, (f0_err, rough_err)
+
+
+def test_result_dict_has_the_documented_keys(small_scene):
+    truth = Material.from_table("copper", 0.4)
+    result = fit(add_noise(render(truth, small_scene), 0.01, 3), small_scene)
+    d = result.to_dict()
+    for key in ("model", "geometry", "albedo", "metallic", "roughness", "alpha", "f0", "diffuse",
+                "stderr", "rms", "converged", "iterations", "seconds"):
+        assert key in d
+    assert d["model"] == "metallic" and d["geometry"] == "schlick-ggx"
+    assert d["alpha"] == pytest.approx(d["roughness"] ** 2)
+    assert np.allclose(d["diffuse"], np.multiply(d["albedo"], 1 - d["metallic"]))
+    assert np.allclose(d["f0"], 0.04 * (1 - d["metallic"]) + np.multiply(d["albedo"], d["metallic"]))
+    json.dumps(d, allow_nan=False)  # valid JSON: no NaN or Infinity
+    # noisy data: positive, finite standard errors that cover the truth within a few sigma
+    se = d["stderr"]
+    assert 0 < se["roughness"] < 0.01 and all(0 < s < 0.05 for s in se["f0"])
+    assert abs(d["roughness"] - 0.4) < 6 * se["roughness"] + 1e-3
+    assert d["rms"] > 0 and d["iterations"] > 0
+
+
+def test_specular_workflow_result(small_scene):
+    truth = Material.specular_workflow((0.05, 0.05, 0.05), (0.2, 0.5, 0.7), 0.3)
+    result = fit(render(truth, small_scene), small_scene, model="specular")
+    d = result.to_dict()
+    assert d["metallic"] is None and d["model"] == "specular"
+    assert np.allclose(d["f0"], truth.f0, atol=2e-3) and np.allclose(d["diffuse"], truth.albedo, atol=2e-3)
+    assert d["albedo"] == d["diffuse"]
+
+
+@pytest.mark.parametrize("name", ["gold", "plastic_high"])
+def test_exact_smith_geometry_round_trip(name, small_scene):
+    truth = Material.from_table(name, 0.45)
+    image = render(truth, small_scene, geometry="smith-ggx")
+    assert not np.allclose(image, render(truth, small_scene))  # the two terms differ
+    result = fit(image, small_scene, model=truth.model, geometry="smith-ggx")
+    assert result.geometry == "smith-ggx"
+    assert np.allclose(result.f0, truth.f0, atol=2e-3)
+    assert result.material.roughness == pytest.approx(0.45, abs=2e-3)
+
+
+def test_mask_leaves_pixels_out(small_scene):
+    truth = Material.from_table("iron", 0.3)
+    image = render(truth, small_scene)
+    corrupted = image.copy()
+    corrupted[:, :20] = 5.0  # garbage on the left; the mask removes it
+    mask = np.ones(small_scene.shape, bool)
+    mask[:, :20] = False
+    result = fit(corrupted, small_scene, mask=mask)
+    assert np.allclose(result.f0, truth.f0, atol=2e-3)
+    assert result.n_pixels == int((mask & _sphere(small_scene)).sum())
+
+
+def _sphere(scene):
+    from pbrfit.render import pixel_geometry
+    return pixel_geometry(scene).mask
+
+
+def test_clipped_pixels_are_left_out_and_counted(tmp_path, small_scene):
+    from pbrfit import write_image
+    truth = Material.from_table("gold", 0.5)
+    bright = render(truth, small_scene)
+    expected = int((bright[_sphere(small_scene)] >= 1.0 - 1e-5).any(-1).sum())
+    assert expected > 20
+    write_image(tmp_path / "g.png", bright)
+    result = fit(read_image(tmp_path / "g.png"), small_scene)
+    assert result.n_clipped == pytest.approx(expected, abs=2)
+    assert result.n_pixels == _sphere(small_scene).sum() - result.n_clipped
+    assert np.allclose(result.f0, truth.f0, atol=0.02)
+
+
+def test_fit_does_not_depend_on_exposure(small_scene):
+    truth = Material.from_table("diamond", 0.3)
+    image = render(truth, small_scene)
+    dim = Scene.from_dict({**small_scene.to_dict(), "camera": {**small_scene.to_dict()["camera"], "exposure": -12}})
+    result = fit(render(truth, dim), dim, model="specular")
+    assert np.allclose(result.f0, truth.f0, atol=2e-3)
+    assert result.rms < 1e-6 * image.max()
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda img: img[:32], "is 64x32 pixels but the scene's camera is 64x64"),
+    (lambda img: np.where(np.arange(64)[:, None, None] == 30, np.nan, img), "has 64 NaN or Inf pixels"),
+    (lambda img: np.zeros_like(img), "black on every usable sphere pixel: nothing to fit"),
+    (lambda img: img[..., :2], "pass an RGB image of shape (height, width, 3)"),
+])
+def test_bad_images_are_named(small_scene, make, message):
+    image = render(Material.from_table("gold", 0.5), small_scene)
+    with pytest.raises(InputError) as err:
+        fit(make(image), small_scene)
+    assert message in str(err.value)
+
+
+def test_sphere_outside_the_image_and_unknown_options(small_scene):
+    away = Scene.from_dict({**small_scene.to_dict(), "sphere": {"center": [5, 0, 0], "radius": 1}})
+    with pytest.raises(InputError, match="the sphere covers no pixel of the image"):
+        fit(np.ones((64, 64, 3), np.float32), away)
+    image = np.ones((64, 64, 3), np.float32)
+    with pytest.raises(InputError, match="unknown model 'glossy'; choose one of metallic, specular"):
+        fit(image, small_scene, model="glossy")
+    with pytest.raises(InputError, match="unknown geometry 'beckmann'"):
+        fit(image, small_scene, geometry="beckmann")

@@ -1,0 +1,131 @@
+"""Image files through OpenImageIO: formats, encodings, clipping, atomic writes."""
+
+import os
+
+import numpy as np
+import OpenImageIO as oiio
+import pytest
+
+from pbrfit import InputError, read_image, write_image
+
+
+def _ramp(h=8, w=12):
+    y, x = np.mgrid[0:h, 0:w]
+    return np.stack([x / (w - 1), y / (h - 1), 0.5 * np.ones_like(x, float)], -1).astype(np.float32)
+
+
+def _write_raw(path, data):
+    """Write integer codes as they are, bypassing pbrfit, to test its decoding."""
+    h, w, c = data.shape
+    fmt = {np.uint8: oiio.UINT8, np.uint16: oiio.UINT16, np.float32: oiio.FLOAT}[data.dtype.type]
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), oiio.ImageSpec(w, h, c, fmt))
+    out.write_image(data)
+    out.close()
+
+
+def test_exr_round_trip_is_exact_float32(tmp_path):
+    img = _ramp() * 37.5  # HDR values well above 1 survive
+    write_image(tmp_path / "a.exr", img)
+    back = read_image(tmp_path / "a.exr")
+    assert back.pixels.dtype == np.float32 and back.bits == 32
+    assert np.array_equal(back.pixels, img)
+    assert not back.clipped.any()
+
+
+def test_float_tiff_and_hdr_round_trip(tmp_path):
+    img = _ramp() * 3 + 0.01
+    write_image(tmp_path / "a.tif", img, bits=32)
+    assert np.array_equal(read_image(tmp_path / "a.tif").pixels, img)
+    write_image(tmp_path / "a.hdr", img)
+    # RGBE: an 8-bit mantissa per channel under one shared exponent per pixel
+    err = np.abs(read_image(tmp_path / "a.hdr").pixels - img)
+    assert np.all(err <= img.max(-1, keepdims=True) / 128)
+
+
+@pytest.mark.parametrize("ext, bits, tol", [(".png", 16, 2e-5), (".png", 8, 6e-3),
+                                            (".tif", 16, 2e-5), (".tif", 8, 6e-3)])
+def test_integer_formats_round_trip_through_srgb(tmp_path, ext, bits, tol):
+    img = _ramp() * 0.9
+    write_image(tmp_path / f"a{ext}", img, bits=bits)
+    back = read_image(tmp_path / f"a{ext}")
+    assert back.bits == bits and back.encoding == "srgb"
+    assert np.allclose(back.pixels, img, atol=tol)
+
+
+def test_srgb_decoding_matches_the_standard(tmp_path):
+    # IEC 61966-2-1: code 128/255 -> ((128/255 + 0.055) / 1.055)^2.4; code 10/255 -> (10/255) / 12.92
+    codes = np.array([[[128, 10, 255]]], np.uint8)
+    _write_raw(tmp_path / "c.png", codes)
+    got = read_image(tmp_path / "c.png").pixels[0, 0]
+    assert got[0] == pytest.approx(((128 / 255 + 0.055) / 1.055) ** 2.4, rel=1e-6)
+    assert got[1] == pytest.approx(10 / 255 / 12.92, rel=1e-6)
+    assert got[2] == pytest.approx(1.0)
+    linear = read_image(tmp_path / "c.png", encoding="linear").pixels[0, 0]
+    assert linear[0] == pytest.approx(128 / 255, rel=1e-6)
+
+
+def test_srgb_encoding_on_write(tmp_path):
+    write_image(tmp_path / "e.png", np.full((1, 1, 3), ((128 / 255 + 0.055) / 1.055) ** 2.4, np.float32), bits=8)
+    inp = oiio.ImageInput.open(str(tmp_path / "e.png"))
+    codes = inp.read_image(oiio.UINT8)
+    inp.close()
+    assert codes.ravel().tolist() == [128, 128, 128]
+    write_image(tmp_path / "l.png", np.full((1, 1, 3), 0.5, np.float32), bits=8, encoding="linear")
+    assert read_image(tmp_path / "l.png", encoding="linear").pixels[0, 0, 0] == pytest.approx(128 / 255)
+
+
+def test_clipped_pixels_are_flagged(tmp_path):
+    codes = np.zeros((2, 3, 3), np.uint16)
+    codes[0, 0] = [65535, 10, 10]      # one channel at the maximum: clipped
+    codes[1, 2] = [65534, 65534, 65534]  # just below: not clipped
+    _write_raw(tmp_path / "c.png", codes)
+    img = read_image(tmp_path / "c.png")
+    assert img.clipped.tolist() == [[True, False, False], [False, False, False]]
+
+
+def test_grey_and_alpha_channels(tmp_path):
+    grey = (np.arange(12, dtype=np.uint8) * 20).reshape(3, 4, 1)
+    _write_raw(tmp_path / "g.png", grey)
+    img = read_image(tmp_path / "g.png", encoding="linear")
+    assert img.pixels.shape == (3, 4, 3)
+    assert np.allclose(img.pixels[..., 0], img.pixels[..., 2])
+    rgba = np.concatenate([_ramp(), np.zeros((8, 12, 1), np.float32)], -1)
+    _write_raw(tmp_path / "a.exr", rgba)
+    assert np.array_equal(read_image(tmp_path / "a.exr").pixels, _ramp())  # alpha ignored
+
+
+def test_unreadable_files_give_one_line_errors(tmp_path):
+    with pytest.raises(InputError, match="does not exist; check the path"):
+        read_image(tmp_path / "none.png")
+    junk = tmp_path / "junk.png"
+    junk.write_bytes(b"this is not a png at all")
+    with pytest.raises(InputError, match=r"cannot read image .*junk.png") as err:
+        read_image(junk)
+    assert "\n" not in str(err.value)
+    empty = tmp_path / "empty.exr"
+    empty.write_bytes(b"")
+    with pytest.raises(InputError, match=r"is empty \(0 bytes\)"):
+        read_image(empty)
+    good = tmp_path / "t.png"
+    write_image(good, _ramp())
+    truncated = tmp_path / "trunc.png"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(InputError, match="cannot read image"):
+        read_image(truncated)
+
+
+def test_writes_never_overwrite_or_leave_partial_files(tmp_path):
+    path = tmp_path / "out.png"
+    write_image(path, _ramp())
+    before = path.read_bytes()
+    with pytest.raises(InputError, match="already exists; pass --force"):
+        write_image(path, _ramp() * 0.5)
+    assert path.read_bytes() == before
+    write_image(path, _ramp() * 0.5, force=True)
+    assert path.read_bytes() != before
+    with pytest.raises(InputError, match="unsupported extension .jpg2"):
+        write_image(tmp_path / "x.jpg2", _ramp())
+    with pytest.raises(InputError, match="folder .* does not exist"):
+        write_image(tmp_path / "no" / "x.exr", _ramp())
+    assert sorted(os.listdir(tmp_path)) == ["out.png"]  # no temporary left behind

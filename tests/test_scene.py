@@ -1,0 +1,123 @@
+"""Scene files, the camera and light conventions, and the sphere's pixels."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import write_json
+from pbrfit import InputError, Material, Scene, default_scene, load_scene, render
+from pbrfit.render import pixel_geometry
+
+
+def test_default_scene_is_documented_shape():
+    scene = default_scene()
+    assert scene.shape == (256, 256)
+    assert scene.sphere.center == (0.0, 0.0, 0.0) and scene.sphere.radius == 1.0
+    assert [l.type for l in scene.lights] == ["point"] * 3
+
+
+def test_default_scene_puts_every_highlight_on_the_visible_hemisphere():
+    # The mirror normal of each light, h = normalize(v + l) seen from the sphere's centre,
+    # faces the camera; a near-mirror render has one bright peak near each of them.
+    scene = default_scene(128)
+    geom = pixel_geometry(scene)
+    img = render(Material.metallic_workflow((1, 1, 1), 1.0, 0.15), scene).sum(-1)
+    for light in scene.lights:
+        l = np.array(light.position) / np.linalg.norm(light.position)
+        h = (l + [0, 0, 1]) / np.linalg.norm(l + [0, 0, 1])
+        assert h[2] > 0.5
+        near = geom.mask & (np.linalg.norm(geom.normal - h, axis=-1) < 0.1)
+        far = geom.mask & (np.linalg.norm(geom.normal - h, axis=-1) > 0.5)
+        assert img[near].max() > 20 * np.median(img[far])
+
+
+def test_image_axes_and_pixel_centres():
+    scene = default_scene(4)
+    geom = pixel_geometry(scene)
+    # pixel centres at (i + 0.5) / width across [-1, 1]; row 0 is the top (y = +extent)
+    assert np.allclose(geom.normal[1, 2, :2], [0.25, 0.25], atol=1e-7)
+    assert np.allclose(geom.normal[2, 1, :2], [-0.25, -0.25], atol=1e-7)
+    assert geom.mask.sum() == 12  # the four corners lie outside the unit circle
+
+
+def test_non_square_image_extends_the_longer_axis():
+    scene = default_scene(128, 64)
+    geom = pixel_geometry(scene)
+    x = geom.position[..., 0][geom.mask]
+    y = geom.position[..., 1][geom.mask]
+    # the sphere spans the full height and half the width, centred
+    assert geom.mask[:, :32].sum() == 0 and geom.mask[:, 96:].sum() == 0
+    assert np.isclose(x.mean(), 0, atol=1e-6) and np.isclose(y.mean(), 0, atol=1e-6)
+
+
+def test_directional_light_points_towards_the_light():
+    scene = Scene.from_dict({"lights": [{"type": "directional", "direction": [0, 1, 0.2],
+                                         "irradiance": 1.0}], "camera": {"width": 32}})
+    img = render(Material.metallic_workflow((0.5, 0.5, 0.5), 0.0, 1.0), scene).sum(-1)
+    assert img[:16].sum() > 10 * img[16:].sum()  # lit from above: the top rows are bright
+
+
+def test_point_light_falls_off_with_distance_squared():
+    base = {"camera": {"width": 16}, "lights": [{"type": "point", "position": [0, 0, 3], "intensity": 9.0}]}
+    far = json.loads(json.dumps(base))
+    far["lights"][0].update(position=[0, 0, 5], intensity=9.0 * 16 / 4)  # distance to the pole 2 -> 4
+    m = Material.metallic_workflow((0.5, 0.5, 0.5), 0.0, 1.0)
+    a, b = render(m, Scene.from_dict(base)), render(m, Scene.from_dict(far))
+    assert np.allclose(a[7:9, 7:9], b[7:9, 7:9], rtol=0.02)  # same irradiance at the pole
+
+
+def test_exposure_scales_the_recorded_radiance():
+    m = Material.from_table("copper", 0.4)
+    plain = render(m, default_scene(32))
+    data = default_scene(32).to_dict()
+    data["camera"]["exposure"] = -3
+    assert np.allclose(render(m, Scene.from_dict(data)), plain / 8, rtol=1e-5, atol=1e-8)
+
+
+def test_scene_round_trips_through_json(tmp_path):
+    scene = default_scene(96, 80)
+    path = write_json(tmp_path / "s.json", scene.to_dict())
+    assert load_scene(path) == scene
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"camera": {"width": 8}}, "missing field lights; add a list with at least one light"),
+    ({"lights": []}, "lights must be a non-empty list of lights"),
+    ({"lights": [{"type": "point", "position": [0, 0, 4], "intensity": -1}]},
+     "lights[0].intensity must be >= 0, got -1"),
+    ({"lights": [{"type": "point", "position": [0, 0, 4], "intensity": 1}], "sphere": {"radius": 0}},
+     "sphere.radius must be > 0, got 0"),
+    ({"lights": [{"type": "point", "position": [0, 0, 0.5], "intensity": 1}]},
+     "lights[0].position [0.0, 0.0, 0.5] is inside the sphere"),
+    ({"lights": [{"type": "spot", "position": [0, 0, 4]}]},
+     'lights[0].type must be "point" or "directional", got "spot"'),
+    ({"lights": [{"type": "point", "position": [0, 4], "intensity": 1}]},
+     "lights[0].position must be a list of 3 finite numbers"),
+    ({"lights": [{"type": "point", "intensity": 1}]}, "missing field lights[0].position"),
+    ({"lights": [{"type": "directional", "direction": [0, 0, 0], "irradiance": 1}]},
+     "lights[0].direction must not be the zero vector"),
+    ({"lights": [{"type": "point", "position": [0, 0, 4], "intensity": "bright"}]},
+     'lights[0].intensity must be a number, got "bright"'),
+    ({"camera": {"width": 0}, "lights": [{"type": "point", "position": [0, 0, 4], "intensity": 1}]},
+     "camera.width must be > 0, got 0"),
+    ({"camera": {"widht": 8}, "lights": [{"type": "point", "position": [0, 0, 4], "intensity": 1}]},
+     "camera has unknown field 'widht'"),
+    ([1, 2], "scene must be a JSON object, got list"),
+])
+def test_invalid_scene_fields_are_named(tmp_path, data, message):
+    path = write_json(tmp_path / "bad.json", data)
+    with pytest.raises(InputError) as err:
+        load_scene(path)
+    assert str(err.value).startswith(f"{path}: ")
+    assert message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_invalid_json_and_missing_file(tmp_path):
+    bad = tmp_path / "broken.json"
+    bad.write_text('{"lights": [')
+    with pytest.raises(InputError, match=r"is not valid JSON \(line 1, column 13"):
+        load_scene(bad)
+    with pytest.raises(InputError, match="does not exist; check the path"):
+        load_scene(tmp_path / "nope.json")
