@@ -152,7 +152,7 @@ def cmd_demo(args) -> int:
     print(f"\n  {'':<12}{'truth':<27}fit (± standard error)")
     for name, t, f, e in rows:
         print(f"  {name:<12}{'  '.join(f'{v:.4f}' for v in t):<27}"
-              + "  ".join(f"{v:.4f} ± {s:.4f}" for v, s in zip(f, e)))
+              + "  ".join(f"{v:.4f} ± " + ("n/a" if s is None else f"{s:.4f}") for v, s in zip(f, e)))
     print(f"\n  rms residual {result.rms:.3g}, {result.iterations} iterations, {result.seconds:.1f} s"
           + ("" if result.converged else f", NOT CONVERGED: {result.message}"))
     return _finish_fit(args, image, result, scene, truth)

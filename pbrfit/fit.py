@@ -201,19 +201,19 @@ class FitResult:
         """A readable report: each parameter with its standard error."""
         m, se = self.material, self.stderr
 
+        def pm(value, err):
+            return f"{value:.4f} ± " + ("n/a" if err is None else f"{err:.4f}")
+
         def rgb(name, values):
-            errs = se.get(name)
-            return f"  {name:<10}" + "  ".join(
-                f"{v:.4f} ± {e:.4f}" if errs is not None else f"{v:.4f}"
-                for v, e in zip(values, errs or values))
+            return f"  {name:<10}" + "  ".join(pm(v, e) for v, e in zip(values, se[name]))
 
         lines = [f"model {m.model}, geometry {self.geometry}, "
                  f"{self.n_pixels} pixels fitted ({self.n_clipped} clipped left out)"]
         if m.model == "metallic":
-            lines += [rgb("albedo", m.albedo), f"  {'metallic':<10}{m.metallic:.4f} ± {se['metallic']:.4f}"]
+            lines += [rgb("albedo", m.albedo), f"  {'metallic':<10}{pm(m.metallic, se['metallic'])}"]
         else:
             lines.append(rgb("diffuse", m.albedo))
-        lines += [f"  {'roughness':<10}{m.roughness:.4f} ± {se['roughness']:.4f}"
+        lines += [f"  {'roughness':<10}{pm(m.roughness, se['roughness'])}"
                   f"   (alpha = roughness^2 = {m.alpha:.4f})",
                   rgb("f0", m.f0),
                   f"  {'f0 (sRGB)':<10}" + "  ".join(f"{v:.4f}" for v in self.f0_srgb),
@@ -324,32 +324,43 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
 
 
 def _standard_errors(model, p, jac, cost, n_res) -> dict[str, Any]:
-    """Gauss-Newton standard errors of the parameters and of F0, diffuse and alpha."""
-    par = _PARAMS[model]
-    dof = max(n_res - len(p), 1)
-    sigma2 = cost / dof
+    """Gauss-Newton standard errors of the parameters and of F0, diffuse and alpha.
+
+    ``None`` for a parameter the image does not constrain (its Jacobian column is zero), and
+    for all of them when the rest of ``J^T J`` is singular too."""
+    sigma2 = cost / max(n_res - len(p), 1)
     jtj = jac.T @ jac
-    try:
-        cov = sigma2 * np.linalg.inv(jtj)
-    except np.linalg.LinAlgError:
-        cov = np.full_like(jtj, np.inf)
-    if not np.all(np.isfinite(cov)):
-        cov = np.full_like(jtj, np.inf)
+    d = np.sqrt(np.diag(jtj))
+    free = d > 1e-9 * d.max()       # a zero Jacobian column: the image says nothing of it
+    cov = np.full_like(jtj, np.nan)
+    sub = jtj[np.ix_(free, free)] / np.outer(d[free], d[free])
+    if free.any() and np.linalg.cond(sub) < 1e12:
+        cov[np.ix_(free, free)] = sigma2 * np.linalg.inv(sub) / np.outer(d[free], d[free])
+    else:
+        cov = None
 
     def se_of(fn):
-        g = np.asarray(jax.jacfwd(lambda q: jnp.atleast_1d(fn(q)))(jnp.asarray(p)), np.float64)
-        var = np.einsum("ip,pq,iq->i", g, cov, g)
-        return [float(np.sqrt(max(v, 0.0))) for v in var]
+        if cov is None:
+            return [None] * 3
+        g = np.asarray(jax.jacfwd(fn)(jnp.asarray(p)), np.float64)
+        # only the parameters a derived value depends on count (0 * nan would poison it)
+        var = [g[i][g[i] != 0] @ cov[np.ix_(g[i] != 0, g[i] != 0)] @ g[i][g[i] != 0]
+               for i in range(len(g))]
+        return [float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else None for v in var]
 
-    f0_se = se_of(lambda q: _shading(model, q)[0])
-    diffuse_se = se_of(lambda q: _shading(model, q)[1])
-    rough_se = float(np.sqrt(max(cov[-1, -1], 0.0)))
-    out = {"f0": f0_se, "diffuse": diffuse_se, "roughness": rough_se,
-           "alpha": 2.0 * float(p[-1]) * rough_se}
+    def se(i):
+        if cov is None or not np.isfinite(cov[i, i]):
+            return None
+        return float(np.sqrt(max(cov[i, i], 0.0)))
+
+    rough_se = se(-1)
+    out = {"f0": se_of(lambda q: _shading(model, q)[0]),
+           "diffuse": se_of(lambda q: _shading(model, q)[1]),
+           "roughness": rough_se,
+           "alpha": None if rough_se is None else 2.0 * float(p[-1]) * rough_se}
     if model == "metallic":
-        out["albedo"] = [float(np.sqrt(max(cov[i, i], 0.0))) for i in range(3)]
-        out["metallic"] = float(np.sqrt(max(cov[3, 3], 0.0)))
+        out["albedo"] = [se(i) for i in range(3)]
+        out["metallic"] = se(3)
     else:
-        out["albedo"] = diffuse_se
-    del par
+        out["albedo"] = out["diffuse"]
     return out

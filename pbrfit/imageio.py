@@ -16,8 +16,10 @@ a failed or interrupted write never leaves a half-written file.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
+import sys
 import tempfile
 
 import colour
@@ -56,6 +58,26 @@ def _check_encoding(encoding):
         raise InputError(f"unknown encoding {encoding!r}; choose one of {', '.join(ENCODINGS)}")
 
 
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence what C libraries (libpng, libtiff) print to the process's stderr while a file is
+    decoded: OpenImageIO reports the same problem through ``geterror``, which we raise."""
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stderr (e.g. captured): nothing to hide
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
 def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image:
     """Read an image file as linear radiance.
 
@@ -68,18 +90,19 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
         raise InputError(f"image file {path} does not exist; check the path")
     if os.path.getsize(path) == 0:
         raise InputError(f"image file {path} is empty (0 bytes); export the image again")
-    inp = oiio.ImageInput.open(path)
-    if inp is None:
-        msg = (oiio.geterror().strip().splitlines() or ["unknown format"])[0]
-        raise InputError(f"cannot read image {path} ({msg}); pass a complete EXR, HDR, PNG or TIFF file")
-    try:
-        spec = inp.spec()
-        is_float = spec.format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
-        native = oiio.FLOAT if is_float else (oiio.UINT16 if spec.format.size() >= 2 else oiio.UINT8)
-        data = inp.read_image(0, 0, 0, spec.nchannels, native)
-        err = inp.geterror()
-    finally:
-        inp.close()
+    with _quiet_stderr():
+        inp = oiio.ImageInput.open(path)
+        if inp is None:
+            msg = (oiio.geterror().strip().splitlines() or ["unknown format"])[0]
+            raise InputError(f"cannot read image {path} ({msg}); pass a complete EXR, HDR, PNG or TIFF file")
+        try:
+            spec = inp.spec()
+            is_float = spec.format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
+            native = oiio.FLOAT if is_float else (oiio.UINT16 if spec.format.size() >= 2 else oiio.UINT8)
+            data = inp.read_image(0, 0, 0, spec.nchannels, native)
+            err = inp.geterror()
+        finally:
+            inp.close()
     if data is None or err:
         raise InputError(f"cannot read image {path} ({(err.strip().splitlines() or ['no pixel data'])[0]}); "
                          "the file may be truncated or corrupt")

@@ -94,11 +94,6 @@ def truth_files(folder: str | os.PathLike) -> list[str]:
     return [os.path.join(folder, f"{name}_r{r:.1f}.json") for name in F0_TABLE for r in ROUGHNESSES]
 
 
-def scene_of(folder: str | os.PathLike) -> Scene:
-    from .scene import load_scene
-    return load_scene(os.path.join(os.fspath(folder), "scene.json"))
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pbrfit.synthetic", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)

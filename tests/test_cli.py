@@ -167,3 +167,15 @@ def test_console_script_exit_code_and_debug(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "pbrfit.cli", "--debug", "fit", missing],
                           capture_output=True, text=True)
     assert proc.returncode != 0 and "Traceback" in proc.stderr and "InputError" in proc.stderr
+
+
+def test_truncated_png_gives_exactly_one_line(tmp_path):
+    # libpng prints its own complaint to the process's stderr; pbrfit's line is the only one.
+    good = tmp_path / "g.png"
+    write_image(good, np.full((16, 16, 3), 0.5))
+    bad = tmp_path / "t.png"
+    bad.write_bytes(good.read_bytes()[:-40])
+    proc = subprocess.run([sys.executable, "-m", "pbrfit.cli", "fit", str(bad)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.splitlines() == [f"pbrfit: error: cannot read image {bad} (Read error: hit end "
+                                        "of file in png reader); the file may be truncated or corrupt"]

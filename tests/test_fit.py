@@ -146,3 +146,18 @@ def test_sphere_outside_the_image_and_unknown_options(small_scene):
         fit(image, small_scene, model="glossy")
     with pytest.raises(InputError, match="unknown geometry 'beckmann'"):
         fit(image, small_scene, geometry="beckmann")
+
+
+def test_unconstrained_parameter_has_no_standard_error(small_scene):
+    # Lights without blue: nothing in the image says what the blue albedo is.
+    data = small_scene.to_dict()
+    for light in data["lights"]:
+        light["color"] = [1.0, 1.0, 0.0]
+    yellow = Scene.from_dict(data)
+    truth = Material.metallic_workflow((0.6, 0.3, 0.2), 0.0, 0.5)
+    result = fit(add_noise(render(truth, yellow), 0.01, 1), yellow)
+    se = json.loads(json.dumps(result.to_dict(), allow_nan=False))["stderr"]
+    assert se["albedo"][2] is None and se["diffuse"][2] is None
+    assert all(0 < s < 0.05 for s in se["albedo"][:2] + [se["roughness"], se["metallic"]])
+    assert "n/a" in result.summary()
+    assert np.allclose(result.material.albedo[:2], truth.albedo[:2], atol=0.02)
