@@ -15,6 +15,7 @@ from .fit import fit as fit
 from .imageio import Image as Image
 from .imageio import read_image as read_image
 from .imageio import write_image as write_image
+from .ior import f0_from_ior as f0_from_ior
 from .material import F0_TABLE as F0_TABLE
 from .material import MODELS as MODELS
 from .material import Material as Material
@@ -25,6 +26,8 @@ from .scene import Scene as Scene
 from .scene import Sphere as Sphere
 from .scene import default_scene as default_scene
 from .scene import load_scene as load_scene
+from .table import f0_table as f0_table
+from .table import fits_table as fits_table
 
 try:
     __version__ = version("pbrfit")

@@ -31,6 +31,15 @@ examples:
   pbrfit fit gold.exr
   pbrfit fit photo.png --scene lights.json --model specular --json result.json --plot fit.png
 """
+_EPILOG_TABLE = """\
+examples:
+  pbrfit table                                   # the lecture's table, regenerated, + 11 metals
+  pbrfit table --compare                         # beside the lecture's values
+  pbrfit table --material Au:McPeak --material Cu --colourspace ACEScg --format json
+  pbrfit table --list-sources Au
+  pbrfit table --plot swatches.png -o table.md
+  pbrfit table --from-fits results/*.json
+"""
 _EPILOG_DEMO = """\
 example:
   pbrfit demo --plot demo.png
@@ -96,14 +105,15 @@ def cmd_render(args) -> int:
     return EXIT_OK
 
 
-def _finish_fit(args, image, result, scene, truth=None) -> int:
+def _finish_fit(args, image, result, scene, truth=None, image_path=None) -> int:
     from .imageio import atomic_output
     from .render import render
 
     if args.json:
+        data = {"image": image_path, **result.to_dict()} if image_path else result.to_dict()
         with atomic_output(args.json, force=args.force) as tmp:
             with open(tmp, "w", encoding="utf-8") as f:
-                json.dump(result.to_dict(), f, indent=2)
+                json.dump(data, f, indent=2)
                 f.write("\n")
     if args.plot:
         from .plot import plot_fit
@@ -128,7 +138,10 @@ def cmd_fit(args) -> int:
         mask = read_image(args.mask, encoding="linear").pixels.mean(-1) > 0.5
     result = fit(image, scene, model=args.model, geometry=args.geometry, mask=mask)
     print(f"{args.image}: {result.summary()}")
-    return _finish_fit(args, image.pixels, result, scene)
+    return _finish_fit(args, image.pixels, result, scene,
+                       image_path=os.path.relpath(os.path.abspath(args.image),
+                                                  os.path.dirname(os.path.abspath(args.json)))
+                       if args.json else None)
 
 
 def cmd_demo(args) -> int:
@@ -158,6 +171,37 @@ def cmd_demo(args) -> int:
     return _finish_fit(args, image, result, scene, truth)
 
 
+def cmd_table(args) -> int:
+    from .imageio import atomic_output
+    from . import table as T
+
+    for path in (args.output, args.plot):
+        _check_output(path, args.force)
+    if args.list_sources:
+        from .ior import DEFAULT_SOURCES, list_sources
+        default = DEFAULT_SOURCES.get(args.list_sources)
+        for name in list_sources(args.list_sources):
+            print(name + ("   (default)" if default and name.endswith("/" + default) else ""))
+        return EXIT_OK
+    if args.from_fits:
+        if args.material or args.plot:
+            raise InputError("--from-fits cannot be combined with --material or --plot")
+        rows = T.fits_table(args.from_fits)
+    else:
+        rows = T.f0_table(args.material or None, colourspace=args.colourspace, clip=args.clip)
+    text = T.format_rows(rows, args.format, compare=args.compare)
+    if args.output:
+        with atomic_output(args.output, force=args.force) as tmp:
+            with open(tmp, "w", encoding="utf-8") as f:
+                f.write(text)
+        print(f"wrote {args.output} ({len(rows)} rows)")
+    else:
+        print(text, end="")
+    if args.plot:
+        T.plot_swatches(args.plot, rows, force=args.force)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pbrfit",
@@ -168,6 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
               render   render a material on the scene's sphere to an image file
               fit      fit material parameters to an image of the sphere
               demo     render gold in the default scene, fit it, print truth beside the fit
+              table    F0 tables from measured refractive indices, or from fit results
 
             exit codes: 0 ok, 2 bad input, 3 fit did not converge, 1 internal error"""),
         formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -233,6 +278,27 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--plot", help="write the fit figure")
     common(d)
     d.set_defaults(func=cmd_demo)
+
+    t = sub.add_parser("table", help="F0 tables from measured refractive indices or from fits",
+                       epilog=_EPILOG_TABLE, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="F0 (and F82 for metals) from the refractiveindex.info database, "
+                                   "integrated against the CIE 1931 2 degree observer under D65.")
+    t.add_argument("--material", action="append",
+                   help="a material: lecture name (gold, water), element (Cr), Au:McPeak, "
+                        "main/Au/McPeak or n=1.52; repeat for several (default: the lecture's "
+                        "ten and eleven more metals)")
+    t.add_argument("--colourspace", "--colorspace", default="sRGB",
+                   choices=("sRGB", "ACEScg", "Display P3", "Rec.2020"), help="linear RGB space (default sRGB)")
+    t.add_argument("--clip", action="store_true", help="clip out-of-gamut values to [0, 1] (flagged either way)")
+    t.add_argument("--compare", action="store_true", help="add the lecture's F0 and the difference")
+    t.add_argument("--format", choices=("md", "csv", "json"), default="md", help="output format (default md)")
+    t.add_argument("-o", "--output", help="write the table to a file instead of printing it")
+    t.add_argument("--plot", help="write a chart of swatches rendered by pbrfit (.png/.pdf)")
+    t.add_argument("--list-sources", metavar="ELEMENT", help="list the measurements of ELEMENT and exit")
+    t.add_argument("--from-fits", nargs="+", metavar="RESULT",
+                   help="tabulate pbrfit fit --json results, beside their truth when known")
+    common(t)
+    t.set_defaults(func=cmd_table)
     return parser
 
 
@@ -249,6 +315,9 @@ def main(argv=None) -> int:
             raise
         print(f"pbrfit: error: {e}", file=sys.stderr)
         return EXIT_INPUT
+    except BrokenPipeError:  # the reader went away (pbrfit table | head): not an error
+        sys.stderr.close()
+        return EXIT_OK
     except KeyboardInterrupt:
         print("pbrfit: interrupted", file=sys.stderr)
         return 130

@@ -27,3 +27,24 @@ def small_scene():
 def write_json(path, data):
     Path(path).write_text(json.dumps(data))
     return os.fspath(path)
+
+
+@pytest.fixture(scope="session")
+def synthetic_fits(tmp_path_factory):
+    """Every image of data_synthetic/ fitted once, in its own workflow, through
+    ``pbrfit fit --json``: {image file name: result JSON path}. Shared by the round-trip tests
+    and the table of fits, so the 80 fits run once per session."""
+    from pbrfit.cli import main
+    from pbrfit.synthetic import truth_files
+
+    out = tmp_path_factory.mktemp("synthetic_fits")
+    results = {}
+    for path in truth_files(SYNTHETIC):
+        truth = json.loads(Path(path).read_text())
+        for key in ("exr", "png"):
+            result = out / (truth[key] + ".json")
+            code = main(["fit", str(SYNTHETIC / truth[key]), "--scene", str(SYNTHETIC / "scene.json"),
+                         "--model", truth["truth"]["model"], "--json", str(result)])
+            assert code in (0, 3), truth[key]
+            results[truth[key]] = result
+    return results

@@ -13,36 +13,26 @@ TRUTHS = [json.loads(open(p).read()) for p in truth_files(SYNTHETIC)]
 IDS = [t["exr"][:-4] for t in TRUTHS]
 
 
-@pytest.fixture(scope="module")
-def synthetic_scene():
-    from pbrfit import load_scene
-    return load_scene(SYNTHETIC / "scene.json")
-
-
-def _errors(result, truth: Material):
-    return (np.abs(np.subtract(result.f0, truth.f0)).max(),
-            np.abs(np.subtract(result.material.albedo, truth.albedo)).max(),
-            abs(result.material.roughness - truth.roughness))
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("truth", TRUTHS, ids=IDS)
-def test_exr_round_trip_within_2e_3(truth, synthetic_scene):
+def test_exr_round_trip_within_2e_3(truth, synthetic_fits):
     material = Material.from_dict(truth["truth"])
-    result = fit(read_image(SYNTHETIC / truth["exr"]), synthetic_scene, model=material.model)
-    f0_err, albedo_err, rough_err = _errors(result, material)
+    result = json.loads(synthetic_fits[truth["exr"]].read_text())
+    assert result["model"] == material.model and result["converged"]
+    f0_err = np.abs(np.subtract(result["f0"], material.f0)).max()
+    albedo_err = np.abs(np.subtract(result["albedo"], material.albedo)).max()
+    rough_err = abs(result["roughness"] - material.roughness)
     assert f0_err < 2e-3 and albedo_err < 2e-3 and rough_err < 2e-3, (f0_err, albedo_err, rough_err)
-    assert result.converged
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("truth", TRUTHS, ids=IDS)
-def test_noisy_png_round_trip(truth, synthetic_scene):
+def test_noisy_png_round_trip(truth, synthetic_fits):
     material = Material.from_dict(truth["truth"])
-    image = read_image(SYNTHETIC / truth["png"])
-    assert image.bits == 16 and image.encoding == "srgb"
-    result = fit(image, synthetic_scene, model=material.model)
-    f0_err, _, rough_err = _errors(result, material)
+    result = json.loads(synthetic_fits[truth["png"]].read_text())
+    assert result["clipped_pixels"] == 0  # the set is exposed so that nothing clips
+    f0_err = np.abs(np.subtract(result["f0"], material.f0)).max()
+    rough_err = abs(result["roughness"] - material.roughness)
     assert f0_err < 0.02 and rough_err < 0.03, (f0_err, rough_err)
 
 

@@ -1,0 +1,361 @@
+"""F0 tables generated from physics, and from fits.
+
+A row of the table integrates the spectral reflectance ``R(lambda)`` of a smooth surface (see
+:mod:`pbrfit.ior`) over 380-780 nm in 5 nm steps against the CIE 1931 2 degree observer under
+illuminant D65 (colour-science, ``method="Integration"``), converts XYZ to the chosen RGB
+colour space (CAT02 adaptation where its white is not D65), and normalises each channel so that
+a perfect reflector gives exactly 1. ``f0_linear`` is that linear RGB; ``f0_srgb`` is the linear
+sRGB value encoded with the sRGB transfer function. Values outside [0, 1] are *out of gamut*:
+they are reported, and clipped only on request.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import functools
+import io
+import json
+import os
+from typing import Any, Iterable
+
+import colour
+import numpy as np
+
+from .errors import InputError
+from .ior import DEFAULT_SOURCES, f0_from_ior, fresnel_reflectance, refractive_index, resolve_source
+from .material import F0_TABLE, Material, lookup_material
+
+__all__ = ["COLOURSPACES", "DIELECTRICS", "F0Row", "FitRow", "LECTURE_METALS", "f0_table",
+           "fits_table", "format_rows", "plot_swatches", "reflectance_to_rgb"]
+
+#: Colour spaces a table can be made in (pbrfit name -> colour-science name).
+COLOURSPACES = {"sRGB": "sRGB", "ACEScg": "ACEScg", "Display P3": "Display P3",
+                "Rec.2020": "ITU-R BT.2020"}
+
+SHAPE = colour.SpectralShape(380, 780, 5)
+WAVELENGTHS = SHAPE.wavelengths
+
+#: The lecture's dielectrics: label, a typical constant index, and the spectral source used
+#: when the database has one (None: the constant index).
+DIELECTRICS = {
+    "water": ("Water", 1.333, "main/H2O/Hale"),
+    "plastic_low": ("Plastic / Glass (Low)", 1.46, "main/SiO2/Malitson"),   # fused silica
+    "plastic_high": ("Plastic High", 1.59, None),                           # polycarbonate
+    "glass_high": ("Glass (high) / Ruby", 1.77, "main/Al2O3/Malitson"),     # ruby = corundum
+    "diamond": ("Diamond", 2.42, "main/C/Phillip"),
+}
+#: The lecture's metals as element symbols.
+LECTURE_METALS = {"iron": "Fe", "copper": "Cu", "gold": "Au", "aluminium": "Al", "silver": "Ag"}
+_NAMES = {"Au": "Gold", "Ag": "Silver", "Cu": "Copper", "Fe": "Iron", "Al": "Aluminium",
+          "Cr": "Chromium", "Ni": "Nickel", "Ti": "Titanium", "Co": "Cobalt", "Pd": "Palladium",
+          "V": "Vanadium", "Pt": "Platinum", "W": "Tungsten", "Mo": "Molybdenum", "Zn": "Zinc",
+          "Pb": "Lead"}
+_COS_82 = float(np.cos(np.radians(82.0)))
+
+
+@functools.lru_cache(maxsize=None)
+def _observer(colourspace: str):
+    """CMFs, illuminant, its white point and the RGB of a perfect reflector."""
+    cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(SHAPE)
+    illuminant = colour.SDS_ILLUMINANTS["D65"].copy().align(SHAPE)
+    white_xyz = colour.sd_to_XYZ(_sd(np.ones(len(WAVELENGTHS))), cmfs, illuminant,
+                                 method="Integration") / 100.0
+    white_xy = colour.XYZ_to_xy(white_xyz)
+    white_rgb = colour.XYZ_to_RGB(white_xyz, COLOURSPACES[colourspace], illuminant=white_xy,
+                                  chromatic_adaptation_transform="CAT02")
+    return cmfs, illuminant, white_xy, white_rgb
+
+
+def _sd(values) -> colour.SpectralDistribution:
+    return colour.SpectralDistribution(dict(zip(WAVELENGTHS, np.asarray(values, float))))
+
+
+def reflectance_to_rgb(reflectance, colourspace: str = "sRGB") -> np.ndarray:
+    """Linear RGB of a spectral reflectance sampled at 380, 385, ..., 780 nm (81 values),
+    normalised so that a perfect reflector (R = 1 everywhere) gives exactly (1, 1, 1)."""
+    if colourspace not in COLOURSPACES:
+        raise InputError(f"unknown colour space {colourspace!r}; choose one of {', '.join(COLOURSPACES)}")
+    cmfs, illuminant, white_xy, white_rgb = _observer(colourspace)
+    xyz = colour.sd_to_XYZ(_sd(reflectance), cmfs, illuminant, method="Integration") / 100.0
+    rgb = colour.XYZ_to_RGB(xyz, COLOURSPACES[colourspace], illuminant=white_xy,
+                            chromatic_adaptation_transform="CAT02")
+    return np.asarray(rgb / white_rgb, float)
+
+
+@dataclasses.dataclass(frozen=True)
+class F0Row:
+    """One material of a generated table. Colours are in ``colourspace`` (linear) except
+    ``f0_srgb``, which is always sRGB, encoded."""
+
+    material: str                 # element symbol (metals) or common name (dielectrics)
+    name: str
+    kind: str                     # "metal" or "dielectric"
+    source: str                   # database page (main/Au/Johnson) or "n = 1.59 (constant)"
+    colourspace: str
+    f0_linear: tuple[float, float, float]
+    f0_srgb: tuple[float, float, float]
+    f82_linear: tuple[float, float, float] | None
+    out_of_gamut: bool
+    clipped: bool
+    lecture_f0: tuple[float, float, float] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        for key in ("f0_linear", "f0_srgb", "f82_linear", "lecture_f0"):
+            if d[key] is not None:
+                d[key] = [round(float(v), 6) for v in d[key]]
+        return d
+
+
+def _row(material, name, kind, source, nk, colourspace, clip, lecture) -> F0Row:
+    f0 = reflectance_to_rgb(f0_from_ior(nk), colourspace)
+    f0_srgb_lin = f0 if colourspace == "sRGB" else reflectance_to_rgb(f0_from_ior(nk), "sRGB")
+    f82 = reflectance_to_rgb(fresnel_reflectance(nk, _COS_82), colourspace) if kind == "metal" else None
+    out = bool(np.any(f0 < 0) or np.any(f0 > 1) or (f82 is not None and (np.any(f82 < 0) or np.any(f82 > 1))))
+    if clip:
+        f0, f0_srgb_lin = np.clip(f0, 0, 1), np.clip(f0_srgb_lin, 0, 1)
+        f82 = None if f82 is None else np.clip(f82, 0, 1)
+    srgb = colour.cctf_encoding(f0_srgb_lin, function="sRGB")
+    tup = lambda a: None if a is None else tuple(float(x) for x in a)
+    return F0Row(material, name, kind, source, colourspace, tup(f0), tup(srgb), tup(f82), out,
+                 bool(clip and out), lecture)
+
+
+def _lecture(key):
+    return F0_TABLE[key].f0 if key in F0_TABLE else None
+
+
+def _material_row(spec: str, colourspace: str, clip: bool) -> F0Row:
+    """A row from a name: lecture material, element symbol, EL:Author, main/EL/Author or n=1.5."""
+    text = spec.strip()
+    if text.lower().startswith("n="):
+        try:
+            n = float(text[2:])
+        except ValueError:
+            raise InputError(f"bad index in {spec!r}; write it as n=1.52") from None
+        if not n >= 1.0:
+            raise InputError(f"index n must be >= 1 in {spec!r}")
+        return _row(f"n={n:g}", f"Dielectric n = {n:g}", "dielectric", f"n = {n:g} (constant)",
+                    np.full(len(WAVELENGTHS), n, complex), colourspace, clip, None)
+    key = text.lower().replace(" ", "_").replace("-", "_")
+    try:
+        entry_key = next(k for k, v in F0_TABLE.items() if v is lookup_material(key))
+    except InputError:
+        entry_key = None
+    if entry_key in DIELECTRICS:
+        label, n, source = DIELECTRICS[entry_key]
+        if source is None:
+            nk, source = np.full(len(WAVELENGTHS), n, complex), f"n = {n:g} (constant)"
+        else:
+            nk = refractive_index(source, WAVELENGTHS)
+        return _row(entry_key, label, "dielectric", source, nk, colourspace, clip, _lecture(entry_key))
+    lecture_key = entry_key
+    if entry_key in LECTURE_METALS:
+        text = LECTURE_METALS[entry_key]
+    source = resolve_source(text)
+    element = source.split("/")[1]
+    if lecture_key is None:
+        lecture_key = next((k for k, el in LECTURE_METALS.items() if el == element), None)
+    nk = refractive_index(source, WAVELENGTHS)
+    return _row(element, _NAMES.get(element, element), "metal", source, nk, colourspace, clip,
+                _lecture(lecture_key))
+
+
+def default_materials() -> list[str]:
+    """The lecture's ten materials in the lecture's order, then eleven more metals."""
+    more = [el for el in DEFAULT_SOURCES if el not in LECTURE_METALS.values()]
+    return list(F0_TABLE) + more
+
+
+def f0_table(materials: Iterable[str] | None = None, *, colourspace: str = "sRGB",
+             clip: bool = False) -> list[F0Row]:
+    """Generate F0 (and F82 for metals) of ``materials`` from measured refractive indices.
+
+    ``materials``: names of the lecture's table (``"gold"``), element symbols (``"Cr"``, with
+    its default source), ``"Au:McPeak"`` or ``"main/Au/McPeak"`` for a given measurement, or
+    ``"n=1.52"`` for a dielectric of constant index; default :func:`default_materials`.
+    ``colourspace``: one of :data:`COLOURSPACES`. ``clip``: clip out-of-gamut values to [0, 1]
+    (they are flagged either way).
+    """
+    if colourspace not in COLOURSPACES:
+        raise InputError(f"unknown colour space {colourspace!r}; choose one of {', '.join(COLOURSPACES)}")
+    return [_material_row(m, colourspace, clip) for m in (materials or default_materials())]
+
+
+# --- tables of fits -----------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class FitRow:
+    """F0 and roughness recovered by one ``pbrfit fit --json`` result, with the truth when the
+    fitted image has a ground-truth JSON beside it (as every image of ``data_synthetic/``)."""
+
+    result: str
+    image: str | None
+    model: str
+    geometry: str
+    f0: tuple[float, float, float]
+    roughness: float
+    converged: bool
+    truth_f0: tuple[float, float, float] | None = None
+    truth_roughness: float | None = None
+
+    @property
+    def f0_error(self) -> float | None:
+        return None if self.truth_f0 is None else float(np.abs(np.subtract(self.f0, self.truth_f0)).max())
+
+    @property
+    def roughness_error(self) -> float | None:
+        return None if self.truth_roughness is None else abs(self.roughness - self.truth_roughness)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d.update(f0_error=self.f0_error, roughness_error=self.roughness_error)
+        return d
+
+
+def _truth_beside(image: str | None, result_path: str):
+    if not image:
+        return None
+    if not os.path.isabs(image) and not os.path.exists(image):
+        image = os.path.join(os.path.dirname(result_path), image)
+    candidate = os.path.splitext(image)[0] + ".json"
+    try:
+        with open(candidate, encoding="utf-8") as f:
+            data = json.load(f)
+        return Material.from_dict(data["truth"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def fits_table(paths: Iterable[str]) -> list[FitRow]:
+    """Rows of F0 and roughness from ``pbrfit fit --json`` files, each beside its truth."""
+    rows = []
+    for path in paths:
+        try:
+            with open(path, encoding="utf-8") as f:
+                d = json.load(f)
+            f0, roughness = tuple(float(v) for v in d["f0"]), float(d["roughness"])
+        except FileNotFoundError:
+            raise InputError(f"fit result {path} does not exist; check the path") from None
+        except (ValueError, KeyError, TypeError):
+            raise InputError(f"{path} is not a pbrfit fit result (pbrfit fit --json); pass those files") from None
+        truth = _truth_beside(d.get("image"), path)
+        rows.append(FitRow(path, d.get("image"), d.get("model", "?"), d.get("geometry", "?"), f0,
+                           roughness, bool(d.get("converged")),
+                           None if truth is None else truth.f0,
+                           None if truth is None else truth.roughness))
+    return rows
+
+
+# --- output -------------------------------------------------------------------------------
+
+def _fmt(values, digits=2):
+    return "—" if values is None else "(" + ", ".join(f"{v:.{digits}f}" for v in values) + ")"
+
+
+def _hex(srgb) -> str:
+    codes = np.clip(np.round(np.asarray(srgb) * 255), 0, 255).astype(int)
+    return "#" + "".join(f"{c:02X}" for c in codes)
+
+
+def format_rows(rows: list, fmt: str = "md", *, compare: bool = False) -> str:
+    """Render F0 or fit rows as a Markdown table (``md``), ``csv`` or ``json``."""
+    if fmt not in ("md", "csv", "json"):
+        raise InputError(f"unknown format {fmt!r}; choose md, csv or json")
+    if fmt == "json":
+        return json.dumps([r.to_dict() for r in rows], indent=2) + "\n"
+    fits = bool(rows) and isinstance(rows[0], FitRow)
+    if fits:
+        header = ["result", "model", "F0 (fit)", "roughness (fit)", "F0 (truth)", "roughness (truth)",
+                  "max F0 error", "roughness error", "converged"]
+        body = [[r.result, r.model, _fmt(r.f0, 4), f"{r.roughness:.4f}", _fmt(r.truth_f0, 4),
+                 "—" if r.truth_roughness is None else f"{r.truth_roughness:.4f}",
+                 "—" if r.f0_error is None else f"{r.f0_error:.2e}",
+                 "—" if r.roughness_error is None else f"{r.roughness_error:.2e}",
+                 "yes" if r.converged else "NO"] for r in rows]
+    else:
+        space = rows[0].colourspace if rows else "sRGB"
+        header = ["Material", f"F0 (Linear {space})", "F0 (sRGB)", "Color", "F82 (Linear)", "Source"]
+        if compare:
+            header += ["Lecture F0 (Linear)", "Difference"]
+        body = []
+        for r in rows:
+            cells = [r.name + (" *" if r.out_of_gamut else ""), _fmt(r.f0_linear), _fmt(r.f0_srgb),
+                     _hex(np.clip(r.f0_srgb, 0, 1)), _fmt(r.f82_linear), r.source]
+            if compare:
+                diff = None if r.lecture_f0 is None else np.subtract(r.f0_linear, r.lecture_f0)
+                cells += [_fmt(r.lecture_f0), "—" if diff is None else
+                          "(" + ", ".join(f"{v:+.2f}" for v in diff) + ")"]
+            body.append(cells)
+    if fmt == "csv":
+        buf = io.StringIO()
+        writer = csv.writer(buf)
+        if fits:
+            writer.writerow(["result", "model", "geometry", "f0_r", "f0_g", "f0_b", "roughness",
+                             "truth_f0_r", "truth_f0_g", "truth_f0_b", "truth_roughness",
+                             "f0_error", "roughness_error", "converged"])
+            for r in rows:
+                t = r.truth_f0 or (None,) * 3
+                writer.writerow([r.result, r.model, r.geometry, *r.f0, r.roughness, *t,
+                                 r.truth_roughness, r.f0_error, r.roughness_error, r.converged])
+        else:
+            writer.writerow(["material", "name", "kind", "source", "colourspace", "f0_r", "f0_g", "f0_b",
+                             "f0_srgb_r", "f0_srgb_g", "f0_srgb_b", "f82_r", "f82_g", "f82_b",
+                             "out_of_gamut", "lecture_f0_r", "lecture_f0_g", "lecture_f0_b"])
+            for r in rows:
+                writer.writerow([r.material, r.name, r.kind, r.source, r.colourspace, *r.f0_linear,
+                                 *r.f0_srgb, *(r.f82_linear or (None,) * 3), r.out_of_gamut,
+                                 *(r.lecture_f0 or (None,) * 3)])
+        return buf.getvalue()
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cells) + " |" for cells in body]
+    if not fits and any(r.out_of_gamut for r in rows):
+        lines.append("")
+        lines.append("\\* out of the colour space's gamut (a channel below 0 or above 1)"
+                     + (": clipped" if any(r.clipped for r in rows) else ": not clipped (use --clip)"))
+    return "\n".join(lines) + "\n"
+
+
+def plot_swatches(path: str | os.PathLike, rows: list[F0Row], *, force: bool = False) -> None:
+    """A chart of swatches: each material rendered as a small sphere by pbrfit's own renderer
+    (roughness 0.45; metals with albedo = F0, dielectrics with a grey diffuse base) beside its
+    F0 numbers and source."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.patches
+    import matplotlib.pyplot as plt
+
+    from .imageio import atomic_output
+    from .plot import to_display
+    from .render import render
+    from .scene import default_scene
+
+    scene = default_scene(96)
+    roughness = 0.45
+    # white = the peak of a perfect mirror-white metal: highlights keep their colour
+    white = float(render(Material.metallic_workflow((1, 1, 1), 1.0, roughness), scene).max())
+    cols = 3
+    nrows = -(-len(rows) // cols)
+    fig, axes = plt.subplots(nrows, cols * 2, figsize=(cols * 4.2, nrows * 1.25),
+                             gridspec_kw={"width_ratios": [1, 2.2] * cols})
+    axes = np.atleast_2d(axes)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for i, r in enumerate(rows):
+        f0 = tuple(float(v) for v in np.clip(r.f0_linear, 0, 1))
+        m = (Material.metallic_workflow(f0, 1.0, roughness) if r.kind == "metal"
+             else Material.specular_workflow(f0, (0.18, 0.18, 0.18), roughness))
+        ax_img, ax_txt = axes[i // cols, 2 * (i % cols)], axes[i // cols, 2 * (i % cols) + 1]
+        ax_img.imshow(to_display(render(m, scene), white))
+        ax_txt.add_patch(matplotlib.patches.Rectangle((0.0, 0.2), 0.12, 0.6, transform=ax_txt.transAxes,
+                                                      color=np.clip(r.f0_srgb, 0, 1)))
+        ax_txt.text(0.17, 0.5, f"{r.name}{' *' if r.out_of_gamut else ''}\nF0 {_fmt(r.f0_linear)}\n"
+                    f"sRGB {_fmt(r.f0_srgb)}\n{r.source}", va="center", fontsize=7, family="monospace")
+    fig.suptitle(f"F0 from measured refractive indices (linear {rows[0].colourspace if rows else 'sRGB'}, "
+                 "CIE 1931 2°, D65)", fontsize=9)
+    fig.tight_layout()
+    ext = os.path.splitext(os.fspath(path))[1] or ".png"
+    with atomic_output(path, force=force) as tmp:
+        fig.savefig(tmp, dpi=110, format=ext.lstrip("."))
+    plt.close(fig)
