@@ -30,6 +30,12 @@ _EPILOG_FIT = """\
 examples:
   pbrfit fit gold.exr
   pbrfit fit photo.png --scene lights.json --model specular --json result.json --plot fit.png
+  pbrfit fit diligent_ball/ --holdout 0.5 --json ball.json     # a folder of photographs
+  pbrfit fit dataset.json --scale white-balance --loss cauchy
+"""
+_EPILOG_CALIBRATE = """\
+example:
+  pbrfit calibrate-lights chrome/ -o light_directions.txt
 """
 _EPILOG_TABLE = """\
 examples:
@@ -117,12 +123,16 @@ def _finish_fit(args, image, result, scene, truth=None, image_path=None) -> int:
                 f.write("\n")
     if args.plot:
         from .plot import plot_fit
-        fitted = render(result.material, scene, geometry=result.geometry)
+        fitted = render(result.material, scene, geometry=result.geometry) * result.camera_scale
         plot_fit(args.plot, image, fitted, result, truth=truth, force=args.force)
     if not result.converged:
         print(f"pbrfit: warning: the fit did not converge ({result.message})", file=sys.stderr)
         return EXIT_NOT_CONVERGED
     return EXIT_OK
+
+
+def _is_dataset(path: str) -> bool:
+    return os.path.isdir(path) or path.lower().endswith(".json")
 
 
 def cmd_fit(args) -> int:
@@ -131,17 +141,54 @@ def cmd_fit(args) -> int:
 
     for path in (args.json, args.plot):
         _check_output(path, args.force)
+    image_path = None
+    if args.json:
+        image_path = os.path.relpath(os.path.abspath(args.image), os.path.dirname(os.path.abspath(args.json)))
+    if _is_dataset(args.image):
+        return _fit_dataset(args, image_path)
+    if args.holdout:
+        raise InputError("--holdout needs a dataset of several images (a folder or a dataset JSON)")
     scene = load_scene(args.scene)
     image = read_image(args.image, encoding=args.encoding)
     mask = None
     if args.mask:
         mask = read_image(args.mask, encoding="linear").pixels.mean(-1) > 0.5
-    result = fit(image, scene, model=args.model, geometry=args.geometry, mask=mask)
+    result = fit(image, scene, model=args.model, geometry=args.geometry, mask=mask,
+                 scale=args.scale or "none", loss=args.loss or "linear")
     print(f"{args.image}: {result.summary()}")
-    return _finish_fit(args, image.pixels, result, scene,
-                       image_path=os.path.relpath(os.path.abspath(args.image),
-                                                  os.path.dirname(os.path.abspath(args.json)))
-                       if args.json else None)
+    return _finish_fit(args, image.pixels, result, scene, image_path=image_path)
+
+
+def _fit_dataset(args, image_path) -> int:
+    from .dataset import fit_dataset, load_dataset
+
+    if args.scene or args.mask:
+        raise InputError("--scene and --mask apply to single images; a dataset carries its lights and mask")
+    dataset = load_dataset(args.image, encoding=args.encoding)
+    result = fit_dataset(dataset, model=args.model, geometry=args.geometry,
+                         scale=args.scale or "exposure", loss=args.loss or "huber",
+                         holdout=args.holdout or 0.0, seed=args.seed, edge=args.edge)
+    print(f"{args.image} ({len(dataset.views)} images): {result.summary()}")
+    for im in result.images:
+        print(f"    {im['file']:<28} {im['role']:<9} {im['pixels']:>6} px  {im['clipped']:>5} clipped  "
+              f"relative rms {im['relative_rms']:.4f}")
+    if args.plot:
+        from .plot import plot_dataset_fit
+        plot_dataset_fit(args.plot, dataset, result, force=args.force)
+        args = argparse.Namespace(**{**vars(args), "plot": None})
+    return _finish_fit(args, None, result, dataset.scene, image_path=image_path)
+
+
+def cmd_calibrate(args) -> int:
+    from .calibrate import calibrate_lights, write_directions
+
+    _check_output(args.output, args.force)
+    directions, images = calibrate_lights(args.folder, encoding=args.encoding)
+    for path, d in zip(images, directions):
+        print(f"  {os.path.basename(path):<24} {d[0]:+.4f} {d[1]:+.4f} {d[2]:+.4f}")
+    write_directions(args.output, directions, force=args.force)
+    print(f"wrote {args.output} ({len(directions)} light directions, camera coordinates)")
+    return EXIT_OK
 
 
 def cmd_demo(args) -> int:
@@ -213,6 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
               fit      fit material parameters to an image of the sphere
               demo     render gold in the default scene, fit it, print truth beside the fit
               table    F0 tables from measured refractive indices, or from fit results
+              calibrate-lights   light directions from images of a chrome sphere
 
             exit codes: 0 ok, 2 bad input, 3 fit did not converge, 1 internal error"""),
         formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -257,7 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=argparse.RawDescriptionHelpFormatter,
                        description="Fit the lecture's model to an image of the scene's sphere, in "
                                    "linear radiance; clipped pixels of integer images are left out.")
-    f.add_argument("image", help="image file: EXR/HDR (linear) or PNG/TIFF (sRGB unless --encoding linear)")
+    f.add_argument("image", help="image file (EXR/HDR linear, PNG/TIFF sRGB unless --encoding linear), "
+                                 "or a dataset: a DiLiGenT folder or a dataset JSON")
     f.add_argument("--scene", help="scene JSON file the image was taken with (default: built-in scene)")
     f.add_argument("--model", choices=MODELS, default="metallic",
                    help="metallic (albedo, metallic, roughness) or specular (F0, diffuse, roughness)")
@@ -265,6 +314,14 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--encoding", choices=("srgb", "linear"),
                    help="encoding of an integer image (default srgb)")
     f.add_argument("--mask", help="image whose white pixels are fitted (others left out)")
+    f.add_argument("--scale", choices=("none", "exposure", "white-balance"),
+                   help="camera unknowns to fit (default: none for an image, exposure for a dataset)")
+    f.add_argument("--loss", choices=("linear", "huber", "cauchy"),
+                   help="least squares or a robust loss (default: linear for an image, huber for a dataset)")
+    f.add_argument("--holdout", type=float, help="datasets: fraction of images left out and predicted")
+    f.add_argument("--seed", type=int, default=0, help="datasets: seed of the held-out choice (default 0)")
+    f.add_argument("--edge", type=float, default=0.95,
+                   help="datasets: fit pixels within this fraction of the sphere's radius (default 0.95)")
     f.add_argument("--json", help="write the result as JSON")
     f.add_argument("--plot", help="write a figure: input, fit, residual, parameters (.png/.pdf)")
     common(f)
@@ -278,6 +335,16 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--plot", help="write the fit figure")
     common(d)
     d.set_defaults(func=cmd_demo)
+
+    c = sub.add_parser("calibrate-lights", help="light directions from images of a chrome sphere",
+                       epilog=_EPILOG_CALIBRATE, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Find the highlight on a mirror sphere in each image and turn it into "
+                                   "a light direction (camera coordinates: x right, y up, z towards the camera).")
+    c.add_argument("folder", help="filenames.txt + mask.png (DiLiGenT), or NAME.N.EXT + NAME.mask.EXT")
+    c.add_argument("-o", "--output", required=True, help="light directions file, one x y z per line")
+    c.add_argument("--encoding", choices=("srgb", "linear"), help="encoding of integer images (default srgb)")
+    common(c)
+    c.set_defaults(func=cmd_calibrate)
 
     t = sub.add_parser("table", help="F0 tables from measured refractive indices or from fits",
                        epilog=_EPILOG_TABLE, formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -56,3 +56,47 @@ def plot_fit(path: str | os.PathLike, image: np.ndarray, fitted: np.ndarray, res
     with atomic_output(path, force=force) as tmp:
         fig.savefig(tmp, dpi=100, format=ext.lstrip("."))
     plt.close(fig)
+
+
+def plot_dataset_fit(path: str | os.PathLike, dataset, result, *, max_images: int = 4,
+                     force: bool = False) -> None:
+    """Photo / fit / signed residual side by side for a few images of a dataset (held-out
+    images first), one row each."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .render import pixel_geometry, render
+    from .scene import Scene
+
+    roles = {im["file"]: im["role"] for im in (result.images or ())}
+    order = sorted(range(len(dataset.views)), key=lambda i: roles.get(dataset.views[i].name) != "held out")
+    chosen = order[:max_images]
+    on = pixel_geometry(dataset.scene).mask
+    if dataset.mask is not None:
+        on = on & dataset.mask
+    fig, axes = plt.subplots(len(chosen), 3, figsize=(11, 3.3 * len(chosen)), squeeze=False,
+                             constrained_layout=True)
+    for row, i in zip(axes, chosen):
+        view = dataset.views[i]
+        scene = Scene(dataset.scene.camera, dataset.scene.sphere, view.lights)
+        fitted = render(result.material, scene, geometry=result.geometry) * result.camera_scale
+        photo = np.where(on[..., None], view.image.pixels, 0.0)
+        fitted = np.where(on[..., None], fitted, 0.0)
+        white = float(np.percentile(photo[photo > 0], 99.5)) if np.any(photo > 0) else 1.0
+        residual = np.where(view.image.clipped, np.nan, (fitted - photo).mean(-1))
+        lim = float(np.nanpercentile(np.abs(residual[on]), 99)) or 1.0
+        row[0].imshow(to_display(photo, white))
+        row[0].set_title(f"{view.name} ({roles.get(view.name, '')})", fontsize=9)
+        row[1].imshow(to_display(fitted, white))
+        row[1].set_title("fit", fontsize=9)
+        im = row[2].imshow(np.where(on, residual, np.nan), cmap="RdBu_r", vmin=-lim, vmax=lim)
+        row[2].set_title("fit - photo (linear, mean RGB; clipped blank)", fontsize=9)
+        fig.colorbar(im, ax=row[2], shrink=0.8)
+        for ax in row:
+            ax.set_xticks([])
+            ax.set_yticks([])
+    ext = os.path.splitext(os.fspath(path))[1] or ".png"
+    with atomic_output(path, force=force) as tmp:
+        fig.savefig(tmp, dpi=90, format=ext.lstrip("."))
+    plt.close(fig)

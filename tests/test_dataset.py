@@ -1,0 +1,180 @@
+"""Photographs: multi-light datasets in both layouts, spheres from masks, chrome-ball light
+calibration, robust fits and held-out validation."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from pbrfit import Material, Scene, render, write_image
+from pbrfit.cli import main
+from pbrfit.dataset import fit_circle, fit_dataset, load_dataset, read_directions, sphere_scene
+from pbrfit.render import pixel_geometry
+from pbrfit.synthetic import add_noise
+
+W, H, CENTER, RADIUS = 96, 80, (50.0, 38.0), 30.0
+PLASTIC = Material.metallic_workflow((0.6, 0.3, 0.1), 0.0, 0.3)
+EXPOSURE = 0.37   # unknown to the fit
+
+
+def _view_scene(base, lights):
+    return Scene.from_dict({**base.to_dict(), "lights": lights})
+
+
+def _directions(n=8):
+    out = []
+    for i in range(n):
+        a, el = 2 * np.pi * i / n, np.radians(25 + 12 * (i % 3))
+        out.append([np.cos(a) * np.sin(el), np.sin(a) * np.sin(el), np.cos(el)])
+    return np.array(out)
+
+
+def _write_diligent(folder, material, *, exposure, intensities=None, noise=0.01):
+    """A DiLiGenT folder rendered by pbrfit: 16-bit linear PNG (bright enough to clip), mask."""
+    os.makedirs(folder, exist_ok=True)
+    base = sphere_scene(W, H, CENTER, RADIUS)
+    dirs = _directions()
+    intensities = np.ones((len(dirs), 3)) if intensities is None else intensities
+    names = []
+    for i, d in enumerate(dirs):
+        scene = _view_scene(base, [{"type": "directional", "direction": list(d), "irradiance": 1.0}])
+        img = add_noise(render(material, scene) * intensities[i] * exposure, noise, i)
+        names.append(f"{i:03d}.png")
+        write_image(os.path.join(folder, names[-1]), img, encoding="linear")
+    write_image(os.path.join(folder, "mask.png"), pixel_geometry(base).mask.astype(np.float32),
+                encoding="linear", bits=8)
+    (folder / "filenames.txt").write_text("\n".join(names) + "\n")
+    np.savetxt(folder / "light_directions.txt", dirs)
+    if intensities is not None:
+        np.savetxt(folder / "light_intensities.txt", intensities)
+    return folder
+
+
+def test_circle_fit_is_robust_to_a_ragged_mask():
+    geom = pixel_geometry(sphere_scene(W, H, CENTER, RADIUS))
+    mask = geom.mask.copy()
+    rng = np.random.default_rng(0)
+    ys, xs = np.nonzero(mask)
+    edge = np.hypot(xs + 0.5 - CENTER[0], ys + 0.5 - CENTER[1]) > RADIUS - 2
+    bite = rng.random(edge.sum()) < 0.3          # ragged: a third of the rim bitten off
+    mask[ys[edge][bite], xs[edge][bite]] = False
+    mask[5:9, 5:9] = True                        # and a speck of dust outside
+    cx, cy, r = fit_circle(mask)
+    assert abs(cx - CENTER[0]) < 0.5 and abs(cy - CENTER[1]) < 0.5 and abs(r - RADIUS) < 1.0
+
+
+def test_diligent_layout_with_clipping_noise_and_unknown_exposure(tmp_path):
+    folder = _write_diligent(tmp_path / "ball", PLASTIC, exposure=EXPOSURE * 6,
+                             intensities=np.random.default_rng(1).uniform(0.5, 1.5, (8, 3)))
+    dataset = load_dataset(folder)
+    assert len(dataset.views) == 8
+    result = fit_dataset(dataset)   # defaults: exposure fitted, Huber loss
+    assert result.n_clipped > 20    # the highlights clip, and are left out
+    assert np.allclose(result.f0, PLASTIC.f0, atol=0.02)
+    assert np.allclose(result.material.albedo, PLASTIC.albedo, atol=0.02)
+    assert result.material.roughness == pytest.approx(0.3, abs=0.03)
+    assert result.exposure == pytest.approx(EXPOSURE * 6, rel=0.02)
+    assert len(result.images) == 8 and all(im["relative_rms"] < 0.05 for im in result.images)
+
+
+def test_diligent_gold_with_known_intensities(tmp_path):
+    gold = Material.from_table("gold", 0.35)
+    folder = _write_diligent(tmp_path / "gold", gold, exposure=1.0,
+                             intensities=np.random.default_rng(2).uniform(0.2, 0.4, (8, 3)))
+    result = fit_dataset(load_dataset(folder), scale="none")
+    assert np.allclose(result.f0, gold.f0, atol=0.02)
+    assert result.material.roughness == pytest.approx(0.35, abs=0.03)
+
+
+def test_json_layout_point_lights_and_holdout(tmp_path, capsys):
+    base = sphere_scene(W, H, CENTER, RADIUS)
+    images = []
+    for i in range(6):
+        a = 2 * np.pi * i / 6
+        lights = [{"type": "point", "position": [3 * np.cos(a), 3 * np.sin(a), 4.0], "intensity": 25.0}]
+        img = add_noise(render(PLASTIC, _view_scene(base, lights)) * EXPOSURE, 0.01, 10 + i)
+        write_image(tmp_path / f"v{i}.png", img, bits=16)           # sRGB-encoded
+        images.append({"file": f"v{i}.png", "lights": lights})
+    spec = {"images": images, "encoding": "srgb",
+            "sphere": {"center_px": list(CENTER), "radius_px": RADIUS}}
+    (tmp_path / "ds.json").write_text(json.dumps(spec))
+    code = main(["fit", str(tmp_path / "ds.json"), "--holdout", "0.34", "--json", str(tmp_path / "r.json"),
+                 "--plot", str(tmp_path / "r.png")])
+    out = capsys.readouterr().out
+    assert code == 0 and "held out" in out and "held-out relative rms" in out
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert np.allclose(r["f0"], PLASTIC.f0, atol=0.02) and abs(r["roughness"] - 0.3) < 0.03
+    assert r["exposure"] == pytest.approx(EXPOSURE, rel=0.02)
+    h = r["holdout"]
+    assert len(h["test_images"]) == 2 and h["relative_rms"] < 0.03 < h["lambertian_relative_rms"]
+    assert {im["role"] for im in r["images"]} == {"fit", "held out"} and len(r["images"]) == 6
+    assert r["stderr"]["exposure"] > 0 and (tmp_path / "r.png").stat().st_size > 10_000
+
+
+def test_metal_under_unknown_exposure_is_flagged(tmp_path):
+    folder = _write_diligent(tmp_path / "g", Material.from_table("gold", 0.3), exposure=0.5)
+    result = fit_dataset(load_dataset(folder))
+    assert any("trade off" in w and "exposure" in w for w in result.warnings)
+
+
+# --- the real photographs -------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def photos(shared_data):
+    return shared_data / "photos" / "cse455_chrome_gray"
+
+
+def test_calibrate_lights_matches_the_measured_directions(photos, tmp_path, capsys):
+    out = tmp_path / "lights.txt"
+    assert main(["calibrate-lights", str(photos / "chrome"), "-o", str(out)]) == 0
+    ours, ref = read_directions(str(out)), read_directions(str(photos / "lights.txt"))
+    angles = np.degrees(np.arccos(np.clip(np.sum(ours * ref, 1), -1, 1)))
+    assert len(ours) == 12 and np.median(angles) <= 3.0, angles
+
+
+def test_grey_sphere_fit_beats_the_lambertian_baseline(photos, tmp_path):
+    from pbrfit.calibrate import calibrate_lights
+    directions, _ = calibrate_lights(photos / "chrome")
+    spec = {"images": [{"file": str(photos / "gray" / f"gray.{i}.tga"),
+                        "lights": [{"type": "directional", "direction": d.tolist(), "irradiance": 1.0}]}
+                       for i, d in enumerate(directions)],
+            "mask": str(photos / "gray" / "gray.mask.tga"), "encoding": "linear"}
+    (tmp_path / "gray.json").write_text(json.dumps(spec))
+    result = fit_dataset(load_dataset(tmp_path / "gray.json"), holdout=0.5)
+    assert result.converged
+    h = result.holdout
+    assert h["relative_rms"] <= h["lambertian_relative_rms"], h
+    assert result.exposure is not None and result.exposure > 0
+
+
+# --- bad input --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("case, message", [
+    ("missing image", "image 003.png listed in filenames.txt is missing"),
+    ("light count", "7 light directions for 8 images"),
+    ("mask size", "but the images are 96x80; use a mask of the images' size"),
+    ("empty mask", "has no pixels (nothing is white)"),
+    ("no folder", "does not exist; pass a DiLiGenT folder or a dataset JSON"),
+])
+def test_bad_datasets_exit_2(tmp_path, capsys, case, message):
+    folder = _write_diligent(tmp_path / "d", PLASTIC, exposure=1.0)
+    if case == "missing image":
+        os.remove(folder / "003.png")
+    elif case == "light count":
+        np.savetxt(folder / "light_directions.txt", _directions()[:7])
+    elif case == "mask size":
+        write_image(folder / "mask.png", np.ones((10, 10)), encoding="linear", bits=8, force=True)
+    elif case == "empty mask":
+        write_image(folder / "mask.png", np.zeros((H, W)), encoding="linear", bits=8, force=True)
+    target = str(tmp_path / "nothing.json") if case == "no folder" else str(folder)
+    assert main(["fit", target]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1, err
+
+
+def test_chrome_image_without_highlight_exits_2(tmp_path, capsys):
+    folder = _write_diligent(tmp_path / "c", Material.metallic_workflow((0.5,) * 3, 0.0, 1.0), exposure=1.0)
+    assert main(["calibrate-lights", str(folder), "-o", str(tmp_path / "l.txt")]) == 2
+    err = capsys.readouterr().err
+    assert "no highlight in chrome image 000.png" in err and not (tmp_path / "l.txt").exists()
