@@ -15,6 +15,7 @@ import textwrap
 
 from .brdf import GEOMETRIES
 from .errors import InputError
+from .fit import LOSSES, SCALES
 from .material import F0_TABLE, MODELS, Material
 from .scene import load_scene
 
@@ -256,11 +257,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "of a sphere under known lights.",
         epilog=textwrap.dedent("""\
             commands:
-              render   render a material on the scene's sphere to an image file
-              fit      fit material parameters to an image of the sphere
-              demo     render gold in the default scene, fit it, print truth beside the fit
-              table    F0 tables from measured refractive indices, or from fit results
-              calibrate-lights   light directions from images of a chrome sphere
+              render            render a material on the scene's sphere to an image file
+              fit               fit material parameters to an image, or to a dataset of photographs
+              demo              render gold in the default scene, fit it, print truth beside the fit
+              table             F0 tables from measured refractive indices, or from fit results
+              calibrate-lights  light directions from images of a chrome sphere
 
             exit codes: 0 ok, 2 bad input, 3 fit did not converge, 1 internal error"""),
         formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -274,13 +275,18 @@ def build_parser() -> argparse.ArgumentParser:
                        help="show tracebacks of errors")
         p.add_argument("--force", action="store_true", help="overwrite existing output files")
 
+    def command(name, func, help, epilog, description):
+        p = sub.add_parser(name, help=help, epilog=epilog, description=description,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        p.set_defaults(func=func)
+        return p
+
     def geometry(p):
         p.add_argument("--geometry", choices=GEOMETRIES, default="schlick-ggx",
                        help="shadowing-masking term (default: the lecture's schlick-ggx)")
 
-    r = sub.add_parser("render", help="render a material to an image file", epilog=_EPILOG_RENDER,
-                       formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="Render the scene's sphere. Colours are linear RGB in [0, 1].")
+    r = command("render", cmd_render, "render a material to an image file", _EPILOG_RENDER,
+                "Render the scene's sphere. Colours are linear RGB in [0, 1].")
     r.add_argument("--material", help=f"a material of the lecture's F0 table: {', '.join(F0_TABLE)}")
     r.add_argument("--roughness", type=float, default=0.5,
                    help="perceptual roughness in [0, 1], alpha = roughness^2 (default 0.5)")
@@ -299,12 +305,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="encoding of integer formats (default srgb)")
     r.add_argument("-o", "--output", required=True, help="output image: .exr, .hdr, .png or .tif")
     common(r)
-    r.set_defaults(func=cmd_render)
 
-    f = sub.add_parser("fit", help="fit material parameters to an image", epilog=_EPILOG_FIT,
-                       formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="Fit the lecture's model to an image of the scene's sphere, in "
-                                   "linear radiance; clipped pixels of integer images are left out.")
+    f = command("fit", cmd_fit, "fit material parameters to an image or a dataset", _EPILOG_FIT,
+                "Fit the lecture's model to an image of the scene's sphere, or to a dataset of "
+                "photographs, in linear radiance; clipped pixels of integer images are left out.")
     f.add_argument("image", help="image file (EXR/HDR linear, PNG/TIFF sRGB unless --encoding linear), "
                                  "or a dataset: a DiLiGenT folder or a dataset JSON")
     f.add_argument("--scene", help="scene JSON file the image was taken with (default: built-in scene)")
@@ -314,9 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--encoding", choices=("srgb", "linear"),
                    help="encoding of an integer image (default srgb)")
     f.add_argument("--mask", help="image whose white pixels are fitted (others left out)")
-    f.add_argument("--scale", choices=("none", "exposure", "white-balance"),
+    f.add_argument("--scale", choices=SCALES,
                    help="camera unknowns to fit (default: none for an image, exposure for a dataset)")
-    f.add_argument("--loss", choices=("linear", "huber", "cauchy"),
+    f.add_argument("--loss", choices=LOSSES,
                    help="least squares or a robust loss (default: linear for an image, huber for a dataset)")
     f.add_argument("--holdout", type=float, help="datasets: fraction of images left out and predicted")
     f.add_argument("--seed", type=int, default=0, help="datasets: seed of the held-out choice (default 0)")
@@ -325,31 +329,25 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", help="write the result as JSON")
     f.add_argument("--plot", help="write a figure: input, fit, residual, parameters (.png/.pdf)")
     common(f)
-    f.set_defaults(func=cmd_fit)
 
-    d = sub.add_parser("demo", help="render gold, fit it, print truth beside the fit",
-                       epilog=_EPILOG_DEMO, formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="No arguments needed: renders gold at roughness 0.35 in the "
-                                   "default scene with 1%% noise and fits it.")
+    d = command("demo", cmd_demo, "render gold, fit it, print truth beside the fit", _EPILOG_DEMO,
+                "No arguments needed: renders gold at roughness 0.35 in the default scene with "
+                "1%% noise and fits it.")
     d.add_argument("--json", help="write the result as JSON")
     d.add_argument("--plot", help="write the fit figure")
     common(d)
-    d.set_defaults(func=cmd_demo)
 
-    c = sub.add_parser("calibrate-lights", help="light directions from images of a chrome sphere",
-                       epilog=_EPILOG_CALIBRATE, formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="Find the highlight on a mirror sphere in each image and turn it into "
-                                   "a light direction (camera coordinates: x right, y up, z towards the camera).")
+    c = command("calibrate-lights", cmd_calibrate, "light directions from images of a chrome sphere",
+                _EPILOG_CALIBRATE, "Find the highlight on a mirror sphere in each image and turn it into "
+                "a light direction (camera coordinates: x right, y up, z towards the camera).")
     c.add_argument("folder", help="filenames.txt + mask.png (DiLiGenT), or NAME.N.EXT + NAME.mask.EXT")
     c.add_argument("-o", "--output", required=True, help="light directions file, one x y z per line")
     c.add_argument("--encoding", choices=("srgb", "linear"), help="encoding of integer images (default srgb)")
     common(c)
-    c.set_defaults(func=cmd_calibrate)
 
-    t = sub.add_parser("table", help="F0 tables from measured refractive indices or from fits",
-                       epilog=_EPILOG_TABLE, formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="F0 (and F82 for metals) from the refractiveindex.info database, "
-                                   "integrated against the CIE 1931 2 degree observer under D65.")
+    t = command("table", cmd_table, "F0 tables from measured refractive indices or from fits",
+                _EPILOG_TABLE, "F0 (and F82 for metals) from the refractiveindex.info database, "
+                "integrated against the CIE 1931 2 degree observer under D65.")
     t.add_argument("--material", action="append",
                    help="a material: lecture name (gold, water), element (Cr), Au:McPeak, "
                         "main/Au/McPeak or n=1.52; repeat for several (default: the lecture's "
@@ -365,7 +363,6 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--from-fits", nargs="+", metavar="RESULT",
                    help="tabulate pbrfit fit --json results, beside their truth when known")
     common(t)
-    t.set_defaults(func=cmd_table)
     return parser
 
 

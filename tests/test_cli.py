@@ -27,9 +27,9 @@ def run(capsys, *argv):
 def test_help_lists_every_command():
     out = subprocess.run([sys.executable, "-m", "pbrfit.cli", "--help"], capture_output=True,
                          text=True, check=True).stdout
-    for command in ("render", "fit", "demo"):
+    for command in ("render", "fit", "demo", "table", "calibrate-lights"):
         assert command in out
-    for command in ("render", "fit", "demo"):
+    for command in ("render", "fit", "demo", "table", "calibrate-lights"):
         sub = subprocess.run([sys.executable, "-m", "pbrfit.cli", command, "--help"],
                              capture_output=True, text=True, check=True).stdout
         assert "example" in sub and f"pbrfit {command}" in sub
