@@ -92,7 +92,7 @@ def test_json_layout_point_lights_and_holdout(tmp_path, capsys):
     images = []
     for i in range(6):
         a = 2 * np.pi * i / 6
-        lights = [{"type": "point", "position": [3 * np.cos(a), 3 * np.sin(a), 4.0], "intensity": 25.0}]
+        lights = [{"type": "point", "position": [3 * np.cos(a), 3 * np.sin(a), 4.0], "intensity": 150.0}]
         img = add_noise(render(PLASTIC, _view_scene(base, lights)) * EXPOSURE, 0.01, 10 + i)
         write_image(tmp_path / f"v{i}.png", img, bits=16)           # sRGB-encoded
         images.append({"file": f"v{i}.png", "lights": lights})
@@ -104,12 +104,24 @@ def test_json_layout_point_lights_and_holdout(tmp_path, capsys):
     out = capsys.readouterr().out
     assert code == 0 and "held out" in out and "held-out relative rms" in out
     r = json.loads((tmp_path / "r.json").read_text())
+    assert r["clipped_pixels"] > 10  # the highlights clip in the 16-bit PNG files
     assert np.allclose(r["f0"], PLASTIC.f0, atol=0.02) and abs(r["roughness"] - 0.3) < 0.03
     assert r["exposure"] == pytest.approx(EXPOSURE, rel=0.02)
     h = r["holdout"]
     assert len(h["test_images"]) == 2 and h["relative_rms"] < 0.03 < h["lambertian_relative_rms"]
     assert {im["role"] for im in r["images"]} == {"fit", "held out"} and len(r["images"]) == 6
     assert r["stderr"]["exposure"] > 0 and (tmp_path / "r.png").stat().st_size > 10_000
+
+
+def test_sphere_found_from_the_images_without_a_mask(tmp_path):
+    folder = _write_diligent(tmp_path / "nomask", PLASTIC, exposure=1.0)
+    os.remove(folder / "mask.png")
+    dataset = load_dataset(folder)
+    assert dataset.mask is None
+    expected = sphere_scene(W, H, CENTER, RADIUS).sphere
+    assert np.allclose(dataset.scene.sphere.center, expected.center, atol=0.03)
+    assert dataset.scene.sphere.radius == 1.0
+    assert dataset.scene.camera.extent == pytest.approx(sphere_scene(W, H, CENTER, RADIUS).camera.extent, rel=0.03)
 
 
 def test_metal_under_unknown_exposure_is_flagged(tmp_path):
