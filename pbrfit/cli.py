@@ -13,6 +13,8 @@ import os
 import sys
 import textwrap
 
+import numpy as np
+
 from .brdf import GEOMETRIES
 from .errors import InputError
 from .fit import LOSSES, SCALES
@@ -37,6 +39,16 @@ examples:
 _EPILOG_CALIBRATE = """\
 example:
   pbrfit calibrate-lights chrome/ -o light_directions.txt
+"""
+_EPILOG_EXPORT = """\
+examples:
+  pbrfit export gold.json -o gold.gltf
+  pbrfit export gold.json --to mitsuba --mitsuba-bsdf rough -o gold.xml
+"""
+_EPILOG_CONVERT = """\
+examples:
+  pbrfit convert --roughness 0.5
+  pbrfit convert --srgb 1,0.86,0.57 --f0 0.04
 """
 _EPILOG_TABLE = """\
 examples:
@@ -116,6 +128,11 @@ def _finish_fit(args, image, result, scene, truth=None, image_path=None) -> int:
     from .imageio import atomic_output
     from .render import render
 
+    if getattr(args, "export", None):
+        from .export import export
+        for w in export(result.material, args.export, result=result.to_dict(), force=args.force):
+            print(f"pbrfit: warning: {args.export}: {w}", file=sys.stderr)
+        print(f"wrote {args.export}")
     if args.json:
         data = {"image": image_path, **result.to_dict()} if image_path else result.to_dict()
         with atomic_output(args.json, force=args.force) as tmp:
@@ -140,8 +157,11 @@ def cmd_fit(args) -> int:
     from .fit import fit
     from .imageio import read_image
 
-    for path in (args.json, args.plot):
+    for path in (args.json, args.plot, args.export):
         _check_output(path, args.force)
+    if args.export:
+        from .export import format_of
+        format_of(args.export)
     image_path = None
     if args.json:
         image_path = os.path.relpath(os.path.abspath(args.image), os.path.dirname(os.path.abspath(args.json)))
@@ -178,6 +198,47 @@ def _fit_dataset(args, image_path) -> int:
         plot_dataset_fit(args.plot, dataset, result, force=args.force)
         args = argparse.Namespace(**{**vars(args), "plot": None})
     return _finish_fit(args, None, result, dataset.scene, image_path=image_path)
+
+
+def cmd_export(args) -> int:
+    from .export import export, format_of, load_result
+
+    _check_output(args.output, args.force)
+    fmt = format_of(args.output, args.to)
+    warnings = []
+    material, data = load_result(args.result, warnings)
+    warnings += export(material, args.output, fmt, result=data, mitsuba_bsdf=args.mitsuba_bsdf, force=args.force)
+    for w in warnings:
+        print(f"pbrfit: warning: {w}", file=sys.stderr)
+    print(f"wrote {args.output} ({fmt}, {material.model} workflow, roughness {material.roughness:.4f}, "
+          f"alpha {material.roughness ** 2:.4f})")
+    return EXIT_OK
+
+
+def cmd_convert(args) -> int:
+    from . import conventions as C
+
+    given = [k for k in ("roughness", "alpha", "srgb", "linear", "f0", "ior") if getattr(args, k) is not None]
+    if not given:
+        raise InputError("nothing to convert; pass --roughness, --alpha, --srgb, --linear, --f0 or --ior")
+    fmt = lambda v: ", ".join(f"{x:.6g}" for x in np.atleast_1d(v))
+    if args.roughness is not None or args.alpha is not None:
+        r = args.roughness if args.roughness is not None else float(C.alpha_to_roughness(args.alpha))
+        if not 0 <= r <= 1:
+            raise InputError(f"roughness must be in [0, 1], got {r:g}")
+        print(f"roughness {r:.6g}  alpha {float(C.roughness_to_alpha(r)):.6g}  "
+              f"k_direct {float(C.k_direct(r)):.6g}  k_IBL {float(C.k_ibl(r)):.6g}")
+    if args.srgb is not None:
+        print(f"sRGB ({fmt(args.srgb)}) -> linear ({fmt(C.srgb_to_linear(args.srgb))})")
+    if args.linear is not None:
+        print(f"linear ({fmt(args.linear)}) -> sRGB ({fmt(C.linear_to_srgb(args.linear))})")
+    if args.f0 is not None:
+        print(f"F0 {args.f0:g} -> IOR {float(C.f0_to_ior(args.f0)):.6g} (dielectric)")
+    if args.ior is not None:
+        if args.ior < 1:
+            raise InputError(f"--ior must be >= 1, got {args.ior:g}")
+        print(f"IOR {args.ior:g} -> F0 {float(C.ior_to_f0(args.ior)):.6g}")
+    return EXIT_OK
 
 
 def cmd_calibrate(args) -> int:
@@ -262,6 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
               demo              render gold in the default scene, fit it, print truth beside the fit
               table             F0 tables from measured refractive indices, or from fit results
               calibrate-lights  light directions from images of a chrome sphere
+              export            write a fitted material as glTF, MaterialX, Mitsuba 3 or JSON
+              convert           roughness <-> alpha <-> k, sRGB <-> linear, F0 <-> IOR
 
             exit codes: 0 ok, 2 bad input, 3 fit did not converge, 1 internal error"""),
         formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -328,6 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="datasets: fit pixels within this fraction of the sphere's radius (default 0.95)")
     f.add_argument("--json", help="write the result as JSON")
     f.add_argument("--plot", help="write a figure: input, fit, residual, parameters (.png/.pdf)")
+    f.add_argument("--export", help="also write the material as .gltf, .mtlx, .xml (Mitsuba 3) or .json")
     common(f)
 
     d = command("demo", cmd_demo, "render gold, fit it, print truth beside the fit", _EPILOG_DEMO,
@@ -336,6 +400,26 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--json", help="write the result as JSON")
     d.add_argument("--plot", help="write the fit figure")
     common(d)
+
+    e = command("export", cmd_export, "write a fitted material as glTF, MaterialX, Mitsuba 3 or JSON",
+                _EPILOG_EXPORT, "Convert a pbrfit fit --json result into the format of another tool; "
+                "nothing is clamped without a warning that says what was lost.")
+    e.add_argument("result", help="a pbrfit fit --json file")
+    e.add_argument("--to", choices=("gltf", "materialx", "mitsuba", "json"), help="format (default: from -o)")
+    e.add_argument("-o", "--output", required=True, help="output file (.gltf, .mtlx, .xml, .json)")
+    e.add_argument("--mitsuba-bsdf", choices=("principled", "rough"), default="principled",
+                   help="Mitsuba: principled, or roughconductor/roughplastic (default principled)")
+    common(e)
+
+    v = command("convert", cmd_convert, "convert between roughness, alpha, k, sRGB, linear, F0 and IOR",
+                _EPILOG_CONVERT, "Conversions between the conventions renderers use (see the README's table).")
+    v.add_argument("--roughness", type=float, help="perceptual roughness -> alpha, k_direct, k_IBL")
+    v.add_argument("--alpha", type=float, help="GGX alpha -> roughness, k_direct, k_IBL")
+    v.add_argument("--srgb", type=_rgb, help="sRGB-encoded r,g,b -> linear")
+    v.add_argument("--linear", type=_rgb, help="linear r,g,b -> sRGB-encoded")
+    v.add_argument("--f0", type=float, help="dielectric F0 -> index of refraction")
+    v.add_argument("--ior", type=float, help="index of refraction -> F0")
+    common(v)
 
     c = command("calibrate-lights", cmd_calibrate, "light directions from images of a chrome sphere",
                 _EPILOG_CALIBRATE, "Find the highlight on a mirror sphere in each image and turn it into "

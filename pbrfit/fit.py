@@ -310,6 +310,7 @@ class FitResult:
         """The JSON of ``pbrfit fit --json``."""
         m = self.material
         d = {
+            "schema": "pbrfit.result/1",
             "model": m.model, "geometry": self.geometry, "albedo": list(m.albedo),
             "metallic": m.metallic, "roughness": m.roughness, "alpha": m.alpha,
             "f0": list(m.f0), "f0_srgb": list(self.f0_srgb), "diffuse": list(m.diffuse),

@@ -1,0 +1,78 @@
+"""Conversions between the conventions renderers use for the same material.
+
+* roughness (perceptual, glTF / Unreal / Blender / the lecture's code) <-> GGX ``alpha =
+  roughness^2`` (Mitsuba's ``alpha``, the lecture slide's "alpha") <-> Schlick-GGX ``k``
+  (``k_direct = (roughness + 1)^2 / 8``, ``k_IBL = roughness^2 / 2``);
+* sRGB-encoded <-> linear colours (IEC 61966-2-1, through colour-science);
+* F0 <-> index of refraction for dielectrics: ``F0 = ((n - 1) / (n + 1))^2``,
+  ``n = (1 + sqrt(F0)) / (1 - sqrt(F0))``.
+"""
+
+from __future__ import annotations
+
+import colour
+import numpy as np
+
+from .errors import InputError
+from .ior import f0_from_ior
+
+__all__ = ["CONVENTIONS", "alpha_to_roughness", "f0_to_ior", "ior_to_f0", "k_direct", "k_ibl",
+           "linear_to_srgb", "roughness_to_alpha", "srgb_to_linear"]
+
+#: What each target takes: its roughness parameter and its colour encoding.
+CONVENTIONS = {
+    "the lecture (learnopengl)": ("roughness; alpha = roughness^2 in the NDF, k_direct in G", "linear"),
+    "glTF 2.0": ("roughnessFactor = roughness (alpha = roughness^2)", "baseColorFactor linear"),
+    "MaterialX standard_surface": ("specular_roughness = roughness (alpha = roughness^2)", "linear"),
+    "Mitsuba 3 principled": ("roughness (alpha = roughness^2)", "linear"),
+    "Mitsuba 3 roughconductor/roughplastic": ("alpha = roughness^2", "linear"),
+    "Blender Principled BSDF": ("Roughness = roughness (alpha = roughness^2)", "linear in nodes, colour pickers sRGB"),
+    "Unreal Engine": ("Roughness = roughness (alpha = roughness^2)", "BaseColor linear, textures sRGB"),
+}
+
+
+def roughness_to_alpha(roughness):
+    """GGX ``alpha = roughness^2`` (without pbrfit's rendering floor)."""
+    return np.square(np.asarray(roughness, float))
+
+
+def alpha_to_roughness(alpha):
+    """Perceptual roughness ``sqrt(alpha)``."""
+    alpha = np.asarray(alpha, float)
+    if np.any(alpha < 0):
+        raise InputError(f"alpha must be >= 0, got {alpha}")
+    return np.sqrt(alpha)
+
+
+def k_direct(roughness):
+    """The lecture's Schlick-GGX ``k`` for point lights: ``(roughness + 1)^2 / 8``."""
+    return np.square(np.asarray(roughness, float) + 1.0) / 8.0
+
+
+def k_ibl(roughness):
+    """Schlick-GGX ``k`` for image-based lighting: ``roughness^2 / 2``."""
+    return np.square(np.asarray(roughness, float)) / 2.0
+
+
+def srgb_to_linear(values):
+    """Decode sRGB-encoded values in [0, 1] to linear."""
+    return np.asarray(colour.cctf_decoding(np.asarray(values, float), function="sRGB"), float)
+
+
+def linear_to_srgb(values):
+    """Encode linear values with the sRGB transfer function."""
+    return np.asarray(colour.cctf_encoding(np.asarray(values, float), function="sRGB"), float)
+
+
+def ior_to_f0(n):
+    """Dielectric F0 ``((n - 1) / (n + 1))^2``."""
+    return f0_from_ior(n)
+
+
+def f0_to_ior(f0):
+    """Dielectric index of refraction with reflectance ``f0`` at normal incidence (``f0 < 1``)."""
+    f0 = np.asarray(f0, float)
+    if np.any(f0 < 0) or np.any(f0 >= 1):
+        raise InputError(f"a dielectric's F0 must be in [0, 1), got {f0}; metals have no real IOR")
+    s = np.sqrt(f0)
+    return (1.0 + s) / (1.0 - s)

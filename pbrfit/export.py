@@ -1,0 +1,274 @@
+"""Fitted materials in the formats of the tools people render with.
+
+* **glTF 2.0** (``.gltf``): a UV sphere carrying the material. Metallic workflow:
+  ``pbrMetallicRoughness`` (``baseColorFactor`` linear, ``metallicFactor``,
+  ``roughnessFactor`` = roughness; glTF's alpha is roughness^2 as pbrfit's). Specular workflow:
+  ``metallicFactor`` 0 with ``KHR_materials_ior`` (the index whose F0 is the mean of the fitted
+  F0) and ``KHR_materials_specular`` (``specularColorFactor`` = F0 / that mean), which together
+  reproduce the fitted RGB F0.
+* **MaterialX** (``.mtlx``): a ``standard_surface`` node (``base_color``, ``metalness``,
+  ``specular_roughness`` = roughness, ``specular_IOR``, ``specular_color``) and its material.
+* **Mitsuba 3** (``.xml`` whose root is one ``<bsdf version="3.0.0">``, and
+  :func:`mitsuba_dict`): ``principled`` (``roughness``; Mitsuba's alpha = roughness^2), or
+  ``roughconductor`` / ``roughplastic`` with ``alpha = roughness^2`` written out.
+* **JSON**: pbrfit's own result (``pbrfit fit --json``).
+
+Nothing is clamped silently: where a format cannot hold a value, the export says what was lost.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+from typing import Any
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from .conventions import f0_to_ior
+from .errors import InputError
+from .imageio import atomic_output
+from .material import Material
+
+__all__ = ["FORMATS", "SCHEMA", "export", "gltf_document", "load_result", "materialx_document",
+           "mitsuba_dict", "mitsuba_xml"]
+
+#: The schema name written into, and required of, result files.
+SCHEMA = "pbrfit.result/1"
+#: Export formats by name, and the extension each is written with.
+FORMATS = {"gltf": ".gltf", "materialx": ".mtlx", "mitsuba": ".xml", "json": ".json"}
+
+
+def _clamped(data: dict[str, Any], warnings: list[str]) -> dict[str, Any]:
+    """The material fields of a result, clamped to [0, 1] with a warning for each change."""
+    out = dict(data)
+    for key in ("albedo", "f0", "diffuse", "metallic", "roughness"):
+        value = data.get(key)
+        if value is None:
+            continue
+        arr = np.asarray(value, float)
+        clipped = np.clip(arr, 0.0, 1.0)
+        if not np.array_equal(arr, clipped):
+            warnings.append(f"{key} {np.round(arr, 4).tolist()} is outside [0, 1]: clamped to "
+                            f"{np.round(clipped, 4).tolist()}")
+            out[key] = clipped.tolist() if arr.ndim else float(clipped)
+    return out
+
+
+def load_result(path: str, warnings: list[str] | None = None) -> tuple[Material, dict[str, Any]]:
+    """The fitted material of a ``pbrfit fit --json`` file, and the whole JSON. Values outside
+    [0, 1] are clamped, each with a message in ``warnings``."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = json.load(f)
+    except FileNotFoundError:
+        raise InputError(f"result file {path} does not exist; check the path") from None
+    except (OSError, ValueError) as e:
+        raise InputError(f"cannot read result file {path} ({e}); pass the JSON of pbrfit fit --json") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path} is not a pbrfit fit result; pass the JSON of pbrfit fit --json")
+    schema = data.get("schema", SCHEMA)
+    if schema != SCHEMA:
+        raise InputError(f"{path} has schema {schema!r}, this pbrfit reads {SCHEMA!r}; refit with this version")
+    warnings = [] if warnings is None else warnings
+    try:
+        return Material.from_dict(_clamped(data, warnings)), data
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(f"{path} is not a pbrfit fit result (missing {e}); pass the JSON of pbrfit fit --json") from None
+
+
+def _dielectric_f0(material: Material, warnings: list[str]):
+    """Scalar IOR and RGB tint that reproduce a specular-workflow F0."""
+    f0 = np.asarray(material.f0, float)
+    mean = float(np.clip(f0.mean(), 1e-6, 0.999))
+    if f0.mean() >= 0.999:
+        warnings.append(f"F0 {f0.round(4).tolist()} has no dielectric index of refraction; exported as F0 0.999")
+    return float(f0_to_ior(mean)), f0 / mean, mean
+
+
+# --- glTF -----------------------------------------------------------------------------------
+
+def _uv_sphere(n_lat: int = 32, n_lon: int = 64):
+    theta = np.linspace(0.0, np.pi, n_lat + 1)
+    phi = np.linspace(0.0, 2 * np.pi, n_lon + 1)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    normals = np.stack([np.sin(t) * np.cos(p), np.cos(t), -np.sin(t) * np.sin(p)], -1).reshape(-1, 3)
+    idx = np.arange((n_lat + 1) * (n_lon + 1)).reshape(n_lat + 1, n_lon + 1)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    tris = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return normals.astype(np.float32), tris.astype(np.uint16)
+
+
+def gltf_document(material: Material, name: str = "pbrfit material", warnings: list[str] | None = None):
+    """A ``pygltflib.GLTF2`` asset: a unit UV sphere with the material, buffers embedded."""
+    import pygltflib as g
+
+    warnings = [] if warnings is None else warnings
+    normals, tris = _uv_sphere()
+    pos_bytes, idx_bytes = normals.tobytes(), tris.tobytes()
+    blob = pos_bytes + idx_bytes
+    extensions, used = {}, []
+    if material.model == "metallic":
+        pbr = g.PbrMetallicRoughness(baseColorFactor=[*map(float, material.albedo), 1.0],
+                                     metallicFactor=float(material.metallic),
+                                     roughnessFactor=float(material.roughness))
+    else:
+        ior, tint, _ = _dielectric_f0(material, warnings)
+        pbr = g.PbrMetallicRoughness(baseColorFactor=[*map(float, material.albedo), 1.0],
+                                     metallicFactor=0.0, roughnessFactor=float(material.roughness))
+        extensions = {"KHR_materials_ior": {"ior": ior},
+                      "KHR_materials_specular": {"specularFactor": 1.0,
+                                                 "specularColorFactor": [float(v) for v in tint]}}
+        used = list(extensions)
+    doc = g.GLTF2(
+        asset=g.Asset(version="2.0", generator="pbrfit"),
+        scene=0, scenes=[g.Scene(nodes=[0])], nodes=[g.Node(mesh=0, name="sphere")],
+        meshes=[g.Mesh(name="sphere", primitives=[g.Primitive(
+            attributes=g.Attributes(POSITION=0, NORMAL=1), indices=2, material=0)])],
+        materials=[g.Material(name=name, pbrMetallicRoughness=pbr, extensions=extensions)],
+        extensionsUsed=used,
+        buffers=[g.Buffer(byteLength=len(blob),
+                          uri="data:application/octet-stream;base64," + base64.b64encode(blob).decode())],
+        bufferViews=[g.BufferView(buffer=0, byteOffset=0, byteLength=len(pos_bytes), byteStride=12,
+                                  target=g.ARRAY_BUFFER),
+                     g.BufferView(buffer=0, byteOffset=len(pos_bytes), byteLength=len(idx_bytes),
+                                  target=g.ELEMENT_ARRAY_BUFFER)],
+        accessors=[g.Accessor(bufferView=0, componentType=g.FLOAT, count=len(normals), type=g.VEC3,
+                              min=normals.min(0).tolist(), max=normals.max(0).tolist()),
+                   g.Accessor(bufferView=0, componentType=g.FLOAT, count=len(normals), type=g.VEC3),
+                   g.Accessor(bufferView=1, componentType=g.UNSIGNED_SHORT, count=tris.size, type=g.SCALAR)],
+    )
+    return doc
+
+
+# --- MaterialX ------------------------------------------------------------------------------
+
+def materialx_document(material: Material, name: str = "pbrfit_material", warnings: list[str] | None = None):
+    """A ``MaterialX.Document`` with a ``standard_surface`` shader and a surface material."""
+    import MaterialX as mx
+
+    warnings = [] if warnings is None else warnings
+    doc = mx.createDocument()
+    shader = doc.addNode("standard_surface", f"{name}_surface", "surfaceshader")
+    shader.setInputValue("base", 1.0)
+    shader.setInputValue("base_color", mx.Color3(*map(float, material.albedo)))
+    shader.setInputValue("specular_roughness", float(material.roughness))
+    if material.model == "metallic":
+        shader.setInputValue("metalness", float(material.metallic))
+        shader.setInputValue("specular_IOR", 1.5)   # the metallic workflow's F0 = 0.04
+    else:
+        ior, tint, _ = _dielectric_f0(material, warnings)
+        shader.setInputValue("metalness", 0.0)
+        shader.setInputValue("specular_IOR", ior)
+        shader.setInputValue("specular_color", mx.Color3(*map(float, tint)))
+    doc.addMaterialNode(name, shader)
+    return doc
+
+
+def validate_materialx(text: str) -> tuple[bool, str]:
+    """Validate a MaterialX document against the standard libraries shipped with ``materialx``."""
+    import MaterialX as mx
+
+    stdlib = mx.createDocument()
+    mx.loadLibraries(mx.getDefaultDataLibraryFolders(), mx.getDefaultDataSearchPath(), stdlib)
+    doc = mx.createDocument()
+    mx.readFromXmlString(doc, text)
+    doc.importLibrary(stdlib)
+    return doc.validate()
+
+
+# --- Mitsuba 3 ------------------------------------------------------------------------------
+
+def mitsuba_dict(material: Material, bsdf: str = "principled", warnings: list[str] | None = None) -> dict:
+    """The material as a Mitsuba 3 plugin dict (``mitsuba.load_dict`` reads it).
+
+    ``bsdf="principled"`` (default) keeps the metallic workflow; ``"rough"`` chooses
+    ``roughconductor`` for a metal (metallic >= 0.5) and ``roughplastic`` otherwise, with
+    ``alpha = roughness^2``.
+    """
+    warnings = [] if warnings is None else warnings
+    rgb = lambda v: {"type": "rgb", "value": [float(x) for x in v]}
+    alpha = float(material.roughness) ** 2
+    if bsdf == "principled":
+        d = {"type": "principled", "base_color": rgb(material.albedo), "roughness": float(material.roughness)}
+        if material.model == "metallic":
+            d.update(metallic=float(material.metallic), specular=0.5)   # specular 0.5: F0 0.04
+        else:
+            ior, tint, mean = _dielectric_f0(material, warnings)
+            if np.ptp(material.f0) > 1e-3:
+                warnings.append(f"Mitsuba's principled BSDF has one index of refraction: the tint of F0 "
+                                f"{np.round(material.f0, 4).tolist()} is lost (exported as its mean {mean:.4f})")
+            d.update(metallic=0.0, eta=ior)
+        return d
+    if bsdf != "rough":
+        raise InputError(f"unknown Mitsuba BSDF choice {bsdf!r}; choose principled or rough")
+    metallic = 1.0 if material.model == "metallic" and material.metallic >= 0.5 else 0.0
+    if material.model == "metallic" and material.metallic not in (0.0, 1.0):
+        warnings.append(f"roughconductor/roughplastic cannot mix metal and dielectric: metallic "
+                        f"{material.metallic:.3f} exported as {metallic:g}")
+    if metallic:
+        return {"type": "roughconductor", "distribution": "ggx", "alpha": alpha,
+                "material": "none", "specular_reflectance": rgb(material.f0)}
+    ior, _, mean = _dielectric_f0(material, warnings) if material.model == "specular" else (1.5, None, 0.04)
+    if material.model == "specular" and np.ptp(material.f0) > 1e-3:
+        warnings.append(f"roughplastic has one index of refraction: the tint of F0 "
+                        f"{np.round(material.f0, 4).tolist()} is lost (exported as its mean {mean:.4f})")
+    return {"type": "roughplastic", "distribution": "ggx", "alpha": alpha, "int_ior": ior,
+            "diffuse_reflectance": rgb(material.diffuse)}
+
+
+def mitsuba_xml(material: Material, bsdf: str = "principled", warnings: list[str] | None = None) -> str:
+    """The Mitsuba dict written as an XML file whose root is one ``<bsdf version="3.0.0">``."""
+    d = mitsuba_dict(material, bsdf, warnings)
+    lines = [f'<bsdf version="3.0.0" type={quoteattr(d["type"])}>',
+             f"    <!-- pbrfit: roughness {material.roughness:.6g}, alpha = roughness^2 = "
+             f"{material.roughness ** 2:.6g}; colours linear RGB -->"]
+    for key, value in d.items():
+        if key == "type":
+            continue
+        if isinstance(value, dict):
+            lines.append(f'    <rgb name="{key}" value="{", ".join(f"{v:.6g}" for v in value["value"])}"/>')
+        elif isinstance(value, str):
+            lines.append(f'    <string name="{key}" value={quoteattr(value)}/>')
+        else:
+            lines.append(f'    <float name="{key}" value="{value:.6g}"/>')
+    lines.append("</bsdf>")
+    return "\n".join(lines) + "\n"
+
+
+# --- one entry point ------------------------------------------------------------------------
+
+def format_of(path: str, fmt: str | None = None) -> str:
+    if fmt:
+        if fmt not in FORMATS:
+            raise InputError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
+        return fmt
+    ext = os.path.splitext(path)[1].lower()
+    for name, e in FORMATS.items():
+        if ext == e:
+            return name
+    raise InputError(f"cannot tell the export format of {path}; use .gltf, .mtlx, .xml or .json, or pass --to")
+
+
+def export(material: Material, path: str, fmt: str | None = None, *, result: dict | None = None,
+           mitsuba_bsdf: str = "principled", force: bool = False) -> list[str]:
+    """Write ``material`` to ``path`` in ``fmt`` (default: from the extension); returns the
+    warnings about what the format could not hold. The file is written atomically."""
+    fmt = format_of(path, fmt)
+    warnings: list[str] = []
+    if fmt == "gltf":
+        doc = gltf_document(material, warnings=warnings)
+        text = doc.to_json()
+    elif fmt == "materialx":
+        import MaterialX as mx
+        text = mx.writeToXmlString(materialx_document(material, warnings=warnings))
+    elif fmt == "mitsuba":
+        text = mitsuba_xml(material, mitsuba_bsdf, warnings)
+    else:
+        text = json.dumps(result if result is not None else {"schema": SCHEMA, **material.to_dict()},
+                          indent=2) + "\n"
+    with atomic_output(path, force=force) as tmp:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+    return warnings

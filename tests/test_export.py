@@ -1,0 +1,173 @@
+"""Exports validated by each ecosystem's own reader, round trips, and conventions."""
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from pbrfit import InputError, Material, default_scene, render
+from pbrfit import conventions as C
+from pbrfit.cli import main
+from pbrfit.export import SCHEMA, export, load_result, mitsuba_dict, validate_materialx
+
+GOLD = Material.from_table("gold", 0.4)
+TINTED = Material.specular_workflow((0.06, 0.05, 0.04), (0.2, 0.5, 0.7), 0.3)
+NODE_MODULES = REPO / ".ci" / "node" / "node_modules"
+
+
+def test_conventions():
+    assert C.roughness_to_alpha(0.5) == 0.25 and C.alpha_to_roughness(0.25) == 0.5
+    assert C.k_direct(0.5) == pytest.approx(1.5**2 / 8) and C.k_ibl(0.5) == pytest.approx(0.125)
+    assert C.f0_to_ior(0.04) == pytest.approx(1.5) and C.ior_to_f0(1.5) == pytest.approx(0.04)
+    assert C.f0_to_ior(C.ior_to_f0(2.42)) == pytest.approx(2.42)
+    assert np.allclose(C.srgb_to_linear(C.linear_to_srgb([0.0, 0.2, 1.0])), [0.0, 0.2, 1.0])
+    with pytest.raises(InputError, match="metals have no real IOR"):
+        C.f0_to_ior(1.0)
+
+
+def test_gltf_reads_back_with_pygltflib(tmp_path):
+    import pygltflib
+
+    export(GOLD, str(tmp_path / "g.gltf"))
+    doc = pygltflib.GLTF2().load(str(tmp_path / "g.gltf"))
+    pbr = doc.materials[0].pbrMetallicRoughness
+    assert np.allclose(pbr.baseColorFactor, [*GOLD.albedo, 1.0]) and pbr.metallicFactor == 1.0
+    assert pbr.roughnessFactor == pytest.approx(0.4)
+    blob = doc.binary_blob() or __import__("base64").b64decode(doc.buffers[0].uri.split(",", 1)[1])
+    positions = np.frombuffer(blob[:doc.bufferViews[0].byteLength], np.float32).reshape(-1, 3)
+    assert np.allclose(np.linalg.norm(positions, axis=1), 1.0, atol=1e-6)   # a unit sphere
+
+    export(TINTED, str(tmp_path / "s.gltf"))
+    m = pygltflib.GLTF2().load(str(tmp_path / "s.gltf")).materials[0]
+    ior = m.extensions["KHR_materials_ior"]["ior"]
+    tint = np.array(m.extensions["KHR_materials_specular"]["specularColorFactor"])
+    assert m.pbrMetallicRoughness.metallicFactor == 0.0
+    assert np.allclose(C.ior_to_f0(ior) * tint, TINTED.f0, atol=1e-9)       # the fitted F0, exactly
+
+
+@pytest.mark.skipif(shutil.which("node") is None or not (NODE_MODULES / "gltf-validator").is_dir(),
+                    reason="Khronos glTF-Validator not installed (npm install --prefix .ci/node gltf-validator)")
+@pytest.mark.parametrize("material", [GOLD, TINTED], ids=["metallic", "specular"])
+def test_gltf_passes_the_khronos_validator(tmp_path, material):
+    export(material, str(tmp_path / "m.gltf"))
+    out = subprocess.run(["node", str(REPO / "tests" / "gltf_validate.js"), str(tmp_path / "m.gltf")],
+                         capture_output=True, text=True, env={**os.environ, "NODE_PATH": str(NODE_MODULES)},
+                         check=True).stdout
+    report = json.loads(out)
+    assert report["numErrors"] == 0 and report["numWarnings"] == 0, report["messages"]
+
+
+@pytest.mark.parametrize("material", [GOLD, TINTED], ids=["metallic", "specular"])
+def test_materialx_is_valid_and_round_trips(tmp_path, material):
+    import MaterialX as mx
+
+    export(material, str(tmp_path / "m.mtlx"))
+    text = (tmp_path / "m.mtlx").read_text()
+    valid, message = validate_materialx(text)
+    assert valid, message
+    doc = mx.createDocument()
+    mx.readFromXmlString(doc, text)
+    shader = doc.getNodes("standard_surface")[0] if hasattr(doc, "getNodes") else None
+    shader = shader or next(n for n in doc.getChildren() if n.getCategory() == "standard_surface")
+    base = shader.getInputValue("base_color")
+    assert np.allclose([base[0], base[1], base[2]], material.albedo, atol=1e-6)
+    assert shader.getInputValue("specular_roughness") == pytest.approx(material.roughness, abs=1e-6)
+    assert "xi:include" not in text   # no paths of the machine that wrote it
+
+
+def _mitsuba_render(bsdf, scene, spp=256):
+    import mitsuba as mi
+    from mitsuba import ScalarTransform4f as T
+
+    d = {"type": "scene", "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
+         "sensor": {"type": "orthographic",
+                    "to_world": T().look_at(origin=[0, 0, 10], target=[0, 0, 0], up=[0, 1, 0])
+                    @ T().scale([scene.camera.extent, scene.camera.extent, 1]),
+                    "film": {"type": "hdrfilm", "width": scene.camera.width, "height": scene.camera.height,
+                             "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+                    "sampler": {"type": "independent", "sample_count": spp}},
+         "sphere": {"type": "sphere", "center": list(scene.sphere.center), "radius": scene.sphere.radius,
+                    "bsdf": bsdf}}
+    for i, light in enumerate(scene.lights):
+        d[f"light{i}"] = {"type": "point", "position": list(light.position),
+                          "intensity": {"type": "rgb", "value": list(light.power)}}
+    return np.array(mi.render(mi.load_dict(d)))
+
+
+def test_mitsuba_xml_loads_and_renders_like_pbrfit(tmp_path):
+    import mitsuba as mi
+
+    mi.set_variant("scalar_rgb")
+    export(GOLD, str(tmp_path / "g.xml"))
+    bsdf = mi.load_file(str(tmp_path / "g.xml"))
+    assert "principled" in str(type(bsdf)).lower() or "Principled" in str(bsdf)
+    scene = default_scene(64)
+    theirs = _mitsuba_render(mitsuba_dict(GOLD), scene)
+    # pbrfit samples pixel centres, Mitsuba whole pixels: compare against 4x4 supersampling,
+    # in 8x8 blocks (the highlights move within a pixel)
+    ours = render(GOLD, scene.with_size(256), geometry="smith-ggx").reshape(64, 4, 64, 4, 3).mean((1, 3))
+    blocks = lambda a: a.reshape(8, 8, 8, 8, 3).mean((1, 3))
+    rel = np.abs(blocks(theirs) - blocks(ours)).sum() / blocks(ours).sum()
+    total = theirs.sum() / ours.sum()
+    assert rel < 0.02 and abs(total - 1) < 0.005, (rel, total)
+    for material in (GOLD, TINTED):
+        assert mi.load_dict(mitsuba_dict(material, "rough")) is not None
+
+
+def test_what_a_format_cannot_hold_is_said():
+    warnings = []
+    mitsuba_dict(TINTED, warnings=warnings)
+    assert any("tint of F0" in w and "lost" in w for w in warnings)
+    warnings = []
+    mitsuba_dict(Material.metallic_workflow((0.5,) * 3, 0.3, 0.5), "rough", warnings)
+    assert any("metallic 0.300 exported as 0" in w for w in warnings)
+
+
+def test_cli_export_round_trip_and_bad_input(tmp_path, capsys):
+    from pbrfit import write_image
+    scene_file = tmp_path / "s.json"
+    scene_file.write_text(json.dumps(default_scene(64).to_dict()))
+    write_image(tmp_path / "g.exr", render(GOLD, default_scene(64)))
+    assert main(["fit", str(tmp_path / "g.exr"), "--scene", str(scene_file), "--json", str(tmp_path / "r.json"),
+                 "--export", str(tmp_path / "r.mtlx")]) == 0
+    assert validate_materialx((tmp_path / "r.mtlx").read_text())[0]
+    for fmt, name in (("json", "e.json"), ("gltf", "e.gltf"), ("mitsuba", "e.xml")):
+        assert main(["export", str(tmp_path / "r.json"), "--to", fmt, "-o", str(tmp_path / name)]) == 0
+    material, data = load_result(str(tmp_path / "e.json"))
+    assert data["schema"] == SCHEMA
+    assert np.allclose(material.f0, GOLD.f0, atol=2e-3) and material.roughness == pytest.approx(0.4, abs=2e-3)
+    capsys.readouterr()
+
+    (tmp_path / "other.json").write_text(json.dumps({"schema": "someone.else/7", "roughness": 1}))
+    (tmp_path / "nofit.json").write_text(json.dumps({"hello": 1}))
+    cases = [(["export", str(tmp_path / "other.json"), "-o", str(tmp_path / "x.gltf")], "has schema 'someone.else/7'"),
+             (["export", str(tmp_path / "nofit.json"), "-o", str(tmp_path / "x.gltf")], "is not a pbrfit fit result"),
+             (["export", str(tmp_path / "r.json"), "-o", str(tmp_path / "x.obj")], "cannot tell the export format"),
+             (["export", str(tmp_path / "r.json"), "-o", str(tmp_path / "e.gltf")], "already exists; pass --force")]
+    for argv, message in cases:
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+    assert not (tmp_path / "x.gltf").exists()
+
+
+def test_out_of_range_values_are_clamped_with_a_warning(tmp_path, capsys):
+    data = {"schema": SCHEMA, "model": "metallic", "albedo": [1.2, 0.5, 0.2], "metallic": 1.0, "roughness": 1.3}
+    (tmp_path / "r.json").write_text(json.dumps(data))
+    assert main(["export", str(tmp_path / "r.json"), "-o", str(tmp_path / "r.gltf")]) == 0
+    err = capsys.readouterr().err
+    assert "albedo [1.2, 0.5, 0.2] is outside [0, 1]: clamped to [1.0, 0.5, 0.2]" in err
+    assert "roughness 1.3 is outside [0, 1]: clamped to 1.0" in err
+
+
+def test_cli_convert(capsys):
+    assert main(["convert", "--roughness", "0.5", "--srgb", "1,0.86,0.57", "--f0", "0.04"]) == 0
+    out = capsys.readouterr().out
+    assert "alpha 0.25" in out and "k_direct 0.28125" in out and "k_IBL 0.125" in out
+    assert "IOR 1.5 (dielectric)" in out and "0.710566" in out
+    assert main(["convert"]) == 2
