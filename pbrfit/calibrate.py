@@ -20,9 +20,9 @@ import re
 
 import numpy as np
 
-from .dataset import _read_mask, fit_circle
+from .dataset import fit_circle, read_lines
 from .errors import InputError
-from .imageio import read_image
+from .imageio import read_image, read_mask
 
 __all__ = ["calibrate_lights", "highlight_direction", "write_directions"]
 
@@ -31,7 +31,7 @@ def _listing(folder: str) -> tuple[list[str], str]:
     """Image paths and the mask path of a chrome folder in either layout."""
     names = os.path.join(folder, "filenames.txt")
     if os.path.exists(names):
-        images = [os.path.join(folder, l.strip()) for l in open(names, encoding="utf-8") if l.strip()]
+        images = [os.path.join(folder, name) for name in read_lines(names, "image list")]
         mask = os.path.join(folder, "mask.png")
     else:
         masks = sorted(glob.glob(os.path.join(folder, "*.mask.*")))
@@ -83,13 +83,16 @@ def highlight_direction(pixels: np.ndarray, mask: np.ndarray, circle, *, name: s
 
 
 def calibrate_lights(folder: str | os.PathLike, *, encoding: str | None = None) -> tuple[np.ndarray, list[str]]:
-    """Light directions ``(N, 3)`` from a folder of chrome-sphere images, and their paths."""
+    """Light directions ``(N, 3)`` from a folder of chrome-sphere images, and their paths.
+    Integer images are read as linear unless ``encoding="srgb"`` (as ``pbrfit fit DIR`` reads
+    DiLiGenT folders)."""
     folder = os.fspath(folder)
     if not os.path.isdir(folder):
         raise InputError(f"{folder} is not a folder; pass the folder of chrome images")
     images, mask_path = _listing(folder)
+    encoding = encoding or "linear"
     first = read_image(images[0], encoding=encoding)
-    mask = _read_mask(mask_path, first.shape)
+    mask = read_mask(mask_path, first.shape)
     circle = fit_circle(mask)
     directions = []
     for path in images:
@@ -103,6 +106,5 @@ def calibrate_lights(folder: str | os.PathLike, *, encoding: str | None = None) 
 
 def write_directions(path: str, directions: np.ndarray, *, force: bool = False) -> None:
     """One ``x y z`` per line (DiLiGenT's light_directions.txt), written atomically."""
-    from .imageio import atomic_output
-    with atomic_output(path, force=force) as tmp:
-        np.savetxt(tmp, np.asarray(directions), fmt="%.6f")
+    from .imageio import write_text
+    write_text(path, "".join(f"{x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in np.asarray(directions)), force=force)

@@ -77,15 +77,24 @@ def _rgb(text: str) -> tuple[float, float, float]:
     return tuple(values)
 
 
-def _check_output(path: str | None, force: bool) -> None:
-    """Fail before any work is done if an output cannot be written."""
-    if path is None:
-        return
-    if os.path.exists(path) and not force:
-        raise InputError(f"{path} already exists; pass --force to overwrite it")
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise InputError(f"cannot write {path}: folder {folder} does not exist; create it first")
+_PLOT_EXTS = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+
+
+def _check_outputs(args, *names: str) -> None:
+    """Fail before any work is done if an output cannot be written: an existing file without
+    --force, a missing folder, a figure format matplotlib cannot write, two outputs on one path."""
+    from .imageio import atomic_output
+
+    paths = [(name, getattr(args, name)) for name in names if getattr(args, name, None)]
+    seen = {}
+    for name, path in paths:
+        atomic_output(path, force=args.force)   # checks existence and folder; writes nothing
+        if name == "plot" and os.path.splitext(path)[1].lower() not in _PLOT_EXTS:
+            raise InputError(f"cannot write the figure {path}: use one of {', '.join(_PLOT_EXTS)}")
+        key = os.path.abspath(path)
+        if key in seen:
+            raise InputError(f"--{seen[key]} and --{name} both write {path}; give them different files")
+        seen[key] = name
 
 
 def _material_from_args(args) -> Material:
@@ -110,11 +119,11 @@ def cmd_render(args) -> int:
     from .render import render
     from .synthetic import add_noise
 
-    _check_output(args.output, args.force)
+    _check_outputs(args, "output")
     scene = load_scene(args.scene)
     material = _material_from_args(args)
-    if args.noise < 0:
-        raise InputError(f"--noise must be >= 0, got {args.noise:g}")
+    if not args.noise >= 0:
+        raise InputError(f"--noise must be a number >= 0, got {args.noise:g}")
     image = render(material, scene, geometry=args.geometry)
     if args.noise > 0:
         image = add_noise(image, args.noise, args.seed)
@@ -125,7 +134,7 @@ def cmd_render(args) -> int:
 
 
 def _finish_fit(args, image, result, scene, truth=None, image_path=None) -> int:
-    from .imageio import atomic_output
+    from .imageio import write_text
     from .render import render
 
     if getattr(args, "export", None):
@@ -135,10 +144,7 @@ def _finish_fit(args, image, result, scene, truth=None, image_path=None) -> int:
         print(f"wrote {args.export}")
     if args.json:
         data = {"image": image_path, **result.to_dict()} if image_path else result.to_dict()
-        with atomic_output(args.json, force=args.force) as tmp:
-            with open(tmp, "w", encoding="utf-8") as f:
-                json.dump(data, f, indent=2)
-                f.write("\n")
+        write_text(args.json, json.dumps(data, indent=2) + "\n", force=args.force)
     if args.plot:
         from .plot import plot_fit
         fitted = render(result.material, scene, geometry=result.geometry) * result.camera_scale
@@ -157,8 +163,7 @@ def cmd_fit(args) -> int:
     from .fit import fit
     from .imageio import read_image
 
-    for path in (args.json, args.plot, args.export):
-        _check_output(path, args.force)
+    _check_outputs(args, "json", "plot", "export")
     if args.export:
         from .export import format_of
         format_of(args.export)
@@ -173,7 +178,8 @@ def cmd_fit(args) -> int:
     image = read_image(args.image, encoding=args.encoding)
     mask = None
     if args.mask:
-        mask = read_image(args.mask, encoding="linear").pixels.mean(-1) > 0.5
+        from .imageio import read_mask
+        mask = read_mask(args.mask, image.shape)
     result = fit(image, scene, model=args.model, geometry=args.geometry, mask=mask,
                  scale=args.scale or "none", loss=args.loss or "linear")
     print(f"{args.image}: {result.summary()}")
@@ -203,7 +209,7 @@ def _fit_dataset(args, image_path) -> int:
 def cmd_export(args) -> int:
     from .export import export, format_of, load_result
 
-    _check_output(args.output, args.force)
+    _check_outputs(args, "output")
     fmt = format_of(args.output, args.to)
     warnings = []
     material, data = load_result(args.result, warnings)
@@ -221,6 +227,9 @@ def cmd_convert(args) -> int:
     given = [k for k in ("roughness", "alpha", "srgb", "linear", "f0", "ior") if getattr(args, k) is not None]
     if not given:
         raise InputError("nothing to convert; pass --roughness, --alpha, --srgb, --linear, --f0 or --ior")
+    for k in given:
+        if not np.all(np.isfinite(getattr(args, k))):
+            raise InputError(f"--{k} must be finite, got {getattr(args, k)}")
     fmt = lambda v: ", ".join(f"{x:.6g}" for x in np.atleast_1d(v))
     if args.roughness is not None or args.alpha is not None:
         r = args.roughness if args.roughness is not None else float(C.alpha_to_roughness(args.alpha))
@@ -244,7 +253,7 @@ def cmd_convert(args) -> int:
 def cmd_calibrate(args) -> int:
     from .calibrate import calibrate_lights, write_directions
 
-    _check_output(args.output, args.force)
+    _check_outputs(args, "output")
     directions, images = calibrate_lights(args.folder, encoding=args.encoding)
     for path, d in zip(images, directions):
         print(f"  {os.path.basename(path):<24} {d[0]:+.4f} {d[1]:+.4f} {d[2]:+.4f}")
@@ -259,8 +268,7 @@ def cmd_demo(args) -> int:
     from .scene import default_scene
     from .synthetic import add_noise
 
-    for path in (args.json, args.plot):
-        _check_output(path, args.force)
+    _check_outputs(args, "json", "plot")
     scene = default_scene()
     truth = Material.from_table("gold", 0.35)
     print("pbrfit demo: rendering gold (roughness 0.35) in the default scene "
@@ -281,11 +289,10 @@ def cmd_demo(args) -> int:
 
 
 def cmd_table(args) -> int:
-    from .imageio import atomic_output
+    from .imageio import write_text
     from . import table as T
 
-    for path in (args.output, args.plot):
-        _check_output(path, args.force)
+    _check_outputs(args, "output", "plot")
     if args.list_sources:
         from .ior import DEFAULT_SOURCES, list_sources
         default = DEFAULT_SOURCES.get(args.list_sources)
@@ -300,9 +307,7 @@ def cmd_table(args) -> int:
         rows = T.f0_table(args.material or None, colourspace=args.colourspace, clip=args.clip)
     text = T.format_rows(rows, args.format, compare=args.compare)
     if args.output:
-        with atomic_output(args.output, force=args.force) as tmp:
-            with open(tmp, "w", encoding="utf-8") as f:
-                f.write(text)
+        write_text(args.output, text, force=args.force)
         print(f"wrote {args.output} ({len(rows)} rows)")
     else:
         print(text, end="")
@@ -426,7 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
                 "a light direction (camera coordinates: x right, y up, z towards the camera).")
     c.add_argument("folder", help="filenames.txt + mask.png (DiLiGenT), or NAME.N.EXT + NAME.mask.EXT")
     c.add_argument("-o", "--output", required=True, help="light directions file, one x y z per line")
-    c.add_argument("--encoding", choices=("srgb", "linear"), help="encoding of integer images (default srgb)")
+    c.add_argument("--encoding", choices=("srgb", "linear"), help="encoding of integer images (default linear)")
     common(c)
 
     t = command("table", cmd_table, "F0 tables from measured refractive indices or from fits",

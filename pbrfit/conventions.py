@@ -13,6 +13,7 @@ from __future__ import annotations
 import colour
 import numpy as np
 
+from . import brdf
 from .errors import InputError
 from .ior import f0_from_ior
 
@@ -46,12 +47,12 @@ def alpha_to_roughness(alpha):
 
 def k_direct(roughness):
     """The lecture's Schlick-GGX ``k`` for point lights: ``(roughness + 1)^2 / 8``."""
-    return np.square(np.asarray(roughness, float) + 1.0) / 8.0
+    return np.asarray(brdf.k_direct(np.asarray(roughness, float)), float)
 
 
 def k_ibl(roughness):
     """Schlick-GGX ``k`` for image-based lighting: ``roughness^2 / 2``."""
-    return np.square(np.asarray(roughness, float)) / 2.0
+    return np.asarray(brdf.k_ibl(np.asarray(roughness, float)), float)
 
 
 def srgb_to_linear(values):

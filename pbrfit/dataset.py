@@ -41,7 +41,7 @@ import numpy as np
 
 from .errors import InputError
 from .fit import FitResult, _fit_samples, _predict, check_options, make_result
-from .imageio import Image, read_image
+from .imageio import Image, read_image, read_mask
 from .render import incidence, light_arrays, pixel_geometry
 from .scene import Light, Scene, _parse_scene
 
@@ -70,13 +70,21 @@ class Dataset:
     source: str
 
 
+def read_lines(path: str, what: str) -> list[str]:
+    """The non-empty lines of a small text file, or an :class:`InputError` saying why not."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return [line.strip() for line in f if line.strip()]
+    except FileNotFoundError:
+        raise InputError(f"{what} {path} does not exist; add it") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read {what} {path} ({e}); pass a readable UTF-8 text file") from None
+
+
 def read_directions(path: str) -> np.ndarray:
     """Unit light directions, one ``x y z`` per line (a first line holding only the count, as
     in the CSE 455 sets, is skipped). Raises :class:`InputError` naming the bad line."""
-    try:
-        lines = [l.split() for l in open(path, encoding="utf-8").read().splitlines() if l.strip()]
-    except FileNotFoundError:
-        raise InputError(f"light file {path} does not exist; add it (one x y z per line)") from None
+    lines = [l.split() for l in read_lines(path, "light file")]
     if lines and len(lines[0]) == 1:
         lines = lines[1:]
     rows = []
@@ -91,16 +99,6 @@ def read_directions(path: str) -> np.ndarray:
         rows.append(v)
     d = np.asarray(rows, float).reshape(-1, 3)
     return d / np.linalg.norm(d, axis=1, keepdims=True)
-
-
-def _read_mask(path: str, shape) -> np.ndarray:
-    mask = read_image(path, encoding="linear").pixels.mean(-1) > 0.5
-    if mask.shape != tuple(shape):
-        raise InputError(f"mask {path} is {mask.shape[1]}x{mask.shape[0]} but the images are "
-                         f"{shape[1]}x{shape[0]}; use a mask of the images' size")
-    if not mask.any():
-        raise InputError(f"mask {path} has no pixels (nothing is white); draw the sphere in white")
-    return mask
 
 
 def fit_circle(mask: np.ndarray) -> tuple[float, float, float]:
@@ -153,13 +151,19 @@ def _lit_region(views) -> np.ndarray:
 
 def _place_sphere(views, mask, sphere_spec, camera_spec, where) -> Scene:
     h, w = views[0].image.shape
+    if sphere_spec is not None and not isinstance(sphere_spec, dict):
+        raise InputError(f"{where}: sphere must be an object with center_px and radius_px (or center and radius)")
     if sphere_spec and "center_px" in sphere_spec:
+        if camera_spec:
+            raise InputError(f"{where}: with the sphere in pixels the camera follows from it; drop \"camera\"")
         try:
             cx, cy = (float(v) for v in sphere_spec["center_px"])
             r = float(sphere_spec["radius_px"])
         except (KeyError, TypeError, ValueError):
             raise InputError(f"{where}: sphere needs center_px [x, y] and radius_px (pixels)") from None
         return sphere_scene(w, h, (cx, cy), r)
+    if camera_spec is not None and (not isinstance(camera_spec, dict) or {"width", "height"} & set(camera_spec)):
+        raise InputError(f"{where}: camera may hold extent and exposure only (its size is the images' size)")
     if sphere_spec:   # world units, as in a scene file
         scene = _parse_scene({"camera": {"width": w, "height": h, **(camera_spec or {})},
                               "sphere": sphere_spec,
@@ -182,7 +186,7 @@ def _load_diligent(folder: str, encoding) -> Dataset:
     if not os.path.exists(names_path):
         raise InputError(f"{folder} has no filenames.txt: not a DiLiGenT folder; add filenames.txt "
                          "(one image per line) or pass a dataset JSON")
-    names = [l.strip() for l in open(names_path, encoding="utf-8") if l.strip()]
+    names = read_lines(names_path, "image list")
     if not names:
         raise InputError(f"{names_path} lists no image; add one image name per line")
     directions = read_directions(os.path.join(folder, "light_directions.txt"))
@@ -210,33 +214,42 @@ def _load_diligent(folder: str, encoding) -> Dataset:
         views.append(View(name, img, (_directional(d),)))
     _check_views(views, folder)
     mpath = os.path.join(folder, "mask.png")
-    mask = _read_mask(mpath, views[0].image.shape) if os.path.exists(mpath) else None
+    mask = read_mask(mpath, views[0].image.shape) if os.path.exists(mpath) else None
     return Dataset(tuple(views), _place_sphere(views, mask, None, None, folder), mask, folder)
 
 
 def _load_json(path: str, encoding) -> Dataset:
     try:
-        data = json.loads(open(path, encoding="utf-8").read())
+        with open(path, encoding="utf-8") as f:
+            data = json.load(f)
     except json.JSONDecodeError as e:
         raise InputError(f"dataset file {path} is not valid JSON (line {e.lineno}: {e.msg}); fix the syntax") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read dataset file {path} ({e}); pass a readable UTF-8 JSON file") from None
     if not isinstance(data, dict) or not isinstance(data.get("images"), list) or not data["images"]:
         raise InputError(f"{path}: a dataset needs \"images\": a non-empty list of {{\"file\", \"lights\"}}")
     base = os.path.dirname(os.path.abspath(path))
     encoding = encoding or data.get("encoding")
-    views = []
+    images = []
     for i, entry in enumerate(data["images"]):
-        if not isinstance(entry, dict) or "file" not in entry or "lights" not in entry:
-            raise InputError(f"{path}: images[{i}] needs \"file\" and \"lights\"")
+        if not isinstance(entry, dict) or not isinstance(entry.get("file"), str) or "lights" not in entry:
+            raise InputError(f"{path}: images[{i}] needs \"file\" (a path) and \"lights\"")
         file = os.path.join(base, entry["file"])
         if not os.path.exists(file):
             raise InputError(f"{path}: images[{i}] file {entry['file']} does not exist; check the path")
-        lights = _parse_scene({"lights": entry["lights"]}, f"{path}: images[{i}]").lights
-        views.append(View(entry["file"], read_image(file, encoding=encoding), lights))
+        images.append((entry["file"], read_image(file, encoding=encoding), entry["lights"]))
+    views = [View(name, image, ()) for name, image, _ in images]
     _check_views(views, path)
     mask = None
-    if data.get("mask"):
-        mask = _read_mask(os.path.join(base, data["mask"]), views[0].image.shape)
+    if data.get("mask") is not None:
+        if not isinstance(data["mask"], str):
+            raise InputError(f"{path}: mask must be the path of a mask image")
+        mask = read_mask(os.path.join(base, data["mask"]), views[0].image.shape)
     scene = _place_sphere(views, mask, data.get("sphere"), data.get("camera"), path)
+    sphere = {"center": list(scene.sphere.center), "radius": scene.sphere.radius}
+    views = [dataclasses.replace(v, lights=_parse_scene({"sphere": sphere, "lights": lights},
+                                                        f"{path}: images[{i}]").lights)
+             for i, (v, (_, _, lights)) in enumerate(zip(views, images))]
     return Dataset(tuple(views), scene, mask, path)
 
 
@@ -256,13 +269,8 @@ def _samples(dataset: Dataset, view_ids, edge: float, max_samples: int):
     """Flat samples (pixel x view): targets, 0/1 validity, incidence, per-view bookkeeping."""
     scene = dataset.scene
     geom = pixel_geometry(scene)
-    h, w = scene.shape
-    cx, cy, cz = scene.sphere.center
-    s = scene.camera.pixel_size
-    x = (np.arange(w) + 0.5 - w / 2) * s
-    y = (h / 2 - np.arange(h) - 0.5) * s
-    rr = np.hypot(*np.meshgrid(x - cx, y - cy)) / scene.sphere.radius
-    keep = geom.mask & (rr <= edge)
+    # distance from the sphere's centre in radii, as seen by the camera: |(n_x, n_y)|
+    keep = geom.mask & (np.hypot(geom.normal[..., 0], geom.normal[..., 1]) <= edge)
     if dataset.mask is not None:
         keep &= dataset.mask
     n_pix = int(keep.sum())

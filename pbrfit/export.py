@@ -28,7 +28,7 @@ import numpy as np
 
 from .conventions import f0_to_ior
 from .errors import InputError
-from .imageio import atomic_output
+from .imageio import write_text
 from .material import Material
 
 __all__ = ["FORMATS", "SCHEMA", "export", "gltf_document", "load_result", "materialx_document",
@@ -58,7 +58,7 @@ def _clamped(data: dict[str, Any], warnings: list[str]) -> dict[str, Any]:
 
 def load_result(path: str, warnings: list[str] | None = None) -> tuple[Material, dict[str, Any]]:
     """The fitted material of a ``pbrfit fit --json`` file, and the whole JSON. Values outside
-    [0, 1] are clamped, each with a message in ``warnings``."""
+    [0, 1] are clamped (in both), each with a message in ``warnings``."""
     try:
         with open(path, encoding="utf-8") as f:
             data = json.load(f)
@@ -73,7 +73,8 @@ def load_result(path: str, warnings: list[str] | None = None) -> tuple[Material,
         raise InputError(f"{path} has schema {schema!r}, this pbrfit reads {SCHEMA!r}; refit with this version")
     warnings = [] if warnings is None else warnings
     try:
-        return Material.from_dict(_clamped(data, warnings)), data
+        data = _clamped(data, warnings)
+        return Material.from_dict(data), data
     except (KeyError, TypeError, ValueError) as e:
         raise InputError(f"{path} is not a pbrfit fit result (missing {e}); pass the JSON of pbrfit fit --json") from None
 
@@ -268,7 +269,5 @@ def export(material: Material, path: str, fmt: str | None = None, *, result: dic
     else:
         text = json.dumps(result if result is not None else {"schema": SCHEMA, **material.to_dict()},
                           indent=2) + "\n"
-    with atomic_output(path, force=force) as tmp:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
+    write_text(path, text, force=force)
     return warnings

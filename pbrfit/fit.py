@@ -223,8 +223,6 @@ def _fit_samples(target, valid, inc, coarse, *, model, geometry, scale="none", l
                  max_steps=256, rtol=1e-5, atol=1e-6, irls_steps=5) -> _Solution:
     """The solver core over flat samples (pixel x image), shared by :func:`fit` and
     :func:`pbrfit.dataset.fit_dataset`."""
-    if loss not in LOSSES:
-        raise InputError(f"unknown loss {loss!r}; choose one of {', '.join(LOSSES)}")
     # Solve in units of the image's mean radiance, so that tolerances do not depend on the
     # exposure (radiance is linear in the lights' power; the parameters are unchanged).
     unit = float(np.mean(target[valid > 0]))

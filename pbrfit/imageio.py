@@ -28,7 +28,7 @@ import OpenImageIO as oiio
 
 from .errors import InputError
 
-__all__ = ["ENCODINGS", "Image", "atomic_output", "read_image", "write_image"]
+__all__ = ["ENCODINGS", "Image", "atomic_output", "read_image", "read_mask", "write_image", "write_text"]
 
 ENCODINGS = ("srgb", "linear")
 _FLOAT_EXTS = {".exr", ".hdr"}
@@ -133,7 +133,7 @@ class atomic_output:
     def __init__(self, path: str | os.PathLike, *, force: bool = False):
         self.path = os.fspath(path)
         if os.path.exists(self.path) and not force:
-            raise InputError(f"{self.path} already exists; pass --force (force=True) to overwrite it")
+            raise InputError(f"{self.path} already exists; pass --force to overwrite it (force=True from Python)")
         directory = os.path.dirname(os.path.abspath(self.path))
         if not os.path.isdir(directory):
             raise InputError(f"cannot write {self.path}: folder {directory} does not exist; create it first")
@@ -141,8 +141,14 @@ class atomic_output:
     def __enter__(self) -> str:
         directory, name = os.path.split(os.path.abspath(self.path))
         base, ext = os.path.splitext(name)
-        fd, self.tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=f".tmp{ext}", dir=directory)
+        try:
+            fd, self.tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=f".tmp{ext}", dir=directory)
+        except OSError as e:
+            raise InputError(f"cannot write {self.path} ({e.strerror}); choose a folder you can write to") from None
         os.close(fd)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(self.tmp, 0o666 & ~umask)   # mkstemp makes 0600; outputs get the usual mode
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb):
@@ -151,6 +157,26 @@ class atomic_output:
         elif os.path.exists(self.tmp):
             os.remove(self.tmp)
         return False
+
+
+def write_text(path: str | os.PathLike, text: str, *, force: bool = False) -> None:
+    """Write a text file (JSON, tables, light files) atomically; see :class:`atomic_output`."""
+    with atomic_output(path, force=force) as tmp:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+
+
+def read_mask(path: str | os.PathLike, shape=None) -> np.ndarray:
+    """A boolean mask from an image file: True where the pixel is more than half white.
+    Checks that it has the ``(height, width)`` ``shape`` (when given) and any True pixel."""
+    path = os.fspath(path)
+    mask = read_image(path, encoding="linear").pixels.mean(-1) > 0.5
+    if shape is not None and mask.shape != tuple(shape):
+        raise InputError(f"mask {path} is {mask.shape[1]}x{mask.shape[0]} but the images are "
+                         f"{shape[1]}x{shape[0]}; use a mask of the images' size")
+    if not mask.any():
+        raise InputError(f"mask {path} has no pixels (nothing is white); draw the sphere in white")
+    return mask
 
 
 def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
@@ -176,7 +202,7 @@ def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
         fmt, data = oiio.FLOAT, pixels
     else:
         bits = bits or 16
-        if bits not in (8, 16) or (ext == ".png" and bits == 32):
+        if bits not in (8, 16):
             raise InputError(f"cannot write {bits}-bit {ext}; use bits=8 or 16 (or .exr for float)")
         values = np.clip(pixels.astype(np.float64), 0.0, 1.0)
         if (encoding or "srgb") == "srgb":

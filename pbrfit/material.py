@@ -139,7 +139,7 @@ class Material:
     @property
     def alpha(self) -> float:
         """GGX width ``max(roughness**2, ALPHA_MIN)``."""
-        return max(self.roughness ** 2, ALPHA_MIN)
+        return max(self.roughness ** 2, ALPHA_MIN)   # brdf.alpha_from_roughness, in float64
 
     def shading_params(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(f0, diffuse, roughness)`` as float32 arrays: what the renderer consumes."""

@@ -24,7 +24,7 @@ import sys
 
 import numpy as np
 
-from .imageio import atomic_output, write_image
+from .imageio import write_image, write_text
 from .material import F0_TABLE, Material
 from .render import render
 from .scene import Scene, default_scene
@@ -47,10 +47,7 @@ def add_noise(pixels: np.ndarray, sigma: float, seed: int) -> np.ndarray:
 
 
 def _write_json(path: str, data, force: bool) -> None:
-    with atomic_output(path, force=force) as tmp:
-        with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
+    write_text(path, json.dumps(data, indent=2) + "\n", force=force)
 
 
 def synthetic_scene() -> Scene:

@@ -36,14 +36,14 @@ COLOURSPACES = {"sRGB": "sRGB", "ACEScg": "ACEScg", "Display P3": "Display P3",
 SHAPE = colour.SpectralShape(380, 780, 5)
 WAVELENGTHS = SHAPE.wavelengths
 
-#: The lecture's dielectrics: label, a typical constant index, and the spectral source used
-#: when the database has one (None: the constant index).
+#: The lecture's dielectrics: a typical constant index, and the spectral source used when the
+#: database has one (None: the constant index).
 DIELECTRICS = {
-    "water": ("Water", 1.333, "main/H2O/Hale"),
-    "plastic_low": ("Plastic / Glass (Low)", 1.46, "main/SiO2/Malitson"),   # fused silica
-    "plastic_high": ("Plastic High", 1.59, None),                           # polycarbonate
-    "glass_high": ("Glass (high) / Ruby", 1.77, "main/Al2O3/Malitson"),     # ruby = corundum
-    "diamond": ("Diamond", 2.42, "main/C/Phillip"),
+    "water": (1.333, "main/H2O/Hale"),
+    "plastic_low": (1.46, "main/SiO2/Malitson"),    # fused silica
+    "plastic_high": (1.59, None),                   # polycarbonate
+    "glass_high": (1.77, "main/Al2O3/Malitson"),    # ruby = corundum
+    "diamond": (2.42, "main/C/Phillip"),
 }
 #: The lecture's metals as element symbols.
 LECTURE_METALS = {"iron": "Fe", "copper": "Cu", "gold": "Au", "aluminium": "Al", "silver": "Ag"}
@@ -144,7 +144,8 @@ def _material_row(spec: str, colourspace: str, clip: bool) -> F0Row:
     except InputError:
         entry_key = None
     if entry_key in DIELECTRICS:
-        label, n, source = DIELECTRICS[entry_key]
+        n, source = DIELECTRICS[entry_key]
+        label = F0_TABLE[entry_key].label
         if source is None:
             nk, source = np.full(len(WAVELENGTHS), n, complex), f"n = {n:g} (constant)"
         else:
@@ -217,8 +218,8 @@ class FitRow:
 def _truth_beside(image: str | None, result_path: str):
     if not image:
         return None
-    if not os.path.isabs(image) and not os.path.exists(image):
-        image = os.path.join(os.path.dirname(result_path), image)
+    # pbrfit fit --json writes the image's path relative to the result's folder
+    image = os.path.join(os.path.dirname(os.path.abspath(result_path)), image)
     candidate = os.path.splitext(image)[0] + ".json"
     try:
         with open(candidate, encoding="utf-8") as f:

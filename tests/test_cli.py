@@ -179,3 +179,25 @@ def test_truncated_png_gives_exactly_one_line(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.splitlines() == [f"pbrfit: error: cannot read image {bad} (Read error: hit end "
                                         "of file in png reader); the file may be truncated or corrupt"]
+
+
+def test_outputs_are_checked_before_any_work(tmp_path, capsys, scene_file):
+    good = tmp_path / "g.exr"
+    write_image(good, render(Material.from_table("gold", 0.5), default_scene(64)))
+    code, _, err = run(capsys, "fit", good, "--scene", scene_file, "--json", tmp_path / "r.json",
+                       "--plot", tmp_path / "p.foo")
+    assert code == 2 and "cannot write the figure" in err and not (tmp_path / "r.json").exists()
+    code, _, err = run(capsys, "fit", good, "--scene", scene_file, "--json", tmp_path / "same.json",
+                       "--export", tmp_path / "same.json")
+    assert code == 2 and "both write" in err and not (tmp_path / "same.json").exists()
+    code, _, err = run(capsys, "render", "--material", "gold", "--noise", "nan", "-o", tmp_path / "n.exr")
+    assert code == 2 and "--noise must be a number >= 0" in err
+
+
+def test_outputs_get_the_usual_file_mode(tmp_path, capsys, scene_file):
+    old = os.umask(0o022)
+    try:
+        code, _, _ = run(capsys, "render", "--material", "gold", "--scene", scene_file, "-o", tmp_path / "m.png")
+    finally:
+        os.umask(old)
+    assert code == 0 and (os.stat(tmp_path / "m.png").st_mode & 0o777) == 0o644

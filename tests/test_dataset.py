@@ -190,3 +190,25 @@ def test_chrome_image_without_highlight_exits_2(tmp_path, capsys):
     assert main(["calibrate-lights", str(folder), "-o", str(tmp_path / "l.txt")]) == 2
     err = capsys.readouterr().err
     assert "no highlight in chrome image 000.png" in err and not (tmp_path / "l.txt").exists()
+
+
+def test_dataset_json_point_lights_are_checked_against_the_real_sphere(tmp_path, capsys):
+    write_image(tmp_path / "a.png", np.full((H, W, 3), 0.2))
+    spec = {"images": [{"file": "a.png", "lights": [{"type": "point", "position": [0.5, 0.0, 0.5],
+                                                     "intensity": 1}]}],
+            "sphere": {"center_px": [10.0, 10.0], "radius_px": 5.0}}
+    (tmp_path / "ok.json").write_text(json.dumps(spec))
+    dataset = load_dataset(tmp_path / "ok.json")   # (0.5, 0, 0.5) is far from that sphere's centre
+    assert dataset.views[0].lights[0].position == (0.5, 0.0, 0.5)
+    inside = {**spec, "images": [{"file": "a.png", "lights": [{"type": "point", "intensity": 1,
+                                                               "position": list(dataset.scene.sphere.center)}]}]}
+    (tmp_path / "in.json").write_text(json.dumps(inside))
+    assert main(["fit", str(tmp_path / "in.json")]) == 2
+    assert "is inside the sphere" in capsys.readouterr().err
+    bad_camera = {**spec, "sphere": {"center": [0, 0, 0], "radius": 1}, "camera": {"width": 10}}
+    (tmp_path / "cam.json").write_text(json.dumps(bad_camera))
+    assert main(["fit", str(tmp_path / "cam.json")]) == 2
+    assert "camera may hold extent and exposure only" in capsys.readouterr().err
+    (tmp_path / "latin1.json").write_bytes('{"images": "\xe9"}'.encode("latin-1"))
+    assert main(["fit", str(tmp_path / "latin1.json")]) == 2
+    assert "cannot read dataset file" in capsys.readouterr().err

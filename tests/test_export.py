@@ -117,6 +117,14 @@ def test_mitsuba_xml_loads_and_renders_like_pbrfit(tmp_path):
     assert rel < 0.02 and abs(total - 1) < 0.005, (rel, total)
     for material in (GOLD, TINTED):
         assert mi.load_dict(mitsuba_dict(material, "rough")) is not None
+    # and the XML reads back to the same numbers
+    import xml.etree.ElementTree as ET
+    root = ET.parse(tmp_path / "g.xml").getroot()
+    values = {e.get("name"): e.get("value") for e in root}
+    assert root.tag == "bsdf" and root.get("version") == "3.0.0" and root.get("type") == "principled"
+    assert np.allclose([float(v) for v in values["base_color"].split(",")], GOLD.albedo, rtol=1e-5)
+    assert float(values["roughness"]) == pytest.approx(GOLD.roughness, rel=1e-5)
+    assert float(values["metallic"]) == 1.0
 
 
 def test_what_a_format_cannot_hold_is_said():
