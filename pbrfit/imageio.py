@@ -198,6 +198,8 @@ def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
         pixels = pixels[..., None]
     h, w, nch = pixels.shape
     float_out = ext in _FLOAT_EXTS or (ext in {".tif", ".tiff"} and bits == 32)
+    if ext in _FLOAT_EXTS and (encoding not in (None, "linear") or bits not in (None, 32)):
+        raise InputError(f"{ext} stores 32-bit float linear radiance; drop --bits/--encoding, or write .png/.tif")
     if float_out:
         fmt, data = oiio.FLOAT, pixels
     else:

@@ -124,6 +124,8 @@ def test_writes_never_overwrite_or_leave_partial_files(tmp_path):
     assert path.read_bytes() == before
     write_image(path, _ramp() * 0.5, force=True)
     assert path.read_bytes() != before
+    with pytest.raises(InputError, match="stores 32-bit float linear radiance"):
+        write_image(tmp_path / "x.exr", _ramp(), bits=8)
     with pytest.raises(InputError, match="unsupported extension .jpg2"):
         write_image(tmp_path / "x.jpg2", _ramp())
     with pytest.raises(InputError, match="folder .* does not exist"):
