@@ -145,7 +145,7 @@ def _finish_fit(args, image, result, scene, truth=None, image_path=None) -> int:
     if args.json:
         data = {"image": image_path, **result.to_dict()} if image_path else result.to_dict()
         write_text(args.json, json.dumps(data, indent=2) + "\n", force=args.force)
-    if args.plot:
+    if args.plot and image is not None:   # a dataset's figure is drawn by plot_dataset_fit
         from .plot import plot_fit
         fitted = render(result.material, scene, geometry=result.geometry) * result.camera_scale
         plot_fit(args.plot, image, fitted, result, truth=truth, force=args.force)
@@ -202,7 +202,6 @@ def _fit_dataset(args, image_path) -> int:
     if args.plot:
         from .plot import plot_dataset_fit
         plot_dataset_fit(args.plot, dataset, result, force=args.force)
-        args = argparse.Namespace(**{**vars(args), "plot": None})
     return _finish_fit(args, None, result, dataset.scene, image_path=image_path)
 
 

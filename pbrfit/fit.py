@@ -180,11 +180,18 @@ def _polish(p, target, weight, inc, *, model, geometry, scale, max_steps, rtol, 
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
-def _evaluate(p, target, weight, inc, *, model, geometry, scale):
-    """Camera scale, unweighted residuals ``k * render - image`` and the Jacobian of the weighted
-    residuals in the physical parameters plus ``log k`` (what the covariance needs)."""
+def _scaled_residuals(p, target, weight, inc, *, model, geometry, scale):
+    """Camera scale and unweighted residuals ``k * render - image`` (what IRLS reweights)."""
     pred = _predict(p, inc, model, geometry)
     k = _best_scale(pred, target, weight, scale)
+    return k, k * pred - target
+
+
+@functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
+def _evaluate(p, target, weight, inc, *, model, geometry, scale):
+    """:func:`_scaled_residuals` and the Jacobian of the weighted residuals in the physical
+    parameters plus ``log k`` (what the covariance needs)."""
+    k, r = _scaled_residuals(p, target, weight, inc, model=model, geometry=geometry, scale=scale)
     n_k = {"none": 0, "exposure": 1, "white-balance": 3}[scale]
 
     def explicit(q):
@@ -193,7 +200,7 @@ def _evaluate(p, target, weight, inc, *, model, geometry, scale):
         return (weight[:, None] * (kk * _predict(pp, inc, model, geometry) - target)).reshape(-1)
 
     q = jnp.concatenate([p, jnp.log(jnp.maximum(k[:n_k], 1e-30))])
-    return k, k * pred - target, jax.jacfwd(explicit)(q)
+    return k, r, jax.jacfwd(explicit)(q)
 
 
 #: Tuning constants of the robust losses (95% efficiency under Gaussian noise).
@@ -234,7 +241,7 @@ def _fit_samples(target, valid, inc, coarse, *, model, geometry, scale="none", l
     p, cost, result, steps = _solve(target, weight, inc, jnp.asarray(coarse), **opts, **tol)
     if loss != "linear":
         for _ in range(irls_steps):
-            _, r, _ = _evaluate(p, target, jnp.asarray(valid, jnp.float32), inc, **opts)
+            _, r = _scaled_residuals(p, target, jnp.asarray(valid, jnp.float32), inc, **opts)
             u = np.sqrt(np.mean(np.square(np.asarray(r)), -1))
             sigma = 1.4826 * float(np.median(u[valid > 0])) or 1.0
             weight = jnp.asarray(valid * np.sqrt(_robust_weights(u / sigma, loss)), jnp.float32)

@@ -9,16 +9,20 @@ import numpy as np
 
 from .imageio import atomic_output
 
-__all__ = ["plot_fit", "to_display"]
+__all__ = ["display_white", "plot_dataset_fit", "plot_fit", "to_display"]
+
+
+def display_white(linear: np.ndarray) -> float:
+    """The 99.5th percentile of the non-zero pixels: the white point of :func:`to_display`."""
+    lit = np.asarray(linear)[np.asarray(linear) > 0]
+    return float(np.percentile(lit, 99.5)) if lit.size else 1.0
 
 
 def to_display(linear: np.ndarray, white: float | None = None) -> np.ndarray:
     """Linear radiance -> sRGB-encoded values in [0, 1] for display, ``white`` mapping to 1
     (default: the 99.5th percentile of the non-zero pixels)."""
     linear = np.asarray(linear, dtype=np.float64)
-    if white is None:
-        lit = linear[linear > 0]
-        white = float(np.percentile(lit, 99.5)) if lit.size else 1.0
+    white = display_white(linear) if white is None else white
     return np.clip(colour.cctf_encoding(np.clip(linear / white, 0.0, 1.0), function="sRGB"), 0, 1)
 
 
@@ -30,7 +34,7 @@ def plot_fit(path: str | os.PathLike, image: np.ndarray, fitted: np.ndarray, res
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    white = float(np.percentile(image[image > 0], 99.5)) if np.any(image > 0) else 1.0
+    white = display_white(image)
     residual = (fitted - image).mean(-1)
     lim = float(np.max(np.abs(residual))) or 1.0
     fig, axes = plt.subplots(1, 4, figsize=(19, 4.2), constrained_layout=True,
@@ -83,7 +87,7 @@ def plot_dataset_fit(path: str | os.PathLike, dataset, result, *, max_images: in
         fitted = render(result.material, scene, geometry=result.geometry) * result.camera_scale
         photo = np.where(on[..., None], view.image.pixels, 0.0)
         fitted = np.where(on[..., None], fitted, 0.0)
-        white = float(np.percentile(photo[photo > 0], 99.5)) if np.any(photo > 0) else 1.0
+        white = display_white(photo)
         residual = np.where(view.image.clipped, np.nan, (fitted - photo).mean(-1))
         lim = float(np.nanpercentile(np.abs(residual[on]), 99)) or 1.0
         row[0].imshow(to_display(photo, white))
