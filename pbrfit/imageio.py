@@ -6,8 +6,11 @@
   ``encoding="linear"``; they are decoded and encoded with colour-science's sRGB transfer
   functions (IEC 61966-2-1). Pixels with any channel at the maximum code value are *clipped*:
   their true radiance is unknown, so :func:`pbrfit.fit` leaves them out.
-* One channel is broadcast to RGB; of two channels (grey + alpha) the first is used; of four
-  (RGBA) the alpha channel is ignored.
+* One channel (grey) is broadcast to RGB; two channels are grey + alpha and four are RGBA. Alpha
+  is ignored: it is neither a mask nor a clipping flag (an opaque alpha at the maximum code
+  value marks nothing clipped); pass a mask image to leave pixels out.
+* A file whose content is another format than its extension says (PNG bytes named ``.exr``),
+  or no image at all (text, a Git LFS pointer), is refused with a message that says which.
 * Arrays are ``(height, width, 3)`` float32, row 0 at the top of the image.
 
 Every write goes to a temporary file beside the target, renamed into place when complete, so
@@ -34,6 +37,41 @@ ENCODINGS = ("srgb", "linear")
 _FLOAT_EXTS = {".exr", ".hdr"}
 _INT_EXTS = {".png", ".tif", ".tiff", ".tga", ".jpg", ".jpeg", ".bmp", ".ppm", ".pnm"}
 _WRITE_EXTS = {".exr", ".hdr", ".png", ".tif", ".tiff"}
+
+#: File signatures of the formats pbrfit reads, and the extensions each goes by. TGA has no
+#: signature, so its files are left to OpenImageIO.
+_SIGNATURES = (
+    ("PNG", (b"\x89PNG\r\n\x1a\n",), (".png",)),
+    ("EXR", (b"\x76\x2f\x31\x01",), (".exr",)),
+    ("TIFF", (b"II*\x00", b"MM\x00*"), (".tif", ".tiff")),
+    ("HDR", (b"#?RADIANCE", b"#?RGBE"), (".hdr",)),
+    ("JPEG", (b"\xff\xd8\xff",), (".jpg", ".jpeg")),
+    ("BMP", (b"BM",), (".bmp",)),
+    ("PNM", (b"P1", b"P2", b"P3", b"P4", b"P5", b"P6"), (".ppm", ".pnm", ".pgm", ".pbm")),
+)
+
+
+def _check_signature(path: str) -> None:
+    """Refuse a file whose first bytes contradict its extension, naming what it holds."""
+    ext = os.path.splitext(path)[1].lower()
+    expected = next((name for name, _, exts in _SIGNATURES if ext in exts), None)
+    if expected is None:   # .tga, or an extension pbrfit does not know: OpenImageIO decides
+        return
+    try:
+        with open(path, "rb") as f:
+            head = f.read(64)
+    except OSError as e:
+        raise InputError(f"cannot read image {path} ({e.strerror}); check its permissions") from None
+    actual = next((name for name, magics, _ in _SIGNATURES if head.startswith(magics)), None)
+    if actual == expected:
+        return
+    if actual is not None:
+        exts = next(exts for name, _, exts in _SIGNATURES if name == actual)
+        raise InputError(f"image file {path} holds {actual} data but is named {ext}; rename it to {exts[0]}")
+    if head.startswith(b"version https://git-lfs"):
+        raise InputError(f"image file {path} is a Git LFS pointer, not the image; fetch it with git lfs pull")
+    raise InputError(f"image file {path} is not a {expected} file (it does not start with the {expected} "
+                     f"signature); export the image again as {expected}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,6 +116,16 @@ def _quiet_stderr():
         os.close(saved)
 
 
+def _first_line(geterror, default: str) -> str:
+    """The first line of an OpenImageIO error, which quotes the file's own bytes and so may not
+    be valid UTF-8 (a damaged header): then a plain description."""
+    try:
+        text = geterror()
+    except UnicodeDecodeError:
+        return "its header is damaged"
+    return (text.strip().splitlines() or [default])[0]
+
+
 def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image:
     """Read an image file as linear radiance.
 
@@ -88,23 +136,26 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
     path = os.fspath(path)
     if not os.path.exists(path):
         raise InputError(f"image file {path} does not exist; check the path")
+    if os.path.isdir(path):
+        raise InputError(f"image file {path} is a folder; pass an image file (or the folder as a dataset)")
     if os.path.getsize(path) == 0:
         raise InputError(f"image file {path} is empty (0 bytes); export the image again")
+    _check_signature(path)
     with _quiet_stderr():
         inp = oiio.ImageInput.open(path)
         if inp is None:
-            msg = (oiio.geterror().strip().splitlines() or ["unknown format"])[0]
+            msg = _first_line(oiio.geterror, "unknown format")
             raise InputError(f"cannot read image {path} ({msg}); pass a complete EXR, HDR, PNG or TIFF file")
         try:
             spec = inp.spec()
             is_float = spec.format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
             native = oiio.FLOAT if is_float else (oiio.UINT16 if spec.format.size() >= 2 else oiio.UINT8)
             data = inp.read_image(0, 0, 0, spec.nchannels, native)
-            err = inp.geterror()
+            err = _first_line(inp.geterror, "")
         finally:
             inp.close()
     if data is None or err:
-        raise InputError(f"cannot read image {path} ({(err.strip().splitlines() or ['no pixel data'])[0]}); "
+        raise InputError(f"cannot read image {path} ({err or 'no pixel data'}); "
                          "the file may be truncated or corrupt")
     data = np.asarray(data)
     if data.ndim == 2:
@@ -115,6 +166,9 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
     elif nch >= 3:
         data = data[..., :3]
     if is_float:
+        if encoding == "srgb":
+            raise InputError(f"{path} holds float linear radiance, which is never sRGB-encoded; drop "
+                             "--encoding srgb (it applies to PNG and TIFF images)")
         pixels = data.astype(np.float32)
         return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path)
     maxcode = np.iinfo(data.dtype).max
@@ -132,11 +186,23 @@ class atomic_output:
 
     def __init__(self, path: str | os.PathLike, *, force: bool = False):
         self.path = os.fspath(path)
+        if os.path.isdir(self.path):
+            raise InputError(f"cannot write {self.path}: it is a folder; give a file name")
         if os.path.exists(self.path) and not force:
             raise InputError(f"{self.path} already exists; pass --force to overwrite it (force=True from Python)")
         directory = os.path.dirname(os.path.abspath(self.path))
         if not os.path.isdir(directory):
+            parent = directory
+            while parent and not os.path.exists(parent):
+                parent = os.path.dirname(parent)
+            if os.path.exists(parent) and not os.path.isdir(parent):
+                raise InputError(f"cannot write {self.path}: {parent} is a file, not a folder; choose another path")
             raise InputError(f"cannot write {self.path}: folder {directory} does not exist; create it first")
+        try:   # a file that vanishes on close: the folder takes new files (permissions, read-only mounts)
+            tempfile.TemporaryFile(dir=directory).close()
+        except OSError as e:
+            raise InputError(f"cannot write {self.path}: folder {directory} is not writable ({e.strerror}); "
+                             "choose a folder you can write to") from None
 
     def __enter__(self) -> str:
         directory, name = os.path.split(os.path.abspath(self.path))
