@@ -43,7 +43,7 @@ from .errors import InputError
 from .fit import FitResult, _fit_samples, _predict, check_options, make_result
 from .imageio import Image, read_image, read_mask
 from .render import incidence, light_arrays, pixel_geometry
-from .scene import Light, Scene, _parse_scene
+from .scene import Light, Scene, _finite, _parse_scene, _show, load_json
 
 __all__ = ["Dataset", "View", "fit_circle", "fit_dataset", "load_dataset", "read_directions",
            "sphere_scene"]
@@ -156,12 +156,21 @@ def _place_sphere(views, mask, sphere_spec, camera_spec, where) -> Scene:
     if sphere_spec and "center_px" in sphere_spec:
         if camera_spec:
             raise InputError(f"{where}: with the sphere in pixels the camera follows from it; drop \"camera\"")
-        try:
-            cx, cy = (float(v) for v in sphere_spec["center_px"])
-            r = float(sphere_spec["radius_px"])
-        except (KeyError, TypeError, ValueError):
-            raise InputError(f"{where}: sphere needs center_px [x, y] and radius_px (pixels)") from None
-        return sphere_scene(w, h, (cx, cy), r)
+        unknown = sorted(set(sphere_spec) - {"center_px", "radius_px"})
+        if unknown:
+            raise InputError(f"{where}: sphere has unknown field {unknown[0]!r} beside center_px; "
+                             "allowed: center_px, radius_px")
+        center, r = sphere_spec["center_px"], sphere_spec.get("radius_px")
+        if not (isinstance(center, list) and len(center) == 2 and all(_is_number(v) for v in center)):
+            raise InputError(f"{where}: sphere.center_px must be [x, y], two finite numbers of pixels, "
+                             f"got {_show(center)}")
+        if "radius_px" not in sphere_spec:
+            raise InputError(f"{where}: missing field sphere.radius_px; add the sphere's radius in pixels")
+        if not _is_number(r):
+            raise InputError(f"{where}: sphere.radius_px must be a finite number of pixels, got {_show(r)}")
+        if r <= 0:
+            raise InputError(f"{where}: sphere.radius_px must be > 0, got {r:g}")
+        return sphere_scene(w, h, (float(center[0]), float(center[1])), float(r))
     if camera_spec is not None and (not isinstance(camera_spec, dict) or {"width", "height"} & set(camera_spec)):
         raise InputError(f"{where}: camera may hold extent and exposure only (its size is the images' size)")
     if sphere_spec:   # world units, as in a scene file
@@ -173,6 +182,10 @@ def _place_sphere(views, mask, sphere_spec, camera_spec, where) -> Scene:
     region = mask if mask is not None else _lit_region(views)
     cx, cy, r = fit_circle(region)
     return sphere_scene(w, h, (cx, cy), r)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and _finite(value)
 
 
 def _check_views(views, where):
@@ -218,24 +231,35 @@ def _load_diligent(folder: str, encoding) -> Dataset:
     return Dataset(tuple(views), _place_sphere(views, mask, None, None, folder), mask, folder)
 
 
+_DATASET_FIELDS = {"images", "encoding", "mask", "sphere", "camera"}
+
+
 def _load_json(path: str, encoding) -> Dataset:
     try:
         with open(path, encoding="utf-8") as f:
-            data = json.load(f)
+            data = load_json(f.read(), path)
     except json.JSONDecodeError as e:
         raise InputError(f"dataset file {path} is not valid JSON (line {e.lineno}: {e.msg}); fix the syntax") from None
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"cannot read dataset file {path} ({e}); pass a readable UTF-8 JSON file") from None
     if not isinstance(data, dict) or not isinstance(data.get("images"), list) or not data["images"]:
         raise InputError(f"{path}: a dataset needs \"images\": a non-empty list of {{\"file\", \"lights\"}}")
+    unknown = sorted(set(data) - _DATASET_FIELDS)
+    if unknown:
+        raise InputError(f"{path}: unknown field {unknown[0]!r}; allowed: {', '.join(sorted(_DATASET_FIELDS))}")
+    if data.get("encoding") not in (None, "srgb", "linear"):
+        raise InputError(f"{path}: encoding must be \"srgb\" or \"linear\", got {_show(data['encoding'])}")
     base = os.path.dirname(os.path.abspath(path))
     encoding = encoding or data.get("encoding")
     images = []
     for i, entry in enumerate(data["images"]):
         if not isinstance(entry, dict) or not isinstance(entry.get("file"), str) or "lights" not in entry:
             raise InputError(f"{path}: images[{i}] needs \"file\" (a path) and \"lights\"")
+        extra = sorted(set(entry) - {"file", "lights"})
+        if extra:
+            raise InputError(f"{path}: images[{i}] has unknown field {extra[0]!r}; allowed: file, lights")
         file = os.path.join(base, entry["file"])
-        if not os.path.exists(file):
+        if not os.path.isfile(file):
             raise InputError(f"{path}: images[{i}] file {entry['file']} does not exist; check the path")
         images.append((entry["file"], read_image(file, encoding=encoding), entry["lights"]))
     views = [View(name, image, ()) for name, image, _ in images]
@@ -243,7 +267,9 @@ def _load_json(path: str, encoding) -> Dataset:
     mask = None
     if data.get("mask") is not None:
         if not isinstance(data["mask"], str):
-            raise InputError(f"{path}: mask must be the path of a mask image")
+            raise InputError(f"{path}: mask must be the path of a mask image, got {_show(data['mask'])}")
+        if not os.path.isfile(os.path.join(base, data["mask"])):
+            raise InputError(f"{path}: mask {data['mask']} does not exist; check the path")
         mask = read_mask(os.path.join(base, data["mask"]), views[0].image.shape)
     scene = _place_sphere(views, mask, data.get("sphere"), data.get("camera"), path)
     sphere = {"center": list(scene.sphere.center), "radius": scene.sphere.radius}
@@ -288,7 +314,12 @@ def _samples(dataset: Dataset, view_ids, edge: float, max_samples: int):
         lights = list(view.lights) + [Light("directional", (0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0),
                                             irradiance=0.0)] * (n_lights - len(view.lights))
         la = light_arrays(Scene(scene.camera, scene.sphere, tuple(lights)))
-        incs.append(incidence(normal, position, la))
+        inc = incidence(normal, position, la)
+        if not np.any((np.asarray(inc.n_dot_l) > 0) & (np.asarray(inc.radiance).max(-1) > 0)):
+            raise InputError(f"{dataset.source}: no light of {view.name} reaches a visible pixel of the sphere "
+                             "(each is behind it or has zero power): nothing to fit; fix its lights or leave "
+                             "the image out")
+        incs.append(inc)
         t = view.image.pixels.reshape(-1, 3)[idx]
         c = view.image.clipped.ravel()[idx]
         if not np.all(np.isfinite(t)):

@@ -35,7 +35,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["Camera", "Light", "Scene", "Sphere", "default_scene", "load_scene"]
+__all__ = ["Camera", "Light", "Scene", "Sphere", "default_scene", "load_json", "load_scene"]
 
 _MAX_PIXELS = 8192
 
@@ -156,14 +156,71 @@ def load_scene(path: str | os.PathLike | None) -> Scene:
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"cannot read scene file {path} ({e}); pass a readable UTF-8 JSON file") from None
     try:
-        data = json.loads(text)
+        data = load_json(text, path)
     except json.JSONDecodeError as e:
         raise InputError(f"scene file {path} is not valid JSON (line {e.lineno}, column {e.colno}: "
                          f"{e.msg}); fix the syntax") from None
     return _parse_scene(data, path)
 
 
+class _Object(dict):
+    """A parsed JSON object that remembers the keys it was given more than once."""
+
+    duplicates: tuple[str, ...] = ()
+
+
+def _object_pairs(pairs):
+    obj = _Object(pairs)
+    if len(obj) != len(pairs):
+        seen = set()
+        obj.duplicates = tuple(k for k, _ in pairs if k in seen or seen.add(k))
+    return obj
+
+
+def _first_duplicate(data, where=""):
+    """The JSON path (``camera.width``, ``lights[0].intensity``) of the first field given twice."""
+    if isinstance(data, dict):
+        if getattr(data, "duplicates", ()):
+            key = data.duplicates[0]
+            return f"{where}.{key}" if where else key
+        for key, value in data.items():
+            found = _first_duplicate(value, f"{where}.{key}" if where else key)
+            if found:
+                return found
+    elif isinstance(data, list):
+        for i, value in enumerate(data):
+            found = _first_duplicate(value, f"{where}[{i}]")
+            if found:
+                return found
+    return None
+
+
+def load_json(text: str, source: str) -> Any:
+    """Parse JSON text, refusing a field given twice in one object (plain ``json`` would keep
+    the last silently). Raises :class:`json.JSONDecodeError` on bad syntax and
+    :class:`InputError` on a duplicate."""
+    data = json.loads(text, object_pairs_hook=_object_pairs)
+    duplicate = _first_duplicate(data)
+    if duplicate:
+        raise InputError(f"{source}: field {duplicate} is given twice; keep one of them")
+    return data
+
+
 # --- validation ---------------------------------------------------------------------------
+
+def _finite(value) -> bool:
+    """``math.isfinite`` that also says False for an integer too large for a float (10**400)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+def _show(value) -> str:
+    """A value as it would appear in the JSON file, cut short if long."""
+    text = json.dumps(value, default=repr)
+    return text if len(text) <= 40 else text[:37] + "..."
+
 
 class _Fields:
     """Reads typed fields of one JSON object, naming the field in every error."""
@@ -190,11 +247,12 @@ class _Fields:
             return default
         value = self.data[key]
         kind = "an integer" if integer else "a number"
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or (
-                integer and not float(value).is_integer()):
-            self.fail(f"{self.name(key)} must be {kind}, got {json.dumps(value)}")
-        if not math.isfinite(value):
-            self.fail(f"{self.name(key)} must be finite, got {value}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(f"{self.name(key)} must be {kind}, got {_show(value)}")
+        if not _finite(value):
+            self.fail(f"{self.name(key)} must be finite, got {_show(value)}")
+        if integer and not float(value).is_integer():
+            self.fail(f"{self.name(key)} must be {kind}, got {_show(value)}")
         if positive and value <= 0:
             self.fail(f"{self.name(key)} must be > 0, got {value:g}")
         if minimum is not None and value < minimum:
@@ -208,11 +266,11 @@ class _Fields:
             return default
         value = self.data[key]
         if (not isinstance(value, list) or len(value) != 3 or any(
-                isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v)
                 for v in value)):
-            self.fail(f"{self.name(key)} must be a list of 3 finite numbers, got {json.dumps(value)}")
+            self.fail(f"{self.name(key)} must be a list of 3 finite numbers, got {_show(value)}")
         if nonnegative and min(value) < 0:
-            self.fail(f"{self.name(key)} must have no negative component, got {value}")
+            self.fail(f"{self.name(key)} must have no negative component, got {_show(value)}")
         if nonzero and not any(value):
             self.fail(f"{self.name(key)} must not be the zero vector")
         return tuple(float(v) for v in value)
@@ -236,12 +294,18 @@ def _parse_scene(data: Any, source: str) -> Scene:
     if "lights" not in data:
         top.fail("missing field lights; add a list with at least one light")
     raw_lights = data["lights"]
+    if isinstance(raw_lights, dict):
+        top.fail("lights must be a list of lights, got one object; wrap it in [ ]")
     if not isinstance(raw_lights, list) or not raw_lights:
         top.fail("lights must be a non-empty list of lights; add at least one light")
     lights = []
     for i, raw in enumerate(raw_lights):
         where = f"lights[{i}]"
-        kind = raw.get("type") if isinstance(raw, dict) else None
+        if not isinstance(raw, dict):
+            top.fail(f"{where} must be a JSON object like {{\"type\": \"point\", ...}}, got {_show(raw)}")
+        if "type" not in raw:
+            top.fail(f"missing field {where}.type; add \"type\": \"point\" or \"directional\"")
+        kind = raw["type"]
         if kind == "point":
             f = _Fields(raw, where, source, {"type", "position", "color", "intensity"})
             position = f.vector("position")
@@ -258,5 +322,5 @@ def _parse_scene(data: Any, source: str) -> Scene:
                                 direction=tuple(float(x) for x in d / np.linalg.norm(d)),
                                 irradiance=f.number("irradiance", minimum=0.0)))
         else:
-            top.fail(f"{where}.type must be \"point\" or \"directional\", got {json.dumps(kind)}")
+            top.fail(f"{where}.type must be \"point\" or \"directional\", got {_show(kind)}")
     return Scene(camera, sphere, tuple(lights))
