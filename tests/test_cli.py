@@ -1,4 +1,5 @@
-"""The pbrfit command line: round trips, the demo, and every bad input's message and exit code."""
+"""The pbrfit command line: round trips, the demo, exit codes. Every bad input's exact message
+is in test_catalogue.py."""
 
 import json
 import os
@@ -83,81 +84,6 @@ def test_demo_recovers_gold(tmp_path, capsys):
     d = json.loads((tmp_path / "demo.json").read_text())
     assert np.allclose(d["f0"], [1.00, 0.71, 0.29], atol=0.01)
     assert d["roughness"] == pytest.approx(0.35, abs=0.01)
-
-
-def _bad_scene(tmp_path, name, data):
-    return write_json(tmp_path / name, data)
-
-
-LIGHT = {"type": "point", "position": [2, 2, 4], "intensity": 20}
-
-
-@pytest.mark.parametrize("case, message", [
-    ("missing image", "image file {tmp}/nope.exr does not exist; check the path"),
-    ("unreadable image", "cannot read image {tmp}/junk.png"),
-    ("size mismatch", "is 32x32 pixels but the scene's camera is 64x64; pass a scene whose camera matches"),
-    ("nan pixels", "has 1 NaN or Inf pixels; repair the image"),
-    ("sphere off image", "the sphere covers no pixel of the image"),
-    ("invalid json", "is not valid JSON"),
-    ("no lights", "missing field lights; add a list with at least one light"),
-    ("negative intensity", "lights[0].intensity must be >= 0, got -2"),
-    ("zero radius", "sphere.radius must be > 0, got 0"),
-    ("light inside sphere", "is inside the sphere (distance 0.5 <= radius 1); move the light outside it"),
-    ("unknown material", "unknown material 'unobtainium'; choose one of water, plastic_low"),
-    ("existing output", "already exists; pass --force to overwrite it"),
-])
-def test_bad_input_exits_2_with_one_line(tmp_path, capsys, scene_file, case, message):
-    good = tmp_path / "good.exr"
-    write_image(good, render(Material.from_table("gold", 0.5), default_scene(64)))
-    fit_args = None
-    if case == "missing image":
-        fit_args = [tmp_path / "nope.exr", "--scene", scene_file]
-    elif case == "unreadable image":
-        (tmp_path / "junk.png").write_bytes(b"\x89PNG not really")
-        fit_args = [tmp_path / "junk.png", "--scene", scene_file]
-    elif case == "size mismatch":
-        write_image(tmp_path / "small.exr", np.ones((32, 32, 3)))
-        fit_args = [tmp_path / "small.exr", "--scene", scene_file]
-    elif case == "nan pixels":
-        img = read_image(good).pixels.copy()
-        img[10, 10, 1] = np.nan
-        write_image(tmp_path / "nan.exr", img)
-        fit_args = [tmp_path / "nan.exr", "--scene", scene_file]
-    elif case == "sphere off image":
-        s = _bad_scene(tmp_path, "s.json", {"camera": {"width": 64}, "sphere": {"center": [9, 0, 0]}, "lights": [LIGHT]})
-        fit_args = [good, "--scene", s]
-    elif case == "invalid json":
-        (tmp_path / "s.json").write_text("{oops")
-        fit_args = [good, "--scene", tmp_path / "s.json"]
-    elif case == "no lights":
-        fit_args = [good, "--scene", _bad_scene(tmp_path, "s.json", {"camera": {"width": 64}})]
-    elif case == "negative intensity":
-        fit_args = [good, "--scene", _bad_scene(tmp_path, "s.json", {"lights": [{**LIGHT, "intensity": -2}]})]
-    elif case == "zero radius":
-        fit_args = [good, "--scene", _bad_scene(tmp_path, "s.json", {"sphere": {"radius": 0}, "lights": [LIGHT]})]
-    elif case == "light inside sphere":
-        fit_args = [good, "--scene", _bad_scene(tmp_path, "s.json", {"lights": [{**LIGHT, "position": [0, 0.5, 0]}]})]
-    if case == "unknown material":
-        argv = ["render", "--material", "unobtainium", "-o", tmp_path / "u.exr"]
-        out_file = tmp_path / "u.exr"
-    elif case == "existing output":
-        (tmp_path / "r.json").write_text("keep me")
-        argv = ["fit", good, "--scene", scene_file, "--json", tmp_path / "r.json"]
-        out_file = None
-    else:
-        argv = ["fit", *fit_args, "--json", tmp_path / "out.json"]
-        out_file = tmp_path / "out.json"
-    code, out, err = run(capsys, *argv)
-    assert code == 2
-    assert err.startswith("pbrfit: error: ") and err.count("\n") == 1, err
-    assert message.format(tmp=tmp_path) in err
-    assert "Traceback" not in err
-    if out_file is not None:
-        assert not out_file.exists()
-    if case == "existing output":
-        assert (tmp_path / "r.json").read_text() == "keep me"
-    leftovers = [f for f in os.listdir(tmp_path) if f.startswith(".")]
-    assert leftovers == []
 
 
 def test_console_script_exit_code_and_debug(tmp_path):

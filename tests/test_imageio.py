@@ -95,24 +95,7 @@ def test_grey_and_alpha_channels(tmp_path):
     assert np.array_equal(read_image(tmp_path / "a.exr").pixels, _ramp())  # alpha ignored
 
 
-def test_unreadable_files_give_one_line_errors(tmp_path):
-    with pytest.raises(InputError, match="does not exist; check the path"):
-        read_image(tmp_path / "none.png")
-    junk = tmp_path / "junk.png"
-    junk.write_bytes(b"this is not a png at all")
-    with pytest.raises(InputError, match=r"cannot read image .*junk.png") as err:
-        read_image(junk)
-    assert "\n" not in str(err.value)
-    empty = tmp_path / "empty.exr"
-    empty.write_bytes(b"")
-    with pytest.raises(InputError, match=r"is empty \(0 bytes\)"):
-        read_image(empty)
-    good = tmp_path / "t.png"
-    write_image(good, _ramp())
-    truncated = tmp_path / "trunc.png"
-    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
-    with pytest.raises(InputError, match="cannot read image"):
-        read_image(truncated)
+# Unreadable files (missing, empty, truncated, wrong extension, not an image): test_catalogue.py.
 
 
 def test_writes_never_overwrite_or_leave_partial_files(tmp_path):

@@ -3,10 +3,9 @@
 import json
 
 import numpy as np
-import pytest
 
 from conftest import write_json
-from pbrfit import InputError, Material, Scene, default_scene, load_scene, render
+from pbrfit import Material, Scene, default_scene, load_scene, render
 from pbrfit.render import pixel_geometry
 
 
@@ -81,43 +80,5 @@ def test_scene_round_trips_through_json(tmp_path):
     assert load_scene(path) == scene
 
 
-@pytest.mark.parametrize("data, message", [
-    ({"camera": {"width": 8}}, "missing field lights; add a list with at least one light"),
-    ({"lights": []}, "lights must be a non-empty list of lights"),
-    ({"lights": [{"type": "point", "position": [0, 0, 4], "intensity": -1}]},
-     "lights[0].intensity must be >= 0, got -1"),
-    ({"lights": [{"type": "point", "position": [0, 0, 4], "intensity": 1}], "sphere": {"radius": 0}},
-     "sphere.radius must be > 0, got 0"),
-    ({"lights": [{"type": "point", "position": [0, 0, 0.5], "intensity": 1}]},
-     "lights[0].position [0.0, 0.0, 0.5] is inside the sphere"),
-    ({"lights": [{"type": "spot", "position": [0, 0, 4]}]},
-     'lights[0].type must be "point" or "directional", got "spot"'),
-    ({"lights": [{"type": "point", "position": [0, 4], "intensity": 1}]},
-     "lights[0].position must be a list of 3 finite numbers"),
-    ({"lights": [{"type": "point", "intensity": 1}]}, "missing field lights[0].position"),
-    ({"lights": [{"type": "directional", "direction": [0, 0, 0], "irradiance": 1}]},
-     "lights[0].direction must not be the zero vector"),
-    ({"lights": [{"type": "point", "position": [0, 0, 4], "intensity": "bright"}]},
-     'lights[0].intensity must be a number, got "bright"'),
-    ({"camera": {"width": 0}, "lights": [{"type": "point", "position": [0, 0, 4], "intensity": 1}]},
-     "camera.width must be > 0, got 0"),
-    ({"camera": {"widht": 8}, "lights": [{"type": "point", "position": [0, 0, 4], "intensity": 1}]},
-     "camera has unknown field 'widht'"),
-    ([1, 2], "scene must be a JSON object, got list"),
-])
-def test_invalid_scene_fields_are_named(tmp_path, data, message):
-    path = write_json(tmp_path / "bad.json", data)
-    with pytest.raises(InputError) as err:
-        load_scene(path)
-    assert str(err.value).startswith(f"{path}: ")
-    assert message in str(err.value)
-    assert "\n" not in str(err.value)
-
-
-def test_invalid_json_and_missing_file(tmp_path):
-    bad = tmp_path / "broken.json"
-    bad.write_text('{"lights": [')
-    with pytest.raises(InputError, match=r"is not valid JSON \(line 1, column 13"):
-        load_scene(bad)
-    with pytest.raises(InputError, match="does not exist; check the path"):
-        load_scene(tmp_path / "nope.json")
+# Invalid scene files (every field missing, mistyped, out of range, duplicated) and their exact
+# messages: test_catalogue.py.
