@@ -1,0 +1,84 @@
+"""The study scripts of experiments/, each run with --quick into a temporary folder: their
+figures and numbers are written, and they say what a user would look at first.
+(About 2.5 minutes on two cores; deselect with -m "not experiments".)"""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PHOTOS = REPO.parent / "shared" / "data" / "photos" / "cse455_chrome_gray"
+
+pytestmark = pytest.mark.experiments
+
+
+def run_quick(name, out):
+    proc = subprocess.run([sys.executable, str(REPO / "experiments" / f"{name}.py"), "--quick", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    return proc.stdout
+
+
+def files(out, *names):
+    for name in names:
+        assert (out / name).stat().st_size > 200, name
+    return json.loads((out / f"{out.name}.json").read_text())
+
+
+def test_recovery(tmp_path):
+    out = tmp_path / "recovery"
+    stdout = run_quick("recovery", out)
+    data = files(out, "recovery.csv", "recovery.json", "f0_metallic.png", "f0_specular.png",
+                 "roughness_metallic.png", "roughness_specular.png")
+    clean = [s for s in data["summary"] if s["format"] == "exr" and s["noise"] == 0 and s["materials"] == "native"]
+    assert len(clean) == 2   # both workflows
+    for s in clean:          # noise-free float input, the material's own workflow: recovered
+        assert s["f0_err_max"] < 1e-2 and s["rough_err_max"] < 1e-2, s
+    # the worst cases are named, in the JSON and on stdout
+    worst = data["worst"]["metallic/native/f0_err"][0]
+    assert worst["material"] in stdout and "Worst cases" in stdout
+
+
+def test_identifiability(tmp_path):
+    out = tmp_path / "identifiability"
+    stdout = run_quick("identifiability", out)
+    data = files(out, "landscape.png", "errorbars.png", "lights.png", "errorbars.csv", "lights.csv")
+    ratio = data["errorbar_ratio"]
+    assert all(math.isfinite(v) for v in ratio.values())
+    # with the noise the Gauss-Newton covariance assumes, the error bars tell the truth
+    assert 0.3 < ratio["additive"] < 3, ratio
+    # with relative noise the linearised (sandwich) spread still does, parameter by parameter
+    for row in data["errorbars"]:
+        if not row["at_bound"]:
+            assert 0.3 < row["ratio_to_linearised"] < 3, row
+    rec = data["recommendation"]["one image"]
+    assert rec["lights"] > 1 and "Recommendation for light placement" in stdout
+    assert all(r["worst_stderr"] > 0 and math.isfinite(r["d_optimal"]) for r in data["lights"])
+
+
+def test_model_error(tmp_path):
+    out = tmp_path / "model_error"
+    stdout = run_quick("model_error", out)
+    data = files(out, "model_error.png", "model_error.csv")
+    s = data["summary"]
+    control = max(v["max_abs_roughness_bias"] for v in s.values() if v["control"])
+    for key in ("smith-ggx -> schlick-ggx", "schlick-ggx -> smith-ggx"):
+        bias = s[key]["max_abs_roughness_bias_r05"]   # roughness >= 0.5
+        assert bias > 1e-3 and bias > 100 * control, (key, bias, control)
+        assert f"{key}: max |roughness bias| {s[key]['max_abs_roughness_bias']:.3g}" in stdout
+    assert "Conclusion" in stdout
+
+
+@pytest.mark.skipif(not PHOTOS.is_dir(), reason="reference photographs ../shared/data/photos are not present")
+def test_photographs(tmp_path):
+    out = tmp_path / "photographs"
+    stdout = run_quick("photographs", out)
+    data = files(out, "fit.png", "holdout.png", "photographs.csv")
+    best = data["best"]
+    assert best is not None and not data["failures"]
+    assert best["heldout_rms_mean"] < best["lambertian_rms_mean"], best   # the model beats Lambert on unseen images
+    assert "held-out" in stdout
