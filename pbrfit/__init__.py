@@ -4,30 +4,38 @@ The pipeline, one module each: :mod:`~pbrfit.scene` (camera, sphere, lights) ->
 :mod:`~pbrfit.brdf` (the lecture's BRDF terms) -> :mod:`~pbrfit.render` (the point-light
 rendering equation) -> :mod:`~pbrfit.fit` (least squares with optimistix) ->
 :mod:`~pbrfit.imageio` (EXR/HDR/PNG/TIFF through OpenImageIO) and :mod:`~pbrfit.cli`.
+
+The names below are loaded on first use, so that ``import pbrfit.cli`` (and
+``pbrfit --help``) does not import JAX.
 """
 
+import importlib
 from importlib.metadata import PackageNotFoundError, version
 
-from .brdf import GEOMETRIES as GEOMETRIES
-from .errors import InputError as InputError
-from .fit import FitResult as FitResult
-from .fit import fit as fit
-from .imageio import Image as Image
-from .imageio import read_image as read_image
-from .imageio import write_image as write_image
-from .ior import f0_from_ior as f0_from_ior
-from .material import F0_TABLE as F0_TABLE
-from .material import MODELS as MODELS
-from .material import Material as Material
-from .render import render as render
-from .scene import Camera as Camera
-from .scene import Light as Light
-from .scene import Scene as Scene
-from .scene import Sphere as Sphere
-from .scene import default_scene as default_scene
-from .scene import load_scene as load_scene
-from .table import f0_table as f0_table
-from .table import fits_table as fits_table
+#: public name -> the module that defines it
+_EXPORTS = {
+    "GEOMETRIES": "names", "MODELS": "names", "InputError": "errors",
+    "FitFailure": "fit", "FitResult": "fit", "fit": "fit", "fit_batch": "fit",
+    "Image": "imageio", "read_image": "imageio", "write_image": "imageio",
+    "f0_from_ior": "ior", "F0_TABLE": "material", "Material": "material", "render": "render",
+    "Camera": "scene", "Light": "scene", "Scene": "scene", "Sphere": "scene",
+    "default_scene": "scene", "load_scene": "scene", "f0_table": "table", "fits_table": "table",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'pbrfit' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))
+
 
 try:
     __version__ = version("pbrfit")

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .names import ALPHA_MIN, GEOMETRIES
+
 __all__ = [
     "ALPHA_MIN",
     "DIELECTRIC_F0",
@@ -27,6 +29,7 @@ __all__ = [
     "alpha_from_roughness",
     "brdf",
     "cook_torrance",
+    "cook_torrance_lobe",
     "f0_from_metallic",
     "fresnel_schlick",
     "geometry_schlick_ggx",
@@ -36,19 +39,16 @@ __all__ = [
     "k_ibl",
     "lambert",
     "ndf_ggx",
+    "schlick_weight",
 ]
 
 #: F0 of every non-metal in the metallic workflow (the lecture: "we can simply set it to 0.04").
 DIELECTRIC_F0 = 0.04
 
-#: Smallest GGX alpha (as in Mitsuba 3): keeps the NDF finite as roughness -> 0.
-ALPHA_MIN = 1e-3
 
 #: Denominator guard of the Cook-Torrance term, where ``4 (n.v)(n.l) -> 0``.
 _EPS_DENOM = 1e-7
 
-#: The selectable shadowing-masking terms.
-GEOMETRIES = ("schlick-ggx", "smith-ggx")
 
 
 def alpha_from_roughness(roughness):
@@ -65,14 +65,18 @@ def f0_from_metallic(albedo, metallic):
     return DIELECTRIC_F0 * (1.0 - metallic) + jnp.asarray(albedo) * metallic
 
 
+def schlick_weight(cos_theta):
+    """Schlick's interpolation weight ``(1 - cos_theta)^5`` (0 head-on, 1 at grazing)."""
+    return (1.0 - jnp.clip(jnp.asarray(cos_theta), 0.0, 1.0)) ** 5
+
+
 def fresnel_schlick(cos_theta, f0):
     """Schlick's Fresnel: ``F = F0 + (1 - F0) (1 - cos_theta)^5``.
 
     ``cos_theta`` is ``h.v`` (view direction against the half vector); ``f0`` is the linear RGB
     reflectance at normal incidence. Returns linear RGB, broadcast over ``cos_theta[..., None]``.
     """
-    c = jnp.clip(jnp.asarray(cos_theta), 0.0, 1.0)[..., None]
-    return f0 + (1.0 - f0) * (1.0 - c) ** 5
+    return f0 + (1.0 - f0) * schlick_weight(cos_theta)[..., None]
 
 
 def ndf_ggx(n_dot_h, alpha):
@@ -125,15 +129,21 @@ def geometry_smith(n_dot_v, n_dot_l, roughness, geometry="schlick-ggx"):
     raise ValueError(f"unknown geometry {geometry!r}; choose one of {', '.join(GEOMETRIES)}")
 
 
+def cook_torrance_lobe(d, g, n_dot_v, n_dot_l):
+    """The colourless part of Cook-Torrance, ``D G / (4 (n.v)(n.l))``.
+
+    The denominator is floored at a tiny positive value so that ``n.v -> 0`` or ``n.l -> 0``
+    gives a finite value (there ``G -> 0`` too).
+    """
+    return d * g / jnp.maximum(4.0 * n_dot_v * n_dot_l, _EPS_DENOM)
+
+
 def cook_torrance(d, f, g, n_dot_v, n_dot_l):
     """Cook-Torrance specular BRDF ``D F G / (4 (n.v)(n.l))``.
 
-    ``f`` is RGB (last axis 3); ``d``, ``g`` and the cosines are scalars per sample. The
-    denominator is floored at a tiny positive value so that ``n.v -> 0`` or ``n.l -> 0`` gives
-    a finite value (there ``G -> 0`` too).
+    ``f`` is RGB (last axis 3); ``d``, ``g`` and the cosines are scalars per sample.
     """
-    denom = jnp.maximum(4.0 * n_dot_v * n_dot_l, _EPS_DENOM)
-    return f * (d * g / denom)[..., None]
+    return f * cook_torrance_lobe(d, g, n_dot_v, n_dot_l)[..., None]
 
 
 def lambert(albedo):

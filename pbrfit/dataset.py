@@ -42,7 +42,7 @@ import numpy as np
 from .errors import InputError
 from .fit import FitResult, _fit_samples, _predict, check_options, make_result
 from .imageio import Image, read_image, read_mask
-from .render import incidence, light_arrays, pixel_geometry
+from .render import incidence, light_arrays, pixel_geometry, shading_terms
 from .scene import Light, Scene, _finite, _parse_scene, _show, load_json
 
 __all__ = ["Dataset", "View", "fit_circle", "fit_dataset", "load_dataset", "read_directions",
@@ -388,7 +388,7 @@ def fit_dataset(dataset: Dataset, *, model: str = "metallic", geometry: str = "s
     if test:
         import jax.numpy as jnp
         t_target, t_valid, t_inc, t_pix, t_clipped = _samples(dataset, test, edge, max_samples)
-        pred = np.asarray(_predict(jnp.asarray(sol.p, jnp.float32), t_inc, model, geometry)) * sol.k
+        pred = np.asarray(_predict(jnp.asarray(sol.p, jnp.float32), shading_terms(t_inc), model, geometry)).T * sol.k
         coef, _ = _lambertian(target, valid, inc)
         _, t_basis = _lambertian(t_target, t_valid, t_inc)
         lam = t_basis * coef

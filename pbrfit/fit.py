@@ -1,15 +1,18 @@
 """Least-squares recovery of a material from an image of the sphere.
 
-Pipeline: the pixels on the sphere (minus clipped and masked ones) -> residuals
-``render(params) - image`` in linear radiance -> a coarse search (a roughness x metallic
-grid, each grid point with its colours solved per channel by two Gauss-Newton steps) -> the
-optimistix Levenberg-Marquardt solver from the best two distinct starts, run together under
-``vmap`` -> the start with the lowest cost -> standard errors from the Gauss-Newton covariance
-``sigma^2 (J^T J)^-1`` in the physical parameters.
+Pipeline: the pixels on the sphere (minus clipped and masked ones) -> the material-free
+:class:`~pbrfit.render.ShadingTerms` of every sample, computed once -> a start from the
+roughness profile (:func:`_profile_start`: for each of 24 roughness values, F0 and the
+diffuse colour solved per channel in closed form -- the render is linear in them at fixed
+roughness) -> the optimistix Levenberg-Marquardt solver on all samples, unbounded -> an active
+set (:func:`_solve_bounded`): parameters the data push out of their box are fixed on the bound
+and the rest solved again, until the set no longer changes -> standard errors from the
+Gauss-Newton covariance ``sigma^2 (J^T J)^-1`` in the physical parameters.
 
-Bounded parameters are solved for through the smooth map ``p = lo + (hi - lo)(1 + sin y) / 2``
-(as MINUIT does): it reaches the bounds exactly (gold's red F0 is 1.0, a metal's metallic 1.0)
-without a constrained solver.
+Bounds are handled by the active set, not by a change of variables: a map such as
+``p = lo + (hi - lo)(1 + sin y) / 2`` reaches the bounds but flattens there, and the solver
+then halves its distance to the bound at every step (gold's red F0 is 1.0 and a metal's
+metallic 1.0, so that is the common case, not the rare one).
 """
 
 from __future__ import annotations
@@ -20,52 +23,45 @@ import time
 from typing import Any, NamedTuple
 
 import colour
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import lineax as lx
 import optimistix as optx
 
-from .brdf import ALPHA_MIN, f0_from_metallic
+from .brdf import ALPHA_MIN, DIELECTRIC_F0, f0_from_metallic
 from .errors import InputError
 from .imageio import Image
 from .material import MODELS, Material
-from .render import check_geometry, incidence, light_arrays, outgoing_radiance, pixel_geometry
+from .names import LOSSES, SCALES
+from .render import (check_geometry, incidence, light_arrays, pixel_geometry, radiance_from_terms,
+                     shading_terms, specular_bases)
 from .scene import Scene
 
-__all__ = ["LOSSES", "SCALES", "FitResult", "fit"]
+__all__ = ["LOSSES", "SCALES", "FitFailure", "FitResult", "fit", "fit_batch"]
 
-#: Camera unknowns a fit can solve for: none, one exposure, or one scale per channel.
-SCALES = ("none", "exposure", "white-balance")
-#: Losses: plain least squares, or robust ones solved by iteratively reweighted least squares.
-LOSSES = ("linear", "huber", "cauchy")
 
 _ROUGHNESS_MIN = float(np.sqrt(ALPHA_MIN))
-_ROUGHNESS_GRID = (0.05, 0.1, 0.17, 0.27, 0.4, 0.6, 0.85)
+#: The roughness values of the profile search, evenly spaced in log roughness.
+_PROFILE_ROUGHNESS = tuple(float(r) for r in np.geomspace(_ROUGHNESS_MIN, 1.0, 24))
+#: The metallic values tried when the profile's F0 and diffuse colour are mapped to albedo.
+_PROFILE_METALLIC = tuple(float(m) for m in np.linspace(0.0, 1.0, 21))
 
 
 class _Parametrisation(NamedTuple):
     names: tuple[str, ...]          # one per scalar parameter, in vector order
     lo: tuple[float, ...]
     hi: tuple[float, ...]
-    colour_groups: tuple[tuple[int, int, int], ...]   # RGB triples solved per channel
-    grid: tuple[tuple[float, ...], ...]               # coarse-search starting points
-
-
-def _grid(levels, fill):
-    return tuple(fill(a, r) for a in levels for r in _ROUGHNESS_GRID)
 
 
 _PARAMS = {
     "metallic": _Parametrisation(
         names=("albedo_r", "albedo_g", "albedo_b", "metallic", "roughness"),
-        lo=(0.0, 0.0, 0.0, 0.0, _ROUGHNESS_MIN), hi=(1.0, 1.0, 1.0, 1.0, 1.0),
-        colour_groups=((0, 1, 2),),
-        grid=_grid((0.0, 0.5, 1.0), lambda m, r: (0.5, 0.5, 0.5, m, r))),
+        lo=(0.0, 0.0, 0.0, 0.0, _ROUGHNESS_MIN), hi=(1.0, 1.0, 1.0, 1.0, 1.0)),
     "specular": _Parametrisation(
         names=("f0_r", "f0_g", "f0_b", "diffuse_r", "diffuse_g", "diffuse_b", "roughness"),
-        lo=(0.0,) * 6 + (_ROUGHNESS_MIN,), hi=(1.0,) * 7,
-        colour_groups=((0, 1, 2), (3, 4, 5)),
-        grid=_grid((0.04, 0.5), lambda f, r: (f, f, f, 0.5, 0.5, 0.5, r))),
+        lo=(0.0,) * 6 + (_ROUGHNESS_MIN,), hi=(1.0,) * 7),
 }
 
 
@@ -77,9 +73,10 @@ def _shading(model: str, p):
     return p[:3], p[3:6], p[6]
 
 
-def _predict(p, inc, model, geometry):
+def _predict(p, terms, model, geometry):
+    """The render at the samples of :class:`~pbrfit.render.ShadingTerms` ``terms``."""
     f0, diffuse, roughness = _shading(model, p)
-    return outgoing_radiance(inc, f0, diffuse, roughness, geometry)
+    return radiance_from_terms(terms, f0, diffuse, roughness, geometry)
 
 
 def _best_scale(pred, target, weight, scale):
@@ -88,116 +85,183 @@ def _best_scale(pred, target, weight, scale):
     channel (``"white-balance"``)."""
     if scale == "none":
         return jnp.ones(3, pred.dtype)
-    w2 = jnp.square(weight)[:, None]
-    num, den = jnp.sum(w2 * pred * target, 0), jnp.sum(w2 * pred * pred, 0)
+    w2 = jnp.square(weight)
+    num, den = jnp.sum(w2 * pred * target, -1), jnp.sum(w2 * pred * pred, -1)
     if scale == "exposure":
         return jnp.full(3, jnp.sum(num) / jnp.maximum(jnp.sum(den), 1e-30))
     return num / jnp.maximum(den, 1e-30)
 
 
 def _residuals(p, args, model, geometry, scale="none"):
-    target, weight, inc = args
-    pred = _predict(p, inc, model, geometry)
-    return weight[:, None] * (_best_scale(pred, target, weight, scale) * pred - target)
+    target, weight, terms = args
+    pred = _predict(p, terms, model, geometry)
+    return weight * (_best_scale(pred, target, weight, scale)[:, None] * pred - target)
 
 
-def _to_y(p, lo, hi):
-    return jnp.arcsin(jnp.clip(2.0 * (p - lo) / (hi - lo) - 1.0, -1.0, 1.0))
+def _profile_start(target, weight, terms, model, geometry):
+    """A start for the solver from the roughness profile, in closed form.
 
+    At a fixed roughness the render is ``u A + F0 B + C`` per channel
+    (:class:`~pbrfit.render.ShadingTerms`), linear in ``u = diffuse (1 - F0) / pi`` and
+    ``F0``: each of :data:`_PROFILE_ROUGHNESS` gets its 2x2 weighted least squares per
+    channel, the best one is refined by a parabola in log roughness, and (metallic workflow)
+    the F0 and diffuse colour found are matched by the best of :data:`_PROFILE_METALLIC` and
+    its albedo. The camera scale is left to the solver (it is solved in closed form there)."""
+    w2 = jnp.square(weight)
+    a = terms.diffuse_basis
+    dt = target.dtype
 
-def _to_p(y, lo, hi):
-    return lo + (hi - lo) * 0.5 * (1.0 + jnp.sin(y))
+    def colours(r):
+        b, c = specular_bases(r, terms, geometry)
+        y = target - c
+        aa, ab, bb = jnp.sum(w2 * a * a, -1), jnp.sum(w2 * a * b, -1), jnp.sum(w2 * b * b, -1)
+        ay, by = jnp.sum(w2 * a * y, -1), jnp.sum(w2 * b * y, -1)
+        det = jnp.maximum(aa * bb - ab * ab, 1e-12 * aa * bb + 1e-30)
+        f0 = jnp.clip((aa * by - ab * ay) / det, 0.0, 1.0)
+        u = jnp.maximum((bb * ay - ab * by) / det, 0.0)
+        diffuse = jnp.clip(jnp.pi * u / jnp.maximum(1.0 - f0, 1e-3), 0.0, 1.0)
+        return f0, diffuse, b, c
 
+    def cost(f0, diffuse, b, c):
+        pred = (diffuse * (1.0 - f0) / jnp.pi)[:, None] * a + f0[:, None] * b + c
+        return jnp.sum(w2 * jnp.square(pred - target))
 
-def _solve_colours(p, args, model, geometry, scale, par: _Parametrisation):
-    """Two Gauss-Newton steps on the colour parameters only, channel by channel (a channel's
-    residual depends only on that channel's colours), from ``p``."""
-    lo, hi = jnp.asarray(par.lo), jnp.asarray(par.hi)
-    fun = functools.partial(_residuals, args=args, model=model, geometry=geometry, scale=scale)
-    for _ in range(2):
-        cols = []
-        for group in par.colour_groups:
-            tangent = jnp.zeros_like(p).at[jnp.asarray(group)].set(1.0)
-            r, j = jax.jvp(fun, (p,), (tangent,))
-            cols.append(j)
-        jac = jnp.stack(cols, -1)                                   # (N, 3, G)
-        jtj = jnp.einsum("ncg,nch->cgh", jac, jac) + 1e-9 * jnp.eye(len(cols))
-        jtr = jnp.einsum("ncg,nc->cg", jac, r)
-        step = -jnp.linalg.solve(jtj, jtr[..., None])[..., 0]      # (3, G)
-        for g, group in enumerate(par.colour_groups):
-            p = p.at[jnp.asarray(group)].add(step[:, g])
-        p = jnp.clip(p, lo, hi)
-    return p
+    grid = jnp.asarray(_PROFILE_ROUGHNESS, dt)
+    costs = jax.vmap(lambda r: cost(*colours(r)))(grid)
+    costs = jnp.where(jnp.isfinite(costs), costs, jnp.inf)
+    j = jnp.clip(jnp.argmin(costs), 1, len(_PROFILE_ROUGHNESS) - 2)
+    c0, c1, c2 = costs[j - 1], costs[j], costs[j + 1]
+    curv = c0 - 2.0 * c1 + c2
+    shift = jnp.where(curv > 0, jnp.clip(0.5 * (c0 - c2) / jnp.where(curv > 0, curv, 1.0), -1.0, 1.0), 0.0)
+    step = jnp.log(grid[1] / grid[0])
+    best = jnp.argmin(costs)
+    log_r = jnp.where((best == j) & jnp.isfinite(curv), jnp.log(grid[j]) + shift * step, jnp.log(grid[best]))
+    r = jnp.exp(log_r)
+    f0, diffuse, b, c = colours(r)
+    if model == "specular":
+        return jnp.concatenate([f0, diffuse, r[None]])
+    # albedo (1 - m) = diffuse and 0.04 (1 - m) + m albedo = F0: for each m, the albedo that
+    # best satisfies both, ranked by the cost on the data.
+    ms = jnp.asarray(_PROFILE_METALLIC, dt)
 
+    def albedo(m):
+        return jnp.clip(((1.0 - m) * diffuse + m * (f0 - DIELECTRIC_F0 * (1.0 - m)))
+                        / ((1.0 - m) ** 2 + m ** 2), 0.0, 1.0)
 
-def _lm(p_start, args, model, geometry, scale, max_steps, rtol, atol):
-    """Levenberg-Marquardt (optimistix) from ``p_start`` in the unbounded variables."""
-    par = _PARAMS[model]
-    lo, hi = jnp.asarray(par.lo), jnp.asarray(par.hi)
-    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
-    fn = lambda y, a: _residuals(_to_p(y, lo, hi), a, model, geometry, scale)
-    sol = optx.least_squares(fn, solver, _to_y(p_start, lo, hi), args=args, max_steps=max_steps,
-                             throw=False)
-    p = _to_p(sol.value, lo, hi)
-    cost = jnp.sum(jnp.square(_residuals(p, args, model, geometry, scale)))
-    return p, cost, sol.result._value, sol.stats["num_steps"]
+    def cost_m(m):
+        al = albedo(m)
+        return cost(DIELECTRIC_F0 * (1.0 - m) + m * al, al * (1.0 - m), b, c)
+
+    m = ms[jnp.argmin(jax.vmap(cost_m)(ms))]
+    return jnp.concatenate([albedo(m), m[None], r[None]])
 
 
 _STATIC = ("model", "geometry", "scale", "max_steps")
 
+#: Rounding noise of the float32 loss, per residual, in units of the image's mean squared: a
+#: highlight 100x the mean carries ~1e-5 of rounding, so two evaluations of the same optimum
+#: can differ by this much.
+_LOSS_FLOOR = 1e-9
+
+
+class _FloorTrustRegion(optx.ClassicalTrustRegion):
+    """Levenberg-Marquardt's trust region, except that a step whose loss is worse by less
+    than the rounding noise ``floor`` is accepted. At the optimum of a noise-free image the
+    loss is rounding noise; the classical rule then rejects about every other step and
+    shrinks the region ~15 times before a step is small enough to pass (measured: 4 steps to
+    the optimum, 16 more to stop)."""
+
+    floor: float = 0.0
+
+    def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
+        step_size, accept, result, new_state = super().step(first_step, y, y_eval, f_info,
+                                                            f_eval_info, state)
+        within = f_eval_info.as_min() - f_info.as_min() <= self.floor
+        return (jnp.where(within & ~accept, state.step_size, step_size), accept | within, result,
+                jax.tree_util.tree_map(lambda a, b: jnp.where(within & ~accept, a, b), state, new_state))
+
+
+@functools.partial(jax.jit, static_argnames=("model", "geometry"))
+def _start(target, weight, terms, coarse, *, model, geometry):
+    """:func:`_profile_start` on the ``coarse`` samples."""
+    sub = jax.tree_util.tree_map(lambda x: x[..., coarse], (target, weight, terms))
+    return _profile_start(*sub, model, geometry)
+
 
 @functools.partial(jax.jit, static_argnames=_STATIC)
-def _solve(target, weight, inc, coarse, *, model, geometry, scale, max_steps, rtol, atol):
-    """Coarse search and two starts on the ``coarse`` samples, polish on all of them; compiled
-    once per (sample count, light count, model, geometry, scale)."""
+def _lm(p_start, fixed, target, weight, terms, *, model, geometry, scale, max_steps, rtol, atol):
+    """Levenberg-Marquardt (optimistix) from ``p_start``, unbounded, with the parameters where
+    ``fixed`` is True held at their start. Returns the parameters, the cost, optimistix's
+    result code, the number of steps and the gradient of the cost (for the active set)."""
+    args = (target, weight, terms)
+    fn = lambda y, a: _residuals(jnp.where(fixed, p_start, y), a, model, geometry, scale)
+    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm, linear_solver=_LINEAR)
+    solver = eqx.tree_at(lambda s: s.search, solver, _FloorTrustRegion(floor=_LOSS_FLOOR * target.size))
+    sol = optx.least_squares(fn, solver, p_start, args=args, max_steps=max_steps, throw=False)
+    p = jnp.where(fixed, p_start, sol.value)
+    cost_fn = lambda q: 0.5 * jnp.sum(jnp.square(_residuals(q, args, model, geometry, scale)))
+    cost, grad = jax.value_and_grad(cost_fn)(p)
+    return p, 2.0 * cost, sol.result._value, sol.stats["num_steps"], grad
+
+
+#: How far past a bound a solved parameter may be and still count as on it (then clipped).
+_BOUND_TOL = 1e-5
+_LINEAR = lx.QR()
+
+
+def _solve_bounded(p, target, weight, terms, *, model, rounds=4, **opts):
+    """:func:`_lm` inside the box, by an active set: solve; fix every free parameter that
+    left the box on the bound it crossed and release every fixed one whose gradient points
+    into the box; solve again, until the set stops changing (at most ``rounds`` times).
+    Works on one fit (``p`` of shape ``(P,)``) or, vmapped, on a batch ``(B, P)``."""
     par = _PARAMS[model]
-    full = (target, weight, inc)
-    sub = jax.tree_util.tree_map(lambda x: x[coarse], full)
-
-    def cost(p, args):
-        return jnp.sum(jnp.square(_residuals(p, args, model, geometry, scale)))
-
-    # Coarse search: every grid point with its colours solved, ranked by cost.
-    grid = jnp.asarray(par.grid, dtype=target.dtype)
-    starts = jax.vmap(lambda p: _solve_colours(p, sub, model, geometry, scale, par))(grid)
-    costs = jax.vmap(lambda p: cost(p, sub))(starts)
-    first = jnp.argmin(costs)
-    # Second start: the best one in another roughness band, so that one basin cannot catch both.
-    rough = starts[:, -1]
-    far = jnp.abs(jnp.log(rough) - jnp.log(rough[first])) > 0.45
-    second = jnp.argmin(jnp.where(far, costs, jnp.inf))
-    p1, c1, _, steps1 = jax.vmap(lambda p: _lm(p, sub, model, geometry, scale, max_steps, rtol, atol))(
-        starts[jnp.stack([first, second])])
-    best = jnp.argmin(jnp.where(jnp.isfinite(c1), c1, jnp.inf))
-    p, c, result, steps = _lm(p1[best], full, model, geometry, scale, max_steps, rtol, atol)
-    return p, c, result, steps1[best] + steps
-
-
-@functools.partial(jax.jit, static_argnames=_STATIC)
-def _polish(p, target, weight, inc, *, model, geometry, scale, max_steps, rtol, atol):
-    """Levenberg-Marquardt from ``p`` on all samples (one step of reweighting)."""
-    return _lm(p, (target, weight, inc), model, geometry, scale, max_steps, rtol, atol)
+    lo, hi = np.asarray(par.lo), np.asarray(par.hi)
+    p = np.asarray(p)
+    batched = p.ndim == 2
+    lm = jax.vmap(functools.partial(_lm, model=model, **opts)) if batched else \
+        functools.partial(_lm, model=model, **opts)
+    fixed = np.zeros(p.shape, bool)
+    steps = np.zeros(p.shape[:-1], np.int64)
+    stable = np.zeros(p.shape[:-1], bool)
+    for _ in range(rounds):
+        out = lm(jnp.asarray(p, target.dtype), jnp.asarray(fixed), target, weight, terms)
+        p, cost, result, more, grad = (np.asarray(x) for x in out)
+        steps = steps + more
+        # out by more than rounding (closer, clipping is all it takes)
+        outside = ~fixed & ((p < lo - _BOUND_TOL) | (p > hi + _BOUND_TOL))
+        # pulled inwards harder than the free parameters' gradients (rounding noise at their
+        # optimum): otherwise the bound is as good as the optimum and the set would flip-flop
+        noise = 10.0 * np.max(np.where(fixed, 0.0, np.abs(grad)), axis=-1, keepdims=True)
+        release = fixed & (np.abs(grad) > noise) & (((p <= lo) & (grad < 0)) | ((p >= hi) & (grad > 0)))
+        stable = ~(outside | release).any(-1)
+        if stable.all():
+            break
+        fixed = (fixed | outside) & ~release
+        p = np.clip(p, lo, hi)
+    # an unstable active set is reported, not hidden: it counts as not converged
+    result = np.where(stable, result, np.maximum(result, 1))
+    return np.clip(p, lo, hi), cost, result, steps
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
-def _scaled_residuals(p, target, weight, inc, *, model, geometry, scale):
+def _scaled_residuals(p, target, weight, terms, *, model, geometry, scale):
     """Camera scale and unweighted residuals ``k * render - image`` (what IRLS reweights)."""
-    pred = _predict(p, inc, model, geometry)
+    pred = _predict(p, terms, model, geometry)
     k = _best_scale(pred, target, weight, scale)
-    return k, k * pred - target
+    return k, k[:, None] * pred - target
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
-def _evaluate(p, target, weight, inc, *, model, geometry, scale):
+def _evaluate(p, target, weight, terms, *, model, geometry, scale):
     """:func:`_scaled_residuals` and the Jacobian of the weighted residuals in the physical
     parameters plus ``log k`` (what the covariance needs)."""
-    k, r = _scaled_residuals(p, target, weight, inc, model=model, geometry=geometry, scale=scale)
+    k, r = _scaled_residuals(p, target, weight, terms, model=model, geometry=geometry, scale=scale)
     n_k = {"none": 0, "exposure": 1, "white-balance": 3}[scale]
 
     def explicit(q):
         pp, logk = q[:p.shape[0]], q[p.shape[0]:]
         kk = jnp.ones(3) if n_k == 0 else jnp.broadcast_to(jnp.exp(logk), (3,))
-        return (weight[:, None] * (kk * _predict(pp, inc, model, geometry) - target)).reshape(-1)
+        return (weight * (kk[:, None] * _predict(pp, terms, model, geometry) - target)).reshape(-1)
 
     q = jnp.concatenate([p, jnp.log(jnp.maximum(k[:n_k], 1e-30))])
     return k, r, jax.jacfwd(explicit)(q)
@@ -226,37 +290,62 @@ class _Solution(NamedTuple):
     steps: int
 
 
-def _fit_samples(target, valid, inc, coarse, *, model, geometry, scale="none", loss="linear",
-                 max_steps=256, rtol=1e-5, atol=1e-6, irls_steps=5) -> _Solution:
-    """The solver core over flat samples (pixel x image), shared by :func:`fit` and
-    :func:`pbrfit.dataset.fit_dataset`."""
-    # Solve in units of the image's mean radiance, so that tolerances do not depend on the
+def _fit_samples(target, valid, inc, coarse, **opts) -> _Solution:
+    """The solver core over flat samples (pixel x image) of one fit, shared by :func:`fit`
+    and :func:`pbrfit.dataset.fit_dataset`: :func:`_fit_batch_samples` of a batch of one."""
+    batch = jax.tree_util.tree_map(lambda x: np.asarray(x)[None], (target, valid, inc))
+    return _fit_batch_samples(*batch, coarse, **opts)[0]
+
+
+def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="none", loss="linear",
+                       max_steps=256, rtol=1e-4, atol=1e-5, irls_steps=5, sharding=None) -> list[_Solution]:
+    """The solver core, vmapped over a batch: ``target`` ``(B, N, 3)``, ``valid`` ``(B, N)``,
+    ``inc`` an :class:`~pbrfit.render.Incidence` of ``(B, N, L)``. ``sharding``, if given,
+    places the batch axis across devices (:func:`fit_batch`)."""
+    # Solve in units of each image's mean radiance, so that tolerances do not depend on the
     # exposure (radiance is linear in the lights' power; the parameters are unchanged).
-    unit = float(np.mean(target[valid > 0]))
-    target = jnp.asarray(target / unit)
-    inc = inc._replace(radiance=inc.radiance / unit)
+    target, valid = np.asarray(target, np.float32), np.asarray(valid, np.float32)
+    unit = np.array([np.mean(t[v > 0]) if np.any(v > 0) else 1.0 for t, v in zip(target, valid)])
+    unit = np.where(np.isfinite(unit) & (unit > 0), unit, 1.0).astype(np.float32)
+    terms = jax.vmap(shading_terms)(inc)
+    terms = terms._replace(irradiance=terms.irradiance / unit[:, None, None, None],
+                           diffuse_basis=terms.diffuse_basis / unit[:, None, None])
+    target = np.transpose(target, (0, 2, 1)) / unit[:, None, None]
+    place = (lambda x: jax.device_put(x, sharding)) if sharding is not None else jnp.asarray
+    target, terms = place(target), jax.tree_util.tree_map(place, terms)
     opts = dict(model=model, geometry=geometry, scale=scale)
     tol = dict(max_steps=max_steps, rtol=np.float32(rtol), atol=np.float32(atol))
-    weight = jnp.asarray(valid, jnp.float32)
-    p, cost, result, steps = _solve(target, weight, inc, jnp.asarray(coarse), **opts, **tol)
+    weight = place(valid)
+    coarse = jnp.asarray(coarse)
+    p = jax.vmap(lambda t, w, s: _start(t, w, s, coarse, model=model, geometry=geometry))(target, weight, terms)
+    p, cost, result, steps = _solve_bounded(p, target, weight, terms, **opts, **tol)
     if loss != "linear":
+        done = np.zeros(len(p), bool)
         for _ in range(irls_steps):
-            _, r = _scaled_residuals(p, target, jnp.asarray(valid, jnp.float32), inc, **opts)
-            u = np.sqrt(np.mean(np.square(np.asarray(r)), -1))
-            sigma = 1.4826 * float(np.median(u[valid > 0])) or 1.0
-            weight = jnp.asarray(valid * np.sqrt(_robust_weights(u / sigma, loss)), jnp.float32)
-            p_new, cost, result, more = _polish(p, target, weight, inc, **opts, **tol)
-            steps += more
-            converged = float(jnp.max(jnp.abs(p_new - p))) < 1e-4
-            p = p_new
-            if converged:
+            _, r = jax.vmap(functools.partial(_scaled_residuals, **opts))(
+                jnp.asarray(p, jnp.float32), target, place(valid), terms)
+            u = np.sqrt(np.mean(np.square(np.asarray(r)), 1))                      # (B, N)
+            sigma = np.array([1.4826 * np.median(ui[v > 0]) if np.any(v > 0) else 1.0
+                              for ui, v in zip(u, valid)])
+            sigma = np.where(sigma > 0, sigma, 1.0)
+            w_new = valid * np.sqrt(_robust_weights(u / sigma[:, None], loss))
+            weight = place(np.where(done[:, None], np.asarray(weight), w_new).astype(np.float32))
+            p_new, cost_new, result_new, more = _solve_bounded(p, target, weight, terms, **opts, **tol)
+            keep = done[:, None]
+            steps = steps + np.where(done, 0, more)
+            cost, result = np.where(done, cost, cost_new), np.where(done, result, result_new)
+            moved = np.max(np.abs(p_new - p), -1)
+            p = np.where(keep, p, p_new)
+            done |= moved < 1e-4
+            if done.all():
                 break
-    k, r, jac = _evaluate(p, target, weight, inc, **opts)
+    k, r, jac = jax.vmap(functools.partial(_evaluate, **opts))(jnp.asarray(p, jnp.float32), target, weight, terms)
     par = _PARAMS[model]
-    return _Solution(np.clip(np.asarray(p, np.float64), par.lo, par.hi), np.asarray(k, np.float64),
-                     np.asarray(r, np.float64) * unit, np.asarray(weight, np.float64),
-                     np.asarray(jac, np.float64) * unit, float(cost) * unit * unit,
-                     int(result), int(steps))
+    k, r, jac, weight = (np.asarray(x, np.float64) for x in (k, r, jac, weight))
+    return [_Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], r[i].T * unit[i],
+                      weight[i], jac[i] * unit[i], float(cost[i]) * float(unit[i]) ** 2,
+                      int(result[i]), int(steps[i]))
+            for i in range(len(p))]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -294,6 +383,17 @@ class FitResult:
         return self.material.model
 
     @property
+    def identifiable(self) -> bool:
+        """False when the images leave a parameter free, or let two trade off against each
+        other (``warnings`` says which): the values are then one answer among many."""
+        return not self.warnings
+
+    @property
+    def status(self) -> str:
+        """``"converged"`` or ``"not converged"`` (a :class:`FitFailure` says ``"failed"``)."""
+        return "converged" if self.converged else "not converged"
+
+    @property
     def f0(self) -> tuple[float, float, float]:
         return self.material.f0
 
@@ -319,7 +419,8 @@ class FitResult:
             "model": m.model, "geometry": self.geometry, "albedo": list(m.albedo),
             "metallic": m.metallic, "roughness": m.roughness, "alpha": m.alpha,
             "f0": list(m.f0), "f0_srgb": list(self.f0_srgb), "diffuse": list(m.diffuse),
-            "stderr": self.stderr, "rms": self.rms, "converged": self.converged,
+            "stderr": self.stderr, "rms": self.rms, "status": self.status, "converged": self.converged,
+            "identifiable": self.identifiable,
             "message": self.message, "iterations": self.iterations, "seconds": self.seconds,
             "pixels": self.n_pixels, "clipped_pixels": self.n_clipped, "loss": self.loss,
             "exposure": self.exposure,
@@ -370,6 +471,21 @@ class FitResult:
         return "\n".join(lines)
 
 
+#: The fewest usable sphere pixels a fit accepts.
+_MIN_PIXELS = 10
+
+#: The error for an image that no light reaches.
+_NOTHING_LIT = ("the scene's lights reach no visible pixel of the sphere (each is behind it or has zero "
+                "power): nothing to fit; put a light on the camera's side")
+
+
+def _check_lit(inc, weight):
+    """Refuse a fit where no light reaches any usable sample (every parameter would be free)."""
+    e = np.asarray(inc.radiance).max(-1) * np.asarray(inc.n_dot_l)       # (N, L)
+    if not np.any(e[np.asarray(weight) > 0] > 0):
+        raise InputError(_NOTHING_LIT)
+
+
 def _pixels_to_fit(image, scene: Scene, mask):
     """On-sphere pixel indices, linear targets and 0/1 weights, after checking the image."""
     clipped = None
@@ -385,10 +501,6 @@ def _pixels_to_fit(image, scene: Scene, mask):
     if pixels.shape[:2] != (h, w):
         raise InputError(f"{name} is {pixels.shape[1]}x{pixels.shape[0]} pixels but the scene's camera is "
                          f"{w}x{h}; pass a scene whose camera matches the image")
-    bad = ~np.isfinite(pixels).all(-1)
-    if bad.any():
-        raise InputError(f"{name} has {int(bad.sum())} NaN or Inf pixels; repair the image (or mask "
-                         "them out) before fitting")
     geom = pixel_geometry(scene)
     keep = geom.mask.copy()
     if mask is not None:
@@ -396,6 +508,17 @@ def _pixels_to_fit(image, scene: Scene, mask):
         if mask.shape != (h, w):
             raise InputError(f"mask has shape {mask.shape} but the image is {h}x{w}; pass a mask of the image's size")
         keep &= mask
+    # NaN or Inf only matter where they would be fitted (the background and masked-out pixels
+    # may hold anything)
+    bad = ~np.isfinite(pixels).all(-1) & keep
+    if bad.any():
+        raise InputError(f"{name} has {int(bad.sum())} NaN or Inf pixels; repair the image (or mask "
+                         "them out) before fitting")
+    pixels = np.where(keep[..., None], pixels, 0.0)
+    n_sphere = int(geom.mask.sum())
+    if 0 < n_sphere < _MIN_PIXELS:
+        raise InputError(f"the sphere covers only {n_sphere} pixel{'s' * (n_sphere != 1)} of the {w}x{h} image, "
+                         f"fewer than the {_MIN_PIXELS} a fit needs; use a larger image")
     n_clipped = 0
     if clipped is not None:
         n_clipped = int((keep & clipped).sum())
@@ -405,7 +528,7 @@ def _pixels_to_fit(image, scene: Scene, mask):
     idx = np.flatnonzero(geom.mask)
     weight = keep.ravel()[idx].astype(np.float32)
     target = pixels.reshape(-1, 3)[idx].astype(np.float32)
-    if weight.sum() < 10:
+    if weight.sum() < _MIN_PIXELS:
         raise InputError(f"only {int(weight.sum())} sphere pixels are usable (clipped or masked out); "
                          "use a darker exposure or a larger mask")
     if not np.any(target[weight > 0] > 0):
@@ -416,7 +539,7 @@ def _pixels_to_fit(image, scene: Scene, mask):
 
 def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlick-ggx",
         mask=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
-        rtol: float = 1e-5, atol: float = 1e-6) -> FitResult:
+        rtol: float = 1e-4, atol: float = 1e-5) -> FitResult:
     """Recover a material from an image of the scene's sphere.
 
     Parameters
@@ -447,12 +570,108 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
     geom, idx, target, weight, n_clipped = _pixels_to_fit(image, scene, mask)
     inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx],
                     light_arrays(scene))
+    _check_lit(inc, weight)
     rows, cols = np.divmod(idx, scene.camera.width)
     coarse = np.flatnonzero((rows % 2 == 0) & (cols % 2 == 0))
     sol = _fit_samples(target, weight, inc, coarse, model=model, geometry=geometry, scale=scale,
                        loss=loss, max_steps=max_steps, rtol=rtol, atol=atol)
     return make_result(sol, model=model, geometry=geometry, scale=scale, loss=loss,
                        n_clipped=n_clipped, seconds=time.perf_counter() - start)
+
+
+@dataclasses.dataclass(frozen=True)
+class FitFailure:
+    """An element of :func:`fit_batch` that could not be fitted; ``message`` says why (the
+    same one-line message :func:`fit` would raise as an :class:`~pbrfit.errors.InputError`)."""
+
+    message: str
+    status: str = "failed"
+    converged: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"schema": "pbrfit.result/1", "status": "failed", "converged": False, "error": self.message}
+
+
+def _chunk_size(n_samples: int, n_params: int, budget_bytes: float) -> int:
+    """How many fits of ``n_samples`` samples fit in ``budget_bytes`` of the largest array of
+    a batch (the Jacobian of the standard errors, float32)."""
+    return max(1, int(budget_bytes // (n_samples * 3 * (n_params + 3) * 4 * 4)))
+
+
+def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schlick-ggx",
+              masks=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
+              rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 256,
+              memory_budget: float = 512e6, devices=None) -> list:
+    """:func:`fit` over many images at once: vmapped, sharded over ``devices`` (all of JAX's
+    by default), in chunks so that memory stays bounded for any number of images.
+
+    ``images`` is a sequence of images (arrays or :class:`~pbrfit.imageio.Image`) or one array
+    ``(B, H, W, 3)``; ``scenes`` one :class:`~pbrfit.scene.Scene` for all or one per image;
+    ``masks`` None or one per image. Returns one entry per image, in order: a
+    :class:`FitResult` (check ``converged``) or a :class:`FitFailure` for an image that cannot
+    be fitted -- one bad image never fails the others. Images with the same number of
+    lights share one compiled solver (sample counts are padded up to a multiple of 1024).
+    ``chunk_size`` bounds the fits solved together; ``memory_budget`` (bytes) lowers it for
+    large images.
+    """
+    check_options(model, geometry, scale, loss)
+    images = list(images)
+    n = len(images)
+    scenes = list(scenes) if isinstance(scenes, (list, tuple)) else [scenes] * n
+    masks = [None] * n if masks is None else list(masks)
+    if len(scenes) != n or len(masks) != n:
+        raise InputError(f"fit_batch got {n} images but {len(scenes)} scenes and {len(masks)} masks; "
+                         "pass one scene (or one per image) and one mask per image")
+    devices = list(jax.devices() if devices is None else devices)
+    out: list = [None] * n
+    groups: dict[int, list] = {}
+    for i in range(n):
+        try:
+            geom, idx, target, weight, n_clipped = _pixels_to_fit(images[i], scenes[i], masks[i])
+            lights = light_arrays(scenes[i])
+            _check_lit(incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights),
+                       weight)
+        except InputError as e:
+            out[i] = FitFailure(str(e))
+            continue
+        groups.setdefault(len(lights.power), []).append(
+            (i, geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights, target,
+             weight, n_clipped))
+    n_params = len(_PARAMS[model].names)
+    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    opts = dict(model=model, geometry=geometry, scale=scale, loss=loss, max_steps=max_steps,
+                rtol=rtol, atol=atol)
+    for items in groups.values():
+        n_samples = -(-max(len(it[4]) for it in items) // 1024) * 1024
+        size = min(chunk_size, _chunk_size(n_samples, n_params, memory_budget), len(items))
+        size = -(-size // len(devices)) * len(devices)          # whole shards per device
+        for start in range(0, len(items), size):
+            chunk = items[start:start + size]
+            t0 = time.perf_counter()
+            target, valid, incs = [], [], []
+            for it in chunk + [chunk[-1]] * (size - len(chunk)):   # pad: repeats, dropped after
+                _, normal, position, lights, tgt, w, _ = it
+                pad = n_samples - len(tgt)
+                normal = np.concatenate([normal, np.tile([[0.0, 0.0, 1.0]], (pad, 1))]).astype(np.float32)
+                position = np.concatenate([position, np.zeros((pad, 3))]).astype(np.float32)
+                incs.append(incidence(normal, position, lights))
+                target.append(np.concatenate([tgt, np.zeros((pad, 3), np.float32)]))
+                valid.append(np.concatenate([w, np.zeros(pad, np.float32)]))
+            inc = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *incs)
+            sols = _fit_batch_samples(np.stack(target), np.stack(valid), inc, np.arange(0, n_samples, 4),
+                                      sharding=sharding if len(devices) > 1 else None, **opts)
+            seconds = (time.perf_counter() - t0) / len(chunk)
+            for it, sol in zip(chunk, sols):
+                if not np.all(np.isfinite(sol.p)):
+                    out[it[0]] = FitFailure("the fit produced non-finite parameters; check the image and scene")
+                    continue
+                m = len(it[4])
+                sol = sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
+                                   jac=sol.jac.reshape(3, n_samples, -1)[:, :m].reshape(3 * m, -1))
+                out[it[0]] = make_result(sol, model=model, geometry=geometry, scale=scale, loss=loss,
+                                         n_clipped=it[6], seconds=seconds)
+    return out
 
 
 def check_options(model, geometry, scale="none", loss="linear"):
@@ -497,6 +716,12 @@ _LABELS = {"albedo_r": "albedo (red)", "albedo_g": "albedo (green)", "albedo_b":
            "log_scale_b": "blue scale"}
 
 
+@functools.partial(jax.jit, static_argnums=1)
+def _shading_jacobians(p, model):
+    """d F0 / dp and d diffuse / dp, each ``(3, P)``."""
+    return jax.jacfwd(lambda q: _shading(model, q)[:2])(p)
+
+
 def _standard_errors(model, scale, p, k, jac, cost, n_res):
     """Gauss-Newton standard errors of the parameters and of F0, diffuse, alpha and the camera
     scale; the strong correlations; and plain-words warnings about what the images do not
@@ -528,7 +753,7 @@ def _standard_errors(model, scale, p, k, jac, cost, n_res):
     def se_of(fn):
         if cov is None:
             return [None] * 3
-        g = np.asarray(jax.jacfwd(fn)(jnp.asarray(p)), np.float64)
+        g = np.asarray(fn, np.float64)
         # only the parameters a derived value depends on count (0 * nan would poison it)
         var = [g[i][g[i] != 0] @ cov[:n_p, :n_p][np.ix_(g[i] != 0, g[i] != 0)] @ g[i][g[i] != 0]
                for i in range(len(g))]
@@ -540,8 +765,9 @@ def _standard_errors(model, scale, p, k, jac, cost, n_res):
         return float(np.sqrt(max(cov[i, i], 0.0)))
 
     rough_se = se(n_p - 1)
-    out = {"f0": se_of(lambda q: _shading(model, q)[0]),
-           "diffuse": se_of(lambda q: _shading(model, q)[1]),
+    d_f0, d_diffuse = _shading_jacobians(jnp.asarray(p, jnp.float32), model)
+    out = {"f0": se_of(d_f0),
+           "diffuse": se_of(d_diffuse),
            "roughness": rough_se,
            "alpha": None if rough_se is None else 2.0 * float(p[-1]) * rough_se}
     if model == "metallic":

@@ -16,13 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from .brdf import ALPHA_MIN, f0_from_metallic
+from .names import ALPHA_MIN, MODELS
 from .errors import InputError
 
 __all__ = ["F0_TABLE", "MATERIAL_NAMES", "MODELS", "Material", "lookup_material"]
-
-#: The two parametrisations of the lecture's model.
-MODELS = ("metallic", "specular")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,6 +124,8 @@ class Material:
         """Linear RGB reflectance at normal incidence."""
         if self.model == "specular":
             return self.specular_f0
+        from .brdf import f0_from_metallic
+
         return tuple(float(x) for x in np.asarray(f0_from_metallic(np.array(self.albedo), self.metallic)))
 
     @property

@@ -9,19 +9,22 @@ at the top of the image; pixels off the sphere are 0.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .brdf import GEOMETRIES, brdf
+from .brdf import (GEOMETRIES, alpha_from_roughness, brdf, cook_torrance_lobe, geometry_smith,
+                   ndf_ggx, schlick_weight)
 from .errors import InputError
 from .material import Material
 from .scene import Scene
 
-__all__ = ["Incidence", "LightArrays", "PixelGeometry", "incidence", "light_arrays",
-           "outgoing_radiance", "pixel_geometry", "render", "shade"]
+__all__ = ["Incidence", "LightArrays", "PixelGeometry", "ShadingTerms", "incidence",
+           "light_arrays", "outgoing_radiance", "pixel_geometry", "radiance_from_terms", "render",
+           "shade", "shading_terms", "specular_bases"]
 
 
 class PixelGeometry(NamedTuple):
@@ -87,6 +90,7 @@ class Incidence(NamedTuple):
     radiance: jax.Array
 
 
+@jax.jit
 def incidence(normal, position, lights: LightArrays) -> Incidence:
     """Directions and radiance of every light at surface points ``(..., 3)``.
 
@@ -119,17 +123,88 @@ def outgoing_radiance(inc: Incidence, f0, diffuse, roughness, geometry="schlick-
     return jnp.sum(f_r * inc.radiance * inc.n_dot_l[..., None], axis=-2)
 
 
+class ShadingTerms(NamedTuple):
+    """The light loop rearranged for fitting. Because Schlick's ``F = F0 (1 - w) + w`` with
+    ``w = (1 - h.v)^5`` is linear in ``F0``, the lecture's sum over lights is, per channel,
+
+        Lo = diffuse (1 - F0) / pi * A  +  F0 * B(roughness)  +  C(roughness)
+
+    with ``E = radiance * n.l`` and ``lobe = D G / (4 (n.v)(n.l))`` per light,
+    ``A = sum E (1 - w)``, ``B = sum E lobe (1 - w)`` and ``C = sum E lobe w`` -- the same
+    value as :func:`outgoing_radiance`, term for term. ``A`` does not depend on the material
+    at all and ``B``, ``C`` only on the roughness, so a fit computes them once per roughness
+    instead of once per parameter.
+
+    The sample axis (``N`` surface points) is *last*, so that the CPU's vector units run along
+    it: cosines and ``w`` are ``(L, N)``, ``E`` is ``(3, L, N)`` and ``A`` is ``(3, N)``."""
+
+    irradiance: jax.Array      # E, (3, L, N)
+    schlick: jax.Array         # w, (L, N)
+    n_dot_v: jax.Array
+    n_dot_l: jax.Array
+    n_dot_h: jax.Array
+    diffuse_basis: jax.Array   # A, (3, N)
+
+
+def _sum_lights(x):
+    """``sum(x, axis=1)`` over the lights of ``(3, L, N)``, unrolled: XLA's CPU reduction over
+    a short middle axis is ~50x slower than these vectorised additions along ``N``."""
+    return functools.reduce(jnp.add, [x[:, i] for i in range(x.shape[1])])
+
+
+@jax.jit
+def shading_terms(inc: Incidence) -> ShadingTerms:
+    """The material-independent :class:`ShadingTerms` of an :class:`Incidence` of shape
+    ``(N, L)``."""
+    e = jnp.transpose(inc.radiance * inc.n_dot_l[..., None], (2, 1, 0))
+    w = schlick_weight(inc.h_dot_v).T
+    return ShadingTerms(e, w, inc.n_dot_v.T, inc.n_dot_l.T, inc.n_dot_h.T,
+                        _sum_lights(e * (1.0 - w)))
+
+
+def _specular_bases(roughness, terms: ShadingTerms, geometry):
+    lobe = cook_torrance_lobe(ndf_ggx(terms.n_dot_h, alpha_from_roughness(roughness)),
+                              geometry_smith(terms.n_dot_v, terms.n_dot_l, roughness, geometry),
+                              terms.n_dot_v, terms.n_dot_l)
+    el = terms.irradiance * lobe
+    c = _sum_lights(el * terms.schlick)
+    return _sum_lights(el) - c, c
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
+def specular_bases(roughness, terms: ShadingTerms, geometry="schlick-ggx"):
+    """``(B, C)`` of :class:`ShadingTerms` at a scalar ``roughness``, each ``(3, N)``.
+
+    Its derivative is computed once per call, whatever the number of tangents: a fit's
+    Jacobian costs two passes over the pixels instead of one per parameter. (``terms`` is data:
+    its tangent is taken as zero.)"""
+    return _specular_bases(roughness, terms, geometry)
+
+
+@specular_bases.defjvp
+def _specular_bases_jvp(geometry, primals, tangents):
+    roughness, terms = primals
+    out, d_out = jax.jvp(lambda r: _specular_bases(r, terms, geometry), (roughness,),
+                         (jnp.ones_like(roughness),))
+    dr = tangents[0]
+    return out, tuple(d * dr for d in d_out)
+
+
+def radiance_from_terms(terms: ShadingTerms, f0, diffuse, roughness, geometry="schlick-ggx"):
+    """Outgoing radiance ``(3, N)`` from :class:`ShadingTerms` (linear RGB ``f0``, ``diffuse``
+    of shape ``(3,)``): the transpose of :func:`outgoing_radiance` of the same incidence."""
+    b, c = specular_bases(roughness, terms, geometry)
+    f0, diffuse = f0[:, None], diffuse[:, None]
+    return diffuse * (1.0 - f0) / jnp.pi * terms.diffuse_basis + f0 * b + c
+
+
 def shade(normal, position, lights: LightArrays, f0, diffuse, roughness, geometry="schlick-ggx"):
     """Outgoing linear radiance towards the camera at surface points ``(..., 3)``:
     :func:`outgoing_radiance` of :func:`incidence`. Returns ``(..., 3)``."""
     return outgoing_radiance(incidence(normal, position, lights), f0, diffuse, roughness, geometry)
 
 
-_shade_image = jax.jit(
-    lambda geom, lights, f0, diffuse, roughness, geometry: jnp.where(
-        geom.mask[..., None], shade(geom.normal, geom.position, lights, f0, diffuse, roughness,
-                                    geometry), 0.0),
-    static_argnames="geometry")
+_radiance_from_terms = jax.jit(radiance_from_terms, static_argnames="geometry")
 
 
 def check_geometry(geometry: str) -> str:
@@ -143,6 +218,14 @@ def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -
     float32, row 0 at the top, 0 off the sphere. ``geometry`` is ``"schlick-ggx"`` (the
     lecture's, default) or ``"smith-ggx"`` (exact Smith G1 of GGX)."""
     check_geometry(geometry)
-    out = _shade_image(pixel_geometry(scene), light_arrays(scene), *material.shading_params(),
-                       geometry=geometry)
-    return np.asarray(out)
+    geom = pixel_geometry(scene)
+    idx = np.flatnonzero(geom.mask)
+    # The same incidence as the fit computes (pbrfit.fit), value for value: at roughness 0.05
+    # one float32 rounding step of n.h changes the GGX peak by ~2%, so a render and a fit
+    # that rounded n.h differently would disagree at the highlight.
+    inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx],
+                    light_arrays(scene))
+    out = np.zeros((geom.mask.size, 3), np.float32)
+    out[idx] = np.asarray(_radiance_from_terms(shading_terms(inc), *material.shading_params(),
+                                               geometry=geometry)).T
+    return out.reshape(*geom.mask.shape, 3)
