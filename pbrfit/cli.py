@@ -8,17 +8,18 @@ Exit codes: 0 success; 2 bad input (a one-line message, no traceback unless ``--
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import os
 import sys
 import textwrap
+import time
 
 import numpy as np
 
-from .brdf import GEOMETRIES
 from .errors import InputError
-from .fit import LOSSES, SCALES
-from .material import F0_TABLE, MODELS, Material
+from .material import F0_TABLE, Material
+from .names import GEOMETRIES, LOSSES, MODELS, SCALES
 from .scene import load_scene
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
@@ -149,8 +150,17 @@ def _finish_fit(args, image, result, scene, truth=None, image_path=None) -> int:
         from .plot import plot_fit
         fitted = render(result.material, scene, geometry=result.geometry) * result.camera_scale
         plot_fit(args.plot, image, fitted, result, truth=truth, force=args.force)
+    return _exit_code(args, result)
+
+
+def _exit_code(args, result) -> int:
+    """0, or 3 for a fit that did not converge (or, with --strict, is not identifiable)."""
     if not result.converged:
         print(f"pbrfit: warning: the fit did not converge ({result.message})", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
+    if getattr(args, "strict", False) and not result.identifiable:
+        print("pbrfit: warning: --strict: the fit converged but not every parameter is identifiable "
+              "(see the warnings above)", file=sys.stderr)
         return EXIT_NOT_CONVERGED
     return EXIT_OK
 
@@ -159,10 +169,31 @@ def _is_dataset(path: str) -> bool:
     return os.path.isdir(path) or path.lower().endswith(".json")
 
 
+def _expand_inputs(paths) -> list[str]:
+    """The inputs, with quoted glob patterns expanded (sorted); a pattern that matches nothing
+    is an error naming it."""
+    out = []
+    for path in paths:
+        if not os.path.exists(path) and any(c in path for c in "*?["):
+            matches = sorted(glob.glob(path))
+            if not matches:
+                raise InputError(f"no file matches {path}; check the pattern")
+            out += matches
+        else:
+            out.append(path)
+    return out
+
+
 def cmd_fit(args) -> int:
     from .fit import fit
     from .imageio import read_image
 
+    inputs = _expand_inputs(args.image)
+    if len(inputs) > 1 or args.jsonl:
+        return _fit_many(args, inputs)
+    if args.resume:
+        raise InputError("--resume continues a --jsonl file of several inputs; pass --jsonl FILE")
+    args.image = inputs[0]
     _check_outputs(args, "json", "plot", "export")
     if args.export:
         from .export import format_of
@@ -184,6 +215,145 @@ def cmd_fit(args) -> int:
                  scale=args.scale or "none", loss=args.loss or "linear")
     print(f"{args.image}: {result.summary()}")
     return _finish_fit(args, image.pixels, result, scene, image_path=image_path)
+
+
+def _read_jsonl(path: str) -> tuple[list[str], set[str]]:
+    """The complete lines of a --jsonl file and the inputs they finished; a torn last line (the
+    run was killed while writing it) is dropped."""
+    with open(path, encoding="utf-8") as f:
+        lines = f.read().split("\n")
+    kept, done = [], set()
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+            done.add(record["input"])
+        except (ValueError, KeyError, TypeError):
+            if i >= len(lines) - 2:          # the last line, cut short: fitted again
+                break
+            raise InputError(f"{path} line {i + 1} is not a pbrfit result line; pass another --jsonl file "
+                             "or --force to start it again") from None
+        kept.append(line)
+    return kept, done
+
+
+class _Progress:
+    """``fit 37/100  4.1 inputs/s  15 s left`` on standard error when it is a terminal."""
+
+    def __init__(self, total: int, done: int):
+        self.total, self.start_done, self.done = total, done, done
+        self.t0 = time.perf_counter()
+        self.live = sys.stderr.isatty()
+
+    def update(self, n: int = 1):
+        self.done += n
+        if not self.live:
+            return
+        rate = (self.done - self.start_done) / max(time.perf_counter() - self.t0, 1e-9)
+        left = (self.total - self.done) / rate if rate > 0 else float("inf")
+        print(f"\r  fit {self.done}/{self.total}  {rate:.1f} inputs/s  {left:.0f} s left   ",
+              end="", file=sys.stderr, flush=True)
+
+    def close(self):
+        if self.live:
+            print(file=sys.stderr)
+
+
+def _fit_many(args, inputs) -> int:
+    """Several inputs: one JSON line each (``input`` plus the result, or ``status: failed`` and
+    ``error``), appended and flushed as each finishes, so that an interrupted run keeps every
+    finished result and ``--resume`` skips them. Images sharing the scene are fitted in
+    vectorised batches (:func:`pbrfit.fit.fit_batch`); datasets one by one."""
+    for name in ("json", "plot", "export"):
+        if getattr(args, name):
+            raise InputError(f"--{name} writes one input's result; with several inputs use --jsonl FILE")
+    if args.batch < 1:
+        raise InputError(f"--batch must be at least 1, got {args.batch}")
+    done: set[str] = set()
+    out = sys.stdout
+    if args.jsonl:
+        from .imageio import atomic_output, write_text
+        if os.path.exists(args.jsonl) and args.resume:
+            kept, done = _read_jsonl(args.jsonl)
+            write_text(args.jsonl, "".join(line + "\n" for line in kept), force=True)
+        else:
+            if args.resume:
+                raise InputError(f"--resume: {args.jsonl} does not exist yet; drop --resume to start it")
+            atomic_output(args.jsonl, force=args.force)   # refuses an existing file without --force
+            write_text(args.jsonl, "", force=True)
+        out = open(args.jsonl, "a", encoding="utf-8")
+    todo = [p for p in inputs if p not in done]
+    if done:
+        print(f"pbrfit: resuming {args.jsonl}: {len(inputs) - len(todo)} inputs already fitted, "
+              f"{len(todo)} to go", file=sys.stderr)
+    counts = {"converged": 0, "not converged": 0, "failed": 0}
+    progress = _Progress(len(inputs), len(inputs) - len(todo))
+
+    def emit(path, record):
+        status = record.get("status", "failed")
+        if status == "converged" and args.strict and not record.get("identifiable", True):
+            status = "not converged"
+        counts[status] += 1
+        out.write(json.dumps({"input": path, **record}) + "\n")
+        out.flush()
+        if out is not sys.stdout:
+            os.fsync(out.fileno())
+        progress.update()
+
+    try:
+        images = [p for p in todo if not _is_dataset(p)]
+        for path in [p for p in todo if _is_dataset(p)]:
+            try:
+                emit(path, _fit_one_dataset(args, path).to_dict())
+            except InputError as e:
+                emit(path, {"schema": "pbrfit.result/1", "status": "failed", "converged": False, "error": str(e)})
+        if images:
+            _fit_images(args, images, emit)
+    finally:
+        progress.close()
+        if out is not sys.stdout:
+            out.close()
+    where = f" -> {args.jsonl}" if args.jsonl else ""
+    print(f"pbrfit: {counts['converged']} converged, {counts['not converged']} not converged, "
+          f"{counts['failed']} failed, of {len(todo)} inputs{where}", file=sys.stderr)
+    if counts["failed"]:
+        return EXIT_INPUT
+    return EXIT_NOT_CONVERGED if counts["not converged"] else EXIT_OK
+
+
+def _fit_images(args, paths, emit) -> None:
+    from .fit import fit_batch
+    from .imageio import read_image, read_mask
+
+    scene = load_scene(args.scene)
+    for start in range(0, len(paths), args.batch):
+        chunk, images, masks = [], [], []
+        for path in paths[start:start + args.batch]:
+            try:
+                image = read_image(path, encoding=args.encoding)
+                masks.append(read_mask(args.mask, image.shape) if args.mask else None)
+            except InputError as e:
+                emit(path, {"schema": "pbrfit.result/1", "status": "failed", "converged": False, "error": str(e)})
+                continue
+            chunk.append(path)
+            images.append(image)
+        if not chunk:
+            continue
+        results = fit_batch(images, scene, model=args.model, geometry=args.geometry, masks=masks,
+                            scale=args.scale or "none", loss=args.loss or "linear", chunk_size=args.batch)
+        for path, result in zip(chunk, results):
+            emit(path, result.to_dict())
+
+
+def _fit_one_dataset(args, path):
+    from .dataset import fit_dataset, load_dataset
+
+    if args.scene or args.mask:
+        raise InputError("--scene and --mask apply to single images; a dataset carries its lights and mask")
+    dataset = load_dataset(path, encoding=args.encoding)
+    return fit_dataset(dataset, model=args.model, geometry=args.geometry, scale=args.scale or "exposure",
+                       loss=args.loss or "huber", holdout=args.holdout or 0.0, seed=args.seed, edge=args.edge)
 
 
 def _fit_dataset(args, image_path) -> int:
@@ -330,7 +500,8 @@ def build_parser() -> argparse.ArgumentParser:
               export            write a fitted material as glTF, MaterialX, Mitsuba 3 or JSON
               convert           roughness <-> alpha <-> k, sRGB <-> linear, F0 <-> IOR
 
-            exit codes: 0 ok, 2 bad input, 3 fit did not converge, 1 internal error"""),
+            exit codes: 0 ok, 2 bad input, 3 fit did not converge (or, with --strict, is not
+            identifiable), 1 internal error"""),
         formatter_class=argparse.RawDescriptionHelpFormatter)
     from . import __version__
     parser.add_argument("--version", action="version", version=f"pbrfit {__version__}")
@@ -349,7 +520,7 @@ def build_parser() -> argparse.ArgumentParser:
         return p
 
     def geometry(p):
-        p.add_argument("--geometry", choices=GEOMETRIES, default="schlick-ggx",
+        p.add_argument("--geometry", default="schlick-ggx", metavar="{" + ",".join(GEOMETRIES) + "}",
                        help="shadowing-masking term (default: the lecture's schlick-ggx)")
 
     r = command("render", cmd_render, "render a material to an image file", _EPILOG_RENDER,
@@ -376,10 +547,12 @@ def build_parser() -> argparse.ArgumentParser:
     f = command("fit", cmd_fit, "fit material parameters to an image or a dataset", _EPILOG_FIT,
                 "Fit the lecture's model to an image of the scene's sphere, or to a dataset of "
                 "photographs, in linear radiance; clipped pixels of integer images are left out.")
-    f.add_argument("image", help="image file (EXR/HDR linear, PNG/TIFF sRGB unless --encoding linear), "
-                                 "or a dataset: a DiLiGenT folder or a dataset JSON")
+    f.add_argument("image", nargs="+",
+                   help="image file (EXR/HDR linear, PNG/TIFF sRGB unless --encoding linear), or a "
+                        "dataset: a DiLiGenT folder or a dataset JSON; several (or a quoted glob such "
+                        "as 'shots/*.exr') are fitted one after another, one JSON line each")
     f.add_argument("--scene", help="scene JSON file the image was taken with (default: built-in scene)")
-    f.add_argument("--model", choices=MODELS, default="metallic",
+    f.add_argument("--model", default="metallic", metavar="{" + ",".join(MODELS) + "}",
                    help="metallic (albedo, metallic, roughness) or specular (F0, diffuse, roughness)")
     geometry(f)
     f.add_argument("--encoding", choices=("srgb", "linear"),
@@ -396,6 +569,15 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", help="write the result as JSON")
     f.add_argument("--plot", help="write a figure: input, fit, residual, parameters (.png/.pdf)")
     f.add_argument("--export", help="also write the material as .gltf, .mtlx, .xml (Mitsuba 3) or .json")
+    f.add_argument("--jsonl", help="several inputs: write one JSON line per input to this file "
+                                   "(default: standard output)")
+    f.add_argument("--resume", action="store_true",
+                   help="several inputs: keep the lines already in --jsonl and fit only the inputs not in it")
+    f.add_argument("--batch", type=int, default=64,
+                   help="several inputs: images fitted together in one vectorised solve (default 64)")
+    f.add_argument("--strict", action="store_true",
+                   help="exit 3 also for a converged fit whose parameters are not all identifiable "
+                        "(its warnings say which)")
     common(f)
 
     d = command("demo", cmd_demo, "render gold, fit it, print truth beside the fit", _EPILOG_DEMO,
@@ -454,6 +636,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def cache_dir() -> str | None:
+    """Where compiled solvers are kept between runs: ``$PBRFIT_CACHE_DIR``, else the user's
+    cache folder (``$XDG_CACHE_HOME/pbrfit`` or ``~/.cache/pbrfit``); None when
+    ``PBRFIT_CACHE_DIR`` is ``off``."""
+    path = os.environ.get("PBRFIT_CACHE_DIR")
+    if path is not None:
+        return None if path.strip().lower() in ("", "off", "0", "none") else path
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "pbrfit", "jax")
+
+
+def _compilation_cache() -> None:
+    """Switch on JAX's persistent compilation cache, so that a repeated ``pbrfit fit`` skips
+    compiling (seconds) the solver it already compiled once."""
+    path = cache_dir()
+    if path is None:
+        return
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return                  # an unwritable cache only costs time: carry on without it
+    import jax
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -461,6 +670,7 @@ def main(argv=None) -> int:
         parser.print_help()
         return EXIT_INPUT
     try:
+        _compilation_cache()
         return args.func(args)
     except InputError as e:
         if args.debug:

@@ -4,8 +4,7 @@ Each case builds real files (64x64, written with pbrfit.write_image or OpenImage
 ``pbrfit.cli.main`` in-process and checks that stderr is exactly ``pbrfit: error: MESSAGE``
 (one line; a regex only where the message quotes the image library), stdout is empty, exit code
 2, and that nothing was written: no output file, no temporary left behind, an existing file
-byte-identical. Cases that need a change in fit.py or cli.py are strict xfails, so that they
-start passing (and must be un-marked) when that change lands.
+byte-identical.
 
 Decisions recorded here (see also the pbrfit.imageio docstring):
 
@@ -36,8 +35,6 @@ from pbrfit import Material, default_scene, read_image, render, write_image
 from pbrfit.cli import main
 
 GOLD = Material.from_table("gold", 0.5)
-NEEDS_FIT = "needs fit.py: "
-NEEDS_CLI = "needs cli.py: "
 
 
 @pytest.fixture(scope="module")
@@ -196,9 +193,7 @@ def one_pixel_image(tmp, good):
     return fit_image(tmp, good, tmp / "one.exr")
 
 
-@case("the sphere covers only 1 pixel of the 1x1 image, fewer than the 10 a fit needs; use a larger image",
-      xfail=NEEDS_FIT + "say the image is too small (now: 'only 1 sphere pixels are usable (clipped "
-                        "or masked out)', though none is clipped or masked)")
+@case("the sphere covers only 1 pixel of the 1x1 image, fewer than the 10 a fit needs; use a larger image")
 def one_pixel_image_and_camera(tmp, good):
     write_image(tmp / "one.exr", np.ones((1, 1, 3)))
     return ["fit", tmp / "one.exr", "--scene", _write(tmp / "s.json", _scene(**{"camera.width": 1,
@@ -377,14 +372,13 @@ NOTHING_LIT = ("the scene's lights reach no visible pixel of the sphere (each is
                "power): nothing to fit; put a light on the camera's side")
 
 
-@case(NOTHING_LIT, xfail=NEEDS_FIT + "check that a light reaches the visible hemisphere (now the fit runs "
-                                     "and reports whatever the solver stopped at)")
+@case(NOTHING_LIT)
 def lights_behind_the_sphere(tmp, good):
     return fit_scene(tmp, good, _scene(**{f"lights[{i}].position": [x, y, -4.0]
                                           for i, (x, y) in enumerate([(0, 0), (0.3, 0), (0, -0.3)])}))
 
 
-@case(NOTHING_LIT, xfail=NEEDS_FIT + "check that a light has power (now the fit runs)")
+@case(NOTHING_LIT)
 def lights_of_zero_power(tmp, good):
     return fit_scene(tmp, good, _scene(**{f"lights[{i}].intensity": 0 for i in range(3)}))
 
@@ -478,14 +472,12 @@ def dataset_empty_folder(tmp, good):
 
 # workflow, geometry, material
 
-@case("unknown model 'foo'; choose one of metallic, specular",
-      xfail=NEEDS_CLI + "argparse's choices print a usage block and exit through SystemExit")
+@case("unknown model 'foo'; choose one of metallic, specular")
 def unknown_model(tmp, good):
     return fit_image(tmp, good, good / "gold.exr", "--model", "foo")
 
 
-@case("unknown geometry 'beckmann'; choose one of schlick-ggx, smith-ggx",
-      xfail=NEEDS_CLI + "argparse's choices print a usage block and exit through SystemExit")
+@case("unknown geometry 'beckmann'; choose one of schlick-ggx, smith-ggx")
 def unknown_geometry(tmp, good):
     return fit_image(tmp, good, good / "gold.exr", "--geometry", "beckmann")
 
@@ -644,9 +636,6 @@ def test_light_at_the_camera(good):
     assert np.all(image[inner].max(-1) > 0)
 
 
-@pytest.mark.xfail(strict=True, reason=NEEDS_FIT + "check NaN/Inf only on the pixels that are fitted, so "
-                                                   "that --mask (as the message advises) or the background "
-                                                   "can hold them")
 @pytest.mark.parametrize("where", ["background", "masked"])
 def test_nan_pixels_outside_the_fit_are_ignored(tmp_path, good, capsys, where):
     pixels = read_image(good / "gold.exr").pixels.copy()
