@@ -22,7 +22,8 @@ import tempfile
 import numpy as np
 from _common import finish, parse_args, print_table, relative_rms, through_file, write_csv, write_json
 
-from pbrfit import GEOMETRIES, Material, default_scene, fit, render
+from pbrfit import GEOMETRIES, Material, default_scene, fit
+from pbrfit.render import render
 
 
 def materials(quick):

@@ -144,9 +144,11 @@ def plot_holdout(configs, out):
     ax.bar(x - 0.2, [c["heldout_rms_mean"] for c in ok], 0.4, yerr=[c["heldout_rms_spread"] / 2 for c in ok],
            label="pbrfit (Cook-Torrance)", color="C0", capsize=3)
     ax.bar(x + 0.2, [c["lambertian_rms_mean"] for c in ok], 0.4, label="Lambertian baseline", color="C7")
-    ax.set_xticks(x, [f"{c['sphere']}\n{c['lights']}\n{c['model']}\n{c['encoding']}" for c in ok], fontsize=7)
+    ax.set_xticks(x, [f"{c['sphere']}\n{c['lights']}\n{c['model']}\n{c['encoding']}"
+                      + (f"\n({c['n_failed']} failed)" if c["n_failed"] else "") for c in ok], fontsize=7)
     ax.set_ylabel("held-out relative RMS error")
-    ax.set_title("Held-out photographs (half of the 12 per split; bars: mean, whiskers: range over splits)", fontsize=9)
+    ax.set_title("Held-out photographs (half of the 12 per split; bars: mean, whiskers: half the range over splits)",
+                 fontsize=9)
     ax.legend(fontsize=8)
     fig.savefig(out / "holdout.png", dpi=110)
     plt.close(fig)

@@ -4,9 +4,9 @@ format, in each workflow, and where does it fail worst?
     python experiments/recovery.py [--quick] [--out DIR]
 
 The lecture's ten materials (pbrfit.F0_TABLE, Material.from_table) x roughness 0.05..1 x
-input: EXR with relative Gaussian noise 0, 1%, 5% (as pbrfit.synthetic), 16-bit PNG with 1%
-noise (as data_synthetic/), noise-free 8-bit PNG (files written and read back by pbrfit), each
-fitted in both workflows ("metallic" and "specular"). The default scene (three point lights)
+relative Gaussian noise 0, 1%, 5% (as pbrfit.synthetic) x input file (8-bit PNG, 16-bit PNG,
+EXR, written and read back by pbrfit), each fitted in both workflows ("metallic" and
+"specular"). The default scene (three point lights)
 at 64x64; each image is exposed so that its brightest pixel sits at 80% of white (the exposure
 is known to the fit). A material's own
 workflow is "native" (metals: metallic, dielectrics: specular); fitting a dielectric whose F0 is
@@ -24,7 +24,8 @@ import time
 import numpy as np
 from _common import exposed_for, finish, noisy, parse_args, print_table, through_file, write_csv, write_json
 
-from pbrfit import F0_TABLE, MODELS, Material, default_scene, fit, render
+from pbrfit import F0_TABLE, MODELS, Material, default_scene, fit
+from pbrfit.render import render
 
 SIZE = 64
 
@@ -33,7 +34,7 @@ def grid(quick):
     if quick:
         return (("gold", "plastic_high"), (0.2, 0.6), (("exr", 0.0), ("png8", 0.01)))
     return (tuple(F0_TABLE), (0.05, 0.15, 0.3, 0.6, 1.0),
-            (("png8", 0.0), ("png16", 0.01), ("exr", 0.0), ("exr", 0.01), ("exr", 0.05)))
+            tuple(itertools.product(("png8", "png16", "exr"), (0.0, 0.01, 0.05))))
 
 
 def run_fits(materials, roughnesses, conditions):
