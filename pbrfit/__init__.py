@@ -10,6 +10,8 @@ The names below are loaded on first use, so that ``import pbrfit.cli`` (and
 """
 
 import importlib
+import sys
+import types
 from importlib.metadata import PackageNotFoundError, version
 
 #: public name -> the module that defines it
@@ -23,6 +25,20 @@ _EXPORTS = {
 }
 
 __all__ = sorted(_EXPORTS)
+
+
+class _Package(types.ModuleType):
+    """``pbrfit.fit`` and ``pbrfit.render`` are the functions, although modules of the same
+    names exist: importing such a module binds the package attribute to the module, and this
+    binds it to the module's function of that name instead (the module stays in sys.modules)."""
+
+    def __setattr__(self, name, value):
+        if isinstance(value, types.ModuleType) and _EXPORTS.get(name) == name:
+            value = getattr(value, name)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 
 def __getattr__(name):

@@ -17,6 +17,7 @@ metallic 1.0, so that is the common case, not the rare one).
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import time
@@ -104,7 +105,8 @@ def _profile_start(target, weight, terms, model, geometry):
     At a fixed roughness the render is ``u A + F0 B + C`` per channel
     (:class:`~pbrfit.render.ShadingTerms`), linear in ``u = diffuse (1 - F0) / pi`` and
     ``F0``: each of :data:`_PROFILE_ROUGHNESS` gets its 2x2 weighted least squares per
-    channel, the best one is refined by a parabola in log roughness, and (metallic workflow)
+    channel, the best one is refined by 9 more between its neighbours and a parabola in log
+    roughness, and (metallic workflow)
     the F0 and diffuse colour found are matched by the best of :data:`_PROFILE_METALLIC` and
     its albedo. The camera scale is left to the solver (it is solved in closed form there)."""
     w2 = jnp.square(weight)
@@ -126,17 +128,23 @@ def _profile_start(target, weight, terms, model, geometry):
         pred = (diffuse * (1.0 - f0) / jnp.pi)[:, None] * a + f0[:, None] * b + c
         return jnp.sum(w2 * jnp.square(pred - target))
 
-    grid = jnp.asarray(_PROFILE_ROUGHNESS, dt)
-    costs = jax.vmap(lambda r: cost(*colours(r)))(grid)
-    costs = jnp.where(jnp.isfinite(costs), costs, jnp.inf)
-    j = jnp.clip(jnp.argmin(costs), 1, len(_PROFILE_ROUGHNESS) - 2)
+    def profile(log_r):
+        costs = jax.vmap(lambda lr: cost(*colours(jnp.exp(lr))))(log_r)
+        return jnp.where(jnp.isfinite(costs), costs, jnp.inf)
+
+    # the coarse profile, then a finer one between the best point's neighbours, then a parabola
+    log_r = jnp.log(jnp.asarray(_PROFILE_ROUGHNESS, dt))
+    step = log_r[1] - log_r[0]
+    best = log_r[jnp.argmin(profile(log_r))]
+    fine = best + step * jnp.linspace(-1.0, 1.0, 9, dtype=dt)
+    costs = profile(fine)
+    j = jnp.clip(jnp.argmin(costs), 1, 7)
     c0, c1, c2 = costs[j - 1], costs[j], costs[j + 1]
     curv = c0 - 2.0 * c1 + c2
-    shift = jnp.where(curv > 0, jnp.clip(0.5 * (c0 - c2) / jnp.where(curv > 0, curv, 1.0), -1.0, 1.0), 0.0)
-    step = jnp.log(grid[1] / grid[0])
-    best = jnp.argmin(costs)
-    log_r = jnp.where((best == j) & jnp.isfinite(curv), jnp.log(grid[j]) + shift * step, jnp.log(grid[best]))
-    r = jnp.exp(log_r)
+    ok = (jnp.argmin(costs) == j) & (curv > 0) & jnp.isfinite(curv)
+    shift = jnp.where(ok, jnp.clip(0.5 * (c0 - c2) / jnp.where(ok, curv, 1.0), -1.0, 1.0), 0.0)
+    r = jnp.clip(jnp.exp(fine[jnp.argmin(costs)] + jnp.where(ok, shift, 0.0) * step / 4.0),
+                 _ROUGHNESS_MIN, 1.0)
     f0, diffuse, b, c = colours(r)
     if model == "specular":
         return jnp.concatenate([f0, diffuse, r[None]])
@@ -213,13 +221,11 @@ def _solve_bounded(p, target, weight, terms, *, model, rounds=4, **opts):
     """:func:`_lm` inside the box, by an active set: solve; fix every free parameter that
     left the box on the bound it crossed and release every fixed one whose gradient points
     into the box; solve again, until the set stops changing (at most ``rounds`` times).
-    Works on one fit (``p`` of shape ``(P,)``) or, vmapped, on a batch ``(B, P)``."""
+    Works on a batch: ``p`` is ``(B, P)``."""
     par = _PARAMS[model]
     lo, hi = np.asarray(par.lo), np.asarray(par.hi)
     p = np.asarray(p)
-    batched = p.ndim == 2
-    lm = jax.vmap(functools.partial(_lm, model=model, **opts)) if batched else \
-        functools.partial(_lm, model=model, **opts)
+    lm = functools.partial(_lm_batch, model=model, **opts)
     fixed = np.zeros(p.shape, bool)
     steps = np.zeros(p.shape[:-1], np.int64)
     stable = np.zeros(p.shape[:-1], bool)
@@ -290,6 +296,22 @@ class _Solution(NamedTuple):
     steps: int
 
 
+def _batched(fn, static_argnames, in_axes=0):
+    """``fn`` vmapped over the leading (batch) axis of its arguments and jitted as a whole,
+    once per shape: what :func:`_fit_batch_samples` calls."""
+    @functools.partial(jax.jit, static_argnames=static_argnames)
+    def run(*args, **kwargs):
+        return jax.vmap(functools.partial(fn, **kwargs), in_axes=in_axes)(*args)
+    return run
+
+
+_lm_batch = _batched(_lm, _STATIC + ("rtol", "atol"))
+_start_batch = _batched(_start, ("model", "geometry"), in_axes=(0, 0, 0, None))
+_scaled_residuals_batch = _batched(_scaled_residuals, ("model", "geometry", "scale"))
+_evaluate_batch = _batched(_evaluate, ("model", "geometry", "scale"))
+_shading_terms_batch = jax.jit(jax.vmap(shading_terms))
+
+
 def _fit_samples(target, valid, inc, coarse, **opts) -> _Solution:
     """The solver core over flat samples (pixel x image) of one fit, shared by :func:`fit`
     and :func:`pbrfit.dataset.fit_dataset`: :func:`_fit_batch_samples` of a batch of one."""
@@ -298,32 +320,30 @@ def _fit_samples(target, valid, inc, coarse, **opts) -> _Solution:
 
 
 def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="none", loss="linear",
-                       max_steps=256, rtol=1e-4, atol=1e-5, irls_steps=5, sharding=None) -> list[_Solution]:
+                       max_steps=256, rtol=1e-4, atol=1e-5, irls_steps=5) -> list[_Solution]:
     """The solver core, vmapped over a batch: ``target`` ``(B, N, 3)``, ``valid`` ``(B, N)``,
-    ``inc`` an :class:`~pbrfit.render.Incidence` of ``(B, N, L)``. ``sharding``, if given,
-    places the batch axis across devices (:func:`fit_batch`)."""
+    ``inc`` an :class:`~pbrfit.render.Incidence` of ``(B, N, L)``, on the default device."""
     # Solve in units of each image's mean radiance, so that tolerances do not depend on the
     # exposure (radiance is linear in the lights' power; the parameters are unchanged).
     target, valid = np.asarray(target, np.float32), np.asarray(valid, np.float32)
     unit = np.array([np.mean(t[v > 0]) if np.any(v > 0) else 1.0 for t, v in zip(target, valid)])
     unit = np.where(np.isfinite(unit) & (unit > 0), unit, 1.0).astype(np.float32)
-    terms = jax.vmap(shading_terms)(inc)
+    terms = _shading_terms_batch(inc)
     terms = terms._replace(irradiance=terms.irradiance / unit[:, None, None, None],
                            diffuse_basis=terms.diffuse_basis / unit[:, None, None])
     target = np.transpose(target, (0, 2, 1)) / unit[:, None, None]
-    place = (lambda x: jax.device_put(x, sharding)) if sharding is not None else jnp.asarray
+    place = jnp.asarray
     target, terms = place(target), jax.tree_util.tree_map(place, terms)
     opts = dict(model=model, geometry=geometry, scale=scale)
     tol = dict(max_steps=max_steps, rtol=np.float32(rtol), atol=np.float32(atol))
     weight = place(valid)
     coarse = jnp.asarray(coarse)
-    p = jax.vmap(lambda t, w, s: _start(t, w, s, coarse, model=model, geometry=geometry))(target, weight, terms)
+    p = _start_batch(target, weight, terms, coarse, model=model, geometry=geometry)
     p, cost, result, steps = _solve_bounded(p, target, weight, terms, **opts, **tol)
     if loss != "linear":
         done = np.zeros(len(p), bool)
         for _ in range(irls_steps):
-            _, r = jax.vmap(functools.partial(_scaled_residuals, **opts))(
-                jnp.asarray(p, jnp.float32), target, place(valid), terms)
+            _, r = _scaled_residuals_batch(jnp.asarray(p, jnp.float32), target, place(valid), terms, **opts)
             u = np.sqrt(np.mean(np.square(np.asarray(r)), 1))                      # (B, N)
             sigma = np.array([1.4826 * np.median(ui[v > 0]) if np.any(v > 0) else 1.0
                               for ui, v in zip(u, valid)])
@@ -339,7 +359,7 @@ def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="no
             done |= moved < 1e-4
             if done.all():
                 break
-    k, r, jac = jax.vmap(functools.partial(_evaluate, **opts))(jnp.asarray(p, jnp.float32), target, weight, terms)
+    k, r, jac = _evaluate_batch(jnp.asarray(p, jnp.float32), target, weight, terms, **opts)
     par = _PARAMS[model]
     k, r, jac, weight = (np.asarray(x, np.float64) for x in (k, r, jac, weight))
     return [_Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], r[i].T * unit[i],
@@ -598,19 +618,38 @@ def _chunk_size(n_samples: int, n_params: int, budget_bytes: float) -> int:
     return max(1, int(budget_bytes // (n_samples * 3 * (n_params + 3) * 4 * 4)))
 
 
+def _solve_slice(part, device, size, n_samples, opts) -> list[_Solution]:
+    """:func:`_fit_batch_samples` of ``part`` (prepared images) on ``device``, padded with
+    repeats of its last image to ``size`` fits of ``n_samples`` samples (padding weighs 0)."""
+    with jax.default_device(device):
+        target, valid, incs = [], [], []
+        for it in part + [part[-1]] * (size - len(part)):
+            _, normal, position, lights, tgt, w, _ = it
+            pad = n_samples - len(tgt)
+            normal = np.concatenate([normal, np.tile([[0.0, 0.0, 1.0]], (pad, 1))]).astype(np.float32)
+            position = np.concatenate([position, np.zeros((pad, 3))]).astype(np.float32)
+            incs.append(incidence(normal, position, lights))
+            target.append(np.concatenate([tgt, np.zeros((pad, 3), np.float32)]))
+            valid.append(np.concatenate([w, np.zeros(pad, np.float32)]))
+        inc = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *incs)
+        return _fit_batch_samples(np.stack(target), np.stack(valid), inc, np.arange(0, n_samples, 4),
+                                  **opts)[:len(part)]
+
+
 def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schlick-ggx",
               masks=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
               rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 256,
               memory_budget: float = 512e6, devices=None) -> list:
-    """:func:`fit` over many images at once: vmapped, sharded over ``devices`` (all of JAX's
-    by default), in chunks so that memory stays bounded for any number of images.
+    """:func:`fit` over many images at once: vmapped, split over ``devices`` (all of JAX's
+    local devices by default: each solves its slice of every chunk, concurrently), in chunks
+    so that memory stays bounded for any number of images.
 
     ``images`` is a sequence of images (arrays or :class:`~pbrfit.imageio.Image`) or one array
     ``(B, H, W, 3)``; ``scenes`` one :class:`~pbrfit.scene.Scene` for all or one per image;
     ``masks`` None or one per image. Returns one entry per image, in order: a
     :class:`FitResult` (check ``converged``) or a :class:`FitFailure` for an image that cannot
     be fitted -- one bad image never fails the others. Images with the same number of
-    lights share one compiled solver (sample counts are padded up to a multiple of 1024).
+    lights share one compiled solver (sample counts are padded up to a multiple of 256).
     ``chunk_size`` bounds the fits solved together; ``memory_budget`` (bytes) lowers it for
     large images.
     """
@@ -638,39 +677,32 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
             (i, geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights, target,
              weight, n_clipped))
     n_params = len(_PARAMS[model].names)
-    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
-    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
     opts = dict(model=model, geometry=geometry, scale=scale, loss=loss, max_steps=max_steps,
                 rtol=rtol, atol=atol)
     for items in groups.values():
-        n_samples = -(-max(len(it[4]) for it in items) // 1024) * 1024
+        n_samples = -(-max(len(it[4]) for it in items) // 256) * 256
         size = min(chunk_size, _chunk_size(n_samples, n_params, memory_budget), len(items))
-        size = -(-size // len(devices)) * len(devices)          # whole shards per device
+        per_device = -(-size // len(devices))
         for start in range(0, len(items), size):
             chunk = items[start:start + size]
             t0 = time.perf_counter()
-            target, valid, incs = [], [], []
-            for it in chunk + [chunk[-1]] * (size - len(chunk)):   # pad: repeats, dropped after
-                _, normal, position, lights, tgt, w, _ = it
-                pad = n_samples - len(tgt)
-                normal = np.concatenate([normal, np.tile([[0.0, 0.0, 1.0]], (pad, 1))]).astype(np.float32)
-                position = np.concatenate([position, np.zeros((pad, 3))]).astype(np.float32)
-                incs.append(incidence(normal, position, lights))
-                target.append(np.concatenate([tgt, np.zeros((pad, 3), np.float32)]))
-                valid.append(np.concatenate([w, np.zeros(pad, np.float32)]))
-            inc = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *incs)
-            sols = _fit_batch_samples(np.stack(target), np.stack(valid), inc, np.arange(0, n_samples, 4),
-                                      sharding=sharding if len(devices) > 1 else None, **opts)
+            # one slice of the chunk per device, each solved on its device at the same time
+            # (JAX runs them concurrently); slices padded to one shape compile once per device
+            slices = [(d, chunk[k:k + per_device]) for d, k in zip(devices, range(0, len(chunk), per_device))]
+            with concurrent.futures.ThreadPoolExecutor(len(slices)) as pool:
+                solved = list(pool.map(lambda job: _solve_slice(job[1], job[0], per_device, n_samples, opts),
+                                       slices))
             seconds = (time.perf_counter() - t0) / len(chunk)
-            for it, sol in zip(chunk, sols):
-                if not np.all(np.isfinite(sol.p)):
-                    out[it[0]] = FitFailure("the fit produced non-finite parameters; check the image and scene")
-                    continue
-                m = len(it[4])
-                sol = sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
-                                   jac=sol.jac.reshape(3, n_samples, -1)[:, :m].reshape(3 * m, -1))
-                out[it[0]] = make_result(sol, model=model, geometry=geometry, scale=scale, loss=loss,
-                                         n_clipped=it[6], seconds=seconds)
+            for (_, part), sols in zip(slices, solved):
+                for it, sol in zip(part, sols):
+                    if not np.all(np.isfinite(sol.p)):
+                        out[it[0]] = FitFailure("the fit produced non-finite parameters; check the image and scene")
+                        continue
+                    m = len(it[4])
+                    sol = sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
+                                       jac=sol.jac.reshape(3, n_samples, -1)[:, :m].reshape(3 * m, -1))
+                    out[it[0]] = make_result(sol, model=model, geometry=geometry, scale=scale, loss=loss,
+                                             n_clipped=it[6], seconds=seconds)
     return out
 
 

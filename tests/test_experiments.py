@@ -77,8 +77,6 @@ def test_model_error_bias_is_reported(model_error):
     assert "Conclusion" in stdout
 
 
-@pytest.mark.xfail(strict=True, reason="fit (since 6379cd3) stops in a wrong minimum for gold at roughness 0.8, "
-                                       "noise-free: F0 off by 0.4; remove this mark once fixed")
 def test_model_error_controls_recover_the_truth(model_error):
     """Same geometry for render and fit, noise-free: any bias is the solver's, not the model's,
     and would make the study's biases meaningless."""

@@ -1,0 +1,104 @@
+"""fit_batch: many fits in one vectorised solve, sharded over devices, in bounded chunks."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pbrfit import FitFailure, FitResult, Material, default_scene, fit, fit_batch, render, write_image
+from pbrfit.scene import Light, Scene
+
+MATERIALS = [Material.from_table("gold", 0.35), Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.5),
+             Material.from_table("copper", 0.6), Material.metallic_workflow((0.3, 0.5, 0.9), 0.0, 0.2)]
+
+
+@pytest.fixture(scope="module")
+def images(small_scene):
+    return [render(m, small_scene) for m in MATERIALS]
+
+
+@pytest.fixture(scope="module")
+def batch(images, small_scene):
+    black = np.zeros_like(images[0])
+    nan = images[1].copy()
+    nan[32, 32, 0] = np.nan
+    return fit_batch([images[0], black, images[1], nan, images[2], images[3]], small_scene)
+
+
+def _f0_error(result, material):
+    return float(np.max(np.abs(np.subtract(result.f0, material.f0))))
+
+
+def test_bad_elements_fail_alone_with_their_message(batch):
+    assert isinstance(batch[1], FitFailure) and batch[1].status == "failed"
+    assert batch[1].message == ("the image is black on every usable sphere pixel: nothing to fit; check the "
+                                "exposure and the lights")
+    assert batch[3].message == ("the image has 1 NaN or Inf pixels; repair the image (or mask them out) "
+                                "before fitting")
+    assert batch[1].to_dict() == {"schema": "pbrfit.result/1", "status": "failed", "converged": False,
+                                  "error": batch[1].message}
+
+
+def test_batch_recovers_each_material_and_agrees_with_fit(batch, images, small_scene):
+    good = [batch[0], batch[2], batch[4], batch[5]]
+    for result, material, image in zip(good, MATERIALS, images):
+        assert isinstance(result, FitResult) and result.converged and result.status == "converged"
+        assert _f0_error(result, material) < 2e-3
+        assert abs(result.material.roughness - material.roughness) < 2e-3
+        single = fit(image, small_scene)
+        assert np.allclose(result.f0, single.f0, atol=1e-4)
+        assert abs(result.material.roughness - single.material.roughness) < 1e-4
+        assert result.n_pixels == single.n_pixels
+        for key in ("roughness", "metallic"):
+            a, b = result.stderr[key], single.stderr[key]
+            assert (a is None) == (b is None) and (a is None or abs(a - b) <= 1e-3 * max(b, 1e-6) + 1e-7)
+
+
+def test_chunks_give_the_same_results(images, small_scene):
+    whole = fit_batch(images, small_scene, chunk_size=8)
+    chunked = fit_batch(images, small_scene, chunk_size=3)      # 4 images: a chunk of 3 and one of 1
+    for a, b in zip(whole, chunked):
+        assert np.allclose(a.f0, b.f0, atol=1e-5) and abs(a.material.roughness - b.material.roughness) < 1e-5
+
+
+def test_scenes_with_other_light_counts_are_grouped(images, small_scene):
+    two = Scene(small_scene.camera, small_scene.sphere, small_scene.lights[:2])
+    gold = render(MATERIALS[0], two)
+    out = fit_batch([images[1], gold], [small_scene, two])
+    assert _f0_error(out[0], MATERIALS[1]) < 2e-3 and _f0_error(out[1], MATERIALS[0]) < 2e-3
+
+
+def test_mismatched_arguments_are_refused(images, small_scene):
+    from pbrfit import InputError
+    with pytest.raises(InputError, match="fit_batch got 2 images but 3 scenes and 2 masks"):
+        fit_batch(images[:2], [small_scene] * 3)
+
+
+_TWO_DEVICES = """
+import json, sys
+import numpy as np
+import jax
+from pbrfit import default_scene, fit_batch, read_image
+assert len(jax.devices()) == 2, jax.devices()
+images = [read_image(p).pixels for p in sys.argv[1:]]
+out = fit_batch(images, default_scene(64))
+print(json.dumps([[*r.f0, r.material.roughness] for r in out]))
+"""
+
+
+def test_two_devices_give_the_same_results(tmp_path, images, small_scene):
+    paths = []
+    for i, image in enumerate(images[:3]):
+        paths.append(str(tmp_path / f"m{i}.exr"))
+        write_image(paths[-1], image)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
+               PBRFIT_CACHE_DIR="off")
+    proc = subprocess.run([sys.executable, "-c", _TWO_DEVICES, *paths], capture_output=True, text=True,
+                          env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    sharded = np.array(json.loads(proc.stdout))
+    one = fit_batch(images[:3], small_scene)
+    assert np.allclose(sharded, [[*r.f0, r.material.roughness] for r in one], atol=1e-5)
