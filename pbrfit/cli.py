@@ -270,6 +270,12 @@ def _fit_many(args, inputs) -> int:
             raise InputError(f"--{name} writes one input's result; with several inputs use --jsonl FILE")
     if args.batch < 1:
         raise InputError(f"--batch must be at least 1, got {args.batch}")
+    if args.resume and not args.jsonl:
+        raise InputError("--resume continues a --jsonl file of several inputs; pass --jsonl FILE")
+    if any(not _is_dataset(p) for p in inputs):   # a bad --scene/--model fails before --jsonl is created
+        from .fit import check_options
+        load_scene(args.scene)
+        check_options(args.model, args.geometry, args.scale or "none", args.loss or "linear")
     done: set[str] = set()
     out = sys.stdout
     if args.jsonl:

@@ -1,0 +1,274 @@
+"""``pbrfit fit`` of several inputs: one JSON line each in --jsonl, globs, failures that do not
+stop the others, --resume after a torn line or a real Ctrl-C, --strict, a --help that does not
+import JAX, and the persistent compilation cache. Every test that runs main() points
+PBRFIT_CACHE_DIR at a temporary folder, so the user's cache is never touched."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pbrfit
+from pbrfit import Material
+from pbrfit.cli import cache_dir, main
+
+GOLD_F0 = (1.0, 0.71, 0.29)
+
+
+def write_gold(path, scene, roughness):
+    pbrfit.write_image(path, pbrfit.render(Material.from_table("gold", roughness), scene))
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory, small_scene):
+    """The scene JSON, and gold spheres of six roughnesses (so that a result on the wrong line
+    shows): {"scene": path, "six": [paths], "roughness": {path: truth}}."""
+    root = tmp_path_factory.mktemp("many")
+    scene = root / "scene.json"
+    scene.write_text(json.dumps(small_scene.to_dict()))
+    six = [write_gold(root / f"gold_{i}.exr", small_scene, r)
+           for i, r in enumerate((0.35, 0.4, 0.45, 0.5, 0.55, 0.6))]
+    return {"scene": str(scene), "six": six,
+            "roughness": dict(zip(six, (0.35, 0.4, 0.45, 0.5, 0.55, 0.6)))}
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("PBRFIT_CACHE_DIR", str(tmp_path / "jax-cache"))
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def records(path):
+    """The JSON lines of ``path``, each checked to be a complete line."""
+    text = Path(path).read_text()
+    assert text == "" or text.endswith("\n"), "the last line is torn"
+    return [json.loads(line) for line in text.splitlines()]
+
+
+def test_several_inputs_with_a_glob_and_a_broken_file(tmp_path, capsys, small_scene, files, cache):
+    shots = tmp_path / "shots"
+    shots.mkdir()
+    glob_matches = [write_gold(shots / "a_1.exr", small_scene, 0.35),
+                    write_gold(shots / "a_2.exr", small_scene, 0.5)]
+    single = write_gold(shots / "b.exr", small_scene, 0.45)
+    broken = shots / "broken.exr"
+    broken.write_bytes(b"junk")
+    truth = {glob_matches[0]: 0.35, glob_matches[1]: 0.5, single: 0.45}
+    out = tmp_path / "results.jsonl"
+    argv = ["fit", str(shots / "a_*.exr"), single, broken, "--scene", files["scene"]]
+
+    code, stdout, err = run(capsys, *argv, "--jsonl", out)
+    assert code == 2                       # one input failed: bad input wins over the others
+    assert f"pbrfit: 3 converged, 0 not converged, 1 failed, of 4 inputs -> {out}" in err.splitlines()
+    lines = records(out)
+    assert sorted(r["input"] for r in lines) == sorted([*truth, str(broken)])
+    for r in lines:
+        if r["input"] == str(broken):
+            assert r["status"] == "failed" and r["converged"] is False
+            assert r["error"] == (f"image file {broken} is not a EXR file (it does not start with the EXR "
+                                  "signature); export the image again as EXR")
+        else:
+            assert r["status"] == "converged" and r["converged"] is True
+            assert np.allclose(r["f0"], GOLD_F0, atol=2e-3)
+            assert r["roughness"] == pytest.approx(truth[r["input"]], abs=2e-3)  # its own result
+
+    # without --jsonl the same lines go to standard output
+    code, stdout, _ = run(capsys, *argv)
+    assert code == 2
+    assert sorted(json.loads(line)["input"] for line in stdout.splitlines()) == sorted([*truth, str(broken)])
+
+
+def test_a_glob_that_matches_nothing(tmp_path, capsys, files, cache):
+    pattern = str(tmp_path / "nothing_*.exr")
+    code, _, err = run(capsys, "fit", files["six"][0], pattern, "--scene", files["scene"],
+                       "--jsonl", tmp_path / "out.jsonl")
+    assert code == 2
+    assert err == f"pbrfit: error: no file matches {pattern}; check the pattern\n"
+    assert not (tmp_path / "out.jsonl").exists()
+
+
+def test_refusals_before_any_work(tmp_path, capsys, files, cache):
+    two = files["six"][:2]
+    existing = tmp_path / "existing.jsonl"
+    existing.write_bytes(b'{"input": "x.exr", "status": "converged"}\n')
+    before = existing.read_bytes()
+    code, _, err = run(capsys, "fit", *two, "--scene", files["scene"], "--jsonl", existing)
+    assert code == 2
+    assert err == (f"pbrfit: error: {existing} already exists; pass --force to overwrite it "
+                   "(force=True from Python)\n")
+    assert existing.read_bytes() == before
+
+    missing = tmp_path / "missing.jsonl"
+    code, _, err = run(capsys, "fit", *two, "--scene", files["scene"], "--jsonl", missing, "--resume")
+    assert code == 2
+    assert err == f"pbrfit: error: --resume: {missing} does not exist yet; drop --resume to start it\n"
+    assert not missing.exists()
+
+    code, out, err = run(capsys, "fit", *two, "--scene", files["scene"], "--resume")
+    assert (code, out) == (2, "")
+    assert err == "pbrfit: error: --resume continues a --jsonl file of several inputs; pass --jsonl FILE\n"
+
+    for flag, value in (("--json", "r.json"), ("--plot", "r.png"), ("--export", "r.gltf")):
+        code, _, err = run(capsys, "fit", *two, "--scene", files["scene"], flag, tmp_path / value)
+        assert code == 2
+        assert err == (f"pbrfit: error: {flag} writes one input's result; with several inputs "
+                       "use --jsonl FILE\n")
+        assert not (tmp_path / value).exists()
+
+    # a bad scene is reported before --jsonl is created, so that the corrected command runs
+    out = tmp_path / "out.jsonl"
+    code, _, err = run(capsys, "fit", *two, "--scene", tmp_path / "nope.json", "--jsonl", out)
+    assert code == 2
+    assert err == f"pbrfit: error: scene file {tmp_path / 'nope.json'} does not exist; check the path\n"
+    assert not out.exists()
+    code, _, err = run(capsys, "fit", *two, "--scene", files["scene"], "--model", "foo", "--jsonl", out)
+    assert code == 2
+    assert err == "pbrfit: error: unknown model 'foo'; choose one of metallic, specular\n"
+    assert not out.exists()
+
+
+def test_resume_after_a_torn_line(tmp_path, capsys, files, cache):
+    four = files["six"][:4]
+    out = tmp_path / "results.jsonl"
+    code, _, _ = run(capsys, "fit", *four, "--scene", files["scene"], "--jsonl", out, "--batch", "2")
+    assert code == 0
+    lines = out.read_text().splitlines(keepends=True)
+    assert len(lines) == 4
+    out.write_text(lines[0] + lines[1] + lines[2][:len(lines[2]) // 2])   # killed while writing
+
+    code, _, err = run(capsys, "fit", *four, "--scene", files["scene"], "--jsonl", out, "--resume")
+    assert code == 0
+    assert f"pbrfit: resuming {out}: 2 inputs already fitted, 2 to go" in err.splitlines()
+    after = out.read_text().splitlines(keepends=True)
+    assert len(after) == 4 and after[:2] == lines[:2]
+    got = records(out)
+    assert sorted(r["input"] for r in got) == sorted(four)
+    assert all(r["status"] == "converged" for r in got)
+
+
+# Run as ``python -m pbrfit.cli`` does (runpy, as __main__), each fitted batch slowed by 0.5 s:
+# unslowed, the four fits left after the second line take ~0.1 s and would race the Ctrl-C.
+_SLOW_CLI = textwrap.dedent("""\
+    import importlib, runpy, sys, time
+    fit = importlib.import_module("pbrfit.fit")
+    real = fit.fit_batch
+    def slow(*args, **kwargs):
+        results = real(*args, **kwargs)
+        time.sleep(0.5)
+        return results
+    fit.fit_batch = slow
+    sys.argv = ["pbrfit", *sys.argv[1:]]
+    runpy.run_module("pbrfit.cli", run_name="__main__", alter_sys=True)
+""")
+
+
+def test_ctrl_c_keeps_finished_lines_and_resume_completes(tmp_path, capsys, files, monkeypatch):
+    six, out = files["six"], tmp_path / "results.jsonl"
+    env = {**os.environ, "PBRFIT_CACHE_DIR": str(tmp_path / "jax-cache")}
+    argv = ["fit", *six, "--scene", files["scene"], "--jsonl", str(out)]
+    proc = subprocess.Popen([sys.executable, "-c", _SLOW_CLI, *argv, "--batch", "1"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not (out.exists() and out.read_text().count("\n") >= 2):
+            assert proc.poll() is None, f"pbrfit ended before it was interrupted: {proc.communicate()}"
+            assert time.monotonic() < deadline, "no two lines within 300 s"
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "pbrfit: interrupted" in err.splitlines()
+    before = out.read_text()
+    done = records(out)                     # every line is complete JSON
+    assert 2 <= len(done) < 6
+
+    monkeypatch.setenv("PBRFIT_CACHE_DIR", str(tmp_path / "jax-cache"))
+    code, _, err = run(capsys, *argv, "--resume")
+    assert code == 0
+    assert (f"pbrfit: resuming {out}: {len(done)} inputs already fitted, {6 - len(done)} to go"
+            in err.splitlines())
+    assert out.read_text().startswith(before)
+    final = records(out)
+    assert sorted(r["input"] for r in final) == sorted(six)
+    for r in final:
+        assert r["status"] == "converged"
+        assert r["roughness"] == pytest.approx(files["roughness"][r["input"]], abs=2e-3)
+
+
+def test_strict_fails_a_converged_fit_that_is_not_identifiable(tmp_path, capsys, small_scene, files, cache):
+    gold = write_gold(tmp_path / "gold.exr", small_scene, 0.3)
+    result = pbrfit.fit(pbrfit.read_image(gold), small_scene)
+    assert result.converged and not result.identifiable
+    assert any("albedo (red)" in w and "metallic" in w for w in result.warnings), result.warnings
+
+    code, _, err = run(capsys, "fit", gold, "--scene", files["scene"])
+    assert code == 0
+    code, _, err = run(capsys, "fit", gold, "--scene", files["scene"], "--strict")
+    assert code == 3
+    assert "--strict: the fit converged but not every parameter is identifiable" in err
+
+
+def test_help_does_not_import_jax():
+    script = textwrap.dedent("""\
+        import argparse, contextlib, io, sys
+        import pbrfit.cli as c
+        parser = c.build_parser()
+        parser.format_help()
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        for name, p in sub.choices.items():
+            p.format_help()
+        for argv in (["--help"], ["fit", "--help"]):
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):
+                c.main(argv)
+        print(sorted(sub.choices))
+        print(sorted(m for m in sys.modules if m == "jax" or m.startswith("jax.")))
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
+                         env={**os.environ, "PBRFIT_CACHE_DIR": "off"}).stdout.splitlines()
+    assert "'fit'" in out[0] and "'render'" in out[0]
+    assert out[1] == "[]"
+
+
+def test_the_compiled_solver_is_cached(tmp_path, small_scene, files):
+    gold = write_gold(tmp_path / "gold.exr", small_scene, 0.35)
+    folder = tmp_path / "c"
+    # a fresh process: in this one, JAX has compiled the solver already and set up its cache once
+    subprocess.run([sys.executable, "-m", "pbrfit.cli", "fit", gold, "--scene", files["scene"]],
+                   env={**os.environ, "PBRFIT_CACHE_DIR": str(folder)}, check=True, capture_output=True)
+    assert folder.is_dir() and any(folder.iterdir())
+
+
+def test_cache_dir(monkeypatch, tmp_path):
+    monkeypatch.setenv("PBRFIT_CACHE_DIR", str(tmp_path / "c"))
+    assert cache_dir() == str(tmp_path / "c")
+    for off in ("off", "OFF", ""):
+        monkeypatch.setenv("PBRFIT_CACHE_DIR", off)
+        assert cache_dir() is None
+    monkeypatch.delenv("PBRFIT_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_dir() == os.path.join(str(tmp_path / "xdg"), "pbrfit", "jax")
+
+
+def test_several_gold_03_converge_like_one(tmp_path, capsys, small_scene, files, cache):
+    """fit_batch once stopped at max_steps (256) here, where fit() of one image took 4 steps."""
+    two = [write_gold(tmp_path / f"g{i}.exr", small_scene, 0.3) for i in range(2)]
+    code, _, err = run(capsys, "fit", *two, "--scene", files["scene"], "--jsonl", tmp_path / "o.jsonl")
+    assert "pbrfit: 2 converged, 0 not converged, 0 failed" in err
+    assert code == 0
