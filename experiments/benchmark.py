@@ -1,25 +1,42 @@
-"""How fast is one fit? pbrfit against the SciPy fit a user would otherwise write, in one run.
+"""How fast is pbrfit? One fit against the SciPy fit a user would otherwise write, the cost
+model, batches and the command line, all measured in one run on this machine.
 
-    python experiments/benchmark.py [--quick]
+    python experiments/benchmark.py [--quick] [--out DIR]
 
-The problem: the default scene (three point lights), metallic workflow, gold at roughness
-0.35, noise-free, 256x256 (128x128 with --quick). Contenders, all from the same starting point
-(albedo 0.5, metallic 0.5, roughness 0.5) and the same tolerance where they have one:
+1. **One fit**: the default scene (256x256, three point lights), metallic workflow, gold at
+   roughness 0.35, noise-free. Contenders:
 
-* ``pbrfit.fit``: the whole pipeline as users call it (coarse search, two starts, polish);
-* ``pbrfit LM``: pbrfit's jitted Levenberg-Marquardt alone from the common start;
-* ``scipy trf``: ``scipy.optimize.least_squares(method="trf")`` on a NumPy version of the same
-  model (written below, labelled BASELINE), finite-difference Jacobian, ftol = xtol = gtol = 1e-8.
+   * ``pbrfit.fit``: the pipeline as users call it (profile start, Levenberg-Marquardt, the
+     active set of bounds, standard errors);
+   * ``pbrfit LM``: pbrfit's compiled Levenberg-Marquardt alone, from the common start
+     (albedo 0.5, metallic 0.5, roughness 0.5), its tolerances rtol 1e-4 / atol 1e-5;
+   * ``scipy trf``: the BASELINE below, ``scipy.optimize.least_squares(method="trf")`` on a
+     NumPy version of the same model, finite-difference Jacobian, ftol = xtol = gtol = 1e-8,
+     from the common start, and again from pbrfit's own start (so that the start is shared).
 
-Printed: median wall time after compilation over repeated runs, the first call's time
-(compilation included), iterations, the worst error in F0 and roughness, and the ratio
-baseline / pbrfit. Writes experiments/results/benchmark.json.
+   Printed: median wall time after compilation over repeated runs, the first call's time
+   (compilation included), iterations (function evaluations for SciPy), the worst error in F0
+   and roughness, and baseline / contender.
+2. **Cost model**: pbrfit.fit's time against image size (64..512) and the number of lights
+   (1..16), with the straight line through the origin that "cost = pixels x lights x steps"
+   predicts; and the residual kernel's flop rate (XLA's own flop count / measured time)
+   against this machine's measured peak (a float32 matrix product).
+3. **Batches**: ``pbrfit.fit_batch`` on N = 1024 images of 64x64 (256 with --quick), in a
+   fresh process: total time, fits per second, peak resident memory.
+4. **The command line**: ``pbrfit fit IMAGE`` as a new process, with an empty compilation
+   cache (cold) and again with the cache it filled (warm); and ``pbrfit --help``.
+
+Writes ``benchmark.json`` and ``cost.png`` under ``experiments/results/benchmark/``.
 """
+
+from __future__ import annotations
 
 import argparse
 import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -28,13 +45,18 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+import importlib  # noqa: E402
+
+import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 import pbrfit  # noqa: E402
-from pbrfit.fit import _PARAMS, _polish  # noqa: E402
-from pbrfit.render import incidence, light_arrays, pixel_geometry  # noqa: E402
+from pbrfit.render import incidence, light_arrays, pixel_geometry, shading_terms  # noqa: E402
+from pbrfit.scene import Light, Scene  # noqa: E402
 
+F = importlib.import_module("pbrfit.fit")
 START = np.array([0.5, 0.5, 0.5, 0.5, 0.5])
+TRUTH = pbrfit.Material.from_table("gold", 0.35)
 
 
 # --- BASELINE: the lecture's model in plain NumPy, as a user would write it for SciPy ---------
@@ -53,75 +75,270 @@ def numpy_render(p, n_dot_v, n_dot_l, n_dot_h, h_dot_v, radiance):
     return np.sum((diffuse + spec) * radiance * n_dot_l[..., None], axis=-2)
 
 
-def scipy_fit(target, inc):
+def scipy_fit(target, inc, start):
     from scipy.optimize import least_squares
 
     cos = [np.asarray(x, np.float64) for x in (inc.n_dot_v, inc.n_dot_l, inc.n_dot_h, inc.h_dot_v)]
     radiance = np.asarray(inc.radiance, np.float64)
-    lo, hi = np.array(_PARAMS["metallic"].lo), np.array(_PARAMS["metallic"].hi)
-    sol = least_squares(lambda p: (numpy_render(p, *cos, radiance) - target).ravel(), START,
-                        bounds=(lo, hi), method="trf", ftol=1e-8, xtol=1e-8, gtol=1e-8)
+    lo, hi = np.array(F._PARAMS["metallic"].lo), np.array(F._PARAMS["metallic"].hi)
+    sol = least_squares(lambda p: (numpy_render(p, *cos, radiance) - target).ravel(),
+                        np.clip(start, lo + 1e-9, hi - 1e-9), bounds=(lo, hi), method="trf",
+                        ftol=1e-8, xtol=1e-8, gtol=1e-8)
     return sol.x, sol.nfev
 
 
-# --- the run --------------------------------------------------------------------------------
+# --- helpers ----------------------------------------------------------------------------------
 
 def timed(fn, repeats):
+    """(first result, first call s, median s of ``repeats`` more calls)."""
     t = time.perf_counter()
     first = fn()
     first_s = time.perf_counter() - t
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
-        out = fn()
+        fn()
         times.append(time.perf_counter() - t)
-    return first, first_s, float(np.median(times)), out
+    return first, first_s, float(np.median(times))
+
+
+def errors(p):
+    f0 = 0.04 * (1 - p[3]) + np.asarray(p[:3]) * p[3]
+    return float(np.abs(f0 - TRUTH.f0).max()), float(abs(p[4] - TRUTH.roughness))
+
+
+def ring_scene(size: int, n_lights: int) -> Scene:
+    """The default camera and sphere with ``n_lights`` point lights on a cone of 35 degrees
+    around the view axis (the default scene itself for 3)."""
+    base = pbrfit.default_scene(size)
+    if n_lights == 3:
+        return base
+    angles = 2 * np.pi * np.arange(n_lights) / n_lights
+    tilt = np.radians(35.0)
+    lights = tuple(Light("point", position=(4 * np.sin(tilt) * np.cos(a), 4 * np.sin(tilt) * np.sin(a),
+                                            4 * np.cos(tilt)), intensity=30.0 / n_lights) for a in angles)
+    return Scene(base.camera, base.sphere, lights)
+
+
+def samples(scene):
+    geom = pixel_geometry(scene)
+    idx = np.flatnonzero(geom.mask)
+    inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], light_arrays(scene))
+    return idx, inc
+
+
+# --- 1. one fit -------------------------------------------------------------------------------
+
+def single_fit(repeats):
+    scene = pbrfit.default_scene(256)
+    image = pbrfit.render(TRUTH, scene)
+    idx, inc = samples(scene)
+    target = image.reshape(-1, 3)[idx]
+    rows = []
+
+    res, first_s, median_s = timed(lambda: pbrfit.fit(image, scene), repeats)
+    p = np.array([*res.material.albedo, res.material.metallic, res.material.roughness])
+    rows.append(dict(contender="pbrfit.fit", first_s=first_s, median_s=median_s, iterations=res.iterations,
+                     converged=res.converged, **dict(zip(("f0_error", "roughness_error"), errors(p)))))
+
+    # the solver alone from the common start, on the same samples and units as pbrfit.fit
+    unit = float(target.mean())
+    terms = shading_terms(inc)
+    terms = terms._replace(irradiance=terms.irradiance / unit, diffuse_basis=terms.diffuse_basis / unit)
+    batch = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], (target.T / unit, np.ones(len(idx), np.float32), terms))
+
+    def lm():   # the solver alone: Levenberg-Marquardt with the active set of bounds
+        return F._solve_bounded(START[None].astype(np.float32), *batch, model="metallic", geometry="schlick-ggx",
+                                scale="none", max_steps=256, rtol=np.float32(1e-4), atol=np.float32(1e-5))
+    out, first_s, median_s = timed(lm, repeats)
+    rows.append(dict(contender="pbrfit LM, common start", first_s=first_s, median_s=median_s,
+                     iterations=int(out[3][0]), converged=int(out[2][0]) == 0,
+                     **dict(zip(("f0_error", "roughness_error"), errors(out[0][0])))))
+
+    own_start = np.asarray(F._start_batch(*batch, jnp.arange(0, len(idx), 4), model="metallic",
+                                          geometry="schlick-ggx"))[0]
+    for label, start in (("scipy trf, common start (BASELINE)", START), ("scipy trf, pbrfit's start", own_start)):
+        (x, nfev), first_s, median_s = timed(lambda: scipy_fit(target, inc, start), max(1, repeats // 2))
+        rows.append(dict(contender=label, first_s=first_s, median_s=median_s, iterations=int(nfev),
+                         converged=True, **dict(zip(("f0_error", "roughness_error"), errors(x)))))
+    base = rows[2]["median_s"]
+    for r in rows:
+        r["baseline_over_this"] = base / r["median_s"]
+    return dict(pixels=int(len(idx)), rows=rows)
+
+
+# --- 2. cost model ----------------------------------------------------------------------------
+
+def cost_model(sizes, lights, repeats):
+    """pbrfit.fit's median time and iterations per (image size, light count)."""
+    out = []
+    for size, n_lights in [(s, 3) for s in sizes] + [(sizes[1], n) for n in lights if n != 3]:
+        scene = ring_scene(size, n_lights)
+        image = pbrfit.render(TRUTH, scene)
+        res, first_s, median_s = timed(lambda: pbrfit.fit(image, scene), repeats)
+        out.append(dict(size=size, lights=n_lights, pixels=res.n_pixels, work=res.n_pixels * n_lights,
+                        iterations=res.iterations, first_s=first_s, median_s=median_s,
+                        f0_error=float(np.abs(np.subtract(res.f0, TRUTH.f0)).max())))
+        print(f"  {size:>4}x{size:<4} {n_lights:>2} lights  {res.n_pixels:>7} px  {res.iterations:>3} it  "
+              f"{median_s * 1e3:8.1f} ms", flush=True)
+    return out
+
+
+def flop_rate(repeats=50):
+    """The residual kernel's achieved rate (XLA's flop count of one evaluation over its median
+    time) and this machine's peak as measured by a 2048x2048 float32 matrix product."""
+    scene = pbrfit.default_scene(256)
+    idx, inc = samples(scene)
+    terms = shading_terms(inc)
+    target = jnp.asarray(pbrfit.render(TRUTH, scene).reshape(-1, 3)[idx].T)
+    args = (target, jnp.ones(len(idx), jnp.float32), terms)
+    residual = jax.jit(lambda p, a: F._residuals(p, a, "metallic", "schlick-ggx"))
+    p = jnp.asarray(START, jnp.float32)
+
+    def rate(fn, *a):
+        compiled = fn.lower(*a).compile()
+        flops = compiled.cost_analysis()
+        flops = (flops[0] if isinstance(flops, list) else flops)["flops"]
+        jax.block_until_ready(compiled(*a))
+        t = time.perf_counter()
+        for _ in range(repeats):
+            out = compiled(*a)
+        jax.block_until_ready(out)
+        dt = (time.perf_counter() - t) / repeats
+        return flops, dt
+
+    flops, dt = rate(residual, p, args)
+    a = jnp.ones((2048, 2048), jnp.float32)
+    mflops, mdt = rate(jax.jit(lambda x: x @ x), a)
+    return dict(residual_flops=flops, residual_s=dt, residual_gflops=flops / dt / 1e9,
+                peak_gflops=mflops / mdt / 1e9, fraction_of_peak=(flops / dt) / (mflops / mdt))
+
+
+# --- 3. batches, 4. the command line (fresh processes) ----------------------------------------
+
+_BATCH = """
+import json, resource, sys, time
+import numpy as np
+import pbrfit
+n = int(sys.argv[1])
+scene = pbrfit.default_scene(64)
+rng = np.random.default_rng(0)
+mats = [pbrfit.Material.metallic_workflow(rng.uniform(0.05, 1, 3), float(rng.choice([0.0, 1.0])),
+                                          rng.uniform(0.1, 1)) for _ in range(n)]
+images = np.stack([pbrfit.render(m, scene) for m in mats])
+t = time.perf_counter(); pbrfit.fit_batch(images[:256], scene); warm = time.perf_counter() - t
+t = time.perf_counter(); out = pbrfit.fit_batch(images, scene); total = time.perf_counter() - t
+err = max(max(np.abs(np.subtract(r.f0, m.f0)).max(), abs(r.material.roughness - m.roughness))
+          for r, m in zip(out, mats))
+print(json.dumps(dict(n=n, first_chunk_s=warm, total_s=total, fits_per_s=n / total,
+                      converged=sum(r.converged for r in out), worst_error=float(err),
+                      peak_rss_gib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20)))
+"""
+
+
+def batched(n):
+    env = dict(os.environ, PBRFIT_CACHE_DIR="off")
+    proc = subprocess.run([sys.executable, "-c", _BATCH, str(n)], capture_output=True, text=True, env=env,
+                          check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def command_line():
+    pbrfit_exe = str(Path(sys.executable).with_name("pbrfit"))
+    cmd = [pbrfit_exe] if os.path.exists(pbrfit_exe) else [sys.executable, "-m", "pbrfit.cli"]
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        image = os.path.join(tmp, "gold.exr")
+        pbrfit.write_image(image, pbrfit.render(TRUTH, pbrfit.default_scene(256)))
+        env = dict(os.environ, PBRFIT_CACHE_DIR=os.path.join(tmp, "cache"))
+        for label in ("cold", "warm", "warm again"):
+            t = time.perf_counter()
+            subprocess.run(cmd + ["fit", image], capture_output=True, env=env, check=True)
+            out[label] = time.perf_counter() - t
+        t = time.perf_counter()
+        subprocess.run(cmd + ["--help"], capture_output=True, env=env, check=True)
+        out["--help"] = time.perf_counter() - t
+    return out
+
+
+def plot_cost(path, cost, title="pbrfit.fit: time per fit"):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    work = np.array([c["work"] * c["iterations"] for c in cost], float)
+    secs = np.array([c["median_s"] for c in cost])
+    slope = float(np.sum(work * secs) / np.sum(work * work))        # least squares through the origin
+    for ax, key, label in ((axes[0], "size", "image size (3 lights)"), (axes[1], "lights", "lights (128x128)")):
+        sel = [c for c in cost if (c["lights"] == 3 if key == "size" else c["size"] == cost[1]["size"])]
+        xs = [c[key] for c in sel]
+        ax.plot(xs, [c["median_s"] * 1e3 for c in sel], "o-", label="measured")
+        ax.plot(xs, [slope * c["work"] * c["iterations"] * 1e3 for c in sel], "k--",
+                label="linear model: pixels x lights x steps")
+        ax.set_xscale("log", base=2)
+        ax.set_yscale("log")
+        ax.set_xlabel(label)
+        ax.set_ylabel("median ms per fit")
+        ax.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return slope
+
+
+def machine() -> str:
+    import platform
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, {jax.devices()[0].platform}, jax {jax.__version__}"
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--quick", action="store_true", help="128x128, fewer repeats")
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="fewer sizes, repeats and batch fits")
+    parser.add_argument("--out", default=str(REPO / "experiments" / "results" / "benchmark"))
     args = parser.parse_args()
-    size, repeats = (128, 2) if args.quick else (256, 5)
-    scene = pbrfit.default_scene(size)
-    truth = pbrfit.Material.from_table("gold", 0.35)
-    image = pbrfit.render(truth, scene)
-    geom = pixel_geometry(scene)
-    idx = np.flatnonzero(geom.mask)
-    target = image.reshape(-1, 3)[idx].astype(np.float64)
-    inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], light_arrays(scene))
+    repeats = 3 if args.quick else 7
+    sizes, lights = ((64, 128, 256), (1, 3, 8)) if args.quick else ((64, 128, 256, 512), (1, 2, 3, 4, 8, 16))
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    report = {"machine": machine(), "quick": args.quick}
 
-    def errors(p):
-        f0 = 0.04 * (1 - p[3]) + np.asarray(p[:3]) * p[3]
-        return float(np.abs(f0 - truth.f0).max()), float(abs(p[4] - truth.roughness))
-
-    rows = []
-    res, first_s, median_s, _ = timed(lambda: pbrfit.fit(image, scene), repeats)
-    p = np.array([*res.material.albedo, res.material.metallic, res.material.roughness])
-    rows.append(("pbrfit.fit", first_s, median_s, res.iterations, *errors(p)))
-
-    def lm():
-        out = _polish(jnp.asarray(START, jnp.float32), jnp.asarray(target, jnp.float32),
-                      jnp.ones(len(idx), jnp.float32), inc, model="metallic", geometry="schlick-ggx",
-                      scale="none", max_steps=256, rtol=np.float32(1e-5), atol=np.float32(1e-6))
-        return [np.asarray(x) for x in out]
-    out, first_s, median_s, _ = timed(lm, repeats)
-    rows.append(("pbrfit LM", first_s, median_s, int(out[3]), *errors(out[0])))
-
-    (x, nfev), first_s, median_s, _ = timed(lambda: scipy_fit(target, inc), max(1, repeats // 2))
-    rows.append(("scipy trf (baseline)", first_s, median_s, nfev, *errors(x)))
-
-    base = rows[-1][2]
-    print(f"one fit, {size}x{size}, {len(idx)} sphere pixels, 3 point lights, gold roughness 0.35\n")
-    print(f"{'contender':<22}{'first call s':>13}{'median s':>10}{'iters/nfev':>11}{'F0 err':>10}"
+    print(f"machine: {report['machine']}\n")
+    report["single"] = single = single_fit(repeats)
+    print(f"1. one fit, 256x256, {single['pixels']} sphere pixels, 3 point lights, gold roughness 0.35\n")
+    print(f"  {'contender':<36}{'first call s':>13}{'median s':>10}{'iters':>7}{'F0 err':>10}"
           f"{'rough err':>11}{'baseline/this':>15}")
-    for name, first, med, it, e_f0, e_r in rows:
-        print(f"{name:<22}{first:>13.2f}{med:>10.3f}{it:>11}{e_f0:>10.1e}{e_r:>11.1e}{base / med:>15.1f}")
-    out_dir = REPO / "experiments" / "results"
-    os.makedirs(out_dir, exist_ok=True)
-    (out_dir / "benchmark.json").write_text(json.dumps(
-        [dict(zip(("contender", "first_s", "median_s", "iterations", "f0_error", "roughness_error"), r))
-         for r in rows], indent=1))
+    for r in single["rows"]:
+        print(f"  {r['contender']:<36}{r['first_s']:>13.2f}{r['median_s']:>10.3f}{r['iterations']:>7}"
+              f"{r['f0_error']:>10.1e}{r['roughness_error']:>11.1e}{r['baseline_over_this']:>15.1f}")
+
+    print("\n2. cost model (pbrfit.fit, gold 0.35)")
+    report["cost"] = cost = cost_model(sizes, lights, max(2, repeats // 2))
+    report["cost_slope_ns_per_pixel_light_step"] = plot_cost(out_dir / "cost.png", cost) * 1e9
+    report["flops"] = fl = flop_rate()
+    print(f"  linear model: {report['cost_slope_ns_per_pixel_light_step']:.1f} ns per pixel x light x step")
+    print(f"  residual kernel: {fl['residual_flops'] / 1e6:.1f} MFlop in {fl['residual_s'] * 1e3:.2f} ms = "
+          f"{fl['residual_gflops']:.1f} GFlop/s; measured peak (matmul) {fl['peak_gflops']:.1f} GFlop/s "
+          f"({100 * fl['fraction_of_peak']:.0f}%)")
+
+    n = 256 if args.quick else 1024
+    print(f"\n3. fit_batch, {n} images of 64x64 (fresh process)")
+    report["batch"] = b = batched(n)
+    print(f"  {b['total_s']:.1f} s in total, {b['fits_per_s']:.1f} fits/s, {b['converged']}/{n} converged, "
+          f"worst error {b['worst_error']:.1e}, peak memory {b['peak_rss_gib']:.2f} GiB")
+
+    print("\n4. the command line, pbrfit fit IMAGE (256x256) as a new process")
+    report["cli"] = c = command_line()
+    print("  " + ", ".join(f"{k} {v:.2f} s" for k, v in c.items()))
+    (out_dir / "benchmark.json").write_text(json.dumps(report, indent=1))
+    print(f"\nwrote {out_dir / 'benchmark.json'} and {out_dir / 'cost.png'}")
 
 
 if __name__ == "__main__":

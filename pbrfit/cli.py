@@ -2,7 +2,9 @@
 
 Exit codes: 0 success; 2 bad input (a one-line message, no traceback unless ``--debug``);
 3 the fit ran but did not converge (its results are still printed and written, marked
-``converged: false``); 1 an internal error (a bug: please report it with ``--debug`` output).
+``converged: false``), or with ``--strict`` is not identifiable; 130 interrupted (with several
+inputs every finished line is kept); 1 an internal error (a bug: please report it with
+``--debug`` output).
 """
 
 from __future__ import annotations
@@ -181,7 +183,7 @@ def _expand_inputs(paths) -> list[str]:
             out += matches
         else:
             out.append(path)
-    return out
+    return list(dict.fromkeys(out))      # a file matched twice is fitted once
 
 
 def cmd_fit(args) -> int:
@@ -286,7 +288,10 @@ def _fit_many(args, inputs) -> int:
         else:
             if args.resume:
                 raise InputError(f"--resume: {args.jsonl} does not exist yet; drop --resume to start it")
-            atomic_output(args.jsonl, force=args.force)   # refuses an existing file without --force
+            if os.path.exists(args.jsonl) and not args.force:
+                raise InputError(f"{args.jsonl} already exists; pass --resume to continue it or --force to "
+                                 "start it again")
+            atomic_output(args.jsonl, force=True)          # checks the folder; writes nothing
             write_text(args.jsonl, "", force=True)
         out = open(args.jsonl, "a", encoding="utf-8")
     todo = [p for p in inputs if p not in done]
@@ -676,7 +681,8 @@ def main(argv=None) -> int:
         parser.print_help()
         return EXIT_INPUT
     try:
-        _compilation_cache()
+        if args.command in ("fit", "demo", "render", "calibrate-lights"):   # the ones that compile
+            _compilation_cache()
         return args.func(args)
     except InputError as e:
         if args.debug:

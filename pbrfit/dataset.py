@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .fit import FitResult, _fit_samples, _predict, check_options, make_result
+from .fit import FitResult, _coarse, _fit_samples, _predict, check_options, make_result
 from .imageio import Image, read_image, read_mask
 from .render import incidence, light_arrays, pixel_geometry, shading_terms
 from .scene import Light, Scene, _finite, _parse_scene, _show, load_json
@@ -376,7 +376,7 @@ def fit_dataset(dataset: Dataset, *, model: str = "metallic", geometry: str = "s
         raise InputError("fewer than 10 usable sphere pixels in the images (clipped or masked out)")
     if not np.any(target[valid > 0] > 0):
         raise InputError("the images are black on every usable sphere pixel: nothing to fit")
-    coarse = np.arange(0, len(target), 4)
+    coarse = _coarse(len(target))
     sol = _fit_samples(target, valid, inc, coarse, model=model, geometry=geometry, scale=scale,
                        loss=loss, max_steps=max_steps)
     images = []

@@ -499,11 +499,16 @@ _NOTHING_LIT = ("the scene's lights reach no visible pixel of the sphere (each i
                 "power): nothing to fit; put a light on the camera's side")
 
 
-def _check_lit(inc, weight):
+def _check_lit(inc, weight, lights):
     """Refuse a fit where no light reaches any usable sample (every parameter would be free)."""
-    e = np.asarray(inc.radiance).max(-1) * np.asarray(inc.n_dot_l)       # (N, L)
-    if not np.any(e[np.asarray(weight) > 0] > 0):
+    lit = (np.asarray(inc.n_dot_l) > 0) & (np.asarray(lights.power).max(-1) > 0)      # (N, L)
+    if not np.any(lit[np.asarray(weight) > 0]):
         raise InputError(_NOTHING_LIT)
+
+
+def _coarse(n: int, target: int = 4096) -> np.ndarray:
+    """Every k-th of ``n`` samples, about ``target`` of them: where the profile start looks."""
+    return np.arange(0, n, max(1, n // target))
 
 
 def _pixels_to_fit(image, scene: Scene, mask):
@@ -588,11 +593,10 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
     start = time.perf_counter()
     check_options(model, geometry, scale, loss)
     geom, idx, target, weight, n_clipped = _pixels_to_fit(image, scene, mask)
-    inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx],
-                    light_arrays(scene))
-    _check_lit(inc, weight)
-    rows, cols = np.divmod(idx, scene.camera.width)
-    coarse = np.flatnonzero((rows % 2 == 0) & (cols % 2 == 0))
+    lights = light_arrays(scene)
+    inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights)
+    _check_lit(inc, weight, lights)
+    coarse = _coarse(len(idx))
     sol = _fit_samples(target, weight, inc, coarse, model=model, geometry=geometry, scale=scale,
                        loss=loss, max_steps=max_steps, rtol=rtol, atol=atol)
     return make_result(sol, model=model, geometry=geometry, scale=scale, loss=loss,
@@ -632,8 +636,7 @@ def _solve_slice(part, device, size, n_samples, opts) -> list[_Solution]:
             target.append(np.concatenate([tgt, np.zeros((pad, 3), np.float32)]))
             valid.append(np.concatenate([w, np.zeros(pad, np.float32)]))
         inc = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *incs)
-        return _fit_batch_samples(np.stack(target), np.stack(valid), inc, np.arange(0, n_samples, 4),
-                                  **opts)[:len(part)]
+        return _fit_batch_samples(np.stack(target), np.stack(valid), inc, _coarse(n_samples), **opts)[:len(part)]
 
 
 def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schlick-ggx",
@@ -669,7 +672,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
             geom, idx, target, weight, n_clipped = _pixels_to_fit(images[i], scenes[i], masks[i])
             lights = light_arrays(scenes[i])
             _check_lit(incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights),
-                       weight)
+                       weight, lights)
         except InputError as e:
             out[i] = FitFailure(str(e))
             continue

@@ -70,7 +70,8 @@ def _check_signature(path: str) -> None:
         raise InputError(f"image file {path} holds {actual} data but is named {ext}; rename it to {exts[0]}")
     if head.startswith(b"version https://git-lfs"):
         raise InputError(f"image file {path} is a Git LFS pointer, not the image; fetch it with git lfs pull")
-    raise InputError(f"image file {path} is not a {expected} file (it does not start with the {expected} "
+    article = "an" if expected[0] in "AEFHILMNORSX" else "a"        # an EXR, an HDR; a PNG
+    raise InputError(f"image file {path} is not {article} {expected} file (it does not start with the {expected} "
                      f"signature); export the image again as {expected}")
 
 

@@ -76,6 +76,16 @@ class Light:
     direction: tuple[float, float, float] | None = None
     irradiance: float | None = None
 
+    def __post_init__(self):
+        need = {"point": ("position", "intensity"), "directional": ("direction", "irradiance")}.get(self.type)
+        if need is None:
+            raise InputError(f"unknown light type {self.type!r}; use \"point\" or \"directional\"")
+        for name in need:
+            if getattr(self, name) is None:
+                raise InputError(f"a {self.type} light needs {name}=...; pass it by keyword")
+        if len(self.color) != 3 or len(getattr(self, need[0])) != 3:
+            raise InputError(f"a light's color and {need[0]} are 3 numbers each; pass them by keyword")
+
     @property
     def power(self) -> tuple[float, float, float]:
         """``color * intensity`` (point) or ``color * irradiance`` (directional)."""

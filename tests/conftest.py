@@ -10,6 +10,12 @@ SYNTHETIC = REPO / "data_synthetic"
 SHARED_DATA = REPO.parent / "shared" / "data"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _compilation_cache(tmp_path_factory):
+    """The CLI's compilation cache in a temporary folder, not the user's ~/.cache."""
+    os.environ.setdefault("PBRFIT_CACHE_DIR", str(tmp_path_factory.mktemp("jax_cache")))
+
+
 @pytest.fixture(scope="session")
 def shared_data():
     if not SHARED_DATA.is_dir():

@@ -95,3 +95,15 @@ def test_photographs(tmp_path):
     assert best is not None and not data["failures"]
     assert best["heldout_rms_mean"] < best["lambertian_rms_mean"], best   # the model beats Lambert on unseen images
     assert "held-out" in stdout
+
+
+def test_cost(tmp_path):
+    out = tmp_path / "cost"
+    stdout = run_quick("cost", out)
+    data = files(out, "cost.png", "cost.csv")
+    by_size = sorted((r for r in data["rows"] if r["lights"] == 3), key=lambda r: r["size"])
+    assert [r["size"] for r in by_size] == [64, 128, 256]
+    # more pixels cost more time, and the linear model is stated with its figure
+    assert by_size[0]["median_s"] < by_size[-1]["median_s"]
+    assert data["ns_per_pixel_light_step"] > 0 and "ns per pixel x light x step" in stdout
+    assert all(r["f0_error"] < 1e-2 for r in data["rows"])

@@ -78,7 +78,7 @@ def test_several_inputs_with_a_glob_and_a_broken_file(tmp_path, capsys, small_sc
     for r in lines:
         if r["input"] == str(broken):
             assert r["status"] == "failed" and r["converged"] is False
-            assert r["error"] == (f"image file {broken} is not a EXR file (it does not start with the EXR "
+            assert r["error"] == (f"image file {broken} is not an EXR file (it does not start with the EXR "
                                   "signature); export the image again as EXR")
         else:
             assert r["status"] == "converged" and r["converged"] is True
@@ -107,8 +107,8 @@ def test_refusals_before_any_work(tmp_path, capsys, files, cache):
     before = existing.read_bytes()
     code, _, err = run(capsys, "fit", *two, "--scene", files["scene"], "--jsonl", existing)
     assert code == 2
-    assert err == (f"pbrfit: error: {existing} already exists; pass --force to overwrite it "
-                   "(force=True from Python)\n")
+    assert err == (f"pbrfit: error: {existing} already exists; pass --resume to continue it or --force to "
+                   "start it again\n")
     assert existing.read_bytes() == before
 
     missing = tmp_path / "missing.jsonl"
