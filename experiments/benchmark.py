@@ -226,7 +226,7 @@ rng = np.random.default_rng(0)
 mats = [pbrfit.Material.metallic_workflow(rng.uniform(0.05, 1, 3), float(rng.choice([0.0, 1.0])),
                                           rng.uniform(0.1, 1)) for _ in range(n)]
 images = np.stack([pbrfit.render(m, scene) for m in mats])
-t = time.perf_counter(); pbrfit.fit_batch(images[:256], scene); warm = time.perf_counter() - t
+t = time.perf_counter(); pbrfit.fit_batch(images[:16], scene); warm = time.perf_counter() - t
 t = time.perf_counter(); out = pbrfit.fit_batch(images, scene); total = time.perf_counter() - t
 err = max(max(np.abs(np.subtract(r.f0, m.f0)).max(), abs(r.material.roughness - m.roughness))
           for r, m in zip(out, mats))

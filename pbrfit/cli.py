@@ -352,7 +352,7 @@ def _fit_images(args, paths, emit) -> None:
         if not chunk:
             continue
         results = fit_batch(images, scene, model=args.model, geometry=args.geometry, masks=masks,
-                            scale=args.scale or "none", loss=args.loss or "linear", chunk_size=args.batch)
+                            scale=args.scale or "none", loss=args.loss or "linear")
         for path, result in zip(chunk, results):
             emit(path, result.to_dict())
 

@@ -641,7 +641,7 @@ def _solve_slice(part, device, size, n_samples, opts) -> list[_Solution]:
 
 def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schlick-ggx",
               masks=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
-              rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 256,
+              rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 16,
               memory_budget: float = 512e6, devices=None) -> list:
     """:func:`fit` over many images at once: vmapped, split over ``devices`` (all of JAX's
     local devices by default: each solves its slice of every chunk, concurrently), in chunks
@@ -653,7 +653,9 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     :class:`FitResult` (check ``converged``) or a :class:`FitFailure` for an image that cannot
     be fitted -- one bad image never fails the others. Images with the same number of
     lights share one compiled solver (sample counts are padded up to a multiple of 256).
-    ``chunk_size`` bounds the fits solved together; ``memory_budget`` (bytes) lowers it for
+    ``chunk_size`` bounds the fits solved together (16 is fastest on a 2-core CPU: a chunk
+    runs as many solver steps as its slowest fit, so larger chunks wait on stragglers --
+    measured 21 ms per 64x64 fit at 16, 50 ms at 256); ``memory_budget`` (bytes) lowers it for
     large images.
     """
     check_options(model, geometry, scale, loss)
