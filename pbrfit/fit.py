@@ -204,7 +204,9 @@ def _lm(p_start, fixed, target, weight, terms, *, model, geometry, scale, max_st
     args = (target, weight, terms)
     fn = lambda y, a: _residuals(jnp.where(fixed, p_start, y), a, model, geometry, scale)
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm, linear_solver=_LINEAR)
-    solver = eqx.tree_at(lambda s: s.search, solver, _FloorTrustRegion(floor=_LOSS_FLOOR * target.size))
+    precision = (np.finfo(target.dtype).eps / np.finfo(np.float32).eps) ** 2
+    solver = eqx.tree_at(lambda s: s.search, solver,
+                         _FloorTrustRegion(floor=_LOSS_FLOOR * precision * target.size))
     sol = optx.least_squares(fn, solver, p_start, args=args, max_steps=max_steps, throw=False)
     p = jnp.where(fixed, p_start, sol.value)
     cost_fn = lambda q: 0.5 * jnp.sum(jnp.square(_residuals(q, args, model, geometry, scale)))
@@ -320,14 +322,16 @@ def _fit_samples(target, valid, inc, coarse, **opts) -> _Solution:
 
 
 def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="none", loss="linear",
-                       max_steps=256, rtol=1e-4, atol=1e-5, irls_steps=5) -> list[_Solution]:
+                       max_steps=256, rtol=1e-4, atol=1e-5, irls_steps=5, dtype="float32") -> list[_Solution]:
     """The solver core, vmapped over a batch: ``target`` ``(B, N, 3)``, ``valid`` ``(B, N)``,
     ``inc`` an :class:`~pbrfit.render.Incidence` of ``(B, N, L)``, on the default device."""
     # Solve in units of each image's mean radiance, so that tolerances do not depend on the
     # exposure (radiance is linear in the lights' power; the parameters are unchanged).
-    target, valid = np.asarray(target, np.float32), np.asarray(valid, np.float32)
+    dt = np.dtype(dtype)
+    target, valid = np.asarray(target, dt), np.asarray(valid, dt)
     unit = np.array([np.mean(t[v > 0]) if np.any(v > 0) else 1.0 for t, v in zip(target, valid)])
-    unit = np.where(np.isfinite(unit) & (unit > 0), unit, 1.0).astype(np.float32)
+    unit = np.where(np.isfinite(unit) & (unit > 0), unit, 1.0).astype(dt)
+    inc = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dt), inc)
     terms = _shading_terms_batch(inc)
     terms = terms._replace(irradiance=terms.irradiance / unit[:, None, None, None],
                            diffuse_basis=terms.diffuse_basis / unit[:, None, None])
@@ -343,13 +347,13 @@ def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="no
     if loss != "linear":
         done = np.zeros(len(p), bool)
         for _ in range(irls_steps):
-            _, r = _scaled_residuals_batch(jnp.asarray(p, jnp.float32), target, place(valid), terms, **opts)
+            _, r = _scaled_residuals_batch(jnp.asarray(p, dt), target, place(valid), terms, **opts)
             u = np.sqrt(np.mean(np.square(np.asarray(r)), 1))                      # (B, N)
             sigma = np.array([1.4826 * np.median(ui[v > 0]) if np.any(v > 0) else 1.0
                               for ui, v in zip(u, valid)])
             sigma = np.where(sigma > 0, sigma, 1.0)
             w_new = valid * np.sqrt(_robust_weights(u / sigma[:, None], loss))
-            weight = place(np.where(done[:, None], np.asarray(weight), w_new).astype(np.float32))
+            weight = place(np.where(done[:, None], np.asarray(weight), w_new).astype(dt))
             p_new, cost_new, result_new, more = _solve_bounded(p, target, weight, terms, **opts, **tol)
             keep = done[:, None]
             steps = steps + np.where(done, 0, more)
@@ -359,7 +363,7 @@ def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="no
             done |= moved < 1e-4
             if done.all():
                 break
-    k, r, jac = _evaluate_batch(jnp.asarray(p, jnp.float32), target, weight, terms, **opts)
+    k, r, jac = _evaluate_batch(jnp.asarray(p, dt), target, weight, terms, **opts)
     par = _PARAMS[model]
     k, r, jac, weight = (np.asarray(x, np.float64) for x in (k, r, jac, weight))
     return [_Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], r[i].T * unit[i],
@@ -564,7 +568,7 @@ def _pixels_to_fit(image, scene: Scene, mask):
 
 def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlick-ggx",
         mask=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
-        rtol: float = 1e-4, atol: float = 1e-5) -> FitResult:
+        rtol: float = 1e-4, atol: float = 1e-5, dtype: str = "float32") -> FitResult:
     """Recover a material from an image of the scene's sphere.
 
     Parameters
@@ -588,17 +592,26 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
         ``"linear"`` least squares, or the robust ``"huber"`` / ``"cauchy"`` (iteratively
         reweighted) against outliers such as interreflections and dust.
     max_steps, rtol, atol
-        Levenberg-Marquardt step limit and tolerances (in the solver's unbounded variables).
+        Levenberg-Marquardt step limit and tolerances (RMS norm, on the parameters and on the
+        residuals in units of the image's mean).
+    dtype
+        ``"float32"`` (default) or ``"float64"``, which needs JAX's 64-bit mode
+        (``JAX_ENABLE_X64=1``): rounding then no longer limits noise-free fits of very sharp
+        highlights, where one float32 step of ``n.h`` moves the GGX peak by ~2%.
     """
     start = time.perf_counter()
     check_options(model, geometry, scale, loss)
+    dtype = check_dtype(dtype)
     geom, idx, target, weight, n_clipped = _pixels_to_fit(image, scene, mask)
     lights = light_arrays(scene)
+    if dtype != "float32":   # the geometry itself in float64, not float32 values widened
+        geom = pixel_geometry(scene, dtype)
+        lights = lights._replace(**{k: np.asarray(v, dtype) for k, v in lights._asdict().items()})
     inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights)
     _check_lit(inc, weight, lights)
     coarse = _coarse(len(idx))
     sol = _fit_samples(target, weight, inc, coarse, model=model, geometry=geometry, scale=scale,
-                       loss=loss, max_steps=max_steps, rtol=rtol, atol=atol)
+                       loss=loss, max_steps=max_steps, rtol=rtol, atol=atol, dtype=dtype)
     return make_result(sol, model=model, geometry=geometry, scale=scale, loss=loss,
                        n_clipped=n_clipped, seconds=time.perf_counter() - start)
 
@@ -642,7 +655,7 @@ def _solve_slice(part, device, size, n_samples, opts) -> list[_Solution]:
 def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schlick-ggx",
               masks=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
               rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 16,
-              memory_budget: float = 512e6, devices=None) -> list:
+              memory_budget: float = 512e6, devices=None, dtype: str = "float32") -> list:
     """:func:`fit` over many images at once: vmapped, split over ``devices`` (all of JAX's
     local devices by default: each solves its slice of every chunk, concurrently), in chunks
     so that memory stays bounded for any number of images.
@@ -659,6 +672,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     large images.
     """
     check_options(model, geometry, scale, loss)
+    dtype = check_dtype(dtype)
     images = list(images)
     n = len(images)
     scenes = list(scenes) if isinstance(scenes, (list, tuple)) else [scenes] * n
@@ -683,7 +697,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
              weight, n_clipped))
     n_params = len(_PARAMS[model].names)
     opts = dict(model=model, geometry=geometry, scale=scale, loss=loss, max_steps=max_steps,
-                rtol=rtol, atol=atol)
+                rtol=rtol, atol=atol, dtype=dtype)
     for items in groups.values():
         n_samples = -(-max(len(it[4]) for it in items) // 256) * 256
         size = min(chunk_size, _chunk_size(n_samples, n_params, memory_budget), len(items))
@@ -711,6 +725,17 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     return out
 
 
+def check_dtype(dtype) -> str:
+    """``"float32"`` or ``"float64"`` (the latter only in JAX's 64-bit mode)."""
+    name = np.dtype(dtype).name if dtype in ("float32", "float64", np.float32, np.float64) else str(dtype)
+    if name not in ("float32", "float64"):
+        raise InputError(f"unknown dtype {dtype!r}; choose float32 or float64")
+    if name == "float64" and not jax.config.jax_enable_x64:
+        raise InputError("float64 needs JAX's 64-bit mode: set JAX_ENABLE_X64=1 in the environment "
+                         "(or call jax.config.update('jax_enable_x64', True) before the first fit)")
+    return name
+
+
 def check_options(model, geometry, scale="none", loss="linear"):
     if model not in MODELS:
         raise InputError(f"unknown model {model!r}; choose one of {', '.join(MODELS)}")
@@ -724,6 +749,8 @@ def check_options(model, geometry, scale="none", loss="linear"):
 def make_result(sol: _Solution, *, model, geometry, scale, loss, n_clipped, seconds, **extra) -> FitResult:
     """A :class:`FitResult` from the solver core's solution."""
     p = sol.p
+    if not np.all(np.isfinite(p)):     # never passed off as an answer
+        raise InputError("the fit produced non-finite parameters; check the image and scene")
     used = sol.weight > 0
     n_res = 3 * int(used.sum())
     rms = float(np.sqrt(np.sum(np.square(sol.residual[used])) / max(n_res, 1)))

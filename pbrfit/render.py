@@ -46,8 +46,9 @@ class LightArrays(NamedTuple):
     is_point: np.ndarray
 
 
-def pixel_geometry(scene: Scene) -> PixelGeometry:
-    """Intersect the orthographic camera rays with the sphere (computed in float64)."""
+def pixel_geometry(scene: Scene, dtype=np.float32) -> PixelGeometry:
+    """Intersect the orthographic camera rays with the sphere (computed in float64, returned
+    as ``dtype``)."""
     cam, sph = scene.camera, scene.sphere
     s = cam.pixel_size
     x = (np.arange(cam.width) + 0.5 - cam.width / 2) * s
@@ -60,7 +61,7 @@ def pixel_geometry(scene: Scene) -> PixelGeometry:
     dz = np.sqrt(np.clip(1.0 - r2, 0.0, None))
     normal = np.where(mask[..., None], np.stack([dx, dy, dz], -1), np.array([0.0, 0.0, 1.0]))
     position = np.array(sph.center) + sph.radius * normal
-    return PixelGeometry(normal.astype(np.float32), position.astype(np.float32), mask)
+    return PixelGeometry(normal.astype(dtype), position.astype(dtype), mask)
 
 
 def light_arrays(scene: Scene) -> LightArrays:

@@ -1,6 +1,9 @@
 """Fits: round trips on the synthetic set, options, results and bad input."""
 
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -151,3 +154,25 @@ def test_unconstrained_parameter_has_no_standard_error(small_scene):
     assert all(0 < s < 0.05 for s in se["albedo"][:2] + [se["roughness"], se["metallic"]])
     assert "n/a" in result.summary()
     assert np.allclose(result.material.albedo[:2], truth.albedo[:2], atol=0.02)
+
+
+def test_float64_needs_jax_64_bit_mode_and_then_fits(tmp_path, small_scene):
+    """float64 is refused with the fix named when JAX is in 32-bit mode; in 64-bit mode the
+    whole fit runs in float64 and recovers the truth."""
+    from pbrfit import InputError
+    with pytest.raises(InputError, match=r"float64 needs JAX's 64-bit mode: set JAX_ENABLE_X64=1"):
+        fit(np.zeros((64, 64, 3), np.float32), small_scene, dtype="float64")
+    code = (
+        "import numpy as np, pbrfit\n"
+        "scene = pbrfit.default_scene(64)\n"
+        "truth = pbrfit.Material.from_table('gold', 0.35)\n"
+        "image = pbrfit.render(truth, scene).astype(np.float64)\n"
+        "r64 = pbrfit.fit(image, scene, dtype='float64')\n"
+        "print(max(np.abs(np.subtract(r64.f0, truth.f0)).max(), abs(r64.material.roughness - truth.roughness)),"
+        " r64.converged, r64.material.roughness.__class__.__name__)\n")
+    env = dict(os.environ, JAX_ENABLE_X64="1")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    err, converged, _ = proc.stdout.split()
+    # the target is a float32 render: its own rounding, not the fit's, sets the error
+    assert converged == "True" and float(err) < 1e-4

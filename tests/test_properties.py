@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from pbrfit import Material, Scene, fit, render
@@ -179,3 +179,52 @@ def test_fits_recover_the_truth_under_random_lightings(small_scene, name, light_
     assert got.metallic == pytest.approx(truth.metallic, abs=2e-3), (got, light_list)
     assert got.roughness == pytest.approx(truth.roughness, abs=2e-3), (got, light_list)
     assert np.allclose(got.f0, truth.f0, atol=2e-3), (got, light_list)
+
+
+# From random starting points inside the box, the solver alone (Levenberg-Marquardt and the
+# active set of bounds, without pbrfit's profile start) does not always reach the truth: the
+# problem is not convex. Measured: from 16 random starts a red plastic reaches it 16 times, a
+# half-metal 14 and gold at roughness 0.35 only 9 (F0 off by up to 1 otherwise), which is why
+# fit() starts from the roughness profile. What does hold, and is tested: a solution whose
+# cost is as low as the truth's *is* the truth (the minimum is unique), and the truth is among
+# the solutions, so the best of several starts finds it.
+
+@pytest.fixture(scope="module")
+def plastic_problem(small_scene):
+    import importlib
+
+    import jax
+    import jax.numpy as jnp
+
+    from pbrfit.render import incidence, light_arrays, pixel_geometry, shading_terms
+
+    fit_module = importlib.import_module("pbrfit.fit")
+    truth = Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.5)
+    image = render(truth, small_scene)
+    geom = pixel_geometry(small_scene)
+    idx = np.flatnonzero(geom.mask)
+    target = image.reshape(-1, 3)[idx]
+    inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], light_arrays(small_scene))
+    unit = float(target.mean())
+    terms = shading_terms(inc)
+    terms = terms._replace(irradiance=terms.irradiance / unit, diffuse_basis=terms.diffuse_basis / unit)
+    one = (jnp.asarray(target.T / unit), jnp.ones(len(idx), jnp.float32), terms)
+    return fit_module, truth, jax.tree_util.tree_map(lambda x: jnp.stack([x] * 4), one)
+
+
+@settings(max_examples=max(5, EXAMPLES // 30), deadline=None,
+          phases=(Phase.explicit, Phase.reuse, Phase.generate))
+@given(st.lists(st.tuples(*[st.floats(0.05, 0.95)] * 4, st.floats(0.1, 0.95)), min_size=4, max_size=4))
+def test_random_starts_reach_the_truth_or_a_worse_cost(plastic_problem, starts):
+    fit_module, truth, batch = plastic_problem
+    want = np.array([*truth.albedo, truth.metallic, truth.roughness])
+    starts = np.asarray([want] + list(starts), np.float32)       # the truth's own cost as reference
+    batch = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[:1]]), batch)
+    p, cost, _, _ = fit_module._solve_bounded(starts, *batch, model="metallic", geometry="schlick-ggx",
+                                              scale="none", max_steps=256, rtol=np.float32(1e-4),
+                                              atol=np.float32(1e-5))
+    floor = cost[0] + 1e-6 * float(np.sum(np.square(np.asarray(batch[0][0]))))
+    for p_i, c_i in zip(p[1:], cost[1:]):
+        if c_i <= floor:                  # as good a fit as the truth: then it is the truth
+            assert np.abs(p_i - want).max() < 1e-3, (p_i, c_i, cost[0])
+    assert np.abs(p[np.argmin(cost)] - want).max() < 1e-3
