@@ -135,7 +135,7 @@ def landscape(model, lights, truth, sigma, reps, n_grid, out):
                 ax.set_ylim(yr)
                 ax.ticklabel_format(useOffset=False, style="plain")
                 ax.locator_params(nbins=5)
-                ax.set_title(f"zoom: contours SSR/sigma^2 = 2.30, 6.18 (68%, 95%)", fontsize=9)
+                ax.set_title("zoom: contours SSR/sigma^2 = 2.30, 6.18 (68%, 95%)", fontsize=9)
                 ax.legend(fontsize=7, loc="upper right")
             ax.set_xlabel(xlabel)
             ax.set_ylabel("metallic")

@@ -213,8 +213,10 @@ def cmd_fit(args) -> int:
     if args.mask:
         from .imageio import read_mask
         mask = read_mask(args.mask, image.shape)
+    if args.max_steps < 1:
+        raise InputError(f"--max-steps must be at least 1, got {args.max_steps}")
     result = fit(image, scene, model=args.model, geometry=args.geometry, mask=mask,
-                 scale=args.scale or "none", loss=args.loss or "linear")
+                 scale=args.scale or "none", loss=args.loss or "linear", max_steps=args.max_steps)
     print(f"{args.image}: {result.summary()}")
     return _finish_fit(args, image.pixels, result, scene, image_path=image_path)
 
@@ -586,6 +588,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="several inputs: keep the lines already in --jsonl and fit only the inputs not in it")
     f.add_argument("--batch", type=int, default=64,
                    help="several inputs: images fitted together in one vectorised solve (default 64)")
+    f.add_argument("--max-steps", type=int, default=256,
+                   help="single images: the solver's step limit per round (default 256)")
     f.add_argument("--strict", action="store_true",
                    help="exit 3 also for a converged fit whose parameters are not all identifiable "
                         "(its warnings say which)")

@@ -214,6 +214,9 @@ def _lm(p_start, fixed, target, weight, terms, *, model, geometry, scale, max_st
     return p, 2.0 * cost, sol.result._value, sol.stats["num_steps"], grad
 
 
+#: The result code of a fit whose active set of bounds was still changing after its rounds.
+_UNSTABLE = -1
+
 #: How far past a bound a solved parameter may be and still count as on it (then clipped).
 _BOUND_TOL = 1e-5
 _LINEAR = lx.QR()
@@ -247,7 +250,7 @@ def _solve_bounded(p, target, weight, terms, *, model, rounds=4, **opts):
         fixed = (fixed | outside) & ~release
         p = np.clip(p, lo, hi)
     # an unstable active set is reported, not hidden: it counts as not converged
-    result = np.where(stable, result, np.maximum(result, 1))
+    result = np.where(stable, result, _UNSTABLE)
     return np.clip(p, lo, hi), cost, result, steps
 
 
@@ -746,6 +749,14 @@ def check_options(model, geometry, scale="none", loss="linear"):
         raise InputError(f"unknown loss {loss!r}; choose one of {', '.join(LOSSES)}")
 
 
+def _message(result: int) -> str:
+    if result == _UNSTABLE:
+        return "the set of parameters held on their bounds was still changing after 4 rounds"
+    if result == optx.RESULTS.nonlinear_max_steps_reached._value:
+        return "the solver reached its step limit (max_steps); raise it (--max-steps) or check the scene"
+    return optx.RESULTS._index_to_message[result] or "converged"
+
+
 def make_result(sol: _Solution, *, model, geometry, scale, loss, n_clipped, seconds, **extra) -> FitResult:
     """A :class:`FitResult` from the solver core's solution."""
     p = sol.p
@@ -767,7 +778,7 @@ def make_result(sol: _Solution, *, model, geometry, scale, loss, n_clipped, seco
         white_balance = tuple(float(v) for v in sol.k / sol.k[1])
     return FitResult(
         material=material, geometry=geometry, stderr=stderr, rms=rms,
-        converged=sol.result == 0, message=optx.RESULTS._index_to_message[sol.result] or "converged",
+        converged=sol.result == 0, message=_message(sol.result),
         iterations=sol.steps, seconds=seconds, n_pixels=int(used.sum()), n_clipped=n_clipped,
         loss=loss, exposure=exposure, white_balance=white_balance, correlations=correlations,
         warnings=tuple(warnings), **extra)

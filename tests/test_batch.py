@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from pbrfit import FitFailure, FitResult, Material, default_scene, fit, fit_batch, render, write_image
-from pbrfit.scene import Light, Scene
+from pbrfit import FitFailure, FitResult, Material, fit, fit_batch, render, write_image
+from pbrfit.scene import Scene
 
 MATERIALS = [Material.from_table("gold", 0.35), Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.5),
              Material.from_table("copper", 0.6), Material.metallic_workflow((0.3, 0.5, 0.9), 0.0, 0.2)]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import SYNTHETIC
-from pbrfit import InputError, Material, Scene, default_scene, fit, read_image, render
+from pbrfit import InputError, Material, Scene, fit, read_image, render
 from pbrfit.synthetic import add_noise, truth_files
 
 TRUTHS = [json.loads(open(p).read()) for p in truth_files(SYNTHETIC)]
@@ -176,3 +176,23 @@ def test_float64_needs_jax_64_bit_mode_and_then_fits(tmp_path, small_scene):
     err, converged, _ = proc.stdout.split()
     # the target is a float32 render: its own rounding, not the fit's, sets the error
     assert converged == "True" and float(err) < 1e-4
+
+
+def test_a_fit_stopped_by_its_step_limit_is_reported_as_not_converged(tmp_path, small_scene, capsys):
+    """Never passed off as a success: the summary, the JSON and the exit code all say so."""
+    from pbrfit import write_image
+    from pbrfit.cli import main
+
+    image = render(Material.from_table("gold", 0.35), small_scene)
+    result = fit(image, small_scene, max_steps=1)
+    assert not result.converged and result.status == "not converged"
+    assert result.message == ("the solver reached its step limit (max_steps); raise it (--max-steps) or "
+                              "check the scene")
+    assert f"NOT CONVERGED: {result.message}" in result.summary()
+    write_image(tmp_path / "gold.exr", image)
+    (tmp_path / "s.json").write_text(json.dumps(small_scene.to_dict()))
+    code = main(["fit", str(tmp_path / "gold.exr"), "--scene", str(tmp_path / "s.json"), "--max-steps", "1",
+                 "--json", str(tmp_path / "r.json")])
+    data = json.loads((tmp_path / "r.json").read_text())
+    assert code == 3 and data["converged"] is False and data["status"] == "not converged"
+    assert f"pbrfit: warning: the fit did not converge ({result.message})" in capsys.readouterr().err
