@@ -91,7 +91,7 @@ def plot_dataset_fit(path: str | os.PathLike, dataset, result, *, max_images: in
         residual = np.where(view.image.clipped, np.nan, (fitted - photo).mean(-1))
         lim = float(np.nanpercentile(np.abs(residual[on]), 99)) or 1.0
         row[0].imshow(to_display(photo, white))
-        row[0].set_title(f"{view.name} ({roles.get(view.name, '')})", fontsize=9)
+        row[0].set_title(f"{os.path.basename(view.name)} ({roles.get(view.name, '')})", fontsize=9)
         row[1].imshow(to_display(fitted, white))
         row[1].set_title("fit", fontsize=9)
         im = row[2].imshow(np.where(on, residual, np.nan), cmap="RdBu_r", vmin=-lim, vmax=lim)
