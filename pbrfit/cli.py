@@ -318,9 +318,9 @@ def _fit_many(args, inputs) -> int:
         images = [p for p in todo if not _is_dataset(p)]
         for path in [p for p in todo if _is_dataset(p)]:
             try:
-                emit(path, _fit_one_dataset(args, path).to_dict())
+                emit(path, _fit_one_dataset(args, path)[1].to_dict())
             except InputError as e:
-                emit(path, {"schema": "pbrfit.result/1", "status": "failed", "converged": False, "error": str(e)})
+                emit(path, _failed(e))
         if images:
             _fit_images(args, images, emit)
     finally:
@@ -347,7 +347,7 @@ def _fit_images(args, paths, emit) -> None:
                 image = read_image(path, encoding=args.encoding)
                 masks.append(read_mask(args.mask, image.shape) if args.mask else None)
             except InputError as e:
-                emit(path, {"schema": "pbrfit.result/1", "status": "failed", "converged": False, "error": str(e)})
+                emit(path, _failed(e))
                 continue
             chunk.append(path)
             images.append(image)
@@ -359,25 +359,26 @@ def _fit_images(args, paths, emit) -> None:
             emit(path, result.to_dict())
 
 
+def _failed(error: InputError) -> dict:
+    """The JSON line of an input that could not be fitted."""
+    from .fit import FitFailure
+    return FitFailure(str(error)).to_dict()
+
+
 def _fit_one_dataset(args, path):
+    """``(dataset, result)`` of a dataset folder or JSON, with the command's options."""
     from .dataset import fit_dataset, load_dataset
 
     if args.scene or args.mask:
         raise InputError("--scene and --mask apply to single images; a dataset carries its lights and mask")
     dataset = load_dataset(path, encoding=args.encoding)
-    return fit_dataset(dataset, model=args.model, geometry=args.geometry, scale=args.scale or "exposure",
-                       loss=args.loss or "huber", holdout=args.holdout or 0.0, seed=args.seed, edge=args.edge)
+    return dataset, fit_dataset(dataset, model=args.model, geometry=args.geometry,
+                                scale=args.scale or "exposure", loss=args.loss or "huber",
+                                holdout=args.holdout or 0.0, seed=args.seed, edge=args.edge)
 
 
 def _fit_dataset(args, image_path) -> int:
-    from .dataset import fit_dataset, load_dataset
-
-    if args.scene or args.mask:
-        raise InputError("--scene and --mask apply to single images; a dataset carries its lights and mask")
-    dataset = load_dataset(args.image, encoding=args.encoding)
-    result = fit_dataset(dataset, model=args.model, geometry=args.geometry,
-                         scale=args.scale or "exposure", loss=args.loss or "huber",
-                         holdout=args.holdout or 0.0, seed=args.seed, edge=args.edge)
+    dataset, result = _fit_one_dataset(args, args.image)
     print(f"{args.image} ({len(dataset.views)} images): {result.summary()}")
     for im in result.images:
         print(f"    {im['file']:<28} {im['role']:<9} {im['pixels']:>6} px  {im['clipped']:>5} clipped  "

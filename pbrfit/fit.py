@@ -28,7 +28,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import lineax as lx
 import optimistix as optx
 
 from .brdf import ALPHA_MIN, DIELECTRIC_F0, f0_from_metallic
@@ -203,7 +202,7 @@ def _lm(p_start, fixed, target, weight, terms, *, model, geometry, scale, max_st
     result code, the number of steps and the gradient of the cost (for the active set)."""
     args = (target, weight, terms)
     fn = lambda y, a: _residuals(jnp.where(fixed, p_start, y), a, model, geometry, scale)
-    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm, linear_solver=_LINEAR)
+    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm)
     precision = (np.finfo(target.dtype).eps / np.finfo(np.float32).eps) ** 2
     solver = eqx.tree_at(lambda s: s.search, solver,
                          _FloorTrustRegion(floor=_LOSS_FLOOR * precision * target.size))
@@ -219,7 +218,6 @@ _UNSTABLE = -1
 
 #: How far past a bound a solved parameter may be and still count as on it (then clipped).
 _BOUND_TOL = 1e-5
-_LINEAR = lx.QR()
 
 
 def _solve_bounded(p, target, weight, terms, *, model, rounds=4, **opts):
@@ -338,31 +336,28 @@ def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="no
     terms = _shading_terms_batch(inc)
     terms = terms._replace(irradiance=terms.irradiance / unit[:, None, None, None],
                            diffuse_basis=terms.diffuse_basis / unit[:, None, None])
-    target = np.transpose(target, (0, 2, 1)) / unit[:, None, None]
-    place = jnp.asarray
-    target, terms = place(target), jax.tree_util.tree_map(place, terms)
+    target = jnp.asarray(np.transpose(target, (0, 2, 1)) / unit[:, None, None])
     opts = dict(model=model, geometry=geometry, scale=scale)
     tol = dict(max_steps=max_steps, rtol=np.float32(rtol), atol=np.float32(atol))
-    weight = place(valid)
+    weight = jnp.asarray(valid)
     coarse = jnp.asarray(coarse)
     p = _start_batch(target, weight, terms, coarse, model=model, geometry=geometry)
     p, cost, result, steps = _solve_bounded(p, target, weight, terms, **opts, **tol)
     if loss != "linear":
         done = np.zeros(len(p), bool)
         for _ in range(irls_steps):
-            _, r = _scaled_residuals_batch(jnp.asarray(p, dt), target, place(valid), terms, **opts)
+            _, r = _scaled_residuals_batch(jnp.asarray(p, dt), target, jnp.asarray(valid), terms, **opts)
             u = np.sqrt(np.mean(np.square(np.asarray(r)), 1))                      # (B, N)
             sigma = np.array([1.4826 * np.median(ui[v > 0]) if np.any(v > 0) else 1.0
                               for ui, v in zip(u, valid)])
             sigma = np.where(sigma > 0, sigma, 1.0)
             w_new = valid * np.sqrt(_robust_weights(u / sigma[:, None], loss))
-            weight = place(np.where(done[:, None], np.asarray(weight), w_new).astype(dt))
+            weight = jnp.asarray(np.where(done[:, None], np.asarray(weight), w_new).astype(dt))
             p_new, cost_new, result_new, more = _solve_bounded(p, target, weight, terms, **opts, **tol)
-            keep = done[:, None]
             steps = steps + np.where(done, 0, more)
             cost, result = np.where(done, cost, cost_new), np.where(done, result, result_new)
             moved = np.max(np.abs(p_new - p), -1)
-            p = np.where(keep, p, p_new)
+            p = np.where(done[:, None], p, p_new)
             done |= moved < 1e-4
             if done.all():
                 break
@@ -518,7 +513,7 @@ def _coarse(n: int, target: int = 4096) -> np.ndarray:
     return np.arange(0, n, max(1, n // target))
 
 
-def _pixels_to_fit(image, scene: Scene, mask):
+def _pixels_to_fit(image, scene: Scene, mask, dtype=np.float32):
     """On-sphere pixel indices, linear targets and 0/1 weights, after checking the image."""
     clipped = None
     if isinstance(image, Image):
@@ -533,7 +528,7 @@ def _pixels_to_fit(image, scene: Scene, mask):
     if pixels.shape[:2] != (h, w):
         raise InputError(f"{name} is {pixels.shape[1]}x{pixels.shape[0]} pixels but the scene's camera is "
                          f"{w}x{h}; pass a scene whose camera matches the image")
-    geom = pixel_geometry(scene)
+    geom = pixel_geometry(scene, dtype)
     keep = geom.mask.copy()
     if mask is not None:
         mask = np.asarray(mask, dtype=bool)
@@ -605,18 +600,24 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
     start = time.perf_counter()
     check_options(model, geometry, scale, loss)
     dtype = check_dtype(dtype)
-    geom, idx, target, weight, n_clipped = _pixels_to_fit(image, scene, mask)
-    lights = light_arrays(scene)
-    if dtype != "float32":   # the geometry itself in float64, not float32 values widened
-        geom = pixel_geometry(scene, dtype)
-        lights = lights._replace(**{k: np.asarray(v, dtype) for k, v in lights._asdict().items()})
-    inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights)
-    _check_lit(inc, weight, lights)
-    coarse = _coarse(len(idx))
-    sol = _fit_samples(target, weight, inc, coarse, model=model, geometry=geometry, scale=scale,
-                       loss=loss, max_steps=max_steps, rtol=rtol, atol=atol, dtype=dtype)
+    inc, target, weight, n_clipped = _prepare(image, scene, mask, dtype)
+    sol = _fit_samples(target, weight, inc, _coarse(len(target)), model=model, geometry=geometry,
+                       scale=scale, loss=loss, max_steps=max_steps, rtol=rtol, atol=atol, dtype=dtype)
     return make_result(sol, model=model, geometry=geometry, scale=scale, loss=loss,
                        n_clipped=n_clipped, seconds=time.perf_counter() - start)
+
+
+def _prepare(image, scene: Scene, mask, dtype: str):
+    """What one image gives the solver: the incidence at its usable sphere pixels (in
+    ``dtype``: the geometry itself in float64, not float32 values widened), their targets and
+    0/1 weights, and the number of clipped pixels left out. Shared by :func:`fit` and
+    :func:`fit_batch`."""
+    geom, idx, target, weight, n_clipped = _pixels_to_fit(image, scene, mask, dtype)
+    lights = light_arrays(scene)
+    lights = lights._replace(**{k: np.asarray(v, dtype) for k, v in lights._asdict().items()})
+    inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights)
+    _check_lit(inc, weight, lights)
+    return inc, target, weight, n_clipped
 
 
 @dataclasses.dataclass(frozen=True)
@@ -639,20 +640,19 @@ def _chunk_size(n_samples: int, n_params: int, budget_bytes: float) -> int:
 
 
 def _solve_slice(part, device, size, n_samples, opts) -> list[_Solution]:
-    """:func:`_fit_batch_samples` of ``part`` (prepared images) on ``device``, padded with
-    repeats of its last image to ``size`` fits of ``n_samples`` samples (padding weighs 0)."""
+    """:func:`_fit_batch_samples` of ``part`` (:func:`_prepare` d images) on ``device``, padded
+    with repeats of its last image to ``size`` fits of ``n_samples`` samples (padded samples
+    are zeros of weight 0: they add nothing to any sum of the fit)."""
+    def pad(x):
+        x = np.asarray(x)
+        return np.concatenate([x, np.zeros((n_samples - len(x),) + x.shape[1:], x.dtype)])
+
     with jax.default_device(device):
-        target, valid, incs = [], [], []
-        for it in part + [part[-1]] * (size - len(part)):
-            _, normal, position, lights, tgt, w, _ = it
-            pad = n_samples - len(tgt)
-            normal = np.concatenate([normal, np.tile([[0.0, 0.0, 1.0]], (pad, 1))]).astype(np.float32)
-            position = np.concatenate([position, np.zeros((pad, 3))]).astype(np.float32)
-            incs.append(incidence(normal, position, lights))
-            target.append(np.concatenate([tgt, np.zeros((pad, 3), np.float32)]))
-            valid.append(np.concatenate([w, np.zeros(pad, np.float32)]))
-        inc = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *incs)
-        return _fit_batch_samples(np.stack(target), np.stack(valid), inc, _coarse(n_samples), **opts)[:len(part)]
+        part_padded = part + [part[-1]] * (size - len(part))
+        inc = jax.tree_util.tree_map(lambda *a: np.stack([pad(x) for x in a]), *[it[1] for it in part_padded])
+        target = np.stack([pad(it[2]) for it in part_padded])
+        valid = np.stack([pad(it[3]) for it in part_padded])
+        return _fit_batch_samples(target, valid, inc, _coarse(n_samples), **opts)[:len(part)]
 
 
 def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schlick-ggx",
@@ -688,21 +688,16 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     groups: dict[int, list] = {}
     for i in range(n):
         try:
-            geom, idx, target, weight, n_clipped = _pixels_to_fit(images[i], scenes[i], masks[i])
-            lights = light_arrays(scenes[i])
-            _check_lit(incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights),
-                       weight, lights)
+            inc, target, weight, n_clipped = _prepare(images[i], scenes[i], masks[i], dtype)
         except InputError as e:
             out[i] = FitFailure(str(e))
             continue
-        groups.setdefault(len(lights.power), []).append(
-            (i, geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights, target,
-             weight, n_clipped))
+        groups.setdefault(inc.n_dot_l.shape[-1], []).append((i, inc, target, weight, n_clipped))
     n_params = len(_PARAMS[model].names)
     opts = dict(model=model, geometry=geometry, scale=scale, loss=loss, max_steps=max_steps,
                 rtol=rtol, atol=atol, dtype=dtype)
     for items in groups.values():
-        n_samples = -(-max(len(it[4]) for it in items) // 256) * 256
+        n_samples = -(-max(len(it[2]) for it in items) // 256) * 256
         size = min(chunk_size, _chunk_size(n_samples, n_params, memory_budget), len(items))
         per_device = -(-size // len(devices))
         for start in range(0, len(items), size):
@@ -720,11 +715,11 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
                     if not np.all(np.isfinite(sol.p)):
                         out[it[0]] = FitFailure("the fit produced non-finite parameters; check the image and scene")
                         continue
-                    m = len(it[4])
+                    m = len(it[2])
                     sol = sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
                                        jac=sol.jac.reshape(3, n_samples, -1)[:, :m].reshape(3 * m, -1))
                     out[it[0]] = make_result(sol, model=model, geometry=geometry, scale=scale, loss=loss,
-                                             n_clipped=it[6], seconds=seconds)
+                                             n_clipped=it[4], seconds=seconds)
     return out
 
 
