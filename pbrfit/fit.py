@@ -188,6 +188,25 @@ class _FloorTrustRegion(optx.ClassicalTrustRegion):
                 jax.tree_util.tree_map(lambda a, b: jnp.where(within & ~accept, a, b), state, new_state))
 
 
+class _LevenbergMarquardt(optx.LevenbergMarquardt):
+    """optimistix's Levenberg-Marquardt, which also stops when an accepted step moves the
+    parameters by less than the tolerance and the loss by no more than the rounding floor of
+    its :class:`_FloorTrustRegion`. optimistix's own test asks the residuals to change by
+    less than ``atol``; at the optimum of a noise-free float32 image each step moves them by
+    their rounding (~1e-5 of the mean at a highlight), and the solver can alternate between
+    two equally good points until its step limit (measured: gold (1, 0.766, 0.336) at
+    roughness 0.35, 256 steps, against 4 for gold (1, 0.78, 0.34))."""
+
+    def step(self, fn, y, args, options, state, tags):
+        y_new, new_state, aux = super().step(fn, y, args, options, state, tags)
+        accepted = new_state.num_accepted_steps > state.num_accepted_steps
+        moved = self.norm(jnp.abs(y_new - y) / (self.atol + self.rtol * jnp.abs(y_new))) < 1
+        loss_change = 0.5 * jnp.abs(jnp.sum(jnp.square(new_state.f_info.residual))
+                                    - jnp.sum(jnp.square(state.f_info.residual)))
+        at_floor = accepted & ~state.first_step & moved & (loss_change <= self.search.floor)
+        return y_new, eqx.tree_at(lambda s: s.terminate, new_state, new_state.terminate | at_floor), aux
+
+
 @functools.partial(jax.jit, static_argnames=("model", "geometry"))
 def _start(target, weight, terms, coarse, *, model, geometry):
     """:func:`_profile_start` on the ``coarse`` samples."""
@@ -202,7 +221,7 @@ def _lm(p_start, fixed, target, weight, terms, *, model, geometry, scale, max_st
     result code, the number of steps and the gradient of the cost (for the active set)."""
     args = (target, weight, terms)
     fn = lambda y, a: _residuals(jnp.where(fixed, p_start, y), a, model, geometry, scale)
-    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm)
+    solver = _LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm)
     precision = (np.finfo(target.dtype).eps / np.finfo(np.float32).eps) ** 2
     solver = eqx.tree_at(lambda s: s.search, solver,
                          _FloorTrustRegion(floor=_LOSS_FLOOR * precision * target.size))

@@ -196,3 +196,15 @@ def test_a_fit_stopped_by_its_step_limit_is_reported_as_not_converged(tmp_path, 
     data = json.loads((tmp_path / "r.json").read_text())
     assert code == 3 and data["converged"] is False and data["status"] == "not converged"
     assert f"pbrfit: warning: the fit did not converge ({result.message})" in capsys.readouterr().err
+
+
+def test_a_noise_free_fit_stops_at_its_optimum(small_scene):
+    """At the optimum of a noise-free float32 image every step moves the residuals by their
+    rounding; the solver once alternated between two such points until its step limit (282
+    steps for this material). It must stop there instead, on the right answer."""
+    truth = Material.metallic_workflow((0.8582081458771641, 1.0, 0.5815841325165052), 0.11498836648564947,
+                                     0.14551861637495372)
+    result = fit(render(truth, small_scene), small_scene)
+    assert result.converged and result.iterations <= 30
+    assert np.abs(np.subtract(result.f0, truth.f0)).max() < 1e-4
+    assert abs(result.material.roughness - truth.roughness) < 1e-4
