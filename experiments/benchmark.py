@@ -155,7 +155,7 @@ def single_fit(repeats):
                      iterations=int(out[3][0]), converged=int(out[2][0]) == 0,
                      **dict(zip(("f0_error", "roughness_error"), errors(out[0][0])))))
 
-    own_start = np.asarray(F._start_batch(*batch, jnp.asarray(F._coarse(len(idx))), model="metallic",
+    own_start = np.asarray(F._start_batch(jnp.zeros(1, int), *batch, jnp.asarray(F._coarse(len(idx))), model="metallic",
                                           geometry="schlick-ggx"))[0]
     for label, start in (("scipy trf, common start (BASELINE)", START), ("scipy trf, pbrfit's start", own_start)):
         (x, nfev), first_s, median_s = timed(lambda: scipy_fit(target, inc, start), max(1, repeats // 2))

@@ -128,7 +128,9 @@ def _profile_start(target, weight, terms, model, geometry):
         return jnp.sum(w2 * jnp.square(pred - target))
 
     def profile(log_r):
-        costs = jax.vmap(lambda lr: cost(*colours(jnp.exp(lr))))(log_r)
+        # one roughness after another (lax.map), not all at once (vmap): the terms of one
+        # stay in cache, and the profile of a 64x64 batch of 16 takes 36 ms, not 110 ms
+        costs = jax.lax.map(lambda lr: cost(*colours(jnp.exp(lr))), log_r)
         return jnp.where(jnp.isfinite(costs), costs, jnp.inf)
 
     # the coarse profile, then a finer one between the best point's neighbours, then a parabola
@@ -179,6 +181,12 @@ class _FloorTrustRegion(optx.ClassicalTrustRegion):
     the optimum, 16 more to stop)."""
 
     floor: float = 0.0
+    #: The region's starting size: 1 for a new fit, the last one when a fit continues.
+    step_size0: Any = 1.0
+
+    def init(self, y, f_info_struct):
+        state = super().init(y, f_info_struct)
+        return eqx.tree_at(lambda s: s.step_size, state, jnp.asarray(self.step_size0, state.step_size.dtype))
 
     def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
         step_size, accept, result, new_state = super().step(first_step, y, y_eval, f_info,
@@ -215,21 +223,22 @@ def _start(target, weight, terms, coarse, *, model, geometry):
 
 
 @functools.partial(jax.jit, static_argnames=_STATIC)
-def _lm(p_start, fixed, target, weight, terms, *, model, geometry, scale, max_steps, rtol, atol):
-    """Levenberg-Marquardt (optimistix) from ``p_start``, unbounded, with the parameters where
-    ``fixed`` is True held at their start. Returns the parameters, the cost, optimistix's
-    result code, the number of steps and the gradient of the cost (for the active set)."""
+def _lm(p_start, fixed, step_size, target, weight, terms, *, model, geometry, scale, max_steps, rtol, atol):
+    """Levenberg-Marquardt (optimistix) from ``p_start`` and a trust region of ``step_size``,
+    unbounded, with the parameters where ``fixed`` is True held at their start. Returns the
+    parameters, the cost, optimistix's result code, the number of steps, the gradient of the
+    cost (for the active set) and the trust region's last size (for a fit that continues)."""
     args = (target, weight, terms)
     fn = lambda y, a: _residuals(jnp.where(fixed, p_start, y), a, model, geometry, scale)
     solver = _LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm)
     precision = (np.finfo(target.dtype).eps / np.finfo(np.float32).eps) ** 2
     solver = eqx.tree_at(lambda s: s.search, solver,
-                         _FloorTrustRegion(floor=_LOSS_FLOOR * precision * target.size))
+                         _FloorTrustRegion(floor=_LOSS_FLOOR * precision * target.size, step_size0=step_size))
     sol = optx.least_squares(fn, solver, p_start, args=args, max_steps=max_steps, throw=False)
     p = jnp.where(fixed, p_start, sol.value)
     cost_fn = lambda q: 0.5 * jnp.sum(jnp.square(_residuals(q, args, model, geometry, scale)))
     cost, grad = jax.value_and_grad(cost_fn)(p)
-    return p, 2.0 * cost, sol.result._value, sol.stats["num_steps"], grad
+    return p, 2.0 * cost, sol.result._value, sol.stats["num_steps"], grad, sol.state.search_state.step_size
 
 
 #: The result code of a fit whose active set of bounds was still changing after its rounds.
@@ -239,33 +248,77 @@ _UNSTABLE = -1
 _BOUND_TOL = 1e-5
 
 
-def _solve_bounded(p, target, weight, terms, *, model, rounds=4, **opts):
+#: Fits solved side by side (vmapped) in one call of the solver.
+_LANES = 8
+
+#: Solver steps per call when more fits wait than there are lanes: a fit still running after
+#: them continues (from where it stopped) in the next call, and a finished one gives its lane
+#: to the next waiting fit, so that a slow fit holds up one lane, not a whole batch.
+_SEGMENT = 4
+
+_MAX_STEPS_REACHED = int(optx.RESULTS.nonlinear_max_steps_reached._value)
+
+
+def _solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=4, lanes=_LANES,
+                   segment=_SEGMENT, **opts):
     """:func:`_lm` inside the box, by an active set: solve; fix every free parameter that
     left the box on the bound it crossed and release every fixed one whose gradient points
-    into the box; solve again, until the set stops changing (at most ``rounds`` times).
-    Works on a batch: ``p`` is ``(B, P)``."""
+    into the box; solve again, until the set stops changing (at most ``rounds`` times). Each
+    round has ``max_steps`` steps.
+
+    Works on a batch (``p`` is ``(B, P)``; ``target``, ``weight`` and ``terms`` have the batch
+    axis first), ``lanes`` fits at a time. With more fits than lanes, the solver runs in
+    segments of ``segment`` steps (a divisor of ``max_steps``) and a lane whose fit is done
+    (or whose round is over) takes the next one: in a batch most fits take ~4 steps and a few
+    (rough metals) ~40, and solving them all together for the slowest one's steps took 3x
+    the steps needed (measured on 256 fits of 64x64)."""
     par = _PARAMS[model]
     lo, hi = np.asarray(par.lo), np.asarray(par.hi)
-    p = np.asarray(p)
-    lm = functools.partial(_lm_batch, model=model, **opts)
+    p = np.array(p)
+    n = len(p)
+    lanes = min(lanes, n)
+    seg = max_steps if n == 1 else max(d for d in range(1, min(segment, max_steps) + 1) if max_steps % d == 0)
     fixed = np.zeros(p.shape, bool)
-    steps = np.zeros(p.shape[:-1], np.int64)
-    stable = np.zeros(p.shape[:-1], bool)
-    for _ in range(rounds):
-        out = lm(jnp.asarray(p, target.dtype), jnp.asarray(fixed), target, weight, terms)
-        p, cost, result, more, grad = (np.asarray(x) for x in out)
-        steps = steps + more
-        # out by more than rounding (closer, clipping is all it takes)
-        outside = ~fixed & ((p < lo - _BOUND_TOL) | (p > hi + _BOUND_TOL))
-        # pulled inwards harder than the free parameters' gradients (rounding noise at their
-        # optimum): otherwise the bound is as good as the optimum and the set would flip-flop
-        noise = 10.0 * np.max(np.where(fixed, 0.0, np.abs(grad)), axis=-1, keepdims=True)
-        release = fixed & (np.abs(grad) > noise) & (((p <= lo) & (grad < 0)) | ((p >= hi) & (grad > 0)))
-        stable = ~(outside | release).any(-1)
-        if stable.all():
-            break
-        fixed = (fixed | outside) & ~release
-        p = np.clip(p, lo, hi)
+    steps, round_steps, rounds_done = (np.zeros(n, np.int64) for _ in range(3))
+    stable = np.zeros(n, bool)
+    step_size = np.ones(n, target.dtype)
+    cost = np.zeros(n)
+    result = np.zeros(n, np.int64)
+    waiting = list(range(n - 1, -1, -1))     # popped from the end: in order
+    running: list[int] = []
+    while waiting or running:
+        while len(running) < lanes and waiting:
+            running.append(waiting.pop())
+        idx = np.array(running + running[:1] * (lanes - len(running)))
+        out = _lm_batch(*_lanes(idx, p.astype(target.dtype), fixed, step_size, target, weight, terms),
+                        model=model, max_steps=seg, **opts)
+        q, c, res, more, grad, size = (np.asarray(x)[:len(running)] for x in out)
+        still = []
+        for k, j in enumerate(running):
+            p[j], cost[j], result[j] = q[k], c[k], res[k]
+            steps[j] += more[k]
+            round_steps[j] += more[k]
+            if res[k] == _MAX_STEPS_REACHED and round_steps[j] < max_steps:
+                step_size[j] = size[k]          # the round goes on in the next segment
+                still.append(j)
+                continue
+            # the round is over. Out by more than rounding (closer, clipping is all it takes):
+            outside = ~fixed[j] & ((p[j] < lo - _BOUND_TOL) | (p[j] > hi + _BOUND_TOL))
+            # pulled inwards harder than the free parameters' gradients (rounding noise at
+            # their optimum): otherwise the bound is as good as the optimum and the set would
+            # flip-flop
+            noise = 10.0 * np.max(np.where(fixed[j], 0.0, np.abs(grad[k])))
+            release = fixed[j] & (np.abs(grad[k]) > noise) & (((p[j] <= lo) & (grad[k] < 0))
+                                                              | ((p[j] >= hi) & (grad[k] > 0)))
+            stable[j] = not (outside | release).any()
+            rounds_done[j] += 1
+            if not stable[j] and rounds_done[j] < rounds:
+                fixed[j] = (fixed[j] | outside) & ~release
+                p[j] = np.clip(p[j], lo, hi)
+                round_steps[j] = 0
+                step_size[j] = 1.0
+                still.append(j)
+        running = still
     # an unstable active set is reported, not hidden: it counts as not converged
     result = np.where(stable, result, _UNSTABLE)
     return np.clip(p, lo, hi), cost, result, steps
@@ -320,11 +373,30 @@ class _Solution(NamedTuple):
 
 def _batched(fn, static_argnames, in_axes=0):
     """``fn`` vmapped over the leading (batch) axis of its arguments and jitted as a whole,
-    once per shape: what :func:`_fit_batch_samples` calls."""
+    once per shape: what :func:`_fit_batch_samples` calls, :data:`_LANES` fits at a time."""
     @functools.partial(jax.jit, static_argnames=static_argnames)
     def run(*args, **kwargs):
         return jax.vmap(functools.partial(fn, **kwargs), in_axes=in_axes)(*args)
     return run
+
+
+def _lanes(idx, *args):
+    """Rows ``idx`` of each batch (host) array in ``args``; None stays None."""
+    return [None if a is None else jax.tree_util.tree_map(lambda x: x[idx], a) for a in args]
+
+
+def _in_lanes(run, n, lanes, *args, whole=(), **kwargs):
+    """``run`` (a :func:`_batched` function) over all ``n`` fits of a batch, ``lanes`` at a
+    time (the last group padded with repeats), its outputs concatenated in order. ``args``
+    are host arrays with the batch axis first (each call gets its rows; a big array indexed
+    inside the jit was 3x slower); ``whole`` follow them unbatched."""
+    lanes = min(lanes, n)
+    outs = []
+    for start in range(0, n, lanes):
+        idx = np.minimum(np.arange(start, start + lanes), n - 1)
+        out = run(*_lanes(idx, *args), *whole, **kwargs)
+        outs.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[:n - start], out))
+    return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)
 
 
 _lm_batch = _batched(_lm, _STATIC + ("rtol", "atol"))
@@ -351,27 +423,28 @@ def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="no
     target, valid = np.asarray(target, dt), np.asarray(valid, dt)
     unit = np.array([np.mean(t[v > 0]) if np.any(v > 0) else 1.0 for t, v in zip(target, valid)])
     unit = np.where(np.isfinite(unit) & (unit > 0), unit, 1.0).astype(dt)
-    inc = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dt), inc)
-    terms = _shading_terms_batch(inc)
+    inc = jax.tree_util.tree_map(lambda x: np.asarray(x, dt), inc)
+    n = len(target)
+    terms = _in_lanes(_shading_terms_batch, n, _LANES, inc)
     terms = terms._replace(irradiance=terms.irradiance / unit[:, None, None, None],
                            diffuse_basis=terms.diffuse_basis / unit[:, None, None])
-    target = jnp.asarray(np.transpose(target, (0, 2, 1)) / unit[:, None, None])
+    target = np.transpose(target, (0, 2, 1)) / unit[:, None, None]
     opts = dict(model=model, geometry=geometry, scale=scale)
     tol = dict(max_steps=max_steps, rtol=np.float32(rtol), atol=np.float32(atol))
-    weight = jnp.asarray(valid)
+    weight = valid
     coarse = jnp.asarray(coarse)
-    p = _start_batch(target, weight, terms, coarse, model=model, geometry=geometry)
+    p = _in_lanes(_start_batch, n, _LANES, target, weight, terms, whole=(coarse,), model=model, geometry=geometry)
     p, cost, result, steps = _solve_bounded(p, target, weight, terms, **opts, **tol)
     if loss != "linear":
         done = np.zeros(len(p), bool)
         for _ in range(irls_steps):
-            _, r = _scaled_residuals_batch(jnp.asarray(p, dt), target, jnp.asarray(valid), terms, **opts)
+            _, r = _in_lanes(_scaled_residuals_batch, n, _LANES, p.astype(dt), target, valid, terms, **opts)
             u = np.sqrt(np.mean(np.square(np.asarray(r)), 1))                      # (B, N)
             sigma = np.array([1.4826 * np.median(ui[v > 0]) if np.any(v > 0) else 1.0
                               for ui, v in zip(u, valid)])
             sigma = np.where(sigma > 0, sigma, 1.0)
             w_new = valid * np.sqrt(_robust_weights(u / sigma[:, None], loss))
-            weight = jnp.asarray(np.where(done[:, None], np.asarray(weight), w_new).astype(dt))
+            weight = np.where(done[:, None], weight, w_new).astype(dt)
             p_new, cost_new, result_new, more = _solve_bounded(p, target, weight, terms, **opts, **tol)
             steps = steps + np.where(done, 0, more)
             cost, result = np.where(done, cost, cost_new), np.where(done, result, result_new)
@@ -380,7 +453,7 @@ def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="no
             done |= moved < 1e-4
             if done.all():
                 break
-    k, r, jac = _evaluate_batch(jnp.asarray(p, dt), target, weight, terms, **opts)
+    k, r, jac = _in_lanes(_evaluate_batch, n, _LANES, p.astype(dt), target, weight, terms, **opts)
     par = _PARAMS[model]
     k, r, jac, weight = (np.asarray(x, np.float64) for x in (k, r, jac, weight))
     return [_Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], r[i].T * unit[i],
@@ -532,8 +605,9 @@ def _coarse(n: int, target: int = 4096) -> np.ndarray:
     return np.arange(0, n, max(1, n // target))
 
 
-def _pixels_to_fit(image, scene: Scene, mask, dtype=np.float32):
-    """On-sphere pixel indices, linear targets and 0/1 weights, after checking the image."""
+def _pixels_to_fit(image, scene: Scene, mask, geom):
+    """Linear targets and 0/1 weights at the sphere pixels ``geom`` (the scene's
+    :func:`~pbrfit.render.pixel_geometry`), after checking the image."""
     clipped = None
     if isinstance(image, Image):
         pixels, clipped, name = image.pixels, image.clipped, image.path
@@ -547,7 +621,6 @@ def _pixels_to_fit(image, scene: Scene, mask, dtype=np.float32):
     if pixels.shape[:2] != (h, w):
         raise InputError(f"{name} is {pixels.shape[1]}x{pixels.shape[0]} pixels but the scene's camera is "
                          f"{w}x{h}; pass a scene whose camera matches the image")
-    geom = pixel_geometry(scene, dtype)
     keep = geom.mask.copy()
     if mask is not None:
         mask = np.asarray(mask, dtype=bool)
@@ -580,7 +653,7 @@ def _pixels_to_fit(image, scene: Scene, mask, dtype=np.float32):
     if not np.any(target[weight > 0] > 0):
         raise InputError(f"{name} is black on every usable sphere pixel: nothing to fit; check the exposure "
                          "and the lights")
-    return geom, idx, target, weight, n_clipped
+    return target, weight, n_clipped
 
 
 def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlick-ggx",
@@ -626,17 +699,26 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
                        n_clipped=n_clipped, seconds=time.perf_counter() - start)
 
 
-def _prepare(image, scene: Scene, mask, dtype: str):
+def _prepare(image, scene: Scene, mask, dtype: str, samples=None):
     """What one image gives the solver: the incidence at its usable sphere pixels (in
     ``dtype``: the geometry itself in float64, not float32 values widened), their targets and
     0/1 weights, and the number of clipped pixels left out. Shared by :func:`fit` and
-    :func:`fit_batch`."""
-    geom, idx, target, weight, n_clipped = _pixels_to_fit(image, scene, mask, dtype)
+    :func:`fit_batch`, which passes the :func:`_scene_samples` of a scene it has seen."""
+    geom, lights, inc = _scene_samples(scene, dtype) if samples is None else samples
+    target, weight, n_clipped = _pixels_to_fit(image, scene, mask, geom)
+    _check_lit(inc, weight, lights)
+    return inc, target, weight, n_clipped
+
+
+def _scene_samples(scene: Scene, dtype: str):
+    """What the scene alone decides: the sphere's pixels, the lights and the
+    incidence there (the same for every image of the scene; a mask only changes weights)."""
+    geom = pixel_geometry(scene, dtype)
+    idx = np.flatnonzero(geom.mask)
     lights = light_arrays(scene)
     lights = lights._replace(**{k: np.asarray(v, dtype) for k, v in lights._asdict().items()})
     inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights)
-    _check_lit(inc, weight, lights)
-    return inc, target, weight, n_clipped
+    return geom, lights, inc
 
 
 @dataclasses.dataclass(frozen=True)
@@ -676,7 +758,7 @@ def _solve_slice(part, device, size, n_samples, opts) -> list[_Solution]:
 
 def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schlick-ggx",
               masks=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
-              rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 16,
+              rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 256,
               memory_budget: float = 512e6, devices=None, dtype: str = "float32") -> list:
     """:func:`fit` over many images at once: vmapped, split over ``devices`` (all of JAX's
     local devices by default: each solves its slice of every chunk, concurrently), in chunks
@@ -688,10 +770,10 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     :class:`FitResult` (check ``converged``) or a :class:`FitFailure` for an image that cannot
     be fitted -- one bad image never fails the others. Images with the same number of
     lights share one compiled solver (sample counts are padded up to a multiple of 256).
-    ``chunk_size`` bounds the fits solved together (16 is fastest on a 2-core CPU: a chunk
-    runs as many solver steps as its slowest fit, so larger chunks wait on stragglers --
-    measured 21 ms per 64x64 fit at 16, 50 ms at 256); ``memory_budget`` (bytes) lowers it for
-    large images.
+    ``chunk_size`` bounds the images held prepared at once, and ``memory_budget`` (bytes)
+    lowers it for large images. Within a chunk, :data:`_LANES` fits are solved side by side,
+    and a lane whose fit is done takes the next one (:func:`_solve_bounded`), so that a slow
+    fit (a rough metal: ~40 steps against ~4) holds up one lane, not the whole chunk.
     """
     check_options(model, geometry, scale, loss)
     dtype = check_dtype(dtype)
@@ -705,9 +787,12 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     devices = list(jax.devices() if devices is None else devices)
     out: list = [None] * n
     groups: dict[int, list] = {}
+    seen: dict[int, Any] = {}      # one scene for many images: its samples computed once
     for i in range(n):
         try:
-            inc, target, weight, n_clipped = _prepare(images[i], scenes[i], masks[i], dtype)
+            if id(scenes[i]) not in seen:
+                seen[id(scenes[i])] = _scene_samples(scenes[i], dtype)
+            inc, target, weight, n_clipped = _prepare(images[i], scenes[i], masks[i], dtype, seen[id(scenes[i])])
         except InputError as e:
             out[i] = FitFailure(str(e))
             continue

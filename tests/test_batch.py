@@ -64,6 +64,28 @@ def test_chunks_give_the_same_results(images, small_scene):
         assert np.allclose(a.f0, b.f0, atol=1e-5) and abs(a.material.roughness - b.material.roughness) < 1e-5
 
 
+def test_a_slow_fit_holds_up_one_lane_and_every_fit_still_matches_fit(small_scene):
+    """More fits than lanes, two of them slow (a rough metal, a sharp plastic): each lane takes
+    the next fit when its own is done, and a fit continued over several solver calls ends
+    where one solved in one go does."""
+    import importlib
+    fit_module = importlib.import_module("pbrfit.fit")
+    rng = np.random.default_rng(5)
+    materials = [Material.metallic_workflow(rng.uniform(0.1, 1, 3), float(m), r)
+                 for m, r in zip(rng.integers(0, 2, 10), rng.uniform(0.2, 0.9, 10))]
+    materials += [Material.metallic_workflow((0.5643, 0.1570, 0.4366), 0.0, 0.1003),
+                  Material.metallic_workflow((1.0, 0.4852, 0.2782), 1.0, 0.7818)]
+    assert len(materials) > fit_module._LANES
+    images = [render(m, small_scene) for m in materials]
+    out = fit_batch(images, small_scene)
+    assert max(r.iterations for r in out) > 2 * fit_module._SEGMENT       # some fits did continue
+    for result, material, image in zip(out, materials, images):
+        single = fit(image, small_scene)
+        assert result.converged and single.converged
+        assert np.allclose(result.f0, single.f0, atol=1e-4)
+        assert abs(result.material.roughness - single.material.roughness) < 1e-4
+
+
 def test_scenes_with_other_light_counts_are_grouped(images, small_scene):
     two = Scene(small_scene.camera, small_scene.sphere, small_scene.lights[:2])
     gold = render(MATERIALS[0], two)
