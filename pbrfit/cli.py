@@ -664,8 +664,8 @@ def cache_dir() -> str | None:
 
 
 def _compilation_cache() -> None:
-    """Switch on JAX's persistent compilation cache, so that a repeated ``pbrfit fit`` skips
-    compiling (seconds) the solver it already compiled once."""
+    """Switch on JAX's persistent compilation cache and :mod:`pbrfit.programs`, so that a
+    repeated ``pbrfit fit`` neither traces nor compiles (seconds) the solver it ran once."""
     path = cache_dir()
     if path is None:
         return
@@ -677,6 +677,11 @@ def _compilation_cache() -> None:
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    from . import programs          # and the traced programs themselves: no tracing either
+    try:
+        programs.enable(path)
+    except OSError:
+        pass
 
 
 def main(argv=None) -> int:

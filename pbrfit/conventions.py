@@ -3,14 +3,14 @@
 * roughness (perceptual, glTF / Unreal / Blender / the lecture's code) <-> GGX ``alpha =
   roughness^2`` (Mitsuba's ``alpha``, the lecture slide's "alpha") <-> Schlick-GGX ``k``
   (``k_direct = (roughness + 1)^2 / 8``, ``k_IBL = roughness^2 / 2``);
-* sRGB-encoded <-> linear colours (IEC 61966-2-1, through colour-science);
+* sRGB-encoded <-> linear colours (IEC 61966-2-1: written out here, because importing
+  colour-science adds 1.2 s to every start-up; the tests hold it to colour-science's);
 * F0 <-> index of refraction for dielectrics: ``F0 = ((n - 1) / (n + 1))^2``,
   ``n = (1 + sqrt(F0)) / (1 - sqrt(F0))``.
 """
 
 from __future__ import annotations
 
-import colour
 import numpy as np
 
 from . import brdf
@@ -55,14 +55,24 @@ def k_ibl(roughness):
     return np.asarray(brdf.k_ibl(np.asarray(roughness, float)), float)
 
 
+#: IEC 61966-2-1: linear below the break (0.0031308 linear), a 2.4 power above; decoding breaks
+#: at its image, 0.0404499 (the standard rounds it to 0.04045), so that one inverts the other.
+_LINEAR_BREAK, _SRGB_SLOPE, _SRGB_OFFSET = 0.0031308, 12.92, 0.055
+_SRGB_BREAK = _LINEAR_BREAK * _SRGB_SLOPE
+
+
 def srgb_to_linear(values):
     """Decode sRGB-encoded values in [0, 1] to linear."""
-    return np.asarray(colour.cctf_decoding(np.asarray(values, float), function="sRGB"), float)
+    v = np.asarray(values, float)
+    return np.where(v <= _SRGB_BREAK, v / _SRGB_SLOPE,
+                    ((np.maximum(v, _SRGB_BREAK) + _SRGB_OFFSET) / (1 + _SRGB_OFFSET)) ** 2.4)
 
 
 def linear_to_srgb(values):
     """Encode linear values with the sRGB transfer function."""
-    return np.asarray(colour.cctf_encoding(np.asarray(values, float), function="sRGB"), float)
+    v = np.asarray(values, float)
+    return np.where(v <= _LINEAR_BREAK, v * _SRGB_SLOPE,
+                    (1 + _SRGB_OFFSET) * np.maximum(v, _LINEAR_BREAK) ** (1 / 2.4) - _SRGB_OFFSET)
 
 
 def ior_to_f0(n):

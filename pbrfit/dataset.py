@@ -42,7 +42,7 @@ import numpy as np
 from .errors import InputError
 from .fit import FitResult, _coarse, _fit_samples, _predict, check_options, make_result
 from .imageio import Image, read_image, read_mask
-from .render import incidence, light_arrays, pixel_geometry, shading_terms
+from .render import incidence_kept, light_arrays, pixel_geometry, shading_terms
 from .scene import Light, Scene, _finite, _parse_scene, _show, load_json
 
 __all__ = ["Dataset", "View", "fit_circle", "fit_dataset", "load_dataset", "read_directions",
@@ -314,7 +314,7 @@ def _samples(dataset: Dataset, view_ids, edge: float, max_samples: int):
         lights = list(view.lights) + [Light("directional", (0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0),
                                             irradiance=0.0)] * (n_lights - len(view.lights))
         la = light_arrays(Scene(scene.camera, scene.sphere, tuple(lights)))
-        inc = incidence(normal, position, la)
+        inc = incidence_kept(normal, position, la)
         if not np.any((np.asarray(inc.n_dot_l) > 0) & (np.asarray(inc.radiance).max(-1) > 0)):
             raise InputError(f"{dataset.source}: no light of {view.name} reaches a visible pixel of the sphere "
                              "(each is behind it or has zero power): nothing to fit; fix its lights or leave "

@@ -23,19 +23,17 @@ import functools
 import time
 from typing import Any, NamedTuple
 
-import colour
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from .brdf import ALPHA_MIN, DIELECTRIC_F0, f0_from_metallic
 from .errors import InputError
 from .imageio import Image
 from .material import MODELS, Material
 from .names import LOSSES, SCALES
-from .render import (check_geometry, incidence, light_arrays, pixel_geometry, radiance_from_terms,
+from .programs import kept
+from .render import (check_geometry, incidence_kept, light_arrays, pixel_geometry, radiance_from_terms,
                      shading_terms, specular_bases)
 from .scene import Scene
 
@@ -173,48 +171,6 @@ _STATIC = ("model", "geometry", "scale", "max_steps")
 _LOSS_FLOOR = 1e-9
 
 
-class _FloorTrustRegion(optx.ClassicalTrustRegion):
-    """Levenberg-Marquardt's trust region, except that a step whose loss is worse by less
-    than the rounding noise ``floor`` is accepted. At the optimum of a noise-free image the
-    loss is rounding noise; the classical rule then rejects about every other step and
-    shrinks the region ~15 times before a step is small enough to pass (measured: 4 steps to
-    the optimum, 16 more to stop)."""
-
-    floor: float = 0.0
-    #: The region's starting size: 1 for a new fit, the last one when a fit continues.
-    step_size0: Any = 1.0
-
-    def init(self, y, f_info_struct):
-        state = super().init(y, f_info_struct)
-        return eqx.tree_at(lambda s: s.step_size, state, jnp.asarray(self.step_size0, state.step_size.dtype))
-
-    def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
-        step_size, accept, result, new_state = super().step(first_step, y, y_eval, f_info,
-                                                            f_eval_info, state)
-        within = f_eval_info.as_min() - f_info.as_min() <= self.floor
-        return (jnp.where(within & ~accept, state.step_size, step_size), accept | within, result,
-                jax.tree_util.tree_map(lambda a, b: jnp.where(within & ~accept, a, b), state, new_state))
-
-
-class _LevenbergMarquardt(optx.LevenbergMarquardt):
-    """optimistix's Levenberg-Marquardt, which also stops when an accepted step moves the
-    parameters by less than the tolerance and the loss by no more than the rounding floor of
-    its :class:`_FloorTrustRegion`. optimistix's own test asks the residuals to change by
-    less than ``atol``; at the optimum of a noise-free float32 image each step moves them by
-    their rounding (~1e-5 of the mean at a highlight), and the solver can alternate between
-    two equally good points until its step limit (measured: gold (1, 0.766, 0.336) at
-    roughness 0.35, 256 steps, against 4 for gold (1, 0.78, 0.34))."""
-
-    def step(self, fn, y, args, options, state, tags):
-        y_new, new_state, aux = super().step(fn, y, args, options, state, tags)
-        accepted = new_state.num_accepted_steps > state.num_accepted_steps
-        moved = self.norm(jnp.abs(y_new - y) / (self.atol + self.rtol * jnp.abs(y_new))) < 1
-        loss_change = 0.5 * jnp.abs(jnp.sum(jnp.square(new_state.f_info.residual))
-                                    - jnp.sum(jnp.square(state.f_info.residual)))
-        at_floor = accepted & ~state.first_step & moved & (loss_change <= self.search.floor)
-        return y_new, eqx.tree_at(lambda s: s.terminate, new_state, new_state.terminate | at_floor), aux
-
-
 @functools.partial(jax.jit, static_argnames=("model", "geometry"))
 def _start(target, weight, terms, coarse, *, model, geometry):
     """:func:`_profile_start` on the ``coarse`` samples."""
@@ -224,21 +180,23 @@ def _start(target, weight, terms, coarse, *, model, geometry):
 
 @functools.partial(jax.jit, static_argnames=_STATIC)
 def _lm(p_start, fixed, step_size, target, weight, terms, *, model, geometry, scale, max_steps, rtol, atol):
-    """Levenberg-Marquardt (optimistix) from ``p_start`` and a trust region of ``step_size``,
-    unbounded, with the parameters where ``fixed`` is True held at their start. Returns the
-    parameters, the cost, optimistix's result code, the number of steps, the gradient of the
-    cost (for the active set) and the trust region's last size (for a fit that continues)."""
+    """Levenberg-Marquardt (:mod:`pbrfit.solver`) from ``p_start`` and a trust region of
+    ``step_size``, unbounded, with the parameters where ``fixed`` is True held at their start.
+    Returns the parameters, the cost, optimistix's result code, whether the step limit stopped
+    it, the number of steps, the gradient of the cost (for the active set) and the trust
+    region's last size (for a fit that continues)."""
+    from . import solver     # optimistix: imported only when this is traced
+
     args = (target, weight, terms)
     fn = lambda y, a: _residuals(jnp.where(fixed, p_start, y), a, model, geometry, scale)
-    solver = _LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm)
     precision = (np.finfo(target.dtype).eps / np.finfo(np.float32).eps) ** 2
-    solver = eqx.tree_at(lambda s: s.search, solver,
-                         _FloorTrustRegion(floor=_LOSS_FLOOR * precision * target.size, step_size0=step_size))
-    sol = optx.least_squares(fn, solver, p_start, args=args, max_steps=max_steps, throw=False)
-    p = jnp.where(fixed, p_start, sol.value)
+    value, result, hit_limit, steps, size = solver.least_squares(
+        fn, p_start, args, rtol=rtol, atol=atol, floor=_LOSS_FLOOR * precision * target.size,
+        step_size=step_size, max_steps=max_steps)
+    p = jnp.where(fixed, p_start, value)
     cost_fn = lambda q: 0.5 * jnp.sum(jnp.square(_residuals(q, args, model, geometry, scale)))
     cost, grad = jax.value_and_grad(cost_fn)(p)
-    return p, 2.0 * cost, sol.result._value, sol.stats["num_steps"], grad, sol.state.search_state.step_size
+    return p, 2.0 * cost, result, hit_limit, steps, grad, size
 
 
 #: The result code of a fit whose active set of bounds was still changing after its rounds.
@@ -255,9 +213,6 @@ _LANES = 8
 #: them continues (from where it stopped) in the next call, and a finished one gives its lane
 #: to the next waiting fit, so that a slow fit holds up one lane, not a whole batch.
 _SEGMENT = 4
-
-_MAX_STEPS_REACHED = int(optx.RESULTS.nonlinear_max_steps_reached._value)
-
 
 def _solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=4, lanes=_LANES,
                    segment=_SEGMENT, **opts):
@@ -292,13 +247,13 @@ def _solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=4, lane
         idx = np.array(running + running[:1] * (lanes - len(running)))
         out = _lm_batch(*_lanes(idx, p.astype(target.dtype), fixed, step_size, target, weight, terms),
                         model=model, max_steps=seg, **opts)
-        q, c, res, more, grad, size = (np.asarray(x)[:len(running)] for x in out)
+        q, c, res, limited, more, grad, size = (np.asarray(x)[:len(running)] for x in out)
         still = []
         for k, j in enumerate(running):
             p[j], cost[j], result[j] = q[k], c[k], res[k]
             steps[j] += more[k]
             round_steps[j] += more[k]
-            if res[k] == _MAX_STEPS_REACHED and round_steps[j] < max_steps:
+            if limited[k] and round_steps[j] < max_steps:
                 step_size[j] = size[k]          # the round goes on in the next segment
                 still.append(j)
                 continue
@@ -399,11 +354,11 @@ def _in_lanes(run, n, lanes, *args, whole=(), **kwargs):
     return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)
 
 
-_lm_batch = _batched(_lm, _STATIC + ("rtol", "atol"))
-_start_batch = _batched(_start, ("model", "geometry"), in_axes=(0, 0, 0, None))
-_scaled_residuals_batch = _batched(_scaled_residuals, ("model", "geometry", "scale"))
-_evaluate_batch = _batched(_evaluate, ("model", "geometry", "scale"))
-_shading_terms_batch = jax.jit(jax.vmap(shading_terms))
+_lm_batch = kept(_batched(_lm, _STATIC + ("rtol", "atol")), "fit.lm")
+_start_batch = kept(_batched(_start, ("model", "geometry"), in_axes=(0, 0, 0, None)), "fit.start")
+_scaled_residuals_batch = kept(_batched(_scaled_residuals, ("model", "geometry", "scale")), "fit.scaled_residuals")
+_evaluate_batch = kept(_batched(_evaluate, ("model", "geometry", "scale")), "fit.evaluate")
+_shading_terms_batch = kept(jax.jit(jax.vmap(shading_terms)), "fit.shading_terms")
 
 
 def _fit_samples(target, valid, inc, coarse, **opts) -> _Solution:
@@ -513,7 +468,8 @@ class FitResult:
 
     @property
     def f0_srgb(self) -> tuple[float, float, float]:
-        return tuple(float(x) for x in colour.cctf_encoding(np.asarray(self.f0), function="sRGB"))
+        from .conventions import linear_to_srgb
+        return tuple(float(x) for x in linear_to_srgb(self.f0))
 
     @property
     def alpha(self) -> float:
@@ -717,7 +673,7 @@ def _scene_samples(scene: Scene, dtype: str):
     idx = np.flatnonzero(geom.mask)
     lights = light_arrays(scene)
     lights = lights._replace(**{k: np.asarray(v, dtype) for k, v in lights._asdict().items()})
-    inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights)
+    inc = incidence_kept(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights)
     return geom, lights, inc
 
 
@@ -849,11 +805,12 @@ def check_options(model, geometry, scale="none", loss="linear"):
 
 
 def _message(result: int) -> str:
+    if result == 0:
+        return "converged"
     if result == _UNSTABLE:
         return "the set of parameters held on their bounds was still changing after 4 rounds"
-    if result == optx.RESULTS.nonlinear_max_steps_reached._value:
-        return "the solver reached its step limit (max_steps); raise it (--max-steps) or check the scene"
-    return optx.RESULTS._index_to_message[result] or "converged"
+    from .solver import message
+    return message(result) or "converged"
 
 
 def make_result(sol: _Solution, *, model, geometry, scale, loss, n_clipped, seconds, **extra) -> FitResult:
@@ -890,10 +847,13 @@ _LABELS = {"albedo_r": "albedo (red)", "albedo_g": "albedo (green)", "albedo_b":
            "log_scale_b": "blue scale"}
 
 
-@functools.partial(jax.jit, static_argnums=1)
-def _shading_jacobians(p, model):
+@functools.partial(jax.jit, static_argnames="model")
+def _shading_jacobians(p, *, model):
     """d F0 / dp and d diffuse / dp, each ``(3, P)``."""
     return jax.jacfwd(lambda q: _shading(model, q)[:2])(p)
+
+
+_shading_jacobians = kept(_shading_jacobians, "fit.shading_jacobians")
 
 
 def _standard_errors(model, scale, p, k, jac, cost, n_res):
@@ -939,7 +899,7 @@ def _standard_errors(model, scale, p, k, jac, cost, n_res):
         return float(np.sqrt(max(cov[i, i], 0.0)))
 
     rough_se = se(n_p - 1)
-    d_f0, d_diffuse = _shading_jacobians(jnp.asarray(p, jnp.float32), model)
+    d_f0, d_diffuse = _shading_jacobians(jnp.asarray(p, jnp.float32), model=model)
     out = {"f0": se_of(d_f0),
            "diffuse": se_of(d_diffuse),
            "roughness": rough_se,

@@ -25,7 +25,6 @@ import os
 import sys
 import tempfile
 
-import colour
 import numpy as np
 import OpenImageIO as oiio
 
@@ -177,7 +176,8 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
     values = data.astype(np.float64) / maxcode
     enc = encoding or "srgb"
     if enc == "srgb":
-        values = colour.cctf_decoding(values, function="sRGB")
+        from .conventions import srgb_to_linear
+        values = srgb_to_linear(values)
     return Image(np.asarray(values, np.float32), clipped, 8 * data.dtype.itemsize, enc, path)
 
 
@@ -275,7 +275,8 @@ def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
             raise InputError(f"cannot write {bits}-bit {ext}; use bits=8 or 16 (or .exr for float)")
         values = np.clip(pixels.astype(np.float64), 0.0, 1.0)
         if (encoding or "srgb") == "srgb":
-            values = colour.cctf_encoding(values, function="sRGB")
+            from .conventions import linear_to_srgb
+            values = linear_to_srgb(values)
         dtype = np.uint16 if bits == 16 else np.uint8
         fmt = oiio.UINT16 if bits == 16 else oiio.UINT8
         data = np.round(values * np.iinfo(dtype).max).astype(dtype)

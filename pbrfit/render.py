@@ -20,6 +20,7 @@ from .brdf import (GEOMETRIES, alpha_from_roughness, brdf, cook_torrance_lobe, g
                    ndf_ggx, schlick_weight)
 from .errors import InputError
 from .material import Material
+from .programs import kept
 from .scene import Scene
 
 __all__ = ["Incidence", "LightArrays", "PixelGeometry", "ShadingTerms", "incidence",
@@ -205,7 +206,10 @@ def shade(normal, position, lights: LightArrays, f0, diffuse, roughness, geometr
     return outgoing_radiance(incidence(normal, position, lights), f0, diffuse, roughness, geometry)
 
 
-_radiance_from_terms = jax.jit(radiance_from_terms, static_argnames="geometry")
+# what the host calls, from programs kept between runs when the command line asks (pbrfit.programs)
+incidence_kept = kept(incidence, "render.incidence")
+shading_terms_kept = kept(shading_terms, "render.shading_terms")
+_radiance_from_terms = kept(jax.jit(radiance_from_terms, static_argnames="geometry"), "render.radiance_from_terms")
 
 
 def check_geometry(geometry: str) -> str:
@@ -224,9 +228,9 @@ def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -
     # The same incidence as the fit computes (pbrfit.fit), value for value: at roughness 0.05
     # one float32 rounding step of n.h changes the GGX peak by ~2%, so a render and a fit
     # that rounded n.h differently would disagree at the highlight.
-    inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx],
-                    light_arrays(scene))
+    inc = incidence_kept(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx],
+                         light_arrays(scene))
     out = np.zeros((geom.mask.size, 3), np.float32)
-    out[idx] = np.asarray(_radiance_from_terms(shading_terms(inc), *material.shading_params(),
+    out[idx] = np.asarray(_radiance_from_terms(shading_terms_kept(inc), *material.shading_params(),
                                                geometry=geometry)).T
     return out.reshape(*geom.mask.shape, 3)

@@ -26,6 +26,16 @@ def test_conventions():
     assert C.f0_to_ior(0.04) == pytest.approx(1.5) and C.ior_to_f0(1.5) == pytest.approx(0.04)
     assert C.f0_to_ior(C.ior_to_f0(2.42)) == pytest.approx(2.42)
     assert np.allclose(C.srgb_to_linear(C.linear_to_srgb([0.0, 0.2, 1.0])), [0.0, 0.2, 1.0])
+
+
+def test_srgb_transfer_functions_equal_colour_science():
+    """pbrfit writes the IEC 61966-2-1 curves out (importing colour-science costs 1.2 s of every
+    start-up); they must be colour-science's, breaks and out-of-range values included."""
+    import colour
+    v = np.concatenate([np.linspace(-0.1, 1.2, 20001), [0.0031308, 0.04045, 0.0031307, 0.04046]])
+    assert np.allclose(C.linear_to_srgb(v), colour.cctf_encoding(v, function="sRGB"), rtol=0, atol=1e-12)
+    u = v[v >= 0]      # colour-science's decoding of negative codes is its own choice
+    assert np.allclose(C.srgb_to_linear(u), colour.cctf_decoding(u, function="sRGB"), rtol=0, atol=1e-12)
     with pytest.raises(InputError, match="metals have no real IOR"):
         C.f0_to_ior(1.0)
 

@@ -1,0 +1,108 @@
+"""Compiled programs kept between runs, so that a new ``pbrfit fit`` starts in about a second.
+
+JAX's persistent compilation cache skips compiling, but a new process still imports the
+solver's libraries and traces its Python before it can look the machine code up (~2.5 s for
+the fit). When :func:`enable` d (the command line does, in its cache folder), each stage of the
+fit wrapped by :func:`kept` is exported with :mod:`jax.export` (StableHLO, serialised) the first
+time it runs on a shape and saved in ``<cache>/programs``; a later process loads the export
+instead of tracing, and the compilation cache serves its code.
+
+A program is keyed by its stage, its static options, the shapes and dtypes of its arguments,
+JAX's version and platform, and a hash of pbrfit's own source, so that an edited or upgraded
+pbrfit never runs a stale one. A missing, unreadable or damaged file only costs the time to
+export it again.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import tempfile
+
+import numpy as np
+
+_DIR: str | None = None
+_LOADED: dict[str, object] = {}
+
+#: LAPACK kernels the solver's QR and the covariance use: JAX does not promise that their
+#: calls stay the same across versions, which is why a program is keyed by JAX's version.
+_LAPACK = [f"lapack_{t}{op}_ffi" for t in "sd" for op in ("geqrf", "orgqr", "ormqr", "trsm", "potrf",
+                                                          "getrf", "gesdd", "syevd", "geqp3")]
+
+
+def enable(path: str) -> None:
+    """Keep programs in ``path/programs`` (created if missing)."""
+    global _DIR
+    import jax
+    from .render import Incidence, LightArrays, ShadingTerms
+    for cls in (Incidence, LightArrays, ShadingTerms):
+        try:
+            jax.export.register_namedtuple_serialization(cls, serialized_name=f"pbrfit.{cls.__name__}")
+        except ValueError:
+            pass                # registered by an earlier enable()
+    os.makedirs(os.path.join(path, "programs"), exist_ok=True)
+    _DIR = os.path.join(path, "programs")
+
+
+def disable() -> None:
+    global _DIR
+    _DIR = None
+    _LOADED.clear()
+
+
+@functools.cache
+def _source_hash() -> str:
+    h = hashlib.sha256()
+    root = os.path.dirname(os.path.abspath(__file__))
+    for name in sorted(os.listdir(root)):
+        if name.endswith(".py"):
+            with open(os.path.join(root, name), "rb") as f:
+                h.update(name.encode() + f.read())
+    return h.hexdigest()
+
+
+def kept(jitted, name: str):
+    """``jitted`` (a :func:`jax.jit` function whose static arguments are passed by keyword),
+    run from its kept program, saved under ``name``, when :func:`enable` d."""
+
+    @functools.wraps(jitted)
+    def call(*args, **static):
+        if _DIR is None:
+            return jitted(*args, **static)
+        import jax
+        leaves, tree = jax.tree_util.tree_flatten(args)
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return jitted(*args, **static)      # called inside a traced function
+        signature = [(np.shape(x), np.dtype(getattr(x, "dtype", type(x))).name) for x in leaves]
+        key = hashlib.sha256(repr((name, sorted(static.items()), str(tree), signature, jax.__version__,
+                                   jax.default_backend(), jax.config.jax_enable_x64, _source_hash())
+                                  ).encode()).hexdigest()[:40]
+        fn = _LOADED.get(key)
+        if fn is None:
+            fn = _LOADED[key] = jax.jit(_load_or_export(key, jitted, args, static).call)
+        return fn(*args)
+
+    return call
+
+
+def _load_or_export(key, jitted, args, static):
+    import jax
+    path = os.path.join(_DIR, key + ".jaxexport")
+    try:
+        with open(path, "rb") as f:
+            return jax.export.deserialize(bytearray(f.read()))
+    except Exception:           # missing or damaged: export it again
+        pass
+    checks = [jax.export.DisabledSafetyCheck.custom_call(t) for t in _LAPACK]
+    exported = jax.export.export(jitted, disabled_checks=checks)(*args, **static)
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(dir=_DIR, suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            f.write(exported.serialize())
+        os.replace(tmp, path)   # atomic: a concurrent reader sees all of it or nothing
+    except OSError:             # an unwritable cache only costs time
+        if tmp is not None and os.path.exists(tmp):
+            os.unlink(tmp)
+    return exported

@@ -1,0 +1,74 @@
+"""optimistix's Levenberg-Marquardt, adapted to fits whose optimum is float32 rounding.
+
+Imported only while a solver is traced (:func:`pbrfit.fit._lm`): a process that runs the
+programs kept by :mod:`pbrfit.programs` never imports optimistix or equinox.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+
+
+class FloorTrustRegion(optx.ClassicalTrustRegion):
+    """Levenberg-Marquardt's trust region, except that a step whose loss is worse by less
+    than the rounding noise ``floor`` is accepted. At the optimum of a noise-free image the
+    loss is rounding noise; the classical rule then rejects about every other step and
+    shrinks the region ~15 times before a step is small enough to pass (measured: 4 steps to
+    the optimum, 16 more to stop)."""
+
+    floor: float = 0.0
+    #: The region's starting size: 1 for a new fit, the last one when a fit continues.
+    step_size0: Any = 1.0
+
+    def init(self, y, f_info_struct):
+        state = super().init(y, f_info_struct)
+        return eqx.tree_at(lambda s: s.step_size, state, jnp.asarray(self.step_size0, state.step_size.dtype))
+
+    def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
+        step_size, accept, result, new_state = super().step(first_step, y, y_eval, f_info,
+                                                            f_eval_info, state)
+        within = f_eval_info.as_min() - f_info.as_min() <= self.floor
+        return (jnp.where(within & ~accept, state.step_size, step_size), accept | within, result,
+                jax.tree_util.tree_map(lambda a, b: jnp.where(within & ~accept, a, b), state, new_state))
+
+
+class LevenbergMarquardt(optx.LevenbergMarquardt):
+    """optimistix's Levenberg-Marquardt, which also stops when an accepted step moves the
+    parameters by less than the tolerance and the loss by no more than the rounding floor of
+    its :class:`FloorTrustRegion`. optimistix's own test asks the residuals to change by
+    less than ``atol``; at the optimum of a noise-free float32 image each step moves them by
+    their rounding (~1e-5 of the mean at a highlight), and the solver can alternate between
+    two equally good points until its step limit (measured: a 64x64 plastic, 282 steps; 12
+    with this test)."""
+
+    def step(self, fn, y, args, options, state, tags):
+        y_new, new_state, aux = super().step(fn, y, args, options, state, tags)
+        accepted = new_state.num_accepted_steps > state.num_accepted_steps
+        moved = self.norm(jnp.abs(y_new - y) / (self.atol + self.rtol * jnp.abs(y_new))) < 1
+        loss_change = 0.5 * jnp.abs(jnp.sum(jnp.square(new_state.f_info.residual))
+                                    - jnp.sum(jnp.square(state.f_info.residual)))
+        at_floor = accepted & ~state.first_step & moved & (loss_change <= self.search.floor)
+        return y_new, eqx.tree_at(lambda s: s.terminate, new_state, new_state.terminate | at_floor), aux
+
+
+def least_squares(fn, y0, args, *, rtol, atol, floor, step_size, max_steps):
+    """Minimise ``0.5 * sum(fn(y, args)**2)`` from ``y0`` with a trust region of ``step_size``.
+    Returns the solution, optimistix's result code, whether the step limit stopped it, the
+    number of steps and the trust region's last size (to continue from)."""
+    solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm)
+    solver = eqx.tree_at(lambda s: s.search, solver, FloorTrustRegion(floor=floor, step_size0=step_size))
+    sol = optx.least_squares(fn, solver, y0, args=args, max_steps=max_steps, throw=False)
+    hit_limit = sol.result == optx.RESULTS.nonlinear_max_steps_reached
+    return sol.value, sol.result._value, hit_limit, sol.stats["num_steps"], sol.state.search_state.step_size
+
+
+def message(code: int) -> str:
+    """optimistix's message for a result code ("" for success)."""
+    if code == optx.RESULTS.nonlinear_max_steps_reached._value:
+        return "the solver reached its step limit (max_steps); raise it (--max-steps) or check the scene"
+    return optx.RESULTS._index_to_message[code]

@@ -1,0 +1,65 @@
+"""Programs kept between runs (pbrfit.programs): a warm ``pbrfit fit`` neither traces the solver
+nor imports its libraries, and gives the answer a traced one gives."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pbrfit import Material, fit, render, write_image
+
+_RUN = """
+import json, sys
+from pbrfit.cli import main
+code = main(["fit", sys.argv[1], "--scene", sys.argv[2], "--json", sys.argv[3]])
+print(json.dumps([code, sorted(m for m in ("optimistix", "equinox", "colour") if m in sys.modules)]))
+"""
+
+
+def test_a_warm_process_runs_kept_programs_without_the_solver_libraries(tmp_path, small_scene):
+    image, scene = tmp_path / "gold.exr", tmp_path / "scene.json"
+    write_image(image, render(Material.from_table("gold", 0.35), small_scene))
+    scene.write_text(json.dumps(small_scene.to_dict()))
+    env = {**os.environ, "PBRFIT_CACHE_DIR": str(tmp_path / "cache")}
+    runs = []
+    for i in range(2):
+        out = tmp_path / f"r{i}.json"
+        proc = subprocess.run([sys.executable, "-c", _RUN, str(image), str(scene), str(out)], env=env,
+                              capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        runs.append((json.loads(proc.stdout.splitlines()[-1]), json.loads(out.read_text())))
+    (code0, imported0), first = runs[0]
+    (code1, imported1), second = runs[1]
+    assert code0 == code1 == 0
+    assert "optimistix" in imported0            # the first run traced the solver
+    assert imported1 == []                      # the second ran what the first kept
+    assert any(p.suffix == ".jaxexport" for p in (tmp_path / "cache" / "programs").iterdir())
+    for key in ("albedo", "metallic", "roughness", "f0", "f0_srgb", "stderr", "iterations", "converged"):
+        assert first[key] == second[key], key
+
+
+def test_a_damaged_program_is_exported_again(tmp_path, small_scene):
+    from pbrfit import programs
+    image = render(Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.5), small_scene)
+    traced = fit(image, small_scene)
+    programs.enable(str(tmp_path))
+    try:
+        kept = fit(image, small_scene)
+        files = sorted((tmp_path / "programs").glob("*.jaxexport"))
+        assert len(files) >= 5                  # incidence, terms, start, solver, evaluation, ...
+        for f in files:
+            f.write_bytes(b"not a program")
+        programs._LOADED.clear()                # as a new process would
+        again = fit(image, small_scene)
+    finally:
+        programs.disable()
+    import jax
+    for f in files:                             # rewritten whole
+        jax.export.deserialize(bytearray(f.read_bytes()))
+    for result in (kept, again):
+        assert np.allclose(result.f0, traced.f0, atol=1e-6)
+        assert result.material.roughness == pytest.approx(traced.material.roughness, abs=1e-6)
+        assert result.iterations == traced.iterations
