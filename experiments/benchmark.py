@@ -23,8 +23,10 @@ model, batches and the command line, all measured in one run on this machine.
    against this machine's measured peak (a float32 matrix product).
 3. **Batches**: ``pbrfit.fit_batch`` on N = 1024 images of 64x64 (256 with --quick), in a
    fresh process: total time, fits per second, peak resident memory.
-4. **The command line**: ``pbrfit fit IMAGE`` as a new process, with an empty compilation
-   cache (cold) and again with the cache it filled (warm); and ``pbrfit --help``.
+4. **The command line**: ``pbrfit fit IMAGE`` as a new process, with an empty cache folder
+   (cold: the fit's programs traced, exported and compiled) and again with the folder it
+   filled (warm: the kept programs loaded, their code from the compilation cache); and
+   ``pbrfit --help``.
 
 Writes ``benchmark.json`` and ``cost.png`` under ``experiments/results/benchmark/``.
 """
@@ -155,7 +157,7 @@ def single_fit(repeats):
                      iterations=int(out[3][0]), converged=int(out[2][0]) == 0,
                      **dict(zip(("f0_error", "roughness_error"), errors(out[0][0])))))
 
-    own_start = np.asarray(F._start_batch(jnp.zeros(1, int), *batch, jnp.asarray(F._coarse(len(idx))), model="metallic",
+    own_start = np.asarray(F._start_batch(*batch, jnp.asarray(F._coarse(len(idx))), model="metallic",
                                           geometry="schlick-ggx"))[0]
     for label, start in (("scipy trf, common start (BASELINE)", START), ("scipy trf, pbrfit's start", own_start)):
         (x, nfev), first_s, median_s = timed(lambda: scipy_fit(target, inc, start), max(1, repeats // 2))

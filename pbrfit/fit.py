@@ -289,8 +289,9 @@ def _scaled_residuals(p, target, weight, terms, *, model, geometry, scale):
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
 def _evaluate(p, target, weight, terms, *, model, geometry, scale):
-    """:func:`_scaled_residuals` and the Jacobian of the weighted residuals in the physical
-    parameters plus ``log k`` (what the covariance needs)."""
+    """:func:`_scaled_residuals`, the Jacobian of the weighted residuals in the physical
+    parameters plus ``log k`` (what the covariance needs), and those of F0 and the diffuse
+    colour in the parameters (for their standard errors)."""
     k, r = _scaled_residuals(p, target, weight, terms, model=model, geometry=geometry, scale=scale)
     n_k = {"none": 0, "exposure": 1, "white-balance": 3}[scale]
 
@@ -300,7 +301,8 @@ def _evaluate(p, target, weight, terms, *, model, geometry, scale):
         return (weight * (kk[:, None] * _predict(pp, terms, model, geometry) - target)).reshape(-1)
 
     q = jnp.concatenate([p, jnp.log(jnp.maximum(k[:n_k], 1e-30))])
-    return k, r, jax.jacfwd(explicit)(q)
+    d_f0, d_diffuse = jax.jacfwd(lambda pp: _shading(model, pp)[:2])(p)     # each (3, P)
+    return k, r, jax.jacfwd(explicit)(q), d_f0, d_diffuse
 
 
 #: Tuning constants of the robust losses (95% efficiency under Gaussian noise).
@@ -324,6 +326,7 @@ class _Solution(NamedTuple):
     cost: float              # weighted sum of squares, in the image's units squared
     result: int
     steps: int
+    d_shading: tuple         # d F0 / dp and d diffuse / dp, each (3, P)
 
 
 def _batched(fn, static_argnames, in_axes=0):
@@ -408,12 +411,12 @@ def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="no
             done |= moved < 1e-4
             if done.all():
                 break
-    k, r, jac = _in_lanes(_evaluate_batch, n, _LANES, p.astype(dt), target, weight, terms, **opts)
+    k, r, jac, d_f0, d_diffuse = _in_lanes(_evaluate_batch, n, _LANES, p.astype(dt), target, weight, terms, **opts)
     par = _PARAMS[model]
-    k, r, jac, weight = (np.asarray(x, np.float64) for x in (k, r, jac, weight))
+    k, r, weight = (np.asarray(x, np.float64) for x in (k, r, weight))
     return [_Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], r[i].T * unit[i],
                       weight[i], jac[i] * unit[i], float(cost[i]) * float(unit[i]) ** 2,
-                      int(result[i]), int(steps[i]))
+                      int(result[i]), int(steps[i]), (d_f0[i], d_diffuse[i]))
             for i in range(len(p))]
 
 
@@ -821,7 +824,8 @@ def make_result(sol: _Solution, *, model, geometry, scale, loss, n_clipped, seco
     used = sol.weight > 0
     n_res = 3 * int(used.sum())
     rms = float(np.sqrt(np.sum(np.square(sol.residual[used])) / max(n_res, 1)))
-    stderr, correlations, warnings = _standard_errors(model, scale, p, sol.k, sol.jac, sol.cost, n_res)
+    stderr, correlations, warnings = _standard_errors(model, scale, p, sol.k, sol.jac, sol.cost, n_res,
+                                                      sol.d_shading)
     if model == "metallic":
         material = Material.metallic_workflow(p[:3], p[3], p[4])
     else:
@@ -847,16 +851,7 @@ _LABELS = {"albedo_r": "albedo (red)", "albedo_g": "albedo (green)", "albedo_b":
            "log_scale_b": "blue scale"}
 
 
-@functools.partial(jax.jit, static_argnames="model")
-def _shading_jacobians(p, *, model):
-    """d F0 / dp and d diffuse / dp, each ``(3, P)``."""
-    return jax.jacfwd(lambda q: _shading(model, q)[:2])(p)
-
-
-_shading_jacobians = kept(_shading_jacobians, "fit.shading_jacobians")
-
-
-def _standard_errors(model, scale, p, k, jac, cost, n_res):
+def _standard_errors(model, scale, p, k, jac, cost, n_res, d_shading):
     """Gauss-Newton standard errors of the parameters and of F0, diffuse, alpha and the camera
     scale; the strong correlations; and plain-words warnings about what the images do not
     determine. A standard error is None for a parameter the images do not constrain (its
@@ -865,6 +860,7 @@ def _standard_errors(model, scale, p, k, jac, cost, n_res):
                                           "white-balance": ["log_scale_r", "log_scale_g", "log_scale_b"]}[scale]
     n_p = len(p)
     sigma2 = cost / max(n_res - len(names), 1)
+    jac = np.asarray(jac, np.float64)
     jtj = jac.T @ jac
     d = np.sqrt(np.diag(jtj))
     free = d > 1e-9 * d.max()       # a zero Jacobian column: the image says nothing of it
@@ -899,7 +895,7 @@ def _standard_errors(model, scale, p, k, jac, cost, n_res):
         return float(np.sqrt(max(cov[i, i], 0.0)))
 
     rough_se = se(n_p - 1)
-    d_f0, d_diffuse = _shading_jacobians(jnp.asarray(p, jnp.float32), model=model)
+    d_f0, d_diffuse = d_shading
     out = {"f0": se_of(d_f0),
            "diffuse": se_of(d_diffuse),
            "roughness": rough_se,

@@ -41,8 +41,11 @@ def enable(path: str) -> None:
             jax.export.register_namedtuple_serialization(cls, serialized_name=f"pbrfit.{cls.__name__}")
         except ValueError:
             pass                # registered by an earlier enable()
-    os.makedirs(os.path.join(path, "programs"), exist_ok=True)
-    _DIR = os.path.join(path, "programs")
+    folder = os.path.join(path, "programs")
+    os.makedirs(folder, exist_ok=True)
+    if folder != _DIR:
+        _LOADED.clear()         # another folder: its own programs
+    _DIR = folder
 
 
 def disable() -> None:

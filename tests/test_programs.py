@@ -44,6 +44,7 @@ def test_a_warm_process_runs_kept_programs_without_the_solver_libraries(tmp_path
 def test_a_damaged_program_is_exported_again(tmp_path, small_scene):
     from pbrfit import programs
     image = render(Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.5), small_scene)
+    programs.disable()                          # (a command line run in this process enables them)
     traced = fit(image, small_scene)
     programs.enable(str(tmp_path))
     try:
