@@ -339,8 +339,11 @@ def _batched(fn, static_argnames, in_axes=0):
 
 
 def _lanes(idx, *args):
-    """Rows ``idx`` of each batch (host) array in ``args``; None stays None."""
-    return [None if a is None else jax.tree_util.tree_map(lambda x: x[idx], a) for a in args]
+    """Rows ``idx`` of each batch (host) array in ``args`` (the arrays themselves when ``idx``
+    is all of them, in order: a single fit is not copied)."""
+    def rows(x):
+        return x if len(idx) == len(x) and np.array_equal(idx, np.arange(len(x))) else x[idx]
+    return [jax.tree_util.tree_map(rows, a) for a in args]
 
 
 def _in_lanes(run, n, lanes, *args, whole=(), **kwargs):
@@ -580,32 +583,34 @@ def _pixels_to_fit(image, scene: Scene, mask, geom):
     if pixels.shape[:2] != (h, w):
         raise InputError(f"{name} is {pixels.shape[1]}x{pixels.shape[0]} pixels but the scene's camera is "
                          f"{w}x{h}; pass a scene whose camera matches the image")
-    keep = geom.mask.copy()
+    # only the sphere's pixels are looked at (a 256x256 image: 51k of 65k, and no full-image copies)
+    idx = np.flatnonzero(geom.mask)
+    keep = np.ones(len(idx), bool)
     if mask is not None:
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != (h, w):
             raise InputError(f"mask has shape {mask.shape} but the image is {h}x{w}; pass a mask of the image's size")
-        keep &= mask
+        keep = mask.ravel()[idx]
+    values = pixels.reshape(-1, 3)[idx]
     # NaN or Inf only matter where they would be fitted (the background and masked-out pixels
     # may hold anything)
-    bad = ~np.isfinite(pixels).all(-1) & keep
+    bad = ~np.isfinite(values).all(-1) & keep
     if bad.any():
         raise InputError(f"{name} has {int(bad.sum())} NaN or Inf pixels; repair the image (or mask "
                          "them out) before fitting")
-    pixels = np.where(keep[..., None], pixels, 0.0)
-    n_sphere = int(geom.mask.sum())
+    target = np.where(keep[:, None], values, 0.0).astype(np.float32)
+    n_sphere = len(idx)
     if 0 < n_sphere < _MIN_PIXELS:
         raise InputError(f"the sphere covers only {n_sphere} pixel{'s' * (n_sphere != 1)} of the {w}x{h} image, "
                          f"fewer than the {_MIN_PIXELS} a fit needs; use a larger image")
     n_clipped = 0
     if clipped is not None:
-        n_clipped = int((keep & clipped).sum())
-        keep &= ~clipped
-    if not geom.mask.any():
+        on_sphere = clipped.ravel()[idx]
+        n_clipped = int((keep & on_sphere).sum())
+        keep &= ~on_sphere
+    if n_sphere == 0:
         raise InputError("the sphere covers no pixel of the image; check the scene's sphere and camera")
-    idx = np.flatnonzero(geom.mask)
-    weight = keep.ravel()[idx].astype(np.float32)
-    target = pixels.reshape(-1, 3)[idx].astype(np.float32)
+    weight = keep.astype(np.float32)
     if weight.sum() < _MIN_PIXELS:
         raise InputError(f"only {int(weight.sum())} sphere pixels are usable (clipped or masked out); "
                          "use a darker exposure or a larger mask")

@@ -8,8 +8,6 @@ import colour
 import numpy as np
 import pytest
 
-from conftest import SYNTHETIC
-from pbrfit import InputError
 from pbrfit.cli import main
 from pbrfit.ior import f0_from_ior, fresnel_reflectance, refractive_index
 from pbrfit.table import COLOURSPACES, WAVELENGTHS, f0_table, reflectance_to_rgb
