@@ -705,15 +705,17 @@ def _chunk_size(n_samples: int, n_params: int, budget_bytes: float) -> int:
 
 
 def _solve_slice(part, device, size, n_samples, opts) -> list[_Solution]:
-    """:func:`_fit_batch_samples` of ``part`` (:func:`_prepare` d images) on ``device``, padded
-    with repeats of its last image to ``size`` fits of ``n_samples`` samples (padded samples
-    are zeros of weight 0: they add nothing to any sum of the fit)."""
+    """:func:`_fit_batch_samples` of ``part`` (:func:`_prepare` d images) on ``device``, each
+    padded to ``n_samples`` samples (zeros of weight 0: they add nothing to any sum of the
+    fit). A slice of fewer than :data:`_LANES` images is padded with repeats of its last one
+    (up to ``size``), so that every slice runs the same compiled lanes; a longer one needs no
+    padding, its lanes take the fits in turn."""
     def pad(x):
         x = np.asarray(x)
         return np.concatenate([x, np.zeros((n_samples - len(x),) + x.shape[1:], x.dtype)])
 
     with jax.default_device(device):
-        part_padded = part + [part[-1]] * (size - len(part))
+        part_padded = part + [part[-1]] * (min(size, _LANES) - len(part))
         inc = jax.tree_util.tree_map(lambda *a: np.stack([pad(x) for x in a]), *[it[1] for it in part_padded])
         target = np.stack([pad(it[2]) for it in part_padded])
         valid = np.stack([pad(it[3]) for it in part_padded])
@@ -772,7 +774,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
             chunk = items[start:start + size]
             t0 = time.perf_counter()
             # one slice of the chunk per device, each solved on its device at the same time
-            # (JAX runs them concurrently); slices padded to one shape compile once per device
+            # (JAX runs them concurrently); the lanes of every slice compile once per device
             slices = [(d, chunk[k:k + per_device]) for d, k in zip(devices, range(0, len(chunk), per_device))]
             with concurrent.futures.ThreadPoolExecutor(len(slices)) as pool:
                 solved = list(pool.map(lambda job: _solve_slice(job[1], job[0], per_device, n_samples, opts),
