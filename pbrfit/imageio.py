@@ -1,11 +1,11 @@
-"""Image files through OpenImageIO, decoded to linear radiance with colour-science.
+"""Image files through OpenImageIO, decoded to linear radiance.
 
 * Float formats (EXR, HDR, float TIFF) hold linear radiance and are read and written as is
   (EXR as 32-bit float, never half).
 * Integer formats (PNG, TIFF, TGA, JPEG, ... at 8 or 16 bits) are sRGB-encoded unless told
-  ``encoding="linear"``; they are decoded and encoded with colour-science's sRGB transfer
-  functions (IEC 61966-2-1). Pixels with any channel at the maximum code value are *clipped*:
-  their true radiance is unknown, so :func:`pbrfit.fit` leaves them out.
+  ``encoding="linear"``; they are decoded and encoded with the sRGB transfer functions
+  (IEC 61966-2-1) of :mod:`pbrfit.conventions`. Pixels with any channel at the maximum code
+  value are *clipped*: their true radiance is unknown, so :func:`pbrfit.fit` leaves them out.
 * One channel (grey) is broadcast to RGB; two channels are grey + alpha and four are RGBA. Alpha
   is ignored: it is neither a mask nor a clipping flag (an opaque alpha at the maximum code
   value marks nothing clipped); pass a mask image to leave pixels out.
