@@ -25,12 +25,6 @@ import numpy as np
 _DIR: str | None = None
 _LOADED: dict[str, object] = {}
 
-#: LAPACK kernels the solver's QR and the covariance use: JAX does not promise that their
-#: calls stay the same across versions, which is why a program is keyed by JAX's version.
-_LAPACK = [f"lapack_{t}{op}_ffi" for t in "sd" for op in ("geqrf", "orgqr", "ormqr", "trsm", "potrf",
-                                                          "getrf", "gesdd", "syevd", "geqp3")]
-
-
 def enable(path: str) -> None:
     """Keep programs in ``path/programs`` (created if missing)."""
     global _DIR
@@ -97,8 +91,7 @@ def _load_or_export(key, jitted, args, static):
             return jax.export.deserialize(bytearray(f.read()))
     except Exception:           # missing or damaged: export it again
         pass
-    checks = [jax.export.DisabledSafetyCheck.custom_call(t) for t in _LAPACK]
-    exported = jax.export.export(jitted, disabled_checks=checks)(*args, **static)
+    exported = jax.export.export(jitted)(*args, **static)
     tmp = None
     try:
         fd, tmp = tempfile.mkstemp(dir=_DIR, suffix=".tmp")

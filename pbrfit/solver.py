@@ -14,6 +14,82 @@ import jax.numpy as jnp
 import optimistix as optx
 
 
+def householder(at, b):
+    """``R`` and ``Q^T b`` of the QR factorisation ``A = Q R`` of a tall ``A`` (``(m, n)``,
+    m >= n), given as its transpose ``at`` (``(n, m)``: each column contiguous), by Householder
+    reflections written out in JAX rather than LAPACK's ``geqrf``.
+
+    jaxlib's batched CPU QR runs its batch on XLA's CPU thread pool and waits for it there;
+    two executions of a vmapped solver at once (two devices sharing the CPU, or two threads)
+    each hold a pool thread while waiting for work only the pool can run, and hang (seen in
+    gdb on 2 cores). The reflections here are plain array operations: O(m n^2) flops, as
+    geqrf, in n passes over ``at`` (2.7 ms for 154404 x 5 float32 on 2 cores; 11.5 ms with
+    rows contiguous, against geqrf's 1.9 ms)."""
+    n, m = at.shape
+    idx = jnp.arange(m)
+    rows = jnp.arange(n)[:, None]
+
+    def reflect(k, ab):
+        at, b = ab
+        x = jnp.where(idx >= k, jax.lax.dynamic_index_in_dim(at, k, 0, keepdims=False), 0)
+        norm = jnp.sqrt(jnp.sum(jnp.square(x)))
+        xk = x[k]
+        alpha = jnp.where(xk < 0, norm, -norm)
+        v = x - alpha * (idx == k)
+        vv = norm * (norm + jnp.abs(xk))          # = |v|^2 / 2
+        beta = jnp.where(vv > 0, 1 / jnp.where(vv > 0, vv, 1), 0)
+        at = at - jnp.where(rows >= k, (beta * (at @ v))[:, None] * v[None, :], 0)
+        b = b - beta * v * (v @ b)
+        return at, b
+
+    at, b = jax.lax.fori_loop(0, n, reflect, (at, b))
+    return jnp.triu(at[:, :n].T), b[:n]
+
+
+def solve_upper(r, b):
+    """``x`` with ``r x = b`` for an upper-triangular ``r``, by back-substitution."""
+    n = r.shape[0]
+
+    def row(j, x):
+        i = n - 1 - j
+        return x.at[i].set((b[i] - r[i] @ x) / r[i, i])
+
+    return jax.lax.fori_loop(0, n, row, jnp.zeros_like(b))
+
+
+class _QRState(eqx.Module):
+    r: Any        # (n, n): R of the Jacobian's QR at the accepted point
+    qtr: Any      # (n,): Q^T residual
+
+
+class QRDampedNewton(optx.AbstractDescent):
+    """optimistix's damped Newton (Levenberg-Marquardt) step, factorising the Jacobian once
+    per accepted point instead of once per trial step: with ``J = Q R``, the damped step
+    solves ``[J; sqrt(lambda) I] d = [r; 0]``, which is ``[R; sqrt(lambda) I] d = [Q^T r; 0]``,
+    an ``(2n, n)`` problem. Both QRs are :func:`householder` (no LAPACK)."""
+
+    def init(self, y, f_info_struct):
+        n = y.size
+        return _QRState(jnp.zeros((n, n), y.dtype), jnp.zeros(n, y.dtype))
+
+    def query(self, y, f_info, state):
+        basis = jnp.eye(y.size, dtype=y.dtype)
+        jt = jax.vmap(lambda e: jnp.ravel(f_info.jac.mv(e)))(basis)       # J^T, (n, m)
+        r, qtr = householder(jt, jnp.ravel(f_info.residual))
+        return _QRState(r, qtr)
+
+    def step(self, step_size, state):
+        dtype = state.r.dtype
+        # lambda = 1 / step_size; a region smaller than eps is no step (optimistix's
+        # infinite lambda, whose square root would overflow the reflections here)
+        pred = step_size > jnp.finfo(dtype).eps
+        n = state.qtr.shape[0]
+        damping = jnp.sqrt(1 / jnp.where(pred, step_size, 1)) * jnp.eye(n, dtype=dtype)
+        r, qtr = householder(jnp.concatenate([state.r, damping]).T,
+                             jnp.concatenate([state.qtr, jnp.zeros(n, dtype)]))
+        return jnp.where(pred, -solve_upper(r, qtr), 0), optx.RESULTS.successful
+
+
 class FloorTrustRegion(optx.ClassicalTrustRegion):
     """Levenberg-Marquardt's trust region, except that a step whose loss is worse by less
     than the rounding noise ``floor`` is accepted. At the optimum of a noise-free image the
@@ -61,7 +137,8 @@ def least_squares(fn, y0, args, *, rtol, atol, floor, step_size, max_steps):
     Returns the solution, optimistix's result code, whether the step limit stopped it, the
     number of steps and the trust region's last size (to continue from)."""
     solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm)
-    solver = eqx.tree_at(lambda s: s.search, solver, FloorTrustRegion(floor=floor, step_size0=step_size))
+    solver = eqx.tree_at(lambda s: (s.search, s.descent), solver,
+                         (FloorTrustRegion(floor=floor, step_size0=step_size), QRDampedNewton()))
     sol = optx.least_squares(fn, solver, y0, args=args, max_steps=max_steps, throw=False)
     hit_limit = sol.result == optx.RESULTS.nonlinear_max_steps_reached
     return sol.value, sol.result._value, hit_limit, sol.stats["num_steps"], sol.state.search_state.step_size

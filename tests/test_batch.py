@@ -124,3 +124,31 @@ def test_two_devices_give_the_same_results(tmp_path, images, small_scene):
     sharded = np.array(json.loads(proc.stdout))
     one = fit_batch(images[:3], small_scene)
     assert np.allclose(sharded, [[*r.f0, r.material.roughness] for r in one], atol=1e-5)
+
+
+_TWO_THREADS = """
+import concurrent.futures, json, sys
+from pbrfit import default_scene, fit_batch, read_image
+images = [read_image(p).pixels for p in sys.argv[1:]]
+with concurrent.futures.ThreadPoolExecutor(2) as pool:
+    outs = list(pool.map(lambda _: fit_batch(images, default_scene(64)), range(2)))
+print(json.dumps([[[*r.f0, r.material.roughness] for r in out] for out in outs]))
+"""
+
+
+def test_two_threads_fitting_at_once_both_finish(tmp_path, images, small_scene):
+    """Two batches solved at the same time on one CPU device. With LAPACK's batched QR in the
+    solver this hung on 2 cores (each execution held a thread of XLA's pool while waiting for
+    work queued on it); the solver's own QR has no such wait."""
+    paths = []
+    for i, image in enumerate(images):
+        paths.append(str(tmp_path / f"m{i}.exr"))
+        write_image(paths[-1], image)
+    env = dict(os.environ, PBRFIT_CACHE_DIR="off")
+    proc = subprocess.run([sys.executable, "-c", _TWO_THREADS, *paths], capture_output=True, text=True,
+                          env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    first, second = np.array(json.loads(proc.stdout))
+    one = fit_batch(images, small_scene)
+    assert np.allclose(first, second, atol=1e-6)
+    assert np.allclose(first, [[*r.f0, r.material.roughness] for r in one], atol=1e-5)
