@@ -162,7 +162,10 @@ def test_resume_after_a_torn_line(tmp_path, capsys, files, cache):
 # Run as ``python -m pbrfit.cli`` does (runpy, as __main__), each fitted batch slowed by 0.5 s:
 # unslowed, the four fits left after the second line take ~0.1 s and would race the Ctrl-C.
 _SLOW_CLI = textwrap.dedent("""\
-    import importlib, runpy, sys, time
+    import importlib, runpy, signal, sys, time
+    # Ctrl-C raises KeyboardInterrupt even when the tests run as a background job (a shell
+    # starts those with SIGINT ignored, and children inherit that)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     fit = importlib.import_module("pbrfit.fit")
     real = fit.fit_batch
     def slow(*args, **kwargs):
