@@ -17,7 +17,7 @@ metallic 1.0, so that is the common case, not the rare one).
 
 from __future__ import annotations
 
-import concurrent.futures
+import contextlib
 import dataclasses
 import functools
 import time
@@ -206,15 +206,59 @@ _UNSTABLE = -1
 _BOUND_TOL = 1e-5
 
 
-#: Fits solved side by side (vmapped) in one call of the solver.
+#: Fits solved side by side (vmapped) in one call of the solver, per device.
 _LANES = 8
+
+
+class _Lanes(NamedTuple):
+    """Where a batch's fits are solved: ``count`` side by side (vmapped), on the default
+    device, or, with a ``sharding`` over several devices, as one SPMD program whose batch axis
+    is split over them (:mod:`jax.sharding`: each device solves ``count / devices`` lanes)."""
+    count: int = _LANES
+    sharding: Any = None
+
+    @classmethod
+    def over(cls, devices) -> _Lanes:
+        """:data:`_LANES` lanes per device of ``devices`` (one: no sharding)."""
+        if len(devices) == 1:
+            return cls()
+        mesh = jax.sharding.Mesh(np.asarray(devices), ("fits",))
+        return cls(_LANES * len(devices), jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("fits")))
+
+    def size(self, n: int) -> int:
+        """The lanes a batch of ``n`` fits needs: ``count`` at most, a whole number per device."""
+        if self.sharding is None:
+            return min(self.count, n)
+        d = len(self.sharding.mesh.devices.flat)
+        return min(self.count, -(-n // d) * d)
+
+    def put(self, tree, whole=False):
+        """Host arrays placed for a call: split along their first (batch) axis over the devices,
+        or, ``whole``, on each of them. Every process of a multi-host run holds all the host
+        data (it runs the same fit_batch); each supplies the parts its own devices hold."""
+        if self.sharding is None:
+            return tree
+        sharding = (jax.sharding.NamedSharding(self.sharding.mesh, jax.sharding.PartitionSpec())
+                    if whole else self.sharding)
+
+        def place(x):
+            x = np.asarray(x)
+            return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+        return jax.tree_util.tree_map(place, tree)
+
+    def get(self, tree):
+        """A call's outputs as host arrays (gathered from every process of a multi-host run)."""
+        if self.sharding is not None and jax.process_count() > 1:
+            from jax.experimental import multihost_utils
+            tree = multihost_utils.process_allgather(tree, tiled=True)
+        return jax.tree_util.tree_map(np.asarray, tree)
 
 #: Solver steps per call when more fits wait than there are lanes: a fit still running after
 #: them continues (from where it stopped) in the next call, and a finished one gives its lane
 #: to the next waiting fit, so that a slow fit holds up one lane, not a whole batch.
 _SEGMENT = 4
 
-def _solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=4, lanes=_LANES,
+def _solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=4, lanes=_Lanes(),
                    segment=_SEGMENT, **opts):
     """:func:`_lm` inside the box, by an active set: solve; fix every free parameter that
     left the box on the bound it crossed and release every fixed one whose gradient points
@@ -222,7 +266,7 @@ def _solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=4, lane
     round has ``max_steps`` steps.
 
     Works on a batch (``p`` is ``(B, P)``; ``target``, ``weight`` and ``terms`` have the batch
-    axis first), ``lanes`` fits at a time. With more fits than lanes, the solver runs in
+    axis first), :class:`_Lanes` ``lanes`` at a time. With more fits than lanes, the solver runs in
     segments of ``segment`` steps (a divisor of ``max_steps``) and a lane whose fit is done
     (or whose round is over) takes the next one: in a batch most fits take ~4 steps and a few
     (rough metals) ~40, and solving them all together for the slowest one's steps took 3x
@@ -231,7 +275,7 @@ def _solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=4, lane
     lo, hi = np.asarray(par.lo), np.asarray(par.hi)
     p = np.array(p)
     n = len(p)
-    lanes = min(lanes, n)
+    count = lanes.size(n)
     seg = max_steps if n == 1 else max(d for d in range(1, min(segment, max_steps) + 1) if max_steps % d == 0)
     fixed = np.zeros(p.shape, bool)
     steps, round_steps, rounds_done = (np.zeros(n, np.int64) for _ in range(3))
@@ -242,12 +286,12 @@ def _solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=4, lane
     waiting = list(range(n - 1, -1, -1))     # popped from the end: in order
     running: list[int] = []
     while waiting or running:
-        while len(running) < lanes and waiting:
+        while len(running) < count and waiting:
             running.append(waiting.pop())
-        idx = np.array(running + running[:1] * (lanes - len(running)))
-        out = _lm_batch(*_lanes(idx, p.astype(target.dtype), fixed, step_size, target, weight, terms),
-                        model=model, max_steps=seg, **opts)
-        q, c, res, limited, more, grad, size = (np.asarray(x)[:len(running)] for x in out)
+        idx = np.array(running + running[:1] * (count - len(running)))
+        args = lanes.put(_rows(idx, p.astype(target.dtype), fixed, step_size, target, weight, terms))
+        out = lanes.get(_lm_batch(*args, model=model, max_steps=seg, **opts))
+        q, c, res, limited, more, grad, size = (x[:len(running)] for x in out)
         still = []
         for k, j in enumerate(running):
             p[j], cost[j], result[j] = q[k], c[k], res[k]
@@ -338,7 +382,7 @@ def _batched(fn, static_argnames, in_axes=0):
     return run
 
 
-def _lanes(idx, *args):
+def _rows(idx, *args):
     """Rows ``idx`` of each batch (host) array in ``args`` (the arrays themselves when ``idx``
     is all of them, in order: a single fit is not copied)."""
     def rows(x):
@@ -347,16 +391,16 @@ def _lanes(idx, *args):
 
 
 def _in_lanes(run, n, lanes, *args, whole=(), **kwargs):
-    """``run`` (a :func:`_batched` function) over all ``n`` fits of a batch, ``lanes`` at a
-    time (the last group padded with repeats), its outputs concatenated in order. ``args``
-    are host arrays with the batch axis first (each call gets its rows; a big array indexed
-    inside the jit was 3x slower); ``whole`` follow them unbatched."""
-    lanes = min(lanes, n)
+    """``run`` (a :func:`_batched` function) over all ``n`` fits of a batch, placed by the
+    :class:`_Lanes` ``lanes`` (the last group padded with repeats), its outputs concatenated
+    in order. ``args`` are host arrays with the batch axis first (each call gets its rows; a
+    big array indexed inside the jit was 3x slower); ``whole`` follow them unbatched."""
+    count = lanes.size(n)
     outs = []
-    for start in range(0, n, lanes):
-        idx = np.minimum(np.arange(start, start + lanes), n - 1)
-        out = run(*_lanes(idx, *args), *whole, **kwargs)
-        outs.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[:n - start], out))
+    for start in range(0, n, count):
+        idx = np.minimum(np.arange(start, start + count), n - 1)
+        out = lanes.get(run(*lanes.put(_rows(idx, *args)), *lanes.put(whole, whole=True), **kwargs))
+        outs.append(jax.tree_util.tree_map(lambda x: x[:n - start], out))
     return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)
 
 
@@ -375,9 +419,10 @@ def _fit_samples(target, valid, inc, coarse, **opts) -> _Solution:
 
 
 def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="none", loss="linear",
-                       max_steps=256, rtol=1e-4, atol=1e-5, irls_steps=5, dtype="float32") -> list[_Solution]:
+                       max_steps=256, rtol=1e-4, atol=1e-5, irls_steps=5, dtype="float32",
+                       lanes=_Lanes()) -> list[_Solution]:
     """The solver core, vmapped over a batch: ``target`` ``(B, N, 3)``, ``valid`` ``(B, N)``,
-    ``inc`` an :class:`~pbrfit.render.Incidence` of ``(B, N, L)``, on the default device."""
+    ``inc`` an :class:`~pbrfit.render.Incidence` of ``(B, N, L)``, placed by ``lanes``."""
     # Solve in units of each image's mean radiance, so that tolerances do not depend on the
     # exposure (radiance is linear in the lights' power; the parameters are unchanged).
     dt = np.dtype(dtype)
@@ -386,7 +431,7 @@ def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="no
     unit = np.where(np.isfinite(unit) & (unit > 0), unit, 1.0).astype(dt)
     inc = jax.tree_util.tree_map(lambda x: np.asarray(x, dt), inc)
     n = len(target)
-    terms = _in_lanes(_shading_terms_batch, n, _LANES, inc)
+    terms = _in_lanes(_shading_terms_batch, n, lanes, inc)
     terms = terms._replace(irradiance=terms.irradiance / unit[:, None, None, None],
                            diffuse_basis=terms.diffuse_basis / unit[:, None, None])
     target = np.transpose(target, (0, 2, 1)) / unit[:, None, None]
@@ -394,19 +439,19 @@ def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="no
     tol = dict(max_steps=max_steps, rtol=np.float32(rtol), atol=np.float32(atol))
     weight = valid
     coarse = jnp.asarray(coarse)
-    p = _in_lanes(_start_batch, n, _LANES, target, weight, terms, whole=(coarse,), model=model, geometry=geometry)
-    p, cost, result, steps = _solve_bounded(p, target, weight, terms, **opts, **tol)
+    p = _in_lanes(_start_batch, n, lanes, target, weight, terms, whole=(coarse,), model=model, geometry=geometry)
+    p, cost, result, steps = _solve_bounded(p, target, weight, terms, lanes=lanes, **opts, **tol)
     if loss != "linear":
         done = np.zeros(len(p), bool)
         for _ in range(irls_steps):
-            _, r = _in_lanes(_scaled_residuals_batch, n, _LANES, p.astype(dt), target, valid, terms, **opts)
+            _, r = _in_lanes(_scaled_residuals_batch, n, lanes, p.astype(dt), target, valid, terms, **opts)
             u = np.sqrt(np.mean(np.square(np.asarray(r)), 1))                      # (B, N)
             sigma = np.array([1.4826 * np.median(ui[v > 0]) if np.any(v > 0) else 1.0
                               for ui, v in zip(u, valid)])
             sigma = np.where(sigma > 0, sigma, 1.0)
             w_new = valid * np.sqrt(_robust_weights(u / sigma[:, None], loss))
             weight = np.where(done[:, None], weight, w_new).astype(dt)
-            p_new, cost_new, result_new, more = _solve_bounded(p, target, weight, terms, **opts, **tol)
+            p_new, cost_new, result_new, more = _solve_bounded(p, target, weight, terms, lanes=lanes, **opts, **tol)
             steps = steps + np.where(done, 0, more)
             cost, result = np.where(done, cost, cost_new), np.where(done, result, result_new)
             moved = np.max(np.abs(p_new - p), -1)
@@ -414,7 +459,7 @@ def _fit_batch_samples(target, valid, inc, coarse, *, model, geometry, scale="no
             done |= moved < 1e-4
             if done.all():
                 break
-    k, r, jac, d_f0, d_diffuse = _in_lanes(_evaluate_batch, n, _LANES, p.astype(dt), target, weight, terms, **opts)
+    k, r, jac, d_f0, d_diffuse = _in_lanes(_evaluate_batch, n, lanes, p.astype(dt), target, weight, terms, **opts)
     par = _PARAMS[model]
     k, r, weight = (np.asarray(x, np.float64) for x in (k, r, weight))
     return [_Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], r[i].T * unit[i],
@@ -704,31 +749,31 @@ def _chunk_size(n_samples: int, n_params: int, budget_bytes: float) -> int:
     return max(1, int(budget_bytes // (n_samples * 3 * (n_params + 3) * 4 * 4)))
 
 
-def _solve_slice(part, device, size, n_samples, opts) -> list[_Solution]:
-    """:func:`_fit_batch_samples` of ``part`` (:func:`_prepare` d images) on ``device``, each
-    padded to ``n_samples`` samples (zeros of weight 0: they add nothing to any sum of the
-    fit). A slice of fewer than :data:`_LANES` images is padded with repeats of its last one
-    (up to ``size``), so that every slice runs the same compiled lanes; a longer one needs no
-    padding, its lanes take the fits in turn."""
+def _solve_chunk(chunk, lanes, size, n_samples, opts) -> list[_Solution]:
+    """:func:`_fit_batch_samples` of ``chunk`` (:func:`_prepare` d images), placed by
+    ``lanes``, each padded to ``n_samples`` samples (zeros of weight 0: they add nothing to any
+    sum of the fit). A chunk of fewer images than lanes is padded with repeats of its last one
+    (up to ``size``, the full chunk's), so that a short last chunk runs the same compiled
+    lanes; a longer one needs no padding, its lanes take the fits in turn."""
     def pad(x):
         x = np.asarray(x)
         return np.concatenate([x, np.zeros((n_samples - len(x),) + x.shape[1:], x.dtype)])
 
-    with jax.default_device(device):
-        part_padded = part + [part[-1]] * (min(size, _LANES) - len(part))
-        inc = jax.tree_util.tree_map(lambda *a: np.stack([pad(x) for x in a]), *[it[1] for it in part_padded])
-        target = np.stack([pad(it[2]) for it in part_padded])
-        valid = np.stack([pad(it[3]) for it in part_padded])
-        return _fit_batch_samples(target, valid, inc, _coarse(n_samples), **opts)[:len(part)]
+    padded = chunk + [chunk[-1]] * (min(size, lanes.count) - len(chunk))
+    inc = jax.tree_util.tree_map(lambda *a: np.stack([pad(x) for x in a]), *[it[1] for it in padded])
+    target = np.stack([pad(it[2]) for it in padded])
+    valid = np.stack([pad(it[3]) for it in padded])
+    return _fit_batch_samples(target, valid, inc, _coarse(n_samples), lanes=lanes, **opts)[:len(chunk)]
 
 
 def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schlick-ggx",
               masks=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
               rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 256,
               memory_budget: float = 512e6, devices=None, dtype: str = "float32") -> list:
-    """:func:`fit` over many images at once: vmapped, split over ``devices`` (all of JAX's
-    local devices by default: each solves its slice of every chunk, concurrently), in chunks
-    so that memory stays bounded for any number of images.
+    """:func:`fit` over many images at once: vmapped, sharded over ``devices`` (all of JAX's
+    devices by default, every host's in a multi-host run) with :mod:`jax.sharding`, in chunks
+    so that memory stays bounded for any number of images. On several devices each call is
+    one SPMD program whose lanes are split over them, :data:`_LANES` per device.
 
     ``images`` is a sequence of images (arrays or :class:`~pbrfit.imageio.Image`) or one array
     ``(B, H, W, 3)``; ``scenes`` one :class:`~pbrfit.scene.Scene` for all or one per image;
@@ -737,7 +782,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     be fitted -- one bad image never fails the others. Images with the same number of
     lights share one compiled solver (sample counts are padded up to a multiple of 256).
     ``chunk_size`` bounds the images held prepared at once, and ``memory_budget`` (bytes)
-    lowers it for large images. Within a chunk, :data:`_LANES` fits are solved side by side,
+    lowers it for large images. Within a chunk, :data:`_LANES` fits per device are solved side by side,
     and a lane whose fit is done takes the next one (:func:`_solve_bounded`), so that a slow
     fit (a rough metal: ~40 steps against ~4) holds up one lane, not the whole chunk.
     """
@@ -751,6 +796,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
         raise InputError(f"fit_batch got {n} images but {len(scenes)} scenes and {len(masks)} masks; "
                          "pass one scene (or one per image) and one mask per image")
     devices = list(jax.devices() if devices is None else devices)
+    lanes = _Lanes.over(devices)
     out: list = [None] * n
     groups: dict[int, list] = {}
     seen: dict[int, Any] = {}      # one scene for many images: its samples computed once
@@ -769,27 +815,21 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     for items in groups.values():
         n_samples = -(-max(len(it[2]) for it in items) // 256) * 256
         size = min(chunk_size, _chunk_size(n_samples, n_params, memory_budget), len(items))
-        per_device = -(-size // len(devices))
         for start in range(0, len(items), size):
             chunk = items[start:start + size]
             t0 = time.perf_counter()
-            # one slice of the chunk per device, each solved on its device at the same time
-            # (JAX runs them concurrently); the lanes of every slice compile once per device
-            slices = [(d, chunk[k:k + per_device]) for d, k in zip(devices, range(0, len(chunk), per_device))]
-            with concurrent.futures.ThreadPoolExecutor(len(slices)) as pool:
-                solved = list(pool.map(lambda job: _solve_slice(job[1], job[0], per_device, n_samples, opts),
-                                       slices))
+            with jax.default_device(devices[0]) if len(devices) == 1 else contextlib.nullcontext():
+                solved = _solve_chunk(chunk, lanes, size, n_samples, opts)
             seconds = (time.perf_counter() - t0) / len(chunk)
-            for (_, part), sols in zip(slices, solved):
-                for it, sol in zip(part, sols):
-                    if not np.all(np.isfinite(sol.p)):
-                        out[it[0]] = FitFailure("the fit produced non-finite parameters; check the image and scene")
-                        continue
-                    m = len(it[2])
-                    sol = sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
-                                       jac=sol.jac.reshape(3, n_samples, -1)[:, :m].reshape(3 * m, -1))
-                    out[it[0]] = make_result(sol, model=model, geometry=geometry, scale=scale, loss=loss,
-                                             n_clipped=it[4], seconds=seconds)
+            for it, sol in zip(chunk, solved):
+                if not np.all(np.isfinite(sol.p)):
+                    out[it[0]] = FitFailure("the fit produced non-finite parameters; check the image and scene")
+                    continue
+                m = len(it[2])
+                sol = sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
+                                   jac=sol.jac.reshape(3, n_samples, -1)[:, :m].reshape(3 * m, -1))
+                out[it[0]] = make_result(sol, model=model, geometry=geometry, scale=scale, loss=loss,
+                                         n_clipped=it[4], seconds=seconds)
     return out
 
 

@@ -71,6 +71,8 @@ def kept(jitted, name: str):
         leaves, tree = jax.tree_util.tree_flatten(args)
         if any(isinstance(x, jax.core.Tracer) for x in leaves):
             return jitted(*args, **static)      # called inside a traced function
+        if any(isinstance(x, jax.Array) and len(x.sharding.device_set) > 1 for x in leaves):
+            return jitted(*args, **static)      # sharded over devices: traced for them
         signature = [(np.shape(x), np.dtype(getattr(x, "dtype", type(x))).name) for x in leaves]
         key = hashlib.sha256(repr((name, sorted(static.items()), str(tree), signature, jax.__version__,
                                    jax.default_backend(), jax.config.jax_enable_x64, _source_hash())

@@ -103,27 +103,39 @@ _TWO_DEVICES = """
 import json, sys
 import numpy as np
 import jax
-from pbrfit import default_scene, fit_batch, read_image
+from pbrfit import default_scene, fit_batch, programs, read_image
+import importlib
+fit_module = importlib.import_module("pbrfit.fit")
 assert len(jax.devices()) == 2, jax.devices()
-images = [read_image(p).pixels for p in sys.argv[1:]]
+programs.enable(sys.argv[1])            # as the command line does: sharded stages bypass it
+spans = set()
+solve = fit_module._lm_batch
+def watched(*args, **kwargs):
+    spans.update(len(x.sharding.device_set) for x in jax.tree_util.tree_leaves(args))
+    return solve(*args, **kwargs)
+fit_module._lm_batch = watched
+images = [read_image(p).pixels for p in sys.argv[2:]]
 out = fit_batch(images, default_scene(64))
-print(json.dumps([[*r.f0, r.material.roughness] for r in out]))
+print(json.dumps({"spans": sorted(spans), "fits": [[*r.f0, r.material.roughness] for r in out]}))
 """
 
 
 def test_two_devices_give_the_same_results(tmp_path, images, small_scene):
+    """With two devices the solver runs as one program sharded over both (every argument of
+    every solver call spans them), and gives what one device gives."""
     paths = []
     for i, image in enumerate(images[:3]):
         paths.append(str(tmp_path / f"m{i}.exr"))
         write_image(paths[-1], image)
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
                PBRFIT_CACHE_DIR="off")
-    proc = subprocess.run([sys.executable, "-c", _TWO_DEVICES, *paths], capture_output=True, text=True,
-                          env=env, timeout=600)
+    proc = subprocess.run([sys.executable, "-c", _TWO_DEVICES, str(tmp_path / "cache"), *paths],
+                          capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    sharded = np.array(json.loads(proc.stdout))
+    sharded = json.loads(proc.stdout)
+    assert sharded["spans"] == [2]
     one = fit_batch(images[:3], small_scene)
-    assert np.allclose(sharded, [[*r.f0, r.material.roughness] for r in one], atol=1e-5)
+    assert np.allclose(sharded["fits"], [[*r.f0, r.material.roughness] for r in one], atol=1e-5)
 
 
 _TWO_THREADS = """
