@@ -378,7 +378,14 @@ def _batched(fn, static_argnames, in_axes=0):
     once per shape: what :func:`_fit_batch_samples` calls, :data:`_LANES` fits at a time."""
     @functools.partial(jax.jit, static_argnames=static_argnames)
     def run(*args, **kwargs):
-        return jax.vmap(functools.partial(fn, **kwargs), in_axes=in_axes)(*args)
+        f = functools.partial(fn, **kwargs)
+        axes = in_axes if isinstance(in_axes, tuple) else (in_axes,) * len(args)
+        if all(jax.tree_util.tree_leaves(a)[0].shape[0] == 1 for a, ax in zip(args, axes) if ax == 0):
+            # a batch of one (a single fit): the function itself, whose loops need no
+            # batching (a vmapped loop runs while any lane runs, masking each step)
+            squeeze = [jax.tree_util.tree_map(lambda x: x[0], a) if ax == 0 else a for a, ax in zip(args, axes)]
+            return jax.tree_util.tree_map(lambda x: x[None], f(*squeeze))
+        return jax.vmap(f, in_axes=in_axes)(*args)
     return run
 
 
