@@ -57,11 +57,15 @@ def test_batch_recovers_each_material_and_agrees_with_fit(batch, images, small_s
             assert (a is None) == (b is None) and (a is None or abs(a - b) <= 1e-3 * max(b, 1e-6) + 1e-7)
 
 
-def test_chunks_give_the_same_results(images, small_scene):
+def test_chunks_and_threads_give_the_same_results(images, small_scene):
     whole = fit_batch(images, small_scene, chunk_size=8)
     chunked = fit_batch(images, small_scene, chunk_size=3)      # 4 images: a chunk of 3 and one of 1
-    for a, b in zip(whole, chunked):
-        assert np.allclose(a.f0, b.f0, atol=1e-5) and abs(a.material.roughness - b.material.roughness) < 1e-5
+    one_thread = fit_batch(images, small_scene, threads=1)
+    three = fit_batch(images, small_scene, threads=3)           # parts of 2, 1 and 1 images
+    for a, b, c, d in zip(whole, chunked, one_thread, three):
+        for other in (b, c, d):
+            assert np.allclose(a.f0, other.f0, atol=1e-5)
+            assert abs(a.material.roughness - other.material.roughness) < 1e-5
 
 
 def test_a_slow_fit_holds_up_one_lane_and_every_fit_still_matches_fit(small_scene):
@@ -97,6 +101,8 @@ def test_mismatched_arguments_are_refused(images, small_scene):
     from pbrfit import InputError
     with pytest.raises(InputError, match="fit_batch got 2 images but 3 scenes and 2 masks"):
         fit_batch(images[:2], [small_scene] * 3)
+    with pytest.raises(InputError, match=r"fit_batch got threads=0; pass 1 or more \(or None for the default\)"):
+        fit_batch(images[:2], small_scene, threads=0)
 
 
 _TWO_DEVICES = """
