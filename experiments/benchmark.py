@@ -129,6 +129,16 @@ def samples(scene):
     return idx, inc
 
 
+def solver_inputs(target, inc):
+    """(target, weight, terms) of one fit as pbrfit.fit hands them to its solver (a batch of
+    one, in units of the image's mean)."""
+    unit = float(target.mean())
+    terms = shading_terms(inc)
+    terms = terms._replace(irradiance=terms.irradiance / unit, diffuse_basis=terms.diffuse_basis / unit)
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None],
+                                  (target.T / unit, np.ones(len(target), np.float32), terms))
+
+
 # --- 1. one fit -------------------------------------------------------------------------------
 
 def single_fit(repeats):
@@ -144,10 +154,7 @@ def single_fit(repeats):
                      converged=res.converged, **dict(zip(("f0_error", "roughness_error"), errors(p)))))
 
     # the solver alone from the common start, on the same samples and units as pbrfit.fit
-    unit = float(target.mean())
-    terms = shading_terms(inc)
-    terms = terms._replace(irradiance=terms.irradiance / unit, diffuse_basis=terms.diffuse_basis / unit)
-    batch = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], (target.T / unit, np.ones(len(idx), np.float32), terms))
+    batch = solver_inputs(target, inc)
 
     def lm():   # the solver alone: Levenberg-Marquardt with the active set of bounds
         return F._solve_bounded(START[None].astype(np.float32), *batch, model="metallic", geometry="schlick-ggx",

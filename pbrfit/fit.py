@@ -179,13 +179,15 @@ def _start(target, weight, terms, coarse, *, model, geometry):
     return _profile_start(*sub, model, geometry)
 
 
-@functools.partial(jax.jit, static_argnames=_STATIC)
-def _lm(p_start, fixed, step_size, target, weight, terms, *, model, geometry, scale, max_steps, rtol, atol):
+@functools.partial(jax.jit, static_argnames=_STATIC + ("jac", "descent"))
+def _lm(p_start, fixed, step_size, target, weight, terms, *, model, geometry, scale, max_steps, rtol, atol,
+        jac="fwd", descent="qr-once"):
     """Levenberg-Marquardt (:mod:`pbrfit.solver`) from ``p_start`` and a trust region of
     ``step_size``, unbounded, with the parameters where ``fixed`` is True held at their start.
     Returns the parameters, the cost, optimistix's result code, whether the step limit stopped
     it, the number of steps, the gradient of the cost (for the active set) and the trust
-    region's last size (for a fit that continues)."""
+    region's last size (for a fit that continues). ``jac`` and ``descent`` are the choices
+    ``experiments/solver_choices.py`` measures (:func:`pbrfit.solver.least_squares`)."""
     from . import solver     # optimistix: imported only when this is traced
 
     args = (target, weight, terms)
@@ -193,7 +195,7 @@ def _lm(p_start, fixed, step_size, target, weight, terms, *, model, geometry, sc
     precision = (np.finfo(target.dtype).eps / np.finfo(np.float32).eps) ** 2
     value, result, hit_limit, steps, size = solver.least_squares(
         fn, p_start, args, rtol=rtol, atol=atol, floor=_LOSS_FLOOR * precision * target.size,
-        step_size=step_size, max_steps=max_steps)
+        step_size=step_size, max_steps=max_steps, jac=jac, descent=descent)
     p = jnp.where(fixed, p_start, value)
     cost_fn = lambda q: 0.5 * jnp.sum(jnp.square(_residuals(q, args, model, geometry, scale)))
     cost, grad = jax.value_and_grad(cost_fn)(p)
@@ -412,7 +414,7 @@ def _in_lanes(run, n, lanes, *args, whole=(), **kwargs):
     return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)
 
 
-_lm_batch = kept(_batched(_lm, _STATIC + ("rtol", "atol")), "fit.lm")
+_lm_batch = kept(_batched(_lm, _STATIC + ("rtol", "atol", "jac", "descent")), "fit.lm")
 _start_batch = kept(_batched(_start, ("model", "geometry"), in_axes=(0, 0, 0, None)), "fit.start")
 _scaled_residuals_batch = kept(_batched(_scaled_residuals, ("model", "geometry", "scale")), "fit.scaled_residuals")
 _evaluate_batch = kept(_batched(_evaluate, ("model", "geometry", "scale")), "fit.evaluate")

@@ -132,14 +132,24 @@ class LevenbergMarquardt(optx.LevenbergMarquardt):
         return y_new, eqx.tree_at(lambda s: s.terminate, new_state, new_state.terminate | at_floor), aux
 
 
-def least_squares(fn, y0, args, *, rtol, atol, floor, step_size, max_steps):
-    """Minimise ``0.5 * sum(fn(y, args)**2)`` from ``y0`` with a trust region of ``step_size``.
-    Returns the solution, optimistix's result code, whether the step limit stopped it, the
-    number of steps and the trust region's last size (to continue from)."""
+#: The damped steps :func:`least_squares` can take: this module's (the default), and
+#: optimistix's own, which factorises ``[J; sqrt(lambda) I]`` with lineax's (LAPACK) QR for
+#: every trial step (kept for ``experiments/solver_choices.py``, which measures both).
+DESCENTS = ("qr-once", "lineax-qr")
+
+
+def least_squares(fn, y0, args, *, rtol, atol, floor, step_size, max_steps, jac="fwd", descent="qr-once"):
+    """Minimise ``0.5 * sum(fn(y, args)**2)`` from ``y0`` with a trust region of ``step_size``,
+    the Jacobian by forward (``jac="fwd"``) or reverse (``"bwd"``) differentiation and one of
+    :data:`DESCENTS`. Returns the solution, optimistix's result code, whether the step limit
+    stopped it, the number of steps and the trust region's last size (to continue from)."""
     solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm)
-    solver = eqx.tree_at(lambda s: (s.search, s.descent), solver,
-                         (FloorTrustRegion(floor=floor, step_size0=step_size), QRDampedNewton()))
-    sol = optx.least_squares(fn, solver, y0, args=args, max_steps=max_steps, throw=False)
+    search = FloorTrustRegion(floor=floor, step_size0=step_size)
+    if descent == "qr-once":
+        solver = eqx.tree_at(lambda s: (s.search, s.descent), solver, (search, QRDampedNewton()))
+    else:
+        solver = eqx.tree_at(lambda s: s.search, solver, search)
+    sol = optx.least_squares(fn, solver, y0, args=args, max_steps=max_steps, throw=False, options=dict(jac=jac))
     hit_limit = sol.result == optx.RESULTS.nonlinear_max_steps_reached
     return sol.value, sol.result._value, hit_limit, sol.stats["num_steps"], sol.state.search_state.step_size
 

@@ -107,3 +107,15 @@ def test_cost(tmp_path):
     assert by_size[0]["median_s"] < by_size[-1]["median_s"]
     assert data["ns_per_pixel_light_step"] > 0 and "ns per pixel x light x step" in stdout
     assert all(r["f0_error"] < 1e-2 for r in data["rows"])
+
+
+def test_solver_choices(tmp_path):
+    out = tmp_path / "solver_choices"
+    run_quick("solver_choices", out)
+    data = files(out)
+    choices = {r["choice"] for r in data["rows"]}
+    assert len(choices) == 4 and "QR once per accepted point (pbrfit)" in choices
+    # every choice is compared at equal accuracy: each converges to the truth of its material
+    for r in data["rows"]:
+        assert r["converged"] and r["f0_error"] < 1e-4 and r["roughness_error"] < 1e-4, r
+        assert r["time_over_pbrfit"] > 0
