@@ -799,7 +799,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     ``threads`` (2 by default; 1 in a multi-host run, whose processes must issue their
     programs in the same order) split each chunk between that many lane schedulers running at
     once, so that one's Python (scheduling, results) overlaps another's solve: 1024 fits of
-    64x64 took 10.2 s with one and 7.6 s with two on a 2-core CPU.
+    64x64 took 10.3 s with one and 7.8 s with two on a 2-core CPU (identical results).
     """
     check_options(model, geometry, scale, loss)
     dtype = check_dtype(dtype)
