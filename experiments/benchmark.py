@@ -92,7 +92,8 @@ def scipy_fit(target, inc, start):
 # --- helpers ----------------------------------------------------------------------------------
 
 def timed(fn, repeats):
-    """(first result, first call s, median s of ``repeats`` more calls)."""
+    """(first result, first call s, median s of ``repeats`` more calls; with none, the first
+    call's)."""
     t = time.perf_counter()
     first = fn()
     first_s = time.perf_counter() - t
@@ -101,12 +102,13 @@ def timed(fn, repeats):
         t = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t)
-    return first, first_s, float(np.median(times))
+    return first, first_s, float(np.median(times)) if times else first_s
 
 
-def errors(p):
+def errors(p, material=TRUTH):
+    """(F0 error, roughness error) of metallic-workflow parameters ``p`` against ``material``."""
     f0 = 0.04 * (1 - p[3]) + np.asarray(p[:3]) * p[3]
-    return float(np.abs(f0 - TRUTH.f0).max()), float(abs(p[4] - TRUTH.roughness))
+    return float(np.abs(f0 - material.f0).max()), float(abs(p[4] - material.roughness))
 
 
 def ring_scene(size: int, n_lights: int) -> Scene:
@@ -139,6 +141,13 @@ def solver_inputs(target, inc):
                                   (target.T / unit, np.ones(len(target), np.float32), terms))
 
 
+def profile_start(batch):
+    """pbrfit's start (the roughness profile) of the :func:`solver_inputs` ``batch``."""
+    n = batch[0].shape[-1]
+    return np.asarray(F._start_batch(*batch, jnp.asarray(F._coarse(n)), model="metallic",
+                                     geometry="schlick-ggx"))[0]
+
+
 # --- 1. one fit -------------------------------------------------------------------------------
 
 def single_fit(repeats):
@@ -164,8 +173,7 @@ def single_fit(repeats):
                      iterations=int(out[3][0]), converged=int(out[2][0]) == 0,
                      **dict(zip(("f0_error", "roughness_error"), errors(out[0][0])))))
 
-    own_start = np.asarray(F._start_batch(*batch, jnp.asarray(F._coarse(len(idx))), model="metallic",
-                                          geometry="schlick-ggx"))[0]
+    own_start = profile_start(batch)
     for label, start in (("scipy trf, common start (BASELINE)", START), ("scipy trf, pbrfit's start", own_start)):
         (x, nfev), first_s, median_s = timed(lambda: scipy_fit(target, inc, start), max(1, repeats // 2))
         rows.append(dict(contender=label, first_s=first_s, median_s=median_s, iterations=int(nfev),

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -31,7 +30,6 @@ import benchmark  # noqa: E402
 from _common import parse_args  # noqa: E402
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import pbrfit  # noqa: E402
@@ -66,11 +64,6 @@ CHOICES = {
 }
 
 
-def errors(p, material):
-    f0 = 0.04 * (1 - p[3]) + np.asarray(p[:3]) * p[3]
-    return float(np.abs(f0 - material.f0).max()), float(abs(p[4] - material.roughness))
-
-
 def main():
     args = parse_args("solver_choices", __doc__, quick_help="64x64, 3 repeats (< 1 min)")
     size, repeats = (64, 3) if args.quick else (128, 15)
@@ -83,16 +76,11 @@ def main():
     for name, material in MATERIALS.items():
         target = pbrfit.render(material, scene).reshape(-1, 3)[idx]
         batch = benchmark.solver_inputs(target, inc)
-        start = np.asarray(F._start_batch(*batch, jnp.asarray(F._coarse(len(idx))), model="metallic",
-                                          geometry="schlick-ggx"))[0].astype(np.float32)
+        start = benchmark.profile_start(batch).astype(np.float32)
         for choice, (run, runs) in CHOICES.items():
-            if runs == 0:
-                t = time.perf_counter()
-                p, steps, result = run(start, batch)
-                first_s = median_s = time.perf_counter() - t
-            else:
-                (p, steps, result), first_s, median_s = benchmark.timed(lambda: run(start, batch), repeats)
-            f0_err, rough_err = errors(p, material)
+            (p, steps, result), first_s, median_s = benchmark.timed(lambda: run(start, batch),
+                                                                    repeats if runs is None else runs)
+            f0_err, rough_err = benchmark.errors(p, material)
             rows.append(dict(material=name, choice=choice, median_s=median_s, first_s=first_s, steps=steps,
                              converged=result == 0, f0_error=f0_err, roughness_error=rough_err))
             print(f"  {name:<18}{choice:<50}{median_s * 1e3:>10.1f}{steps:>7}{f0_err:>10.1e}{rough_err:>11.1e}",

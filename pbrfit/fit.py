@@ -378,7 +378,8 @@ class _Solution(NamedTuple):
 
 def _batched(fn, static_argnames, in_axes=0):
     """``fn`` vmapped over the leading (batch) axis of its arguments and jitted as a whole,
-    once per shape: what :func:`_fit_batch_samples` calls, :data:`_LANES` fits at a time."""
+    once per shape: what :func:`_fit_batch_samples` calls, a :class:`_Lanes` group at a time
+    (a batch of one: ``fn`` itself, unvmapped)."""
     @functools.partial(jax.jit, static_argnames=static_argnames)
     def run(*args, **kwargs):
         f = functools.partial(fn, **kwargs)
