@@ -23,7 +23,7 @@ sys.path.insert(0, str(REPO))
 import numpy as np  # noqa: E402
 
 from pbrfit import Scene, read_image, write_image  # noqa: E402
-from pbrfit.render import render  # noqa: E402
+from pbrfit.shading import render  # noqa: E402
 from pbrfit.synthetic import add_noise  # noqa: E402
 
 #: Reference data beside the checkout (absent in a user's fresh clone: studies that need it skip).

@@ -47,16 +47,17 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-import importlib  # noqa: E402
+
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 import pbrfit  # noqa: E402
-from pbrfit.render import incidence, light_arrays, pixel_geometry, shading_terms  # noqa: E402
+import pbrfit.fitting as F  # noqa: E402
+from pbrfit.geometry import incidence, light_arrays, pixel_geometry  # noqa: E402
 from pbrfit.scene import Light, Scene  # noqa: E402
+from pbrfit.shading import shading_terms  # noqa: E402
 
-F = importlib.import_module("pbrfit.fit")
 START = np.array([0.5, 0.5, 0.5, 0.5, 0.5])
 TRUTH = pbrfit.Material.from_table("gold", 0.35)
 
@@ -82,7 +83,7 @@ def scipy_fit(target, inc, start):
 
     cos = [np.asarray(x, np.float64) for x in (inc.n_dot_v, inc.n_dot_l, inc.n_dot_h, inc.h_dot_v)]
     radiance = np.asarray(inc.radiance, np.float64)
-    lo, hi = np.array(F._PARAMS["metallic"].lo), np.array(F._PARAMS["metallic"].hi)
+    lo, hi = np.array(F.PARAMETRISATIONS["metallic"].lo), np.array(F.PARAMETRISATIONS["metallic"].hi)
     sol = least_squares(lambda p: (numpy_render(p, *cos, radiance) - target).ravel(),
                         np.clip(start, lo + 1e-9, hi - 1e-9), bounds=(lo, hi), method="trf",
                         ftol=1e-8, xtol=1e-8, gtol=1e-8)
@@ -144,7 +145,7 @@ def solver_inputs(target, inc):
 def profile_start(batch):
     """pbrfit's start (the roughness profile) of the :func:`solver_inputs` ``batch``."""
     n = batch[0].shape[-1]
-    return np.asarray(F._start_batch(*batch, jnp.asarray(F._coarse(n)), model="metallic",
+    return np.asarray(F.start_batch(*batch, jnp.asarray(F.coarse(n)), model="metallic",
                                      geometry="schlick-ggx"))[0]
 
 
@@ -166,7 +167,7 @@ def single_fit(repeats):
     batch = solver_inputs(target, inc)
 
     def lm():   # the solver alone: Levenberg-Marquardt with the active set of bounds
-        return F._solve_bounded(START[None].astype(np.float32), *batch, model="metallic", geometry="schlick-ggx",
+        return F.solve_bounded(START[None].astype(np.float32), *batch, model="metallic", geometry="schlick-ggx",
                                 scale="none", max_steps=256, rtol=np.float32(1e-4), atol=np.float32(1e-5))
     out, first_s, median_s = timed(lm, repeats)
     rows.append(dict(contender="pbrfit LM, common start", first_s=first_s, median_s=median_s,
@@ -209,7 +210,7 @@ def flop_rate(repeats=50):
     terms = shading_terms(inc)
     target = jnp.asarray(pbrfit.render(TRUTH, scene).reshape(-1, 3)[idx].T)
     args = (target, jnp.ones(len(idx), jnp.float32), terms)
-    residual = jax.jit(lambda p, a: F._residuals(p, a, "metallic", "schlick-ggx"))
+    residual = jax.jit(lambda p, a: F.residuals(p, a, "metallic", "schlick-ggx"))
     p = jnp.asarray(START, jnp.float32)
 
     def rate(fn, *a):

@@ -33,10 +33,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from _common import finish, noisy, parse_args, print_table, through_file, write_csv, write_json
+from pbrfit.render import LightArrays, light_arrays, pixel_geometry, render, shade
 
 from pbrfit import Material, Scene, default_scene, fit
 from pbrfit.brdf import f0_from_metallic
-from pbrfit.render import LightArrays, light_arrays, pixel_geometry, render, shade
 
 SIZE = 64
 NAMES = ("albedo_r", "albedo_g", "albedo_b", "metallic", "roughness")
@@ -392,7 +392,8 @@ def main():
     print_table([r for r in light_rows if r["mode"] == "one image" and r["material"] == "half-metal"
                  and r["lights"] != "default"] + default,
                 ["material", "mode", "lights", "theta", ("worst_stderr", "worst se"), ("worst_parameter", "worst"),
-                 ("d_optimal", "D-opt se")], "Lights (half-metal, one image; default = pbrfit's default scene, all materials)")
+                 ("d_optimal", "D-opt se")],
+          "Lights (half-metal, one image; default = pbrfit's default scene, all materials)")
     print("\nRecommendation for light placement:")
     for mode, r in rec.items():
         print(f"  {mode}: {r['lights']} lights at {r['theta']} degrees from the view, spread evenly in azimuth "
@@ -406,7 +407,8 @@ def main():
     print(f"  So: in one image, lights at the camera (0 deg) add nothing (they coincide) and one light costs "
           f"x{one[min(one)]['penalty']:.1f}; spread {n_max} lights at {one[n_max]['theta_within_1.5x']} deg. With one "
           f"image per light the count of images matters (1 vs {n_max}: x{per[min(per)]['penalty']:.1f}) far more than "
-          f"the angle ({flat} deg all within 1.5x of the best), so prefer more images over careful placement; distinct directions "
+          f"the angle ({flat} deg all within 1.5x of the best), so prefer more images over careful placement; "
+          "distinct directions "
           f"still guard against model error.")
     finish(args, "identifiability")
 

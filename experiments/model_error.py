@@ -23,7 +23,7 @@ import numpy as np
 from _common import finish, parse_args, print_table, relative_rms, through_file, write_csv, write_json
 
 from pbrfit import GEOMETRIES, Material, default_scene, fit
-from pbrfit.render import render
+from pbrfit.shading import render
 
 
 def materials(quick):

@@ -28,8 +28,8 @@ import numpy as np
 from _common import SHARED_DATA, finish, parse_args, print_table, write_csv, write_json
 
 from pbrfit.calibrate import calibrate_lights
-from pbrfit.dataset import fit_dataset, load_dataset, read_directions
 from pbrfit.errors import InputError
+from pbrfit.photos import fit_dataset, load_dataset, read_directions
 from pbrfit.plot import plot_dataset_fit
 
 PHOTOS = SHARED_DATA / "photos" / "cse455_chrome_gray"
@@ -55,7 +55,8 @@ def dataset(tmp, sphere, directions, encoding):
 def main():
     args = parse_args("photographs", __doc__)
     if not PHOTOS.is_dir():
-        msg = f"skipped: the reference photographs are not present (looked for {PHOTOS.relative_to(SHARED_DATA.parent.parent)})"
+        where = PHOTOS.relative_to(SHARED_DATA.parent.parent)
+        msg = f"skipped: the reference photographs are not present (looked for {where})"
         print(f"photographs: {msg}")
         write_json(args.out / "photographs.json", {"skipped": True, "reason": msg})
         return 0
@@ -107,7 +108,8 @@ def main():
     write_csv(args.out / "photographs.csv", rows)
     plot_holdout(configs, args.out)
     write_json(args.out / "photographs.json", {
-        "photos": str(PHOTOS.relative_to(SHARED_DATA.parent.parent)), "light_angle_deg_median": float(np.median(angles)),
+        "photos": str(PHOTOS.relative_to(SHARED_DATA.parent.parent)),
+        "light_angle_deg_median": float(np.median(angles)),
         "light_angle_deg_max": float(angles.max()), "max_samples": max_samples, "fits": rows, "configs": configs,
         "best": best, "failures": [r for r in rows if "error" in r], "figures": ["fit.png", "holdout.png"],
         "quick": args.quick})

@@ -25,7 +25,7 @@ import numpy as np
 from _common import exposed_for, finish, noisy, parse_args, print_table, through_file, write_csv, write_json
 
 from pbrfit import F0_TABLE, MODELS, Material, default_scene, fit
-from pbrfit.render import render
+from pbrfit.shading import render
 
 SIZE = 64
 
@@ -71,7 +71,8 @@ def heatmaps(rows, materials, roughnesses, conditions, out):
     written = []
     for model, (key, label) in itertools.product(MODELS, (("f0_err", "max |F0 error| (over RGB)"),
                                                           ("roughness_err", "|roughness error|"))):
-        fig, axes = plt.subplots(len(noises), len(fmts), figsize=(3.2 * len(fmts) + 1, 0.32 * len(materials) * len(noises) + 1.4),
+        size = (3.2 * len(fmts) + 1, 0.32 * len(materials) * len(noises) + 1.4)
+        fig, axes = plt.subplots(len(noises), len(fmts), figsize=size,
                                  squeeze=False, constrained_layout=True)
         norm = LogNorm(1e-4, 1.0)
         for (a, sigma), (b, fmt) in itertools.product(enumerate(noises), enumerate(fmts)):
@@ -85,7 +86,8 @@ def heatmaps(rows, materials, roughnesses, conditions, out):
             im = ax.imshow(np.clip(m, 1e-4, 1.0), norm=norm, cmap="magma_r", aspect="auto")
             for (y, x), v in np.ndenumerate(m):
                 if np.isfinite(v):
-                    ax.text(x, y, "<1e-4" if v < 1e-4 else f"{v:.0e}" if v < 0.01 else f"{v:.2f}", ha="center", va="center", fontsize=5.5,
+                    text = "<1e-4" if v < 1e-4 else f"{v:.0e}" if v < 0.01 else f"{v:.2f}"
+                    ax.text(x, y, text, ha="center", va="center", fontsize=5.5,
                             color="white" if v > 0.03 else "black")
             ax.set_xticks(range(len(roughnesses)), [f"{r:g}" for r in roughnesses], fontsize=7)
             ax.set_yticks(range(len(materials)), [n + ("" if Material.from_table(n, 0.5).model == model else " *")
@@ -123,7 +125,8 @@ def worst(rows, n=5):
             sel = [x for x in rows if x["model"] == model and x["native"] == native]
             sel.sort(key=lambda x: -abs(x[key]))
             out[f"{model}/{'native' if native else 'other'}/{key}"] = [
-                {k: x[k] for k in ("material", "roughness", "format", "noise", "f0_err", "roughness_err")} for x in sel[:n]]
+                {k: x[k] for k in ("material", "roughness", "format", "noise", "f0_err", "roughness_err")}
+                for x in sel[:n]]
     return out
 
 

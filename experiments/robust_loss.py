@@ -23,8 +23,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 
-from pbrfit.dataset import fit_dataset, load_dataset  # noqa: E402
-from test_dataset import EXPOSURE, PLASTIC, _write_diligent  # noqa: E402
+from test_dataset import EXPOSURE, PLASTIC, write_diligent  # noqa: E402
+
+from pbrfit.photos import fit_dataset, load_dataset  # noqa: E402
 
 LOSSES = ("linear", "huber", "cauchy")
 
@@ -37,7 +38,7 @@ def main():
     rows = []
     for frac in fractions:
         with tempfile.TemporaryDirectory() as tmp:
-            folder = _write_diligent(Path(tmp) / "d", PLASTIC, exposure=EXPOSURE)
+            folder = write_diligent(Path(tmp) / "d", PLASTIC, exposure=EXPOSURE)
             rng = np.random.default_rng(7)
             from pbrfit import read_image, write_image
             for name in sorted(p for p in os.listdir(folder) if p[0].isdigit()):

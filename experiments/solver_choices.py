@@ -2,7 +2,7 @@
 against the alternatives it could have taken, each from pbrfit's own profile start, on the same
 samples, with the same tolerances and active set of bounds:
 
-- **QR once per accepted point** (pbrfit): the Jacobian factorised by pbrfit.solver's
+- **QR once per accepted point** (pbrfit): the Jacobian factorised by pbrfit.fitting.solver's
   Householder QR when a point is accepted, each trial step solved on the small ``R``;
 - **optimistix's damped step**: ``[J; sqrt(lambda) I]`` factorised by lineax's (LAPACK) QR at
   every trial step (what ``optimistix.LevenbergMarquardt`` does by default);
@@ -27,10 +27,9 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 import benchmark  # noqa: E402
-from _common import parse_args  # noqa: E402
-
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
+from _common import parse_args  # noqa: E402
 
 import pbrfit  # noqa: E402
 
@@ -43,7 +42,7 @@ TOL = dict(model="metallic", geometry="schlick-ggx", scale="none", max_steps=256
 
 def solve(start, batch, **choice):
     """The bounded solve (pbrfit's active set) of one fit: (parameters, steps, result code)."""
-    p, _, result, steps = F._solve_bounded(start[None], *batch, **TOL, **choice)
+    p, _, result, steps = F.solve_bounded(start[None], *batch, **TOL, **choice)
     return p[0], int(steps[0]), int(result[0])
 
 

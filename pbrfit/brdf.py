@@ -20,14 +20,14 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .names import ALPHA_MIN, GEOMETRIES
+from .choices import ALPHA_MIN, GEOMETRIES
 
 __all__ = [
     "ALPHA_MIN",
     "DIELECTRIC_F0",
     "GEOMETRIES",
     "alpha_from_roughness",
-    "brdf",
+    "f_r",
     "cook_torrance",
     "cook_torrance_lobe",
     "f0_from_metallic",
@@ -151,7 +151,7 @@ def lambert(albedo):
     return jnp.asarray(albedo) / jnp.pi
 
 
-def brdf(n_dot_v, n_dot_l, n_dot_h, h_dot_v, f0, diffuse, roughness, geometry="schlick-ggx"):
+def f_r(n_dot_v, n_dot_l, n_dot_h, h_dot_v, f0, diffuse, roughness, geometry="schlick-ggx"):
     """The lecture's full BRDF ``f_r = kD f_lambert + f_cook-torrance``, in linear RGB.
 
     ``kS = F`` (Schlick, at ``h.v``) and ``kD = 1 - kS``. ``diffuse`` is the effective diffuse

@@ -20,9 +20,10 @@ import re
 
 import numpy as np
 
-from .dataset import fit_circle, read_lines
 from .errors import InputError
+from .files import read_lines, write_text
 from .imageio import read_image, read_mask
+from .photos.sphere import fit_circle
 
 __all__ = ["calibrate_lights", "highlight_direction", "write_directions"]
 
@@ -106,5 +107,4 @@ def calibrate_lights(folder: str | os.PathLike, *, encoding: str | None = None) 
 
 def write_directions(path: str, directions: np.ndarray, *, force: bool = False) -> None:
     """One ``x y z`` per line (DiLiGenT's light_directions.txt), written atomically."""
-    from .imageio import write_text
     write_text(path, "".join(f"{x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in np.asarray(directions)), force=force)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import brdf
 from .errors import InputError
 from .ior import f0_from_ior
 
@@ -46,13 +45,14 @@ def alpha_to_roughness(alpha):
 
 
 def k_direct(roughness):
-    """The lecture's Schlick-GGX ``k`` for point lights: ``(roughness + 1)^2 / 8``."""
-    return np.asarray(brdf.k_direct(np.asarray(roughness, float)), float)
+    """The lecture's Schlick-GGX ``k`` for point lights: ``(roughness + 1)^2 / 8`` (in float64;
+    :func:`pbrfit.brdf.k_direct` is the renderer's, in JAX)."""
+    return np.square(np.asarray(roughness, float) + 1.0) / 8.0
 
 
 def k_ibl(roughness):
-    """Schlick-GGX ``k`` for image-based lighting: ``roughness^2 / 2``."""
-    return np.asarray(brdf.k_ibl(np.asarray(roughness, float)), float)
+    """Schlick-GGX ``k`` for image-based lighting: ``roughness^2 / 2`` (in float64)."""
+    return np.square(np.asarray(roughness, float)) / 2.0
 
 
 #: IEC 61966-2-1: linear below the break (0.0031308 linear), a 2.4 power above; decoding breaks

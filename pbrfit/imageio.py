@@ -23,16 +23,16 @@ import contextlib
 import dataclasses
 import os
 import sys
-import tempfile
 
 import numpy as np
 import OpenImageIO as oiio
 
+from .choices import ENCODINGS, check
 from .errors import InputError
+from .files import atomic_output
 
-__all__ = ["ENCODINGS", "Image", "atomic_output", "read_image", "read_mask", "write_image", "write_text"]
+__all__ = ["ENCODINGS", "Image", "read_image", "read_mask", "write_image"]
 
-ENCODINGS = ("srgb", "linear")
 _FLOAT_EXTS = {".exr", ".hdr"}
 _INT_EXTS = {".png", ".tif", ".tiff", ".tga", ".jpg", ".jpeg", ".bmp", ".ppm", ".pnm"}
 _WRITE_EXTS = {".exr", ".hdr", ".png", ".tif", ".tiff"}
@@ -92,8 +92,8 @@ class Image:
 
 
 def _check_encoding(encoding):
-    if encoding is not None and encoding not in ENCODINGS:
-        raise InputError(f"unknown encoding {encoding!r}; choose one of {', '.join(ENCODINGS)}")
+    if encoding is not None:
+        check("encoding", encoding)
 
 
 @contextlib.contextmanager
@@ -179,58 +179,6 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
         from .conventions import srgb_to_linear
         values = srgb_to_linear(values)
     return Image(np.asarray(values, np.float32), clipped, 8 * data.dtype.itemsize, enc, path)
-
-
-class atomic_output:
-    """Context manager yielding a temporary path beside ``path`` (same extension); on success
-    it is renamed onto ``path``, on error removed. Refuses to overwrite unless ``force``."""
-
-    def __init__(self, path: str | os.PathLike, *, force: bool = False):
-        self.path = os.fspath(path)
-        if os.path.isdir(self.path):
-            raise InputError(f"cannot write {self.path}: it is a folder; give a file name")
-        if os.path.exists(self.path) and not force:
-            raise InputError(f"{self.path} already exists; pass --force to overwrite it (force=True from Python)")
-        directory = os.path.dirname(os.path.abspath(self.path))
-        if not os.path.isdir(directory):
-            parent = directory
-            while parent and not os.path.exists(parent):
-                parent = os.path.dirname(parent)
-            if os.path.exists(parent) and not os.path.isdir(parent):
-                raise InputError(f"cannot write {self.path}: {parent} is a file, not a folder; choose another path")
-            raise InputError(f"cannot write {self.path}: folder {directory} does not exist; create it first")
-        try:   # a file that vanishes on close: the folder takes new files (permissions, read-only mounts)
-            tempfile.TemporaryFile(dir=directory).close()
-        except OSError as e:
-            raise InputError(f"cannot write {self.path}: folder {directory} is not writable ({e.strerror}); "
-                             "choose a folder you can write to") from None
-
-    def __enter__(self) -> str:
-        directory, name = os.path.split(os.path.abspath(self.path))
-        base, ext = os.path.splitext(name)
-        try:
-            fd, self.tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=f".tmp{ext}", dir=directory)
-        except OSError as e:
-            raise InputError(f"cannot write {self.path} ({e.strerror}); choose a folder you can write to") from None
-        os.close(fd)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(self.tmp, 0o666 & ~umask)   # mkstemp makes 0600; outputs get the usual mode
-        return self.tmp
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            os.replace(self.tmp, self.path)
-        elif os.path.exists(self.tmp):
-            os.remove(self.tmp)
-        return False
-
-
-def write_text(path: str | os.PathLike, text: str, *, force: bool = False) -> None:
-    """Write a text file (JSON, tables, light files) atomically; see :class:`atomic_output`."""
-    with atomic_output(path, force=force) as tmp:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
 
 
 def read_mask(path: str | os.PathLike, shape=None) -> np.ndarray:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .names import ALPHA_MIN, MODELS
+from .choices import ALPHA_MIN, MODELS
 from .errors import InputError
 
 __all__ = ["F0_TABLE", "MATERIAL_NAMES", "MODELS", "Material", "lookup_material"]

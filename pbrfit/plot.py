@@ -7,7 +7,7 @@ import os
 import colour
 import numpy as np
 
-from .imageio import atomic_output
+from .files import atomic_output
 
 __all__ = ["display_white", "plot_dataset_fit", "plot_fit", "to_display"]
 
@@ -70,8 +70,9 @@ def plot_dataset_fit(path: str | os.PathLike, dataset, result, *, max_images: in
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .render import pixel_geometry, render
+    from .geometry import pixel_geometry
     from .scene import Scene
+    from .shading import render
 
     roles = {im["file"]: im["role"] for im in (result.images or ())}
     order = sorted(range(len(dataset.views)), key=lambda i: roles.get(dataset.views[i].name) != "held out")

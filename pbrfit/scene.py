@@ -35,7 +35,8 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["Camera", "Light", "Scene", "Sphere", "default_scene", "load_json", "load_scene"]
+__all__ = ["Camera", "Light", "Scene", "Sphere", "default_scene", "is_finite", "load_json", "load_scene",
+           "parse_scene", "show_json"]
 
 _MAX_PIXELS = 8192
 
@@ -130,7 +131,7 @@ class Scene:
     @classmethod
     def from_dict(cls, data: Any, source: str = "scene") -> Scene:
         """Validate a parsed JSON scene; every problem raises :class:`InputError`."""
-        return _parse_scene(data, source)
+        return parse_scene(data, source)
 
 
 def default_scene(width: int = 256, height: int | None = None) -> Scene:
@@ -170,7 +171,7 @@ def load_scene(path: str | os.PathLike | None) -> Scene:
     except json.JSONDecodeError as e:
         raise InputError(f"scene file {path} is not valid JSON (line {e.lineno}, column {e.colno}: "
                          f"{e.msg}); fix the syntax") from None
-    return _parse_scene(data, path)
+    return parse_scene(data, path)
 
 
 class _Object(dict):
@@ -218,7 +219,7 @@ def load_json(text: str, source: str) -> Any:
 
 # --- validation ---------------------------------------------------------------------------
 
-def _finite(value) -> bool:
+def is_finite(value) -> bool:
     """``math.isfinite`` that also says False for an integer too large for a float (10**400)."""
     try:
         return math.isfinite(value)
@@ -226,7 +227,7 @@ def _finite(value) -> bool:
         return False
 
 
-def _show(value) -> str:
+def show_json(value) -> str:
     """A value as it would appear in the JSON file, cut short if long."""
     text = json.dumps(value, default=repr)
     return text if len(text) <= 40 else text[:37] + "..."
@@ -258,11 +259,11 @@ class _Fields:
         value = self.data[key]
         kind = "an integer" if integer else "a number"
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(f"{self.name(key)} must be {kind}, got {_show(value)}")
-        if not _finite(value):
-            self.fail(f"{self.name(key)} must be finite, got {_show(value)}")
+            self.fail(f"{self.name(key)} must be {kind}, got {show_json(value)}")
+        if not is_finite(value):
+            self.fail(f"{self.name(key)} must be finite, got {show_json(value)}")
         if integer and not float(value).is_integer():
-            self.fail(f"{self.name(key)} must be {kind}, got {_show(value)}")
+            self.fail(f"{self.name(key)} must be {kind}, got {show_json(value)}")
         if positive and value <= 0:
             self.fail(f"{self.name(key)} must be > 0, got {value:g}")
         if minimum is not None and value < minimum:
@@ -276,17 +277,18 @@ class _Fields:
             return default
         value = self.data[key]
         if (not isinstance(value, list) or len(value) != 3 or any(
-                isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v)
+                isinstance(v, bool) or not isinstance(v, (int, float)) or not is_finite(v)
                 for v in value)):
-            self.fail(f"{self.name(key)} must be a list of 3 finite numbers, got {_show(value)}")
+            self.fail(f"{self.name(key)} must be a list of 3 finite numbers, got {show_json(value)}")
         if nonnegative and min(value) < 0:
-            self.fail(f"{self.name(key)} must have no negative component, got {_show(value)}")
+            self.fail(f"{self.name(key)} must have no negative component, got {show_json(value)}")
         if nonzero and not any(value):
             self.fail(f"{self.name(key)} must not be the zero vector")
         return tuple(float(v) for v in value)
 
 
-def _parse_scene(data: Any, source: str) -> Scene:
+def parse_scene(data: Any, source: str) -> Scene:
+    """Validate a parsed JSON scene (``source`` names it in errors): :meth:`Scene.from_dict`."""
     top = _Fields(data, "scene", source, {"camera", "sphere", "lights"})
     cam = _Fields(data.get("camera", {}), "camera", source, {"width", "height", "extent", "exposure"})
     width = cam.number("width", 256, positive=True, integer=True)
@@ -312,7 +314,7 @@ def _parse_scene(data: Any, source: str) -> Scene:
     for i, raw in enumerate(raw_lights):
         where = f"lights[{i}]"
         if not isinstance(raw, dict):
-            top.fail(f"{where} must be a JSON object like {{\"type\": \"point\", ...}}, got {_show(raw)}")
+            top.fail(f"{where} must be a JSON object like {{\"type\": \"point\", ...}}, got {show_json(raw)}")
         if "type" not in raw:
             top.fail(f"missing field {where}.type; add \"type\": \"point\" or \"directional\"")
         kind = raw["type"]
@@ -332,5 +334,5 @@ def _parse_scene(data: Any, source: str) -> Scene:
                                 direction=tuple(float(x) for x in d / np.linalg.norm(d)),
                                 irradiance=f.number("irradiance", minimum=0.0)))
         else:
-            top.fail(f"{where}.type must be \"point\" or \"directional\", got {_show(kind)}")
+            top.fail(f"{where}.type must be \"point\" or \"directional\", got {show_json(kind)}")
     return Scene(camera, sphere, tuple(lights))

@@ -1,6 +1,7 @@
 """The synthetic data set: the lecture's ten materials at four roughnesses.
 
-Regenerate it (bit for bit) with::
+Regenerate it (bit for bit on the machine that made it, within float32 rounding on
+another CPU) with::
 
     python -m pbrfit.synthetic data_synthetic --force
 
@@ -24,10 +25,11 @@ import sys
 
 import numpy as np
 
-from .imageio import write_image, write_text
+from .files import write_text
+from .imageio import write_image
 from .material import F0_TABLE, Material
-from .render import render
 from .scene import Scene, default_scene
+from .shading import render
 
 __all__ = ["NOISE", "ROUGHNESSES", "SIZE", "add_noise", "generate", "truth_files"]
 
@@ -78,7 +80,8 @@ def generate(folder: str | os.PathLike, *, force: bool = False) -> list[str]:
             truth = {"material": name, "truth": material.to_dict(), "scene": "scene.json",
                      "exr": stem + ".exr", "png": stem + ".png",
                      "png_noise": {"sigma": NOISE, "seed": seed,
-                                   "note": "Gaussian, sigma times each pixel's linear value, added before sRGB encoding"}}
+                                   "note": "Gaussian, sigma times each pixel's linear value, added before sRGB "
+                                           "encoding"}}
             path = os.path.join(folder, stem + ".json")
             _write_json(path, truth, force)
             written.append(path)

@@ -17,7 +17,8 @@ import functools
 import io
 import json
 import os
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import colour
 import numpy as np
@@ -54,7 +55,7 @@ _NAMES = {"Au": "Gold", "Ag": "Silver", "Cu": "Copper", "Fe": "Iron", "Al": "Alu
 _COS_82 = float(np.cos(np.radians(82.0)))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _observer(colourspace: str):
     """CMFs, illuminant, its white point and the RGB of a perfect reflector."""
     cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(SHAPE)
@@ -327,10 +328,10 @@ def plot_swatches(path: str | os.PathLike, rows: list[F0Row], *, force: bool = F
     import matplotlib.patches
     import matplotlib.pyplot as plt
 
-    from .imageio import atomic_output
+    from .files import atomic_output
     from .plot import to_display
-    from .render import render
     from .scene import default_scene
+    from .shading import render
 
     scene = default_scene(96)
     roughness = 0.45

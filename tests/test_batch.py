@@ -72,17 +72,16 @@ def test_a_slow_fit_holds_up_one_lane_and_every_fit_still_matches_fit(small_scen
     """More fits than lanes, two of them slow (a rough metal, a sharp plastic): each lane takes
     the next fit when its own is done, and a fit continued over several solver calls ends
     where one solved in one go does."""
-    import importlib
-    fit_module = importlib.import_module("pbrfit.fit")
+    from pbrfit.fitting import LANES, SEGMENT
     rng = np.random.default_rng(5)
     materials = [Material.metallic_workflow(rng.uniform(0.1, 1, 3), float(m), r)
                  for m, r in zip(rng.integers(0, 2, 10), rng.uniform(0.2, 0.9, 10))]
     materials += [Material.metallic_workflow((0.5643, 0.1570, 0.4366), 0.0, 0.1003),
                   Material.metallic_workflow((1.0, 0.4852, 0.2782), 1.0, 0.7818)]
-    assert len(materials) > fit_module._LANES
+    assert len(materials) > LANES
     images = [render(m, small_scene) for m in materials]
     out = fit_batch(images, small_scene)
-    assert max(r.iterations for r in out) > 2 * fit_module._SEGMENT       # some fits did continue
+    assert max(r.iterations for r in out) > 2 * SEGMENT       # some fits did continue
     for result, material, image in zip(out, materials, images):
         single = fit(image, small_scene)
         assert result.converged and single.converged
@@ -109,17 +108,16 @@ _TWO_DEVICES = """
 import json, sys
 import numpy as np
 import jax
-from pbrfit import default_scene, fit_batch, programs, read_image
-import importlib
-fit_module = importlib.import_module("pbrfit.fit")
+from pbrfit import aot, default_scene, fit_batch, read_image
+from pbrfit.fitting import schedule
 assert len(jax.devices()) == 2, jax.devices()
-programs.enable(sys.argv[1])            # as the command line does: sharded stages bypass it
+aot.enable(sys.argv[1])            # as the command line does: sharded stages bypass it
 spans = set()
-solve = fit_module._lm_batch
+solve = schedule.lm_batch
 def watched(*args, **kwargs):
     spans.update(len(x.sharding.device_set) for x in jax.tree_util.tree_leaves(args))
     return solve(*args, **kwargs)
-fit_module._lm_batch = watched
+schedule.lm_batch = watched
 images = [read_image(p).pixels for p in sys.argv[2:]]
 out = fit_batch(images, default_scene(64))
 print(json.dumps({"spans": sorted(spans), "fits": [[*r.f0, r.material.roughness] for r in out]}))

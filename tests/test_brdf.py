@@ -92,7 +92,7 @@ def _brdf_by_hand(nv, nl, nh, hv, f0, diffuse, r):
 
 def test_full_brdf_against_hand_computation():
     args = (0.8, 0.6, 0.95, 0.9, [0.04, 0.5, 0.9], [0.6, 0.3, 0.1], 0.4)
-    got = B.brdf(*args[:4], jnp.array(args[4]), jnp.array(args[5]), args[6])
+    got = B.f_r(*args[:4], jnp.array(args[4]), jnp.array(args[5]), args[6])
     assert np.allclose(got, _brdf_by_hand(*args), rtol=1e-5)
 
 
@@ -104,7 +104,8 @@ def _random_frame(rng, n):
     normal = unit(rng.normal(size=(n, 3)))
     def above(x):
         x = unit(x)
-        return np.where((x * normal).sum(-1, keepdims=True) < 0, x - 2 * (x * normal).sum(-1, keepdims=True) * normal, x)
+        cos = (x * normal).sum(-1, keepdims=True)
+        return np.where(cos < 0, x - 2 * cos * normal, x)
     return normal, above(rng.normal(size=(n, 3))), above(rng.normal(size=(n, 3)))
 
 
@@ -116,8 +117,8 @@ def test_brdf_is_reciprocal(geometry):
     dot = lambda a, b: np.clip((a * b).sum(-1), 0, 1)
     f0, diffuse = jnp.array([0.9, 0.6, 0.3]), jnp.array([0.2, 0.5, 0.7])
     for r in (0.1, 0.5, 1.0):
-        forward = B.brdf(dot(n, v), dot(n, l), dot(n, h), dot(h, v), f0, diffuse, r, geometry)
-        backward = B.brdf(dot(n, l), dot(n, v), dot(n, h), dot(h, l), f0, diffuse, r, geometry)
+        forward = B.f_r(dot(n, v), dot(n, l), dot(n, h), dot(h, v), f0, diffuse, r, geometry)
+        backward = B.f_r(dot(n, l), dot(n, v), dot(n, h), dot(h, l), f0, diffuse, r, geometry)
         assert np.allclose(forward, backward, rtol=2e-4, atol=1e-6)
 
 
@@ -147,7 +148,7 @@ def test_ggx_ndf_is_normalised(roughness):
     assert total == pytest.approx(1.0, abs=2e-3)
 
 
-def _directional_albedo(view_cos, f0, diffuse, roughness, geometry):
+def directional_albedo(view_cos, f0, diffuse, roughness, geometry):
     """∫ f_r(v, l) (n.l) dω_l, integrated over half vectors (dω_l = 4 (v.h) dω_h)."""
     h, w = _half_vector_quadrature(max(roughness**2, B.ALPHA_MIN))
     v = np.array([math.sqrt(1 - view_cos**2), 0.0, view_cos])
@@ -155,7 +156,7 @@ def _directional_albedo(view_cos, f0, diffuse, roughness, geometry):
     l = 2 * hv[:, None] * h - v
     ok = (hv > 0) & (l[:, 2] > 0)
     nl, nh = np.clip(l[:, 2], 0, 1), h[:, 2]
-    f = np.asarray(B.brdf(jnp.full(len(h), view_cos), jnp.asarray(nl), jnp.asarray(nh),
+    f = np.asarray(B.f_r(jnp.full(len(h), view_cos), jnp.asarray(nl), jnp.asarray(nh),
                           jnp.asarray(np.clip(hv, 0, 1)), jnp.asarray(f0), jnp.asarray(diffuse),
                           roughness, geometry), np.float64)
     return np.sum(f * (nl * 4 * hv * w * ok)[:, None], axis=0)
@@ -177,18 +178,18 @@ def test_energy_conservation(geometry, roughness):
     # The specular lobe (white furnace, F0 = 1, no diffuse) never reflects more than it
     # receives, from any view; it loses energy only to single scattering.
     for view_cos in (1.0, 0.7, 0.4, 0.2, 0.1):
-        a = _directional_albedo(view_cos, [1.0] * 3, [0.0] * 3, roughness, geometry)
+        a = directional_albedo(view_cos, [1.0] * 3, [0.0] * 3, roughness, geometry)
         assert np.all(a <= 1.0 + 3e-3), (view_cos, a)
     # The whole BRDF with a white diffuse albedo (the worst case), over a grid of F0, seen
     # head-on and at 45 degrees: directional albedo <= 1.
     for view_cos in (1.0, 0.7):
         for f0 in (0.0, 0.02, 0.04, 0.17, 0.5, 0.9, 1.0):
-            a = _directional_albedo(view_cos, [f0] * 3, [1.0] * 3, roughness, geometry)
+            a = directional_albedo(view_cos, [f0] * 3, [1.0] * 3, roughness, geometry)
             assert np.all(a <= 1.0 + 3e-3), (view_cos, f0, a)
 
 
 def test_exact_smith_keeps_a_smooth_white_furnace_at_one():
-    a = _directional_albedo(0.2, [1.0] * 3, [0.0] * 3, 0.1, "smith-ggx")
+    a = directional_albedo(0.2, [1.0] * 3, [0.0] * 3, 0.1, "smith-ggx")
     assert a[0] == pytest.approx(1.0, abs=5e-3)
 
 
@@ -196,9 +197,9 @@ def test_lecture_kd_is_not_energy_conserving_at_grazing_views():
     # kD = 1 - F(h.v) weights the diffuse term by the Fresnel of each light direction, not by
     # what the specular lobe took: seen at grazing angles, a white diffuse base plus a smooth
     # coat returns more than it receives (documented in the README, "The model").
-    total = _directional_albedo(0.2, [0.02] * 3, [1.0] * 3, 0.1, "schlick-ggx")[0]
+    total = directional_albedo(0.2, [0.02] * 3, [1.0] * 3, 0.1, "schlick-ggx")[0]
     assert 1.05 < total < 1.15
-    total = _directional_albedo(0.2, [0.02] * 3, [1.0] * 3, 0.1, "smith-ggx")[0]
+    total = directional_albedo(0.2, [0.02] * 3, [1.0] * 3, 0.1, "smith-ggx")[0]
     assert 1.25 < total < 1.35
 
 
@@ -217,7 +218,7 @@ def test_gradients_finite_at_edge_cases(geometry):
 
     def total(params):
         f0, diffuse, roughness = params
-        out = B.brdf(cosines[:, 0], cosines[:, 1], cosines[:, 2], cosines[:, 3], f0, diffuse,
+        out = B.f_r(cosines[:, 0], cosines[:, 1], cosines[:, 2], cosines[:, 3], f0, diffuse,
                      roughness, geometry)
         return jnp.sum(out * cosines[:, 1:2])
 
@@ -233,5 +234,5 @@ def test_gradients_finite_at_edge_cases(geometry):
 @given(st.floats(0, 1), st.floats(0, 1), st.floats(0, 1), st.floats(0, 1),
        st.floats(0, 1), st.floats(0, 1), st.floats(0, 1), st.sampled_from(B.GEOMETRIES))
 def test_brdf_finite_and_non_negative(nv, nl, nh, hv, f0, diffuse, roughness, geometry):
-    out = np.asarray(B.brdf(nv, nl, nh, hv, jnp.full(3, f0), jnp.full(3, diffuse), roughness, geometry))
+    out = np.asarray(B.f_r(nv, nl, nh, hv, jnp.full(3, f0), jnp.full(3, diffuse), roughness, geometry))
     assert np.all(np.isfinite(out)) and np.all(out >= 0)

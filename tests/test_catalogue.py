@@ -307,7 +307,8 @@ SCENE_FIELDS = [
     # out of range
     ("width 0", {"camera.width": 0}, "camera.width must be > 0, got 0"),
     ("height negative", {"camera.height": -3}, "camera.height must be > 0, got -3"),
-    ("width 10**400", {"camera.width": 10**400}, "camera.width must be finite, got 1000000000000000000000000000000000000..."),
+    ("width 10**400", {"camera.width": 10**400},
+     "camera.width must be finite, got 1000000000000000000000000000000000000..."),
     ("extent 0", {"camera.extent": 0}, "camera.extent must be > 0, got 0"),
     ("exposure 100", {"camera.exposure": 100}, "camera.exposure must be within [-64, 64] stops, got 100"),
     ("radius negative", {"sphere.radius": -1}, "sphere.radius must be > 0, got -1"),
@@ -317,7 +318,8 @@ SCENE_FIELDS = [
     ("intensity infinite", {"lights[0].intensity": float("inf")}, "lights[0].intensity must be finite, got Infinity"),
     ("irradiance negative", {"lights[0]": {"type": "directional", "direction": [0, 0, 1], "irradiance": -1}},
      "lights[0].irradiance must be >= 0, got -1"),
-    ("color negative", {"lights[0].color": [1, -1, 1]}, "lights[0].color must have no negative component, got [1, -1, 1]"),
+    ("color negative", {"lights[0].color": [1, -1, 1]},
+     "lights[0].color must have no negative component, got [1, -1, 1]"),
     ("direction zero", {"lights[0]": {"type": "directional", "direction": [0, 0, 0], "irradiance": 1}},
      "lights[0].direction must not be the zero vector"),
     ("no lights", {"lights": []}, "lights must be a non-empty list of lights; add at least one light"),
@@ -625,7 +627,7 @@ def test_light_at_the_camera(good):
     """The camera is orthographic, at z = +infinity: lights on the view axis (a directional
     light along +z, a distant point light) are valid and light every visible pixel."""
     from pbrfit import Scene
-    from pbrfit.render import pixel_geometry
+    from pbrfit.geometry import pixel_geometry
 
     scene = Scene.from_dict(_scene(lights=[{"type": "directional", "direction": [0, 0, 1], "irradiance": 2},
                                            {"type": "point", "position": [0, 0, 1e4], "intensity": 2e8}]))

@@ -8,8 +8,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import write_json
+
 from pbrfit import Material, default_scene, read_image, render, write_image
 from pbrfit.cli import main
 

@@ -9,8 +9,8 @@ import pytest
 
 from pbrfit import Material, Scene, render, write_image
 from pbrfit.cli import main
-from pbrfit.dataset import fit_circle, fit_dataset, load_dataset, read_directions, sphere_scene
-from pbrfit.render import pixel_geometry
+from pbrfit.geometry import pixel_geometry
+from pbrfit.photos import fit_circle, fit_dataset, load_dataset, read_directions, sphere_scene
 from pbrfit.synthetic import add_noise
 
 W, H, CENTER, RADIUS = 96, 80, (50.0, 38.0), 30.0
@@ -30,7 +30,7 @@ def _directions(n=8):
     return np.array(out)
 
 
-def _write_diligent(folder, material, *, exposure, intensities=None, noise=0.01):
+def write_diligent(folder, material, *, exposure, intensities=None, noise=0.01):
     """A DiLiGenT folder rendered by pbrfit: 16-bit linear PNG (bright enough to clip), mask."""
     os.makedirs(folder, exist_ok=True)
     base = sphere_scene(W, H, CENTER, RADIUS)
@@ -65,7 +65,7 @@ def test_circle_fit_is_robust_to_a_ragged_mask():
 
 
 def test_diligent_layout_with_clipping_noise_and_unknown_exposure(tmp_path):
-    folder = _write_diligent(tmp_path / "ball", PLASTIC, exposure=EXPOSURE * 6,
+    folder = write_diligent(tmp_path / "ball", PLASTIC, exposure=EXPOSURE * 6,
                              intensities=np.random.default_rng(1).uniform(0.5, 1.5, (8, 3)))
     dataset = load_dataset(folder)
     assert len(dataset.views) == 8
@@ -80,7 +80,7 @@ def test_diligent_layout_with_clipping_noise_and_unknown_exposure(tmp_path):
 
 def test_diligent_gold_with_known_intensities(tmp_path):
     gold = Material.from_table("gold", 0.35)
-    folder = _write_diligent(tmp_path / "gold", gold, exposure=1.0,
+    folder = write_diligent(tmp_path / "gold", gold, exposure=1.0,
                              intensities=np.random.default_rng(2).uniform(0.2, 0.4, (8, 3)))
     result = fit_dataset(load_dataset(folder), scale="none")
     assert np.allclose(result.f0, gold.f0, atol=0.02)
@@ -114,7 +114,7 @@ def test_json_layout_point_lights_and_holdout(tmp_path, capsys):
 
 
 def test_sphere_found_from_the_images_without_a_mask(tmp_path):
-    folder = _write_diligent(tmp_path / "nomask", PLASTIC, exposure=1.0)
+    folder = write_diligent(tmp_path / "nomask", PLASTIC, exposure=1.0)
     os.remove(folder / "mask.png")
     dataset = load_dataset(folder)
     assert dataset.mask is None
@@ -125,7 +125,7 @@ def test_sphere_found_from_the_images_without_a_mask(tmp_path):
 
 
 def test_metal_under_unknown_exposure_is_flagged(tmp_path):
-    folder = _write_diligent(tmp_path / "g", Material.from_table("gold", 0.3), exposure=0.5)
+    folder = write_diligent(tmp_path / "g", Material.from_table("gold", 0.3), exposure=0.5)
     result = fit_dataset(load_dataset(folder))
     assert any("trade off" in w and "exposure" in w for w in result.warnings)
 
@@ -170,7 +170,7 @@ def test_grey_sphere_fit_beats_the_lambertian_baseline(photos, tmp_path):
     ("no folder", "does not exist; pass a DiLiGenT folder or a dataset JSON"),
 ])
 def test_bad_datasets_exit_2(tmp_path, capsys, case, message):
-    folder = _write_diligent(tmp_path / "d", PLASTIC, exposure=1.0)
+    folder = write_diligent(tmp_path / "d", PLASTIC, exposure=1.0)
     if case == "missing image":
         os.remove(folder / "003.png")
     elif case == "light count":
@@ -186,7 +186,7 @@ def test_bad_datasets_exit_2(tmp_path, capsys, case, message):
 
 
 def test_chrome_image_without_highlight_exits_2(tmp_path, capsys):
-    folder = _write_diligent(tmp_path / "c", Material.metallic_workflow((0.5,) * 3, 0.0, 1.0), exposure=1.0)
+    folder = write_diligent(tmp_path / "c", Material.metallic_workflow((0.5,) * 3, 0.0, 1.0), exposure=1.0)
     assert main(["calibrate-lights", str(folder), "-o", str(tmp_path / "l.txt")]) == 2
     err = capsys.readouterr().err
     assert "no highlight in chrome image 000.png" in err and not (tmp_path / "l.txt").exists()

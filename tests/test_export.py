@@ -7,12 +7,12 @@ import subprocess
 
 import numpy as np
 import pytest
-
 from conftest import REPO
+
 from pbrfit import InputError, Material, default_scene, render
 from pbrfit import conventions as C
 from pbrfit.cli import main
-from pbrfit.export import SCHEMA, export, load_result, mitsuba_dict, validate_materialx
+from pbrfit.exports import SCHEMA, export, load_result, mitsuba_dict, validate_materialx
 
 GOLD = Material.from_table("gold", 0.4)
 TINTED = Material.specular_workflow((0.06, 0.05, 0.04), (0.2, 0.5, 0.7), 0.3)

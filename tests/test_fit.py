@@ -7,8 +7,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import SYNTHETIC
+
 from pbrfit import InputError, Material, Scene, fit, read_image, render
 from pbrfit.synthetic import add_noise, truth_files
 
@@ -91,7 +91,7 @@ def test_mask_leaves_pixels_out(small_scene):
 
 
 def _sphere(scene):
-    from pbrfit.render import pixel_geometry
+    from pbrfit.geometry import pixel_geometry
     return pixel_geometry(scene).mask
 
 

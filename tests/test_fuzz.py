@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pbrfit import InputError, Scene, read_image, write_image
-from pbrfit.dataset import load_dataset
+from pbrfit.photos import load_dataset
 
 EXAMPLES = int(os.environ.get("PBRFIT_FUZZ_EXAMPLES", "150"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None,

@@ -17,7 +17,8 @@ import pytest
 
 import pbrfit
 from pbrfit import Material
-from pbrfit.cli import cache_dir, main
+from pbrfit.aot import cache_dir
+from pbrfit.cli import main
 
 GOLD_F0 = (1.0, 0.71, 0.29)
 
@@ -166,7 +167,7 @@ _SLOW_CLI = textwrap.dedent("""\
     # Ctrl-C raises KeyboardInterrupt even when the tests run as a background job (a shell
     # starts those with SIGINT ignored, and children inherit that)
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    fit = importlib.import_module("pbrfit.fit")
+    import pbrfit.fitting as fit
     real = fit.fit_batch
     def slow(*args, **kwargs):
         results = real(*args, **kwargs)

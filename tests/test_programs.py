@@ -1,4 +1,4 @@
-"""Programs kept between runs (pbrfit.programs): a warm ``pbrfit fit`` neither traces the solver
+"""Programs kept between runs (pbrfit.aot): a warm ``pbrfit fit`` neither traces the solver
 nor imports its libraries, and gives the answer a traced one gives."""
 
 import json
@@ -42,7 +42,7 @@ def test_a_warm_process_runs_kept_programs_without_the_solver_libraries(tmp_path
 
 
 def test_a_damaged_program_is_exported_again(tmp_path, small_scene):
-    from pbrfit import programs
+    from pbrfit import aot as programs
     image = render(Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.5), small_scene)
     programs.disable()                          # (a command line run in this process enables them)
     traced = fit(image, small_scene)
@@ -53,7 +53,7 @@ def test_a_damaged_program_is_exported_again(tmp_path, small_scene):
         assert len(files) >= 5                  # incidence, terms, start, solver, evaluation, ...
         for f in files:
             f.write_bytes(b"not a program")
-        programs._LOADED.clear()                # as a new process would
+        programs.forget_loaded()                # as a new process would
         again = fit(image, small_scene)
     finally:
         programs.disable()

@@ -15,11 +15,12 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
+from test_brdf import directional_albedo
 
 from pbrfit import Material, Scene, fit, render
 from pbrfit import brdf as B
-from pbrfit.render import LightArrays, shade
-from test_brdf import _directional_albedo
+from pbrfit.geometry import LightArrays
+from pbrfit.shading import shade
 
 EXAMPLES = int(os.environ.get("PBRFIT_FUZZ_EXAMPLES", "150"))
 PROPS = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -97,8 +98,8 @@ def _brdf_and_grads(nv, nl, nh, hv, f0, diffuse, r):
     out = {}
     for geometry in B.GEOMETRIES:
         def total(f0, diffuse, r):
-            return jnp.sum(B.brdf(nv, nl, nh, hv, f0, diffuse, r, geometry) * nl[:, None])
-        out[geometry] = (B.brdf(nv, nl, nh, hv, f0, diffuse, r, geometry),
+            return jnp.sum(B.f_r(nv, nl, nh, hv, f0, diffuse, r, geometry) * nl[:, None])
+        out[geometry] = (B.f_r(nv, nl, nh, hv, f0, diffuse, r, geometry),
                          jax.grad(total, argnums=(0, 1, 2))(f0, diffuse, r))
     return out
 
@@ -131,7 +132,7 @@ def test_brdf_of_real_directions_is_finite_and_non_negative(seed, f0, diffuse, r
 @given(st.floats(0.1, 1.0), st.floats(0.1, 1.0), st.sampled_from(B.GEOMETRIES))
 def test_specular_lobe_never_reflects_more_than_it_receives(r, view_cos, geometry):
     # white furnace: F0 = 1, no diffuse, any roughness and view the quadrature resolves
-    albedo = _directional_albedo(view_cos, [1.0] * 3, [0.0] * 3, r, geometry)
+    albedo = directional_albedo(view_cos, [1.0] * 3, [0.0] * 3, r, geometry)
     assert np.all(albedo <= 1.0 + 3e-3) and np.all(albedo >= 0), (r, view_cos, albedo)
 
 
@@ -141,7 +142,7 @@ def test_whole_brdf_reflects_at_most_what_it_receives(r, view_cos, f0, diffuse, 
     # within 45 degrees of the normal, where the lecture's kD = 1 - F keeps the sum below 1
     # (test_brdf.test_lecture_kd_is_not_energy_conserving_at_grazing_views shows it does not
     # at grazing views)
-    albedo = _directional_albedo(view_cos, list(f0), list(diffuse), r, geometry)
+    albedo = directional_albedo(view_cos, list(f0), list(diffuse), r, geometry)
     assert np.all(albedo <= 1.0 + 3e-3) and np.all(albedo >= 0), (r, view_cos, f0, diffuse, albedo)
 
 
@@ -191,14 +192,14 @@ def test_fits_recover_the_truth_under_random_lightings(small_scene, name, light_
 
 @pytest.fixture(scope="module")
 def plastic_problem(small_scene):
-    import importlib
 
     import jax
     import jax.numpy as jnp
 
-    from pbrfit.render import incidence, light_arrays, pixel_geometry, shading_terms
+    from pbrfit.fitting import solve_bounded
+    from pbrfit.geometry import incidence, light_arrays, pixel_geometry
+    from pbrfit.shading import shading_terms
 
-    fit_module = importlib.import_module("pbrfit.fit")
     truth = Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.5)
     image = render(truth, small_scene)
     geom = pixel_geometry(small_scene)
@@ -209,18 +210,18 @@ def plastic_problem(small_scene):
     terms = shading_terms(inc)
     terms = terms._replace(irradiance=terms.irradiance / unit, diffuse_basis=terms.diffuse_basis / unit)
     one = (jnp.asarray(target.T / unit), jnp.ones(len(idx), jnp.float32), terms)
-    return fit_module, truth, jax.tree_util.tree_map(lambda x: jnp.stack([x] * 4), one)
+    return solve_bounded, truth, jax.tree_util.tree_map(lambda x: jnp.stack([x] * 4), one)
 
 
 @settings(max_examples=max(5, EXAMPLES // 30), deadline=None,
           phases=(Phase.explicit, Phase.reuse, Phase.generate))
 @given(st.lists(st.tuples(*[st.floats(0.05, 0.95)] * 4, st.floats(0.1, 0.95)), min_size=4, max_size=4))
 def test_random_starts_reach_the_truth_or_a_worse_cost(plastic_problem, starts):
-    fit_module, truth, batch = plastic_problem
+    solve_bounded, truth, batch = plastic_problem
     want = np.array([*truth.albedo, truth.metallic, truth.roughness])
     starts = np.asarray([want] + list(starts), np.float32)       # the truth's own cost as reference
     batch = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, x[:1]]), batch)
-    p, cost, _, _ = fit_module._solve_bounded(starts, *batch, model="metallic", geometry="schlick-ggx",
+    p, cost, _, _ = solve_bounded(starts, *batch, model="metallic", geometry="schlick-ggx",
                                               scale="none", max_steps=256, rtol=np.float32(1e-4),
                                               atol=np.float32(1e-5))
     floor = cost[0] + 1e-6 * float(np.sum(np.square(np.asarray(batch[0][0]))))

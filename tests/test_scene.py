@@ -3,10 +3,10 @@
 import json
 
 import numpy as np
-
 from conftest import write_json
+
 from pbrfit import Material, Scene, default_scene, load_scene, render
-from pbrfit.render import pixel_geometry
+from pbrfit.geometry import pixel_geometry
 
 
 def test_default_scene_is_documented_shape():

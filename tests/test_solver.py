@@ -6,7 +6,7 @@ import pytest
 
 jnp = pytest.importorskip("jax.numpy")
 
-from pbrfit.solver import householder, solve_upper
+from pbrfit.fitting.solver import householder, solve_upper  # noqa: E402
 
 
 def _problem(m=3000, n=5, seed=0):

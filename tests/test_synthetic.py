@@ -1,4 +1,4 @@
-"""data_synthetic/ is what its documented command makes, bit for bit, and matches the table."""
+"""data_synthetic/ is what its documented command makes (to float32 rounding), and matches the table."""
 
 import csv
 import json
@@ -6,8 +6,8 @@ import json
 import numpy as np
 import OpenImageIO as oiio
 import pytest
-
 from conftest import SYNTHETIC
+
 from pbrfit import F0_TABLE, Material
 from pbrfit.synthetic import ROUGHNESSES, generate, truth_files
 
@@ -33,13 +33,24 @@ def test_set_has_ten_materials_at_four_roughnesses():
         assert (SYNTHETIC / truth["exr"]).exists() and (SYNTHETIC / truth["png"]).exists()
 
 
-def test_regeneration_is_bit_for_bit(tmp_path):
+#: How far a regenerated file may be from the committed one. XLA's float32 kernels differ between
+#: CPUs (an Intel Xeon and an AMD EPYC disagree by up to 5e-4 relative at sharp highlights, where
+#: one rounding step of n.h moves the GGX peak), so regeneration is exact only on the machine
+#: that made the set. 2e-3 relative is below every round-trip tolerance the set is used with
+#: (F0 and roughness within 2e-3 from the EXR files), and 16 codes of 65535 (2.4e-4 of white)
+#: covers the PNG files, whose 1% noise is ~100 times larger.
+EXR_RTOL, EXR_ATOL, PNG_CODES = 2e-3, 1e-9, 16
+
+
+def test_regeneration_matches_within_float32_rounding(tmp_path):
     generate(tmp_path)
     for path in truth_files(SYNTHETIC):
         truth = json.loads(open(path).read())
         assert json.loads((tmp_path / path.split("/")[-1]).read_text()) == truth
-        for key in ("exr", "png"):
-            assert np.array_equal(_codes(tmp_path / truth[key]), _codes(SYNTHETIC / truth[key])), truth[key]
+        exr_new, exr_old = _codes(tmp_path / truth["exr"]), _codes(SYNTHETIC / truth["exr"])
+        assert np.allclose(exr_new, exr_old, rtol=EXR_RTOL, atol=EXR_ATOL), truth["exr"]
+        png_new, png_old = _codes(tmp_path / truth["png"]).astype(int), _codes(SYNTHETIC / truth["png"]).astype(int)
+        assert np.abs(png_new - png_old).max() <= PNG_CODES, truth["png"]
     assert (tmp_path / "scene.json").read_text() == (SYNTHETIC / "scene.json").read_text()
 
 

@@ -1,7 +1,8 @@
 """optimistix's Levenberg-Marquardt, adapted to fits whose optimum is float32 rounding.
 
-Imported only while a solver is traced (:func:`pbrfit.fit._lm`): a process that runs the
-programs kept by :mod:`pbrfit.programs` never imports optimistix or equinox.
+Imported only while a solver is traced (:func:`pbrfit.fitting.lm.levenberg_marquardt`): a
+process that runs the programs kept by :mod:`pbrfit.aot` never imports optimistix or equinox.
+How the solver stops is reported as a :class:`pbrfit.result.Stop` code, not optimistix's.
 """
 
 from __future__ import annotations
@@ -13,18 +14,19 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
+from ..result import Stop
+
 
 def householder(at, b):
     """``R`` and ``Q^T b`` of the QR factorisation ``A = Q R`` of a tall ``A`` (``(m, n)``,
     m >= n), given as its transpose ``at`` (``(n, m)``: each column contiguous), by Householder
     reflections written out in JAX rather than LAPACK's ``geqrf``.
 
-    jaxlib's batched CPU QR runs its batch on XLA's CPU thread pool and waits for it there;
-    two executions of a vmapped solver at once (two devices sharing the CPU, or two threads)
-    each hold a pool thread while waiting for work only the pool can run, and hang (seen in
-    gdb on 2 cores). The reflections here are plain array operations: O(m n^2) flops, as
-    geqrf, in n passes over ``at`` (2.7 ms for 154404 x 5 float32 on 2 cores; 11.5 ms with
-    rows contiguous, against geqrf's 1.9 ms)."""
+    Why not LAPACK: jaxlib's batched CPU QR runs its batch on XLA's CPU thread pool and waits
+    for it there, so two executions of a vmapped solver at once (two devices sharing the CPU,
+    or two threads) can each hold a pool thread while waiting for work only the pool can run,
+    and hang. The reflections here are plain array operations, O(m n^2) flops as geqrf, in n
+    passes over ``at`` (columns contiguous: the README's Speed section has the timings)."""
     n, m = at.shape
     idx = jnp.arange(m)
     rows = jnp.arange(n)[:, None]
@@ -94,8 +96,7 @@ class FloorTrustRegion(optx.ClassicalTrustRegion):
     """Levenberg-Marquardt's trust region, except that a step whose loss is worse by less
     than the rounding noise ``floor`` is accepted. At the optimum of a noise-free image the
     loss is rounding noise; the classical rule then rejects about every other step and
-    shrinks the region ~15 times before a step is small enough to pass (measured: 4 steps to
-    the optimum, 16 more to stop)."""
+    shrinks the region many times before a step is small enough to pass."""
 
     floor: float = 0.0
     #: The region's starting size: 1 for a new fit, the last one when a fit continues.
@@ -119,8 +120,7 @@ class LevenbergMarquardt(optx.LevenbergMarquardt):
     its :class:`FloorTrustRegion`. optimistix's own test asks the residuals to change by
     less than ``atol``; at the optimum of a noise-free float32 image each step moves them by
     their rounding (~1e-5 of the mean at a highlight), and the solver can alternate between
-    two equally good points until its step limit (measured: a 64x64 plastic, 282 steps; 12
-    with this test)."""
+    two equally good points until its step limit."""
 
     def step(self, fn, y, args, options, state, tags):
         y_new, new_state, aux = super().step(fn, y, args, options, state, tags)
@@ -151,11 +151,13 @@ def least_squares(fn, y0, args, *, rtol, atol, floor, step_size, max_steps, jac=
         solver = eqx.tree_at(lambda s: s.search, solver, search)
     sol = optx.least_squares(fn, solver, y0, args=args, max_steps=max_steps, throw=False, options=dict(jac=jac))
     hit_limit = sol.result == optx.RESULTS.nonlinear_max_steps_reached
-    return sol.value, sol.result._value, hit_limit, sol.stats["num_steps"], sol.state.search_state.step_size
+    return sol.value, stop_code(sol.result), hit_limit, sol.stats["num_steps"], sol.state.search_state.step_size
 
 
-def message(code: int) -> str:
-    """optimistix's message for a result code ("" for success)."""
-    if code == optx.RESULTS.nonlinear_max_steps_reached._value:
-        return "the solver reached its step limit (max_steps); raise it (--max-steps) or check the scene"
-    return optx.RESULTS._index_to_message[code]
+def stop_code(result):
+    """optimistix's result as a :class:`~pbrfit.result.Stop` code (an integer array)."""
+    R = optx.RESULTS
+    return jnp.select([result == R.successful, result == R.nonlinear_max_steps_reached,
+                       result == R.nonlinear_divergence, result == R.nonfinite],
+                      [int(Stop.CONVERGED), int(Stop.STEP_LIMIT), int(Stop.DIVERGED), int(Stop.NON_FINITE)],
+                      int(Stop.LINEAR_SOLVE))

@@ -28,14 +28,13 @@ import numpy as np
 
 from .conventions import f0_to_ior
 from .errors import InputError
-from .imageio import write_text
+from .files import write_text
 from .material import Material
+from .result import SCHEMA
 
 __all__ = ["FORMATS", "SCHEMA", "export", "gltf_document", "load_result", "materialx_document",
            "mitsuba_dict", "mitsuba_xml"]
 
-#: The schema name written into, and required of, result files.
-SCHEMA = "pbrfit.result/1"
 #: Export formats by name, and the extension each is written with.
 FORMATS = {"gltf": ".gltf", "materialx": ".mtlx", "mitsuba": ".xml", "json": ".json"}
 
@@ -76,7 +75,8 @@ def load_result(path: str, warnings: list[str] | None = None) -> tuple[Material,
         data = _clamped(data, warnings)
         return Material.from_dict(data), data
     except (KeyError, TypeError, ValueError) as e:
-        raise InputError(f"{path} is not a pbrfit fit result (missing {e}); pass the JSON of pbrfit fit --json") from None
+        raise InputError(f"{path} is not a pbrfit fit result (missing {e}); pass the JSON of pbrfit fit --json") \
+            from None
 
 
 def _dielectric_f0(material: Material, warnings: list[str]):

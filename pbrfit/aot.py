@@ -1,9 +1,9 @@
 """Compiled programs kept between runs, so that a new ``pbrfit fit`` starts in about a second.
 
 JAX's persistent compilation cache skips compiling, but a new process still imports the
-solver's libraries and traces its Python before it can look the machine code up (~2.5 s for
-the fit). When :func:`enable` d (the command line does, in its cache folder), each stage of the
-fit wrapped by :func:`kept` is exported with :mod:`jax.export` (StableHLO, serialised) the first
+solver's libraries and traces its Python before it can look the machine code up. When
+:func:`enable` d (the command line does, through :func:`enable_caches`), each stage of the fit
+wrapped by :func:`kept` is exported with :mod:`jax.export` (StableHLO, serialised) the first
 time it runs on a shape and saved in ``<cache>/programs``; a later process loads the export
 instead of tracing, and the compilation cache serves its code.
 
@@ -11,6 +11,9 @@ A program is keyed by its stage, its static options, the shapes and dtypes of it
 JAX's version and platform, and a hash of pbrfit's own source, so that an edited or upgraded
 pbrfit never runs a stale one. A missing, unreadable or damaged file only costs the time to
 export it again.
+
+This module imports no other part of pbrfit: the named tuples that travel through kept
+programs register themselves with :func:`serialisable`.
 """
 
 from __future__ import annotations
@@ -22,19 +25,35 @@ import tempfile
 
 import numpy as np
 
+__all__ = ["cache_dir", "disable", "enable", "enable_caches", "forget_loaded", "kept", "serialisable"]
+
 _DIR: str | None = None
 _LOADED: dict[str, object] = {}
+_SERIALISABLE: list[type] = []
+
+
+def serialisable(cls: type) -> type:
+    """Class decorator: a :class:`~typing.NamedTuple` that kept programs take or return,
+    registered with :mod:`jax.export` when programs are :func:`enable` d (at once if they are)."""
+    _SERIALISABLE.append(cls)
+    if _DIR is not None:
+        _register(cls)
+    return cls
+
+
+def _register(cls: type) -> None:
+    import jax
+    try:
+        jax.export.register_namedtuple_serialization(cls, serialized_name=f"pbrfit.{cls.__name__}")
+    except ValueError:
+        pass                    # registered by an earlier enable()
+
 
 def enable(path: str) -> None:
     """Keep programs in ``path/programs`` (created if missing)."""
     global _DIR
-    import jax
-    from .render import Incidence, LightArrays, ShadingTerms
-    for cls in (Incidence, LightArrays, ShadingTerms):
-        try:
-            jax.export.register_namedtuple_serialization(cls, serialized_name=f"pbrfit.{cls.__name__}")
-        except ValueError:
-            pass                # registered by an earlier enable()
+    for cls in _SERIALISABLE:
+        _register(cls)
     folder = os.path.join(path, "programs")
     os.makedirs(folder, exist_ok=True)
     if folder != _DIR:
@@ -43,19 +62,61 @@ def enable(path: str) -> None:
 
 
 def disable() -> None:
+    """Trace and compile as usual: no program is loaded or kept."""
     global _DIR
     _DIR = None
     _LOADED.clear()
+
+
+def forget_loaded() -> None:
+    """Drop the programs loaded in this process (the next call reads them from disk again, as
+    a new process would)."""
+    _LOADED.clear()
+
+
+def cache_dir() -> str | None:
+    """Where compiled programs are kept between runs: ``$PBRFIT_CACHE_DIR``, else the user's
+    cache folder (``$XDG_CACHE_HOME/pbrfit/jax`` or ``~/.cache/pbrfit/jax``); None when
+    ``PBRFIT_CACHE_DIR`` is ``off``."""
+    path = os.environ.get("PBRFIT_CACHE_DIR")
+    if path is not None:
+        return None if path.strip().lower() in ("", "off", "0", "none") else path
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "pbrfit", "jax")
+
+
+def enable_caches() -> None:
+    """Switch on JAX's persistent compilation cache and the kept programs in :func:`cache_dir`,
+    so that a repeated ``pbrfit fit`` neither traces nor compiles what it ran once. An
+    unwritable cache folder only costs time: the caches then stay off."""
+    path = cache_dir()
+    if path is None:
+        return
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return
+    import jax
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    try:
+        enable(path)
+    except OSError:
+        pass
 
 
 @functools.cache
 def _source_hash() -> str:
     h = hashlib.sha256()
     root = os.path.dirname(os.path.abspath(__file__))
-    for name in sorted(os.listdir(root)):
-        if name.endswith(".py"):
-            with open(os.path.join(root, name), "rb") as f:
-                h.update(name.encode() + f.read())
+    for folder, dirs, files in sorted(os.walk(root)):
+        dirs.sort()
+        for name in sorted(files):
+            if name.endswith(".py"):
+                path = os.path.join(folder, name)
+                with open(path, "rb") as f:
+                    h.update(os.path.relpath(path, root).encode() + f.read())
     return h.hexdigest()
 
 

@@ -1,0 +1,39 @@
+"""The names of pbrfit's choices and its limits, and the one check of a chosen name.
+
+NumPy-free and JAX-free: the command line builds its help from these, so that
+``pbrfit --help`` answers at once. Every ``model=``, ``geometry=``, ``scale=``, ``loss=`` and
+``encoding=`` of the API and the CLI goes through :func:`check`, so that the message for an
+unknown name is the same everywhere.
+"""
+
+from __future__ import annotations
+
+from .errors import InputError
+
+__all__ = ["ALPHA_MIN", "ENCODINGS", "GEOMETRIES", "LOSSES", "MODELS", "SCALES", "check"]
+
+#: Parametrisations of a material: albedo/metallic/roughness or F0/diffuse/roughness.
+MODELS = ("metallic", "specular")
+#: The selectable shadowing-masking terms.
+GEOMETRIES = ("schlick-ggx", "smith-ggx")
+#: Camera unknowns a fit can solve for: none, one exposure, or one scale per channel.
+SCALES = ("none", "exposure", "white-balance")
+#: Losses: plain least squares, or robust ones solved by iteratively reweighted least squares.
+LOSSES = ("linear", "huber", "cauchy")
+#: How integer image files encode their values.
+ENCODINGS = ("srgb", "linear")
+#: Smallest GGX alpha (as in Mitsuba 3): keeps the NDF finite as roughness -> 0.
+ALPHA_MIN = 1e-3
+
+_CHOICES = {"model": MODELS, "geometry": GEOMETRIES, "scale": SCALES, "loss": LOSSES,
+            "encoding": ENCODINGS}
+
+
+def check(kind: str, value):
+    """``value`` if it is one of the choices of ``kind`` (``"model"``, ``"geometry"``,
+    ``"scale"``, ``"loss"``, ``"encoding"``), else an :class:`~pbrfit.errors.InputError`
+    that lists them."""
+    names = _CHOICES[kind]
+    if value not in names:
+        raise InputError(f"unknown {kind} {value!r}; choose one of {', '.join(names)}")
+    return value

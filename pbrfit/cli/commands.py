@@ -1,0 +1,218 @@
+"""One function per command: ``cmd_NAME(args) -> exit code``, each a thin layer over the API."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import numpy as np
+
+from ..errors import InputError
+from ..material import Material
+from ..scene import load_scene
+from .common import EXIT_OK, check_outputs, exit_code, expand_inputs, fit_one_dataset, fit_options, is_dataset
+
+__all__ = ["cmd_calibrate", "cmd_convert", "cmd_demo", "cmd_export", "cmd_fit", "cmd_render", "cmd_table"]
+
+
+def material_from_args(args) -> Material:
+    if args.material is not None:
+        if any(v is not None for v in (args.albedo, args.metallic, args.f0, args.diffuse)):
+            raise InputError("--material cannot be combined with --albedo/--metallic/--f0/--diffuse; use one way")
+        return Material.from_table(args.material, args.roughness)
+    if args.f0 is not None or args.diffuse is not None:
+        if args.f0 is None or args.diffuse is None or args.albedo is not None or args.metallic is not None:
+            raise InputError("the specular workflow needs both --f0 and --diffuse (and no --albedo/--metallic)")
+        return Material.specular_workflow(args.f0, args.diffuse, args.roughness)
+    if args.albedo is not None or args.metallic is not None:
+        return Material.metallic_workflow(args.albedo if args.albedo is not None else (0.5,) * 3,
+                                          args.metallic if args.metallic is not None else 0.0,
+                                          args.roughness)
+    raise InputError("no material given; pass --material NAME (e.g. gold), --albedo/--metallic, "
+                     "or --f0/--diffuse")
+
+
+def cmd_render(args) -> int:
+    from ..imageio import write_image
+    from ..shading import render
+    from ..synthetic import add_noise
+
+    check_outputs(args, "output")
+    scene = load_scene(args.scene)
+    material = material_from_args(args)
+    if not args.noise >= 0:
+        raise InputError(f"--noise must be a number >= 0, got {args.noise:g}")
+    image = render(material, scene, geometry=args.geometry)
+    if args.noise > 0:
+        image = add_noise(image, args.noise, args.seed)
+    write_image(args.output, image, encoding=args.encoding, bits=args.bits, force=args.force)
+    print(f"wrote {args.output} ({scene.camera.width}x{scene.camera.height}, {material.model} workflow, "
+          f"F0 {', '.join(f'{v:.3f}' for v in material.f0)}, roughness {material.roughness:g})")
+    return EXIT_OK
+
+
+def _finish_fit(args, image, result, scene, truth=None, image_path=None) -> int:
+    from ..files import write_text
+    from ..shading import render
+
+    if getattr(args, "export", None):
+        from ..exports import export
+        for w in export(result.material, args.export, result=result.to_dict(), force=args.force):
+            print(f"pbrfit: warning: {args.export}: {w}", file=sys.stderr)
+        print(f"wrote {args.export}")
+    if args.json:
+        data = {"image": image_path, **result.to_dict()} if image_path else result.to_dict()
+        write_text(args.json, json.dumps(data, indent=2) + "\n", force=args.force)
+    if args.plot and image is not None:   # a dataset's figure is drawn by plot_dataset_fit
+        from ..plot import plot_fit
+        fitted = render(result.material, scene, geometry=result.geometry) * result.camera_scale
+        plot_fit(args.plot, image, fitted, result, truth=truth, force=args.force)
+    return exit_code(args, result)
+
+
+def cmd_fit(args) -> int:
+    from ..fitting import fit
+    from ..imageio import read_image
+
+    inputs = expand_inputs(args.image)
+    if len(inputs) > 1 or args.jsonl:
+        from .jsonl import fit_many
+        return fit_many(args, inputs)
+    if args.resume:
+        raise InputError("--resume continues a --jsonl file of several inputs; pass --jsonl FILE")
+    args.image = inputs[0]
+    check_outputs(args, "json", "plot", "export")
+    if args.export:
+        from ..exports import format_of
+        format_of(args.export)
+    image_path = None
+    if args.json:
+        image_path = os.path.relpath(os.path.abspath(args.image), os.path.dirname(os.path.abspath(args.json)))
+    if is_dataset(args.image):
+        return _fit_dataset(args, image_path)
+    if args.holdout:
+        raise InputError("--holdout needs a dataset of several images (a folder or a dataset JSON)")
+    scene = load_scene(args.scene)
+    image = read_image(args.image, encoding=args.encoding)
+    mask = None
+    if args.mask:
+        from ..imageio import read_mask
+        mask = read_mask(args.mask, image.shape)
+    result = fit(image, scene, mask=mask, **fit_options(args))
+    print(f"{args.image}: {result.summary()}")
+    return _finish_fit(args, image.pixels, result, scene, image_path=image_path)
+
+
+def _fit_dataset(args, image_path) -> int:
+    from ..report import dataset_lines
+
+    dataset, result = fit_one_dataset(args, args.image)
+    print(f"{args.image} ({len(dataset.views)} images): {result.summary()}")
+    print(dataset_lines(result))
+    if args.plot:
+        from ..plot import plot_dataset_fit
+        plot_dataset_fit(args.plot, dataset, result, force=args.force)
+    return _finish_fit(args, None, result, dataset.scene, image_path=image_path)
+
+
+def cmd_export(args) -> int:
+    from ..exports import export, format_of, load_result
+
+    check_outputs(args, "output")
+    fmt = format_of(args.output, args.to)
+    warnings = []
+    material, data = load_result(args.result, warnings)
+    warnings += export(material, args.output, fmt, result=data, mitsuba_bsdf=args.mitsuba_bsdf, force=args.force)
+    for w in warnings:
+        print(f"pbrfit: warning: {w}", file=sys.stderr)
+    print(f"wrote {args.output} ({fmt}, {material.model} workflow, roughness {material.roughness:.4f}, "
+          f"alpha {material.roughness ** 2:.4f})")
+    return EXIT_OK
+
+
+def cmd_convert(args) -> int:
+    from .. import conventions as C
+
+    given = [k for k in ("roughness", "alpha", "srgb", "linear", "f0", "ior") if getattr(args, k) is not None]
+    if not given:
+        raise InputError("nothing to convert; pass --roughness, --alpha, --srgb, --linear, --f0 or --ior")
+    for k in given:
+        if not np.all(np.isfinite(getattr(args, k))):
+            raise InputError(f"--{k} must be finite, got {getattr(args, k)}")
+    fmt = lambda v: ", ".join(f"{x:.6g}" for x in np.atleast_1d(v))
+    if args.roughness is not None or args.alpha is not None:
+        r = args.roughness if args.roughness is not None else float(C.alpha_to_roughness(args.alpha))
+        if not 0 <= r <= 1:
+            raise InputError(f"roughness must be in [0, 1], got {r:g}")
+        print(f"roughness {r:.6g}  alpha {float(C.roughness_to_alpha(r)):.6g}  "
+              f"k_direct {float(C.k_direct(r)):.6g}  k_IBL {float(C.k_ibl(r)):.6g}")
+    if args.srgb is not None:
+        print(f"sRGB ({fmt(args.srgb)}) -> linear ({fmt(C.srgb_to_linear(args.srgb))})")
+    if args.linear is not None:
+        print(f"linear ({fmt(args.linear)}) -> sRGB ({fmt(C.linear_to_srgb(args.linear))})")
+    if args.f0 is not None:
+        print(f"F0 {args.f0:g} -> IOR {float(C.f0_to_ior(args.f0)):.6g} (dielectric)")
+    if args.ior is not None:
+        if args.ior < 1:
+            raise InputError(f"--ior must be >= 1, got {args.ior:g}")
+        print(f"IOR {args.ior:g} -> F0 {float(C.ior_to_f0(args.ior)):.6g}")
+    return EXIT_OK
+
+
+def cmd_calibrate(args) -> int:
+    from ..calibrate import calibrate_lights, write_directions
+
+    check_outputs(args, "output")
+    directions, images = calibrate_lights(args.folder, encoding=args.encoding)
+    for path, d in zip(images, directions):
+        print(f"  {os.path.basename(path):<24} {d[0]:+.4f} {d[1]:+.4f} {d[2]:+.4f}")
+    write_directions(args.output, directions, force=args.force)
+    print(f"wrote {args.output} ({len(directions)} light directions, camera coordinates)")
+    return EXIT_OK
+
+
+def cmd_demo(args) -> int:
+    from ..fitting import fit
+    from ..report import demo_table
+    from ..scene import default_scene
+    from ..shading import render
+    from ..synthetic import add_noise
+
+    check_outputs(args, "json", "plot")
+    scene = default_scene()
+    truth = Material.from_table("gold", 0.35)
+    print("pbrfit demo: rendering gold (roughness 0.35) in the default scene "
+          f"({scene.camera.width}x{scene.camera.height}, 3 point lights) with 1% noise, then fitting it")
+    image = add_noise(render(truth, scene), 0.01, seed=0)
+    result = fit(image, scene, model="metallic")
+    print(demo_table(truth, result))
+    return _finish_fit(args, image, result, scene, truth)
+
+
+def cmd_table(args) -> int:
+    from .. import table as T
+    from ..files import write_text
+
+    check_outputs(args, "output", "plot")
+    if args.list_sources:
+        from ..ior import DEFAULT_SOURCES, list_sources
+        default = DEFAULT_SOURCES.get(args.list_sources)
+        for name in list_sources(args.list_sources):
+            print(name + ("   (default)" if default and name.endswith("/" + default) else ""))
+        return EXIT_OK
+    if args.from_fits:
+        if args.material or args.plot:
+            raise InputError("--from-fits cannot be combined with --material or --plot")
+        rows = T.fits_table(args.from_fits)
+    else:
+        rows = T.f0_table(args.material or None, colourspace=args.colourspace, clip=args.clip)
+    text = T.format_rows(rows, args.format, compare=args.compare)
+    if args.output:
+        write_text(args.output, text, force=args.force)
+        print(f"wrote {args.output} ({len(rows)} rows)")
+    else:
+        print(text, end="")
+    if args.plot:
+        T.plot_swatches(args.plot, rows, force=args.force)
+    return EXIT_OK

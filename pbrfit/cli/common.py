@@ -1,0 +1,86 @@
+"""What the commands share: exit codes, output checks, inputs, and the fit options given."""
+
+from __future__ import annotations
+
+import glob
+import os
+import sys
+
+from ..errors import InputError
+
+__all__ = ["EXIT_INPUT", "EXIT_INTERNAL", "EXIT_NOT_CONVERGED", "EXIT_OK", "PLOT_EXTS", "check_outputs",
+           "exit_code", "expand_inputs", "fit_one_dataset", "fit_options", "is_dataset"]
+
+EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
+
+#: The figure formats ``--plot`` writes.
+PLOT_EXTS = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+
+
+def check_outputs(args, *names: str) -> None:
+    """Fail before any work is done if an output cannot be written: an existing file without
+    --force, a missing folder, a figure format matplotlib cannot write, two outputs on one path."""
+    from ..files import atomic_output
+
+    paths = [(name, getattr(args, name)) for name in names if getattr(args, name, None)]
+    seen = {}
+    for name, path in paths:
+        atomic_output(path, force=args.force)   # checks existence and folder; writes nothing
+        if name == "plot" and os.path.splitext(path)[1].lower() not in PLOT_EXTS:
+            raise InputError(f"cannot write the figure {path}: use one of {', '.join(PLOT_EXTS)}")
+        key = os.path.abspath(path)
+        if key in seen:
+            raise InputError(f"--{seen[key]} and --{name} both write {path}; give them different files")
+        seen[key] = name
+
+
+def exit_code(args, result) -> int:
+    """0, or 3 for a fit that did not converge (or, with --strict, is not identifiable)."""
+    if not result.converged:
+        print(f"pbrfit: warning: the fit did not converge ({result.message})", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
+    if getattr(args, "strict", False) and not result.identifiable:
+        print("pbrfit: warning: --strict: the fit converged but not every parameter is identifiable "
+              "(see the warnings above)", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
+    return EXIT_OK
+
+
+def is_dataset(path: str) -> bool:
+    return os.path.isdir(path) or path.lower().endswith(".json")
+
+
+def expand_inputs(paths) -> list[str]:
+    """The inputs, with quoted glob patterns expanded (sorted); a pattern that matches nothing
+    is an error naming it."""
+    out = []
+    for path in paths:
+        if not os.path.exists(path) and any(c in path for c in "*?["):
+            matches = sorted(glob.glob(path))
+            if not matches:
+                raise InputError(f"no file matches {path}; check the pattern")
+            out += matches
+        else:
+            out.append(path)
+    return list(dict.fromkeys(out))      # a file matched twice is fitted once
+
+
+def fit_options(args) -> dict:
+    """The fit options the command line was given; the rest keep the API's defaults (which
+    differ between single images and datasets)."""
+    if args.max_steps < 1:
+        raise InputError(f"--max-steps must be at least 1, got {args.max_steps}")
+    given = {"model": args.model, "geometry": args.geometry, "max_steps": args.max_steps}
+    given.update({name: getattr(args, name) for name in ("scale", "loss") if getattr(args, name) is not None})
+    return given
+
+
+def fit_one_dataset(args, path):
+    """``(dataset, result)`` of a dataset folder or JSON, with the command's options."""
+    from ..photos import fit_dataset, load_dataset
+
+    if args.scene or args.mask:
+        raise InputError("--scene and --mask apply to single images; a dataset carries its lights and mask")
+    dataset = load_dataset(path, encoding=args.encoding)
+    return dataset, fit_dataset(dataset, **fit_options(args), holdout=args.holdout or 0.0, seed=args.seed,
+                                edge=args.edge)

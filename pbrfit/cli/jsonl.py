@@ -1,0 +1,176 @@
+"""Several inputs: one JSON line each, appended and flushed as each finishes, with ``--resume``.
+
+The protocol of a ``--jsonl`` file: each line is ``{"input": PATH, ...result}`` (a
+:class:`~pbrfit.result.FitResult`'s JSON, or ``status: failed`` with ``error``); a line is
+written whole and flushed to disk before the next fit starts, so an interrupted run keeps
+every finished line; a torn last line (the run was killed while writing it) is dropped and
+its input fitted again; ``--resume`` keeps the complete lines and fits only the inputs not in
+them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+from ..errors import InputError
+from ..result import FitFailure, Status
+from ..scene import load_scene
+from .common import EXIT_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, fit_one_dataset, fit_options, is_dataset
+
+__all__ = ["Progress", "ResultLog", "fit_many", "read_jsonl"]
+
+
+def read_jsonl(path: str) -> tuple[list[str], set[str]]:
+    """The complete lines of a --jsonl file and the inputs they finished; a torn last line (the
+    run was killed while writing it) is dropped."""
+    with open(path, encoding="utf-8") as f:
+        lines = f.read().split("\n")
+    kept, done = [], set()
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+            done.add(record["input"])
+        except (ValueError, KeyError, TypeError):
+            if i >= len(lines) - 2:          # the last line, cut short: fitted again
+                break
+            raise InputError(f"{path} line {i + 1} is not a pbrfit result line; pass another --jsonl file "
+                             "or --force to start it again") from None
+        kept.append(line)
+    return kept, done
+
+
+class ResultLog:
+    """Where the lines go: ``path`` (created, continued with ``resume``, or replaced with
+    ``force``), or standard output when ``path`` is None. ``done`` holds the inputs already
+    in the file."""
+
+    def __init__(self, path: str | None, *, resume: bool, force: bool):
+        from ..files import atomic_output, write_text
+
+        self.path, self.done, self.out = path, set(), sys.stdout
+        if path is None:
+            return
+        if os.path.exists(path) and resume:
+            kept, self.done = read_jsonl(path)
+            write_text(path, "".join(line + "\n" for line in kept), force=True)
+        else:
+            if resume:
+                raise InputError(f"--resume: {path} does not exist yet; drop --resume to start it")
+            if os.path.exists(path) and not force:
+                raise InputError(f"{path} already exists; pass --resume to continue it or --force to "
+                                 "start it again")
+            atomic_output(path, force=True)          # checks the folder; writes nothing
+            write_text(path, "", force=True)
+        self.out = open(path, "a", encoding="utf-8")
+
+    def write(self, path: str, record: dict) -> None:
+        """One input's line, flushed to disk."""
+        self.out.write(json.dumps({"input": path, **record}) + "\n")
+        self.out.flush()
+        if self.out is not sys.stdout:
+            os.fsync(self.out.fileno())
+
+    def close(self) -> None:
+        if self.out is not sys.stdout:
+            self.out.close()
+
+
+class Progress:
+    """``fit 37/100  4.1 inputs/s  15 s left`` on standard error when it is a terminal."""
+
+    def __init__(self, total: int, done: int):
+        self.total, self.start_done, self.done = total, done, done
+        self.t0 = time.perf_counter()
+        self.live = sys.stderr.isatty()
+
+    def update(self, n: int = 1):
+        self.done += n
+        if not self.live:
+            return
+        rate = (self.done - self.start_done) / max(time.perf_counter() - self.t0, 1e-9)
+        left = (self.total - self.done) / rate if rate > 0 else float("inf")
+        print(f"\r  fit {self.done}/{self.total}  {rate:.1f} inputs/s  {left:.0f} s left   ",
+              end="", file=sys.stderr, flush=True)
+
+    def close(self):
+        if self.live:
+            print(file=sys.stderr)
+
+
+def fit_many(args, inputs) -> int:
+    """Several inputs, one line each in a :class:`ResultLog`. Images sharing the scene are
+    fitted in vectorised batches of ``--batch`` (:func:`pbrfit.fitting.fit_batch`), so that
+    lines appear as each batch finishes; datasets one by one."""
+    for name in ("json", "plot", "export"):
+        if getattr(args, name):
+            raise InputError(f"--{name} writes one input's result; with several inputs use --jsonl FILE")
+    if args.batch < 1:
+        raise InputError(f"--batch must be at least 1, got {args.batch}")
+    if args.resume and not args.jsonl:
+        raise InputError("--resume continues a --jsonl file of several inputs; pass --jsonl FILE")
+    if any(not is_dataset(p) for p in inputs):   # a bad --scene/--model fails before --jsonl is created
+        from ..fitting import Options
+        load_scene(args.scene)
+        Options(**fit_options(args))
+    log = ResultLog(args.jsonl, resume=args.resume, force=args.force)
+    todo = [p for p in inputs if p not in log.done]
+    if log.done:
+        print(f"pbrfit: resuming {args.jsonl}: {len(inputs) - len(todo)} inputs already fitted, "
+              f"{len(todo)} to go", file=sys.stderr)
+    counts = {status: 0 for status in Status}
+    progress = Progress(len(inputs), len(inputs) - len(todo))
+
+    def emit(path, record):
+        status = Status(record.get("status", Status.FAILED))
+        if status == Status.CONVERGED and args.strict and not record.get("identifiable", True):
+            status = Status.NOT_CONVERGED
+        counts[status] += 1
+        log.write(path, record)
+        progress.update()
+
+    try:
+        for path in [p for p in todo if is_dataset(p)]:
+            try:
+                emit(path, fit_one_dataset(args, path)[1].to_dict())
+            except InputError as e:
+                emit(path, FitFailure(str(e)).to_dict())
+        images = [p for p in todo if not is_dataset(p)]
+        if images:
+            _fit_images(args, images, emit)
+    finally:
+        progress.close()
+        log.close()
+    where = f" -> {args.jsonl}" if args.jsonl else ""
+    print(f"pbrfit: {counts[Status.CONVERGED]} converged, {counts[Status.NOT_CONVERGED]} not converged, "
+          f"{counts[Status.FAILED]} failed, of {len(todo)} inputs{where}", file=sys.stderr)
+    if counts[Status.FAILED]:
+        return EXIT_INPUT
+    return EXIT_NOT_CONVERGED if counts[Status.NOT_CONVERGED] else EXIT_OK
+
+
+def _fit_images(args, paths, emit) -> None:
+    from .. import fitting
+    from ..imageio import read_image, read_mask
+
+    scene = load_scene(args.scene)
+    for first in range(0, len(paths), args.batch):
+        chunk, images, masks = [], [], []
+        for path in paths[first:first + args.batch]:
+            try:
+                image = read_image(path, encoding=args.encoding)
+                masks.append(read_mask(args.mask, image.shape) if args.mask else None)
+            except InputError as e:
+                emit(path, FitFailure(str(e)).to_dict())
+                continue
+            chunk.append(path)
+            images.append(image)
+        if not chunk:
+            continue
+        results = fitting.fit_batch(images, scene, masks=masks, **fit_options(args))
+        for path, result in zip(chunk, results):
+            emit(path, result.to_dict())

@@ -1,0 +1,78 @@
+"""Files pbrfit writes and small text files it reads.
+
+Every output goes to a temporary file beside its target and is renamed into place when
+complete (:class:`atomic_output`), so a failed or interrupted write never leaves a
+half-written file, and an existing file is only replaced when asked (``force``).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+from .errors import InputError
+
+__all__ = ["atomic_output", "read_lines", "write_text"]
+
+
+class atomic_output:
+    """Context manager yielding a temporary path beside ``path`` (same extension); on success
+    it is renamed onto ``path``, on error removed. Refuses to overwrite unless ``force``."""
+
+    def __init__(self, path: str | os.PathLike, *, force: bool = False):
+        self.path = os.fspath(path)
+        if os.path.isdir(self.path):
+            raise InputError(f"cannot write {self.path}: it is a folder; give a file name")
+        if os.path.exists(self.path) and not force:
+            raise InputError(f"{self.path} already exists; pass --force to overwrite it (force=True from Python)")
+        directory = os.path.dirname(os.path.abspath(self.path))
+        if not os.path.isdir(directory):
+            parent = directory
+            while parent and not os.path.exists(parent):
+                parent = os.path.dirname(parent)
+            if os.path.exists(parent) and not os.path.isdir(parent):
+                raise InputError(f"cannot write {self.path}: {parent} is a file, not a folder; choose another path")
+            raise InputError(f"cannot write {self.path}: folder {directory} does not exist; create it first")
+        try:   # a file that vanishes on close: the folder takes new files (permissions, read-only mounts)
+            tempfile.TemporaryFile(dir=directory).close()
+        except OSError as e:
+            raise InputError(f"cannot write {self.path}: folder {directory} is not writable ({e.strerror}); "
+                             "choose a folder you can write to") from None
+
+    def __enter__(self) -> str:
+        directory, name = os.path.split(os.path.abspath(self.path))
+        base, ext = os.path.splitext(name)
+        try:
+            fd, self.tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=f".tmp{ext}", dir=directory)
+        except OSError as e:
+            raise InputError(f"cannot write {self.path} ({e.strerror}); choose a folder you can write to") from None
+        os.close(fd)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(self.tmp, 0o666 & ~umask)   # mkstemp makes 0600; outputs get the usual mode
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            os.replace(self.tmp, self.path)
+        elif os.path.exists(self.tmp):
+            os.remove(self.tmp)
+        return False
+
+
+def write_text(path: str | os.PathLike, text: str, *, force: bool = False) -> None:
+    """Write a text file (JSON, tables, light files) atomically; see :class:`atomic_output`."""
+    with atomic_output(path, force=force) as tmp:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+
+
+def read_lines(path: str, what: str) -> list[str]:
+    """The non-empty lines of a small text file, or an :class:`InputError` saying why not."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return [line.strip() for line in f if line.strip()]
+    except FileNotFoundError:
+        raise InputError(f"{what} {path} does not exist; add it") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read {what} {path} ({e}); pass a readable UTF-8 text file") from None

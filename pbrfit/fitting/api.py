@@ -1,0 +1,142 @@
+"""The fitting API: :func:`fit` one image, :func:`fit_batch` many."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import time
+from typing import Any
+
+import jax
+import numpy as np
+
+from ..errors import InputError
+from ..result import FitFailure, FitResult
+from ..scene import Scene
+from .options import Options
+from .pipeline import solve, solve_batch, to_result
+from .samples import coarse, image_samples, scene_samples
+from .schedule import Lanes, chunk_size, in_threads, pad_samples
+
+__all__ = ["fit", "fit_batch"]
+
+
+def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlick-ggx",
+        mask=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
+        rtol: float = 1e-4, atol: float = 1e-5, dtype: str = "float32") -> FitResult:
+    """Recover a material from an image of the scene's sphere.
+
+    Parameters
+    ----------
+    image
+        An :class:`~pbrfit.imageio.Image` from :func:`~pbrfit.imageio.read_image` (its clipped
+        pixels are left out) or an array ``(height, width, 3)`` of **linear** radiance.
+    scene
+        The camera, sphere and lights the image was taken with.
+    model
+        ``"metallic"`` (albedo, metallic, roughness) or ``"specular"`` (F0, diffuse albedo,
+        roughness).
+    geometry
+        ``"schlick-ggx"`` (the lecture's, default) or ``"smith-ggx"``.
+    mask
+        Optional boolean ``(height, width)`` array; False pixels are left out.
+    scale
+        Camera unknowns to solve for: ``"none"`` (the scene's lights and exposure are exact),
+        ``"exposure"`` (one unknown factor) or ``"white-balance"`` (one per channel).
+    loss
+        ``"linear"`` least squares, or the robust ``"huber"`` / ``"cauchy"`` (iteratively
+        reweighted) against outliers such as interreflections and dust.
+    max_steps, rtol, atol
+        Levenberg-Marquardt step limit and tolerances (RMS norm, on the parameters and on the
+        residuals in units of the image's mean).
+    dtype
+        ``"float32"`` (default) or ``"float64"``, which needs JAX's 64-bit mode
+        (``JAX_ENABLE_X64=1``): rounding then no longer limits noise-free fits of very sharp
+        highlights, where one float32 step of ``n.h`` moves the GGX peak by a few percent.
+    """
+    started = time.perf_counter()
+    options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype)
+    samples = image_samples(image, scene, mask, options.dtype)
+    sol = solve(samples.target, samples.weight, samples.incidence, coarse(len(samples.target)), options)
+    return to_result(sol, options, n_clipped=samples.n_clipped, seconds=time.perf_counter() - started)
+
+
+def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schlick-ggx",
+              masks=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
+              rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 256,
+              memory_budget: float = 512e6, devices=None, dtype: str = "float32",
+              threads: int | None = None) -> list:
+    """:func:`fit` over many images at once: vmapped, sharded over ``devices`` (all of JAX's
+    devices by default, every host's in a multi-host run) with :mod:`jax.sharding`, in chunks
+    so that memory stays bounded for any number of images.
+
+    ``images`` is a sequence of images (arrays or :class:`~pbrfit.imageio.Image`) or one array
+    ``(B, H, W, 3)``; ``scenes`` one :class:`~pbrfit.scene.Scene` for all or one per image;
+    ``masks`` None or one per image. Returns one entry per image, in order: a
+    :class:`~pbrfit.result.FitResult` (check ``converged``) or a
+    :class:`~pbrfit.result.FitFailure` for an image that cannot be fitted -- one bad image
+    never fails the others. The results are :func:`fit`'s image by image. Images with the
+    same number of lights share one compiled solver (sample counts are padded up to a
+    multiple of 256). ``chunk_size`` bounds the images held prepared at once, and
+    ``memory_budget`` (bytes) lowers it for large images. Each chunk is solved in the lanes of
+    :mod:`pbrfit.fitting.schedule`, split between ``threads`` lane schedulers (2 by default;
+    1 in a multi-host run, whose processes must issue their programs in the same order).
+    """
+    options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype)
+    images = list(images)
+    n = len(images)
+    scenes = list(scenes) if isinstance(scenes, (list, tuple)) else [scenes] * n
+    masks = [None] * n if masks is None else list(masks)
+    if len(scenes) != n or len(masks) != n:
+        raise InputError(f"fit_batch got {n} images but {len(scenes)} scenes and {len(masks)} masks; "
+                         "pass one scene (or one per image) and one mask per image")
+    devices = list(jax.devices() if devices is None else devices)
+    lanes = Lanes.over(devices)
+    workers = (1 if jax.process_count() > 1 else 2) if threads is None else int(threads)
+    if workers < 1:
+        raise InputError(f"fit_batch got threads={threads}; pass 1 or more (or None for the default)")
+    out: list = [None] * n
+    groups: dict[int, list] = {}
+    seen: dict[int, Any] = {}      # one scene for many images: its samples computed once
+    for i in range(n):
+        try:
+            if id(scenes[i]) not in seen:
+                seen[id(scenes[i])] = scene_samples(scenes[i], options.dtype)
+            samples = image_samples(images[i], scenes[i], masks[i], options.dtype, seen[id(scenes[i])])
+        except InputError as e:
+            out[i] = FitFailure(str(e))
+            continue
+        groups.setdefault(samples.incidence.n_dot_l.shape[-1], []).append((i, samples))
+    for items in groups.values():
+        n_samples = -(-max(len(s.target) for _, s in items) // 256) * 256
+        size = min(chunk_size, _chunk_limit(n_samples, options, memory_budget), len(items))
+        for first in range(0, len(items), size):
+            chunk = items[first:first + size]
+            t0 = time.perf_counter()
+            lane_count = min(-(-size // workers), lanes.count)
+
+            def run(part):
+                with jax.default_device(devices[0]) if len(devices) == 1 else contextlib.nullcontext():
+                    batch = pad_samples([(s.target, s.weight, s.incidence) for _, s in part], n_samples, lane_count)
+                    solved = solve_batch(*batch, coarse(n_samples), options, lanes)[:len(part)]
+                return [(i, _result(sol, s, n_samples, options)) for (i, s), sol in zip(part, solved)]
+
+            done = in_threads(chunk, workers, run)
+            seconds = (time.perf_counter() - t0) / len(chunk)
+            for i, result in done:
+                out[i] = dataclasses.replace(result, seconds=seconds) if isinstance(result, FitResult) else result
+    return out
+
+
+def _chunk_limit(n_samples: int, options: Options, budget: float) -> int:
+    return chunk_size(n_samples, options.parametrisation.size, budget)
+
+
+def _result(sol, samples, n_samples: int, options: Options):
+    """One element of a batch: its solution cut back to its own samples, as a result."""
+    if not np.all(np.isfinite(sol.p)):
+        return FitFailure("the fit produced non-finite parameters; check the image and scene")
+    m = len(samples.target)
+    sol = sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
+                       jac=sol.jac.reshape(3, n_samples, -1)[:, :m].reshape(3 * m, -1))
+    return to_result(sol, options, n_clipped=samples.n_clipped, seconds=0.0)

@@ -1,0 +1,46 @@
+"""One Levenberg-Marquardt solve of the residuals, some parameters held: what each round of
+the active set runs, and what the scheduler runs in segments.
+
+The solver itself is :mod:`pbrfit.fitting.solver` (optimistix, adapted), imported only when
+this is traced.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .objective import residuals
+
+__all__ = ["LOSS_FLOOR", "levenberg_marquardt"]
+
+#: Rounding noise of the float32 loss, per residual, in units of the image's mean squared: a
+#: highlight 100x the mean carries ~1e-5 of rounding, so two evaluations of the same optimum
+#: can differ by this much.
+LOSS_FLOOR = 1e-9
+
+
+@functools.partial(jax.jit, static_argnames=("model", "geometry", "scale", "max_steps", "jac", "descent"))
+def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, model, geometry, scale, max_steps,
+                        rtol, atol, jac="fwd", descent="qr-once"):
+    """Levenberg-Marquardt from ``p_start`` and a trust region of ``step_size``, unbounded,
+    with the parameters where ``fixed`` is True held at their start. Returns the parameters,
+    the cost, the :class:`~pbrfit.result.Stop` code, whether the step limit stopped it, the
+    number of steps, the gradient of the cost (for the active set) and the trust region's last
+    size (for a fit that continues). ``jac`` and ``descent`` are the choices
+    ``experiments/solver_choices.py`` measures (:func:`pbrfit.fitting.solver.least_squares`)."""
+    from . import solver  # optimistix: imported only when this is traced
+
+    args = (target, weight, terms)
+    fn = lambda y, a: residuals(jnp.where(fixed, p_start, y), a, model, geometry, scale)  # noqa: E731
+    precision = (np.finfo(target.dtype).eps / np.finfo(np.float32).eps) ** 2
+    value, result, hit_limit, steps, size = solver.least_squares(
+        fn, p_start, args, rtol=rtol, atol=atol, floor=LOSS_FLOOR * precision * target.size,
+        step_size=step_size, max_steps=max_steps, jac=jac, descent=descent)
+    p = jnp.where(fixed, p_start, value)
+    cost_fn = lambda q: 0.5 * jnp.sum(jnp.square(residuals(q, args, model, geometry, scale)))  # noqa: E731
+    cost, grad = jax.value_and_grad(cost_fn)(p)
+    return p, 2.0 * cost, result, hit_limit, steps, grad, size

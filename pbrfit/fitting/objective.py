@@ -1,0 +1,61 @@
+"""The objective of a fit: residuals ``weight * (k * render(p) - image)`` at the samples,
+and their Jacobian.
+
+The render comes from the samples' :class:`~pbrfit.shading.ShadingTerms` (one pass of the GGX
+lobe per evaluation, two for a Jacobian), and the camera scale ``k`` is solved in closed form
+inside (:meth:`~pbrfit.fitting.options.CameraScale.best`, variable projection), so the solver
+only sees the material's parameters. ``target`` is ``(3, N)``: the sample axis last, as in the
+shading terms.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from ..shading import radiance_from_terms
+from .options import CAMERA_SCALES, PARAMETRISATIONS
+
+__all__ = ["evaluate", "predict", "residuals", "scaled_residuals"]
+
+
+def predict(p, terms, model, geometry):
+    """The render ``(3, N)`` of parameter vector ``p`` at the samples of ``terms``."""
+    f0, diffuse, roughness = PARAMETRISATIONS[model].shading(p)
+    return radiance_from_terms(terms, f0, diffuse, roughness, geometry)
+
+
+def residuals(p, args, model, geometry, scale="none"):
+    """What the solver minimises: ``weight * (k * render - target)``, ``args`` being
+    ``(target, weight, terms)``."""
+    target, weight, terms = args
+    pred = predict(p, terms, model, geometry)
+    return weight * (CAMERA_SCALES[scale].best(pred, target, weight)[:, None] * pred - target)
+
+
+@functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
+def scaled_residuals(p, target, weight, terms, *, model, geometry, scale):
+    """Camera scale and unweighted residuals ``k * render - image`` (what IRLS reweights)."""
+    pred = predict(p, terms, model, geometry)
+    k = CAMERA_SCALES[scale].best(pred, target, weight)
+    return k, k[:, None] * pred - target
+
+
+@functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
+def evaluate(p, target, weight, terms, *, model, geometry, scale):
+    """:func:`scaled_residuals`, the Jacobian of the weighted residuals in the physical
+    parameters plus ``log k`` (what the covariance needs), and those of F0 and the diffuse
+    colour in the parameters (for their standard errors)."""
+    k, r = scaled_residuals(p, target, weight, terms, model=model, geometry=geometry, scale=scale)
+    n_k = CAMERA_SCALES[scale].size
+
+    def explicit(q):
+        pp, logk = q[:p.shape[0]], q[p.shape[0]:]
+        kk = jnp.ones(3) if n_k == 0 else jnp.broadcast_to(jnp.exp(logk), (3,))
+        return (weight * (kk[:, None] * predict(pp, terms, model, geometry) - target)).reshape(-1)
+
+    q = jnp.concatenate([p, jnp.log(jnp.maximum(k[:n_k], 1e-30))])
+    d_f0, d_diffuse = jax.jacfwd(lambda pp: PARAMETRISATIONS[model].shading(pp)[:2])(p)     # each (3, P)
+    return k, r, jax.jacfwd(explicit)(q), d_f0, d_diffuse

@@ -1,0 +1,178 @@
+"""What a fit is asked to do, validated once: :class:`Options`, and the layouts of its unknowns.
+
+A material model is a :class:`Parametrisation` (the names of its scalar parameters in vector
+order, their box, and the map to the renderer's ``(f0, diffuse, roughness)``); a camera scale
+is a :class:`CameraScale` (what the image records relative to the render, solved in closed
+form inside the residuals). Everything else in :mod:`pbrfit.fitting` reads these two tables
+rather than testing ``model == "metallic"``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from ..choices import ALPHA_MIN, check
+from ..errors import InputError
+from ..material import Material
+
+__all__ = ["CAMERA_SCALES", "PARAMETRISATIONS", "ROUGHNESS_MIN", "CameraScale", "Options", "Parametrisation",
+           "check_dtype"]
+
+#: The smallest roughness a fit reaches: ``alpha`` at its floor.
+ROUGHNESS_MIN = float(np.sqrt(ALPHA_MIN))
+
+
+@dataclasses.dataclass(frozen=True)
+class Parametrisation:
+    """The unknowns of a material model: ``names`` (one per scalar, in vector order) and the
+    box ``[lo, hi]`` each lies in."""
+
+    model: str
+    names: tuple[str, ...]
+    lo: tuple[float, ...]
+    hi: tuple[float, ...]
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    def shading(self, p):
+        """Parameter vector (JAX or NumPy) -> the renderer's ``(f0, diffuse, roughness)``."""
+        from ..brdf import f0_from_metallic
+
+        if self.model == "metallic":
+            albedo, metallic = p[:3], p[3]
+            return f0_from_metallic(albedo, metallic), albedo * (1.0 - metallic), p[4]
+        return p[:3], p[3:6], p[6]
+
+    def material(self, p) -> Material:
+        """The :class:`~pbrfit.material.Material` of a parameter vector."""
+        if self.model == "metallic":
+            return Material.metallic_workflow(p[:3], p[3], p[4])
+        return Material.specular_workflow(p[:3], p[3:6], p[6])
+
+    def vector(self, material: Material) -> np.ndarray:
+        """The parameter vector of ``material`` (the inverse of :meth:`material`)."""
+        if self.model == "metallic":
+            return np.array([*material.albedo, material.metallic, material.roughness])
+        return np.array([*material.f0, *material.albedo, material.roughness])
+
+
+PARAMETRISATIONS = {
+    "metallic": Parametrisation(
+        "metallic", names=("albedo_r", "albedo_g", "albedo_b", "metallic", "roughness"),
+        lo=(0.0, 0.0, 0.0, 0.0, ROUGHNESS_MIN), hi=(1.0, 1.0, 1.0, 1.0, 1.0)),
+    "specular": Parametrisation(
+        "specular", names=("f0_r", "f0_g", "f0_b", "diffuse_r", "diffuse_g", "diffuse_b", "roughness"),
+        lo=(0.0,) * 6 + (ROUGHNESS_MIN,), hi=(1.0,) * 7),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraScale:
+    """Camera unknowns: what the image records per channel is ``k * render``, with ``k`` 1
+    (``"none"``), one factor (``"exposure"``) or one per channel (``"white-balance"``),
+    solved in closed form (variable projection). ``names`` are its unknowns as the covariance
+    sees them, in log space."""
+
+    name: str
+    names: tuple[str, ...]
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    def best(self, pred, target, weight):
+        """The ``k`` (3,) that best maps ``pred`` onto ``target`` (both ``(3, N)``) in weighted
+        least squares."""
+        import jax.numpy as jnp
+
+        if self.name == "none":
+            return jnp.ones(3, pred.dtype)
+        w2 = jnp.square(weight)
+        num, den = jnp.sum(w2 * pred * target, -1), jnp.sum(w2 * pred * pred, -1)
+        if self.name == "exposure":
+            return jnp.full(3, jnp.sum(num) / jnp.maximum(jnp.sum(den), 1e-30))
+        return num / jnp.maximum(den, 1e-30)
+
+    def report(self, k) -> tuple[float | None, tuple[float, float, float] | None]:
+        """``(exposure, white_balance)`` of a solved ``k``: None where not fitted; the white
+        balance with green = 1 and the exposure its green factor."""
+        if self.name == "exposure":
+            return float(k[0]), None
+        if self.name == "white-balance":
+            return float(k[1]), tuple(float(v) for v in k / k[1])
+        return None, None
+
+
+CAMERA_SCALES = {
+    "none": CameraScale("none", ()),
+    "exposure": CameraScale("exposure", ("log_exposure",)),
+    "white-balance": CameraScale("white-balance", ("log_scale_r", "log_scale_g", "log_scale_b")),
+}
+
+
+def check_dtype(dtype) -> str:
+    """``"float32"`` or ``"float64"`` (the latter only in JAX's 64-bit mode)."""
+    name = np.dtype(dtype).name if dtype in ("float32", "float64", np.float32, np.float64) else str(dtype)
+    if name not in ("float32", "float64"):
+        raise InputError(f"unknown dtype {dtype!r}; choose float32 or float64")
+    import jax
+    if name == "float64" and not jax.config.jax_enable_x64:
+        raise InputError("float64 needs JAX's 64-bit mode: set JAX_ENABLE_X64=1 in the environment "
+                         "(or call jax.config.update('jax_enable_x64', True) before the first fit)")
+    return name
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """How to fit, checked on construction (an :class:`~pbrfit.errors.InputError` names a bad
+    value and what to pass instead).
+
+    ``model`` and ``geometry`` choose the BRDF's parametrisation and shadowing term; ``scale``
+    the camera unknowns; ``loss`` least squares (``"linear"``) or a robust loss by IRLS;
+    ``max_steps``, ``rtol``, ``atol`` the Levenberg-Marquardt step limit (per round of the
+    active set) and tolerances (RMS norm, on the parameters and on the residuals in units of
+    the image's mean); ``dtype`` the float width of the whole fit; ``irls_steps`` the most
+    reweightings of a robust loss."""
+
+    model: str = "metallic"
+    geometry: str = "schlick-ggx"
+    scale: str = "none"
+    loss: str = "linear"
+    max_steps: int = 256
+    rtol: float = 1e-4
+    atol: float = 1e-5
+    dtype: str = "float32"
+    irls_steps: int = 5
+
+    def __post_init__(self):
+        for kind in ("model", "geometry", "scale", "loss"):
+            check(kind, getattr(self, kind))
+        for name in ("max_steps", "irls_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise InputError(f"{name} must be a whole number >= 1, got {value!r}")
+        for name in ("rtol", "atol"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value) \
+                    or value <= 0:
+                raise InputError(f"{name} must be a finite number > 0, got {value!r}")
+        object.__setattr__(self, "dtype", check_dtype(self.dtype))
+
+    @property
+    def parametrisation(self) -> Parametrisation:
+        return PARAMETRISATIONS[self.model]
+
+    @property
+    def camera_scale(self) -> CameraScale:
+        return CAMERA_SCALES[self.scale]
+
+    @property
+    def tags(self) -> dict[str, Any]:
+        """What a result records of these options."""
+        return {"model": self.model, "geometry": self.geometry, "scale": self.scale, "loss": self.loss}

@@ -1,0 +1,112 @@
+"""The fit, stage by stage, as the README's "How the fit works" tells it.
+
+``solve_batch(samples...)``:
+
+0. **Units.** Targets and shading terms are divided by each image's mean radiance, so that
+   tolerances do not depend on the exposure (radiance is linear in the lights' power; the
+   parameters are unchanged).
+1. **Shading terms, once** (:func:`pbrfit.shading.shading_terms`): the part of the light
+   loop that no parameter changes.
+2. **A start from the roughness profile** (:mod:`pbrfit.fitting.start`).
+3. **Levenberg-Marquardt** (:mod:`pbrfit.fitting.lm`, :mod:`pbrfit.fitting.solver`) ...
+4. ... **inside the bounds by an active set** (:mod:`pbrfit.fitting.active_set`), scheduled over
+   lanes and devices (:mod:`pbrfit.fitting.schedule`); for a robust loss, reweighted
+   (:mod:`pbrfit.fitting.robust`).
+5. **Residuals and Jacobian at the solution**, in the image's units: what
+   :func:`to_result` turns into standard errors (:mod:`pbrfit.fitting.uncertainty`) and a
+   :class:`~pbrfit.result.FitResult`.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..errors import InputError
+from ..geometry import Incidence
+from ..report import warning_text
+from ..result import FitResult, Stop
+from .options import Options
+from .robust import irls
+from .schedule import Lanes, evaluate_batch, in_lanes, shading_terms_batch, solve_bounded, start_batch
+from .uncertainty import standard_errors
+
+__all__ = ["Solution", "solve", "solve_batch", "to_result"]
+
+
+class Solution(NamedTuple):
+    """The solver core's answer for one fit, in the image's units."""
+
+    p: np.ndarray            # physical parameters, in the box
+    k: np.ndarray            # camera scale per channel (1 when not fitted)
+    residual: np.ndarray     # (M, 3) unweighted k * render - image
+    weight: np.ndarray       # (M,) final weights (0 = left out)
+    jac: np.ndarray          # Jacobian of the weighted residuals in (p, log k)
+    cost: float              # weighted sum of squares, in the image's units squared
+    result: int              # a pbrfit.result.Stop code
+    steps: int
+    d_shading: tuple         # d F0 / dp and d diffuse / dp, each (3, P)
+
+
+def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
+    """:func:`solve_batch` of one fit: ``target`` ``(N, 3)``, ``weight`` ``(N,)``, ``inc`` of
+    ``(N, L)``, the profile start looking at the samples ``coarse``."""
+    batch = jax.tree_util.tree_map(lambda x: np.asarray(x)[None], (target, weight, inc))
+    return solve_batch(*batch, coarse, options)[0]
+
+
+def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: Lanes = Lanes()) -> list[Solution]:
+    """The solver core over a batch: ``target`` ``(B, N, 3)``, ``valid`` ``(B, N)``, ``inc``
+    an :class:`~pbrfit.geometry.Incidence` of ``(B, N, L)``, placed by ``lanes``."""
+    dt = np.dtype(options.dtype)
+    target, valid = np.asarray(target, dt), np.asarray(valid, dt)
+    unit = np.array([np.mean(t[v > 0]) if np.any(v > 0) else 1.0 for t, v in zip(target, valid)])
+    unit = np.where(np.isfinite(unit) & (unit > 0), unit, 1.0).astype(dt)
+    inc = jax.tree_util.tree_map(lambda x: np.asarray(x, dt), inc)
+    n = len(target)
+    terms = in_lanes(shading_terms_batch, n, lanes, inc)
+    terms = terms._replace(irradiance=terms.irradiance / unit[:, None, None, None],
+                           diffuse_basis=terms.diffuse_basis / unit[:, None, None])
+    target = np.transpose(target, (0, 2, 1)) / unit[:, None, None]
+    model = options.model
+    opts = dict(model=model, geometry=options.geometry, scale=options.scale)
+    tol = dict(max_steps=options.max_steps, rtol=np.float32(options.rtol), atol=np.float32(options.atol))
+    p = in_lanes(start_batch, n, lanes, target, valid, terms, whole=(jnp.asarray(coarse),), model=model,
+                 geometry=options.geometry)
+    solved = solve_bounded(p, target, valid, terms, lanes=lanes, **opts, **tol)
+    if options.loss == "linear":
+        p, cost, result, steps = solved
+        weight = valid
+    else:
+        p, cost, result, steps, weight = irls(solved, target, valid, terms, loss=options.loss,
+                                              irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol)
+    k, r, jac, d_f0, d_diffuse = in_lanes(evaluate_batch, n, lanes, p.astype(dt), target, weight, terms, **opts)
+    par = options.parametrisation
+    k, r, weight = (np.asarray(x, np.float64) for x in (k, r, weight))
+    return [Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], r[i].T * unit[i],
+                     weight[i], jac[i] * unit[i], float(cost[i]) * float(unit[i]) ** 2,
+                     int(result[i]), int(steps[i]), (d_f0[i], d_diffuse[i]))
+            for i in range(len(p))]
+
+
+def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float, **extra) -> FitResult:
+    """The :class:`~pbrfit.result.FitResult` of a :class:`Solution`: the material, its standard
+    errors, correlations and warnings, the camera scale and how the solver stopped."""
+    p = sol.p
+    if not np.all(np.isfinite(p)):     # never passed off as an answer
+        raise InputError("the fit produced non-finite parameters; check the image and scene")
+    used = sol.weight > 0
+    n_res = 3 * int(used.sum())
+    rms = float(np.sqrt(np.sum(np.square(sol.residual[used])) / max(n_res, 1)))
+    stderr, correlations, warnings = standard_errors(options.model, options.scale, p, sol.k, sol.jac, sol.cost,
+                                                     n_res, sol.d_shading)
+    exposure, white_balance = options.camera_scale.report(sol.k)
+    return FitResult(
+        material=options.parametrisation.material(p), geometry=options.geometry, stderr=stderr, rms=rms,
+        converged=sol.result == Stop.CONVERGED, message=Stop(sol.result).message,
+        iterations=sol.steps, seconds=seconds, n_pixels=int(used.sum()), n_clipped=n_clipped,
+        loss=options.loss, exposure=exposure, white_balance=white_balance, correlations=correlations,
+        warnings=tuple(warning_text(code, **details) for code, details in warnings), **extra)

@@ -1,0 +1,55 @@
+"""Robust losses by iteratively reweighted least squares (IRLS) around the bounded solve.
+
+Residuals are standardised by their median absolute deviation (``1.4826 * median``, the
+standard deviation under Gaussian noise), mapped to Huber or Cauchy weights, and the bounded
+solve is run again with them, until no parameter moves by more than :data:`MOVED`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .schedule import in_lanes, scaled_residuals_batch, solve_bounded
+
+__all__ = ["MOVED", "ROBUST_C", "irls", "robust_weights"]
+
+#: Tuning constants of the robust losses (95% efficiency under Gaussian noise).
+ROBUST_C = {"huber": 1.345, "cauchy": 2.385}
+#: A fit whose parameters move by less than this in a reweighting is done.
+MOVED = 1e-4
+
+
+def robust_weights(u, loss):
+    """IRLS weights of standardised residuals ``u`` for the Huber or Cauchy loss."""
+    c = ROBUST_C[loss]
+    if loss == "huber":
+        return np.where(u <= c, 1.0, c / np.maximum(u, 1e-12))
+    return 1.0 / (1.0 + (u / c) ** 2)
+
+
+def irls(solved, target, valid, terms, *, loss, irls_steps, lanes, opts, tol):
+    """Reweight and solve again, at most ``irls_steps`` times, from ``solved`` (the bounded
+    solve's ``(p, cost, result, steps)`` with 0/1 weights ``valid``), each fit of the batch
+    until it stops moving. Returns ``(p, cost, result, steps, weight)``."""
+    p, cost, result, steps = solved
+    dt = target.dtype
+    n = len(p)
+    weight = valid
+    done = np.zeros(n, bool)
+    for _ in range(irls_steps):
+        _, r = in_lanes(scaled_residuals_batch, n, lanes, p.astype(dt), target, valid, terms, **opts)
+        u = np.sqrt(np.mean(np.square(np.asarray(r)), 1))                      # (B, N)
+        sigma = np.array([1.4826 * np.median(ui[v > 0]) if np.any(v > 0) else 1.0
+                          for ui, v in zip(u, valid)])
+        sigma = np.where(sigma > 0, sigma, 1.0)
+        w_new = valid * np.sqrt(robust_weights(u / sigma[:, None], loss))
+        weight = np.where(done[:, None], weight, w_new).astype(dt)
+        p_new, cost_new, result_new, more = solve_bounded(p, target, weight, terms, lanes=lanes, **opts, **tol)
+        steps = steps + np.where(done, 0, more)
+        cost, result = np.where(done, cost, cost_new), np.where(done, result, result_new)
+        moved = np.max(np.abs(p_new - p), -1)
+        p = np.where(done[:, None], p, p_new)
+        done |= moved < MOVED
+        if done.all():
+            break
+    return p, cost, result, steps, weight

@@ -1,0 +1,143 @@
+"""Images, scene and mask -> the samples a fit sees, with every input check made once.
+
+A sample is one sphere pixel of one image: its linear target radiance, a 0/1 weight (0 for a
+masked-out or clipped pixel) and the :class:`~pbrfit.geometry.Incidence` of every light there.
+Single images (:func:`image_samples`) and photograph datasets (:mod:`pbrfit.photos`) both end
+in :func:`check_usable` and :func:`check_lit`, so that the same problem gets the same message.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import InputError
+from ..geometry import Incidence, LightArrays, PixelGeometry, incidence_kept, light_arrays, pixel_geometry
+from ..imageio import Image
+from ..scene import Scene
+
+__all__ = ["MIN_PIXELS", "NOTHING_LIT", "Samples", "SceneSamples", "check_finite", "check_lit", "check_usable",
+           "coarse", "image_samples", "scene_samples"]
+
+#: The fewest usable sphere pixels a fit accepts.
+MIN_PIXELS = 10
+
+#: The error for an image that no light reaches.
+NOTHING_LIT = ("the scene's lights reach no visible pixel of the sphere (each is behind it or has zero "
+               "power): nothing to fit; put a light on the camera's side")
+
+
+class SceneSamples(NamedTuple):
+    """What the scene alone decides: the sphere's pixels, the lights and the incidence at each
+    sphere pixel (the same for every image of the scene; a mask only changes weights)."""
+
+    geometry: PixelGeometry
+    lights: LightArrays
+    incidence: Incidence
+
+
+class Samples(NamedTuple):
+    """The samples of one fit: ``target`` ``(N, 3)`` linear radiance, ``weight`` ``(N,)`` 0/1,
+    ``incidence`` of ``(N, L)``, and how many clipped pixels were left out."""
+
+    target: np.ndarray
+    weight: np.ndarray
+    incidence: Incidence
+    n_clipped: int
+
+
+def scene_samples(scene: Scene, dtype: str = "float32") -> SceneSamples:
+    """The :class:`SceneSamples` of ``scene``, in ``dtype`` (the geometry itself computed in
+    float64, not float32 values widened)."""
+    geom = pixel_geometry(scene, dtype)
+    idx = np.flatnonzero(geom.mask)
+    lights = light_arrays(scene)
+    lights = lights._replace(**{k: np.asarray(v, dtype) for k, v in lights._asdict().items()})
+    inc = incidence_kept(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights)
+    return SceneSamples(geom, lights, inc)
+
+
+def image_samples(image, scene: Scene, mask=None, dtype: str = "float32",
+                  seen: SceneSamples | None = None) -> Samples:
+    """The :class:`Samples` of one image of ``scene`` (an :class:`~pbrfit.imageio.Image`, whose
+    clipped pixels are left out, or an array of linear radiance), after checking it; ``seen``
+    is the scene's :func:`scene_samples` when already computed."""
+    geom, lights, inc = scene_samples(scene, dtype) if seen is None else seen
+    target, weight, n_clipped = _pixels_to_fit(image, scene, mask, geom)
+    check_lit(inc, weight, lights.power)
+    return Samples(target, weight, inc, n_clipped)
+
+
+def check_usable(target, weight, name: str = "the image") -> None:
+    """Refuse samples with fewer than :data:`MIN_PIXELS` usable pixels, or black on all of them."""
+    if weight.sum() < MIN_PIXELS:
+        raise InputError(f"only {int(weight.sum())} sphere pixels are usable (clipped or masked out); "
+                         "use a darker exposure or a larger mask")
+    if not np.any(target[weight > 0] > 0):
+        raise InputError(f"{name} is black on every usable sphere pixel: nothing to fit; check the exposure "
+                         "and the lights")
+
+
+def check_finite(values, keep, name: str = "the image") -> None:
+    """Refuse NaN or Inf values ``(N, 3)`` where ``keep`` says they would be fitted (the
+    background and masked-out pixels may hold anything)."""
+    bad = ~np.isfinite(values).all(-1) & keep
+    if bad.any():
+        raise InputError(f"{name} has {int(bad.sum())} NaN or Inf pixels; repair the image (or mask "
+                         "them out) before fitting")
+
+
+def check_lit(inc: Incidence, weight, power, message: str = NOTHING_LIT) -> None:
+    """Refuse a fit where no light of ``power`` ``(L, 3)`` reaches any usable sample (every
+    parameter would be free)."""
+    lit = (np.asarray(inc.n_dot_l) > 0) & (np.asarray(power).max(-1) > 0)      # (N, L)
+    if not np.any(lit[np.asarray(weight) > 0]):
+        raise InputError(message)
+
+
+def coarse(n: int, target: int = 4096) -> np.ndarray:
+    """Every k-th of ``n`` samples, about ``target`` of them: where the profile start looks."""
+    return np.arange(0, n, max(1, n // target))
+
+
+def _pixels_to_fit(image, scene: Scene, mask, geom):
+    """Linear targets and 0/1 weights at the sphere pixels ``geom``, after checking the image."""
+    clipped = None
+    if isinstance(image, Image):
+        pixels, clipped, name = image.pixels, image.clipped, image.path
+    else:
+        pixels, name = np.asarray(image, dtype=np.float32), "the image"
+    if pixels.ndim == 2:
+        pixels = np.repeat(pixels[..., None], 3, axis=-1)
+    if pixels.ndim != 3 or pixels.shape[-1] != 3:
+        raise InputError(f"{name} has shape {pixels.shape}; pass an RGB image of shape (height, width, 3)")
+    h, w = scene.shape
+    if pixels.shape[:2] != (h, w):
+        raise InputError(f"{name} is {pixels.shape[1]}x{pixels.shape[0]} pixels but the scene's camera is "
+                         f"{w}x{h}; pass a scene whose camera matches the image")
+    # only the sphere's pixels are looked at (no full-image copies)
+    idx = np.flatnonzero(geom.mask)
+    keep = np.ones(len(idx), bool)
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (h, w):
+            raise InputError(f"mask has shape {mask.shape} but the image is {h}x{w}; pass a mask of the image's size")
+        keep = mask.ravel()[idx]
+    values = pixels.reshape(-1, 3)[idx]
+    check_finite(values, keep, name)
+    target = np.where(keep[:, None], values, 0.0).astype(np.float32)
+    n_sphere = len(idx)
+    if 0 < n_sphere < MIN_PIXELS:
+        raise InputError(f"the sphere covers only {n_sphere} pixel{'s' * (n_sphere != 1)} of the {w}x{h} image, "
+                         f"fewer than the {MIN_PIXELS} a fit needs; use a larger image")
+    n_clipped = 0
+    if clipped is not None:
+        on_sphere = clipped.ravel()[idx]
+        n_clipped = int((keep & on_sphere).sum())
+        keep &= ~on_sphere
+    if n_sphere == 0:
+        raise InputError("the sphere covers no pixel of the image; check the scene's sphere and camera")
+    weight = keep.astype(np.float32)
+    check_usable(target, weight, name)
+    return target, weight, n_clipped

@@ -1,0 +1,221 @@
+"""Where and in what order a batch's fits are solved: lanes, devices, segments, chunks, threads.
+
+Fits are solved side by side (vmapped) in *lanes*, :data:`LANES` per device; on several devices
+each call is one SPMD program whose lanes are split over them (:mod:`jax.sharding`). With more
+fits than lanes the solver runs in segments of :data:`SEGMENT` steps and a lane whose fit is done
+takes the next one (:func:`solve_bounded`). Samples of unequal count are padded by one rule,
+:func:`pad_samples`; a batch of images is taken in chunks (:func:`chunk_size`) split between
+threads (:func:`in_threads`), so that one thread's Python overlaps another's solve.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import functools
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+
+from ..aot import kept
+from ..result import ACTIVE_SET_ROUNDS, Stop
+from ..shading import shading_terms
+from .active_set import next_round
+from .lm import levenberg_marquardt
+from .objective import evaluate, scaled_residuals
+from .options import PARAMETRISATIONS
+from .start import coarse_start
+
+__all__ = ["LANES", "SEGMENT", "Lanes", "batched", "chunk_size", "evaluate_batch", "in_lanes", "in_threads",
+           "lm_batch", "pad_samples", "scaled_residuals_batch", "shading_terms_batch", "solve_bounded",
+           "start_batch", "take_rows"]
+
+#: Fits solved side by side (vmapped) in one call of the solver, per device.
+LANES = 8
+
+class Lanes(NamedTuple):
+    """Where a batch's fits are solved: ``count`` side by side (vmapped), on the default
+    device, or, with a ``sharding`` over several devices, as one SPMD program whose batch axis
+    is split over them (:mod:`jax.sharding`: each device solves ``count / devices`` lanes)."""
+    count: int = LANES
+    sharding: Any = None
+
+    @classmethod
+    def over(cls, devices) -> Lanes:
+        """:data:`LANES` lanes per device of ``devices`` (one: no sharding)."""
+        if len(devices) == 1:
+            return cls()
+        mesh = jax.sharding.Mesh(np.asarray(devices), ("fits",))
+        return cls(LANES * len(devices), jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("fits")))
+
+    def size(self, n: int) -> int:
+        """The lanes a batch of ``n`` fits needs: ``count`` at most, a whole number per device."""
+        if self.sharding is None:
+            return min(self.count, n)
+        d = len(self.sharding.mesh.devices.flat)
+        return min(self.count, -(-n // d) * d)
+
+    def put(self, tree, whole=False):
+        """Host arrays placed for a call: split along their first (batch) axis over the devices,
+        or, ``whole``, on each of them. Every process of a multi-host run holds all the host
+        data (it runs the same fit_batch); each supplies the parts its own devices hold."""
+        if self.sharding is None:
+            return tree
+        sharding = (jax.sharding.NamedSharding(self.sharding.mesh, jax.sharding.PartitionSpec())
+                    if whole else self.sharding)
+
+        def place(x):
+            x = np.asarray(x)
+            return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+        return jax.tree_util.tree_map(place, tree)
+
+    def get(self, tree):
+        """A call's outputs as host arrays (gathered from every process of a multi-host run)."""
+        if self.sharding is not None and jax.process_count() > 1:
+            from jax.experimental import multihost_utils
+            tree = multihost_utils.process_allgather(tree, tiled=True)
+        return jax.tree_util.tree_map(np.asarray, tree)
+
+#: Solver steps per call when more fits wait than there are lanes: a fit still running after
+#: them continues (from where it stopped) in the next call, and a finished one gives its lane
+#: to the next waiting fit, so that a slow fit holds up one lane, not a whole batch.
+SEGMENT = 4
+
+def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_SET_ROUNDS, lanes=Lanes(),
+                   segment=SEGMENT, **opts):
+    """:func:`~pbrfit.fitting.lm.levenberg_marquardt` inside the box, by the active set of
+    :func:`~pbrfit.fitting.active_set.next_round`: solve, fix or release parameters on their
+    bounds, solve again, until the set stops changing (at most ``rounds`` times; a set still
+    changing then is reported as :attr:`~pbrfit.result.Stop.UNSTABLE_BOUNDS`). Each round has
+    ``max_steps`` steps. Returns the parameters (clipped into the box), costs, stop codes and
+    steps, each with the batch axis first.
+
+    Works on a batch (``p`` is ``(B, P)``; ``target``, ``weight`` and ``terms`` have the batch
+    axis first), :class:`Lanes` ``lanes`` at a time. With more fits than lanes, the solver runs in
+    segments of ``segment`` steps (a divisor of ``max_steps``) and a lane whose fit is done
+    (or whose round is over) takes the next one: in a batch most fits take a few steps and
+    some (rough metals) ten times as many, and solving them all together for the slowest
+    one's steps would hold every lane that long."""
+    par = PARAMETRISATIONS[model]
+    lo, hi = np.asarray(par.lo), np.asarray(par.hi)
+    p = np.array(p)
+    n = len(p)
+    count = lanes.size(n)
+    seg = max_steps if n == 1 else max(d for d in range(1, min(segment, max_steps) + 1) if max_steps % d == 0)
+    fixed = np.zeros(p.shape, bool)
+    steps, round_steps, rounds_done = (np.zeros(n, np.int64) for _ in range(3))
+    stable = np.zeros(n, bool)
+    step_size = np.ones(n, target.dtype)
+    cost = np.zeros(n)
+    result = np.zeros(n, np.int64)
+    waiting = list(range(n - 1, -1, -1))     # popped from the end: in order
+    running: list[int] = []
+    while waiting or running:
+        while len(running) < count and waiting:
+            running.append(waiting.pop())
+        idx = np.array(running + running[:1] * (count - len(running)))
+        args = lanes.put(take_rows(idx, p.astype(target.dtype), fixed, step_size, target, weight, terms))
+        out = lanes.get(lm_batch(*args, model=model, max_steps=seg, **opts))
+        q, c, res, limited, more, grad, size = (x[:len(running)] for x in out)
+        still = []
+        for k, j in enumerate(running):
+            p[j], cost[j], result[j] = q[k], c[k], res[k]
+            steps[j] += more[k]
+            round_steps[j] += more[k]
+            if limited[k] and round_steps[j] < max_steps:
+                step_size[j] = size[k]          # the round goes on in the next segment
+                still.append(j)
+                continue
+            # the round is over: the active set's rule decides whether another one follows
+            turn = next_round(p[j], grad[k], fixed[j], lo, hi)
+            stable[j] = turn.stable
+            rounds_done[j] += 1
+            if not stable[j] and rounds_done[j] < rounds:
+                fixed[j], p[j] = turn.fixed, turn.p
+                round_steps[j] = 0
+                step_size[j] = 1.0
+                still.append(j)
+        running = still
+    # an unstable active set is reported, not hidden: it counts as not converged
+    result = np.where(stable, result, int(Stop.UNSTABLE_BOUNDS))
+    return np.clip(p, lo, hi), cost, result, steps
+
+
+def batched(fn, static_argnames, in_axes=0):
+    """``fn`` vmapped over the leading (batch) axis of its arguments and jitted as a whole,
+    once per shape: what the pipeline calls, a :class:`Lanes` group at a time (a batch of one:
+    ``fn`` itself, unvmapped)."""
+    @functools.partial(jax.jit, static_argnames=static_argnames)
+    def run(*args, **kwargs):
+        f = functools.partial(fn, **kwargs)
+        axes = in_axes if isinstance(in_axes, tuple) else (in_axes,) * len(args)
+        if all(jax.tree_util.tree_leaves(a)[0].shape[0] == 1 for a, ax in zip(args, axes) if ax == 0):
+            # a batch of one (a single fit): the function itself, whose loops need no
+            # batching (a vmapped loop runs while any lane runs, masking each step)
+            squeeze = [jax.tree_util.tree_map(lambda x: x[0], a) if ax == 0 else a for a, ax in zip(args, axes)]
+            return jax.tree_util.tree_map(lambda x: x[None], f(*squeeze))
+        return jax.vmap(f, in_axes=in_axes)(*args)
+    return run
+
+
+def take_rows(idx, *args):
+    """Rows ``idx`` of each batch (host) array in ``args`` (the arrays themselves when ``idx``
+    is all of them, in order: a single fit is not copied)."""
+    def rows(x):
+        return x if len(idx) == len(x) and np.array_equal(idx, np.arange(len(x))) else x[idx]
+    return [jax.tree_util.tree_map(rows, a) for a in args]
+
+
+def in_lanes(run, n, lanes, *args, whole=(), **kwargs):
+    """``run`` (a :func:`batched` function) over all ``n`` fits of a batch, placed by the
+    :class:`Lanes` ``lanes`` (the last group padded with repeats), its outputs concatenated
+    in order. ``args`` are host arrays with the batch axis first (each call gets its rows,
+    cheaper than indexing a big array inside the jit); ``whole`` follow them unbatched."""
+    count = lanes.size(n)
+    outs = []
+    for start in range(0, n, count):
+        idx = np.minimum(np.arange(start, start + count), n - 1)
+        out = lanes.get(run(*lanes.put(take_rows(idx, *args)), *lanes.put(whole, whole=True), **kwargs))
+        outs.append(jax.tree_util.tree_map(lambda x: x[:n - start], out))
+    return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)
+
+
+# The stages as the host calls them, a batch at a time, from programs kept between runs when the
+# command line asks (pbrfit.aot).
+lm_batch = kept(batched(levenberg_marquardt, ("model", "geometry", "scale", "max_steps", "rtol", "atol", "jac",
+                                              "descent")), "fitting.lm")
+start_batch = kept(batched(coarse_start, ("model", "geometry"), in_axes=(0, 0, 0, None)), "fitting.start")
+scaled_residuals_batch = kept(batched(scaled_residuals, ("model", "geometry", "scale")), "fitting.scaled_residuals")
+evaluate_batch = kept(batched(evaluate, ("model", "geometry", "scale")), "fitting.evaluate")
+shading_terms_batch = kept(jax.jit(jax.vmap(shading_terms)), "fitting.shading_terms")
+
+
+def chunk_size(n_samples: int, n_params: int, budget_bytes: float) -> int:
+    """How many fits of ``n_samples`` samples fit in ``budget_bytes`` of the largest array of
+    a batch (the Jacobian of the standard errors, float32)."""
+    return max(1, int(budget_bytes // (n_samples * 3 * (n_params + 3) * 4 * 4)))
+
+
+def pad_samples(items, n_samples: int, lanes: int):
+    """The one padding rule of a batch: each fit's samples ``(target, weight, incidence)`` padded
+    to ``n_samples`` with zeros of weight 0 (they add nothing to any sum of the fit), and a
+    batch of fewer fits than ``lanes`` padded with repeats of its last one, so that a short
+    last chunk runs the same compiled lanes. Returns stacked ``target``, ``weight``,
+    ``incidence`` with the batch axis first."""
+    def pad(x):
+        x = np.asarray(x)
+        return np.concatenate([x, np.zeros((n_samples - len(x),) + x.shape[1:], x.dtype)])
+
+    padded = list(items) + [items[-1]] * (lanes - len(items))
+    target = np.stack([pad(t) for t, _, _ in padded])
+    weight = np.stack([pad(w) for _, w, _ in padded])
+    inc = jax.tree_util.tree_map(lambda *a: np.stack([pad(x) for x in a]), *[i for _, _, i in padded])
+    return target, weight, inc
+
+
+def in_threads(items, workers: int, solve) -> list:
+    """``solve(part)`` of ``items`` split into ``workers`` interleaved parts at once, in threads;
+    the parts' outputs (lists) concatenated."""
+    parts = [items[k::workers] for k in range(min(workers, len(items)))]
+    with concurrent.futures.ThreadPoolExecutor(len(parts)) as pool:
+        return [out for part in pool.map(solve, parts) for out in part]

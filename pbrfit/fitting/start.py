@@ -1,0 +1,100 @@
+"""The start of a fit, from the roughness profile, in closed form.
+
+At a fixed roughness the render is linear in F0 and the diffuse colour
+(:class:`~pbrfit.shading.ShadingTerms`), so for each roughness of a log-spaced grid the best
+colours are a 2x2 least squares per channel; the best roughness is refined between its
+neighbours. Without this start, the same solver from a common guess lands in wrong minima.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..brdf import DIELECTRIC_F0
+from ..shading import specular_bases
+from .options import ROUGHNESS_MIN
+
+__all__ = ["PROFILE_METALLIC", "PROFILE_ROUGHNESS", "coarse_start", "profile_start"]
+
+#: The roughness values of the profile search, evenly spaced in log roughness.
+PROFILE_ROUGHNESS = tuple(float(r) for r in np.geomspace(ROUGHNESS_MIN, 1.0, 24))
+#: The metallic values tried when the profile's F0 and diffuse colour are mapped to albedo.
+PROFILE_METALLIC = tuple(float(m) for m in np.linspace(0.0, 1.0, 21))
+
+
+def profile_start(target, weight, terms, model, geometry):
+    """A start for the solver from the roughness profile, in closed form.
+
+    At a fixed roughness the render is ``u A + F0 B + C`` per channel
+    (:class:`~pbrfit.render.ShadingTerms`), linear in ``u = diffuse (1 - F0) / pi`` and
+    ``F0``: each of :data:`PROFILE_ROUGHNESS` gets its 2x2 weighted least squares per
+    channel, the best one is refined by 9 more between its neighbours and a parabola in log
+    roughness, and (metallic workflow)
+    the F0 and diffuse colour found are matched by the best of :data:`PROFILE_METALLIC` and
+    its albedo. The camera scale is left to the solver (it is solved in closed form there)."""
+    w2 = jnp.square(weight)
+    a = terms.diffuse_basis
+    dt = target.dtype
+
+    def colours(r):
+        b, c = specular_bases(r, terms, geometry)
+        y = target - c
+        aa, ab, bb = jnp.sum(w2 * a * a, -1), jnp.sum(w2 * a * b, -1), jnp.sum(w2 * b * b, -1)
+        ay, by = jnp.sum(w2 * a * y, -1), jnp.sum(w2 * b * y, -1)
+        det = jnp.maximum(aa * bb - ab * ab, 1e-12 * aa * bb + 1e-30)
+        f0 = jnp.clip((aa * by - ab * ay) / det, 0.0, 1.0)
+        u = jnp.maximum((bb * ay - ab * by) / det, 0.0)
+        diffuse = jnp.clip(jnp.pi * u / jnp.maximum(1.0 - f0, 1e-3), 0.0, 1.0)
+        return f0, diffuse, b, c
+
+    def cost(f0, diffuse, b, c):
+        pred = (diffuse * (1.0 - f0) / jnp.pi)[:, None] * a + f0[:, None] * b + c
+        return jnp.sum(w2 * jnp.square(pred - target))
+
+    def profile(log_r):
+        # one roughness after another (lax.map), not all at once (vmap): the terms of one
+        # stay in cache (measured about 3x faster on a batch)
+        costs = jax.lax.map(lambda lr: cost(*colours(jnp.exp(lr))), log_r)
+        return jnp.where(jnp.isfinite(costs), costs, jnp.inf)
+
+    # the coarse profile, then a finer one between the best point's neighbours, then a parabola
+    log_r = jnp.log(jnp.asarray(PROFILE_ROUGHNESS, dt))
+    step = log_r[1] - log_r[0]
+    best = log_r[jnp.argmin(profile(log_r))]
+    fine = best + step * jnp.linspace(-1.0, 1.0, 9, dtype=dt)
+    costs = profile(fine)
+    j = jnp.clip(jnp.argmin(costs), 1, 7)
+    c0, c1, c2 = costs[j - 1], costs[j], costs[j + 1]
+    curv = c0 - 2.0 * c1 + c2
+    ok = (jnp.argmin(costs) == j) & (curv > 0) & jnp.isfinite(curv)
+    shift = jnp.where(ok, jnp.clip(0.5 * (c0 - c2) / jnp.where(ok, curv, 1.0), -1.0, 1.0), 0.0)
+    r = jnp.clip(jnp.exp(fine[jnp.argmin(costs)] + jnp.where(ok, shift, 0.0) * step / 4.0),
+                 ROUGHNESS_MIN, 1.0)
+    f0, diffuse, b, c = colours(r)
+    if model == "specular":
+        return jnp.concatenate([f0, diffuse, r[None]])
+    # albedo (1 - m) = diffuse and 0.04 (1 - m) + m albedo = F0: for each m, the albedo that
+    # best satisfies both, ranked by the cost on the data.
+    ms = jnp.asarray(PROFILE_METALLIC, dt)
+
+    def albedo(m):
+        return jnp.clip(((1.0 - m) * diffuse + m * (f0 - DIELECTRIC_F0 * (1.0 - m)))
+                        / ((1.0 - m) ** 2 + m ** 2), 0.0, 1.0)
+
+    def cost_m(m):
+        al = albedo(m)
+        return cost(DIELECTRIC_F0 * (1.0 - m) + m * al, al * (1.0 - m), b, c)
+
+    m = ms[jnp.argmin(jax.vmap(cost_m)(ms))]
+    return jnp.concatenate([albedo(m), m[None], r[None]])
+
+
+@functools.partial(jax.jit, static_argnames=("model", "geometry"))
+def coarse_start(target, weight, terms, coarse, *, model, geometry):
+    """:func:`profile_start` on the ``coarse`` samples."""
+    sub = jax.tree_util.tree_map(lambda x: x[..., coarse], (target, weight, terms))
+    return profile_start(*sub, model, geometry)

@@ -1,0 +1,109 @@
+"""Standard errors, correlations and what the images leave undetermined.
+
+The Gauss-Newton covariance ``sigma^2 (J^T J)^-1`` in the physical parameters and ``log k``
+(the camera scale), with ``sigma^2`` the residual variance, propagated to F0, the diffuse
+colour, alpha, the exposure and the white balance. The covariance assumes the same noise on
+every pixel. Warnings are returned as codes with their details; :func:`pbrfit.report.warning_text`
+says them in words.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..report import label
+from .options import CAMERA_SCALES, PARAMETRISATIONS
+
+__all__ = ["CORRELATION_SHOWN", "TRADE_OFF", "standard_errors"]
+
+#: Correlations reported in a result.
+CORRELATION_SHOWN = 0.9
+#: Correlations that count as a trade-off the images cannot resolve.
+TRADE_OFF = 0.98
+
+
+def standard_errors(model, scale, p, k, jac, cost, n_res, d_shading):
+    """``(stderr, correlations, warnings)``: the standard errors of the parameters and of F0,
+    diffuse, alpha and the camera scale; the correlations above :data:`CORRELATION_SHOWN`; and
+    warnings ``(code, details)`` about what the images do not determine. A standard error is
+    None for a parameter the images do not constrain (its Jacobian column is zero), and for
+    all of them when the rest of ``J^T J`` is singular."""
+    names = list(PARAMETRISATIONS[model].names) + list(CAMERA_SCALES[scale].names)
+    n_p = len(p)
+    sigma2 = cost / max(n_res - len(names), 1)
+    jac = np.asarray(jac, np.float64)
+    jtj = jac.T @ jac
+    d = np.sqrt(np.diag(jtj))
+    free = d > 1e-9 * d.max()       # a zero Jacobian column: the image says nothing of it
+    cov = np.full_like(jtj, np.nan)
+    corr = None
+    sub = jtj[np.ix_(free, free)] / np.outer(d[free], d[free])
+    warnings = [("unconstrained", {"name": n}) for n, f in zip(names, free) if not f]
+    if free.any() and np.linalg.cond(sub) < 1e12:
+        inv = np.linalg.inv(sub)
+        cov[np.ix_(free, free)] = sigma2 * inv / np.outer(d[free], d[free])
+        dd = np.sqrt(np.diag(inv))
+        corr = np.full_like(jtj, np.nan)
+        corr[np.ix_(free, free)] = inv / np.outer(dd, dd)
+    else:
+        cov = None
+        warnings.append(("singular", {}))
+
+    def se_of(fn):
+        if cov is None:
+            return [None] * 3
+        g = np.asarray(fn, np.float64)
+        # only the parameters a derived value depends on count (0 * nan would poison it)
+        var = [g[i][g[i] != 0] @ cov[:n_p, :n_p][np.ix_(g[i] != 0, g[i] != 0)] @ g[i][g[i] != 0]
+               for i in range(len(g))]
+        return [float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else None for v in var]
+
+    def se(i):
+        if cov is None or not np.isfinite(cov[i, i]):
+            return None
+        return float(np.sqrt(max(cov[i, i], 0.0)))
+
+    rough_se = se(n_p - 1)
+    d_f0, d_diffuse = d_shading
+    out = {"f0": se_of(d_f0),
+           "diffuse": se_of(d_diffuse),
+           "roughness": rough_se,
+           "alpha": None if rough_se is None else 2.0 * float(p[-1]) * rough_se}
+    if model == "metallic":
+        out["albedo"] = [se(i) for i in range(3)]
+        out["metallic"] = se(3)
+    else:
+        out["albedo"] = out["diffuse"]
+    out.update(_camera_errors(scale, k, cov, n_p, se))
+    correlations = {}
+    if corr is not None:
+        for i in range(len(names)):
+            for j in range(i + 1, len(names)):
+                c = corr[i, j]
+                if np.isfinite(c) and abs(c) > CORRELATION_SHOWN:
+                    correlations[f"{label(names[i])} / {label(names[j])}"] = round(float(c), 4)
+    strong = sorted(((abs(c), pair, c) for pair, c in correlations.items() if abs(c) > TRADE_OFF), reverse=True)
+    if strong:
+        warnings.append(("trade-off", {"pairs": [(pair, c) for _, pair, c in strong]}))
+    if rough_se is not None and rough_se > 0.1:
+        warnings.append(("rough-roughness", {"stderr": rough_se}))
+    return out, correlations, warnings
+
+
+def _camera_errors(scale, k, cov, n_p, se) -> dict:
+    """Standard errors of the exposure (and of the white balance, green = 1) from those of
+    ``log k``."""
+    if scale == "exposure":
+        e = se(n_p)
+        return {"exposure": None if e is None else float(k[0]) * e}
+    if scale != "white-balance":
+        return {}
+    e = se(n_p + 1)
+    wb = []
+    for c in range(3):
+        if cov is None or c == 1:
+            wb.append(None if cov is None else 0.0)
+            continue
+        var = cov[n_p + c, n_p + c] + cov[n_p + 1, n_p + 1] - 2 * cov[n_p + c, n_p + 1]
+        wb.append(float(k[c] / k[1] * np.sqrt(max(var, 0.0))) if np.isfinite(var) else None)
+    return {"exposure": None if e is None else float(k[1]) * e, "white_balance": wb}

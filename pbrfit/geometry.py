@@ -1,0 +1,117 @@
+"""Where the camera's rays meet the sphere, and the light paths there.
+
+The orthographic camera of :mod:`pbrfit.scene` looks along -z: the view direction (surface to
+camera) is ``(0, 0, 1)`` at every pixel, and pixel ``(row, col)`` has its centre at
+``x = (col + 0.5 - width / 2) s``, ``y = (height / 2 - row - 0.5) s`` (row 0 at the top).
+A light's direction points from the surface towards the light. Nothing here depends on the
+material: :mod:`pbrfit.shading` turns an :class:`Incidence` into radiance.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .aot import kept, serialisable
+from .scene import Scene
+
+__all__ = ["Incidence", "LightArrays", "PixelGeometry", "incidence", "incidence_kept", "light_arrays",
+           "pixel_geometry", "safe_normalize"]
+
+
+class PixelGeometry(NamedTuple):
+    """Where each pixel's camera ray meets the sphere: unit ``normal`` and ``position``
+    (``(H, W, 3)`` float32, world units) and ``mask`` (``(H, W)`` bool, True on the sphere)."""
+
+    normal: np.ndarray
+    position: np.ndarray
+    mask: np.ndarray
+
+
+@serialisable
+class LightArrays(NamedTuple):
+    """A scene's lights as arrays, so new light values never recompile: ``vector`` is a point
+    light's position or a directional light's unit direction (``(L, 3)``), ``power`` is
+    ``color * intensity`` or ``color * irradiance`` (``(L, 3)``), ``is_point`` is 1 or 0 (``(L,)``)."""
+
+    vector: np.ndarray
+    power: np.ndarray
+    is_point: np.ndarray
+
+
+def pixel_geometry(scene: Scene, dtype=np.float32) -> PixelGeometry:
+    """Intersect the orthographic camera rays with the sphere (computed in float64, returned
+    as ``dtype``)."""
+    cam, sph = scene.camera, scene.sphere
+    s = cam.pixel_size
+    x = (np.arange(cam.width) + 0.5 - cam.width / 2) * s
+    y = (cam.height / 2 - np.arange(cam.height) - 0.5) * s
+    xx, yy = np.meshgrid(x, y)
+    cx, cy, cz = sph.center
+    dx, dy = (xx - cx) / sph.radius, (yy - cy) / sph.radius
+    r2 = dx * dx + dy * dy
+    mask = r2 < 1.0
+    dz = np.sqrt(np.clip(1.0 - r2, 0.0, None))
+    normal = np.where(mask[..., None], np.stack([dx, dy, dz], -1), np.array([0.0, 0.0, 1.0]))
+    position = np.array(sph.center) + sph.radius * normal
+    return PixelGeometry(normal.astype(dtype), position.astype(dtype), mask)
+
+
+def light_arrays(scene: Scene) -> LightArrays:
+    """The scene's lights packed as :class:`LightArrays` (float32). The camera's exposure is
+    folded into ``power`` (the image records ``2**exposure`` times the radiance, and radiance
+    is linear in every light's power)."""
+    vector = [l.position if l.type == "point" else l.direction for l in scene.lights]
+    gain = 2.0 ** scene.camera.exposure
+    return LightArrays(np.asarray(vector, np.float32),
+                       (np.asarray([l.power for l in scene.lights]) * gain).astype(np.float32),
+                       np.asarray([l.type == "point" for l in scene.lights], np.float32))
+
+
+def safe_normalize(x):
+    """``x`` over its length along the last axis (a zero vector stays finite)."""
+    return x / jnp.sqrt(jnp.maximum(jnp.sum(x * x, -1, keepdims=True), 1e-24))
+
+
+@serialisable
+class Incidence(NamedTuple):
+    """Everything about the light paths that does not depend on the material, per surface
+    point and light (shape ``(..., L)``): the clamped cosines ``n_dot_v``, ``n_dot_l``,
+    ``n_dot_h``, ``h_dot_v`` and the incoming ``radiance`` (``(..., L, 3)``)."""
+
+    n_dot_v: jax.Array
+    n_dot_l: jax.Array
+    n_dot_h: jax.Array
+    h_dot_v: jax.Array
+    radiance: jax.Array
+
+
+@jax.jit
+def incidence(normal, position, lights: LightArrays) -> Incidence:
+    """Directions and radiance of every light at surface points ``(..., 3)``.
+
+    The view direction is ``(0, 0, 1)``; a point light's radiance is
+    ``color * intensity / d^2``, a directional light's ``color * irradiance``.
+    """
+    n = normal[..., None, :]                                     # (..., 1, 3)
+    to_light = jnp.where(lights.is_point[:, None] > 0,
+                         lights.vector - position[..., None, :],  # point: towards its position
+                         lights.vector)                           # directional: its direction
+    d2 = jnp.sum(to_light * to_light, -1)                        # (..., L)
+    l = safe_normalize(to_light)
+    radiance = lights.power * jnp.where(lights.is_point > 0, 1.0 / d2, 1.0)[..., None]
+    v = jnp.array([0.0, 0.0, 1.0], dtype=l.dtype)
+    h = safe_normalize(v + l)
+    return Incidence(n_dot_v=jnp.broadcast_to(jnp.clip(n[..., 2], 0.0, 1.0), d2.shape),
+                     n_dot_l=jnp.clip(jnp.sum(n * l, -1), 0.0, 1.0),
+                     n_dot_h=jnp.clip(jnp.sum(n * h, -1), 0.0, 1.0),
+                     h_dot_v=jnp.clip(h[..., 2], 0.0, 1.0),
+                     radiance=radiance)
+
+
+#: :func:`incidence` as the host calls it: from a program kept between runs when the command
+#: line asks (:mod:`pbrfit.aot`).
+incidence_kept = kept(incidence, "geometry.incidence")

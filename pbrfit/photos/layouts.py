@@ -1,0 +1,190 @@
+"""Photograph datasets: one sphere under many lights, read from their layouts on disk.
+
+Two layouts are read by :func:`load_dataset` (and ``pbrfit fit DIR``):
+
+* **DiLiGenT** (the photometric-stereo standard), a folder with ``filenames.txt`` (one image
+  name per line), ``light_directions.txt`` (one unit vector per line, camera coordinates: x
+  right, y up, z towards the camera), optionally ``light_intensities.txt`` (RGB per image; the
+  pixels are divided by them) and ``mask.png``. Images are linear (16-bit PNG) unless told
+  otherwise. Each light is directional with irradiance 1.
+* **pbrfit's dataset JSON**::
+
+      {"images": [{"file": "a.png", "lights": [LIGHT, ...]}, ...],
+       "encoding": "srgb",
+       "mask": "mask.png",
+       "sphere": {"center_px": [256, 170], "radius_px": 150},
+       "camera": {...}}
+
+  with lights as in scene files. Paths are relative to the JSON file.
+
+The sphere is placed, in this order of preference, from ``sphere.center_px``/``radius_px``
+(pixels; x right, y down from the image's top-left corner), from a scene-style ``sphere`` and
+``camera`` in world units, from a least-squares circle fit to the mask's boundary (robust to a
+ragged mask), or from the images' lit region. With a sphere in pixels, world units are sphere
+radii from the image centre (x right, y up), which is where point lights are given.
+
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+
+import numpy as np
+
+from ..errors import InputError
+from ..files import read_lines
+from ..imageio import Image, read_image, read_mask
+from ..scene import Light, Scene, load_json, parse_scene, show_json
+from .sphere import place_sphere
+
+__all__ = ["Dataset", "View", "load_dataset", "read_directions"]
+
+
+@dataclasses.dataclass(frozen=True)
+class View:
+    """One photograph of the dataset and the lights that lit it."""
+
+    name: str
+    image: Image
+    lights: tuple[Light, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class Dataset:
+    """Images of one sphere, one camera, one image per lighting. ``scene`` holds the camera
+    and the sphere (its lights are unused: each view has its own); ``mask`` is True on pixels
+    that may be fitted."""
+
+    views: tuple[View, ...]
+    scene: Scene
+    mask: np.ndarray | None
+    source: str
+
+
+def read_directions(path: str) -> np.ndarray:
+    """Unit light directions, one ``x y z`` per line (a first line holding only the count, as
+    in the CSE 455 sets, is skipped). Raises :class:`InputError` naming the bad line."""
+    lines = [l.split() for l in read_lines(path, "light file")]
+    if lines and len(lines[0]) == 1:
+        lines = lines[1:]
+    rows = []
+    for i, parts in enumerate(lines, 1):
+        try:
+            v = [float(x) for x in parts]
+        except ValueError:
+            v = []
+        if len(v) != 3 or not all(map(math.isfinite, v)) or not any(v):
+            raise InputError(f"{path}, line {i}: expected three numbers x y z of a non-zero direction, "
+                             f"got {' '.join(parts)!r}")
+        rows.append(v)
+    d = np.asarray(rows, float).reshape(-1, 3)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _directional(direction, color=(1.0, 1.0, 1.0)) -> Light:
+    return Light("directional", tuple(float(c) for c in color), direction=tuple(float(v) for v in direction),
+                 irradiance=1.0)
+
+
+def _check_views(views, where):
+    shapes = {v.image.shape for v in views}
+    if len(shapes) > 1:
+        raise InputError(f"{where}: the images have different sizes {sorted(shapes)}; all must be the same")
+
+
+def _load_diligent(folder: str, encoding) -> Dataset:
+    names_path = os.path.join(folder, "filenames.txt")
+    if not os.path.exists(names_path):
+        raise InputError(f"{folder} has no filenames.txt: not a DiLiGenT folder; add filenames.txt "
+                         "(one image per line) or pass a dataset JSON")
+    names = read_lines(names_path, "image list")
+    if not names:
+        raise InputError(f"{names_path} lists no image; add one image name per line")
+    directions = read_directions(os.path.join(folder, "light_directions.txt"))
+    if len(directions) != len(names):
+        raise InputError(f"{folder}: {len(directions)} light directions for {len(names)} images; "
+                         "light_directions.txt needs one line per image of filenames.txt")
+    intensities = np.ones((len(names), 3))
+    ipath = os.path.join(folder, "light_intensities.txt")
+    if os.path.exists(ipath):
+        try:
+            intensities = np.loadtxt(ipath, ndmin=2).reshape(-1, 3)
+        except ValueError:
+            raise InputError(f"{ipath} must hold three numbers r g b per line") from None
+        if len(intensities) != len(names) or np.any(intensities <= 0):
+            raise InputError(f"{ipath}: expected {len(names)} lines of three positive numbers, "
+                             f"got {len(intensities)} lines")
+    views = []
+    for name, d, rgb in zip(names, directions, intensities):
+        path = os.path.join(folder, name)
+        if not os.path.exists(path):
+            raise InputError(f"image {name} listed in filenames.txt is missing from {folder}; add it "
+                             "or remove its line")
+        img = read_image(path, encoding=encoding or "linear")
+        img = dataclasses.replace(img, pixels=(img.pixels / rgb).astype(np.float32))
+        views.append(View(name, img, (_directional(d),)))
+    _check_views(views, folder)
+    mpath = os.path.join(folder, "mask.png")
+    mask = read_mask(mpath, views[0].image.shape) if os.path.exists(mpath) else None
+    return Dataset(tuple(views), place_sphere(views, mask, None, None, folder), mask, folder)
+
+
+_DATASET_FIELDS = {"images", "encoding", "mask", "sphere", "camera"}
+
+
+def _load_json(path: str, encoding) -> Dataset:
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = load_json(f.read(), path)
+    except json.JSONDecodeError as e:
+        raise InputError(f"dataset file {path} is not valid JSON (line {e.lineno}: {e.msg}); fix the syntax") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read dataset file {path} ({e}); pass a readable UTF-8 JSON file") from None
+    if not isinstance(data, dict) or not isinstance(data.get("images"), list) or not data["images"]:
+        raise InputError(f"{path}: a dataset needs \"images\": a non-empty list of {{\"file\", \"lights\"}}")
+    unknown = sorted(set(data) - _DATASET_FIELDS)
+    if unknown:
+        raise InputError(f"{path}: unknown field {unknown[0]!r}; allowed: {', '.join(sorted(_DATASET_FIELDS))}")
+    if data.get("encoding") not in (None, "srgb", "linear"):
+        raise InputError(f"{path}: encoding must be \"srgb\" or \"linear\", got {show_json(data['encoding'])}")
+    base = os.path.dirname(os.path.abspath(path))
+    encoding = encoding or data.get("encoding")
+    images = []
+    for i, entry in enumerate(data["images"]):
+        if not isinstance(entry, dict) or not isinstance(entry.get("file"), str) or "lights" not in entry:
+            raise InputError(f"{path}: images[{i}] needs \"file\" (a path) and \"lights\"")
+        extra = sorted(set(entry) - {"file", "lights"})
+        if extra:
+            raise InputError(f"{path}: images[{i}] has unknown field {extra[0]!r}; allowed: file, lights")
+        file = os.path.join(base, entry["file"])
+        if not os.path.isfile(file):
+            raise InputError(f"{path}: images[{i}] file {entry['file']} does not exist; check the path")
+        images.append((entry["file"], read_image(file, encoding=encoding), entry["lights"]))
+    views = [View(name, image, ()) for name, image, _ in images]
+    _check_views(views, path)
+    mask = None
+    if data.get("mask") is not None:
+        if not isinstance(data["mask"], str):
+            raise InputError(f"{path}: mask must be the path of a mask image, got {show_json(data['mask'])}")
+        if not os.path.isfile(os.path.join(base, data["mask"])):
+            raise InputError(f"{path}: mask {data['mask']} does not exist; check the path")
+        mask = read_mask(os.path.join(base, data["mask"]), views[0].image.shape)
+    scene = place_sphere(views, mask, data.get("sphere"), data.get("camera"), path)
+    sphere = {"center": list(scene.sphere.center), "radius": scene.sphere.radius}
+    views = [dataclasses.replace(v, lights=parse_scene({"sphere": sphere, "lights": lights},
+                                                        f"{path}: images[{i}]").lights)
+             for i, (v, (_, _, lights)) in enumerate(zip(views, images))]
+    return Dataset(tuple(views), scene, mask, path)
+
+
+def load_dataset(path: str | os.PathLike, *, encoding: str | None = None) -> Dataset:
+    """Read a DiLiGenT folder or a pbrfit dataset JSON (see the module docstring)."""
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        return _load_diligent(path, encoding)
+    if not os.path.exists(path):
+        raise InputError(f"dataset {path} does not exist; pass a DiLiGenT folder or a dataset JSON")
+    return _load_json(path, encoding)

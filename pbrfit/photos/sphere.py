@@ -1,0 +1,102 @@
+"""Where the sphere is in a photograph: a circle fitted to a mask, and the scene it implies.
+
+NumPy only. With the sphere in pixels (x right, y down from the image's top-left corner,
+pixel centres at +0.5), world units are sphere radii from the image centre (x right, y up),
+and the orthographic sphere model gives every pixel's normal.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import InputError
+from ..scene import Scene, is_finite, parse_scene, show_json
+
+__all__ = ["fit_circle", "lit_region", "place_sphere", "sphere_scene"]
+
+
+def fit_circle(mask: np.ndarray) -> tuple[float, float, float]:
+    """Centre ``(x, y)`` and radius of the disc in a boolean mask, in pixels (x right, y down,
+    pixel centres at +0.5): a least-squares circle (Kasa) through the boundary pixels,
+    refitted three times without the boundary points more than 3 robust deviations off it (a
+    ragged or notched mask), plus half a pixel (boundary pixel centres lie inside the edge)."""
+    inner = mask.copy()
+    inner[1:-1, 1:-1] &= mask[:-2, 1:-1] & mask[2:, 1:-1] & mask[1:-1, :-2] & mask[1:-1, 2:]
+    inner[[0, -1], :] = False
+    inner[:, [0, -1]] = False
+    ys, xs = np.nonzero(mask & ~inner)
+    if len(xs) < 8:
+        raise InputError("the mask's sphere is too small to fit a circle to (fewer than 8 edge pixels)")
+    x, y = xs + 0.5, ys + 0.5
+    keep = np.ones(len(x), bool)
+    for _ in range(4):
+        a = np.stack([2 * x[keep], 2 * y[keep], np.ones(keep.sum())], 1)
+        (cx, cy, c), *_ = np.linalg.lstsq(a, x[keep] ** 2 + y[keep] ** 2, rcond=None)
+        r = math.sqrt(max(c + cx * cx + cy * cy, 1e-12))
+        dev = np.abs(np.hypot(x - cx, y - cy) - r)
+        mad = 1.4826 * np.median(dev[keep])
+        keep = dev <= max(3 * mad, 1.0)
+    return float(cx), float(cy), float(r + 0.5)
+
+
+def sphere_scene(width: int, height: int, center_px, radius_px: float) -> Scene:
+    """The scene of a sphere seen at ``center_px`` with ``radius_px`` in a ``width x height``
+    photograph: world units are sphere radii, the origin at the image centre."""
+    cx, cy = center_px
+    if radius_px <= 0:
+        raise InputError(f"sphere radius_px must be > 0, got {radius_px:g}")
+    return Scene.from_dict({
+        "camera": {"width": width, "height": height, "extent": min(width, height) / (2.0 * radius_px)},
+        "sphere": {"center": [(cx - width / 2) / radius_px, (height / 2 - cy) / radius_px, 0.0],
+                   "radius": 1.0},
+        "lights": [{"type": "directional", "direction": [0, 0, 1], "irradiance": 1.0}],
+    }, "dataset sphere")
+
+
+def lit_region(views) -> np.ndarray:
+    """Where the brightest of the images is above 5% of its maximum: the sphere, roughly."""
+    brightest = np.max([v.image.pixels.mean(-1) for v in views], axis=0)
+    return brightest > 0.05 * float(brightest.max())
+
+
+def place_sphere(views, mask, sphere_spec, camera_spec, where) -> Scene:
+    """The scene (camera and sphere) of a dataset: from ``sphere_spec`` in pixels or in world
+    units (with ``camera_spec``), else from the mask's circle, else from the lit region."""
+    h, w = views[0].image.shape
+    if sphere_spec is not None and not isinstance(sphere_spec, dict):
+        raise InputError(f"{where}: sphere must be an object with center_px and radius_px (or center and radius)")
+    if sphere_spec and "center_px" in sphere_spec:
+        if camera_spec:
+            raise InputError(f"{where}: with the sphere in pixels the camera follows from it; drop \"camera\"")
+        unknown = sorted(set(sphere_spec) - {"center_px", "radius_px"})
+        if unknown:
+            raise InputError(f"{where}: sphere has unknown field {unknown[0]!r} beside center_px; "
+                             "allowed: center_px, radius_px")
+        center, r = sphere_spec["center_px"], sphere_spec.get("radius_px")
+        if not (isinstance(center, list) and len(center) == 2 and all(_is_number(v) for v in center)):
+            raise InputError(f"{where}: sphere.center_px must be [x, y], two finite numbers of pixels, "
+                             f"got {show_json(center)}")
+        if "radius_px" not in sphere_spec:
+            raise InputError(f"{where}: missing field sphere.radius_px; add the sphere's radius in pixels")
+        if not _is_number(r):
+            raise InputError(f"{where}: sphere.radius_px must be a finite number of pixels, got {show_json(r)}")
+        if r <= 0:
+            raise InputError(f"{where}: sphere.radius_px must be > 0, got {r:g}")
+        return sphere_scene(w, h, (float(center[0]), float(center[1])), float(r))
+    if camera_spec is not None and (not isinstance(camera_spec, dict) or {"width", "height"} & set(camera_spec)):
+        raise InputError(f"{where}: camera may hold extent and exposure only (its size is the images' size)")
+    if sphere_spec:   # world units, as in a scene file
+        scene = parse_scene({"camera": {"width": w, "height": h, **(camera_spec or {})},
+                              "sphere": sphere_spec,
+                              "lights": [{"type": "directional", "direction": [0, 0, 1], "irradiance": 1}]},
+                             where)
+        return scene
+    region = mask if mask is not None else lit_region(views)
+    cx, cy, r = fit_circle(region)
+    return sphere_scene(w, h, (cx, cy), r)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and is_finite(value)

@@ -1,0 +1,102 @@
+"""The text pbrfit prints: a fit's summary, the demo's truth-beside-fit table, a dataset's
+per-image lines, and the plain-words warnings of :mod:`pbrfit.fitting.uncertainty`.
+
+Text only: every number comes from a :class:`~pbrfit.result.FitResult`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["LABELS", "dataset_lines", "demo_table", "fit_summary", "warning_text"]
+
+#: How a parameter (or camera unknown) is named in a message.
+LABELS = {"albedo_r": "albedo (red)", "albedo_g": "albedo (green)", "albedo_b": "albedo (blue)",
+          "f0_r": "F0 (red)", "f0_g": "F0 (green)", "f0_b": "F0 (blue)",
+          "diffuse_r": "diffuse (red)", "diffuse_g": "diffuse (green)", "diffuse_b": "diffuse (blue)",
+          "log_exposure": "exposure", "log_scale_r": "red scale", "log_scale_g": "green scale",
+          "log_scale_b": "blue scale"}
+
+
+def label(name: str) -> str:
+    return LABELS.get(name, name)
+
+
+def warning_text(code: str, **details) -> str:
+    """The sentence of a warning ``code`` of :func:`pbrfit.fitting.uncertainty.standard_errors`."""
+    if code == "unconstrained":
+        return f"{label(details['name'])} is not constrained by the images: no pixel responds to it"
+    if code == "singular":
+        return ("the parameters are not identifiable together from these images "
+                "(the normal equations are singular); fix some of them or add lights")
+    if code == "trade-off":
+        pairs = details["pairs"]
+        shown = ", ".join(f"{pair} ({c:+.3f})" for pair, c in pairs[:3])
+        more = f" and {len(pairs) - 3} more pairs" if len(pairs) > 3 else ""
+        return (f"parameters trade off against each other: {shown}{more}; the images can hardly "
+                "tell them apart: fix one of them (e.g. a known exposure) or add lights")
+    if code == "rough-roughness":
+        return (f"roughness is poorly constrained (± {details['stderr']:.2f}): the images show no clear "
+                "highlight")
+    raise ValueError(f"no text for warning {code!r}")
+
+
+def _pm(value, err) -> str:
+    return f"{value:.4f} ± " + ("n/a" if err is None else f"{err:.4f}")
+
+
+def fit_summary(result) -> str:
+    """A readable report: each parameter with its standard error."""
+    m, se = result.material, result.stderr
+
+    def rgb(name, values, key=None):
+        errs = se.get(key or name) or [None] * 3
+        return f"  {name:<10}" + "  ".join(_pm(v, e) for v, e in zip(values, errs))
+
+    lines = [f"model {m.model}, geometry {result.geometry}, loss {result.loss}, "
+             f"{result.n_pixels} pixels fitted ({result.n_clipped} clipped left out)"]
+    if m.model == "metallic":
+        lines += [rgb("albedo", m.albedo), f"  {'metallic':<10}{_pm(m.metallic, se['metallic'])}"]
+    else:
+        lines.append(rgb("diffuse", m.albedo))
+    lines += [f"  {'roughness':<10}{_pm(m.roughness, se['roughness'])}"
+              f"   (alpha = roughness^2 = {m.alpha:.4f})",
+              rgb("f0", m.f0),
+              f"  {'f0 (sRGB)':<10}" + "  ".join(f"{v:.4f}" for v in result.f0_srgb)]
+    if result.exposure is not None:
+        lines.append(f"  {'exposure':<10}{_pm(result.exposure, se.get('exposure'))}"
+                     f"   ({np.log2(result.exposure):+.2f} stops)")
+    if result.white_balance is not None:
+        lines.append(rgb("white bal.", result.white_balance, "white_balance"))
+    lines.append(f"  rms residual {result.rms:.3g}, {result.iterations} iterations, {result.seconds:.2f} s")
+    if result.holdout is not None:
+        h = result.holdout
+        lines.append(f"  held-out relative rms {h['relative_rms']:.4f} on {len(h['test_images'])} "
+                     f"images (Lambertian baseline {h['lambertian_relative_rms']:.4f})")
+    if result.correlations:
+        lines.append("  correlations " + ", ".join(f"{k} {v:+.2f}" for k, v in result.correlations.items()))
+    lines.append("  converged" if result.converged else f"  NOT CONVERGED: {result.message}")
+    lines += [f"  warning: {w}" for w in result.warnings]
+    return "\n".join(lines)
+
+
+def dataset_lines(result) -> str:
+    """One line per image of a dataset fit: its role, pixels, clipped pixels, relative RMS."""
+    return "\n".join(f"    {im['file']:<28} {im['role']:<9} {im['pixels']:>6} px  {im['clipped']:>5} clipped  "
+                     f"relative rms {im['relative_rms']:.4f}" for im in result.images)
+
+
+def demo_table(truth, result) -> str:
+    """The demo's table: the true material beside the fitted one with standard errors."""
+    fitted, se = result.material, result.stderr
+    rows = [("F0 (linear)", truth.f0, result.f0, se["f0"]),
+            ("albedo", truth.albedo, fitted.albedo, se["albedo"]),
+            ("metallic", [truth.metallic], [fitted.metallic], [se["metallic"]]),
+            ("roughness", [truth.roughness], [fitted.roughness], [se["roughness"]])]
+    lines = [f"\n  {'':<12}{'truth':<27}fit (± standard error)"]
+    for name, t, f, e in rows:
+        lines.append(f"  {name:<12}{'  '.join(f'{v:.4f}' for v in t):<27}"
+                     + "  ".join(_pm(v, s) for v, s in zip(f, e)))
+    lines.append(f"\n  rms residual {result.rms:.3g}, {result.iterations} iterations, {result.seconds:.1f} s"
+                 + ("" if result.converged else f", NOT CONVERGED: {result.message}"))
+    return "\n".join(lines)

@@ -1,0 +1,166 @@
+"""What a fit returns: :class:`FitResult` or :class:`FitFailure`, their status and JSON schema.
+
+Data only (NumPy, no JAX): a result can be read, written and compared without the solver.
+How the solver stopped is a :class:`Stop` code with its own message; what a user is told
+(``status``) is a :class:`Status`. The readable text of a result is :mod:`pbrfit.report`'s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from typing import Any
+
+import numpy as np
+
+from .material import Material
+
+__all__ = ["SCHEMA", "FitFailure", "FitResult", "Status", "Stop"]
+
+#: The ``schema`` field of every result JSON (``pbrfit fit --json``, ``--jsonl`` lines).
+SCHEMA = "pbrfit.result/1"
+
+
+class Status(enum.StrEnum):
+    """What a user is told of one fit."""
+
+    CONVERGED = "converged"
+    NOT_CONVERGED = "not converged"
+    FAILED = "failed"
+
+
+class Stop(enum.IntEnum):
+    """Why the solver stopped (0: it converged), each with a one-line :attr:`message`."""
+
+    CONVERGED = 0
+    STEP_LIMIT = 1
+    UNSTABLE_BOUNDS = 2
+    DIVERGED = 3
+    NON_FINITE = 4
+    LINEAR_SOLVE = 5
+
+    @property
+    def message(self) -> str:
+        return _STOP_MESSAGES[self]
+
+
+#: The rounds of the active set of bounds before a still-changing set is reported.
+ACTIVE_SET_ROUNDS = 4
+
+_STOP_MESSAGES = {
+    Stop.CONVERGED: "converged",
+    Stop.STEP_LIMIT: "the solver reached its step limit (max_steps); raise it (--max-steps) or check the scene",
+    Stop.UNSTABLE_BOUNDS: f"the set of parameters held on their bounds was still changing after "
+                          f"{ACTIVE_SET_ROUNDS} rounds",
+    Stop.DIVERGED: "the solver diverged; check the image and the scene",
+    Stop.NON_FINITE: "non-finite values appeared during the solve; check the image and the scene",
+    Stop.LINEAR_SOLVE: "a linear solve inside the solver failed; check the image and the scene",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class FitFailure:
+    """An element of :func:`~pbrfit.fitting.fit_batch` that could not be fitted; ``message``
+    says why (the one-line message :func:`~pbrfit.fitting.fit` would raise as an
+    :class:`~pbrfit.errors.InputError`)."""
+
+    message: str
+    status: str = Status.FAILED
+    converged: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"schema": SCHEMA, "status": str(Status.FAILED), "converged": False, "error": self.message}
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """What :func:`~pbrfit.fitting.fit` (or :func:`~pbrfit.photos.fit_dataset`) recovered, and
+    how well.
+
+    ``material`` holds the fitted parameters; ``stderr`` maps each parameter (and the derived
+    ``f0``, ``diffuse`` and ``alpha``) to its standard error from the Gauss-Newton covariance
+    ``sigma^2 (J^T J)^-1``, with ``sigma^2`` the residual variance (0 for a noise-free image),
+    or None where the images do not constrain it. Colours are linear RGB; ``f0_srgb`` is F0
+    encoded with the sRGB transfer function. ``exposure`` (image = exposure x render) and
+    ``white_balance`` (per channel, green = 1) are set when they were fitted.
+    """
+
+    material: Material
+    geometry: str
+    stderr: dict[str, Any]
+    rms: float
+    converged: bool
+    message: str
+    iterations: int
+    seconds: float
+    n_pixels: int
+    n_clipped: int
+    loss: str = "linear"
+    exposure: float | None = None
+    white_balance: tuple[float, float, float] | None = None
+    correlations: dict[str, float] = dataclasses.field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+    images: tuple[dict[str, Any], ...] | None = None
+    holdout: dict[str, Any] | None = None
+
+    @property
+    def model(self) -> str:
+        return self.material.model
+
+    @property
+    def identifiable(self) -> bool:
+        """False when the images leave a parameter free, or let two trade off against each
+        other (``warnings`` says which): the values are then one answer among many."""
+        return not self.warnings
+
+    @property
+    def status(self) -> Status:
+        """:attr:`Status.CONVERGED` or :attr:`Status.NOT_CONVERGED` (a :class:`FitFailure`
+        says :attr:`Status.FAILED`)."""
+        return Status.CONVERGED if self.converged else Status.NOT_CONVERGED
+
+    @property
+    def f0(self) -> tuple[float, float, float]:
+        return self.material.f0
+
+    @property
+    def f0_srgb(self) -> tuple[float, float, float]:
+        from .conventions import linear_to_srgb
+        return tuple(float(x) for x in linear_to_srgb(self.f0))
+
+    @property
+    def alpha(self) -> float:
+        return self.material.alpha
+
+    @property
+    def camera_scale(self) -> np.ndarray:
+        """What the image records per channel relative to the render: exposure x white balance."""
+        k = np.ones(3) * (1.0 if self.exposure is None else self.exposure)
+        return k * (1.0 if self.white_balance is None else np.asarray(self.white_balance))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON of ``pbrfit fit --json`` (schema :data:`SCHEMA`)."""
+        m = self.material
+        d = {
+            "schema": SCHEMA,
+            "model": m.model, "geometry": self.geometry, "albedo": list(m.albedo),
+            "metallic": m.metallic, "roughness": m.roughness, "alpha": m.alpha,
+            "f0": list(m.f0), "f0_srgb": list(self.f0_srgb), "diffuse": list(m.diffuse),
+            "stderr": self.stderr, "rms": self.rms, "status": str(self.status), "converged": self.converged,
+            "identifiable": self.identifiable,
+            "message": self.message, "iterations": self.iterations, "seconds": self.seconds,
+            "pixels": self.n_pixels, "clipped_pixels": self.n_clipped, "loss": self.loss,
+            "exposure": self.exposure,
+            "white_balance": None if self.white_balance is None else list(self.white_balance),
+            "correlations": self.correlations, "warnings": list(self.warnings),
+        }
+        if self.images is not None:
+            d["images"] = list(self.images)
+        if self.holdout is not None:
+            d["holdout"] = self.holdout
+        return d
+
+    def summary(self) -> str:
+        """A readable report: each parameter with its standard error (:mod:`pbrfit.report`)."""
+        from .report import fit_summary
+        return fit_summary(self)

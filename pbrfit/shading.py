@@ -1,0 +1,153 @@
+"""The point-light rendering equation on the sphere: the lecture's light loop, and the renderer.
+
+    Lo(p, v) = sum over lights of (kD albedo / pi + D F G / (4 (n.v)(n.l))) * radiance * max(n.l, 0)
+
+exactly the lecture's loop (``light += (diffuse + specular) * radiance * NdotL``,
+:func:`outgoing_radiance`); the BRDF terms are in :mod:`pbrfit.brdf`, the light paths in
+:mod:`pbrfit.geometry`. :class:`ShadingTerms` rearranges the same sum so that it is linear in
+F0 and the diffuse colour: the fit (:mod:`pbrfit.fitting`) and :func:`render` both compute
+their radiance through it, so a render and a fit agree value for value. Output is linear
+radiance, shape ``(height, width, 3)``, row 0 at the top of the image; pixels off the sphere
+are 0.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .aot import kept, serialisable
+from .brdf import alpha_from_roughness, cook_torrance_lobe, f_r, geometry_smith, ndf_ggx, schlick_weight
+from .choices import check
+from .geometry import Incidence, LightArrays, incidence, incidence_kept, light_arrays, pixel_geometry
+from .material import Material
+from .scene import Scene
+
+__all__ = ["ShadingTerms", "outgoing_radiance", "radiance_at", "radiance_from_terms", "render", "shade",
+           "shading_terms", "shading_terms_kept", "specular_bases"]
+
+
+def outgoing_radiance(inc: Incidence, f0, diffuse, roughness, geometry="schlick-ggx"):
+    """The lecture's light loop: ``Lo = sum_lights f_r * radiance * max(n.l, 0)``.
+
+    ``f0`` and ``diffuse`` are linear RGB ``(3,)``, ``roughness`` a scalar. Returns ``(..., 3)``.
+    """
+    brdf = f_r(inc.n_dot_v, inc.n_dot_l, inc.n_dot_h, inc.h_dot_v, f0, diffuse, roughness, geometry)
+    return jnp.sum(brdf * inc.radiance * inc.n_dot_l[..., None], axis=-2)
+
+
+@serialisable
+class ShadingTerms(NamedTuple):
+    """The light loop rearranged for fitting. Because Schlick's ``F = F0 (1 - w) + w`` with
+    ``w = (1 - h.v)^5`` is linear in ``F0``, the lecture's sum over lights is, per channel,
+
+        Lo = diffuse (1 - F0) / pi * A  +  F0 * B(roughness)  +  C(roughness)
+
+    with ``E = radiance * n.l`` and ``lobe = D G / (4 (n.v)(n.l))`` per light,
+    ``A = sum E (1 - w)``, ``B = sum E lobe (1 - w)`` and ``C = sum E lobe w`` -- the same
+    value as :func:`outgoing_radiance`, term for term. ``A`` does not depend on the material
+    at all and ``B``, ``C`` only on the roughness, so a fit computes them once per roughness
+    instead of once per parameter.
+
+    The sample axis (``N`` surface points) is *last*, so that the CPU's vector units run along
+    it: cosines and ``w`` are ``(L, N)``, ``E`` is ``(3, L, N)`` and ``A`` is ``(3, N)``."""
+
+    irradiance: jax.Array      # E, (3, L, N)
+    schlick: jax.Array         # w, (L, N)
+    n_dot_v: jax.Array
+    n_dot_l: jax.Array
+    n_dot_h: jax.Array
+    diffuse_basis: jax.Array   # A, (3, N)
+
+
+def _sum_lights(x):
+    """``sum(x, axis=1)`` over the lights of ``(3, L, N)``, unrolled: XLA's CPU reduction over
+    a short middle axis is ~50x slower than these vectorised additions along ``N``."""
+    return functools.reduce(jnp.add, [x[:, i] for i in range(x.shape[1])])
+
+
+@jax.jit
+def shading_terms(inc: Incidence) -> ShadingTerms:
+    """The material-independent :class:`ShadingTerms` of an :class:`Incidence` of shape
+    ``(N, L)``."""
+    e = jnp.transpose(inc.radiance * inc.n_dot_l[..., None], (2, 1, 0))
+    w = schlick_weight(inc.h_dot_v).T
+    return ShadingTerms(e, w, inc.n_dot_v.T, inc.n_dot_l.T, inc.n_dot_h.T,
+                        _sum_lights(e * (1.0 - w)))
+
+
+def _specular_bases(roughness, terms: ShadingTerms, geometry):
+    lobe = cook_torrance_lobe(ndf_ggx(terms.n_dot_h, alpha_from_roughness(roughness)),
+                              geometry_smith(terms.n_dot_v, terms.n_dot_l, roughness, geometry),
+                              terms.n_dot_v, terms.n_dot_l)
+    el = terms.irradiance * lobe
+    c = _sum_lights(el * terms.schlick)
+    return _sum_lights(el) - c, c
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
+def specular_bases(roughness, terms: ShadingTerms, geometry="schlick-ggx"):
+    """``(B, C)`` of :class:`ShadingTerms` at a scalar ``roughness``, each ``(3, N)``.
+
+    Its derivative is computed once per call, whatever the number of tangents: a fit's
+    Jacobian costs two passes over the pixels instead of one per parameter. (``terms`` is data:
+    its tangent is taken as zero.)"""
+    return _specular_bases(roughness, terms, geometry)
+
+
+@specular_bases.defjvp
+def _specular_bases_jvp(geometry, primals, tangents):
+    roughness, terms = primals
+    out, d_out = jax.jvp(lambda r: _specular_bases(r, terms, geometry), (roughness,),
+                         (jnp.ones_like(roughness),))
+    dr = tangents[0]
+    return out, tuple(d * dr for d in d_out)
+
+
+def radiance_from_terms(terms: ShadingTerms, f0, diffuse, roughness, geometry="schlick-ggx"):
+    """Outgoing radiance ``(3, N)`` from :class:`ShadingTerms` (linear RGB ``f0``, ``diffuse``
+    of shape ``(3,)``): the transpose of :func:`outgoing_radiance` of the same incidence."""
+    b, c = specular_bases(roughness, terms, geometry)
+    f0, diffuse = f0[:, None], diffuse[:, None]
+    return diffuse * (1.0 - f0) / jnp.pi * terms.diffuse_basis + f0 * b + c
+
+
+def shade(normal, position, lights: LightArrays, f0, diffuse, roughness, geometry="schlick-ggx"):
+    """Outgoing linear radiance towards the camera at surface points ``(..., 3)``:
+    :func:`outgoing_radiance` of :func:`incidence`. Returns ``(..., 3)``."""
+    return outgoing_radiance(incidence(normal, position, lights), f0, diffuse, roughness, geometry)
+
+
+# what the host calls, from programs kept between runs when the command line asks (pbrfit.aot)
+shading_terms_kept = kept(shading_terms, "shading.shading_terms")
+_radiance_from_terms = kept(jax.jit(radiance_from_terms, static_argnames="geometry"), "shading.radiance_from_terms")
+
+
+def radiance_at(inc: Incidence, material: Material, geometry: str = "schlick-ggx") -> np.ndarray:
+    """The render of ``material`` at the samples of an :class:`~pbrfit.geometry.Incidence` of
+    shape ``(N, L)``: linear radiance ``(N, 3)`` float32, through the same programs as
+    :func:`render` (so a prediction at held-out samples is the renderer's, value for value)."""
+    check("geometry", geometry)
+    return np.asarray(_radiance_from_terms(shading_terms_kept(inc), *material.shading_params(),
+                                           geometry=geometry)).T
+
+
+def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -> np.ndarray:
+    """Render ``material`` on the scene's sphere: linear radiance, ``(height, width, 3)``
+    float32, row 0 at the top, 0 off the sphere. ``geometry`` is ``"schlick-ggx"`` (the
+    lecture's, default) or ``"smith-ggx"`` (exact Smith G1 of GGX)."""
+    check("geometry", geometry)
+    geom = pixel_geometry(scene)
+    idx = np.flatnonzero(geom.mask)
+    # The same incidence as the fit computes (pbrfit.fitting), value for value: at roughness 0.05
+    # one float32 rounding step of n.h changes the GGX peak by a few percent, so a render and a
+    # fit that rounded n.h differently would disagree at the highlight.
+    inc = incidence_kept(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx],
+                         light_arrays(scene))
+    out = np.zeros((geom.mask.size, 3), np.float32)
+    out[idx] = radiance_at(inc, material, geometry)
+    return out.reshape(*geom.mask.shape, 3)
