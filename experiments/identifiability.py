@@ -33,10 +33,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from _common import finish, noisy, parse_args, print_table, through_file, write_csv, write_json
-from pbrfit.render import LightArrays, light_arrays, pixel_geometry, render, shade
 
 from pbrfit import Material, Scene, default_scene, fit
 from pbrfit.brdf import f0_from_metallic
+from pbrfit.geometry import LightArrays, light_arrays, pixel_geometry
+from pbrfit.shading import render, shade
 
 SIZE = 64
 NAMES = ("albedo_r", "albedo_g", "albedo_b", "metallic", "roughness")

@@ -157,3 +157,24 @@ def test_ruff_is_clean():
     out = subprocess.run([sys.executable, "-m", "ruff", "check", "pbrfit", "tests", "experiments"],
                          capture_output=True, text=True, cwd=REPO, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_every_pbrfit_import_of_the_tests_and_experiments_exists():
+    """A module moved in the package leaves no test or study importing its old name (the
+    studies run only in the slow suite, so a stale import would otherwise go unnoticed)."""
+    import importlib
+    missing = []
+    for path in SOURCES:
+        if path.parent.name not in ("tests", "experiments"):
+            continue
+        for module, names, line in _imports(path):
+            if not _is_pbrfit(module):
+                continue
+            try:
+                mod = importlib.import_module(module)
+            except ImportError as e:
+                missing.append(f"{path.relative_to(REPO)}:{line}: {e}")
+                continue
+            missing += [f"{path.relative_to(REPO)}:{line}: {module} has no {n}" for n in names
+                        if not hasattr(mod, n) and importlib.util.find_spec(f"{module}.{n}") is None]
+    assert not missing, "\n".join(missing)
