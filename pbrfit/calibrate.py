@@ -14,15 +14,14 @@ Folders read by :func:`calibrate_lights`:
 
 from __future__ import annotations
 
-import glob
 import os
-import re
 
 import numpy as np
 
 from .errors import InputError
 from .files import read_lines, write_text
 from .imageio import read_image, read_mask
+from .photos.layouts import numbered_images
 from .photos.sphere import fit_circle
 
 __all__ = ["calibrate_lights", "highlight_direction", "write_directions"]
@@ -35,18 +34,11 @@ def _listing(folder: str) -> tuple[list[str], str]:
         images = [os.path.join(folder, name) for name in read_lines(names, "image list")]
         mask = os.path.join(folder, "mask.png")
     else:
-        masks = sorted(glob.glob(os.path.join(folder, "*.mask.*")))
-        if not masks:
+        listing = numbered_images(folder)
+        if listing is None:
             raise InputError(f"{folder} has neither filenames.txt nor a NAME.mask.EXT file; add "
                              "filenames.txt and mask.png (DiLiGenT layout)")
-        mask = masks[0]
-        stem, ext = os.path.basename(mask).split(".mask.")
-        numbered = []
-        for path in glob.glob(os.path.join(folder, f"{glob.escape(stem)}.*.{ext}")):
-            m = re.fullmatch(rf"{re.escape(stem)}\.(\d+)\.{re.escape(ext)}", os.path.basename(path))
-            if m:
-                numbered.append((int(m.group(1)), path))
-        images = [p for _, p in sorted(numbered)]
+        images, mask = listing
     if not images:
         raise InputError(f"{folder} lists no chrome image; add the images")
     for path in images:

@@ -64,35 +64,58 @@ def plot_fit(path: str | os.PathLike, image: np.ndarray, fitted: np.ndarray, res
 
 def plot_dataset_fit(path: str | os.PathLike, dataset, result, *, max_images: int = 4,
                      force: bool = False) -> None:
-    """Photo / fit / signed residual side by side for a few images of a dataset (held-out
-    images first), one row each."""
+    """A dataset fit's figure. With held-out images: their relative RMS error image by image for
+    the Lambertian sphere, the fit and the best isotropic BRDF (top), then photo / fit / signed
+    residual for the worst-predicted held-out images first, one row each. The sphere is the one
+    the fit used (refined by the images when the result has ``sphere_px``)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from .geometry import pixel_geometry
+    from .photos.sphere import sphere_scene
     from .scene import Scene
     from .shading import render
 
-    roles = {im["file"]: im["role"] for im in (result.images or ())}
-    order = sorted(range(len(dataset.views)), key=lambda i: roles.get(dataset.views[i].name) != "held out")
+    rows_of = {im["file"]: im for im in (result.images or ())}
+    held = [im for im in (result.images or ()) if im["role"] == "held out"]
+    worst = {im["file"]: -im["relative_rms"] for im in held}
+    order = sorted(range(len(dataset.views)), key=lambda i: worst.get(dataset.views[i].name, 1.0))
     chosen = order[:max_images]
-    on = pixel_geometry(dataset.scene).mask
+    base = dataset.scene
+    if result.sphere_px is not None:
+        base = sphere_scene(base.camera.width, base.camera.height, result.sphere_px[:2], result.sphere_px[2])
+    on = pixel_geometry(base).mask
     if dataset.mask is not None:
         on = on & dataset.mask
-    fig, axes = plt.subplots(len(chosen), 3, figsize=(11, 3.3 * len(chosen)), squeeze=False,
-                             constrained_layout=True)
-    for row, i in zip(axes, chosen):
+    top = 1 if held and "limit_relative_rms" in held[0] else 0
+    fig = plt.figure(figsize=(11, 3.3 * (len(chosen) + top)), constrained_layout=True)
+    grid = fig.add_gridspec(len(chosen) + top, 3)
+    if top:
+        ax = fig.add_subplot(grid[0, :])
+        x = np.arange(len(held))
+        for key, label, style in (("lambertian_relative_rms", "Lambertian sphere", "s:"),
+                                  ("relative_rms", f"this fit ({result.model})", "o-"),
+                                  ("limit_relative_rms", "best isotropic BRDF", "^--")):
+            ax.plot(x, [im[key] for im in held], style, label=label)
+        ax.set_xticks(x, [os.path.basename(im["file"]) for im in held], rotation=60, fontsize=7)
+        ax.set_ylabel("held-out relative RMS")
+        ax.set_ylim(bottom=0)
+        ax.legend(fontsize=8)
+        ax.set_title("each held-out image, every usable pixel", fontsize=9)
+    for k, i in enumerate(chosen):
+        row = [fig.add_subplot(grid[k + top, j]) for j in range(3)]
         view = dataset.views[i]
-        scene = Scene(dataset.scene.camera, dataset.scene.sphere, view.lights)
+        scene = Scene(base.camera, base.sphere, view.lights)
         fitted = render(result.material, scene, geometry=result.geometry) * result.camera_scale
         photo = np.where(on[..., None], view.image.pixels, 0.0)
         fitted = np.where(on[..., None], fitted, 0.0)
         white = display_white(photo)
         residual = np.where(view.image.clipped, np.nan, (fitted - photo).mean(-1))
         lim = float(np.nanpercentile(np.abs(residual[on]), 99)) or 1.0
+        role = rows_of.get(view.name, {}).get("role", "")
         row[0].imshow(to_display(photo, white))
-        row[0].set_title(f"{os.path.basename(view.name)} ({roles.get(view.name, '')})", fontsize=9)
+        row[0].set_title(f"{os.path.basename(view.name)} ({role})", fontsize=9)
         row[1].imshow(to_display(fitted, white))
         row[1].set_title("fit", fontsize=9)
         im = row[2].imshow(np.where(on, residual, np.nan), cmap="RdBu_r", vmin=-lim, vmax=lim)

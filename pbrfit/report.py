@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["LABELS", "dataset_lines", "demo_table", "fit_summary", "warning_text"]
+__all__ = ["LABELS", "dataset_lines", "demo_table", "fit_summary", "holdout_lines", "warning_text"]
 
 #: How a parameter (or camera unknown) is named in a message.
 LABELS = {"albedo_r": "albedo (red)", "albedo_g": "albedo (green)", "albedo_b": "albedo (blue)",
@@ -69,15 +69,36 @@ def fit_summary(result) -> str:
     if result.white_balance is not None:
         lines.append(rgb("white bal.", result.white_balance, "white_balance"))
     lines.append(f"  rms residual {result.rms:.3g}, {result.iterations} iterations, {result.seconds:.2f} s")
+    if result.samples is not None:
+        lines.append(f"  {result.samples} samples fitted over the training images (every usable pixel unless "
+                     "--max-samples)")
+    if result.model_choice is not None:
+        lines.append(f"  model {result.model_choice['chosen']} chosen: {result.model_choice['why']}")
+    if result.sphere_px is not None:
+        x, y, r = result.sphere_px
+        lines.append(f"  sphere refined by the images: centre ({x:.2f}, {y:.2f}) px, radius {r:.2f} px")
+    if result.scale_from is not None:
+        lines.append(f"  camera scale from the {result.scale_from} (the specular workflow cannot tell it from "
+                     "its colours)")
     if result.holdout is not None:
-        h = result.holdout
-        lines.append(f"  held-out relative rms {h['relative_rms']:.4f} on {len(h['test_images'])} "
-                     f"images (Lambertian baseline {h['lambertian_relative_rms']:.4f})")
+        lines.append(holdout_lines(result.holdout))
     if result.correlations:
         lines.append("  correlations " + ", ".join(f"{k} {v:+.2f}" for k, v in result.correlations.items()))
     lines.append("  converged" if result.converged else f"  NOT CONVERGED: {result.message}")
+    if result.poor_fit:
+        lines.append(f"  POOR FIT: {result.poor_fit}")
     lines += [f"  warning: {w}" for w in result.warnings]
     return "\n".join(lines)
+
+
+def holdout_lines(h) -> str:
+    """The three held-out figures, and how to read them."""
+    gap = h["relative_rms"] / h["limit_relative_rms"] if h.get("limit_relative_rms") else float("nan")
+    return (f"  held-out relative rms on {len(h['test_images'])} images, {h.get('pixels', 0)} pixels:\n"
+            f"    Lambertian sphere   {h['lambertian_relative_rms']:.4f}\n"
+            f"    this fit            {h['relative_rms']:.4f}\n"
+            f"    best isotropic BRDF {h['limit_relative_rms']:.4f}   (this fit / best = {gap:.2f}; above 1 is the "
+            "model's error beyond what any isotropic BRDF of these normals misses)")
 
 
 def dataset_lines(result) -> str:

@@ -25,6 +25,9 @@ class Status(enum.StrEnum):
     """What a user is told of one fit."""
 
     CONVERGED = "converged"
+    #: The solver converged, but the result does not explain the images (``poor_fit`` says
+    #: the likely cause): see :mod:`pbrfit.fitting.diagnosis`.
+    POOR_FIT = "poor fit"
     NOT_CONVERGED = "not converged"
     FAILED = "failed"
 
@@ -102,6 +105,16 @@ class FitResult:
     warnings: tuple[str, ...] = ()
     images: tuple[dict[str, Any], ...] | None = None
     holdout: dict[str, Any] | None = None
+    #: Samples fitted (a dataset's pixels over all its training images), when not ``n_pixels``.
+    samples: int | None = None
+    #: ``--model auto``: the workflow kept, why, and each candidate's scores.
+    model_choice: dict[str, Any] | None = None
+    #: Where a camera scale that was not fitted with this material came from.
+    scale_from: str | None = None
+    #: Set when the fit does not explain its images: the likely cause, in one line.
+    poor_fit: str | None = None
+    #: A dataset's sphere as refined by its images: centre x, y and radius in pixels.
+    sphere_px: list[float] | None = None
 
     @property
     def model(self) -> str:
@@ -115,9 +128,11 @@ class FitResult:
 
     @property
     def status(self) -> Status:
-        """:attr:`Status.CONVERGED` or :attr:`Status.NOT_CONVERGED` (a :class:`FitFailure`
-        says :attr:`Status.FAILED`)."""
-        return Status.CONVERGED if self.converged else Status.NOT_CONVERGED
+        """:attr:`Status.CONVERGED`, :attr:`Status.POOR_FIT` or :attr:`Status.NOT_CONVERGED`
+        (a :class:`FitFailure` says :attr:`Status.FAILED`)."""
+        if not self.converged:
+            return Status.NOT_CONVERGED
+        return Status.POOR_FIT if self.poor_fit else Status.CONVERGED
 
     @property
     def f0(self) -> tuple[float, float, float]:
@@ -156,8 +171,9 @@ class FitResult:
         }
         if self.images is not None:
             d["images"] = list(self.images)
-        if self.holdout is not None:
-            d["holdout"] = self.holdout
+        for key in ("holdout", "samples", "model_choice", "scale_from", "poor_fit", "sphere_px"):
+            if getattr(self, key) is not None:
+                d[key] = getattr(self, key)
         return d
 
     def summary(self) -> str:

@@ -25,13 +25,15 @@ import sys
 
 import numpy as np
 
+from .errors import InputError
 from .files import write_text
 from .imageio import write_image
 from .material import F0_TABLE, Material
 from .scene import Scene, default_scene
 from .shading import render
 
-__all__ = ["NOISE", "ROUGHNESSES", "SIZE", "add_noise", "generate", "truth_files"]
+__all__ = ["NOISE", "PHOTO_LAYOUTS", "ROUGHNESSES", "SHINY_PLASTIC", "SIZE", "add_noise", "generate",
+           "light_directions", "noise_floor", "simulate_photos", "truth_files"]
 
 ROUGHNESSES = (0.1, 0.3, 0.5, 0.8)
 SIZE = 128
@@ -94,13 +96,127 @@ def truth_files(folder: str | os.PathLike) -> list[str]:
     return [os.path.join(folder, f"{name}_r{r:.1f}.json") for name in F0_TABLE for r in ROUGHNESSES]
 
 
+# --- photographs -----------------------------------------------------------------------------
+
+#: The simulator's default material: a shiny red plastic whose highlight is 3-6 pixels wide on
+#: a sphere of radius 40 px (alpha = 0.09).
+SHINY_PLASTIC = Material.metallic_workflow((0.62, 0.21, 0.09), 0.0, 0.3)
+
+#: The simulated layouts: DiLiGenT folder, CSE 455 folder (NAME.N.png, NAME.mask.png, lights.txt),
+#: and pbrfit's dataset JSON.
+PHOTO_LAYOUTS = ("diligent", "cse455", "json")
+
+
+def light_directions(n: int) -> np.ndarray:
+    """``n`` unit light directions spread like a photometric-stereo dome's: golden-angle
+    azimuths, 12 to 60 degrees from the view axis (camera coordinates, towards the light)."""
+    i = np.arange(n) + 0.5
+    azimuth = i * np.pi * (3.0 - np.sqrt(5.0))
+    theta = np.radians(12.0 + 48.0 * np.sqrt(i / n))
+    return np.stack([np.sin(theta) * np.cos(azimuth), np.sin(theta) * np.sin(azimuth), np.cos(theta)], 1)
+
+
+def simulate_photos(folder: str | os.PathLike, material: Material = SHINY_PLASTIC, *, layout: str = "diligent",
+                    n_lights: int = 96, size: int = 112, radius_px: float = 40.0, bits: int = 16,
+                    exposure: float = 2.2, white_balance=(1.0, 1.0, 1.0), full_well: float = 20000.0,
+                    read_noise: float = 1e-4, seed: int = 0, force: bool = False) -> dict:
+    """Write a photograph set of ``material`` as a camera would record it, and return its truth.
+
+    One directional light per image (:func:`light_directions`), each of a slightly different
+    RGB intensity (written to ``light_intensities.txt`` in the DiLiGenT layout, folded into the
+    light's colour in the JSON layout, and left unknown in the CSE 455 layout, where it is 1);
+    a sphere of ``radius_px`` off the image centre; the camera records ``exposure *
+    white_balance * radiance`` (both unknown to a fit) with shot noise (``full_well``
+    electrons at white) and read noise (standard deviation ``read_noise`` of white), clips at
+    white, and quantises to ``bits`` (linear PNG). The mask has a ragged edge (pixels within
+    1.5 px of the rim dropped at random). The truth JSON (``truth.json``, also returned) holds
+    the material, the camera and, per image, the sums of the expected noise variance and of
+    the squared signal over the unclipped mask pixels within 0.95 of the radius: the noise
+    floor of a held-out relative RMS is ``sqrt(sum noise / sum signal)`` over the held-out
+    images.
+    """
+    from .photos.sphere import sphere_scene
+
+    if layout not in PHOTO_LAYOUTS:
+        raise InputError(f"unknown layout {layout!r}; choose one of {', '.join(PHOTO_LAYOUTS)}")
+    folder = os.fspath(folder)
+    os.makedirs(folder, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    center = (size / 2 + 3.3, size / 2 - 2.1)
+    base = sphere_scene(size, size, center, radius_px)
+    dirs = light_directions(n_lights)
+    intensities = rng.uniform(0.8, 1.2, (n_lights, 3)) if layout != "cse455" else np.ones((n_lights, 3))
+    geom_mask, radial = _sphere_pixels(base)
+    mask = _ragged(geom_mask, center, radius_px, rng)
+    counted = mask & (radial <= 0.95)
+    gain = exposure * np.asarray(white_balance, float)
+    maxcode = 2 ** bits - 1
+    stem = {"diligent": "{i:03d}.png", "cse455": "sphere.{i}.png", "json": "view{i:03d}.png"}[layout]
+    names, stats = [], []
+    for i, d in enumerate(dirs):
+        scene = Scene.from_dict({**base.to_dict(), "lights": [
+            {"type": "directional", "direction": d.tolist(), "irradiance": 1.0}]}, "simulated scene")
+        clean = render(material, scene).astype(np.float64) * intensities[i] * gain
+        var = clean / full_well + read_noise ** 2 + 1.0 / (12.0 * maxcode ** 2)
+        recorded = np.round(np.clip(clean + rng.normal(size=clean.shape) * np.sqrt(var - 1.0 / (12.0 * maxcode ** 2)),
+                                    0.0, 1.0) * maxcode) / maxcode
+        unclipped = counted & (clean < 1.0).all(-1) & (recorded < 1.0).all(-1)
+        names.append(stem.format(i=i))
+        write_image(os.path.join(folder, names[-1]), recorded, encoding="linear", bits=bits, force=force)
+        stats.append({"file": names[-1], "noise_sq": float(var[unclipped].sum()),
+                      "signal_sq": float(np.square(clean[unclipped]).sum()),
+                      "clipped": int((counted & ~unclipped).sum())})
+    mask_name = {"diligent": "mask.png", "cse455": "sphere.mask.png", "json": "mask.png"}[layout]
+    write_image(os.path.join(folder, mask_name), mask.astype(np.float32), encoding="linear", bits=8, force=force)
+    if layout == "diligent":
+        write_text(os.path.join(folder, "filenames.txt"), "".join(n + "\n" for n in names), force=force)
+        write_text(os.path.join(folder, "light_directions.txt"), _rows(dirs), force=force)
+        write_text(os.path.join(folder, "light_intensities.txt"), _rows(intensities), force=force)
+    elif layout == "cse455":
+        write_text(os.path.join(folder, "lights.txt"), f"{n_lights}\n" + _rows(dirs), force=force)
+    else:
+        spec = {"images": [{"file": n, "lights": [{"type": "directional", "direction": d.tolist(),
+                                                  "color": c.tolist(), "irradiance": 1.0}]}
+                           for n, d, c in zip(names, dirs, intensities)],
+                "mask": mask_name, "encoding": "linear"}
+        _write_json(os.path.join(folder, "dataset.json"), spec, force)
+    truth = {"material": material.to_dict(), "layout": layout, "exposure": exposure,
+             "white_balance": list(white_balance), "bits": bits, "full_well": full_well,
+             "read_noise": read_noise, "center_px": list(center), "radius_px": radius_px, "images": stats}
+    _write_json(os.path.join(folder, "truth.json"), truth, force)
+    return truth
+
+
+def noise_floor(truth: dict, files=None) -> float:
+    """The relative RMS a perfect model would score on ``files`` (all images when None) of a
+    :func:`simulate_photos` set: ``sqrt(sum noise / sum signal)``."""
+    rows = [im for im in truth["images"] if files is None or im["file"] in set(files)]
+    return float(np.sqrt(sum(r["noise_sq"] for r in rows) / sum(r["signal_sq"] for r in rows)))
+
+
+def _sphere_pixels(scene: Scene):
+    from .geometry import pixel_geometry
+    geom = pixel_geometry(scene, np.float64)
+    return geom.mask, np.hypot(geom.normal[..., 0], geom.normal[..., 1])
+
+
+def _ragged(mask, center, radius_px, rng) -> np.ndarray:
+    h, w = mask.shape
+    ys, xs = np.mgrid[0:h, 0:w]
+    rim = np.hypot(xs + 0.5 - center[0], ys + 0.5 - center[1]) > radius_px - 1.5
+    return mask & ~(rim & (rng.random(mask.shape) < 0.4))
+
+
+def _rows(values) -> str:
+    return "".join(" ".join(f"{v:.6f}" for v in row) + "\n" for row in np.asarray(values))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pbrfit.synthetic", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("folder", nargs="?", default="data_synthetic")
     parser.add_argument("--force", action="store_true", help="overwrite existing files")
     args = parser.parse_args(argv)
-    from .errors import InputError
     try:
         paths = generate(args.folder, force=args.force)
     except InputError as e:

@@ -127,7 +127,9 @@ def test_sphere_found_from_the_images_without_a_mask(tmp_path):
 def test_metal_under_unknown_exposure_is_flagged(tmp_path):
     folder = write_diligent(tmp_path / "g", Material.from_table("gold", 0.3), exposure=0.5)
     result = fit_dataset(load_dataset(folder))
-    assert any("trade off" in w and "exposure" in w for w in result.warnings)
+    assert not result.identifiable
+    assert any(("trade off" in w or "known only up to a common factor" in w) and "exposure" in w
+               for w in result.warnings), result.warnings
 
 
 # --- the real photographs -------------------------------------------------------------------

@@ -19,6 +19,7 @@ import pbrfit
 from pbrfit import Material
 from pbrfit.aot import cache_dir
 from pbrfit.cli import main
+from pbrfit.synthetic import add_noise
 
 GOLD_F0 = (1.0, 0.71, 0.29)
 
@@ -73,7 +74,7 @@ def test_several_inputs_with_a_glob_and_a_broken_file(tmp_path, capsys, small_sc
 
     code, stdout, err = run(capsys, *argv, "--jsonl", out)
     assert code == 2                       # one input failed: bad input wins over the others
-    assert f"pbrfit: 3 converged, 0 not converged, 1 failed, of 4 inputs -> {out}" in err.splitlines()
+    assert f"pbrfit: 3 converged, 0 poor fits, 0 not converged, 1 failed, of 4 inputs -> {out}" in err.splitlines()
     lines = records(out)
     assert sorted(r["input"] for r in lines) == sorted([*truth, str(broken)])
     for r in lines:
@@ -217,14 +218,22 @@ def test_ctrl_c_keeps_finished_lines_and_resume_completes(tmp_path, capsys, file
 
 
 def test_strict_fails_a_converged_fit_that_is_not_identifiable(tmp_path, capsys, small_scene, files, cache):
+    """A clean image of gold with its lights known is identifiable (its parameters correlate,
+    but each is pinned to float rounding); under an unknown exposure only exposure x F0 is seen."""
     gold = write_gold(tmp_path / "gold.exr", small_scene, 0.3)
     result = pbrfit.fit(pbrfit.read_image(gold), small_scene)
-    assert result.converged and not result.identifiable
-    assert any("albedo (red)" in w and "metallic" in w for w in result.warnings), result.warnings
-
-    code, _, err = run(capsys, "fit", gold, "--scene", files["scene"])
-    assert code == 0
+    assert result.converged and result.identifiable and result.warnings == ()
     code, _, err = run(capsys, "fit", gold, "--scene", files["scene"], "--strict")
+    assert code == 0
+
+    result = pbrfit.fit(add_noise(pbrfit.read_image(gold).pixels, 0.01, 1), small_scene, scale="exposure")
+    assert result.converged and not result.identifiable
+    assert any("trade off" in w and "exposure" in w for w in result.warnings), result.warnings
+    noisy = tmp_path / "noisy.exr"
+    pbrfit.write_image(noisy, add_noise(pbrfit.read_image(gold).pixels, 0.01, 1))
+    code, _, err = run(capsys, "fit", str(noisy), "--scene", files["scene"], "--scale", "exposure")
+    assert code == 0
+    code, _, err = run(capsys, "fit", str(noisy), "--scene", files["scene"], "--scale", "exposure", "--strict")
     assert code == 3
     assert "--strict: the fit converged but not every parameter is identifiable" in err
 
@@ -274,5 +283,5 @@ def test_several_gold_03_converge_like_one(tmp_path, capsys, small_scene, files,
     """fit_batch once stopped at max_steps (256) here, where fit() of one image took 4 steps."""
     two = [write_gold(tmp_path / f"g{i}.exr", small_scene, 0.3) for i in range(2)]
     code, _, err = run(capsys, "fit", *two, "--scene", files["scene"], "--jsonl", tmp_path / "o.jsonl")
-    assert "pbrfit: 2 converged, 0 not converged, 0 failed" in err
+    assert "pbrfit: 2 converged, 0 poor fits, 0 not converged, 0 failed" in err
     assert code == 0

@@ -99,7 +99,7 @@ def cmd_fit(args) -> int:
     if args.mask:
         from ..imageio import read_mask
         mask = read_mask(args.mask, image.shape)
-    result = fit(image, scene, mask=mask, **fit_options(args))
+    result = fit(image, scene, mask=mask, **fit_options(args, dataset=False))
     print(f"{args.image}: {result.summary()}")
     return _finish_fit(args, image.pixels, result, scene, image_path=image_path)
 

@@ -35,9 +35,13 @@ def check_outputs(args, *names: str) -> None:
 
 
 def exit_code(args, result) -> int:
-    """0, or 3 for a fit that did not converge (or, with --strict, is not identifiable)."""
+    """0, or 3 for a fit that did not converge or does not explain its images (or, with
+    --strict, is not identifiable)."""
     if not result.converged:
         print(f"pbrfit: warning: the fit did not converge ({result.message})", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
+    if result.poor_fit:
+        print(f"pbrfit: warning: poor fit: {result.poor_fit}", file=sys.stderr)
         return EXIT_NOT_CONVERGED
     if getattr(args, "strict", False) and not result.identifiable:
         print("pbrfit: warning: --strict: the fit converged but not every parameter is identifiable "
@@ -65,13 +69,16 @@ def expand_inputs(paths) -> list[str]:
     return list(dict.fromkeys(out))      # a file matched twice is fitted once
 
 
-def fit_options(args) -> dict:
+def fit_options(args, dataset: bool = True) -> dict:
     """The fit options the command line was given; the rest keep the API's defaults (which
     differ between single images and datasets)."""
+    if not dataset and args.model == "auto":
+        raise InputError("--model auto chooses between the workflows by held-out images: it needs a dataset; "
+                         "pass --model metallic or specular for one image")
     if args.max_steps < 1:
         raise InputError(f"--max-steps must be at least 1, got {args.max_steps}")
-    given = {"model": args.model, "geometry": args.geometry, "max_steps": args.max_steps}
-    given.update({name: getattr(args, name) for name in ("scale", "loss") if getattr(args, name) is not None})
+    given = {"geometry": args.geometry, "max_steps": args.max_steps}
+    given.update({name: getattr(args, name) for name in ("model", "scale", "loss") if getattr(args, name) is not None})
     return given
 
 
@@ -83,4 +90,4 @@ def fit_one_dataset(args, path):
         raise InputError("--scene and --mask apply to single images; a dataset carries its lights and mask")
     dataset = load_dataset(path, encoding=args.encoding)
     return dataset, fit_dataset(dataset, **fit_options(args), holdout=args.holdout or 0.0, seed=args.seed,
-                                edge=args.edge)
+                                edge=args.edge, max_samples=args.max_samples)

@@ -116,7 +116,7 @@ def fit_many(args, inputs) -> int:
     if any(not is_dataset(p) for p in inputs):   # a bad --scene/--model fails before --jsonl is created
         from ..fitting import Options
         load_scene(args.scene)
-        Options(**fit_options(args))
+        Options(**fit_options(args, dataset=False))
     log = ResultLog(args.jsonl, resume=args.resume, force=args.force)
     todo = [p for p in inputs if p not in log.done]
     if log.done:
@@ -146,11 +146,12 @@ def fit_many(args, inputs) -> int:
         progress.close()
         log.close()
     where = f" -> {args.jsonl}" if args.jsonl else ""
-    print(f"pbrfit: {counts[Status.CONVERGED]} converged, {counts[Status.NOT_CONVERGED]} not converged, "
-          f"{counts[Status.FAILED]} failed, of {len(todo)} inputs{where}", file=sys.stderr)
+    print(f"pbrfit: {counts[Status.CONVERGED]} converged, {counts[Status.POOR_FIT]} poor fits, "
+          f"{counts[Status.NOT_CONVERGED]} not converged, {counts[Status.FAILED]} failed, of {len(todo)} "
+          f"inputs{where}", file=sys.stderr)
     if counts[Status.FAILED]:
         return EXIT_INPUT
-    return EXIT_NOT_CONVERGED if counts[Status.NOT_CONVERGED] else EXIT_OK
+    return EXIT_NOT_CONVERGED if counts[Status.NOT_CONVERGED] or counts[Status.POOR_FIT] else EXIT_OK
 
 
 def _fit_images(args, paths, emit) -> None:
@@ -171,6 +172,6 @@ def _fit_images(args, paths, emit) -> None:
             images.append(image)
         if not chunk:
             continue
-        results = fitting.fit_batch(images, scene, masks=masks, **fit_options(args))
+        results = fitting.fit_batch(images, scene, masks=masks, **fit_options(args, dataset=False))
         for path, result in zip(chunk, results):
             emit(path, result.to_dict())

@@ -149,8 +149,9 @@ def _fit(sub):
                         "dataset: a DiLiGenT folder or a dataset JSON; several (or a quoted glob such "
                         "as 'shots/*.exr') are fitted one after another, one JSON line each")
     f.add_argument("--scene", help="scene JSON file the image was taken with (default: built-in scene)")
-    f.add_argument("--model", default="metallic", metavar="{" + ",".join(MODELS) + "}",
-                   help="metallic (albedo, metallic, roughness) or specular (F0, diffuse, roughness)")
+    f.add_argument("--model", metavar="{" + ",".join(MODELS + ("auto",)) + "}",
+                   help="metallic (albedo, metallic, roughness) or specular (F0, diffuse, roughness); "
+                        "default: metallic for an image, auto (the better of both) for a dataset")
     _geometry(f)
     f.add_argument("--encoding", choices=("srgb", "linear"),
                    help="encoding of an integer image (default srgb)")
@@ -161,6 +162,9 @@ def _fit(sub):
                    help="least squares or a robust loss (default: linear for an image, huber for a dataset)")
     f.add_argument("--holdout", type=float, help="datasets: fraction of images left out and predicted")
     f.add_argument("--seed", type=int, default=0, help="datasets: seed of the held-out choice (default 0)")
+    f.add_argument("--max-samples", type=int,
+                   help="datasets: fit at most this many samples, every pixel near a highlight kept "
+                        "(default: every usable pixel)")
     f.add_argument("--edge", type=float, default=0.95,
                    help="datasets: fit pixels within this fraction of the sphere's radius (default 0.95)")
     f.add_argument("--json", help="write the result as JSON")

@@ -11,14 +11,16 @@ import jax
 import numpy as np
 
 from ..errors import InputError
+from ..imageio import Image
 from ..result import FitFailure, FitResult
 from ..scene import Scene
+from .diagnosis import image_noise, likely_cause, poor_fit, relative
 from .options import Options
 from .pipeline import solve, solve_batch, to_result
 from .samples import coarse, image_samples, scene_samples
 from .schedule import Lanes, chunk_size, in_threads, pad_samples
 
-__all__ = ["fit", "fit_batch"]
+__all__ = ["diagnosed", "fit", "fit_batch"]
 
 
 def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlick-ggx",
@@ -56,9 +58,36 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
     """
     started = time.perf_counter()
     options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype)
-    samples = image_samples(image, scene, mask, options.dtype)
+    seen = scene_samples(scene, options.dtype)
+    samples = image_samples(image, scene, mask, options.dtype, seen)
     sol = solve(samples.target, samples.weight, samples.incidence, coarse(len(samples.target)), options)
-    return to_result(sol, options, n_clipped=samples.n_clipped, seconds=time.perf_counter() - started)
+    result = to_result(sol, options, n_clipped=samples.n_clipped, seconds=time.perf_counter() - started)
+    return diagnosed(result, sol.residual, samples, seen, image, mask)
+
+
+def diagnosed(result: FitResult, residual, samples, seen, image, mask) -> FitResult:
+    """``result``, marked as a poor fit (with its likely cause) when its residual is beyond
+    what the image's own noise allows (:mod:`pbrfit.fitting.diagnosis`)."""
+    if not result.converged:
+        return result
+    m = len(samples.target)
+    residual = residual[:m]
+    rel = relative(residual, samples.target, samples.weight)
+    pixels = image.pixels if isinstance(image, Image) else np.asarray(image, np.float64)
+    if pixels.ndim == 3:
+        pixels = pixels.mean(-1)
+    usable = seen.geometry.mask.copy()
+    if mask is not None:
+        usable &= np.asarray(mask, bool)
+    if isinstance(image, Image):
+        usable &= ~image.clipped
+    if not poor_fit(rel, image_noise(pixels[..., None], usable), samples.target, samples.weight):
+        return result
+    idx = np.flatnonzero(seen.geometry.mask)
+    normal = np.asarray(seen.geometry.normal).reshape(-1, 3)[idx]
+    cause = likely_cause(samples.target, residual, samples.weight, normal, samples.n_clipped,
+                         getattr(image, "encoding", None))
+    return dataclasses.replace(result, poor_fit=f"relative RMS residual {rel:.3f}: {cause}")
 
 
 def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schlick-ggx",
@@ -107,6 +136,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
             out[i] = FitFailure(str(e))
             continue
         groups.setdefault(samples.incidence.n_dot_l.shape[-1], []).append((i, samples))
+    check = {i: (seen[id(scenes[i])], images[i], masks[i]) for items in groups.values() for i, _ in items}
     for items in groups.values():
         n_samples = -(-max(len(s.target) for _, s in items) // 256) * 256
         size = min(chunk_size, _chunk_limit(n_samples, options, memory_budget), len(items))
@@ -119,7 +149,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
                 with jax.default_device(devices[0]) if len(devices) == 1 else contextlib.nullcontext():
                     batch = pad_samples([(s.target, s.weight, s.incidence) for _, s in part], n_samples, lane_count)
                     solved = solve_batch(*batch, coarse(n_samples), options, lanes)[:len(part)]
-                return [(i, _result(sol, s, n_samples, options)) for (i, s), sol in zip(part, solved)]
+                return [(i, _result(sol, s, n_samples, options, check[i])) for (i, s), sol in zip(part, solved)]
 
             done = in_threads(chunk, workers, run)
             seconds = (time.perf_counter() - t0) / len(chunk)
@@ -132,11 +162,13 @@ def _chunk_limit(n_samples: int, options: Options, budget: float) -> int:
     return chunk_size(n_samples, options.parametrisation.size, budget)
 
 
-def _result(sol, samples, n_samples: int, options: Options):
+def _result(sol, samples, n_samples: int, options: Options, check):
     """One element of a batch: its solution cut back to its own samples, as a result."""
     if not np.all(np.isfinite(sol.p)):
         return FitFailure("the fit produced non-finite parameters; check the image and scene")
     m = len(samples.target)
     sol = sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
                        jac=sol.jac.reshape(3, n_samples, -1)[:, :m].reshape(3 * m, -1))
-    return to_result(sol, options, n_clipped=samples.n_clipped, seconds=0.0)
+    seen, image, mask = check
+    return diagnosed(to_result(sol, options, n_clipped=samples.n_clipped, seconds=0.0), sol.residual, samples,
+                     seen, image, mask)

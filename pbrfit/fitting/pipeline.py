@@ -75,7 +75,7 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     opts = dict(model=model, geometry=options.geometry, scale=options.scale)
     tol = dict(max_steps=options.max_steps, rtol=np.float32(options.rtol), atol=np.float32(options.atol))
     p = in_lanes(start_batch, n, lanes, target, valid, terms, whole=(jnp.asarray(coarse),), model=model,
-                 geometry=options.geometry)
+                 geometry=options.geometry, scale=options.scale)
     solved = solve_bounded(p, target, valid, terms, lanes=lanes, **opts, **tol)
     if options.loss == "linear":
         p, cost, result, steps = solved

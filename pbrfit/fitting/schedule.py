@@ -184,7 +184,7 @@ def in_lanes(run, n, lanes, *args, whole=(), **kwargs):
 # command line asks (pbrfit.aot).
 lm_batch = kept(batched(levenberg_marquardt, ("model", "geometry", "scale", "max_steps", "rtol", "atol", "jac",
                                               "descent")), "fitting.lm")
-start_batch = kept(batched(coarse_start, ("model", "geometry"), in_axes=(0, 0, 0, None)), "fitting.start")
+start_batch = kept(batched(coarse_start, ("model", "geometry", "scale"), in_axes=(0, 0, 0, None)), "fitting.start")
 scaled_residuals_batch = kept(batched(scaled_residuals, ("model", "geometry", "scale")), "fitting.scaled_residuals")
 evaluate_batch = kept(batched(evaluate, ("model", "geometry", "scale")), "fitting.evaluate")
 shading_terms_batch = kept(jax.jit(jax.vmap(shading_terms)), "fitting.shading_terms")

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..brdf import DIELECTRIC_F0
 from ..shading import specular_bases
-from .options import ROUGHNESS_MIN
+from .options import CAMERA_SCALES, ROUGHNESS_MIN
 
 __all__ = ["PROFILE_METALLIC", "PROFILE_ROUGHNESS", "coarse_start", "profile_start"]
 
@@ -26,19 +26,24 @@ PROFILE_ROUGHNESS = tuple(float(r) for r in np.geomspace(ROUGHNESS_MIN, 1.0, 24)
 PROFILE_METALLIC = tuple(float(m) for m in np.linspace(0.0, 1.0, 21))
 
 
-def profile_start(target, weight, terms, model, geometry):
+def profile_start(target, weight, terms, model, geometry, scale="none"):
     """A start for the solver from the roughness profile, in closed form.
 
     At a fixed roughness the render is ``u A + F0 B + C`` per channel
-    (:class:`~pbrfit.render.ShadingTerms`), linear in ``u = diffuse (1 - F0) / pi`` and
+    (:class:`~pbrfit.shading.ShadingTerms`), linear in ``u = diffuse (1 - F0) / pi`` and
     ``F0``: each of :data:`PROFILE_ROUGHNESS` gets its 2x2 weighted least squares per
     channel, the best one is refined by 9 more between its neighbours and a parabola in log
-    roughness, and (metallic workflow)
-    the F0 and diffuse colour found are matched by the best of :data:`PROFILE_METALLIC` and
-    its albedo. The camera scale is left to the solver (it is solved in closed form there)."""
+    roughness, and (metallic workflow) the F0 and diffuse colour found are matched by the
+    best of :data:`PROFILE_METALLIC` and its albedo.
+
+    Under an unknown camera ``scale`` the colours found are ``k`` times the material's: they
+    are divided by their largest value when it exceeds 1 (so that no colour starts clipped at
+    its bound, which would bend the others), and each candidate is scored with its best
+    ``k``, as the solver will (closed form)."""
     w2 = jnp.square(weight)
     a = terms.diffuse_basis
     dt = target.dtype
+    free = scale != "none"
 
     def colours(r):
         b, c = specular_bases(r, terms, geometry)
@@ -46,13 +51,21 @@ def profile_start(target, weight, terms, model, geometry):
         aa, ab, bb = jnp.sum(w2 * a * a, -1), jnp.sum(w2 * a * b, -1), jnp.sum(w2 * b * b, -1)
         ay, by = jnp.sum(w2 * a * y, -1), jnp.sum(w2 * b * y, -1)
         det = jnp.maximum(aa * bb - ab * ab, 1e-12 * aa * bb + 1e-30)
-        f0 = jnp.clip((aa * by - ab * ay) / det, 0.0, 1.0)
+        f0 = (aa * by - ab * ay) / det
         u = jnp.maximum((bb * ay - ab * by) / det, 0.0)
+        if free:
+            f0 = jnp.maximum(f0, 0.0)
+            diffuse = jnp.pi * u / jnp.maximum(1.0 - jnp.clip(f0, 0.0, 1.0), 1e-3)
+            s = jnp.maximum(1.0, jnp.maximum(jnp.max(diffuse), jnp.max(f0)))
+            return jnp.clip(f0 / s, 0.0, 1.0), jnp.clip(diffuse / s, 0.0, 1.0), b, c
+        f0 = jnp.clip(f0, 0.0, 1.0)
         diffuse = jnp.clip(jnp.pi * u / jnp.maximum(1.0 - f0, 1e-3), 0.0, 1.0)
         return f0, diffuse, b, c
 
     def cost(f0, diffuse, b, c):
         pred = (diffuse * (1.0 - f0) / jnp.pi)[:, None] * a + f0[:, None] * b + c
+        if free:
+            pred = CAMERA_SCALES[scale].best(pred, target, weight)[:, None] * pred
         return jnp.sum(w2 * jnp.square(pred - target))
 
     def profile(log_r):
@@ -93,8 +106,8 @@ def profile_start(target, weight, terms, model, geometry):
     return jnp.concatenate([albedo(m), m[None], r[None]])
 
 
-@functools.partial(jax.jit, static_argnames=("model", "geometry"))
-def coarse_start(target, weight, terms, coarse, *, model, geometry):
+@functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
+def coarse_start(target, weight, terms, coarse, *, model, geometry, scale="none"):
     """:func:`profile_start` on the ``coarse`` samples."""
     sub = jax.tree_util.tree_map(lambda x: x[..., coarse], (target, weight, terms))
-    return profile_start(*sub, model, geometry)
+    return profile_start(*sub, model, geometry, scale)

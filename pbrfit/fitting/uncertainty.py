@@ -14,12 +14,16 @@ import numpy as np
 from ..report import label
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
-__all__ = ["CORRELATION_SHOWN", "TRADE_OFF", "standard_errors"]
+__all__ = ["CORRELATION_SHOWN", "TRADE_OFF", "TRADE_OFF_SE", "standard_errors"]
 
 #: Correlations reported in a result.
 CORRELATION_SHOWN = 0.9
-#: Correlations that count as a trade-off the images cannot resolve.
+#: A trade-off the images cannot resolve: a correlation above TRADE_OFF between two parameters
+#: of which one has a standard error above TRADE_OFF_SE (in its own units: parameters in [0, 1],
+#: the camera scale in log units). Correlated but well determined (a clean image: every
+#: standard error ~0) is no trade-off.
 TRADE_OFF = 0.98
+TRADE_OFF_SE = 0.02
 
 
 def standard_errors(model, scale, p, k, jac, cost, n_res, d_shading):
@@ -82,7 +86,16 @@ def standard_errors(model, scale, p, k, jac, cost, n_res, d_shading):
                 c = corr[i, j]
                 if np.isfinite(c) and abs(c) > CORRELATION_SHOWN:
                     correlations[f"{label(names[i])} / {label(names[j])}"] = round(float(c), 4)
-    strong = sorted(((abs(c), pair, c) for pair, c in correlations.items() if abs(c) > TRADE_OFF), reverse=True)
+    strong = []
+    if corr is not None:
+        ses = [se(i) for i in range(len(names))]
+        for i in range(len(names)):
+            for j in range(i + 1, len(names)):
+                c = corr[i, j]
+                loose = max((v for v in (ses[i], ses[j]) if v is not None), default=0.0) > TRADE_OFF_SE
+                if np.isfinite(c) and abs(c) > TRADE_OFF and loose:
+                    strong.append((abs(c), f"{label(names[i])} / {label(names[j])}", round(float(c), 4)))
+    strong.sort(reverse=True)
     if strong:
         warnings.append(("trade-off", {"pairs": [(pair, c) for _, pair, c in strong]}))
     if rough_se is not None and rough_se > 0.1:

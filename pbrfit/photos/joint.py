@@ -1,144 +1,342 @@
 """One material fitted to all images of a photograph dataset jointly, and its held-out error.
 
-Pixels farther than ``edge`` (default 0.95) of the radius from the centre are left out: their
-normals (more than 72 degrees from the view) are the least certain. A fit uses at most
-``max_samples`` pixel samples over all images, taken on a regular grid. The held-out images
-are predicted by the renderer (:func:`pbrfit.shading.radiance_at`) at the same samples, beside
-a Lambertian baseline fitted on the training samples.
+Every usable pixel is fitted: the sphere's pixels in the mask, unclipped, within ``edge``
+(default 0.95) of the radius from the centre (farther out the normals, more than 72 degrees
+from the view, are the least certain). ``max_samples`` subsamples on request, keeping every
+pixel near a specular peak (:func:`_subsample`). Held-out images are predicted on every such
+pixel by the renderer (:func:`pbrfit.shading.radiance_at`), beside two references fitted on
+the same training samples: a Lambertian sphere, and the best isotropic BRDF
+(:mod:`pbrfit.photos.limit`).
+
+Under an unknown exposure (or white balance) the specular workflow's F0 and diffuse colour
+can trade against the camera scale: only the Fresnel term's rise at grazing angles tells them
+apart, and a fit walks along that valley into a bound. So the scale is set first by the
+metallic workflow, whose dielectric F0 is the fixed 0.04, and the specular workflow is then
+fitted with that scale known (the result says so). ``model="auto"`` fits both and keeps the
+one that predicts the held-out images better (without held-out images: the lower BIC).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
 
+from ..choices import MODELS, check
 from ..errors import InputError
-from ..fitting import Options, check_finite, check_lit, check_usable, coarse, solve, to_result
-from ..geometry import incidence_kept, light_arrays, pixel_geometry
+from ..fitting import Options, check_finite, check_lit, check_usable, solve, to_result
+from ..fitting.diagnosis import image_noise, likely_cause, poor_fit, relative
+from ..fitting.uncertainty import TRADE_OFF_SE
+from ..geometry import Incidence, incidence_kept, light_arrays, pixel_geometry
 from ..result import FitResult
 from ..scene import Light, Scene
 from ..shading import radiance_at
 from .layouts import Dataset
+from .limit import fit_binned
+from .refine import refine_sphere, sphere_in_pixels
 
-__all__ = ["fit_dataset", "lambertian", "relative_rms"]
+__all__ = ["DatasetSamples", "dataset_samples", "fit_dataset", "lambertian", "relative_rms"]
+
+#: Samples brighter than this quantile of their image are all kept by ``max_samples``.
+PEAK_QUANTILE = 0.9
+#: How much better the specular workflow must predict held-out images to be chosen over the
+#: metallic one (relative).
+SIMPLER_WINS = 0.01
+#: The profile start looks at about this many samples (the brightest among them).
+START_SAMPLES = 4096
 
 
-def fit_dataset(dataset: Dataset, *, model: str = "metallic", geometry: str = "schlick-ggx",
+class DatasetSamples(NamedTuple):
+    """Flat samples over (view, pixel): ``target`` ``(N, 3)``, ``weight`` ``(N,)`` (0 for a
+    clipped pixel; a subsample's weight counts the pixels it stands for), ``incidence`` of
+    ``(N, L)``, and per view its name, its slice of the samples and its clipped pixels."""
+
+    target: np.ndarray
+    weight: np.ndarray
+    incidence: Incidence
+    normal: np.ndarray
+    views: tuple[str, ...]
+    slices: tuple[slice, ...]
+    clipped: tuple[int, ...]
+
+
+def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schlick-ggx",
                 scale: str = "exposure", loss: str = "huber", holdout: float = 0.0, seed: int = 0,
-                edge: float = 0.95, max_samples: int = 60000, max_steps: int = 256, rtol: float = 1e-4,
-                atol: float = 1e-5, dtype: str = "float32") -> FitResult:
+                edge: float = 0.95, max_samples: int | None = None, max_steps: int = 256, rtol: float = 1e-4,
+                atol: float = 1e-5, dtype: str = "float32", refine: bool = True) -> FitResult:
     """Fit one material to all images of ``dataset`` jointly.
 
-    ``scale``: camera unknowns (``"exposure"`` by default: photographs rarely know their
-    lights' absolute intensity; ``"white-balance"`` adds one factor per channel; ``"none"``
-    trusts the lights). ``loss``: ``"huber"`` by default, robust to interreflections, dust and
-    misregistered edges; ``"linear"`` or ``"cauchy"``. ``holdout``: the fraction of images left
-    out of the fit (chosen with ``seed``) and predicted instead; the result's ``holdout`` then
-    reports the relative RMS error on them beside a Lambertian fit's. ``max_steps``, ``rtol``,
-    ``atol``, ``dtype``: as for :func:`pbrfit.fitting.fit`.
+    ``model``: ``"auto"`` (both workflows, the better kept; the result's ``model_choice``
+    says which and why), ``"metallic"`` or ``"specular"``. ``scale``: camera unknowns
+    (``"exposure"`` by default: photographs rarely know their lights' absolute intensity;
+    ``"white-balance"`` adds one factor per channel; ``"none"`` trusts the lights). ``loss``:
+    ``"huber"`` by default, robust to interreflections, dust and misregistered edges;
+    ``"linear"`` or ``"cauchy"``. ``holdout``: the fraction of images left out of the fit
+    (chosen with ``seed``) and predicted instead; the result's ``holdout`` then reports the
+    relative RMS error on every usable pixel of them, beside a Lambertian fit's and the best
+    isotropic BRDF's. ``max_samples``: at most this many training samples (None: all).
+    ``max_steps``, ``rtol``, ``atol``, ``dtype``: as for :func:`pbrfit.fitting.fit`. ``refine``:
+    when the dataset did not give the sphere (it was found from the mask or the images), refine
+    its centre and radius by the images first (:mod:`pbrfit.photos.refine`); the result's
+    ``sphere_px`` then holds them.
     """
     started = time.perf_counter()
-    options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype)
+    if model != "auto":
+        check("model", model)
     n = len(dataset.views)
     if not 0.0 <= holdout < 1.0:
         raise InputError(f"--holdout must be in [0, 1), got {holdout:g}")
     if not 0.0 < edge <= 1.0:
         raise InputError(f"edge must be in (0, 1], got {edge:g}")
+    if max_samples is not None and max_samples < 1000:
+        raise InputError(f"--max-samples must be at least 1000, got {max_samples}")
     test = []
     if holdout > 0:
         n_test = min(max(1, round(holdout * n)), n - 1)
         if n < 2:
             raise InputError("--holdout needs at least two images; add images or drop --holdout")
         test = sorted(np.random.default_rng(seed).permutation(n)[:n_test].tolist())
-    train = [i for i in range(n) if i not in test]
-    target, valid, inc, n_pix, clipped = _samples(dataset, train, edge, max_samples, options.dtype)
-    check_usable(target, valid, "every image")
-    sol = solve(target, valid, inc, coarse(len(target)), options)
-    images = []
-    for j, v in enumerate(train):
-        sl = slice(j * n_pix, (j + 1) * n_pix)
-        images.append(_image_stats(dataset.views[v].name, "fit", sol.residual[sl], target[sl], valid[sl],
-                                   clipped[j]))
-    holdout_info = None
-    if test:
-        t_target, t_valid, t_inc, t_pix, t_clipped = _samples(dataset, test, edge, max_samples, options.dtype)
-        material = options.parametrisation.material(sol.p)
-        pred = radiance_at(t_inc, material, geometry) * sol.k
-        coef, _ = lambertian(target, valid, inc)
-        _, t_basis = lambertian(t_target, t_valid, t_inc)
-        lam = t_basis * coef
-        for j, v in enumerate(test):
-            sl = slice(j * t_pix, (j + 1) * t_pix)
-            images.append(_image_stats(dataset.views[v].name, "held out", pred[sl] - t_target[sl],
-                                       t_target[sl], t_valid[sl], t_clipped[j]))
-        holdout_info = {"fraction": holdout, "seed": seed,
-                        "test_images": [dataset.views[v].name for v in test],
-                        "relative_rms": relative_rms(pred, t_target, t_valid),
-                        "lambertian_relative_rms": relative_rms(lam, t_target, t_valid)}
-    return to_result(sol, options, n_clipped=int(sum(clipped)), seconds=time.perf_counter() - started,
-                     images=tuple(images), holdout=holdout_info)
+    train_ids = [i for i in range(n) if i not in test]
+    base = dict(geometry=geometry, scale=scale, loss=loss, max_steps=max_steps, rtol=rtol, atol=atol, dtype=dtype)
+    Options(**base)                          # every option checked before the images are read
+    train = dataset_samples(dataset, train_ids, edge, max_samples, dtype)
+    check_usable(train.target, train.weight, "every image")
+    start = _start_samples(train)
+    refined = None
+    if not dataset.sphere_given and refine:
+        first = _fit_model("metallic", train, None, start, base, None).fit
+        if first.converged:
+            dataset = dataclasses.replace(dataset, scene=refine_sphere(dataset, train_ids, first.material,
+                                                                       first.camera_scale, geometry))
+            refined = [float(v) for v in sphere_in_pixels(dataset.scene)]
+            train = dataset_samples(dataset, train_ids, edge, max_samples, dtype)
+    held = dataset_samples(dataset, test, edge, None, dtype) if test else None
+    candidates = {}
+    for name in (MODELS if model == "auto" else (model,)):
+        candidates[name] = _fit_model(name, train, held, start, base, candidates.get("metallic"))
+    chosen, why = _choose(candidates, held is not None, model)
+    result = candidates[chosen]
+    extra = {"images": tuple(_image_rows(train, result.extra["train_residual"], "fit")), "holdout": None,
+             "samples": int(np.count_nonzero(train.weight))}
+    if held is not None:
+        extra["images"] += tuple(_image_rows(held, result.extra["held_residual"], "held out",
+                                             result.extra["references"]))
+        extra["holdout"] = _holdout_report(held, result, holdout, seed)
+    if len(candidates) > 1 or model == "auto":
+        extra["model_choice"] = {"chosen": chosen, "why": why,
+                                 "candidates": {k: v.score for k, v in candidates.items()}}
+    extra["poor_fit"] = _diagnose(dataset, train_ids, train, result)
+    if refined is not None:
+        extra["sphere_px"] = refined
+    return dataclasses.replace(result.fit, seconds=time.perf_counter() - started, **extra)
 
 
-def _samples(dataset: Dataset, view_ids, edge: float, max_samples: int, dtype: str):
-    """Flat samples (pixel x view): targets, 0/1 validity, incidence, per-view bookkeeping."""
+def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result) -> str | None:
+    """The likely cause when the fit does not explain its training images, else None
+    (:mod:`pbrfit.fitting.diagnosis`): the noise of each image from its own pixels."""
+    if not result.fit.converged:
+        return None
+    residual = result.extra["train_residual"]
+    rel = relative(residual, train.target, train.weight)
+    on = pixel_geometry(dataset.scene).mask
+    if dataset.mask is not None:
+        on = on & dataset.mask
+    noise = float(np.sqrt(np.mean([image_noise(dataset.views[v].image.pixels.mean(-1)[..., None],
+                                               on & ~dataset.views[v].image.clipped) ** 2 for v in view_ids])))
+    if not poor_fit(rel, noise, train.target, train.weight):
+        return None
+    encoding = dataset.views[view_ids[0]].image.encoding
+    cause = likely_cause(train.target, residual, train.weight, train.normal, int(sum(train.clipped)), encoding,
+                         train.slices)
+    return f"relative RMS residual {rel:.3f}: {cause}"
+
+
+class _Candidate(NamedTuple):
+    fit: FitResult
+    score: dict[str, float]
+    extra: dict[str, Any]
+
+
+def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
+    """One workflow's fit, its held-out prediction and its scores. The specular workflow under
+    an unknown scale takes the scale of the metallic fit (see the module docstring)."""
+    options = Options(model, **base)
+    target = train.target
+    fixed_k = None
+    if model == "specular" and options.scale != "none":
+        if metallic is None:
+            metallic = _fit_model("metallic", train, held, start, base, None)
+        fixed_k = metallic.fit.camera_scale
+        options = Options(model, **{**base, "scale": "none"})
+        target = target / fixed_k
+    sol = solve(target, train.weight, train.incidence, start, options)
+    fit = to_result(sol, options, n_clipped=int(sum(train.clipped)), seconds=0.0)
+    k = sol.k if fixed_k is None else fixed_k
+    if fixed_k is not None:
+        exposure, wb = Options(model, **base).camera_scale.report(fixed_k)
+        fit = dataclasses.replace(fit, exposure=exposure, white_balance=wb, scale_from="metallic fit",
+                                  stderr={**fit.stderr, "exposure": None},
+                                  warnings=fit.warnings + _inherited(metallic.fit))
+    train_residual = sol.residual * (1.0 if fixed_k is None else fixed_k)
+    used = train.weight > 0
+    n_res = 3 * int(used.sum())
+    rss = float(np.sum(np.square(train_residual[used] * train.weight[used, None])))
+    n_par = options.parametrisation.size + Options(model, **base).camera_scale.size
+    score = {"bic": n_res * math.log(max(rss, 1e-300) / max(n_res, 1)) + n_par * math.log(max(n_res, 1))}
+    extra = {"train_residual": train_residual}
+    if held is not None:
+        pred = radiance_at(held.incidence, fit.material, fit.geometry) * k
+        extra["held_residual"] = pred - held.target
+        score["held_out_relative_rms"] = relative_rms(pred, held.target, held.weight)
+        coef, _ = lambertian(train.target, train.weight, train.incidence)
+        _, basis = lambertian(held.target, held.weight, held.incidence)
+        limit = fit_binned(train.target, train.weight, train.incidence)
+        extra["references"] = {"lambertian": basis * coef, "limit": limit.predict(held.incidence)}
+    return _Candidate(fit, score, extra)
+
+
+def _inherited(metallic: FitResult) -> tuple[str, ...]:
+    """The warning a fit that took the metallic fit's camera scale inherits when the images
+    leave that scale uncertain (a metal under an unknown exposure: only exposure x F0 is seen)."""
+    e, se = metallic.exposure, metallic.stderr.get("exposure")
+    if e and se is not None and se / e <= TRADE_OFF_SE:
+        return ()
+    spread = "unknown" if se is None else f"± {100 * se / e:.0f}%"
+    return (f"the camera scale is the metallic fit's, which the images leave uncertain (exposure {e:.3g}, "
+            f"{spread}): F0 and the diffuse colour are known only up to a common factor; give the lights' "
+            "intensities and --scale none, or a sphere of known albedo",)
+
+
+def _choose(candidates, have_holdout: bool, model: str) -> tuple[str, str]:
+    if len(candidates) == 1:
+        return next(iter(candidates)), f"--model {model}"
+    key = "held_out_relative_rms" if have_holdout else "bic"
+    scores = {k: v.score[key] for k, v in candidates.items()}
+    # the specular workflow has two more parameters: it must predict better by more than
+    # SIMPLER_WINS (held out), or lower the BIC, whose penalty already counts them
+    better = (scores["specular"] < scores["metallic"] * (1 - SIMPLER_WINS) if have_holdout
+              else scores["specular"] < scores["metallic"])
+    best = "specular" if better else "metallic"
+    what = "held-out relative RMS" if have_holdout else "BIC (no held-out images)"
+    verdict = "lower" if better or scores["metallic"] <= scores["specular"] else "within 1% (the simpler kept)"
+    return best, f"{verdict} {what}: " + ", ".join(f"{k} {v:.4g}" for k, v in scores.items())
+
+
+def _holdout_report(held, result, fraction, seed) -> dict:
+    refs = result.extra["references"]
+    pred = result.extra["held_residual"] + held.target
+    return {"fraction": fraction, "seed": seed, "test_images": list(held.views),
+            "pixels": int(np.count_nonzero(held.weight)),
+            "relative_rms": relative_rms(pred, held.target, held.weight),
+            "lambertian_relative_rms": relative_rms(refs["lambertian"], held.target, held.weight),
+            "limit_relative_rms": relative_rms(refs["limit"], held.target, held.weight)}
+
+
+def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples: int | None = None,
+                    dtype: str = "float32") -> DatasetSamples:
+    """The :class:`DatasetSamples` of the views ``view_ids``: every usable pixel, or with
+    ``max_samples`` a subsample that keeps each image's brightest pixels."""
     scene = dataset.scene
     geom = pixel_geometry(scene, dtype)
     # distance from the sphere's centre in radii, as seen by the camera: |(n_x, n_y)|
     keep = geom.mask & (np.hypot(geom.normal[..., 0], geom.normal[..., 1]) <= edge)
     if dataset.mask is not None:
         keep &= dataset.mask
-    n_pix = int(keep.sum())
-    if n_pix == 0:
+    idx = np.flatnonzero(keep)
+    if len(idx) == 0:
         raise InputError("no pixel of the sphere is left to fit (check the mask and the sphere's position)")
-    stride = max(1, math.ceil(math.sqrt(n_pix * len(view_ids) / max_samples)))
-    grid = np.zeros_like(keep)
-    grid[::stride, ::stride] = True
-    idx = np.flatnonzero(keep & grid)
     normal, position = geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx]
     n_lights = max(len(dataset.views[v].lights) for v in view_ids)
     dark = Light("directional", (0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0), irradiance=0.0)
-    targets, valid, incs, clipped = [], [], [], []
+    per_view = None if max_samples is None else max(1, max_samples // len(view_ids))
+    targets, weights, incs, normals, slices, clipped, names = [], [], [], [], [], [], []
+    first = 0
     for v in view_ids:
         view = dataset.views[v]
         lights = light_arrays(Scene(scene.camera, scene.sphere,
                                     tuple(view.lights) + (dark,) * (n_lights - len(view.lights))))
         lights = lights._replace(**{k: np.asarray(x, dtype) for k, x in lights._asdict().items()})
-        inc = incidence_kept(normal, position, lights)
-        check_lit(inc, np.ones(len(idx)), lights.power,
-                  f"{dataset.source}: no light of {view.name} reaches a visible pixel of the sphere (each is "
-                  "behind it or has zero power): nothing to fit; fix its lights or leave the image out")
         t = view.image.pixels.reshape(-1, 3)[idx]
         check_finite(t, np.ones(len(idx), bool), f"image {view.name}")
         c = view.image.clipped.ravel()[idx]
+        w = (~c).astype(np.float32)
+        rows = np.arange(len(idx))
+        if per_view is not None and per_view < len(idx):
+            rows, w = _subsample(t, w, per_view)
+        inc = incidence_kept(normal[rows], position[rows], lights)
+        check_lit(inc, np.ones(len(rows)), lights.power,
+                  f"{dataset.source}: no light of {view.name} reaches a visible pixel of the sphere (each is "
+                  "behind it or has zero power): nothing to fit; fix its lights or leave the image out")
+        targets.append(t[rows])
+        weights.append(w)
         incs.append(inc)
-        targets.append(t)
-        valid.append((~c).astype(np.float32))
+        normals.append(normal[rows])
+        slices.append(slice(first, first + len(rows)))
+        first += len(rows)
         clipped.append(int(c.sum()))
+        names.append(view.name)
     inc = jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(x) for x in a]), *incs)
-    return np.concatenate(targets), np.concatenate(valid), inc, len(idx), clipped
+    return DatasetSamples(np.concatenate(targets), np.concatenate(weights), inc, np.concatenate(normals),
+                          tuple(names), tuple(slices), tuple(clipped))
+
+
+def _subsample(target, weight, count):
+    """Rows of one image's samples, about ``count`` of them: every pixel above the
+    :data:`PEAK_QUANTILE` of brightness (where the specular peaks are), and a regular subset
+    of the rest whose weights stand for the pixels between them (a weight multiplies a
+    residual, so ``sqrt`` of the pixels each stands for)."""
+    brightness = target.mean(-1)
+    usable = weight > 0
+    peak = usable & (brightness >= np.quantile(brightness[usable], PEAK_QUANTILE)) if usable.any() else usable
+    rest = np.flatnonzero(~peak)
+    step = max(1, math.ceil(len(rest) / max(count - int(peak.sum()), 1)))
+    rows = np.concatenate([np.flatnonzero(peak), rest[::step]])
+    w = weight[rows].astype(np.float32)
+    w[int(peak.sum()):] *= np.float32(math.sqrt(step))
+    order = np.argsort(rows)
+    return rows[order], w[order]
+
+
+def _start_samples(train: DatasetSamples) -> np.ndarray:
+    """Where the profile start looks: a regular subset of the samples and the brightest ones
+    (a shiny sphere's highlights are a few pixels wide: a regular subset alone misses them)."""
+    n = len(train.target)
+    brightness = np.where(train.weight > 0, train.target.mean(-1), -np.inf)
+    brightest = np.argsort(brightness)[-START_SAMPLES // 4:]
+    grid = np.arange(0, n, max(1, n // (START_SAMPLES - len(brightest))))
+    return np.unique(np.concatenate([grid, brightest]))
 
 
 def lambertian(target, valid, inc):
     """The baseline: Lambertian shading with a free RGB scale (albedo x exposure), in closed
     form. Returns the scale ``(3,)`` and the basis ``(N, 3)`` it multiplies."""
     basis = np.sum(np.asarray(inc.radiance) * np.asarray(inc.n_dot_l)[..., None], axis=-2) / np.pi
-    w = valid[:, None]
+    w = np.square(np.asarray(valid, np.float64))[:, None]
     return np.sum(w * basis * target, 0) / np.maximum(np.sum(w * basis * basis, 0), 1e-30), basis
 
 
 def relative_rms(pred, target, valid) -> float:
-    """``sqrt(sum (pred - target)^2 / sum target^2)`` over the valid samples."""
-    w = valid[:, None] > 0
+    """``sqrt(sum (pred - target)^2 / sum target^2)`` over the samples of nonzero ``valid``
+    (weighted by ``valid^2``)."""
+    w = np.square(np.asarray(valid, np.float64))[:, None]
     den = float(np.sum(np.square(target) * w))
     return float(np.sqrt(np.sum(np.square(pred - target) * w) / den)) if den > 0 else float("nan")
 
 
-def _image_stats(name, role, residual, target, valid, n_clipped) -> dict[str, Any]:
-    w = valid > 0
-    return {"file": name, "role": role, "pixels": int(w.sum()), "clipped": n_clipped,
-            "rms": float(np.sqrt(np.mean(np.square(residual[w])))) if w.any() else None,
-            "relative_rms": relative_rms(residual + target, target, valid)}
+def _image_rows(samples: DatasetSamples, residual, role, references=None) -> list[dict[str, Any]]:
+    rows = []
+    for name, sl, n_clipped in zip(samples.views, samples.slices, samples.clipped):
+        t, w, r = samples.target[sl], samples.weight[sl], residual[sl]
+        used = w > 0
+        row = {"file": name, "role": role, "pixels": int(used.sum()), "clipped": n_clipped,
+               "rms": float(np.sqrt(np.mean(np.square(r[used])))) if used.any() else None,
+               "relative_rms": relative_rms(r + t, t, w)}
+        if references is not None:
+            for key, pred in references.items():
+                row[f"{key}_relative_rms"] = relative_rms(pred[sl], t, w)
+        rows.append(row)
+    return rows

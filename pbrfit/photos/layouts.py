@@ -16,6 +16,10 @@ Two layouts are read by :func:`load_dataset` (and ``pbrfit fit DIR``):
        "camera": {...}}
 
   with lights as in scene files. Paths are relative to the JSON file.
+* **CSE 455** (the University of Washington course's photometric-stereo sets): a folder of
+  ``NAME.0.EXT``, ``NAME.1.EXT``, ... and ``NAME.mask.EXT``, with ``lights.txt`` (a count,
+  then one direction per image, in the folder or beside it); intensities equal; linear unless
+  told otherwise.
 
 The sphere is placed, in this order of preference, from ``sphere.center_px``/``radius_px``
 (pixels; x right, y down from the image's top-left corner), from a scene-style ``sphere`` and
@@ -28,9 +32,11 @@ radii from the image centre (x right, y up), which is where point lights are giv
 from __future__ import annotations
 
 import dataclasses
+import glob
 import json
 import math
 import os
+import re
 
 import numpy as np
 
@@ -40,7 +46,7 @@ from ..imageio import Image, read_image, read_mask
 from ..scene import Light, Scene, load_json, parse_scene, show_json
 from .sphere import place_sphere
 
-__all__ = ["Dataset", "View", "load_dataset", "read_directions"]
+__all__ = ["Dataset", "View", "load_dataset", "numbered_images", "read_directions"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +68,9 @@ class Dataset:
     scene: Scene
     mask: np.ndarray | None
     source: str
+    #: True when the dataset gave the sphere; False when it was found from the mask or the
+    #: images (then a fit may refine it, :func:`pbrfit.photos.refine.refine_sphere`).
+    sphere_given: bool = True
 
 
 def read_directions(path: str) -> np.ndarray:
@@ -129,7 +138,7 @@ def _load_diligent(folder: str, encoding) -> Dataset:
     _check_views(views, folder)
     mpath = os.path.join(folder, "mask.png")
     mask = read_mask(mpath, views[0].image.shape) if os.path.exists(mpath) else None
-    return Dataset(tuple(views), place_sphere(views, mask, None, None, folder), mask, folder)
+    return Dataset(tuple(views), place_sphere(views, mask, None, None, folder), mask, folder, sphere_given=False)
 
 
 _DATASET_FIELDS = {"images", "encoding", "mask", "sphere", "camera"}
@@ -177,13 +186,54 @@ def _load_json(path: str, encoding) -> Dataset:
     views = [dataclasses.replace(v, lights=parse_scene({"sphere": sphere, "lights": lights},
                                                         f"{path}: images[{i}]").lights)
              for i, (v, (_, _, lights)) in enumerate(zip(views, images))]
-    return Dataset(tuple(views), scene, mask, path)
+    return Dataset(tuple(views), scene, mask, path, sphere_given=data.get("sphere") is not None)
+
+
+def numbered_images(folder: str) -> tuple[list[str], str] | None:
+    """The CSE 455 layout: ``NAME.0.EXT``, ``NAME.1.EXT``, ... in order of their number, and
+    ``NAME.mask.EXT``; None when the folder has no ``NAME.mask.EXT``."""
+    masks = sorted(glob.glob(os.path.join(folder, "*.mask.*")))
+    if not masks:
+        return None
+    stem, ext = os.path.basename(masks[0]).split(".mask.")
+    numbered = []
+    for path in glob.glob(os.path.join(folder, f"{glob.escape(stem)}.*.{ext}")):
+        m = re.fullmatch(rf"{re.escape(stem)}\.(\d+)\.{re.escape(ext)}", os.path.basename(path))
+        if m:
+            numbered.append((int(m.group(1)), path))
+    return [p for _, p in sorted(numbered)], masks[0]
+
+
+def _load_cse455(folder: str, listing, encoding) -> Dataset:
+    images, mask_path = listing
+    if not images:
+        raise InputError(f"{folder} has {os.path.basename(mask_path)} but no numbered image beside it; add "
+                         "the images NAME.0.EXT, NAME.1.EXT, ...")
+    lights = next((p for p in (os.path.join(folder, "lights.txt"),
+                               os.path.join(os.path.dirname(os.path.abspath(folder)), "lights.txt"))
+                   if os.path.exists(p)), None)
+    if lights is None:
+        raise InputError(f"{folder} has no lights.txt (in it or beside it); add one light direction x y z per "
+                         "image")
+    directions = read_directions(lights)
+    if len(directions) != len(images):
+        raise InputError(f"{folder}: {len(directions)} light directions in {lights} for {len(images)} images; "
+                         "give one line per image")
+    views = [View(os.path.basename(p), read_image(p, encoding=encoding or "linear"), (_directional(d),))
+             for p, d in zip(images, directions)]
+    _check_views(views, folder)
+    mask = read_mask(mask_path, views[0].image.shape)
+    return Dataset(tuple(views), place_sphere(views, mask, None, None, folder), mask, folder, sphere_given=False)
 
 
 def load_dataset(path: str | os.PathLike, *, encoding: str | None = None) -> Dataset:
-    """Read a DiLiGenT folder or a pbrfit dataset JSON (see the module docstring)."""
+    """Read a DiLiGenT folder, a CSE 455 folder or a pbrfit dataset JSON (see the module
+    docstring)."""
     path = os.fspath(path)
     if os.path.isdir(path):
+        listing = None if os.path.exists(os.path.join(path, "filenames.txt")) else numbered_images(path)
+        if listing is not None:
+            return _load_cse455(path, listing, encoding)
         return _load_diligent(path, encoding)
     if not os.path.exists(path):
         raise InputError(f"dataset {path} does not exist; pass a DiLiGenT folder or a dataset JSON")

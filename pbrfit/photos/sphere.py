@@ -17,11 +17,24 @@ from ..scene import Scene, is_finite, parse_scene, show_json
 __all__ = ["fit_circle", "lit_region", "place_sphere", "sphere_scene"]
 
 
+#: What the convex hull of a digitised disc's pixel centres lacks of its radius, in pixels
+#: (measured on discs of radius 20 to 150 px: 0.06 to 0.13).
+HULL_OFFSET = 0.1
+
+
 def fit_circle(mask: np.ndarray) -> tuple[float, float, float]:
     """Centre ``(x, y)`` and radius of the disc in a boolean mask, in pixels (x right, y down,
-    pixel centres at +0.5): a least-squares circle (Kasa) through the boundary pixels,
-    refitted three times without the boundary points more than 3 robust deviations off it (a
-    ragged or notched mask), plus half a pixel (boundary pixel centres lie inside the edge)."""
+    pixel centres at +0.5).
+
+    First a least-squares circle (Kasa) through the boundary pixels, refitted three times
+    without the boundary points more than 3 robust deviations off it (specks of dust, notches).
+    Then, since a hand-drawn or thresholded mask loses pixels along its rim far more often than
+    it gains them, the circle through the vertices of the convex hull of the mask's pixels
+    near that circle (bites out of the rim do not move a hull), plus :data:`HULL_OFFSET`: a
+    ragged rim that drops 40% of its outer 1.5 px biases the first circle by -0.6 px and this
+    one by -0.1 px."""
+    from scipy.spatial import ConvexHull, QhullError
+
     inner = mask.copy()
     inner[1:-1, 1:-1] &= mask[:-2, 1:-1] & mask[2:, 1:-1] & mask[1:-1, :-2] & mask[1:-1, 2:]
     inner[[0, -1], :] = False
@@ -30,15 +43,33 @@ def fit_circle(mask: np.ndarray) -> tuple[float, float, float]:
     if len(xs) < 8:
         raise InputError("the mask's sphere is too small to fit a circle to (fewer than 8 edge pixels)")
     x, y = xs + 0.5, ys + 0.5
+    cx, cy, r = _robust_circle(x, y)
+    near = np.abs(np.hypot(x - cx, y - cy) - r) <= 1.5
+    try:
+        hull = ConvexHull(np.stack([x[near], y[near]], 1))
+    except (QhullError, ValueError):
+        return float(cx), float(cy), float(r + 0.5)
+    v = hull.points[hull.vertices]
+    if len(v) < 8:
+        return float(cx), float(cy), float(r + 0.5)
+    hx, hy, hr = _kasa(v[:, 0], v[:, 1])
+    return float(hx), float(hy), float(hr + HULL_OFFSET)
+
+
+def _kasa(x, y):
+    a = np.stack([2 * x, 2 * y, np.ones(len(x))], 1)
+    (cx, cy, c), *_ = np.linalg.lstsq(a, x ** 2 + y ** 2, rcond=None)
+    return cx, cy, math.sqrt(max(c + cx * cx + cy * cy, 1e-12))
+
+
+def _robust_circle(x, y):
     keep = np.ones(len(x), bool)
     for _ in range(4):
-        a = np.stack([2 * x[keep], 2 * y[keep], np.ones(keep.sum())], 1)
-        (cx, cy, c), *_ = np.linalg.lstsq(a, x[keep] ** 2 + y[keep] ** 2, rcond=None)
-        r = math.sqrt(max(c + cx * cx + cy * cy, 1e-12))
+        cx, cy, r = _kasa(x[keep], y[keep])
         dev = np.abs(np.hypot(x - cx, y - cy) - r)
         mad = 1.4826 * np.median(dev[keep])
         keep = dev <= max(3 * mad, 1.0)
-    return float(cx), float(cy), float(r + 0.5)
+    return cx, cy, r
 
 
 def sphere_scene(width: int, height: int, center_px, radius_px: float) -> Scene:

@@ -1,0 +1,120 @@
+"""Does the fit explain its images? The residual against the noise the images allow, and a
+likely cause when it does not.
+
+The noise is estimated from the image alone (second differences along rows on the sphere,
+robust: smooth shading cancels, pixel noise does not), so it does not depend on the model. A
+fit whose relative RMS residual is above both :data:`POOR_FIT` and :data:`NOISE_FACTOR` times
+that noise does not explain its images: its result says ``status: "poor fit"`` with
+:func:`likely_cause`'s sentence. The thresholds leave room for honest model error (the
+lecture's model on a real plastic sphere: a few percent) and catch what a wrong input does
+(a wrong light convention, sRGB read as linear, a misplaced sphere: tens of percent).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["NOISE_FACTOR", "POOR_FIT", "image_noise", "likely_cause", "poor_fit"]
+
+#: The relative RMS residual that a fit may always reach without being called poor.
+POOR_FIT = 0.1
+#: ... and the multiple of the images' own relative noise it may reach.
+NOISE_FACTOR = 4.0
+
+
+def image_noise(pixels: np.ndarray, usable: np.ndarray) -> float:
+    """The noise standard deviation of an image ``(H, W, 3)`` on its ``usable`` pixels
+    ``(H, W)``, from second differences along rows (``x[i-1] - 2 x[i] + x[i+1]`` has variance
+    ``6 sigma^2`` under white noise and removes every linear gradient), by the median absolute
+    deviation. 0 when fewer than 10 triples are usable."""
+    p = np.asarray(pixels, np.float64)
+    ok = usable[:, :-2] & usable[:, 1:-1] & usable[:, 2:]
+    d = (p[:, :-2] - 2 * p[:, 1:-1] + p[:, 2:])[ok]
+    if d.size < 30:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(6.0))
+
+
+def relative(residual, target, weight) -> float:
+    w = np.square(np.asarray(weight, np.float64))[:, None]
+    den = float(np.sum(w * np.square(target)))
+    return float(np.sqrt(np.sum(w * np.square(residual)) / den)) if den > 0 else 0.0
+
+
+def poor_fit(rel_rms: float, noise: float, target, weight) -> bool:
+    """Whether a relative RMS residual ``rel_rms`` is beyond what images of absolute noise
+    ``noise`` (their :func:`image_noise`) allow."""
+    w = np.asarray(weight) > 0
+    scale = float(np.sqrt(np.mean(np.square(np.asarray(target, np.float64)[w])))) if w.any() else 0.0
+    floor = noise / scale if scale > 0 else 0.0
+    return rel_rms > max(POOR_FIT, NOISE_FACTOR * floor)
+
+
+def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding: str | None = None,
+                 images=()) -> str:
+    """One line on why a fit does not explain its images: ``target`` and ``residual``
+    ``(N, 3)`` (render minus image), ``weight`` ``(N,)``, the samples' unit normals ``(N, 3)``
+    (x right, y up, z towards the camera); ``images``, the slices of the samples that are one
+    image each (a dataset), lets the images' brightest regions be followed from one light to
+    the next."""
+    w = np.asarray(weight, np.float64) > 0
+    t, r, n = np.asarray(target, np.float64)[w], np.asarray(residual, np.float64)[w], np.asarray(normal)[w]
+    pred = t + r
+    if n_clipped > 0.2 * (w.sum() + n_clipped):
+        return (f"{n_clipped} of the sphere's pixels are clipped: the highlights are lost; take the photos "
+                "at a darker exposure")
+    if len(images) >= 4:
+        flipped = _flipped_axis(target, residual, weight, normal, images)
+        if flipped:
+            return flipped
+    signed = r.sum(-1)
+    for axis, name, hint in ((1, "top to bottom", "y points up"), (0, "left to right", "x points right")):
+        c = np.corrcoef(signed, n[:, axis])[0, 1] if np.std(n[:, axis]) > 0 and np.std(signed) > 0 else 0.0
+        if abs(c) > 0.5:
+            return (f"the error is lopsided {name} (correlation {c:+.2f} with the normal): check the lights' "
+                    f"directions and positions (pbrfit's {hint}, and a direction points towards the light)")
+    # image ~ render^gamma: sRGB read as linear gives gamma ~ 0.45, linear decoded as sRGB ~ 2.2
+    lit = (t.mean(-1) > 1e-3 * t.max()) & (pred.mean(-1) > 1e-3 * pred.max())
+    if lit.sum() > 50:
+        x, y = np.log(pred[lit].mean(-1)), np.log(t[lit].mean(-1))
+        gamma = float(np.cov(x, y)[0, 1] / max(np.var(x, ddof=1), 1e-30))
+        if 0.3 < gamma < 0.75 and encoding != "srgb":
+            return (f"the image is brighter in the shadows than any render (image ~ render^{gamma:.2f}): it looks "
+                    "sRGB-encoded but was read as linear; pass --encoding srgb")
+        if 1.35 < gamma < 3.5 and encoding != "linear":
+            return (f"the image is darker in the shadows than any render (image ~ render^{gamma:.2f}): it looks "
+                    "linear but was decoded as sRGB; pass --encoding linear")
+    radial = np.hypot(n[:, 0], n[:, 1])
+    rim, core = radial > 0.85, radial < 0.7
+    if rim.sum() > 20 and core.sum() > 20 and relative(r[rim], t[rim], np.ones(rim.sum())) > \
+            3 * relative(r[core], t[core], np.ones(core.sum())):
+        return ("the error sits at the sphere's rim: the sphere (its centre or radius) or the mask is misplaced; "
+                "check them")
+    return ("the fit does not explain the images: check the scene's lights (count, positions, directions), "
+            "the encoding (--encoding) and the sphere's position")
+
+
+def _flipped_axis(target, residual, weight, normal, images) -> str | None:
+    """Where each image's light-weighted centroid on the sphere (its bright side) goes, against
+    where the render's goes: opposite, over the images, along an axis whose sign is wrong."""
+    t, pred = np.asarray(target, np.float64), np.asarray(target, np.float64) + np.asarray(residual, np.float64)
+    w = (np.asarray(weight) > 0)[:, None]
+    n = np.asarray(normal, np.float64)
+    seen, shown = [], []
+    for sl in images:
+        a, b, ww = t[sl].mean(-1, keepdims=True) * w[sl], pred[sl].mean(-1, keepdims=True) * w[sl], n[sl]
+        if a.sum() > 0 and b.sum() > 0:
+            seen.append((a * ww).sum(0) / a.sum())
+            shown.append((b * ww).sum(0) / b.sum())
+    if len(seen) < 4:
+        return None
+    seen, shown = np.asarray(seen), np.asarray(shown)
+    for axis, name in ((1, "y (up)"), (0, "x (right)")):
+        if np.std(seen[:, axis]) > 0 and np.std(shown[:, axis]) > 0:
+            c = np.corrcoef(seen[:, axis], shown[:, axis])[0, 1]
+            if c < -0.5:
+                return (f"from image to image the bright side of the sphere moves opposite to the lights' {name} "
+                        f"(correlation {c:+.2f} over {len(seen)} images): the light directions' {name[0]} looks "
+                        "flipped; pbrfit's x points right, y up, z towards the camera, and a direction points "
+                        "towards the light")
+    return None

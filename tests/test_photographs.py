@@ -1,0 +1,189 @@
+"""Photographs as a camera records them (pbrfit.synthetic.simulate_photos: one light per image,
+16-bit, shot and read noise, clipped highlights, unknown exposure, a shiny plastic whose
+highlight is a few pixels wide, a ragged mask): the default `pbrfit fit DIR` recovers the
+material and predicts held-out images at the simulator's noise floor, in every layout; its
+held-out figures are what an independent render of its JSON gives; and inputs that are wrong
+end as a poor fit, exit 3.
+
+On the code before every pixel was fitted (a 60000-sample regular grid, bounded colours against
+a free exposure) the 96-light DiLiGenT set predicted its held-out images at 2.0x the noise floor
+(0.0275 against 0.0139) and the specular workflow ended at F0 0.90 on its roughness bound."""
+
+import dataclasses
+import json
+import os
+
+import numpy as np
+import pytest
+
+from pbrfit import Material, Scene, default_scene, read_image, render, write_image
+from pbrfit.cli import main
+from pbrfit.geometry import pixel_geometry
+from pbrfit.photos import load_dataset, sphere_scene
+from pbrfit.synthetic import SHINY_PLASTIC, noise_floor, simulate_photos
+
+N_LIGHTS = 40
+
+
+@pytest.fixture(scope="module", params=["diligent", "cse455", "json"])
+def photo_set(request, tmp_path_factory):
+    folder = tmp_path_factory.mktemp(request.param)
+    truth = simulate_photos(folder, layout=request.param, n_lights=N_LIGHTS, seed=3)
+    target = folder / "dataset.json" if request.param == "json" else folder
+    out = folder / "result.json"
+    code = main(["fit", str(target), "--holdout", "0.5", "--json", str(out)])
+    return truth, target, code, json.loads(out.read_text())
+
+
+def test_the_default_fit_recovers_the_material_at_the_noise_floor(photo_set):
+    truth, _, code, r = photo_set
+    assert code == 0 and r["status"] == "converged" and "poor_fit" not in r
+    assert abs(r["roughness"] - SHINY_PLASTIC.roughness) < 0.01
+    ratio = np.divide(r["f0"], r["diffuse"]) / np.divide(SHINY_PLASTIC.f0, SHINY_PLASTIC.diffuse)
+    assert np.all(np.abs(ratio - 1) < 0.05), ratio
+    h = r["holdout"]
+    floor = noise_floor(truth, h["test_images"])
+    # within 5% of what a perfect model scores (the noise), far below a Lambertian sphere
+    assert h["relative_rms"] <= 1.05 * floor, (h["relative_rms"], floor)
+    assert h["lambertian_relative_rms"] > 5 * h["relative_rms"]
+    # the best isotropic BRDF of these bins is no better than the true model
+    assert floor < h["limit_relative_rms"] < 2 * floor
+    assert r["model_choice"]["chosen"] in ("metallic", "specular")
+
+
+def _fitted(target, r):
+    """The dataset with the sphere the fit reports (refined by the images: ``sphere_px``)."""
+    dataset = load_dataset(target)
+    cam = dataset.scene.camera
+    return dataclasses.replace(dataset, scene=sphere_scene(cam.width, cam.height, r["sphere_px"][:2],
+                                                           r["sphere_px"][2]))
+
+
+def test_the_sphere_is_refined_to_a_twentieth_of_a_pixel(photo_set):
+    truth, _, _, r = photo_set
+    assert np.abs(np.subtract(r["sphere_px"], [*truth["center_px"], truth["radius_px"]])).max() < 0.05
+
+
+def test_every_usable_pixel_is_fitted_and_predicted(photo_set):
+    truth, target, _, r = photo_set
+    dataset = _fitted(target, r)
+    geom = pixel_geometry(dataset.scene)
+    usable = geom.mask & dataset.mask & (np.hypot(geom.normal[..., 0], geom.normal[..., 1]) <= 0.95)
+    counts = {v.name: int((usable & ~v.image.clipped).sum()) for v in dataset.views}
+    rows = {im["file"]: im for im in r["images"]}
+    assert all(rows[name]["pixels"] == n for name, n in counts.items())
+    train = [name for name in counts if rows[name]["role"] == "fit"]
+    assert r["samples"] == sum(counts[name] for name in train)
+    assert r["holdout"]["pixels"] == sum(counts[name] for name in r["holdout"]["test_images"])
+
+
+def test_held_out_figures_match_an_independent_render_of_the_json(photo_set):
+    """Render the reported material with the reported exposure (and white balance) under each
+    held-out image's light, on every usable pixel, and compare with the image files."""
+    _, target, _, r = photo_set
+    dataset = _fitted(target, r)
+    material = Material.from_dict(r)
+    scale = r["exposure"] * (np.asarray(r["white_balance"]) if r["white_balance"] else np.ones(3))
+    geom = pixel_geometry(dataset.scene)
+    usable = geom.mask & dataset.mask & (np.hypot(geom.normal[..., 0], geom.normal[..., 1]) <= 0.95)
+    num = den = 0.0
+    for view in dataset.views:
+        if view.name not in r["holdout"]["test_images"]:
+            continue
+        scene = Scene(dataset.scene.camera, dataset.scene.sphere, view.lights)
+        on = usable & ~view.image.clipped
+        pred = render(material, scene, geometry=r["geometry"])[on] * scale
+        num += float(np.sum(np.square(pred - view.image.pixels[on])))
+        den += float(np.sum(np.square(view.image.pixels[on])))
+    assert abs(np.sqrt(num / den) - r["holdout"]["relative_rms"]) < 1e-3
+
+
+def test_the_specular_workflow_under_an_unknown_exposure_is_no_mirror(photo_set):
+    """The plastic ball that came back as an 80% mirror on its roughness bound: the specular
+    workflow takes its exposure from the metallic fit and finds the plastic."""
+    _, target, _, _ = photo_set
+    from pbrfit.photos import fit_dataset
+    r = fit_dataset(load_dataset(target), model="specular")
+    assert r.converged and r.iterations < 100
+    assert np.allclose(r.f0, SHINY_PLASTIC.f0, atol=0.005)
+    assert abs(r.material.roughness - SHINY_PLASTIC.roughness) < 0.01
+    assert r.scale_from == "metallic fit"
+
+
+# --- inputs that are wrong: a poor fit, exit 3, and a likely cause --------------------------
+
+def _fit_cli(args, capsys):
+    code = main(args)
+    out = capsys.readouterr()
+    return code, out.out + out.err
+
+
+@pytest.fixture(scope="module")
+def three_light_png(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("poor")
+    scene = default_scene(64)
+    image = render(Material.metallic_workflow((0.7, 0.3, 0.2), 0.0, 0.3), scene)
+    path = folder / "plastic.png"
+    write_image(path, image, bits=16)                       # sRGB-encoded
+    (folder / "scene.json").write_text(json.dumps(scene.to_dict()))
+    return folder, path
+
+
+def test_a_clean_image_is_no_poor_fit_even_with_strict(three_light_png, capsys):
+    folder, path = three_light_png
+    code, text = _fit_cli(["fit", str(path), "--scene", str(folder / "scene.json"), "--strict"], capsys)
+    assert code == 0 and "POOR FIT" not in text and "warning" not in text
+
+
+def test_the_wrong_scene_is_a_poor_fit(three_light_png, capsys):
+    folder, path = three_light_png
+    one = {**default_scene(64).to_dict(), "lights": [{"type": "directional", "direction": [0.3, 0.5, 1.0],
+                                                      "irradiance": 3.0}]}
+    (folder / "one.json").write_text(json.dumps(one))
+    code, text = _fit_cli(["fit", str(path), "--scene", str(folder / "one.json")], capsys)
+    assert code == 3 and "POOR FIT" in text and "poor fit" in text
+
+
+def test_srgb_read_as_linear_is_a_poor_fit_that_names_the_encoding(three_light_png, capsys):
+    folder, path = three_light_png
+    code, text = _fit_cli(["fit", str(path), "--scene", str(folder / "scene.json"), "--encoding", "linear"],
+                          capsys)
+    assert code == 3 and "pass --encoding srgb" in text
+
+
+def test_an_off_centre_sphere_fitted_without_its_scene_is_a_poor_fit(three_light_png, capsys):
+    folder, _ = three_light_png
+    moved = {**default_scene(64).to_dict(), "sphere": {"center": [0.25, -0.2, 0.0], "radius": 0.7}}
+    image = render(Material.metallic_workflow((0.7, 0.3, 0.2), 0.0, 0.3), Scene.from_dict(moved))
+    write_image(folder / "moved.exr", image)
+    code, text = _fit_cli(["fit", str(folder / "moved.exr"), "--scene", str(folder / "scene.json")], capsys)
+    assert code == 3 and "POOR FIT" in text
+
+
+@pytest.fixture(scope="module")
+def small_set(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("small_set")
+    simulate_photos(folder, n_lights=16, size=72, radius_px=26.0, seed=5)
+    return folder
+
+
+def test_a_mask_30_px_off_is_a_poor_fit(small_set, tmp_path, capsys):
+    folder = tmp_path / "shifted"
+    os.makedirs(folder)
+    for name in os.listdir(small_set):
+        os.link(small_set / name, folder / name) if name != "mask.png" else None
+    mask = read_image(small_set / "mask.png", encoding="linear").pixels
+    write_image(folder / "mask.png", np.roll(mask, 30, axis=1), encoding="linear", bits=8)
+    code, text = _fit_cli(["fit", str(folder)], capsys)
+    assert code == 3 and "POOR FIT" in text
+
+
+def test_a_flipped_light_axis_is_a_poor_fit(small_set, tmp_path, capsys):
+    folder = tmp_path / "flipped"
+    os.makedirs(folder)
+    for name in os.listdir(small_set):
+        os.link(small_set / name, folder / name) if name != "light_directions.txt" else None
+    d = np.loadtxt(small_set / "light_directions.txt")
+    np.savetxt(folder / "light_directions.txt", d * [1, -1, 1])
+    code, text = _fit_cli(["fit", str(folder)], capsys)
+    assert code == 3 and "POOR FIT" in text and "light directions' y looks flipped" in text
