@@ -4,13 +4,13 @@ which choices (light directions, workflow, decoding of the 8-bit files) matter?
     python experiments/photographs.py [--quick] [--out DIR]
 
 The CSE 455 grey sphere (12 photographs, one light each) from ../shared/data/photos/, fitted
-jointly with pbrfit.dataset.fit_dataset (unknown exposure, Huber loss) on half of the images and
-judged on the other half (held-out relative RMS error) against the Lambertian baseline that
-fit_dataset computes on the same split. Varied: the light directions (the set's lights.txt, or
-calibrated by pbrfit.calibrate from the chrome-sphere photographs), the workflow (metallic,
-specular), the decoding of the TGA files (linear, sRGB) and the held-out split (3 seeds; 1 with
---quick). The full run also fits the chrome sphere itself. Skips with a message when the
-photographs are absent.
+jointly with pbrfit.photos.fit_dataset (unknown exposure, Huber loss, every pixel) on half of the
+images and judged on every pixel of the other half (held-out relative RMS error) against the
+Lambertian baseline and the best isotropic BRDF that fit_dataset computes on the same split.
+Varied: the light directions (the set's lights.txt, or calibrated by pbrfit.calibrate from the
+chrome-sphere photographs), the workflow (metallic, specular), the decoding of the TGA files
+(linear, sRGB) and the held-out split (3 seeds; 1 with --quick). The full run also fits the
+chrome sphere itself. Skips with a message when the photographs are absent.
 
 Writes to experiments/results/photographs/: photographs.csv, photographs.json,
 fit.png (photo, fit and residual of held-out and fitted images, best configuration) and
@@ -71,7 +71,7 @@ def main():
     else:
         grid = list(itertools.product(["gray"], lights, ("metallic", "specular"), ("linear", "srgb"), (0, 1, 2)))
         grid += [("chrome", "calibrated", "metallic", "linear", 0)]
-        max_samples = 60000
+        max_samples = None          # every pixel, as the command's default
     rows, results = [], {}
     with tempfile.TemporaryDirectory() as tmp:
         datasets = {}
@@ -90,6 +90,7 @@ def main():
             h, m = r.holdout, r.material
             results[sphere, light, model, encoding, seed] = r
             rows.append({**row, "heldout_rms": h["relative_rms"], "lambertian_rms": h["lambertian_relative_rms"],
+                         "limit_rms": h["limit_relative_rms"],
                          "gain": h["lambertian_relative_rms"] / h["relative_rms"],
                          "fit_rms": float(np.mean([im["relative_rms"] for im in r.images if im["role"] == "fit"])),
                          "roughness": m.roughness, "metallic": m.metallic, "f0_g": m.f0[1], "diffuse_g": m.diffuse[1],
@@ -115,6 +116,7 @@ def main():
         "quick": args.quick})
     print_table(configs, ["sphere", "lights", "model", "encoding", ("n_ok", "fits ok"), ("n_failed", "failed"),
                           ("heldout_rms_mean", "held-out rms"), ("lambertian_rms_mean", "Lambertian rms"),
+                          ("limit_rms_mean", "best isotropic rms"),
                           ("gain_mean", "Lambert/fit"), ("roughness_mean", "roughness")],
                 "Photographs: held-out relative RMS error (mean over splits) against the Lambertian baseline")
     if best:
@@ -131,7 +133,7 @@ def summarise(rows):
         sel = [r for r in rows if (r["sphere"], r["lights"], r["model"], r["encoding"]) == key]
         good = [r for r in sel if "error" not in r]
         c = dict(zip(("sphere", "lights", "model", "encoding"), key), n_ok=len(good), n_failed=len(sel) - len(good))
-        for k in ("heldout_rms", "lambertian_rms", "gain", "roughness", "exposure"):
+        for k in ("heldout_rms", "lambertian_rms", "limit_rms", "gain", "roughness", "exposure"):
             c[f"{k}_mean"] = float(np.mean([r[k] for r in good])) if good else None
         c["heldout_rms_spread"] = float(np.ptp([r["heldout_rms"] for r in good])) if good else None
         configs.append(c)
@@ -143,9 +145,10 @@ def plot_holdout(configs, out):
     ok = [c for c in configs if c["n_ok"]]
     fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(ok) + 2), 4.2), constrained_layout=True)
     x = np.arange(len(ok))
-    ax.bar(x - 0.2, [c["heldout_rms_mean"] for c in ok], 0.4, yerr=[c["heldout_rms_spread"] / 2 for c in ok],
+    ax.bar(x - 0.27, [c["heldout_rms_mean"] for c in ok], 0.27, yerr=[c["heldout_rms_spread"] / 2 for c in ok],
            label="pbrfit (Cook-Torrance)", color="C0", capsize=3)
-    ax.bar(x + 0.2, [c["lambertian_rms_mean"] for c in ok], 0.4, label="Lambertian baseline", color="C7")
+    ax.bar(x, [c["lambertian_rms_mean"] for c in ok], 0.27, label="Lambertian baseline", color="C7")
+    ax.bar(x + 0.27, [c["limit_rms_mean"] for c in ok], 0.27, label="best isotropic BRDF", color="C2")
     ax.set_xticks(x, [f"{c['sphere']}\n{c['lights']}\n{c['model']}\n{c['encoding']}"
                       + (f"\n({c['n_failed']} failed)" if c["n_failed"] else "") for c in ok], fontsize=7)
     ax.set_ylabel("held-out relative RMS error")

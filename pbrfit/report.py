@@ -82,6 +82,10 @@ def fit_summary(result) -> str:
                      "its colours)")
     if result.holdout is not None:
         lines.append(holdout_lines(result.holdout))
+    if result.on_bounds:
+        shown = ", ".join(f"{label(k)} ({v})" for k, v in result.on_bounds.items())
+        lines.append(f"  on their bounds: {shown}; the active set holds them there, as the images pull them "
+                     "past the bound")
     if result.correlations:
         lines.append("  correlations " + ", ".join(f"{k} {v:+.2f}" for k, v in result.correlations.items()))
     lines.append("  converged" if result.converged else f"  NOT CONVERGED: {result.message}")

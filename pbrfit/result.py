@@ -115,6 +115,9 @@ class FitResult:
     poor_fit: str | None = None
     #: A dataset's sphere as refined by its images: centre x, y and radius in pixels.
     sphere_px: list[float] | None = None
+    #: The parameters held on a bound of their box by the active set ("lower" or "upper"): the
+    #: images pull them outside it (a metal's metallic = 1 is the usual case).
+    on_bounds: dict[str, str] | None = None
 
     @property
     def model(self) -> str:
@@ -171,7 +174,7 @@ class FitResult:
         }
         if self.images is not None:
             d["images"] = list(self.images)
-        for key in ("holdout", "samples", "model_choice", "scale_from", "poor_fit", "sphere_px"):
+        for key in ("holdout", "samples", "model_choice", "scale_from", "poor_fit", "sphere_px", "on_bounds"):
             if getattr(self, key) is not None:
                 d[key] = getattr(self, key)
         return d

@@ -39,6 +39,16 @@ def test_noisy_png_round_trip(truth, synthetic_fits):
     assert f0_err < 0.02 and rough_err < 0.03, (f0_err, rough_err)
 
 
+@pytest.mark.slow
+def test_every_clean_synthetic_fit_is_converged_identifiable_and_no_poor_fit(synthetic_fits):
+    """Correlated parameters that the images pin down are no trade-off: none of the 80 fits of
+    data_synthetic/ warns, and none is a poor fit (so --strict passes them all)."""
+    for name, path in synthetic_fits.items():
+        result = json.loads(path.read_text())
+        assert result["status"] == "converged" and result["identifiable"], (name, result["warnings"])
+        assert result["warnings"] == [] and "poor_fit" not in result, name
+
+
 def test_result_dict_has_the_documented_keys(small_scene):
     truth = Material.from_table("copper", 0.4)
     result = fit(add_noise(render(truth, small_scene), 0.01, 3), small_scene)

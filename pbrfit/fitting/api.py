@@ -14,7 +14,7 @@ from ..errors import InputError
 from ..imageio import Image
 from ..result import FitFailure, FitResult
 from ..scene import Scene
-from .diagnosis import image_noise, likely_cause, poor_fit, relative
+from .diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, relative
 from .options import Options
 from .pipeline import solve, solve_batch, to_result
 from .samples import coarse, image_samples, scene_samples
@@ -73,6 +73,8 @@ def diagnosed(result: FitResult, residual, samples, seen, image, mask) -> FitRes
     m = len(samples.target)
     residual = residual[:m]
     rel = relative(residual, samples.target, samples.weight)
+    if rel <= POOR_FIT:             # below the floor no image's noise makes it poor: skip estimating it
+        return result
     pixels = image.pixels if isinstance(image, Image) else np.asarray(image, np.float64)
     if pixels.ndim == 3:
         pixels = pixels.mean(-1)

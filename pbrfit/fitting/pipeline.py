@@ -104,9 +104,13 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     stderr, correlations, warnings = standard_errors(options.model, options.scale, p, sol.k, sol.jac, sol.cost,
                                                      n_res, sol.d_shading)
     exposure, white_balance = options.camera_scale.report(sol.k)
+    par = options.parametrisation
+    on_bounds = {name: ("lower" if v <= lo else "upper") for name, v, lo, hi in zip(par.names, p, par.lo, par.hi)
+                 if v <= lo or v >= hi}
     return FitResult(
         material=options.parametrisation.material(p), geometry=options.geometry, stderr=stderr, rms=rms,
         converged=sol.result == Stop.CONVERGED, message=Stop(sol.result).message,
         iterations=sol.steps, seconds=seconds, n_pixels=int(used.sum()), n_clipped=n_clipped,
         loss=options.loss, exposure=exposure, white_balance=white_balance, correlations=correlations,
-        warnings=tuple(warning_text(code, **details) for code, details in warnings), **extra)
+        warnings=tuple(warning_text(code, **details) for code, details in warnings), on_bounds=on_bounds or None,
+        **extra)

@@ -110,10 +110,11 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
     if not dataset.sphere_given and refine:
         first = _fit_model("metallic", train, None, start, base, None).fit
         if first.converged:
-            dataset = dataclasses.replace(dataset, scene=refine_sphere(dataset, train_ids, first.material,
-                                                                       first.camera_scale, geometry))
-            refined = [float(v) for v in sphere_in_pixels(dataset.scene)]
-            train = dataset_samples(dataset, train_ids, edge, max_samples, dtype)
+            scene = refine_sphere(dataset, train_ids, first.material, first.camera_scale, geometry)
+            if scene is not None:
+                dataset = dataclasses.replace(dataset, scene=scene)
+                refined = [float(v) for v in sphere_in_pixels(dataset.scene)]
+                train = dataset_samples(dataset, train_ids, edge, max_samples, dtype)
     held = dataset_samples(dataset, test, edge, None, dtype) if test else None
     candidates = {}
     for name in (MODELS if model == "auto" else (model,)):

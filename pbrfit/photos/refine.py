@@ -6,7 +6,9 @@ the normal turns fastest, that is enough to put the held-out error well above th
 by Gauss-Newton steps on the residual of the training images (its derivative in the centre and
 radius by central differences), on the pixels inside 0.9 of the first sphere's radius so that
 the same pixels are compared at every step. A refined sphere that does not lower the residual
-is not taken.
+is not taken, and neither is one that moves more than :data:`MAX_TOTAL` pixels: a mask is not
+that far off, so the images then disagree with the model rather than with the mask (on the
+real CSE 455 grey sphere such a move of 6 px worsened the held-out error from 0.052 to 0.071).
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ __all__ = ["STEPS", "refine_sphere", "sphere_in_pixels"]
 STEPS, MAX_MOVE = 3, 2.0
 #: The central-difference step, in pixels.
 DELTA = 0.05
+#: The farthest the refined sphere may be from the first (centre and radius), in pixels.
+MAX_TOTAL = 1.0
 
 
 def sphere_in_pixels(scene: Scene) -> tuple[float, float, float]:
@@ -33,9 +37,9 @@ def sphere_in_pixels(scene: Scene) -> tuple[float, float, float]:
     return cam.width / 2 + sph.center[0] * r / sph.radius, cam.height / 2 - sph.center[1] * r / sph.radius, r
 
 
-def refine_sphere(dataset, view_ids, material, camera_scale, geometry: str) -> Scene:
+def refine_sphere(dataset, view_ids, material, camera_scale, geometry: str) -> Scene | None:
     """The dataset's scene with the sphere that best explains the views ``view_ids`` rendered
-    with ``material`` times ``camera_scale``."""
+    with ``material`` times ``camera_scale``; None when the first sphere stays."""
     cam = dataset.scene.camera
     start = np.array(sphere_in_pixels(dataset.scene))
     geom = pixel_geometry(dataset.scene)
@@ -72,4 +76,6 @@ def refine_sphere(dataset, view_ids, material, camera_scale, geometry: str) -> S
         if cost >= best_cost:
             break
         best, best_cost = c.copy(), cost
+    if np.abs(best - start).max() > MAX_TOTAL or np.array_equal(best, start):
+        return None
     return sphere_scene(cam.width, cam.height, (best[0], best[1]), best[2])
