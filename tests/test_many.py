@@ -24,8 +24,8 @@ from pbrfit.synthetic import add_noise
 GOLD_F0 = (1.0, 0.71, 0.29)
 
 
-def write_gold(path, scene, roughness):
-    pbrfit.write_image(path, pbrfit.render(Material.from_table("gold", roughness), scene))
+def write_gold(path, scene, roughness, force=False):
+    pbrfit.write_image(path, pbrfit.render(Material.from_table("gold", roughness), scene), force=force)
     return str(path)
 
 
@@ -285,3 +285,39 @@ def test_several_gold_03_converge_like_one(tmp_path, capsys, small_scene, files,
     code, _, err = run(capsys, "fit", *two, "--scene", files["scene"], "--jsonl", tmp_path / "o.jsonl")
     assert "pbrfit: 2 converged, 0 poor fits, 0 not converged, 0 failed" in err
     assert code == 0
+
+
+def test_a_second_writer_of_the_same_jsonl_is_refused(tmp_path, capsys, files, cache):
+    """While one run holds a --jsonl file (its advisory lock), another run on it fails at once
+    with one line and leaves the file as it was."""
+    from pbrfit.cli.jsonl import ResultLog
+    out = tmp_path / "shared.jsonl"
+    first = ResultLog(str(out), resume=False, force=False)
+    try:
+        first.write("x.exr", {"status": "converged"})
+        before = out.read_text()
+        for extra in (["--force"], ["--resume"]):
+            code, _, err = run(capsys, "fit", *files["six"][:2], "--scene", files["scene"], "--jsonl", out, *extra)
+            assert code == 2 and err == (f"pbrfit: error: {out} is being written by another pbrfit (it holds the "
+                                         "file's lock); wait for it to finish, or write to another --jsonl file\n")
+            assert out.read_text() == before
+    finally:
+        first.close()
+
+
+def test_resume_tries_failed_inputs_again_unless_skip_failed(tmp_path, capsys, small_scene, files, cache):
+    late = tmp_path / "late.exr"
+    late.write_bytes(b"not yet an image")
+    argv = ["fit", files["six"][0], str(late), "--scene", files["scene"], "--jsonl", tmp_path / "r.jsonl"]
+    def status():
+        return {r["input"]: r["status"] for r in records(tmp_path / "r.jsonl")}
+    code, _, _ = run(capsys, *argv)
+    assert code == 2 and status() == {files["six"][0]: "converged", str(late): "failed"}
+    write_gold(late, small_scene, 0.5, force=True)          # the input is repaired
+    code, _, err = run(capsys, *argv, "--resume", "--skip-failed")
+    assert code == 0 and status() == {files["six"][0]: "converged", str(late): "failed"}
+    code, _, err = run(capsys, *argv, "--resume")
+    assert code == 0 and "(1 that had failed are tried again)" in err
+    lines = records(tmp_path / "r.jsonl")
+    assert sorted(r["input"] for r in lines) == sorted([files["six"][0], str(late)])   # each exactly once
+    assert all(r["status"] == "converged" for r in lines)

@@ -5,7 +5,8 @@ The protocol of a ``--jsonl`` file: each line is ``{"input": PATH, ...result}`` 
 written whole and flushed to disk before the next fit starts, so an interrupted run keeps
 every finished line; a torn last line (the run was killed while writing it) is dropped and
 its input fitted again; ``--resume`` keeps the complete lines and fits only the inputs not in
-them.
+them (inputs that failed are tried again unless ``--skip-failed``). The file is locked while a
+run writes it.
 """
 
 from __future__ import annotations
@@ -23,50 +24,77 @@ from .common import EXIT_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, fit_one_dataset, fi
 __all__ = ["Progress", "ResultLog", "fit_many", "read_jsonl"]
 
 
-def read_jsonl(path: str) -> tuple[list[str], set[str]]:
-    """The complete lines of a --jsonl file and the inputs they finished; a torn last line (the
+def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False) -> tuple[list[str], set[str], int]:
+    """The complete lines of a --jsonl file, the inputs they finished, and how many failed
+    inputs are dropped to be fitted again (none with ``keep_failed``); a torn last line (the
     run was killed while writing it) is dropped."""
-    with open(path, encoding="utf-8") as f:
-        lines = f.read().split("\n")
-    kept, done = [], set()
+    if text is None:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    lines = text.split("\n")
+    kept, done, retried = [], set(), 0
     for i, line in enumerate(lines):
         if not line.strip():
             continue
         try:
             record = json.loads(line)
-            done.add(record["input"])
+            name = record["input"]
         except (ValueError, KeyError, TypeError):
             if i >= len(lines) - 2:          # the last line, cut short: fitted again
                 break
             raise InputError(f"{path} line {i + 1} is not a pbrfit result line; pass another --jsonl file "
                              "or --force to start it again") from None
+        if record.get("status") == Status.FAILED and not keep_failed:
+            retried += 1
+            continue
+        done.add(name)
         kept.append(line)
-    return kept, done
+    return kept, done, retried
 
 
 class ResultLog:
     """Where the lines go: ``path`` (created, continued with ``resume``, or replaced with
-    ``force``), or standard output when ``path`` is None. ``done`` holds the inputs already
-    in the file."""
+    ``force``), or standard output when ``path`` is None. ``done`` holds the inputs already in
+    the file and ``retried`` the failed ones dropped from it to be fitted again (unless
+    ``skip_failed``).
 
-    def __init__(self, path: str | None, *, resume: bool, force: bool):
-        from ..files import atomic_output, write_text
+    The file is held under an advisory lock (``flock``) from its opening to :meth:`close`:
+    a second pbrfit on the same file is refused at once, instead of appending to a file that
+    the first rewrites on ``--resume``. A resumed file is rewritten in place (under the lock)
+    without its torn last line and its failed inputs."""
 
-        self.path, self.done, self.out = path, set(), sys.stdout
+    def __init__(self, path: str | None, *, resume: bool, force: bool, skip_failed: bool = False):
+        import fcntl
+
+        from ..files import atomic_output
+
+        self.path, self.done, self.retried, self.out = path, set(), 0, sys.stdout
         if path is None:
             return
-        if os.path.exists(path) and resume:
-            kept, self.done = read_jsonl(path)
-            write_text(path, "".join(line + "\n" for line in kept), force=True)
-        else:
-            if resume:
-                raise InputError(f"--resume: {path} does not exist yet; drop --resume to start it")
-            if os.path.exists(path) and not force:
-                raise InputError(f"{path} already exists; pass --resume to continue it or --force to "
-                                 "start it again")
-            atomic_output(path, force=True)          # checks the folder; writes nothing
-            write_text(path, "", force=True)
-        self.out = open(path, "a", encoding="utf-8")
+        exists = os.path.exists(path)
+        if resume and not exists:
+            raise InputError(f"--resume: {path} does not exist yet; drop --resume to start it")
+        if exists and not resume and not force:
+            raise InputError(f"{path} already exists; pass --resume to continue it or --force to "
+                             "start it again")
+        atomic_output(path, force=True)          # checks the folder; writes nothing
+        f = open(path, "a+", encoding="utf-8")
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            raise InputError(f"{path} is being written by another pbrfit (it holds the file's lock); wait for "
+                             "it to finish, or write to another --jsonl file") from None
+        kept = []
+        if resume:
+            f.seek(0)
+            kept, self.done, self.retried = read_jsonl(path, f.read(), keep_failed=skip_failed)
+        f.seek(0)
+        f.truncate()
+        f.write("".join(line + "\n" for line in kept))
+        f.flush()
+        os.fsync(f.fileno())
+        self.out = f
 
     def write(self, path: str, record: dict) -> None:
         """One input's line, flushed to disk."""
@@ -77,7 +105,7 @@ class ResultLog:
 
     def close(self) -> None:
         if self.out is not sys.stdout:
-            self.out.close()
+            self.out.close()         # and the lock with it
 
 
 class Progress:
@@ -117,11 +145,12 @@ def fit_many(args, inputs) -> int:
         from ..fitting import Options
         load_scene(args.scene)
         Options(**fit_options(args, dataset=False))
-    log = ResultLog(args.jsonl, resume=args.resume, force=args.force)
+    log = ResultLog(args.jsonl, resume=args.resume, force=args.force, skip_failed=args.skip_failed)
     todo = [p for p in inputs if p not in log.done]
-    if log.done:
+    if args.resume:
+        again = f" ({log.retried} that had failed are tried again)" if log.retried else ""
         print(f"pbrfit: resuming {args.jsonl}: {len(inputs) - len(todo)} inputs already fitted, "
-              f"{len(todo)} to go", file=sys.stderr)
+              f"{len(todo)} to go{again}", file=sys.stderr)
     counts = {status: 0 for status in Status}
     progress = Progress(len(inputs), len(inputs) - len(todo))
 

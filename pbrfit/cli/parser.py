@@ -174,6 +174,8 @@ def _fit(sub):
                                    "(default: standard output)")
     f.add_argument("--resume", action="store_true",
                    help="several inputs: keep the lines already in --jsonl and fit only the inputs not in it")
+    f.add_argument("--skip-failed", action="store_true",
+                   help="with --resume: keep the lines of inputs that failed instead of fitting them again")
     f.add_argument("--batch", type=int, default=64,
                    help="several inputs: images fitted together in one vectorised solve (default 64)")
     f.add_argument("--max-steps", type=int, default=256,
