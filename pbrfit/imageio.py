@@ -221,6 +221,10 @@ def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
         bits = bits or 16
         if bits not in (8, 16):
             raise InputError(f"cannot write {bits}-bit {ext}; use bits=8 or 16 (or .exr for float)")
+        bad = int((~np.isfinite(pixels)).sum())
+        if bad:
+            raise InputError(f"cannot write {path}: the pixels hold {bad} NaN or Inf values, which an integer "
+                             f"{ext} cannot; repair them, or write .exr")
         values = np.clip(pixels.astype(np.float64), 0.0, 1.0)
         if (encoding or "srgb") == "srgb":
             from .conventions import linear_to_srgb

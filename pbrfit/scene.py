@@ -39,6 +39,9 @@ __all__ = ["Camera", "Light", "Scene", "Sphere", "default_scene", "is_finite", "
            "parse_scene", "show_json"]
 
 _MAX_PIXELS = 8192
+#: The largest magnitude of any scene number: a point light's intensity over the square of its
+#: distance, and every product of the render, stay within float32 (3.4e38) below it.
+MAX_MAGNITUDE = 1e15
 
 
 @dataclasses.dataclass(frozen=True)
@@ -268,6 +271,9 @@ class _Fields:
             self.fail(f"{self.name(key)} must be > 0, got {value:g}")
         if minimum is not None and value < minimum:
             self.fail(f"{self.name(key)} must be >= {minimum:g}, got {value:g}")
+        if abs(value) > MAX_MAGNITUDE:
+            self.fail(f"{self.name(key)} is {value:g}, beyond the {MAX_MAGNITUDE:g} pbrfit renders in float32; "
+                      "use smaller units")
         return int(value) if integer else float(value)
 
     def vector(self, key: str, default=None, *, nonnegative=False, nonzero=False):
@@ -284,6 +290,9 @@ class _Fields:
             self.fail(f"{self.name(key)} must have no negative component, got {show_json(value)}")
         if nonzero and not any(value):
             self.fail(f"{self.name(key)} must not be the zero vector")
+        if max(abs(v) for v in value) > MAX_MAGNITUDE:
+            self.fail(f"{self.name(key)} has a component beyond the {MAX_MAGNITUDE:g} pbrfit renders in float32, "
+                      f"got {show_json(value)}; use smaller units")
         return tuple(float(v) for v in value)
 
 
@@ -330,6 +339,7 @@ def parse_scene(data: Any, source: str) -> Scene:
         elif kind == "directional":
             f = _Fields(raw, where, source, {"type", "direction", "color", "irradiance"})
             d = np.asarray(f.vector("direction", nonzero=True))
+            d = d / np.abs(d).max()          # so that a tiny vector's norm does not underflow
             lights.append(Light("directional", f.vector("color", (1.0, 1.0, 1.0), nonnegative=True),
                                 direction=tuple(float(x) for x in d / np.linalg.norm(d)),
                                 irradiance=f.number("irradiance", minimum=0.0)))

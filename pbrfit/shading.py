@@ -23,6 +23,7 @@ import numpy as np
 from .aot import kept, serialisable
 from .brdf import alpha_from_roughness, cook_torrance_lobe, f_r, geometry_smith, ndf_ggx, schlick_weight
 from .choices import check
+from .errors import InputError
 from .geometry import Incidence, LightArrays, incidence, incidence_kept, light_arrays, pixel_geometry
 from .material import Material
 from .scene import Scene
@@ -150,4 +151,8 @@ def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -
                          light_arrays(scene))
     out = np.zeros((geom.mask.size, 3), np.float32)
     out[idx] = radiance_at(inc, material, geometry)
+    bad = int((~np.isfinite(out[idx])).any(-1).sum())
+    if bad:
+        raise InputError(f"the render is not finite on {bad} sphere pixels (float32 overflow): the scene's "
+                         "light powers or distances are too extreme; use units closer to the sphere's size")
     return out.reshape(*geom.mask.shape, 3)

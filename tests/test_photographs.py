@@ -187,3 +187,13 @@ def test_a_flipped_light_axis_is_a_poor_fit(small_set, tmp_path, capsys):
     np.savetxt(folder / "light_directions.txt", d * [1, -1, 1])
     code, text = _fit_cli(["fit", str(folder)], capsys)
     assert code == 3 and "POOR FIT" in text and "light directions' y looks flipped" in text
+
+
+def test_a_subsample_keeps_the_highlights(photo_set):
+    """--max-samples: a tenth of the pixels, the brightest kept, the rest a weighted grid."""
+    truth, target, _, r = photo_set
+    from pbrfit.photos import fit_dataset
+    sub = fit_dataset(load_dataset(target), holdout=0.5, max_samples=r["samples"] // 10)
+    assert sub.samples <= r["samples"] // 10 + N_LIGHTS
+    assert abs(sub.material.roughness - SHINY_PLASTIC.roughness) < 0.01
+    assert sub.holdout["relative_rms"] <= 1.1 * noise_floor(truth, sub.holdout["test_images"])

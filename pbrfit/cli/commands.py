@@ -44,6 +44,9 @@ def cmd_render(args) -> int:
     if not args.noise >= 0:
         raise InputError(f"--noise must be a number >= 0, got {args.noise:g}")
     image = render(material, scene, geometry=args.geometry)
+    if not np.any(image > 0):
+        print("pbrfit: warning: the render is black on the sphere: no light reaches its visible side "
+              "(each is behind it or has zero power)", file=sys.stderr)
     if args.noise > 0:
         image = add_noise(image, args.noise, args.seed)
     write_image(args.output, image, encoding=args.encoding, bits=args.bits, force=args.force)

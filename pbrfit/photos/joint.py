@@ -286,18 +286,20 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
 
 
 def _subsample(target, weight, count):
-    """Rows of one image's samples, about ``count`` of them: every pixel above the
-    :data:`PEAK_QUANTILE` of brightness (where the specular peaks are), and a regular subset
-    of the rest whose weights stand for the pixels between them (a weight multiplies a
-    residual, so ``sqrt`` of the pixels each stands for)."""
-    brightness = target.mean(-1)
-    usable = weight > 0
-    peak = usable & (brightness >= np.quantile(brightness[usable], PEAK_QUANTILE)) if usable.any() else usable
+    """Rows of one image's samples, about ``count`` of them: its brightest pixels (where the
+    specular peaks are; those above the :data:`PEAK_QUANTILE` of brightness, at most half of
+    ``count``), and a regular subset of the rest whose weights stand for the pixels between
+    them (a weight multiplies a residual, so ``sqrt`` of the pixels each stands for)."""
+    brightness = np.where(weight > 0, target.mean(-1), -np.inf)
+    n_peak = min(count // 2, int(np.ceil((1 - PEAK_QUANTILE) * np.count_nonzero(weight > 0))))
+    ranked = np.argsort(brightness)
+    peak = np.zeros(len(target), bool)
+    peak[ranked[len(ranked) - n_peak:]] = True
     rest = np.flatnonzero(~peak)
-    step = max(1, math.ceil(len(rest) / max(count - int(peak.sum()), 1)))
+    step = max(1, math.ceil(len(rest) / max(count - n_peak, 1)))
     rows = np.concatenate([np.flatnonzero(peak), rest[::step]])
     w = weight[rows].astype(np.float32)
-    w[int(peak.sum()):] *= np.float32(math.sqrt(step))
+    w[n_peak:] *= np.float32(math.sqrt(step))
     order = np.argsort(rows)
     return rows[order], w[order]
 
