@@ -13,8 +13,9 @@ The names below are loaded on first use, so that ``import pbrfit.cli`` (and
 ``pbrfit --help``) does not import JAX.
 """
 
-import importlib
 from importlib.metadata import PackageNotFoundError, version
+
+from .lazy import lazy_exports
 
 #: public name -> the module that defines it
 _EXPORTS = {
@@ -31,16 +32,7 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name):
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'pbrfit' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 
 try:

@@ -10,7 +10,7 @@ The names are loaded on first use, so that the NumPy-only modules (and
 :mod:`pbrfit.calibrate`) import no JAX.
 """
 
-import importlib
+from ..lazy import lazy_exports
 
 #: public name -> the module of this package that defines it
 _EXPORTS = {"Dataset": "layouts", "View": "layouts", "load_dataset": "layouts", "read_directions": "layouts",
@@ -20,13 +20,4 @@ _EXPORTS = {"Dataset": "layouts", "View": "layouts", "load_dataset": "layouts", 
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name):
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'pbrfit.photos' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
