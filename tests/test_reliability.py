@@ -61,3 +61,10 @@ def test_nan_is_not_written_to_an_integer_image(tmp_path):
         write_image(tmp_path / "x.png", pixels)
     assert not (tmp_path / "x.png").exists()
     write_image(tmp_path / "x.exr", pixels)          # a float file keeps them, as a photo's EXR may
+
+
+def test_demo_help_says_one_percent(capsys):
+    with pytest.raises(SystemExit):
+        main(["demo", "--help"])
+    out = capsys.readouterr().out
+    assert "with 1% noise" in out and "%%" not in out

@@ -189,7 +189,7 @@ def _fit(sub):
 def _demo(sub):
     d = _command(sub, "demo", "cmd_demo", "render gold, fit it, print truth beside the fit", _EPILOG_DEMO,
                 "No arguments needed: renders gold at roughness 0.35 in the default scene with "
-                "1%% noise and fits it.")
+                "1% noise and fits it.")
     d.add_argument("--json", help="write the result as JSON")
     d.add_argument("--plot", help="write the fit figure")
     _common(d)
