@@ -106,19 +106,27 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
     train = dataset_samples(dataset, train_ids, edge, max_samples, dtype)
     check_usable(train.target, train.weight, "every image")
     start = _start_samples(train)
-    refined = None
-    if not dataset.sphere_given and refine:
-        first = _fit_model("metallic", train, None, start, base, None).fit
-        if first.converged:
-            scene = refine_sphere(dataset, train_ids, first.material, first.camera_scale, geometry)
-            if scene is not None:
-                dataset = dataclasses.replace(dataset, scene=scene)
-                refined = [float(v) for v in sphere_in_pixels(dataset.scene)]
-                train = dataset_samples(dataset, train_ids, edge, max_samples, dtype)
     held = dataset_samples(dataset, test, edge, None, dtype) if test else None
+    refined = None
     candidates = {}
+    if not dataset.sphere_given and refine:
+        first = _fit_model("metallic", train, held, start, base, None)
+        scene = None
+        if first.fit.converged:
+            scene = refine_sphere(dataset, train_ids, first.fit.material, first.fit.camera_scale, geometry)
+        if scene is None:               # the sphere stays: this metallic fit is the candidate
+            candidates["metallic"] = first
+        else:
+            dataset = dataclasses.replace(dataset, scene=scene)
+            refined = [float(v) for v in sphere_in_pixels(dataset.scene)]
+            train = dataset_samples(dataset, train_ids, edge, max_samples, dtype)
+            held = dataset_samples(dataset, test, edge, None, dtype) if test else None
     for name in (MODELS if model == "auto" else (model,)):
+        if name in candidates:
+            continue
         candidates[name] = _fit_model(name, train, held, start, base, candidates.get("metallic"))
+    if model != "auto":
+        candidates = {model: candidates[model]}
     chosen, why = _choose(candidates, held is not None, model)
     result = candidates[chosen]
     extra = {"images": tuple(_image_rows(train, result.extra["train_residual"], "fit")), "holdout": None,
