@@ -29,6 +29,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 from typing import Any
 
 import numpy as np
@@ -209,11 +210,39 @@ def _first_duplicate(data, where=""):
     return None
 
 
+#: The largest JSON file pbrfit reads (scenes and datasets are a few kB), and the deepest
+#: nesting of arrays and objects in it (a scene needs 3 levels).
+MAX_JSON_BYTES, MAX_JSON_DEPTH = 16 * 2 ** 20, 64
+_JSON_STRING = re.compile(r'"(?:\\.|[^"\\])*"')
+
+
+def _json_depth(text: str) -> int:
+    """The deepest nesting of ``[``/``{`` in JSON text, strings left out."""
+    code = np.frombuffer(_JSON_STRING.sub('""', text).encode("utf-8", "replace"), np.uint8)
+    step = np.isin(code, (ord("["), ord("{"))).astype(np.int64) - np.isin(code, (ord("]"), ord("}")))
+    return int(np.cumsum(step).max(initial=0))
+
+
 def load_json(text: str, source: str) -> Any:
     """Parse JSON text, refusing a field given twice in one object (plain ``json`` would keep
     the last silently). Raises :class:`json.JSONDecodeError` on bad syntax and
-    :class:`InputError` on a duplicate."""
-    data = json.loads(text, object_pairs_hook=_object_pairs)
+    :class:`InputError` on a duplicate, on a text over :data:`MAX_JSON_BYTES` or nested deeper
+    than :data:`MAX_JSON_DEPTH` (both checked before parsing), and on an integer too long for
+    Python to read."""
+    if len(text) > MAX_JSON_BYTES:
+        raise InputError(f"{source} is {len(text) / 2 ** 20:.0f} MiB, more than the {MAX_JSON_BYTES // 2 ** 20} MiB "
+                         "a scene or dataset file may be; pass the right file")
+    depth = _json_depth(text)
+    if depth > MAX_JSON_DEPTH:
+        raise InputError(f"{source} nests arrays or objects {depth} deep, more than the {MAX_JSON_DEPTH} a scene or "
+                         "dataset file may; pass the right file")
+    try:
+        data = json.loads(text, object_pairs_hook=_object_pairs)
+    except ValueError as e:
+        if isinstance(e, json.JSONDecodeError) or "digits" not in str(e):
+            raise
+        raise InputError(f"{source} holds an integer of more than 4300 digits; write numbers as numbers of "
+                         "sensible size") from None
     duplicate = _first_duplicate(data)
     if duplicate:
         raise InputError(f"{source}: field {duplicate} is given twice; keep one of them")

@@ -68,3 +68,20 @@ def test_demo_help_says_one_percent(capsys):
         main(["demo", "--help"])
     out = capsys.readouterr().out
     assert "with 1% noise" in out and "%%" not in out
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[" * 100000 + "]" * 100000, "nests arrays or objects 100000 deep, more than the 64"),
+    ('{"camera": {"width": ' + "9" * 5000 + '}, "lights": []}', "holds an integer of more than 4300 digits"),
+])
+def test_json_that_would_break_the_parser_is_refused(tmp_path, capsys, text, message):
+    scene = tmp_path / "scene.json"
+    scene.write_text(text)
+    code = main(["render", "--material", "gold", "--scene", str(scene), "-o", str(tmp_path / "o.exr")])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and err.count("\n") == 1 and not (tmp_path / "o.exr").exists()
+    dataset = tmp_path / "dataset.json"
+    dataset.write_text(text)
+    code = main(["fit", str(dataset)])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and err.count("\n") == 1
