@@ -211,6 +211,9 @@ def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
     pixels = np.asarray(pixels, dtype=np.float32)
     if pixels.ndim == 2:
         pixels = pixels[..., None]
+    if pixels.ndim != 3 or pixels.shape[-1] not in (1, 3, 4):
+        raise InputError(f"cannot write {path}: pixels of shape {pixels.shape}; pass (height, width, 3) or "
+                         "(height, width) (channels last)")
     h, w, nch = pixels.shape
     float_out = ext in _FLOAT_EXTS or (ext in {".tif", ".tiff"} and bits == 32)
     if ext in _FLOAT_EXTS and (encoding not in (None, "linear") or bits not in (None, 32)):

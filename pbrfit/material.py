@@ -70,14 +70,20 @@ def lookup_material(name: str) -> TableEntry:
 
 
 def _rgb(value, name: str) -> tuple[float, float, float]:
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,))
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (3,))
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be 3 numbers in [0, 1] (or one for all three), got {value!r}") from None
     if not np.all(np.isfinite(arr)) or arr.min() < 0 or arr.max() > 1:
         raise InputError(f"{name} must be 3 numbers in [0, 1], got {np.asarray(value).tolist()}")
     return tuple(float(x) for x in arr)
 
 
 def _unit(value, name: str) -> float:
-    value = float(value)
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number in [0, 1], got {value!r}") from None
     if not 0.0 <= value <= 1.0:
         raise InputError(f"{name} must be in [0, 1], got {value:g}")
     return value

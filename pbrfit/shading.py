@@ -142,6 +142,12 @@ def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -
     float32, row 0 at the top, 0 off the sphere. ``geometry`` is ``"schlick-ggx"`` (the
     lecture's, default) or ``"smith-ggx"`` (exact Smith G1 of GGX)."""
     check("geometry", geometry)
+    if not isinstance(material, Material):
+        raise InputError("render() takes a Material (Material.metallic_workflow, .specular_workflow or "
+                         f".from_table), got {type(material).__name__}")
+    if not isinstance(scene, Scene):
+        raise InputError("render() needs a Scene (default_scene(), load_scene(path) or Scene.from_dict(data)), "
+                         f"got {type(scene).__name__}")
     geom = pixel_geometry(scene)
     idx = np.flatnonzero(geom.mask)
     # The same incidence as the fit computes (pbrfit.fitting), value for value: at roughness 0.05

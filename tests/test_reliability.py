@@ -85,3 +85,29 @@ def test_json_that_would_break_the_parser_is_refused(tmp_path, capsys, text, mes
     code = main(["fit", str(dataset)])
     err = capsys.readouterr().err
     assert code == 2 and message in err and err.count("\n") == 1
+
+
+def test_the_python_api_names_its_bad_arguments():
+    """What raised TypeError, ValueError or AttributeError from inside the API is an InputError
+    (a ValueError) with a one-line message that says what to pass."""
+    from pbrfit import fit
+    scene = default_scene(32)
+    image = render(Material.from_table("gold", 0.3), scene)
+    cases = [
+        (lambda: fit("gold.exr", scene), "fit() takes pixels, not the path 'gold.exr'; pass read_image(path)"),
+        (lambda: fit(image, None), "fit() needs the Scene the image was taken with"),
+        (lambda: fit(image, scene.to_dict()), "got dict"),
+        (lambda: fit((image * 255).astype(np.uint8), scene), "fit() got an integer array (uint8)"),
+        (lambda: fit(image, scene, max_steps=1.5), "max_steps must be a whole number >= 1, got 1.5"),
+        (lambda: fit(image, scene, max_steps=0), "max_steps must be a whole number >= 1, got 0"),
+        (lambda: render(Material.from_table("gold", 0.3), None), "render() needs a Scene"),
+        (lambda: render((0.5, 0.5, 0.5), scene), "render() takes a Material"),
+        (lambda: Material.metallic_workflow([0.2, 0.5], 0.0, 0.5), "albedo must be 3 numbers in [0, 1]"),
+        (lambda: Material.metallic_workflow([0.2] * 3, "metal", 0.5), "metallic must be a number in [0, 1]"),
+        (lambda: write_image("x.png", np.zeros(10)), "pixels of shape (10,); pass (height, width, 3)"),
+        (lambda: write_image("x.png", np.zeros((3, 16, 16))), "pixels of shape (3, 16, 16)"),
+    ]
+    for call, message in cases:
+        with pytest.raises(InputError) as info:
+            call()
+        assert message in str(info.value) and "\n" not in str(info.value), (message, str(info.value))

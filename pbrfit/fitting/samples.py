@@ -50,6 +50,7 @@ class Samples(NamedTuple):
 def scene_samples(scene: Scene, dtype: str = "float32") -> SceneSamples:
     """The :class:`SceneSamples` of ``scene``, in ``dtype`` (the geometry itself computed in
     float64, not float32 values widened)."""
+    check_scene(scene)
     geom = pixel_geometry(scene, dtype)
     idx = np.flatnonzero(geom.mask)
     lights = light_arrays(scene)
@@ -63,10 +64,30 @@ def image_samples(image, scene: Scene, mask=None, dtype: str = "float32",
     """The :class:`Samples` of one image of ``scene`` (an :class:`~pbrfit.imageio.Image`, whose
     clipped pixels are left out, or an array of linear radiance), after checking it; ``seen``
     is the scene's :func:`scene_samples` when already computed."""
+    check_scene(scene)
     geom, lights, inc = scene_samples(scene, dtype) if seen is None else seen
     target, weight, n_clipped = _pixels_to_fit(image, scene, mask, geom)
     check_lit(inc, weight, lights.power)
     return Samples(target, weight, inc, n_clipped)
+
+
+def check_scene(scene, who: str = "fit()") -> None:
+    """Refuse anything but a :class:`~pbrfit.scene.Scene`, naming how to make one."""
+    if not isinstance(scene, Scene):
+        raise InputError(f"{who} needs the Scene the image was taken with (default_scene(), load_scene(path) or "
+                         f"Scene.from_dict(data)), got {type(scene).__name__}")
+
+
+def check_pixels(image) -> None:
+    """Refuse a path or an integer array where linear radiance is expected."""
+    if isinstance(image, (str, bytes)) or hasattr(image, "__fspath__"):
+        raise InputError(f"fit() takes pixels, not the path {image!r}; pass read_image(path)")
+    kind = getattr(np.asarray(image), "dtype", np.dtype(float)).kind
+    if kind in "iub":
+        raise InputError(f"fit() got an integer array ({np.asarray(image).dtype}): pass linear radiance as floats, "
+                         "or read the file with read_image, which decodes its codes")
+    if kind not in "f":
+        raise InputError(f"fit() takes an array of linear radiance, got {type(image).__name__}")
 
 
 def check_usable(target, weight, name: str = "the image") -> None:
@@ -107,6 +128,7 @@ def _pixels_to_fit(image, scene: Scene, mask, geom):
     if isinstance(image, Image):
         pixels, clipped, name = image.pixels, image.clipped, image.path
     else:
+        check_pixels(image)
         pixels, name = np.asarray(image, dtype=np.float32), "the image"
     if pixels.ndim == 2:
         pixels = np.repeat(pixels[..., None], 3, axis=-1)
