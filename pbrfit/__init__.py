@@ -20,7 +20,7 @@ from .lazy import lazy_exports
 #: public name -> the module that defines it
 _EXPORTS = {
     "GEOMETRIES": "choices", "LOSSES": "choices", "MODELS": "choices", "SCALES": "choices",
-    "InputError": "errors", "FitFailure": "result", "FitResult": "result", "Status": "result",
+    "InputError": "errors", "InputWarning": "errors", "FitFailure": "result", "FitResult": "result", "Status": "result",
     "fit": "fitting", "fit_batch": "fitting", "Options": "fitting",
     "Dataset": "photos", "fit_dataset": "photos", "load_dataset": "photos",
     "Image": "imageio", "read_image": "imageio", "write_image": "imageio",

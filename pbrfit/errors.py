@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["InputError"]
+__all__ = ["InputError", "InputWarning"]
 
 
 class InputError(ValueError):
@@ -11,3 +11,9 @@ class InputError(ValueError):
     The message is one line that names the problem and how to fix it. The CLI prints it
     without a traceback and exits with code 2.
     """
+
+
+class InputWarning(UserWarning):
+    """Input that pbrfit uses but that is likely wrong or biased (negative radiance, a lossy
+    JPEG). The CLI prints it as one ``pbrfit: warning:`` line; from Python it is a warning
+    that :mod:`warnings` filters can turn into an error."""

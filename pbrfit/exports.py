@@ -28,8 +28,8 @@ import numpy as np
 
 from .conventions import f0_to_ior
 from .errors import InputError
-from .files import write_text
-from .material import Material
+from .files import missing, write_text
+from .material import Material, check_material_dict
 from .result import SCHEMA
 
 __all__ = ["FORMATS", "SCHEMA", "export", "gltf_document", "load_result", "materialx_document",
@@ -59,10 +59,10 @@ def load_result(path: str, warnings: list[str] | None = None) -> tuple[Material,
     """The fitted material of a ``pbrfit fit --json`` file, and the whole JSON. Values outside
     [0, 1] are clamped (in both), each with a message in ``warnings``."""
     try:
-        with open(path, encoding="utf-8") as f:
+        with open(path, encoding="utf-8-sig") as f:
             data = json.load(f)
     except FileNotFoundError:
-        raise InputError(f"result file {path} does not exist; check the path") from None
+        raise missing(path, "result file") from None
     except (OSError, ValueError) as e:
         raise InputError(f"cannot read result file {path} ({e}); pass the JSON of pbrfit fit --json") from None
     if not isinstance(data, dict):
@@ -72,11 +72,11 @@ def load_result(path: str, warnings: list[str] | None = None) -> tuple[Material,
         raise InputError(f"{path} has schema {schema!r}, this pbrfit reads {SCHEMA!r}; refit with this version")
     warnings = [] if warnings is None else warnings
     try:
+        check_material_dict(data)        # the fields' types, before clamping reads them
         data = _clamped(data, warnings)
         return Material.from_dict(data), data
-    except (KeyError, TypeError, ValueError) as e:
-        raise InputError(f"{path} is not a pbrfit fit result (missing {e}); pass the JSON of pbrfit fit --json") \
-            from None
+    except InputError as e:
+        raise InputError(f"{path} is not a pbrfit fit result: {e}; pass the JSON of pbrfit fit --json") from None
 
 
 def _dielectric_f0(material: Material, warnings: list[str]):
@@ -240,16 +240,24 @@ def mitsuba_xml(material: Material, bsdf: str = "principled", warnings: list[str
 
 # --- one entry point ------------------------------------------------------------------------
 
-def format_of(path: str, fmt: str | None = None) -> str:
+def format_of(path: str, fmt: str | None = None, *, option: str | None = "fmt=") -> str:
+    """The export format of ``path``: ``fmt`` when given (and the extension is not another
+    format's), else the one its extension names. ``option`` is how the caller chooses a format
+    explicitly (``"--to"`` on the command line, None where it cannot), for the message."""
+    ext = os.path.splitext(path)[1].lower()
+    by_ext = {e: name for name, e in FORMATS.items()}
     if fmt:
         if fmt not in FORMATS:
             raise InputError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
+        if ext in by_ext and by_ext[ext] != fmt:
+            raise InputError(f"{path} is named as a {by_ext[ext]} file ({ext}) but the format asked for is {fmt}; "
+                             f"name it {FORMATS[fmt]} or ask for {by_ext[ext]}")
         return fmt
-    ext = os.path.splitext(path)[1].lower()
-    for name, e in FORMATS.items():
-        if ext == e:
-            return name
-    raise InputError(f"cannot tell the export format of {path}; use .gltf, .mtlx, .xml or .json, or pass --to")
+    if ext in by_ext:
+        return by_ext[ext]
+    choose = f", or pass {option}" if option else ""
+    raise InputError(f"cannot tell the export format of {path}; name it .gltf, .mtlx, .xml (Mitsuba 3) or .json"
+                     + choose)
 
 
 def export(material: Material, path: str, fmt: str | None = None, *, result: dict | None = None,

@@ -7,12 +7,13 @@ half-written file, and an existing file is only replaced when asked (``force``).
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
 
 from .errors import InputError
 
-__all__ = ["atomic_output", "read_lines", "write_text"]
+__all__ = ["atomic_output", "missing", "read_lines", "write_text"]
 
 
 class atomic_output:
@@ -67,12 +68,27 @@ def write_text(path: str | os.PathLike, text: str, *, force: bool = False) -> No
             f.write(text)
 
 
+def missing(path: str, what: str, fix: str = "check the path") -> InputError:
+    """The error for a ``path`` that cannot be opened because it is not there: a symbolic link
+    that loops or points nowhere is named as such, not as a missing file."""
+    if os.path.islink(path):
+        try:
+            os.stat(path)
+        except OSError as e:
+            if e.errno == errno.ELOOP:
+                return InputError(f"{what} {path} is a symbolic link that loops (it leads back to itself); "
+                                  "point it at the real file")
+        return InputError(f"{what} {path} is a symbolic link to {os.readlink(path)}, which does not exist; "
+                          "fix the link")
+    return InputError(f"{what} {path} does not exist; {fix}")
+
+
 def read_lines(path: str, what: str) -> list[str]:
     """The non-empty lines of a small text file, or an :class:`InputError` saying why not."""
     try:
-        with open(path, encoding="utf-8") as f:
+        with open(path, encoding="utf-8-sig") as f:
             return [line.strip() for line in f if line.strip()]
     except FileNotFoundError:
-        raise InputError(f"{what} {path} does not exist; add it") from None
+        raise missing(path, what, "add it") from None
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"cannot read {what} {path} ({e}); pass a readable UTF-8 text file") from None

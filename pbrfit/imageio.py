@@ -6,6 +6,9 @@
   ``encoding="linear"``; they are decoded and encoded with the sRGB transfer functions
   (IEC 61966-2-1) of :mod:`pbrfit.conventions`. Pixels with any channel at the maximum code
   value are *clipped*: their true radiance is unknown, so :func:`pbrfit.fit` leaves them out.
+  JPEG also rings around a clipped highlight: there, codes within :data:`JPEG_MARGIN` of the
+  maximum and :data:`JPEG_RING` pixels around them are clipped too, with an
+  :class:`~pbrfit.errors.InputWarning` that lossy compression biases the fit.
 * One channel (grey) is broadcast to RGB; two channels are grey + alpha and four are RGBA. Alpha
   is ignored: it is neither a mask nor a clipping flag (an opaque alpha at the maximum code
   value marks nothing clipped); pass a mask image to leave pixels out.
@@ -23,13 +26,14 @@ import contextlib
 import dataclasses
 import os
 import sys
+import warnings
 
 import numpy as np
 import OpenImageIO as oiio
 
 from .choices import ENCODINGS, check
-from .errors import InputError
-from .files import atomic_output
+from .errors import InputError, InputWarning
+from .files import atomic_output, missing
 
 __all__ = ["ENCODINGS", "Image", "read_image", "read_mask", "write_image"]
 
@@ -135,7 +139,7 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
     _check_encoding(encoding)
     path = os.fspath(path)
     if not os.path.exists(path):
-        raise InputError(f"image file {path} does not exist; check the path")
+        raise missing(path, "image file")
     if os.path.isdir(path):
         raise InputError(f"image file {path} is a folder; pass an image file (or the folder as a dataset)")
     if os.path.getsize(path) == 0:
@@ -148,6 +152,7 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
             raise InputError(f"cannot read image {path} ({msg}); pass a complete EXR, HDR, PNG or TIFF file")
         try:
             spec = inp.spec()
+            jpeg = inp.format_name() == "jpeg"
             is_float = spec.format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
             native = oiio.FLOAT if is_float else (oiio.UINT16 if spec.format.size() >= 2 else oiio.UINT8)
             data = inp.read_image(0, 0, 0, spec.nchannels, native)
@@ -173,12 +178,30 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
         return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path)
     maxcode = np.iinfo(data.dtype).max
     clipped = (data == maxcode).any(-1)
+    if jpeg:
+        clipped = _jpeg_clipped(data, maxcode)
+        warnings.warn(f"{path} is a JPEG: lossy compression biases highlights and colours; pixels within "
+                      f"{JPEG_MARGIN} codes of white and {JPEG_RING} pixels around them are left out as clipped; "
+                      "use PNG, TIFF or EXR for measurement", InputWarning, stacklevel=2)
     values = data.astype(np.float64) / maxcode
     enc = encoding or "srgb"
     if enc == "srgb":
         from .conventions import srgb_to_linear
         values = srgb_to_linear(values)
     return Image(np.asarray(values, np.float32), clipped, 8 * data.dtype.itemsize, enc, path)
+
+
+#: JPEG's ringing around a clipped highlight: codes this close to the maximum count as clipped,
+#: and so do pixels this many pixels from them (measured on gold at quality 95: F0 off by 0.31
+#: with only the maximum code clipped, 0.004 with both; see tests/test_reliability.py).
+JPEG_MARGIN, JPEG_RING = 6, 2
+
+
+def _jpeg_clipped(data: np.ndarray, maxcode: int) -> np.ndarray:
+    from scipy import ndimage
+
+    near = (data >= maxcode - JPEG_MARGIN * (maxcode // 255)).any(-1)
+    return ndimage.binary_dilation(near, iterations=JPEG_RING) if near.any() else near
 
 
 def read_mask(path: str | os.PathLike, shape=None) -> np.ndarray:

@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from typing import Any
 
 import numpy as np
@@ -19,7 +20,7 @@ import numpy as np
 from .choices import ALPHA_MIN, MODELS
 from .errors import InputError
 
-__all__ = ["F0_TABLE", "MATERIAL_NAMES", "MODELS", "Material", "lookup_material"]
+__all__ = ["F0_TABLE", "MATERIAL_NAMES", "MODELS", "Material", "check_material_dict", "lookup_material"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,7 +159,34 @@ class Material:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Material:
-        """Inverse of :meth:`to_dict` (also reads ``pbrfit fit --json`` output)."""
-        if data.get("model") == "specular":
+        """Inverse of :meth:`to_dict` (also reads ``pbrfit fit --json`` output). The fields are
+        checked as JSON: ``"model"`` is required, numbers must be numbers (not ``"0.3"``)."""
+        check_material_dict(data)
+        if data["model"] == "specular":
             return cls.specular_workflow(data["f0"], data["diffuse"], data["roughness"])
         return cls.metallic_workflow(data["albedo"], data["metallic"], data["roughness"])
+
+
+def check_material_dict(data: dict[str, Any]) -> None:
+    """Refuse a material dict whose ``"model"`` is missing or unknown, or whose fields are not
+    JSON numbers (a string ``"0.3"``, a boolean, a list of two); ranges are checked later."""
+    model = data.get("model")
+    if model not in MODELS:
+        raise InputError(f"\"model\" must be one of {', '.join(MODELS)}, got {_show(model)}")
+    keys = ("f0", "diffuse", "roughness") if model == "specular" else ("albedo", "metallic", "roughness")
+    for key in keys:
+        _check_json_number(data, key, rgb=key in ("f0", "diffuse", "albedo"))
+
+
+def _show(value) -> str:
+    return "nothing" if value is None else json.dumps(value)[:60]
+
+
+def _check_json_number(data: dict[str, Any], key: str, rgb: bool) -> None:
+    """Refuse a material field that is absent, a string or a boolean where JSON numbers belong."""
+    value = data.get(key)
+    number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
+    if rgb and not (number(value) or (isinstance(value, list) and len(value) == 3 and all(map(number, value)))):
+        raise InputError(f"\"{key}\" must be 3 numbers (a JSON list), got {_show(value)}")
+    if not rgb and not number(value):
+        raise InputError(f"\"{key}\" must be a number, got {_show(value)}")

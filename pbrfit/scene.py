@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
+from .files import missing
 
 __all__ = ["Camera", "Light", "Scene", "Sphere", "default_scene", "is_finite", "load_json", "load_scene",
            "parse_scene", "show_json"]
@@ -164,11 +165,11 @@ def load_scene(path: str | os.PathLike | None) -> Scene:
         return default_scene()
     path = os.fspath(path)
     try:
-        with open(path, encoding="utf-8") as f:
+        with open(path, encoding="utf-8-sig") as f:   # -sig: a byte-order mark is dropped
             text = f.read()
-    except FileNotFoundError:
-        raise InputError(f"scene file {path} does not exist; check the path") from None
     except (OSError, UnicodeDecodeError) as e:
+        if not os.path.exists(path):
+            raise missing(path, "scene file") from None
         raise InputError(f"cannot read scene file {path} ({e}); pass a readable UTF-8 JSON file") from None
     try:
         data = load_json(text, path)
@@ -374,4 +375,16 @@ def parse_scene(data: Any, source: str) -> Scene:
                                 irradiance=f.number("irradiance", minimum=0.0)))
         else:
             top.fail(f"{where}.type must be \"point\" or \"directional\", got {show_json(kind)}")
+    _check_gain(cam, exposure, lights)
     return Scene(camera, sphere, tuple(lights))
+
+
+def _check_gain(cam: _Fields, exposure: float, lights: list[Light]) -> None:
+    """The image records ``2**exposure`` times each light's power: refuse a product float32
+    cannot fit through (its squares overflow beyond about 1e19), naming the exposure."""
+    for i, light in enumerate(lights):
+        gain = 2.0 ** exposure * max(light.power)
+        if gain > MAX_MAGNITUDE:
+            cam.fail(f"camera.exposure {exposure:g} stops times lights[{i}]'s power is {gain:.3g}, beyond the "
+                     f"{MAX_MAGNITUDE:g} pbrfit renders in float32; exposure is in stops (2**exposure), "
+                     "not a linear gain: lower it")

@@ -24,6 +24,7 @@ import colour
 import numpy as np
 
 from .errors import InputError
+from .files import missing
 from .ior import DEFAULT_SOURCES, f0_from_ior, fresnel_reflectance, refractive_index, resolve_source
 from .material import F0_TABLE, Material, lookup_material
 
@@ -230,23 +231,51 @@ def _truth_beside(image: str | None, result_path: str):
         return None
 
 
+def _records(path: str) -> list[tuple[str, dict]]:
+    """The results in ``path`` with their labels: one ``pbrfit fit --json`` file, or a
+    ``--jsonl`` file of several (each labelled ``path:input``; failed inputs and a torn last
+    line are left out)."""
+    try:
+        with open(path, encoding="utf-8-sig") as f:
+            text = f.read()
+    except FileNotFoundError:
+        raise missing(path, "fit result") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read fit result {path} ({e}); pass pbrfit fit --json or --jsonl files") from None
+    try:
+        return [(path, json.loads(text))]
+    except ValueError:
+        lines = text.splitlines()
+    records = []
+    for i, line in enumerate(lines):
+        try:
+            d = json.loads(line)
+        except ValueError:
+            if i == len(lines) - 1 and records:      # a line still being written
+                continue
+            raise InputError(f"{path}, line {i + 1} is not JSON: not a pbrfit fit result; pass pbrfit fit --json "
+                             "or --jsonl files") from None
+        if isinstance(d, dict) and d.get("status") != "failed":
+            records.append((f"{path}:{d.get('input', i + 1)}", d))
+    return records
+
+
 def fits_table(paths: Iterable[str]) -> list[FitRow]:
-    """Rows of F0 and roughness from ``pbrfit fit --json`` files, each beside its truth."""
+    """Rows of F0 and roughness from ``pbrfit fit --json`` files (or the lines of ``--jsonl``
+    files), each beside its truth."""
     rows = []
     for path in paths:
-        try:
-            with open(path, encoding="utf-8") as f:
-                d = json.load(f)
-            f0, roughness = tuple(float(v) for v in d["f0"]), float(d["roughness"])
-        except FileNotFoundError:
-            raise InputError(f"fit result {path} does not exist; check the path") from None
-        except (ValueError, KeyError, TypeError):
-            raise InputError(f"{path} is not a pbrfit fit result (pbrfit fit --json); pass those files") from None
-        truth = _truth_beside(d.get("image"), path)
-        rows.append(FitRow(path, d.get("image"), d.get("model", "?"), d.get("geometry", "?"), f0,
-                           roughness, bool(d.get("converged")),
-                           None if truth is None else truth.f0,
-                           None if truth is None else truth.roughness))
+        for label, d in _records(path):
+            try:
+                f0, roughness = tuple(float(v) for v in d["f0"]), float(d["roughness"])
+            except (ValueError, KeyError, TypeError):
+                raise InputError(f"{label} is not a pbrfit fit result (pbrfit fit --json); pass those files") \
+                    from None
+            truth = _truth_beside(d.get("image") or d.get("input"), path)
+            rows.append(FitRow(label, d.get("image") or d.get("input"), d.get("model", "?"), d.get("geometry", "?"),
+                               f0, roughness, bool(d.get("converged")),
+                               None if truth is None else truth.f0,
+                               None if truth is None else truth.roughness))
     return rows
 
 

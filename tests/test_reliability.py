@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from pbrfit import InputError, Light, Material, Scene, default_scene, render, write_image
+from pbrfit import InputError, Light, Material, Scene, default_scene, read_image, render, write_image
 from pbrfit.cli import main
 
 
@@ -111,3 +111,171 @@ def test_the_python_api_names_its_bad_arguments():
         with pytest.raises(InputError) as info:
             call()
         assert message in str(info.value) and "\n" not in str(info.value), (message, str(info.value))
+
+
+# --- what was accepted silently, and messages that misled ------------------------------------
+
+def _fails(capsys, argv, message, *absent):
+    """``argv`` exits 2 with one line that holds ``message``, and writes none of ``absent``."""
+    code = main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and err.count("\n") == 1, err
+    assert not any(p.exists() for p in absent)
+    return err
+
+
+@pytest.fixture(scope="module")
+def photos(tmp_path_factory):
+    """A DiLiGenT folder of 8 images (48x48) from the camera simulator."""
+    from pbrfit.synthetic import simulate_photos
+    folder = tmp_path_factory.mktemp("photos") / "ball"
+    simulate_photos(folder, n_lights=8, size=48, radius_px=18)
+    return folder
+
+
+@pytest.mark.parametrize("text, message", [
+    ("inf 1 1\n" + "1 1 1\n" * 7,
+     "light_intensities.txt, line 1: expected three finite numbers r g b > 0, got 'inf 1 1'"),
+    ("1 1 1\n" * 3 + "nan 1 1\n" + "1 1 1\n" * 4, "line 4: expected three finite numbers r g b > 0, got 'nan 1 1'"),
+    ("1 1 1 1 1 1\n" * 4, "line 1: expected three finite numbers r g b > 0, got '1 1 1 1 1 1'"),
+    ("1 1 1\n" * 7, "light_intensities.txt: 7 lines for 8 images"),
+])
+def test_bad_light_intensities_are_named_by_line(tmp_path, photos, capsys, text, message):
+    import shutil
+    folder = tmp_path / "ball"
+    shutil.copytree(photos, folder)
+    (folder / "light_intensities.txt").write_text(text)
+    _fails(capsys, ["fit", folder, "--json", tmp_path / "r.json"], message, tmp_path / "r.json")
+
+
+def test_an_exposure_beyond_float32_is_refused_and_a_wrong_one_is_named(tmp_path, capsys):
+    scene = default_scene(48).to_dict()
+    write_image(tmp_path / "gold.exr", render(Material.from_table("gold", 0.5), default_scene(48)))
+    (tmp_path / "s.json").write_text(json.dumps({**scene, "camera": {**scene["camera"], "exposure": 64}}))
+    _fails(capsys, ["fit", tmp_path / "gold.exr", "--scene", tmp_path / "s.json", "--json", tmp_path / "r.json"],
+           "camera.exposure 64 stops times lights[0]'s power is 2.95e+20, beyond the 1e+15", tmp_path / "r.json")
+    # ten stops too bright: the fit is poor and says the image is darker than any render
+    (tmp_path / "s.json").write_text(json.dumps({**scene, "camera": {**scene["camera"], "exposure": 10}}))
+    assert main(["fit", str(tmp_path / "gold.exr"), "--scene", str(tmp_path / "s.json")]) in (0, 3)
+    (tmp_path / "s.json").write_text(json.dumps({**scene, "camera": {**scene["camera"], "exposure": -10}}))
+    assert main(["fit", str(tmp_path / "gold.exr"), "--scene", str(tmp_path / "s.json")]) == 3
+    assert "times brighter than the best render of any material under these lights: check camera.exposure" \
+        in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    """A fit's JSON, and its folder."""
+    d = tmp_path_factory.mktemp("result")
+    scene = default_scene(48)
+    (d / "s.json").write_text(json.dumps(scene.to_dict()))
+    write_image(d / "gold.exr", render(Material.from_table("gold", 0.5), scene))
+    assert main(["fit", str(d / "gold.exr"), "--scene", str(d / "s.json"), "--json", str(d / "r.json")]) == 0
+    return d
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"model": None}, 'r2.json is not a pbrfit fit result: "model" must be one of metallic, specular, got nothing'),
+    ({"roughness": "0.3"}, '"roughness" must be a number, got "0.3"'),
+    ({"albedo": [0.5, 0.5]}, '"albedo" must be 3 numbers (a JSON list), got [0.5, 0.5]'),
+    ({"metallic": True}, '"metallic" must be a number, got true'),
+])
+def test_a_result_json_with_wrong_fields_is_refused(tmp_path, result, capsys, change, message):
+    data = json.loads((result / "r.json").read_text())
+    data.update(change)
+    data = {k: v for k, v in data.items() if v is not None}
+    (tmp_path / "r2.json").write_text(json.dumps(data))
+    _fails(capsys, ["export", tmp_path / "r2.json", "-o", tmp_path / "m.gltf"], message, tmp_path / "m.gltf")
+
+
+def test_export_names_a_format_and_extension_that_disagree(tmp_path, result, capsys):
+    _fails(capsys, ["export", result / "r.json", "--to", "mitsuba", "-o", tmp_path / "x.gltf"],
+           "x.gltf is named as a gltf file (.gltf) but the format asked for is mitsuba; name it .xml or ask for gltf",
+           tmp_path / "x.gltf")
+    err = _fails(capsys, ["fit", result / "gold.exr", "--scene", result / "s.json", "--export", tmp_path / "o.fbx"],
+                 "cannot tell the export format of", tmp_path / "o.fbx")
+    assert "--to" not in err             # fit has no --to
+    assert "or pass --to" in _fails(capsys, ["export", result / "r.json", "-o", tmp_path / "o.fbx"], "o.fbx")
+
+
+def test_a_scene_with_a_byte_order_mark_is_read(tmp_path, result, capsys):
+    (tmp_path / "bom.json").write_text((result / "s.json").read_text(), encoding="utf-8-sig")
+    assert (tmp_path / "bom.json").read_bytes()[:3] == b"\xef\xbb\xbf"
+    assert main(["fit", str(result / "gold.exr"), "--scene", str(tmp_path / "bom.json")]) == 0
+    assert "roughness 0.5000" in capsys.readouterr().out
+
+
+def test_symbolic_links_that_loop_or_dangle_are_named(tmp_path, result, capsys):
+    (tmp_path / "loop.exr").symlink_to(tmp_path / "loop.exr")
+    (tmp_path / "gone.json").symlink_to(tmp_path / "nowhere.json")
+    _fails(capsys, ["fit", tmp_path / "loop.exr", "--scene", result / "s.json"],
+           f"image file {tmp_path}/loop.exr is a symbolic link that loops (it leads back to itself)")
+    _fails(capsys, ["fit", result / "gold.exr", "--scene", tmp_path / "gone.json"],
+           f"scene file {tmp_path}/gone.json is a symbolic link to {tmp_path}/nowhere.json, which does not exist")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--linear", "-0.5,2,0.3"],
+     "--linear must be 3 numbers >= 0 (colour values are never negative), got -0.5, 2, 0.3"),
+    (["--srgb", "-1"], "--srgb must be 3 numbers >= 0"),
+    (["--roughness", "0", "--alpha", "0.5"], "pass --roughness or --alpha, not both"),
+])
+def test_convert_refuses_what_it_used_to_misread(capsys, argv, message):
+    _fails(capsys, ["convert", *argv], message)
+
+
+def test_convert_takes_a_negative_number_as_a_value(capsys):
+    assert main(["convert", "--roughness", "-0.5"]) == 2
+    assert "roughness must be in [0, 1], got -0.5" in capsys.readouterr().err
+
+
+def test_table_reads_the_lines_of_a_batch_jsonl(tmp_path, result, capsys):
+    scene = default_scene(48)
+    write_image(tmp_path / "cu.exr", render(Material.from_table("copper", 0.4), scene))
+    jsonl = tmp_path / "b.jsonl"
+    assert main(["fit", str(result / "gold.exr"), str(tmp_path / "cu.exr"), "--scene", str(result / "s.json"),
+                 "--jsonl", str(jsonl)]) == 0
+    capsys.readouterr()
+    assert main(["table", "--from-fits", str(jsonl), "--format", "json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    by_input = {r["result"].rsplit(":", 1)[1].rsplit("/", 1)[-1]: r for r in rows}
+    assert set(by_input) == {"gold.exr", "cu.exr"}
+    assert abs(by_input["cu.exr"]["roughness"] - 0.4) < 1e-3 and abs(by_input["gold.exr"]["roughness"] - 0.5) < 1e-3
+
+
+def test_negative_pixels_are_fitted_with_a_warning(tmp_path, result, capsys):
+    pixels = read_image(result / "gold.exr").pixels.copy()
+    pixels[20:24, 20:24] = -0.5
+    write_image(tmp_path / "neg.exr", pixels)
+    main(["fit", str(tmp_path / "neg.exr"), "--scene", str(result / "s.json")])
+    err = capsys.readouterr().err
+    assert (f"pbrfit: warning: {tmp_path}/neg.exr has 16 sphere pixels below -5% of its brightest (down to -0.5): "
+            "linear radiance is never negative") in err
+    from pbrfit import InputWarning, fit
+    with pytest.warns(InputWarning, match="16 sphere pixels below -5%"):
+        fit(pixels, default_scene(48))
+
+
+def test_a_jpeg_is_read_with_its_ringing_clipped_and_a_warning(tmp_path):
+    """Gold at quality 95 with its highlight clipped: with only code 255 left out, the ringing
+    around the highlight (codes 249-254) pulled F0 to 0.69 for a truth of 1.0 (0.31 off); with
+    the JPEG rule it comes back within 0.02 (0.004 measured; 0.02 leaves room for another
+    libjpeg's rounding)."""
+    import OpenImageIO as oiio
+
+    from pbrfit import InputWarning, fit
+    from pbrfit.conventions import linear_to_srgb
+    scene, gold = default_scene(128), Material.from_table("gold", 0.3)
+    linear = render(gold, scene)
+    codes = np.round(np.asarray(linear_to_srgb(np.clip(linear, 0, 1))) * 255).astype(np.uint8)
+    path = str(tmp_path / "gold.jpg")
+    out, spec = oiio.ImageOutput.create(path), oiio.ImageSpec(128, 128, 3, oiio.UINT8)
+    spec.attribute("Compression", "jpeg:95")
+    assert out.open(path, spec) and out.write_image(codes)
+    out.close()
+    with pytest.warns(InputWarning, match="is a JPEG: lossy compression biases highlights"):
+        image = read_image(path)
+    assert image.clipped.sum() > 1.5 * (codes == 255).any(-1).sum()     # the ring around the highlight
+    result = fit(image, scene)
+    assert np.abs(np.subtract(result.material.f0, gold.f0)).max() < 0.02
+    assert abs(result.material.roughness - 0.3) < 0.01

@@ -12,9 +12,11 @@ command, :mod:`~pbrfit.cli.jsonl` the several-inputs writer with ``--resume``.
 
 from __future__ import annotations
 
+import re
 import sys
+import warnings
 
-from ..errors import InputError
+from ..errors import InputError, InputWarning
 from .common import EXIT_INPUT, EXIT_INTERNAL, EXIT_NOT_CONVERGED, EXIT_OK
 from .parser import build_parser
 
@@ -26,10 +28,37 @@ _COMPILING = ("fit", "demo", "render", "calibrate-lights")
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_negative_values(sys.argv[1:] if argv is None else [str(a) for a in argv]))
     if args.command is None:
         parser.print_help()
         return EXIT_INPUT
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", InputWarning)
+        warnings.showwarning = _show_warning
+        return _run(parser, args)
+
+
+def _negative_values(argv: list[str]) -> list[str]:
+    """``--linear -0.5,2,0.3`` as ``--linear=-0.5,2,0.3``: argparse takes a value that starts
+    with '-' for an option unless it is one plain number, so a list of numbers is joined to its
+    option here (and then refused or used by the command, with its own message)."""
+    out: list[str] = []
+    for arg in argv:
+        if out and re.fullmatch(r"-[\d.][\d.,eE+-]*", arg) and re.fullmatch(r"--[a-z][\w-]*", out[-1]):
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
+
+
+def _show_warning(message, category, *rest) -> None:
+    if issubclass(category, InputWarning):
+        print(f"pbrfit: warning: {message}", file=sys.stderr)
+    else:
+        sys.__stderr__.write(warnings.formatwarning(message, category, *rest))
+
+
+def _run(parser, args) -> int:
     try:
         if args.command in _COMPILING:
             from ..aot import enable_caches

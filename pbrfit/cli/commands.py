@@ -88,7 +88,7 @@ def cmd_fit(args) -> int:
     check_outputs(args, "json", "plot", "export")
     if args.export:
         from ..exports import format_of
-        format_of(args.export)
+        format_of(args.export, option=None)
     image_path = None
     if args.json:
         image_path = os.path.relpath(os.path.abspath(args.image), os.path.dirname(os.path.abspath(args.json)))
@@ -123,7 +123,7 @@ def cmd_export(args) -> int:
     from ..exports import export, format_of, load_result
 
     check_outputs(args, "output")
-    fmt = format_of(args.output, args.to)
+    fmt = format_of(args.output, args.to, option="--to")
     warnings = []
     material, data = load_result(args.result, warnings)
     warnings += export(material, args.output, fmt, result=data, mitsuba_bsdf=args.mitsuba_bsdf, force=args.force)
@@ -144,6 +144,12 @@ def cmd_convert(args) -> int:
         if not np.all(np.isfinite(getattr(args, k))):
             raise InputError(f"--{k} must be finite, got {getattr(args, k)}")
     fmt = lambda v: ", ".join(f"{x:.6g}" for x in np.atleast_1d(v))
+    if args.roughness is not None and args.alpha is not None:
+        raise InputError("pass --roughness or --alpha, not both (alpha = roughness^2: one gives the other)")
+    for k in ("srgb", "linear"):
+        if getattr(args, k) is not None and min(getattr(args, k)) < 0:
+            raise InputError(f"--{k} must be 3 numbers >= 0 (colour values are never negative), "
+                             f"got {fmt(getattr(args, k))}")
     if args.roughness is not None or args.alpha is not None:
         r = args.roughness if args.roughness is not None else float(C.alpha_to_roughness(args.alpha))
         if not 0 <= r <= 1:

@@ -16,7 +16,7 @@ from ..result import FitFailure, FitResult
 from ..scene import Scene
 from .diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, relative
 from .options import Options
-from .pipeline import solve, solve_batch, to_result
+from .pipeline import NON_FINITE, solve, solve_batch, to_result
 from .samples import coarse, image_samples, scene_samples
 from .schedule import Lanes, chunk_size, in_threads, pad_samples
 
@@ -167,7 +167,7 @@ def _chunk_limit(n_samples: int, options: Options, budget: float) -> int:
 def _result(sol, samples, n_samples: int, options: Options, check):
     """One element of a batch: its solution cut back to its own samples, as a result."""
     if not np.all(np.isfinite(sol.p)):
-        return FitFailure("the fit produced non-finite parameters; check the image and scene")
+        return FitFailure(NON_FINITE)
     m = len(samples.target)
     sol = sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
                        jac=sol.jac.reshape(3, n_samples, -1)[:, :m].reshape(3 * m, -1))

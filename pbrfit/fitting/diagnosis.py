@@ -63,6 +63,14 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
     if n_clipped > 0.2 * (w.sum() + n_clipped):
         return (f"{n_clipped} of the sphere's pixels are clipped: the highlights are lost; take the photos "
                 "at a darker exposure")
+    denom = float(np.sum(pred * pred))
+    ratio = float(np.sum(t * pred)) / denom if denom > 0 else np.inf
+    if not 0.5 < ratio < 2.0:
+        how = f"{ratio:.3g} times brighter" if ratio >= 2.0 else f"{1 / ratio:.3g} times darker" if ratio > 0 else \
+            "brighter"
+        return (f"the image is {how} than the best render of any material under these lights: check "
+                "camera.exposure (in stops, 2**exposure) and the lights' intensities, or fit the exposure "
+                "(--scale exposure)")
     if len(images) >= 4:
         flipped = _flipped_axis(target, residual, weight, normal, images)
         if flipped:

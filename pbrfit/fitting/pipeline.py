@@ -34,7 +34,11 @@ from .robust import irls
 from .schedule import Lanes, evaluate_batch, in_lanes, shading_terms_batch, solve_bounded, start_batch
 from .uncertainty import standard_errors
 
-__all__ = ["Solution", "solve", "solve_batch", "to_result"]
+#: Why a fit can end with non-finite parameters: the image and the lights disagree in scale.
+NON_FINITE = ("the fit produced non-finite parameters: the image and the scene's lights differ in brightness by "
+              "more than float32 can fit; check camera.exposure (in stops) and the lights' intensities")
+
+__all__ = ["NON_FINITE", "Solution", "solve", "solve_batch", "to_result"]
 
 
 class Solution(NamedTuple):
@@ -97,7 +101,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     errors, correlations and warnings, the camera scale and how the solver stopped."""
     p = sol.p
     if not np.all(np.isfinite(p)):     # never passed off as an answer
-        raise InputError("the fit produced non-finite parameters; check the image and scene")
+        raise InputError(NON_FINITE)
     used = sol.weight > 0
     n_res = 3 * int(used.sum())
     rms = float(np.sqrt(np.sum(np.square(sol.residual[used])) / max(n_res, 1)))

@@ -8,11 +8,12 @@ in :func:`check_usable` and :func:`check_lit`, so that the same problem gets the
 
 from __future__ import annotations
 
+import warnings
 from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, InputWarning
 from ..geometry import Incidence, LightArrays, PixelGeometry, incidence_kept, light_arrays, pixel_geometry
 from ..imageio import Image
 from ..scene import Scene
@@ -90,6 +91,19 @@ def check_pixels(image) -> None:
         raise InputError(f"fit() takes an array of linear radiance, got {type(image).__name__}")
 
 
+def warn_negative(values, keep, name: str) -> None:
+    """Warn when usable pixels are negative beyond noise (below -5% of the brightest): linear
+    radiance is never negative, so a black level was likely subtracted twice or the file holds
+    something else; they are fitted as they are."""
+    v = np.asarray(values, np.float64)[np.asarray(keep, bool)]
+    floor = -0.05 * max(v.max(), 0.0) if v.size else 0.0
+    if v.size and v.min() < floor:
+        n = int((v.min(-1) < floor).sum())
+        warnings.warn(f"{name} has {n} sphere pixels below -5% of its brightest (down to {v.min():.3g}): linear "
+                      "radiance is never negative; check the black level (subtracted twice?) or the file",
+                      InputWarning, stacklevel=2)
+
+
 def check_usable(target, weight, name: str = "the image") -> None:
     """Refuse samples with fewer than :data:`MIN_PIXELS` usable pixels, or black on all of them."""
     if weight.sum() < MIN_PIXELS:
@@ -148,6 +162,7 @@ def _pixels_to_fit(image, scene: Scene, mask, geom):
         keep = mask.ravel()[idx]
     values = pixels.reshape(-1, 3)[idx]
     check_finite(values, keep, name)
+    warn_negative(values, keep, name)
     target = np.where(keep[:, None], values, 0.0).astype(np.float32)
     n_sphere = len(idx)
     if 0 < n_sphere < MIN_PIXELS:

@@ -41,7 +41,7 @@ import re
 import numpy as np
 
 from ..errors import InputError
-from ..files import read_lines
+from ..files import missing, read_lines
 from ..imageio import Image, read_image, read_mask
 from ..scene import Light, Scene, load_json, parse_scene, show_json
 from .sphere import place_sphere
@@ -93,6 +93,22 @@ def read_directions(path: str) -> np.ndarray:
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def read_intensities(path: str) -> np.ndarray:
+    """RGB light intensities, one ``r g b`` per line, each finite and > 0. Raises
+    :class:`InputError` naming the bad line (a line of six numbers is not two lights)."""
+    rows = []
+    for i, line in enumerate(read_lines(path, "light file"), 1):
+        parts = line.split()
+        try:
+            v = [float(x) for x in parts]
+        except ValueError:
+            v = []
+        if len(v) != 3 or not all(math.isfinite(x) and x > 0 for x in v):
+            raise InputError(f"{path}, line {i}: expected three finite numbers r g b > 0, got {line.strip()!r}")
+        rows.append(v)
+    return np.asarray(rows, float).reshape(-1, 3)
+
+
 def _directional(direction, color=(1.0, 1.0, 1.0)) -> Light:
     return Light("directional", tuple(float(c) for c in color), direction=tuple(float(v) for v in direction),
                  irradiance=1.0)
@@ -119,13 +135,10 @@ def _load_diligent(folder: str, encoding) -> Dataset:
     intensities = np.ones((len(names), 3))
     ipath = os.path.join(folder, "light_intensities.txt")
     if os.path.exists(ipath):
-        try:
-            intensities = np.loadtxt(ipath, ndmin=2).reshape(-1, 3)
-        except ValueError:
-            raise InputError(f"{ipath} must hold three numbers r g b per line") from None
-        if len(intensities) != len(names) or np.any(intensities <= 0):
-            raise InputError(f"{ipath}: expected {len(names)} lines of three positive numbers, "
-                             f"got {len(intensities)} lines")
+        intensities = read_intensities(ipath)
+        if len(intensities) != len(names):
+            raise InputError(f"{ipath}: {len(intensities)} lines for {len(names)} images; "
+                             "light_intensities.txt needs one line r g b per image of filenames.txt")
     views = []
     for name, d, rgb in zip(names, directions, intensities):
         path = os.path.join(folder, name)
@@ -146,7 +159,7 @@ _DATASET_FIELDS = {"images", "encoding", "mask", "sphere", "camera"}
 
 def _load_json(path: str, encoding) -> Dataset:
     try:
-        with open(path, encoding="utf-8") as f:
+        with open(path, encoding="utf-8-sig") as f:
             data = load_json(f.read(), path)
     except json.JSONDecodeError as e:
         raise InputError(f"dataset file {path} is not valid JSON (line {e.lineno}: {e.msg}); fix the syntax") from None
@@ -236,5 +249,5 @@ def load_dataset(path: str | os.PathLike, *, encoding: str | None = None) -> Dat
             return _load_cse455(path, listing, encoding)
         return _load_diligent(path, encoding)
     if not os.path.exists(path):
-        raise InputError(f"dataset {path} does not exist; pass a DiLiGenT folder or a dataset JSON")
+        raise missing(path, "dataset", "pass a DiLiGenT folder or a dataset JSON")
     return _load_json(path, encoding)
