@@ -63,6 +63,9 @@ MATERIAL_NAMES = tuple(F0_TABLE) + tuple(_ALIASES)
 
 def lookup_material(name: str) -> TableEntry:
     """The F0 table row of ``name`` (case-insensitive; spaces and dashes read as ``_``)."""
+    if not isinstance(name, str):
+        raise InputError(f"a material name is a string such as 'gold', got {name!r}; "
+                         f"choose one of {', '.join(F0_TABLE)}")
     key = name.strip().lower().replace(" ", "_").replace("-", "_")
     key = _ALIASES.get(key, key)
     if key not in F0_TABLE:

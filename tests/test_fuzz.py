@@ -101,3 +101,149 @@ def test_dataset_parser_never_crashes(tmp_path, data):
     path = tmp_path / "ds.json"
     path.write_text(json.dumps(data))
     _only_input_errors(load_dataset, path)
+
+
+# --- the DiLiGenT text files, the CLI's numbers and the API's arguments ----------------------
+
+@pytest.fixture(scope="module")
+def diligent(tmp_path_factory):
+    """A valid DiLiGenT folder of 4 images (32x32): {file name: text} of its three text files."""
+    from pbrfit.synthetic import simulate_photos
+    folder = tmp_path_factory.mktemp("fuzz") / "ball"
+    simulate_photos(folder, n_lights=4, size=32, radius_px=12)
+    return folder
+
+
+tokens = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr), st.integers(-10**30, 10**30).map(str),
+                   st.sampled_from(["nan", "inf", "-inf", "1e400", "-0", "x", "0x10", "1_000", "#", ",", "\t"]),
+                   st.text(max_size=4))
+text_lines = st.lists(st.lists(tokens, max_size=7).map(" ".join), max_size=8).map("\n".join)
+
+
+@FUZZ
+@given(st.sampled_from(["filenames.txt", "light_directions.txt", "light_intensities.txt"]), text_lines)
+def test_diligent_text_files_never_crash(tmp_path, diligent, name, text):
+    import shutil
+    folder = tmp_path / "ball"
+    if not folder.exists():
+        shutil.copytree(diligent, folder)
+    (folder / name).write_text(text)
+    dataset = _only_input_errors(load_dataset, folder)
+    if dataset is not None:   # what it accepts: unit directions, finite images
+        for view in dataset.views:
+            d = np.asarray(view.lights[0].direction)
+            assert np.isclose(np.linalg.norm(d), 1.0) and np.isfinite(view.image.pixels).all()
+
+
+numbers = st.one_of(tokens, st.lists(tokens, min_size=1, max_size=4).map(",".join))
+#: (command line before the flag, the flag): every flag that takes a number, on a 16x16 scene
+NUMBER_FLAGS = [(["render", "--albedo", "0.5,0.5,0.5", "--metallic", "0"], flag)
+                for flag in ("--roughness", "--albedo", "--metallic", "--noise", "--seed", "--bits")] + \
+               [(["render", "--f0", "0.04,0.04,0.04", "--diffuse", "0.5,0.5,0.5"], flag)
+                for flag in ("--f0", "--diffuse")] + \
+               [(["convert"], flag) for flag in ("--roughness", "--alpha", "--srgb", "--linear", "--f0", "--ior")] + \
+               [(["fit", "IMAGE"], flag) for flag in ("--holdout", "--seed", "--max-samples", "--edge", "--batch",
+                                                      "--max-steps")]
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """A 16x16 scene file and an EXR of gold under it."""
+    from pbrfit import Material, default_scene, render
+    d = tmp_path_factory.mktemp("small")
+    scene = default_scene(16)
+    (d / "s.json").write_text(json.dumps(scene.to_dict()))
+    write_image(d / "g.exr", render(Material.from_table("gold", 0.4), scene))
+    return d
+
+
+@settings(max_examples=max(EXAMPLES // 2, 20), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(st.sampled_from(NUMBER_FLAGS), numbers)
+def test_every_number_flag_gives_a_result_or_one_line(tmp_path, small, capsys, command, value):
+    from pbrfit.cli import main
+    head, flag = command
+    out = tmp_path / "out.png"
+    out.unlink(missing_ok=True)
+    argv = [str(small / "g.exr") if a == "IMAGE" else a for a in head] + [flag, value]
+    argv += {"render": ["--scene", str(small / "s.json"), "-o", str(out)],
+             "fit": ["--scene", str(small / "s.json")], "convert": []}[head[0]]
+    try:
+        code = main(argv)
+    except SystemExit as e:            # argparse: its own usage line and one error line
+        code = e.code
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err and "internal error" not in captured.err, (argv, captured.err)
+    assert code in (0, 2, 3), (argv, code, captured.err)
+    if code == 2:
+        last = captured.err.strip().splitlines()[-1]
+        assert last.startswith(("pbrfit: error: ", "pbrfit render: error:", "pbrfit fit: error:",
+                                "pbrfit convert: error:")), (argv, captured.err)
+    if code == 0 and head[0] == "render":
+        assert np.isfinite(read_image(out).pixels).all()
+
+
+junk = st.one_of(scalars, st.lists(scalars, max_size=4), st.sampled_from(["float16", "huber2", "srgb", -1, 0, 1e9]))
+
+
+@settings(max_examples=max(EXAMPLES // 3, 20), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(st.sampled_from(["model", "geometry", "scale", "loss", "max_steps", "rtol", "atol", "dtype", "mask"]), junk)
+def test_fit_arguments_never_crash(small, name, value):
+    from pbrfit import default_scene, fit
+    image = read_image(small / "g.exr")
+    result = _only_input_errors(lambda: fit(image, default_scene(16), **{name: value}))
+    if result is not None:     # accepted: a finite material
+        assert np.isfinite(result.material.f0).all() and 0 <= result.material.roughness <= 1
+
+
+@FUZZ
+@given(st.sampled_from(["metallic_workflow", "specular_workflow", "from_table"]), junk, junk, junk)
+def test_material_constructors_never_crash(kind, a, b, c):
+    from pbrfit import Material
+    args = (a, c) if kind == "from_table" else (a, b, c)
+    material = _only_input_errors(getattr(Material, kind), *args)
+    if material is not None:
+        assert all(0 <= v <= 1 for v in (*material.f0, *material.diffuse, material.roughness))
+
+
+def _dataset_fields(small):
+    from pbrfit import default_scene
+    return {"images": [{"file": str(small / "g.exr"), "lights": default_scene(16).to_dict()["lights"]}] * 2,
+            "sphere": {"center_px": [8, 8], "radius_px": 8}, "encoding": "linear", "camera": {"exposure": 0}}
+
+
+def _paths(value, prefix=()):
+    """Every path into a JSON value, as tuples of keys and indices."""
+    yield prefix
+    items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()
+    for key, inner in items:
+        yield from _paths(inner, (*prefix, key))
+
+
+@FUZZ
+@given(st.data())
+def test_dataset_json_with_one_field_changed_never_crashes(tmp_path, small, data):
+    """A valid dataset with one value anywhere in it replaced (or deleted): deeper than random JSON reaches."""
+    doc = _dataset_fields(small)
+    path = data.draw(st.sampled_from(list(_paths(doc))[1:]))
+    target = _copy_along(doc, path)
+    if data.draw(st.booleans()) and isinstance(target, dict):
+        del target[path[-1]]
+    else:
+        target[path[-1]] = data.draw(json_values)
+    file = tmp_path / "ds.json"
+    file.write_text(json.dumps(doc))
+    dataset = _only_input_errors(load_dataset, file)
+    if dataset is not None:
+        assert dataset.views and all(np.isfinite(v.image.pixels).all() for v in dataset.views)
+
+
+def _copy_along(doc, path):
+    """The container at ``path[:-1]`` in ``doc``, each container on the way copied (the images
+    list repeats one dict), so that a change lands in one place only."""
+    target = doc
+    for key in path[:-1]:
+        target[key] = json.loads(json.dumps(target[key]))
+        target = target[key]
+    return target

@@ -321,3 +321,45 @@ def test_resume_tries_failed_inputs_again_unless_skip_failed(tmp_path, capsys, s
     lines = records(tmp_path / "r.jsonl")
     assert sorted(r["input"] for r in lines) == sorted([files["six"][0], str(late)])   # each exactly once
     assert all(r["status"] == "converged" for r in lines)
+
+
+def test_stress_two_processes_200_inputs_interrupted_and_resumed(tmp_path, capsys, monkeypatch):
+    """200 inputs: a second process on the same --jsonl is refused while the first writes, the
+    first is interrupted (a real SIGINT) and resumed: every input appears exactly once, every
+    line is whole, every result is on its own input's line (the roughness tells them apart)."""
+    from pbrfit import default_scene
+    scene = default_scene(16)
+    (tmp_path / "scene.json").write_text(json.dumps(scene.to_dict()))
+    truth = {write_gold(tmp_path / f"g{i:03d}.exr", scene, r): r for i, r in enumerate(np.linspace(0.3, 0.7, 200))}
+    out = tmp_path / "results.jsonl"
+    env = {**os.environ, "PBRFIT_CACHE_DIR": str(tmp_path / "jax-cache")}
+    argv = ["fit", *truth, "--scene", str(tmp_path / "scene.json"), "--jsonl", str(out)]
+    first = subprocess.Popen([sys.executable, "-c", _SLOW_CLI, *argv, "--batch", "8"], env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not (out.exists() and out.read_text().count("\n") >= 16):
+            assert first.poll() is None, f"pbrfit ended before it was interrupted: {first.communicate()}"
+            assert time.monotonic() < deadline, "no 16 lines within 300 s"
+            time.sleep(0.01)
+        second = subprocess.run([sys.executable, "-m", "pbrfit.cli", *argv, "--resume"], env=env,
+                                capture_output=True, text=True, timeout=120)
+        assert second.returncode == 2 and "is being written by another pbrfit" in second.stderr
+        assert first.poll() is None, "the first run ended before it could be interrupted"
+        first.send_signal(signal.SIGINT)
+        _, err = first.communicate(timeout=60)
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert first.returncode == 130, err
+    done = records(out)
+    assert 16 <= len(done) < 200 and len({r["input"] for r in done}) == len(done)
+
+    monkeypatch.setenv("PBRFIT_CACHE_DIR", str(tmp_path / "jax-cache"))
+    code, _, err = run(capsys, *argv, "--resume")
+    assert code == 0, err
+    final = records(out)
+    assert sorted(r["input"] for r in final) == sorted(truth)          # each exactly once
+    for r in final:
+        assert r["status"] == "converged" and r["roughness"] == pytest.approx(truth[r["input"]], abs=2e-3)

@@ -51,11 +51,11 @@ def _negative_values(argv: list[str]) -> list[str]:
     return out
 
 
-def _show_warning(message, category, *rest) -> None:
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     if issubclass(category, InputWarning):
         print(f"pbrfit: warning: {message}", file=sys.stderr)
     else:
-        sys.__stderr__.write(warnings.formatwarning(message, category, *rest))
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
 
 
 def _run(parser, args) -> int:

@@ -41,8 +41,10 @@ def cmd_render(args) -> int:
     check_outputs(args, "output")
     scene = load_scene(args.scene)
     material = material_from_args(args)
-    if not args.noise >= 0:
-        raise InputError(f"--noise must be a number >= 0, got {args.noise:g}")
+    if not 0 <= args.noise <= 10:
+        raise InputError(f"--noise must be a number in [0, 10] (a fraction of each pixel's value), got {args.noise:g}")
+    if args.seed < 0:
+        raise InputError(f"--seed must be a whole number >= 0, got {args.seed}")
     image = render(material, scene, geometry=args.geometry)
     if not np.any(image > 0):
         print("pbrfit: warning: the render is black on the sphere: no light reaches its visible side "
