@@ -17,9 +17,12 @@ import numpy as np
 
 from .aot import kept, serialisable
 from .scene import Scene
+from .tracing import register_pending
+
+register_pending()     # the scene and the material as pytrees, now that JAX is here (pbrfit.tracing)
 
 __all__ = ["Incidence", "LightArrays", "PixelGeometry", "incidence", "incidence_kept", "light_arrays",
-           "pixel_geometry", "safe_normalize"]
+           "pixel_geometry", "safe_normalize", "traced_geometry", "traced_lights"]
 
 
 class PixelGeometry(NamedTuple):
@@ -115,3 +118,34 @@ def incidence(normal, position, lights: LightArrays) -> Incidence:
 #: :func:`incidence` as the host calls it: from a program kept between runs when the command
 #: line asks (:mod:`pbrfit.aot`).
 incidence_kept = kept(incidence, "geometry.incidence")
+
+
+# --- the same, traced: every number of the scene may be a JAX tracer (pbrfit.tracing) ----------
+
+def traced_geometry(scene: Scene) -> PixelGeometry:
+    """:func:`pixel_geometry` in JAX, differentiable in the camera's extent and the sphere's
+    centre and radius (the image size is static). Off the sphere the normal is ``(0, 0, 1)``
+    and the square root is taken of 0, so that no NaN reaches a gradient through ``where``."""
+    cam, sph = scene.camera, scene.sphere
+    s = 2.0 * jnp.asarray(cam.extent) / min(cam.width, cam.height)
+    x = (jnp.arange(cam.width) + 0.5 - cam.width / 2) * s
+    y = (cam.height / 2 - jnp.arange(cam.height) - 0.5) * s
+    xx, yy = jnp.meshgrid(x, y)
+    center = jnp.asarray(sph.center)
+    dx, dy = (xx - center[0]) / sph.radius, (yy - center[1]) / sph.radius
+    r2 = dx * dx + dy * dy
+    mask = r2 < 1.0
+    dz = jnp.sqrt(jnp.where(mask, 1.0 - r2, 1.0))
+    normal = jnp.where(mask[..., None], jnp.stack([dx, dy, dz], -1), jnp.array([0.0, 0.0, 1.0], dz.dtype))
+    return PixelGeometry(normal, center + sph.radius * normal, mask)
+
+
+def traced_lights(scene: Scene) -> LightArrays:
+    """:func:`light_arrays` in JAX: each light's position or direction, colour, intensity or
+    irradiance and the camera's exposure may be traced (the light types are static)."""
+    vector = jnp.stack([jnp.asarray(l.position if l.type == "point" else l.direction) for l in scene.lights])
+    power = jnp.stack([jnp.asarray(l.color) * (l.intensity if l.type == "point" else l.irradiance)
+                       for l in scene.lights])
+    gain = 2.0 ** jnp.asarray(scene.camera.exposure)
+    is_point = np.asarray([l.type == "point" for l in scene.lights], np.float32)
+    return LightArrays(vector, power * gain, is_point)

@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 from typing import Any
 
 import numpy as np
 
 from .choices import ALPHA_MIN, MODELS
 from .errors import InputError
+from .tracing import is_traced, register_when_jax
 
 __all__ = ["F0_TABLE", "MATERIAL_NAMES", "MODELS", "Material", "check_material_dict", "lookup_material"]
 
@@ -74,6 +76,8 @@ def lookup_material(name: str) -> TableEntry:
 
 
 def _rgb(value, name: str) -> tuple[float, float, float]:
+    if is_traced(value):          # inside jit/grad/vmap: a (3,) array, unchecked
+        return sys.modules["jax.numpy"].broadcast_to(sys.modules["jax.numpy"].asarray(value), (3,))
     try:
         arr = np.broadcast_to(np.asarray(value, dtype=float), (3,))
     except (TypeError, ValueError):
@@ -84,6 +88,8 @@ def _rgb(value, name: str) -> tuple[float, float, float]:
 
 
 def _unit(value, name: str) -> float:
+    if is_traced(value):
+        return value
     try:
         value = float(value)
     except (TypeError, ValueError):
@@ -131,18 +137,25 @@ class Material:
 
     @property
     def f0(self) -> tuple[float, float, float]:
-        """Linear RGB reflectance at normal incidence."""
+        """Linear RGB reflectance at normal incidence (an array when traced)."""
         if self.model == "specular":
             return self.specular_f0
         from .brdf import f0_from_metallic
 
-        return tuple(float(x) for x in np.asarray(f0_from_metallic(np.array(self.albedo), self.metallic)))
+        if is_traced(self):
+            return f0_from_metallic(self.albedo, self.metallic)
+        import jax
+
+        with jax.ensure_compile_time_eval():     # a number even when asked inside a trace
+            return tuple(float(x) for x in np.asarray(f0_from_metallic(np.array(self.albedo), self.metallic)))
 
     @property
     def diffuse(self) -> tuple[float, float, float]:
         """Effective diffuse colour: ``albedo (1 - metallic)`` or the specular workflow's albedo."""
         if self.model == "specular":
             return self.albedo
+        if is_traced(self):
+            return sys.modules["jax.numpy"].asarray(self.albedo) * (1.0 - self.metallic)
         return tuple(a * (1.0 - self.metallic) for a in self.albedo)
 
     @property
@@ -193,3 +206,6 @@ def _check_json_number(data: dict[str, Any], key: str, rgb: bool) -> None:
         raise InputError(f"\"{key}\" must be 3 numbers (a JSON list), got {_show(value)}")
     if not rgb and not number(value):
         raise InputError(f"\"{key}\" must be a number, got {_show(value)}")
+
+
+register_when_jax(Material, ["albedo", "roughness", "metallic", "specular_f0"], ["model"])   # pbrfit.tracing

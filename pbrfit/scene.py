@@ -36,6 +36,7 @@ import numpy as np
 
 from .errors import InputError
 from .files import missing
+from .tracing import register_when_jax
 
 __all__ = ["Camera", "Light", "Scene", "Sphere", "default_scene", "is_finite", "load_json", "load_scene",
            "parse_scene", "show_json"]
@@ -70,6 +71,12 @@ class Sphere:
     radius: float = 1.0
 
 
+def _numbers(*fields) -> bool:
+    """Whether every field given (not None) is a Python number or a tuple or list of them."""
+    items = [x for f in fields if f is not None for x in (f if isinstance(f, (tuple, list)) else (f,))]
+    return all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in items)
+
+
 @dataclasses.dataclass(frozen=True)
 class Light:
     """A point light (``position``, ``intensity``) or a directional light (``direction``,
@@ -86,6 +93,8 @@ class Light:
         need = {"point": ("position", "intensity"), "directional": ("direction", "irradiance")}.get(self.type)
         if need is None:
             raise InputError(f"unknown light type {self.type!r}; use \"point\" or \"directional\"")
+        if not _numbers(self.color, self.position, self.intensity, self.direction, self.irradiance):
+            return      # arrays, tracers or JAX's placeholders (a pytree being rebuilt): nothing to check
         for name in need:
             if getattr(self, name) is None:
                 raise InputError(f"a {self.type} light needs {name}=...; pass it by keyword")
@@ -388,3 +397,10 @@ def _check_gain(cam: _Fields, exposure: float, lights: list[Light]) -> None:
             cam.fail(f"camera.exposure {exposure:g} stops times lights[{i}]'s power is {gain:.3g}, beyond the "
                      f"{MAX_MAGNITUDE:g} pbrfit renders in float32; exposure is in stops (2**exposure), "
                      "not a linear gain: lower it")
+
+
+# the scene as a JAX pytree (pbrfit.tracing): numbers are leaves, what fixes shapes is static
+register_when_jax(Camera, ["extent", "exposure"], ["width", "height"])
+register_when_jax(Sphere, ["center", "radius"], [])
+register_when_jax(Light, ["color", "position", "intensity", "direction", "irradiance"], ["type"])
+register_when_jax(Scene, ["camera", "sphere", "lights"], [])

@@ -21,12 +21,30 @@ import jax.numpy as jnp
 import numpy as np
 
 from .aot import kept, serialisable
-from .brdf import alpha_from_roughness, cook_torrance_lobe, f_r, geometry_smith, ndf_ggx, schlick_weight
+from .brdf import (
+    alpha_from_roughness,
+    cook_torrance_lobe,
+    f0_from_metallic,
+    f_r,
+    geometry_smith,
+    ndf_ggx,
+    schlick_weight,
+)
 from .choices import check
 from .errors import InputError
-from .geometry import Incidence, LightArrays, incidence, incidence_kept, light_arrays, pixel_geometry
+from .geometry import (
+    Incidence,
+    LightArrays,
+    incidence,
+    incidence_kept,
+    light_arrays,
+    pixel_geometry,
+    traced_geometry,
+    traced_lights,
+)
 from .material import Material
 from .scene import Scene
+from .tracing import is_traced
 
 __all__ = ["ShadingTerms", "outgoing_radiance", "radiance_at", "radiance_from_terms", "render", "shade",
            "shading_terms", "shading_terms_kept", "specular_bases"]
@@ -138,9 +156,16 @@ def radiance_at(inc: Incidence, material: Material, geometry: str = "schlick-ggx
 
 
 def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -> np.ndarray:
-    """Render ``material`` on the scene's sphere: linear radiance, ``(height, width, 3)``
-    float32, row 0 at the top, 0 off the sphere. ``geometry`` is ``"schlick-ggx"`` (the
-    lecture's, default) or ``"smith-ggx"`` (exact Smith G1 of GGX)."""
+    """Render ``material`` on the scene's sphere: linear radiance, ``(height, width, 3)``, row
+    0 at the top, 0 off the sphere. ``geometry`` is ``"schlick-ggx"`` (the lecture's, default)
+    or ``"smith-ggx"`` (exact Smith G1 of GGX).
+
+    Called on concrete values it returns a NumPy float32 array (the sphere's geometry computed
+    in float64, as the fit sees it). Inside ``jax.jit``, ``jax.grad``, ``jax.vmap`` (any field
+    of ``material`` or ``scene`` traced: they are pytrees, :mod:`pbrfit.tracing`) it is pure
+    JAX and returns a ``jax.Array`` in the inputs' precision, differentiable in every number
+    of the material, the lights, the camera's exposure and extent and the sphere; the image
+    size, the workflow and the light types are static (a new value never recompiles)."""
     check("geometry", geometry)
     if not isinstance(material, Material):
         raise InputError("render() takes a Material (Material.metallic_workflow, .specular_workflow or "
@@ -148,6 +173,8 @@ def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -
     if not isinstance(scene, Scene):
         raise InputError("render() needs a Scene (default_scene(), load_scene(path) or Scene.from_dict(data)), "
                          f"got {type(scene).__name__}")
+    if is_traced(material, scene):
+        return _render_traced(material, scene, geometry)
     geom = pixel_geometry(scene)
     idx = np.flatnonzero(geom.mask)
     # The same incidence as the fit computes (pbrfit.fitting), value for value: at roughness 0.05
@@ -162,3 +189,25 @@ def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -
         raise InputError(f"the render is not finite on {bad} sphere pixels (float32 overflow): the scene's "
                          "light powers or distances are too extreme; use units closer to the sphere's size")
     return out.reshape(*geom.mask.shape, 3)
+
+
+def _render_traced(material: Material, scene: Scene, geometry: str):
+    """:func:`render` in JAX. With only the material traced, the concrete render's own steps
+    (geometry in float64, then the shading terms), so the two agree to float32 rounding; with
+    the scene traced, the light loop over every pixel of the image (the geometry in the traced
+    precision), those off the sphere set to 0."""
+    albedo = jnp.asarray(material.albedo)
+    if material.model == "specular":
+        f0, diffuse = jnp.asarray(material.specular_f0), albedo
+    else:
+        f0, diffuse = f0_from_metallic(albedo, material.metallic), albedo * (1.0 - material.metallic)
+    if not is_traced(scene):
+        geom = pixel_geometry(scene)
+        idx = np.flatnonzero(geom.mask)
+        inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], light_arrays(scene))
+        radiance = radiance_from_terms(shading_terms(inc), f0, diffuse, material.roughness, geometry).T
+        return jnp.zeros((geom.mask.size, 3), radiance.dtype).at[idx].set(radiance).reshape(*geom.mask.shape, 3)
+    geom = traced_geometry(scene)
+    inc = incidence(geom.normal, geom.position, traced_lights(scene))
+    radiance = outgoing_radiance(inc, f0, diffuse, material.roughness, geometry)
+    return jnp.where(geom.mask[..., None], radiance, 0.0)

@@ -119,3 +119,15 @@ def test_solver_choices(tmp_path):
     for r in data["rows"]:
         assert r["converged"] and r["f0_error"] < 1e-4 and r["roughness_error"] < 1e-4, r
         assert r["time_over_pbrfit"] > 0
+
+
+def test_inverse_rendering(tmp_path):
+    """A material and three light positions, jointly, through the differentiable render: LM
+    through pbrfit.fitting.image_residuals recovers both to 1e-3 from noise-free renders."""
+    out = tmp_path / "inverse_rendering"
+    stdout = run_quick("inverse_rendering", out)
+    data = files(out, "inverse_rendering.png", "inverse_rendering.csv")
+    lm, adam = data["rows"]
+    assert lm["light_error"] < 1e-3 and lm["material_error"] < 1e-3, lm
+    assert math.isfinite(adam["light_error"]) and adam["seconds"] > 0
+    assert "Conclusion: Levenberg-Marquardt reaches" in stdout

@@ -18,7 +18,8 @@ SOURCES = sorted(PACKAGE.rglob("*.py")) + sorted((REPO / "tests").glob("*.py")) 
 NUMPY_ONLY = ["pbrfit.choices", "pbrfit.errors", "pbrfit.files", "pbrfit.conventions", "pbrfit.scene",
               "pbrfit.material", "pbrfit.ior", "pbrfit.imageio", "pbrfit.result", "pbrfit.report",
               "pbrfit.calibrate", "pbrfit.photos.sphere", "pbrfit.photos.layouts", "pbrfit.table",
-              "pbrfit.exports", "pbrfit.aot", "pbrfit.cli", "pbrfit.cli.parser", "pbrfit", "pbrfit.lazy"]
+              "pbrfit.exports", "pbrfit.aot", "pbrfit.cli", "pbrfit.cli.parser", "pbrfit", "pbrfit.lazy",
+              "pbrfit.tracing"]
 
 MAX_LINES = 500
 

@@ -9,11 +9,13 @@ Modules, in the order a fit runs through them: ``options`` (what to fit, and the
 its unknowns), ``samples`` (images -> samples, with every input check), ``objective`` (the residuals),
 ``start`` (the roughness profile), ``lm`` and ``solver`` (Levenberg-Marquardt),
 ``active_set`` (bounds), ``schedule`` (lanes, devices, chunks, threads), ``robust`` (IRLS),
-``uncertainty`` (standard errors), ``pipeline`` (the stages together), ``api``.
+``uncertainty`` (standard errors), ``pipeline`` (the stages together), ``api``; and
+``inverse``: the residual of a problem of the user's own (other unknowns, other solvers).
 """
 
 from .active_set import BOUND_TOL, Round, next_round
 from .api import fit, fit_batch
+from .inverse import image_residuals, pixel_weights
 from .lm import levenberg_marquardt
 from .objective import evaluate, predict, residuals, scaled_residuals
 from .options import CAMERA_SCALES, PARAMETRISATIONS, ROUGHNESS_MIN, CameraScale, Options, Parametrisation, check_dtype
@@ -38,7 +40,8 @@ from .uncertainty import standard_errors
 __all__ = ["BOUND_TOL", "CAMERA_SCALES", "LANES", "MIN_PIXELS", "NOTHING_LIT", "PARAMETRISATIONS",
            "PROFILE_METALLIC", "PROFILE_ROUGHNESS", "ROBUST_C", "ROUGHNESS_MIN", "SEGMENT", "CameraScale",
            "Lanes", "Options", "Parametrisation", "Round", "Samples", "SceneSamples", "Solution", "check_dtype",
-           "check_finite", "check_lit", "check_usable", "coarse", "evaluate", "fit", "fit_batch", "image_samples",
-           "levenberg_marquardt", "next_round", "predict", "profile_start", "residuals", "robust_weights",
+           "check_finite", "check_lit", "check_usable", "coarse", "evaluate", "fit", "fit_batch", "image_residuals",
+           "image_samples", "levenberg_marquardt", "next_round", "pixel_weights", "predict", "profile_start",
+           "residuals", "robust_weights",
            "scaled_residuals", "scene_samples", "solve", "solve_batch", "solve_bounded", "standard_errors",
            "coarse_start", "start_batch", "to_result"]

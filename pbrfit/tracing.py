@@ -1,0 +1,60 @@
+"""JAX's view of pbrfit's values, asked without importing JAX: whether they are being traced
+(inside ``jit``, ``grad``, ``vmap``), and the scene and the material as pytrees.
+
+Constructors check concrete values with their usual messages and skip what cannot be checked
+on a tracer; :func:`pbrfit.render` takes its pure-JAX path when anything is traced.
+
+The classes are pytrees whose numeric fields are leaves (traced values welcome) and whose
+fields that fix shapes and code paths are static:
+
+=========  ========================================================  ====================
+class      leaves                                                    static
+=========  ========================================================  ====================
+Camera     ``extent``, ``exposure``                                  ``width``, ``height``
+Sphere     ``center``, ``radius``
+Light      ``color``, ``position``, ``intensity``, ``direction``,    ``type``
+           ``irradiance`` (None: the other type's fields)
+Scene      ``camera``, ``sphere``, ``lights`` (pytrees themselves)
+Material   ``albedo``, ``roughness``, ``metallic``, ``specular_f0``  ``model``
+=========  ========================================================  ====================
+
+So ``jax.grad`` of a loss of ``render(material, scene)`` gives a ``Material`` and a ``Scene``
+of gradients, ``jax.vmap`` maps over a batch of them, and ``jax.jit`` compiles once per image
+size, workflow and light types. Each class is registered as soon as both it and JAX are
+imported: at once when JAX came first, else when pbrfit's first JAX module loads
+(:mod:`pbrfit.geometry`, under :func:`pbrfit.render` and :func:`pbrfit.fit`).
+"""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = ["is_traced", "register_pending", "register_when_jax"]
+
+_PENDING: list[tuple[type, list[str], list[str]]] = []
+
+
+def is_traced(*values) -> bool:
+    """True when any leaf of ``values`` (nested tuples, lists, pbrfit's pytrees) is a JAX tracer."""
+    jax = sys.modules.get("jax")
+    if jax is None:
+        return False
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(values))
+
+
+def register_when_jax(cls: type, data_fields: list[str], meta_fields: list[str]) -> type:
+    """Register the dataclass ``cls`` as a JAX pytree now if JAX is imported, else when
+    :func:`register_pending` is called."""
+    _PENDING.append((cls, data_fields, meta_fields))
+    register_pending()
+    return cls
+
+
+def register_pending() -> None:
+    """Register every class still waiting for JAX (nothing when JAX is not imported)."""
+    jax = sys.modules.get("jax")
+    if jax is None or not hasattr(jax, "tree_util"):
+        return
+    while _PENDING:
+        cls, data_fields, meta_fields = _PENDING.pop()
+        jax.tree_util.register_dataclass(cls, data_fields=data_fields, meta_fields=meta_fields)

@@ -1,0 +1,174 @@
+"""The renderer as a JAX function: materials and scenes are pytrees, and jit, grad, vmap and
+jacfwd go through render() in every numeric field (issue: a differentiable API).
+
+Gradients are checked against central finite differences in float64 (``jax.enable_x64``), where
+a difference step of 1e-6 leaves an error near 1e-10 relative: the 1e-4 tolerance is loose
+enough for any CPU's rounding and tight enough to catch a wrong chain rule (those are off by
+tens of percent). The scene is deliberately asymmetric (sphere off centre, radius 0.9) so that
+no pixel sits on the rim, where the image is discontinuous in the sphere's centre and radius.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pbrfit import Material, Scene, default_scene, render
+
+SCENE = {"camera": {"width": 24, "height": 20, "extent": 1.1, "exposure": 0.3},
+         "sphere": {"center": [0.013, -0.021, 0.0], "radius": 0.9},
+         "lights": [{"type": "point", "position": [2.0, 1.5, 3.0], "color": [1.0, 0.9, 0.8], "intensity": 14.0},
+                    {"type": "point", "position": [-2.5, 0.5, 2.5], "intensity": 9.0},
+                    {"type": "directional", "direction": [0.3, -0.4, 0.87], "color": [0.7, 0.8, 1.0],
+                     "irradiance": 1.7}]}
+
+
+def _loss(material, scene):
+    """A linear functional of the image (fixed random weights): smooth, and never flat."""
+    weights = jax.random.uniform(jax.random.PRNGKey(0), (scene.camera.height, scene.camera.width, 3))
+    return jnp.sum(weights * render(material, scene))
+
+
+def _leaves_with_paths(tree):
+    return jax.tree_util.tree_flatten_with_path(tree)[0]
+
+
+def _check_gradient(material, scene, select):
+    """Every leaf of (material, scene) that ``select(path)`` keeps: jax.grad against central
+    differences."""
+    loss = jax.jit(_loss)
+    grads = jax.grad(_loss, argnums=(0, 1))(material, scene)
+    flat, treedef = jax.tree_util.tree_flatten((material, scene))
+    paths = [jax.tree_util.keystr(p) for p, _ in _leaves_with_paths((material, scene))]
+    grad_flat = jax.tree_util.tree_leaves(grads)
+    checked = []
+    for i, path in enumerate(paths):
+        if not select(path):
+            continue
+        eps = 1e-6
+        up, down = list(flat), list(flat)
+        up[i], down[i] = flat[i] + eps, flat[i] - eps
+        fd = (loss(*jax.tree_util.tree_unflatten(treedef, up)) - loss(*jax.tree_util.tree_unflatten(treedef, down)))
+        fd = float(fd) / (2 * eps)
+        assert float(grad_flat[i]) == pytest.approx(fd, rel=1e-4, abs=1e-8), path
+        checked.append(path)
+    return checked
+
+
+@pytest.fixture
+def x64():
+    with jax.enable_x64(True):
+        yield
+
+
+def test_gradients_of_every_material_field_match_finite_differences(x64):
+    scene = Scene.from_dict(SCENE)
+    metallic = Material.metallic_workflow((0.8, 0.35, 0.2), 0.6, 0.4)
+    checked = _check_gradient(metallic, scene, lambda p: p.startswith("[0]"))
+    assert {p.split(".")[1].split("[")[0] for p in checked} == {"albedo", "metallic", "roughness"}
+    specular = Material.specular_workflow((0.05, 0.06, 0.07), (0.5, 0.2, 0.1), 0.3)
+    checked = _check_gradient(specular, scene, lambda p: p.startswith("[0]"))
+    assert {p.split(".")[1].split("[")[0] for p in checked} == {"specular_f0", "albedo", "roughness"}
+
+
+def test_gradients_of_every_scene_field_match_finite_differences(x64):
+    scene = Scene.from_dict(SCENE)
+    material = Material.metallic_workflow((0.8, 0.35, 0.2), 0.6, 0.4)
+    checked = _check_gradient(material, scene, lambda p: p.startswith("[1]"))
+    fields = {p.rsplit(".", 1)[1].split("[")[0] for p in checked}
+    assert fields == {"extent", "exposure", "center", "radius", "color", "position", "intensity", "direction",
+                      "irradiance"}, fields
+
+
+def test_vmap_over_materials_equals_the_loop():
+    scene = default_scene(32)
+    albedos = jnp.array([[1.0, 0.71, 0.29], [0.95, 0.64, 0.54], [0.6, 0.3, 0.1]])
+    roughness = jnp.array([0.25, 0.4, 0.6])
+    metallic = jnp.array([1.0, 1.0, 0.0])
+    batch = jax.vmap(lambda a, m, r: render(Material.metallic_workflow(a, m, r), scene))(albedos, metallic, roughness)
+    loop = np.stack([render(Material.metallic_workflow(np.asarray(a), float(m), float(r)), scene)
+                     for a, m, r in zip(albedos, metallic, roughness)])
+    # float32 both ways; the loop's geometry is computed in float64 first, so not bit for bit
+    assert batch.shape == loop.shape == (3, 32, 32, 3)
+    np.testing.assert_allclose(np.asarray(batch), loop, rtol=1e-5, atol=1e-5 * loop.max())
+    # a batch of Material pytrees, stacked leaf by leaf, maps the same way
+    materials = [Material.metallic_workflow(np.asarray(a), float(m), float(r))
+                 for a, m, r in zip(albedos, metallic, roughness)]
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *materials)
+    np.testing.assert_allclose(np.asarray(jax.vmap(lambda m: render(m, scene))(stacked)), loop,
+                               rtol=1e-5, atol=1e-5 * loop.max())
+
+
+def test_a_jitted_loss_compiles_once_for_twenty_new_values():
+    scene = default_scene(32)
+    target = render(Material.from_table("copper", 0.5), scene)
+    traces = []
+
+    @jax.jit
+    def loss(roughness, position, exposure):
+        traces.append(1)                       # runs once per trace, that is once per compilation
+        lights = (dataclasses.replace(scene.lights[0], position=position), *scene.lights[1:])
+        camera = dataclasses.replace(scene.camera, exposure=exposure)
+        sc = dataclasses.replace(scene, camera=camera, lights=lights)
+        m = Material.metallic_workflow(jnp.array([0.95, 0.64, 0.54]), 1.0, roughness)
+        return jnp.mean((render(m, sc) - target) ** 2)
+
+    values = [loss(jnp.float32(r), jnp.array([2.0, 2.0 + r, 4.0]), jnp.float32(r - 0.5))
+              for r in np.linspace(0.2, 0.8, 20)]
+    assert len(traces) == 1
+    assert min(values) < max(values)           # the values did change
+    # the truth is the minimum: a new value, the same program
+    assert float(loss(jnp.float32(0.5), jnp.array(scene.lights[0].position), jnp.float32(0.0))) < 1e-10
+    assert len(traces) == 1
+
+
+def test_jacobian_of_the_image_in_a_light_position(x64):
+    scene = Scene.from_dict(SCENE)
+    material = Material.metallic_workflow((0.8, 0.35, 0.2), 0.6, 0.4)
+
+    def image(position):
+        lights = (dataclasses.replace(scene.lights[0], position=position), *scene.lights[1:])
+        return render(material, dataclasses.replace(scene, lights=lights))
+
+    p = jnp.asarray(scene.lights[0].position)
+    jac = jax.jacfwd(image)(p)
+    assert jac.shape == (20, 24, 3, 3)
+    image = jax.jit(image)         # traced, so in float64 (a concrete render is float32)
+    eps = 1e-6
+    for axis in range(3):
+        step = jnp.zeros(3).at[axis].set(eps)
+        fd = (image(p + step) - image(p - step)) / (2 * eps)
+        np.testing.assert_allclose(np.asarray(jac[..., axis]), np.asarray(fd), rtol=1e-4,
+                                   atol=1e-6 * float(jnp.abs(fd).max()))
+
+
+def test_the_traced_render_is_the_concrete_one():
+    """render under jit against render: with the material traced, the same image to 1e-6 of
+    its peak (the same geometry; the sum over lights in another order). With the scene traced
+    too its geometry is computed in float32 rather than in float64 and rounded: at gold's
+    highlight (roughness 0.35) one rounding step of n.h moves the GGX peak by 2e-5 relative,
+    so 1e-4 there."""
+    for name, roughness in (("gold", 0.35), ("plastic_high", 0.2)):
+        material, scene = Material.from_table(name, roughness), default_scene(48)
+        concrete = render(material, scene)
+        traced_material = jax.jit(lambda m: render(m, scene))(material)
+        traced_all = jax.jit(render)(material, scene)
+        assert isinstance(concrete, np.ndarray) and isinstance(traced_all, jax.Array)
+        np.testing.assert_allclose(np.asarray(traced_material), concrete, rtol=0, atol=1e-6 * concrete.max())
+        np.testing.assert_allclose(np.asarray(traced_all), concrete, rtol=1e-4, atol=1e-6 * concrete.max())
+
+
+def test_materials_and_scenes_are_pytrees_with_static_shapes():
+    material, scene = Material.from_table("gold", 0.35), default_scene(32)
+    leaves = jax.tree_util.tree_leaves(material)
+    assert leaves == [1.0, 0.71, 0.29, 0.35, 1.0]          # albedo, roughness, metallic; model is static
+    treedef = jax.tree_util.tree_structure(scene)
+    assert jax.tree_util.tree_structure(default_scene(32)) == treedef
+    assert jax.tree_util.tree_structure(default_scene(64)) != treedef           # the size is static
+    # construction checks concrete values with the usual messages, and takes tracers unchecked
+    with pytest.raises(ValueError, match="roughness must be in"):
+        Material.metallic_workflow((0.5, 0.5, 0.5), 0.0, 1.5)
+    grad = jax.grad(lambda r: jnp.sum(render(Material.metallic_workflow((0.5, 0.5, 0.5), 0.0, r), scene)))(0.5)
+    assert np.isfinite(float(grad)) and float(grad) != 0.0
