@@ -172,3 +172,17 @@ def test_materials_and_scenes_are_pytrees_with_static_shapes():
         Material.metallic_workflow((0.5, 0.5, 0.5), 0.0, 1.5)
     grad = jax.grad(lambda r: jnp.sum(render(Material.metallic_workflow((0.5, 0.5, 0.5), 0.0, r), scene)))(0.5)
     assert np.isfinite(float(grad)) and float(grad) != 0.0
+
+
+def test_the_readme_inverse_rendering_snippet_recovers_material_and_light():
+    """The README's "Inverse rendering from Python" block, run as written: the light's
+    position to 1e-4 world units and the material to 1e-4 (noise-free; float32 LM)."""
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = re.search(r"### Inverse rendering from Python.*?```python\n(.*?)```", text, re.S).group(1)
+    ns = {}
+    exec(block, ns)
+    value = ns["solution"].value
+    np.testing.assert_allclose(np.asarray(value["light"]), ns["scene"].lights[0].position, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(jax.nn.sigmoid(value["u"])), [0.8, 0.35, 0.2, 0.5, 0.35], atol=1e-4)
