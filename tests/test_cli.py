@@ -117,7 +117,7 @@ def test_outputs_are_checked_before_any_work(tmp_path, capsys, scene_file):
                        "--export", tmp_path / "same.json")
     assert code == 2 and "both write" in err and not (tmp_path / "same.json").exists()
     code, _, err = run(capsys, "render", "--material", "gold", "--noise", "nan", "-o", tmp_path / "n.exr")
-    assert code == 2 and "--noise must be a number >= 0" in err
+    assert code == 2 and "--noise must be a number in [0, 10]" in err and not (tmp_path / "n.exr").exists()
 
 
 def test_outputs_get_the_usual_file_mode(tmp_path, capsys, scene_file):
