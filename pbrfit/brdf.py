@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .choices import ALPHA_MIN, GEOMETRIES
+from .choices import ALPHA_MIN, FRESNELS, GEOMETRIES
 
 __all__ = [
     "ALPHA_MIN",
@@ -31,6 +31,14 @@ __all__ = [
     "cook_torrance",
     "cook_torrance_lobe",
     "f0_from_metallic",
+    "F82_COS",
+    "FRESNELS",
+    "conductor_from_edge_tint",
+    "edge_tint_from_conductor",
+    "f0_from_conductor",
+    "fresnel",
+    "fresnel_conductor",
+    "fresnel_f82",
     "fresnel_schlick",
     "geometry_schlick_ggx",
     "geometry_smith",
@@ -77,6 +85,80 @@ def fresnel_schlick(cos_theta, f0):
     reflectance at normal incidence. Returns linear RGB, broadcast over ``cos_theta[..., None]``.
     """
     return f0 + (1.0 - f0) * schlick_weight(cos_theta)[..., None]
+
+
+#: ``cos(82 degrees)`` as Hoffman's F82 model takes it: ``1/7`` (82.0 degrees).
+F82_COS = 1.0 / 7.0
+
+
+def fresnel_f82(cos_theta, f0, f82_tint):
+    """Hoffman's F82-tint Fresnel (N. Hoffman, "Generalization of Adobe's Fresnel Model", 2023;
+    OpenPBR's ``specular_color`` on metals, MaterialX ``generalized_schlick_bsdf``):
+
+        F = Schlick(F0) - a cos(theta) (1 - cos(theta))^6,
+        a = Schlick(F0, 1/7) (1 - f82_tint) / ((1/7) (1 - 1/7)^6)
+
+    so that ``F(1/7) = f82_tint * Schlick(F0, 1/7)``: ``f82_tint`` is the reflectance at about
+    82 degrees relative to Schlick's; 1 gives Schlick back. RGB ``f0`` and ``f82_tint``."""
+    mu = jnp.clip(jnp.asarray(cos_theta), 0.0, 1.0)[..., None]
+    schlick_82 = f0 + (1.0 - f0) * (1.0 - F82_COS) ** 5
+    a = schlick_82 * (1.0 - f82_tint) / (F82_COS * (1.0 - F82_COS) ** 6)
+    return f0 + (1.0 - f0) * (1.0 - mu) ** 5 - a * mu * (1.0 - mu) ** 6
+
+
+def fresnel_conductor(cos_theta, eta, k):
+    """The exact unpolarised Fresnel reflectance of a conductor of complex index ``eta + i k``
+    (per RGB channel) seen from air, ``(R_s + R_p) / 2``, in real arithmetic (as pbrt-v3's
+    ``FrConductor``); ``k = 0`` gives a dielectric. Equals ``f0_from_conductor`` head-on."""
+    c = jnp.clip(jnp.asarray(cos_theta), 0.0, 1.0)[..., None]
+    c2, s2 = c * c, 1.0 - c * c
+    eta2, k2 = jnp.square(eta), jnp.square(k)
+    t0 = eta2 - k2 - s2
+    a2b2 = jnp.sqrt(jnp.maximum(t0 * t0 + 4.0 * eta2 * k2, 1e-30))
+    a = jnp.sqrt(jnp.maximum(0.5 * (a2b2 + t0), 1e-30))
+    t1, t2 = a2b2 + c2, 2.0 * a * c
+    rs = (t1 - t2) / (t1 + t2)
+    t3, t4 = c2 * a2b2 + s2 * s2, t2 * s2
+    rp = rs * (t3 - t4) / (t3 + t4)
+    return 0.5 * (rs + rp)
+
+
+def f0_from_conductor(eta, k):
+    """Reflectance at normal incidence of index ``eta + i k``: ``((eta-1)^2 + k^2) / ((eta+1)^2 + k^2)``."""
+    return (jnp.square(eta - 1.0) + jnp.square(k)) / (jnp.square(eta + 1.0) + jnp.square(k))
+
+
+def conductor_from_edge_tint(f0, edge_tint):
+    """Gulbrandsen's "artist friendly metallic Fresnel" (JCGT 3(4), 2014): the complex index
+    ``(eta, k)`` whose head-on reflectance is ``f0`` (< 1) and whose curve towards grazing is
+    set by ``edge_tint`` in [0, 1] (0: the largest ``eta`` that ``f0`` allows, 1: the
+    smallest). Every conductor (``k >= 0``) has one ``(f0, edge_tint)``, so a fit can solve in
+    these two well-scaled unknowns instead of ``eta`` and ``k``."""
+    r = jnp.clip(f0, 0.0, 0.9999)
+    sr = jnp.sqrt(r)
+    eta = edge_tint * (1.0 - r) / (1.0 + r) + (1.0 - edge_tint) * (1.0 + sr) / (1.0 - sr)
+    k = jnp.sqrt(jnp.maximum(r * jnp.square(eta + 1.0) - jnp.square(eta - 1.0), 0.0) / (1.0 - r))
+    return eta, k
+
+
+def edge_tint_from_conductor(eta, k):
+    """The inverse of :func:`conductor_from_edge_tint`: ``(f0, edge_tint)`` of ``eta + i k``."""
+    r = f0_from_conductor(eta, k)
+    sr = jnp.sqrt(r)
+    lo, hi = (1.0 - r) / (1.0 + r), (1.0 + sr) / (1.0 - sr)
+    return r, jnp.clip((hi - eta) / (hi - lo), 0.0, 1.0)
+
+
+def fresnel(cos_theta, f0, kind="schlick", params=None):
+    """The Fresnel curve ``kind`` of :data:`FRESNELS`: Schlick of ``f0``; F82 of ``f0`` with
+    ``params`` the tint (RGB); the conductor of ``params = (eta, k)`` (``f0`` unused)."""
+    if kind == "schlick":
+        return fresnel_schlick(cos_theta, f0)
+    if kind == "f82":
+        return fresnel_f82(cos_theta, f0, params)
+    if kind == "conductor":
+        return fresnel_conductor(cos_theta, *params)
+    raise ValueError(f"unknown fresnel {kind!r}; choose one of {', '.join(FRESNELS)}")
 
 
 def ndf_ggx(n_dot_h, alpha):
@@ -151,16 +233,18 @@ def lambert(albedo):
     return jnp.asarray(albedo) / jnp.pi
 
 
-def f_r(n_dot_v, n_dot_l, n_dot_h, h_dot_v, f0, diffuse, roughness, geometry="schlick-ggx"):
+def f_r(n_dot_v, n_dot_l, n_dot_h, h_dot_v, f0, diffuse, roughness, geometry="schlick-ggx",
+        fresnel_kind="schlick", fresnel_params=None):
     """The lecture's full BRDF ``f_r = kD f_lambert + f_cook-torrance``, in linear RGB.
 
-    ``kS = F`` (Schlick, at ``h.v``) and ``kD = 1 - kS``. ``diffuse`` is the effective diffuse
-    colour: ``albedo (1 - metallic)`` in the metallic workflow, which makes the lecture's
-    ``kD = (1 - kS)(1 - metallic)``; the free diffuse albedo in the specular workflow. The
-    specular term already contains ``F``, so ``kS`` is not applied twice.
+    ``kS = F`` (Schlick, at ``h.v``; or another curve of :func:`fresnel`) and ``kD = 1 - kS``.
+    ``diffuse`` is the effective diffuse colour: ``albedo (1 - metallic)`` in the metallic
+    workflow, which makes the lecture's ``kD = (1 - kS)(1 - metallic)``; the free diffuse albedo
+    in the specular workflow. The specular term already contains ``F``, so ``kS`` is not
+    applied twice.
     """
     alpha = alpha_from_roughness(roughness)
-    f = fresnel_schlick(h_dot_v, f0)
+    f = fresnel(h_dot_v, f0, fresnel_kind, fresnel_params)
     d = ndf_ggx(n_dot_h, alpha)
     g = geometry_smith(n_dot_v, n_dot_l, roughness, geometry)
     k_d = 1.0 - f

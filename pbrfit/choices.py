@@ -10,10 +10,12 @@ from __future__ import annotations
 
 from .errors import InputError
 
-__all__ = ["ALPHA_MIN", "ENCODINGS", "GEOMETRIES", "LOSSES", "MODELS", "SCALES", "check"]
+__all__ = ["ALPHA_MIN", "ENCODINGS", "FRESNELS", "GEOMETRIES", "LOSSES", "MODELS", "SCALES", "check"]
 
 #: Parametrisations of a material: albedo/metallic/roughness or F0/diffuse/roughness.
 MODELS = ("metallic", "specular")
+#: The Fresnel curves: the lecture's Schlick, Hoffman's F82 tint, the exact conductor (n, k).
+FRESNELS = ("schlick", "f82", "conductor")
 #: The selectable shadowing-masking terms.
 GEOMETRIES = ("schlick-ggx", "smith-ggx")
 #: Camera unknowns a fit can solve for: none, one exposure, or one scale per channel.
@@ -25,7 +27,7 @@ ENCODINGS = ("srgb", "linear")
 #: Smallest GGX alpha (as in Mitsuba 3): keeps the NDF finite as roughness -> 0.
 ALPHA_MIN = 1e-3
 
-_CHOICES = {"model": MODELS, "geometry": GEOMETRIES, "scale": SCALES, "loss": LOSSES,
+_CHOICES = {"model": MODELS, "geometry": GEOMETRIES, "scale": SCALES, "loss": LOSSES, "fresnel": FRESNELS,
             "encoding": ENCODINGS}
 
 

@@ -266,6 +266,10 @@ def export(material: Material, path: str, fmt: str | None = None, *, result: dic
     warnings about what the format could not hold. The file is written atomically."""
     fmt = format_of(path, fmt)
     warnings: list[str] = []
+    if material.fresnel != "schlick" and fmt != "json":
+        what = "F82 tint" if material.fresnel == "f82" else "complex index (eta, k)"
+        warnings.append(f"the {fmt} export does not carry the fitted {what} yet: written with the material's F0 "
+                        "under Schlick's curve")
     if fmt == "gltf":
         doc = gltf_document(material, warnings=warnings)
         text = doc.to_json()

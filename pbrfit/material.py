@@ -75,15 +75,19 @@ def lookup_material(name: str) -> TableEntry:
     return F0_TABLE[key]
 
 
-def _rgb(value, name: str) -> tuple[float, float, float]:
+#: The ranges of the other Fresnel curves' parameters (a fit's box too).
+F82_TINT_MAX, ETA_MAX, K_MAX = 1.5, 1e4, 1e4
+
+
+def _rgb(value, name: str, hi: float = 1.0) -> tuple[float, float, float]:
     if is_traced(value):          # inside jit/grad/vmap: a (3,) array, unchecked
         return sys.modules["jax.numpy"].broadcast_to(sys.modules["jax.numpy"].asarray(value), (3,))
     try:
         arr = np.broadcast_to(np.asarray(value, dtype=float), (3,))
     except (TypeError, ValueError):
-        raise InputError(f"{name} must be 3 numbers in [0, 1] (or one for all three), got {value!r}") from None
-    if not np.all(np.isfinite(arr)) or arr.min() < 0 or arr.max() > 1:
-        raise InputError(f"{name} must be 3 numbers in [0, 1], got {np.asarray(value).tolist()}")
+        raise InputError(f"{name} must be 3 numbers in [0, {hi:g}] (or one for all three), got {value!r}") from None
+    if not np.all(np.isfinite(arr)) or arr.min() < 0 or arr.max() > hi:
+        raise InputError(f"{name} must be 3 numbers in [0, {hi:g}], got {np.asarray(value).tolist()}")
     return tuple(float(x) for x in arr)
 
 
@@ -103,8 +107,11 @@ def _unit(value, name: str) -> float:
 class Material:
     """A material of the lecture's model, in the metallic or the specular workflow.
 
-    Build it with :meth:`metallic_workflow`, :meth:`specular_workflow` or :meth:`from_table`.
-    All colours are linear RGB in [0, 1].
+    Build it with :meth:`metallic_workflow`, :meth:`specular_workflow`, :meth:`conductor` or
+    :meth:`from_table`. All colours are linear RGB in [0, 1]. ``fresnel`` is the curve of
+    :func:`pbrfit.brdf.fresnel`: ``"schlick"`` (the lecture's), ``"f82"`` (Schlick with the
+    ``f82_tint`` RGB) or ``"conductor"`` (exact, of the complex index ``eta + i k`` per channel;
+    its F0 follows from them).
     """
 
     model: str
@@ -112,6 +119,10 @@ class Material:
     roughness: float
     metallic: float | None = None
     specular_f0: tuple[float, float, float] | None = None
+    fresnel: str = "schlick"
+    f82_tint: tuple[float, float, float] | None = None
+    eta: tuple[float, float, float] | None = None
+    k: tuple[float, float, float] | None = None
 
     @classmethod
     def metallic_workflow(cls, albedo, metallic: float, roughness: float) -> Material:
@@ -120,10 +131,25 @@ class Material:
                    metallic=_unit(metallic, "metallic"))
 
     @classmethod
-    def specular_workflow(cls, f0, diffuse, roughness: float) -> Material:
-        """Free F0 RGB, diffuse albedo RGB and roughness."""
-        return cls("specular", _rgb(diffuse, "diffuse"), _unit(roughness, "roughness"),
-                   specular_f0=_rgb(f0, "f0"))
+    def specular_workflow(cls, f0, diffuse, roughness: float, *, f82_tint=None) -> Material:
+        """Free F0 RGB, diffuse albedo RGB and roughness; with ``f82_tint`` (RGB in
+        [0, :data:`F82_TINT_MAX`]) Hoffman's F82 Fresnel instead of Schlick's."""
+        if f82_tint is None:
+            return cls("specular", _rgb(diffuse, "diffuse"), _unit(roughness, "roughness"),
+                       specular_f0=_rgb(f0, "f0"))
+        return cls("specular", _rgb(diffuse, "diffuse"), _unit(roughness, "roughness"), specular_f0=_rgb(f0, "f0"),
+                   fresnel="f82", f82_tint=_rgb(f82_tint, "f82_tint", F82_TINT_MAX))
+
+    @classmethod
+    def conductor(cls, eta, k, roughness: float, diffuse=(0.0, 0.0, 0.0)) -> Material:
+        """A conductor of complex index ``eta + i k`` (RGB each, ``eta`` in (0, 1e4], ``k`` in
+        [0, 1e4]) with the exact Fresnel curve, in the specular workflow (``diffuse`` 0 for a
+        bare metal)."""
+        eta = _rgb(eta, "eta", ETA_MAX)
+        if not is_traced(eta) and min(eta) <= 0:
+            raise InputError(f"eta must be 3 numbers in (0, {ETA_MAX:g}], got {list(eta)}")
+        return cls("specular", _rgb(diffuse, "diffuse"), _unit(roughness, "roughness"), fresnel="conductor",
+                   eta=eta, k=_rgb(k, "k", K_MAX))
 
     @classmethod
     def from_table(cls, name: str, roughness: float) -> Material:
@@ -138,16 +164,24 @@ class Material:
     @property
     def f0(self) -> tuple[float, float, float]:
         """Linear RGB reflectance at normal incidence (an array when traced)."""
+        from .brdf import f0_from_conductor, f0_from_metallic
+
+        if self.fresnel == "conductor":
+            return self._derived(f0_from_conductor, self.eta, self.k)
         if self.model == "specular":
             return self.specular_f0
-        from .brdf import f0_from_metallic
+        return self._derived(f0_from_metallic, self.albedo, self.metallic)
+
+    def _derived(self, formula, *args):
+        """``formula(*args)``: an array when traced, else a tuple of numbers (even when asked
+        inside a trace)."""
+        import jax
+        import jax.numpy as jnp
 
         if is_traced(self):
-            return f0_from_metallic(self.albedo, self.metallic)
-        import jax
-
-        with jax.ensure_compile_time_eval():     # a number even when asked inside a trace
-            return tuple(float(x) for x in np.asarray(f0_from_metallic(np.array(self.albedo), self.metallic)))
+            return formula(*(jnp.asarray(a) for a in args))
+        with jax.ensure_compile_time_eval():
+            return tuple(float(x) for x in np.asarray(formula(*(np.asarray(a, float) for a in args))))
 
     @property
     def diffuse(self) -> tuple[float, float, float]:
@@ -168,18 +202,33 @@ class Material:
         return (np.asarray(self.f0, np.float32), np.asarray(self.diffuse, np.float32),
                 np.asarray(self.roughness, np.float32))
 
+    def fresnel_params(self):
+        """The ``params`` of :func:`pbrfit.brdf.fresnel` for this material's curve (float32)."""
+        if self.fresnel == "f82":
+            return np.asarray(self.f82_tint, np.float32)
+        if self.fresnel == "conductor":
+            return np.asarray(self.eta, np.float32), np.asarray(self.k, np.float32)
+        return None
+
     def to_dict(self) -> dict[str, Any]:
-        return {"model": self.model, "albedo": list(self.albedo), "metallic": self.metallic,
-                "roughness": self.roughness, "alpha": self.alpha, "f0": list(self.f0),
-                "diffuse": list(self.diffuse)}
+        out = {"model": self.model, "albedo": list(self.albedo), "metallic": self.metallic,
+               "roughness": self.roughness, "alpha": self.alpha, "f0": list(self.f0),
+               "diffuse": list(self.diffuse), "fresnel": self.fresnel}
+        if self.fresnel == "f82":
+            out["f82_tint"] = list(self.f82_tint)
+        if self.fresnel == "conductor":
+            out.update(eta=list(self.eta), k=list(self.k))
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Material:
         """Inverse of :meth:`to_dict` (also reads ``pbrfit fit --json`` output). The fields are
         checked as JSON: ``"model"`` is required, numbers must be numbers (not ``"0.3"``)."""
         check_material_dict(data)
+        if data.get("fresnel") == "conductor":
+            return cls.conductor(data["eta"], data["k"], data["roughness"], data["diffuse"])
         if data["model"] == "specular":
-            return cls.specular_workflow(data["f0"], data["diffuse"], data["roughness"])
+            return cls.specular_workflow(data["f0"], data["diffuse"], data["roughness"], f82_tint=data.get("f82_tint"))
         return cls.metallic_workflow(data["albedo"], data["metallic"], data["roughness"])
 
 
@@ -190,8 +239,12 @@ def check_material_dict(data: dict[str, Any]) -> None:
     if model not in MODELS:
         raise InputError(f"\"model\" must be one of {', '.join(MODELS)}, got {_show(model)}")
     keys = ("f0", "diffuse", "roughness") if model == "specular" else ("albedo", "metallic", "roughness")
+    fresnel = data.get("fresnel", "schlick")
+    if fresnel not in ("schlick", "f82", "conductor") or (fresnel != "schlick" and model != "specular"):
+        raise InputError(f"\"fresnel\" must be schlick, or f82 or conductor with model specular, got {_show(fresnel)}")
+    keys += {"schlick": (), "f82": ("f82_tint",), "conductor": ("eta", "k")}[fresnel]
     for key in keys:
-        _check_json_number(data, key, rgb=key in ("f0", "diffuse", "albedo"))
+        _check_json_number(data, key, rgb=key in ("f0", "diffuse", "albedo", "f82_tint", "eta", "k"))
 
 
 def _show(value) -> str:
@@ -208,4 +261,5 @@ def _check_json_number(data: dict[str, Any], key: str, rgb: bool) -> None:
         raise InputError(f"\"{key}\" must be a number, got {_show(value)}")
 
 
-register_when_jax(Material, ["albedo", "roughness", "metallic", "specular_f0"], ["model"])   # pbrfit.tracing
+register_when_jax(Material, ["albedo", "roughness", "metallic", "specular_f0", "f82_tint", "eta", "k"],
+                  ["model", "fresnel"])   # pbrfit.tracing

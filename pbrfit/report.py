@@ -14,6 +14,8 @@ __all__ = ["LABELS", "dataset_lines", "demo_table", "fit_summary", "holdout_line
 LABELS = {"albedo_r": "albedo (red)", "albedo_g": "albedo (green)", "albedo_b": "albedo (blue)",
           "f0_r": "F0 (red)", "f0_g": "F0 (green)", "f0_b": "F0 (blue)",
           "diffuse_r": "diffuse (red)", "diffuse_g": "diffuse (green)", "diffuse_b": "diffuse (blue)",
+          "f82_tint_r": "F82 tint (red)", "f82_tint_g": "F82 tint (green)", "f82_tint_b": "F82 tint (blue)",
+          "edge_tint_r": "edge tint (red)", "edge_tint_g": "edge tint (green)", "edge_tint_b": "edge tint (blue)",
           "log_exposure": "exposure", "log_scale_r": "red scale", "log_scale_g": "green scale",
           "log_scale_b": "blue scale"}
 
@@ -53,12 +55,20 @@ def fit_summary(result) -> str:
         errs = se.get(key or name) or [None] * 3
         return f"  {name:<10}" + "  ".join(_pm(v, e) for v, e in zip(values, errs))
 
-    lines = [f"model {m.model}, geometry {result.geometry}, loss {result.loss}, "
+    fresnel = "" if m.fresnel == "schlick" else f", fresnel {m.fresnel}"
+    lines = [f"model {m.model}, geometry {result.geometry}{fresnel}, loss {result.loss}, "
              f"{result.n_pixels} pixels fitted ({result.n_clipped} clipped left out)"]
     if m.model == "metallic":
         lines += [rgb("albedo", m.albedo), f"  {'metallic':<10}{_pm(m.metallic, se['metallic'])}"]
     else:
         lines.append(rgb("diffuse", m.albedo))
+    if m.fresnel == "f82":
+        lines.append(rgb("f82 tint", m.f82_tint, "f82_tint"))
+    if m.fresnel == "conductor":
+        from .brdf import edge_tint_from_conductor
+        tint = np.asarray(edge_tint_from_conductor(np.array(m.eta), np.array(m.k))[1])
+        lines += [rgb("edge tint", tint, "edge_tint"), f"  {'eta, k':<10}" + "  ".join(
+            f"{e:.4f} + {k:.4f}i" for e, k in zip(m.eta, m.k)) + "   (the complex index per channel)"]
     lines += [f"  {'roughness':<10}{_pm(m.roughness, se['roughness'])}"
               f"   (alpha = roughness^2 = {m.alpha:.4f})",
               rgb("f0", m.f0),

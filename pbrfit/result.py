@@ -172,6 +172,10 @@ class FitResult:
             "white_balance": None if self.white_balance is None else list(self.white_balance),
             "correlations": self.correlations, "warnings": list(self.warnings),
         }
+        d["fresnel"] = m.fresnel
+        for key in ("f82_tint", "eta", "k"):
+            if getattr(m, key) is not None:
+                d[key] = list(getattr(m, key))
         if self.images is not None:
             d["images"] = list(self.images)
         for key in ("holdout", "samples", "model_choice", "scale_from", "poor_fit", "sphere_px", "on_bounds"):

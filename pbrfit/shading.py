@@ -22,10 +22,12 @@ import numpy as np
 
 from .aot import kept, serialisable
 from .brdf import (
+    F82_COS,
     alpha_from_roughness,
     cook_torrance_lobe,
     f0_from_metallic,
     f_r,
+    fresnel_conductor,
     geometry_smith,
     ndf_ggx,
     schlick_weight,
@@ -50,12 +52,15 @@ __all__ = ["ShadingTerms", "outgoing_radiance", "radiance_at", "radiance_from_te
            "shading_terms", "shading_terms_kept", "specular_bases"]
 
 
-def outgoing_radiance(inc: Incidence, f0, diffuse, roughness, geometry="schlick-ggx"):
+def outgoing_radiance(inc: Incidence, f0, diffuse, roughness, geometry="schlick-ggx", fresnel_kind="schlick",
+                      fresnel_params=None):
     """The lecture's light loop: ``Lo = sum_lights f_r * radiance * max(n.l, 0)``.
 
-    ``f0`` and ``diffuse`` are linear RGB ``(3,)``, ``roughness`` a scalar. Returns ``(..., 3)``.
+    ``f0`` and ``diffuse`` are linear RGB ``(3,)``, ``roughness`` a scalar; ``fresnel_kind``
+    and ``fresnel_params`` as :func:`pbrfit.brdf.fresnel`. Returns ``(..., 3)``.
     """
-    brdf = f_r(inc.n_dot_v, inc.n_dot_l, inc.n_dot_h, inc.h_dot_v, f0, diffuse, roughness, geometry)
+    brdf = f_r(inc.n_dot_v, inc.n_dot_l, inc.n_dot_h, inc.h_dot_v, f0, diffuse, roughness, geometry,
+               fresnel_kind, fresnel_params)
     return jnp.sum(brdf * inc.radiance * inc.n_dot_l[..., None], axis=-2)
 
 
@@ -99,10 +104,15 @@ def shading_terms(inc: Incidence) -> ShadingTerms:
                         _sum_lights(e * (1.0 - w)))
 
 
-def _specular_bases(roughness, terms: ShadingTerms, geometry):
-    lobe = cook_torrance_lobe(ndf_ggx(terms.n_dot_h, alpha_from_roughness(roughness)),
+def _lobe(roughness, terms: ShadingTerms, geometry):
+    """``D G / (4 (n.v)(n.l))`` per light and sample ``(L, N)``."""
+    return cook_torrance_lobe(ndf_ggx(terms.n_dot_h, alpha_from_roughness(roughness)),
                               geometry_smith(terms.n_dot_v, terms.n_dot_l, roughness, geometry),
                               terms.n_dot_v, terms.n_dot_l)
+
+
+def _specular_bases(roughness, terms: ShadingTerms, geometry):
+    lobe = _lobe(roughness, terms, geometry)
     el = terms.irradiance * lobe
     c = _sum_lights(el * terms.schlick)
     return _sum_lights(el) - c, c
@@ -127,12 +137,41 @@ def _specular_bases_jvp(geometry, primals, tangents):
     return out, tuple(d * dr for d in d_out)
 
 
-def radiance_from_terms(terms: ShadingTerms, f0, diffuse, roughness, geometry="schlick-ggx"):
+def radiance_from_terms(terms: ShadingTerms, f0, diffuse, roughness, geometry="schlick-ggx",
+                        fresnel_kind="schlick", fresnel_params=None):
     """Outgoing radiance ``(3, N)`` from :class:`ShadingTerms` (linear RGB ``f0``, ``diffuse``
-    of shape ``(3,)``): the transpose of :func:`outgoing_radiance` of the same incidence."""
+    of shape ``(3,)``): the transpose of :func:`outgoing_radiance` of the same incidence.
+
+    Schlick's curve is linear in F0 (the bases ``A``, ``B``, ``C``). Hoffman's F82 term
+    ``- a (h.v)(1 - h.v)^6`` adds two bases, ``P = sum E q`` and ``Q(roughness) = sum E lobe q``
+    with ``q = (h.v)(1 - h.v)^6``, and stays linear in F0 at a fixed tint. The exact conductor
+    is not linear in anything: it is summed over the lights at each evaluation (the cost of a
+    render, not of the bases)."""
+    if fresnel_kind == "conductor":
+        return _conductor_radiance(terms, diffuse, roughness, geometry, *fresnel_params)
     b, c = specular_bases(roughness, terms, geometry)
     f0, diffuse = f0[:, None], diffuse[:, None]
-    return diffuse * (1.0 - f0) / jnp.pi * terms.diffuse_basis + f0 * b + c
+    out = diffuse * (1.0 - f0) / jnp.pi * terms.diffuse_basis + f0 * b + c
+    if fresnel_kind == "f82":
+        mu = _cos_hv(terms)
+        q = mu * (1.0 - mu) ** 6                                            # (L, N)
+        p_basis = _sum_lights(terms.irradiance * q)
+        q_basis = _sum_lights(terms.irradiance * _lobe(roughness, terms, geometry) * q)
+        schlick_82 = f0 + (1.0 - f0) * (1.0 - F82_COS) ** 5
+        a = schlick_82 * (1.0 - fresnel_params[:, None]) / (F82_COS * (1.0 - F82_COS) ** 6)
+        out = out + a * (diffuse / jnp.pi * p_basis - q_basis)
+    return out
+
+
+def _cos_hv(terms: ShadingTerms):
+    """``h.v`` per light and sample, from Schlick's weight ``w = (1 - h.v)^5`` the terms keep."""
+    return 1.0 - jnp.power(terms.schlick, 0.2)
+
+
+def _conductor_radiance(terms: ShadingTerms, diffuse, roughness, geometry, eta, k):
+    f = jnp.moveaxis(fresnel_conductor(_cos_hv(terms), eta, k), -1, 0)          # (3, L, N)
+    lobe = _lobe(roughness, terms, geometry)
+    return _sum_lights(terms.irradiance * (lobe * f + diffuse[:, None, None] * (1.0 - f) / jnp.pi))
 
 
 def shade(normal, position, lights: LightArrays, f0, diffuse, roughness, geometry="schlick-ggx"):
@@ -143,7 +182,8 @@ def shade(normal, position, lights: LightArrays, f0, diffuse, roughness, geometr
 
 # what the host calls, from programs kept between runs when the command line asks (pbrfit.aot)
 shading_terms_kept = kept(shading_terms, "shading.shading_terms")
-_radiance_from_terms = kept(jax.jit(radiance_from_terms, static_argnames="geometry"), "shading.radiance_from_terms")
+_radiance_from_terms = kept(jax.jit(radiance_from_terms, static_argnames=("geometry", "fresnel_kind")),
+                            "shading.radiance_from_terms")
 
 
 def radiance_at(inc: Incidence, material: Material, geometry: str = "schlick-ggx") -> np.ndarray:
@@ -152,7 +192,8 @@ def radiance_at(inc: Incidence, material: Material, geometry: str = "schlick-ggx
     :func:`render` (so a prediction at held-out samples is the renderer's, value for value)."""
     check("geometry", geometry)
     return np.asarray(_radiance_from_terms(shading_terms_kept(inc), *material.shading_params(),
-                                           geometry=geometry)).T
+                                           fresnel_params=material.fresnel_params(), geometry=geometry,
+                                           fresnel_kind=material.fresnel)).T
 
 
 def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -> np.ndarray:
@@ -197,17 +238,23 @@ def _render_traced(material: Material, scene: Scene, geometry: str):
     the scene traced, the light loop over every pixel of the image (the geometry in the traced
     precision), those off the sphere set to 0."""
     albedo = jnp.asarray(material.albedo)
-    if material.model == "specular":
+    if material.fresnel == "conductor":
+        f0, diffuse = None, albedo
+        params = (jnp.asarray(material.eta), jnp.asarray(material.k))
+    elif material.model == "specular":
         f0, diffuse = jnp.asarray(material.specular_f0), albedo
+        params = None if material.f82_tint is None else jnp.asarray(material.f82_tint)
     else:
         f0, diffuse = f0_from_metallic(albedo, material.metallic), albedo * (1.0 - material.metallic)
+        params = None
     if not is_traced(scene):
         geom = pixel_geometry(scene)
         idx = np.flatnonzero(geom.mask)
         inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], light_arrays(scene))
-        radiance = radiance_from_terms(shading_terms(inc), f0, diffuse, material.roughness, geometry).T
+        radiance = radiance_from_terms(shading_terms(inc), f0, diffuse, material.roughness, geometry,
+                                       material.fresnel, params).T
         return jnp.zeros((geom.mask.size, 3), radiance.dtype).at[idx].set(radiance).reshape(*geom.mask.shape, 3)
     geom = traced_geometry(scene)
     inc = incidence(geom.normal, geom.position, traced_lights(scene))
-    radiance = outgoing_radiance(inc, f0, diffuse, material.roughness, geometry)
+    radiance = outgoing_radiance(inc, f0, diffuse, material.roughness, geometry, material.fresnel, params)
     return jnp.where(geom.mask[..., None], radiance, 0.0)

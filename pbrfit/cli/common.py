@@ -79,6 +79,11 @@ def fit_options(args, dataset: bool = True) -> dict:
         raise InputError(f"--max-steps must be at least 1, got {args.max_steps}")
     given = {"geometry": args.geometry, "max_steps": args.max_steps}
     given.update({name: getattr(args, name) for name in ("model", "scale", "loss") if getattr(args, name) is not None})
+    if args.fresnel != "schlick":
+        if args.model not in (None, "specular", "auto"):
+            raise InputError(f"--fresnel {args.fresnel} fits the specular workflow (its F0 or n, k are free); "
+                             "drop --model or pass --model specular")
+        given.update(fresnel=args.fresnel, model="specular")
     return given
 
 

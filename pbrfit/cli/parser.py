@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import textwrap
 
-from ..choices import GEOMETRIES, LOSSES, MODELS, SCALES
+from ..choices import FRESNELS, GEOMETRIES, LOSSES, MODELS, SCALES
 from ..material import F0_TABLE
 
 __all__ = ["build_parser"]
@@ -153,6 +153,10 @@ def _fit(sub):
                    help="metallic (albedo, metallic, roughness) or specular (F0, diffuse, roughness); "
                         "default: metallic for an image, auto (the better of both) for a dataset")
     _geometry(f)
+    f.add_argument("--fresnel", metavar="{" + ",".join(FRESNELS) + "}", default="schlick",
+                   help="Fresnel curve: the lecture's schlick (default), f82 (F0 and Hoffman's F82 tint) or "
+                        "conductor (exact, complex index n + ik per channel); the latter two fit the specular "
+                        "workflow")
     f.add_argument("--encoding", choices=("srgb", "linear"),
                    help="encoding of an integer image (default srgb)")
     f.add_argument("--mask", help="image whose white pixels are fitted (others left out)")

@@ -25,7 +25,7 @@ __all__ = ["diagnosed", "fit", "fit_batch"]
 
 def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlick-ggx",
         mask=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
-        rtol: float = 1e-4, atol: float = 1e-5, dtype: str = "float32") -> FitResult:
+        rtol: float = 1e-4, atol: float = 1e-5, dtype: str = "float32", fresnel: str = "schlick") -> FitResult:
     """Recover a material from an image of the scene's sphere.
 
     Parameters
@@ -55,9 +55,13 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
         ``"float32"`` (default) or ``"float64"``, which needs JAX's 64-bit mode
         (``JAX_ENABLE_X64=1``): rounding then no longer limits noise-free fits of very sharp
         highlights, where one float32 step of ``n.h`` moves the GGX peak by a few percent.
+    fresnel
+        ``"schlick"`` (the lecture's, default), ``"f82"`` (F0 and Hoffman's F82 tint, RGB each)
+        or ``"conductor"`` (the exact Fresnel of a complex index ``eta + i k`` per channel; the
+        result's F0 is theirs); the latter two in the specular workflow.
     """
     started = time.perf_counter()
-    options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype)
+    options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype, fresnel=fresnel)
     seen = scene_samples(scene, options.dtype)
     samples = image_samples(image, scene, mask, options.dtype, seen)
     sol = solve(samples.target, samples.weight, samples.incidence, coarse(len(samples.target)), options)
@@ -96,7 +100,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
               masks=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
               rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 256,
               memory_budget: float = 512e6, devices=None, dtype: str = "float32",
-              threads: int | None = None) -> list:
+              threads: int | None = None, fresnel: str = "schlick") -> list:
     """:func:`fit` over many images at once: vmapped, sharded over ``devices`` (all of JAX's
     devices by default, every host's in a multi-host run) with :mod:`jax.sharding`, in chunks
     so that memory stays bounded for any number of images.
@@ -113,7 +117,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     :mod:`pbrfit.fitting.schedule`, split between ``threads`` lane schedulers (2 by default;
     1 in a multi-host run, whose processes must issue their programs in the same order).
     """
-    options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype)
+    options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype, fresnel=fresnel)
     images = list(images)
     n = len(images)
     scenes = list(scenes) if isinstance(scenes, (list, tuple)) else [scenes] * n

@@ -22,9 +22,11 @@ __all__ = ["evaluate", "predict", "residuals", "scaled_residuals"]
 
 
 def predict(p, terms, model, geometry):
-    """The render ``(3, N)`` of parameter vector ``p`` at the samples of ``terms``."""
-    f0, diffuse, roughness = PARAMETRISATIONS[model].shading(p)
-    return radiance_from_terms(terms, f0, diffuse, roughness, geometry)
+    """The render ``(3, N)`` of parameter vector ``p`` at the samples of ``terms`` (``model``
+    a key of :data:`~pbrfit.fitting.options.PARAMETRISATIONS`)."""
+    par = PARAMETRISATIONS[model]
+    f0, diffuse, roughness = par.shading(p)
+    return radiance_from_terms(terms, f0, diffuse, roughness, geometry, par.fresnel, par.fresnel_params(p))
 
 
 def residuals(p, args, model, geometry, scale="none"):

@@ -17,13 +17,15 @@ import numpy as np
 
 from ..choices import ALPHA_MIN, check
 from ..errors import InputError
-from ..material import Material
+from ..material import ETA_MAX, F82_TINT_MAX, K_MAX, Material
 
 __all__ = ["CAMERA_SCALES", "PARAMETRISATIONS", "ROUGHNESS_MIN", "CameraScale", "Options", "Parametrisation",
            "check_dtype"]
 
 #: The smallest roughness a fit reaches: ``alpha`` at its floor.
 ROUGHNESS_MIN = float(np.sqrt(ALPHA_MIN))
+#: The largest F0 a conductor fit reaches (at F0 = 1 its index is infinite).
+CONDUCTOR_F0_MAX = 0.999
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,10 +37,17 @@ class Parametrisation:
     names: tuple[str, ...]
     lo: tuple[float, ...]
     hi: tuple[float, ...]
+    #: The Fresnel curve (:data:`pbrfit.choices.FRESNELS`); its parameters come first.
+    fresnel: str = "schlick"
 
     @property
     def size(self) -> int:
         return len(self.names)
+
+    @property
+    def key(self) -> str:
+        """Its name in :data:`PARAMETRISATIONS`."""
+        return self.model if self.fresnel == "schlick" else f"{self.model}-{self.fresnel}"
 
     def shading(self, p):
         """Parameter vector (JAX or NumPy) -> the renderer's ``(f0, diffuse, roughness)``."""
@@ -47,21 +56,50 @@ class Parametrisation:
         if self.model == "metallic":
             albedo, metallic = p[:3], p[3]
             return f0_from_metallic(albedo, metallic), albedo * (1.0 - metallic), p[4]
+        if self.fresnel in ("conductor", "f82"):
+            return p[:3], p[6:9], p[9]
         return p[:3], p[3:6], p[6]
+
+    def fresnel_params(self, p):
+        """The ``params`` of :func:`pbrfit.brdf.fresnel`: the F82 tint, ``(eta, k)`` or None.
+        A conductor is solved for in F0 and Gulbrandsen's edge tint
+        (:func:`pbrfit.brdf.conductor_from_edge_tint`), each in [0, 1]."""
+        from ..brdf import conductor_from_edge_tint
+
+        return {"schlick": lambda: None, "f82": lambda: p[3:6],
+                "conductor": lambda: conductor_from_edge_tint(p[:3], p[3:6])}[self.fresnel]()
+
+    def groups(self) -> dict[str, tuple[int, int, int]]:
+        """The RGB parameters of the Fresnel curve beyond F0 and where they are in the vector."""
+        return {"schlick": {}, "f82": {"f82_tint": (3, 4, 5)}, "conductor": {"edge_tint": (3, 4, 5)}}[self.fresnel]
 
     def material(self, p) -> Material:
         """The :class:`~pbrfit.material.Material` of a parameter vector."""
         if self.model == "metallic":
             return Material.metallic_workflow(p[:3], p[3], p[4])
+        if self.fresnel == "conductor":
+            eta, k = (np.asarray(x, np.float64) for x in self.fresnel_params(np.asarray(p, np.float64)))
+            return Material.conductor(np.clip(eta, 1e-6, ETA_MAX), np.clip(k, 0.0, K_MAX), p[9], p[6:9])
+        if self.fresnel == "f82":
+            return Material.specular_workflow(p[:3], p[6:9], p[9], f82_tint=p[3:6])
         return Material.specular_workflow(p[:3], p[3:6], p[6])
 
     def vector(self, material: Material) -> np.ndarray:
         """The parameter vector of ``material`` (the inverse of :meth:`material`)."""
         if self.model == "metallic":
             return np.array([*material.albedo, material.metallic, material.roughness])
+        if self.fresnel == "conductor":
+            from ..brdf import edge_tint_from_conductor
+
+            f0, g = (np.asarray(x, np.float64) for x in edge_tint_from_conductor(np.array(material.eta),
+                                                                                   np.array(material.k)))
+            return np.array([*f0, *g, *material.albedo, material.roughness])
+        if self.fresnel == "f82":
+            return np.array([*material.f0, *material.f82_tint, *material.albedo, material.roughness])
         return np.array([*material.f0, *material.albedo, material.roughness])
 
 
+_RGB = ("_r", "_g", "_b")
 PARAMETRISATIONS = {
     "metallic": Parametrisation(
         "metallic", names=("albedo_r", "albedo_g", "albedo_b", "metallic", "roughness"),
@@ -69,6 +107,14 @@ PARAMETRISATIONS = {
     "specular": Parametrisation(
         "specular", names=("f0_r", "f0_g", "f0_b", "diffuse_r", "diffuse_g", "diffuse_b", "roughness"),
         lo=(0.0,) * 6 + (ROUGHNESS_MIN,), hi=(1.0,) * 7),
+    "specular-f82": Parametrisation(
+        "specular", names=(*("f0" + c for c in _RGB), *("f82_tint" + c for c in _RGB),
+                           *("diffuse" + c for c in _RGB), "roughness"),
+        lo=(0.0,) * 9 + (ROUGHNESS_MIN,), hi=(1.0,) * 3 + (F82_TINT_MAX,) * 3 + (1.0,) * 4, fresnel="f82"),
+    "specular-conductor": Parametrisation(
+        "specular", names=(*("f0" + c for c in _RGB), *("edge_tint" + c for c in _RGB),
+                           *("diffuse" + c for c in _RGB), "roughness"),
+        lo=(0.0,) * 9 + (ROUGHNESS_MIN,), hi=(CONDUCTOR_F0_MAX,) * 3 + (1.0,) * 7, fresnel="conductor"),
 }
 
 
@@ -138,7 +184,8 @@ class Options:
     ``max_steps``, ``rtol``, ``atol`` the Levenberg-Marquardt step limit (per round of the
     active set) and tolerances (RMS norm, on the parameters and on the residuals in units of
     the image's mean); ``dtype`` the float width of the whole fit; ``irls_steps`` the most
-    reweightings of a robust loss."""
+    reweightings of a robust loss; ``fresnel`` the Fresnel curve (:data:`pbrfit.choices.FRESNELS`;
+    other than Schlick's in the specular workflow only)."""
 
     model: str = "metallic"
     geometry: str = "schlick-ggx"
@@ -149,10 +196,14 @@ class Options:
     atol: float = 1e-5
     dtype: str = "float32"
     irls_steps: int = 5
+    fresnel: str = "schlick"
 
     def __post_init__(self):
-        for kind in ("model", "geometry", "scale", "loss"):
+        for kind in ("model", "geometry", "fresnel", "scale", "loss"):
             check(kind, getattr(self, kind))
+        if self.fresnel != "schlick" and self.model != "specular":
+            raise InputError(f"fresnel {self.fresnel} fits the specular workflow (its F0 or n, k are free); "
+                             "pass model=\"specular\" (--model specular)")
         for name in ("max_steps", "irls_steps"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -165,8 +216,13 @@ class Options:
         object.__setattr__(self, "dtype", check_dtype(self.dtype))
 
     @property
+    def layout(self) -> str:
+        """The key of its :class:`Parametrisation` in :data:`PARAMETRISATIONS`."""
+        return self.model if self.fresnel == "schlick" else f"{self.model}-{self.fresnel}"
+
+    @property
     def parametrisation(self) -> Parametrisation:
-        return PARAMETRISATIONS[self.model]
+        return PARAMETRISATIONS[self.layout]
 
     @property
     def camera_scale(self) -> CameraScale:
@@ -175,4 +231,5 @@ class Options:
     @property
     def tags(self) -> dict[str, Any]:
         """What a result records of these options."""
-        return {"model": self.model, "geometry": self.geometry, "scale": self.scale, "loss": self.loss}
+        return {"model": self.model, "geometry": self.geometry, "fresnel": self.fresnel, "scale": self.scale,
+                "loss": self.loss}

@@ -75,7 +75,7 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     terms = terms._replace(irradiance=terms.irradiance / unit[:, None, None, None],
                            diffuse_basis=terms.diffuse_basis / unit[:, None, None])
     target = np.transpose(target, (0, 2, 1)) / unit[:, None, None]
-    model = options.model
+    model = options.layout
     opts = dict(model=model, geometry=options.geometry, scale=options.scale)
     tol = dict(max_steps=options.max_steps, rtol=np.float32(options.rtol), atol=np.float32(options.atol))
     p = in_lanes(start_batch, n, lanes, target, valid, terms, whole=(jnp.asarray(coarse),), model=model,
@@ -105,7 +105,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     used = sol.weight > 0
     n_res = 3 * int(used.sum())
     rms = float(np.sqrt(np.sum(np.square(sol.residual[used])) / max(n_res, 1)))
-    stderr, correlations, warnings = standard_errors(options.model, options.scale, p, sol.k, sol.jac, sol.cost,
+    stderr, correlations, warnings = standard_errors(options.layout, options.scale, p, sol.k, sol.jac, sol.cost,
                                                      n_res, sol.d_shading)
     exposure, white_balance = options.camera_scale.report(sol.k)
     par = options.parametrisation

@@ -90,6 +90,10 @@ def profile_start(target, weight, terms, model, geometry, scale="none"):
     f0, diffuse, b, c = colours(r)
     if model == "specular":
         return jnp.concatenate([f0, diffuse, r[None]])
+    if model == "specular-f82":          # Schlick's curve: a tint of 1
+        return jnp.concatenate([f0, jnp.ones(3, dt), diffuse, r[None]])
+    if model == "specular-conductor":    # Schlick's F0, halfway between the conductors it allows
+        return jnp.concatenate([jnp.clip(f0, 0.0, 0.99), jnp.full(3, 0.5, dt), diffuse, r[None]])
     # albedo (1 - m) = diffuse and 0.04 (1 - m) + m albedo = F0: for each m, the albedo that
     # best satisfies both, ranked by the cost on the data.
     ms = jnp.asarray(PROFILE_METALLIC, dt)

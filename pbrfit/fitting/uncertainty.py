@@ -73,11 +73,14 @@ def standard_errors(model, scale, p, k, jac, cost, n_res, d_shading):
            "diffuse": se_of(d_diffuse),
            "roughness": rough_se,
            "alpha": None if rough_se is None else 2.0 * float(p[-1]) * rough_se}
-    if model == "metallic":
+    par = PARAMETRISATIONS[model]
+    if par.model == "metallic":
         out["albedo"] = [se(i) for i in range(3)]
         out["metallic"] = se(3)
     else:
         out["albedo"] = out["diffuse"]
+    for name, idx in par.groups().items():
+        out[name] = [se(i) for i in idx]
     out.update(_camera_errors(scale, k, cov, n_p, se))
     correlations = {}
     if corr is not None:

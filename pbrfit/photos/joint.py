@@ -67,7 +67,8 @@ class DatasetSamples(NamedTuple):
 def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schlick-ggx",
                 scale: str = "exposure", loss: str = "huber", holdout: float = 0.0, seed: int = 0,
                 edge: float = 0.95, max_samples: int | None = None, max_steps: int = 256, rtol: float = 1e-4,
-                atol: float = 1e-5, dtype: str = "float32", refine: bool = True) -> FitResult:
+                atol: float = 1e-5, dtype: str = "float32", refine: bool = True,
+                fresnel: str = "schlick") -> FitResult:
     """Fit one material to all images of ``dataset`` jointly.
 
     ``model``: ``"auto"`` (both workflows, the better kept; the result's ``model_choice``
@@ -82,7 +83,9 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
     ``max_steps``, ``rtol``, ``atol``, ``dtype``: as for :func:`pbrfit.fitting.fit`. ``refine``:
     when the dataset did not give the sphere (it was found from the mask or the images), refine
     its centre and radius by the images first (:mod:`pbrfit.photos.refine`); the result's
-    ``sphere_px`` then holds them.
+    ``sphere_px`` then holds them. ``fresnel``: as for :func:`pbrfit.fitting.fit` (a curve other
+    than Schlick's fits the specular workflow: ``"auto"`` then means ``"specular"``; the
+    metallic fits the camera scale comes from keep Schlick's).
     """
     started = time.perf_counter()
     if model != "auto":
@@ -101,8 +104,11 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
             raise InputError("--holdout needs at least two images; add images or drop --holdout")
         test = sorted(np.random.default_rng(seed).permutation(n)[:n_test].tolist())
     train_ids = [i for i in range(n) if i not in test]
-    base = dict(geometry=geometry, scale=scale, loss=loss, max_steps=max_steps, rtol=rtol, atol=atol, dtype=dtype)
-    Options(**base)                          # every option checked before the images are read
+    base = dict(geometry=geometry, scale=scale, loss=loss, max_steps=max_steps, rtol=rtol, atol=atol, dtype=dtype,
+                fresnel=fresnel)
+    if fresnel != "schlick" and model == "auto":
+        model = "specular"
+    Options(model="metallic" if model == "auto" else model, **base)   # every option checked before the images are read
     train = dataset_samples(dataset, train_ids, edge, max_samples, dtype)
     check_usable(train.target, train.weight, "every image")
     start = _start_samples(train)
@@ -173,6 +179,7 @@ class _Candidate(NamedTuple):
 def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
     """One workflow's fit, its held-out prediction and its scores. The specular workflow under
     an unknown scale takes the scale of the metallic fit (see the module docstring)."""
+    base = base if model == "specular" else {**base, "fresnel": "schlick"}
     options = Options(model, **base)
     target = train.target
     fixed_k = None

@@ -1,0 +1,146 @@
+"""Fresnel beyond Schlick: Hoffman's F82 tint and the exact conductor, in the BRDF, the
+renderer and the fit (issue: Fresnel beyond Schlick).
+
+The fits here are of pbrfit's own noise-free renders in a scene whose lights reach grazing
+half-vector angles (h.v down to cos 75 degrees): where the curves differ from Schlick's. The
+tolerances are those of float32 fits of noise-free images (1e-3 and below), with a margin for
+another CPU's rounding.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from pbrfit import Material, Scene, fit, render, write_image
+from pbrfit.brdf import (
+    conductor_from_edge_tint,
+    edge_tint_from_conductor,
+    f0_from_conductor,
+    fresnel_conductor,
+    fresnel_f82,
+    fresnel_schlick,
+)
+from pbrfit.cli import main
+from pbrfit.ior import fresnel_reflectance
+
+#: Measured-like indices: aluminium and gold at about 650, 550, 450 nm.
+ALUMINIUM = ((1.66, 0.88, 0.52), (9.22, 6.27, 4.84))
+GOLD = ((0.14, 0.38, 1.44), (3.98, 2.39, 1.60))
+
+
+def grazing_scene(size=64) -> Scene:
+    """Four directional lights at 25, 70, 120 and 150 degrees from the view axis."""
+    lights = []
+    for theta, phi, e in ((25, 30, 2.0), (70, 160, 2.5), (120, 280, 3.0), (150, 45, 3.0)):
+        t, p = np.radians(theta), np.radians(phi)
+        lights.append({"type": "directional", "irradiance": e,
+                       "direction": [float(np.sin(t) * np.cos(p)), float(np.sin(t) * np.sin(p)), float(np.cos(t))]})
+    return Scene.from_dict({"camera": {"width": size, "height": size, "extent": 1.05}, "lights": lights})
+
+
+def test_the_conductor_curve_is_the_exact_fresnel_equations():
+    c = np.linspace(0.0, 1.0, 21)
+    for eta, k in (ALUMINIUM, GOLD):
+        ours = np.asarray(fresnel_conductor(c, np.array(eta), np.array(k)))
+        exact = np.stack([fresnel_reflectance(e + 1j * kk, c) for e, kk in zip(eta, k)], -1)   # complex NumPy
+        np.testing.assert_allclose(ours, exact, atol=2e-6)      # float32 against float64
+        np.testing.assert_allclose(ours[-1], np.asarray(f0_from_conductor(np.array(eta), np.array(k))), atol=1e-6)
+
+
+def test_the_f82_curve_is_hoffmans():
+    f0, tint = np.array([0.91, 0.6, 0.2]), np.array([0.75, 0.9, 1.2])
+    c = np.linspace(0.0, 1.0, 21)
+    np.testing.assert_allclose(np.asarray(fresnel_f82(c, f0, np.ones(3))), np.asarray(fresnel_schlick(c, f0)),
+                               atol=1e-7)                       # a tint of 1 is Schlick
+    np.testing.assert_allclose(np.asarray(fresnel_f82(1 / 7, f0, tint)), tint * np.asarray(fresnel_schlick(1 / 7, f0)),
+                               rtol=1e-6)                       # the tint is F(82 deg) over Schlick's
+    ends = np.asarray(fresnel_f82(np.array([1.0, 0.0]), f0, tint))
+    np.testing.assert_allclose(ends, [f0, np.ones(3)], atol=1e-7)   # exact head-on and at grazing
+
+
+def test_the_edge_tint_is_a_change_of_variables_of_every_conductor():
+    for eta, k in (ALUMINIUM, GOLD, ((1.5, 1.5, 1.5), (0.0, 0.0, 0.0))):
+        r, g = (np.asarray(x) for x in edge_tint_from_conductor(np.array(eta), np.array(k)))
+        back = [np.asarray(x) for x in conductor_from_edge_tint(r, g)]
+        assert np.all((0 <= g) & (g <= 1))
+        np.testing.assert_allclose(back[0], eta, rtol=1e-4)
+        np.testing.assert_allclose(back[1], k, rtol=1e-4, atol=1e-3)
+
+
+@pytest.mark.parametrize("material", [
+    Material.specular_workflow((0.91, 0.92, 0.92), (0.02, 0.02, 0.02), 0.3, f82_tint=(0.75, 0.8, 0.85)),
+    Material.conductor(*GOLD, 0.4, diffuse=(0.05, 0.1, 0.2)),
+])
+def test_the_shading_terms_render_the_light_loop(material):
+    """render() goes through the shading terms (the fit's form); the light loop is the lecture's."""
+    import jax.numpy as jnp
+
+    from pbrfit.geometry import incidence, light_arrays, pixel_geometry
+    from pbrfit.shading import outgoing_radiance
+    scene = grazing_scene(48)
+    image = render(material, scene)
+    geom = pixel_geometry(scene)
+    idx = np.flatnonzero(geom.mask)
+    inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], light_arrays(scene))
+    loop = np.asarray(outgoing_radiance(inc, jnp.asarray(material.f0, jnp.float32),
+                                        jnp.asarray(material.diffuse, jnp.float32), material.roughness,
+                                        "schlick-ggx", material.fresnel, material.fresnel_params()))
+    np.testing.assert_allclose(image.reshape(-1, 3)[idx], loop, rtol=0, atol=2e-5 * loop.max())
+    # and it is not Schlick's image: the grazing lights see the difference
+    schlick = render(Material.specular_workflow(material.f0, material.diffuse, material.roughness), scene)
+    assert np.abs(schlick - image).max() > 0.01 * image.max()
+
+
+@pytest.fixture(scope="module")
+def fits():
+    """Noise-free renders of an F82 metal and of aluminium, each fitted with Schlick and with its own curve."""
+    scene = grazing_scene()
+    f82 = Material.specular_workflow((0.91, 0.92, 0.92), (0.0, 0.0, 0.0), 0.3, f82_tint=(0.75, 0.8, 0.85))
+    al = Material.conductor(*ALUMINIUM, 0.4)
+    out = {}
+    for name, truth in (("f82", f82), ("conductor", al)):
+        image = render(truth, scene, geometry="smith-ggx")
+        out[name] = {fr: fit(image, scene, model="specular", geometry="smith-ggx", fresnel=fr)
+                     for fr in ("schlick", name)}
+        out[name]["truth"] = truth
+    return out
+
+
+def test_f82_fits_recover_f0_the_tint_and_roughness(fits):
+    r, truth = fits["f82"]["f82"], fits["f82"]["truth"]
+    assert r.converged and r.material.fresnel == "f82"
+    np.testing.assert_allclose(r.f0, truth.f0, atol=2e-3)
+    np.testing.assert_allclose(r.material.f82_tint, truth.f82_tint, atol=0.02)
+    assert r.material.roughness == pytest.approx(0.3, abs=2e-3)
+    assert all(e is not None and e >= 0 for e in r.stderr["f82_tint"])
+
+
+def test_conductor_fits_recover_f0_and_roughness_and_beat_schlick(fits):
+    r, schlick, truth = fits["conductor"]["conductor"], fits["conductor"]["schlick"], fits["conductor"]["truth"]
+    assert r.converged and r.material.fresnel == "conductor"
+    np.testing.assert_allclose(r.f0, truth.f0, atol=2e-3)
+    assert r.material.roughness == pytest.approx(0.4, abs=2e-3)
+    # the exact curve's image: Schlick's fit explains it measurably worse
+    assert schlick.rms > 5 * r.rms
+    assert max(schlick.stderr["f0"]) > 0 and all(e is not None for e in r.stderr["edge_tint"])
+
+
+def test_fresnel_from_the_command_line(tmp_path, capsys):
+    scene = grazing_scene(48)
+    (tmp_path / "s.json").write_text(json.dumps(scene.to_dict()))
+    write_image(tmp_path / "al.exr", render(Material.conductor(*ALUMINIUM, 0.4), scene))
+    argv = ["fit", str(tmp_path / "al.exr"), "--scene", str(tmp_path / "s.json")]
+    assert main([*argv, "--fresnel", "conductor", "--json", str(tmp_path / "r.json")]) == 0
+    out = capsys.readouterr().out
+    assert "fresnel conductor" in out and "edge tint" in out and "(the complex index per channel)" in out
+    data = json.loads((tmp_path / "r.json").read_text())
+    assert data["fresnel"] == "conductor" and data["model"] == "specular"
+    np.testing.assert_allclose(data["eta"], ALUMINIUM[0], rtol=0.05)
+    np.testing.assert_allclose(data["f0"], np.asarray(f0_from_conductor(*map(np.array, ALUMINIUM))), atol=2e-3)
+    # the result reads back as the same material
+    assert Material.from_dict(data).fresnel == "conductor"
+    assert main([*argv, "--fresnel", "f82", "--model", "metallic"]) == 2
+    assert "--fresnel f82 fits the specular workflow" in capsys.readouterr().err
+    assert main([*argv, "--fresnel", "fresnel"]) == 2
+    assert "unknown fresnel 'fresnel'; choose one of schlick, f82, conductor" in capsys.readouterr().err
