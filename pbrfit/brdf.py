@@ -92,8 +92,8 @@ F82_COS = 1.0 / 7.0
 
 
 def fresnel_f82(cos_theta, f0, f82_tint):
-    """Hoffman's F82-tint Fresnel (N. Hoffman, "Generalization of Adobe's Fresnel Model", 2023;
-    OpenPBR's ``specular_color`` on metals, MaterialX ``generalized_schlick_bsdf``):
+    """Hoffman's F82-tint Fresnel (N. Hoffman, "Fresnel Equations Considered Harmful", 2019, in
+    the tint form of Adobe's Standard Material and OpenPBR's ``specular_color`` on metals):
 
         F = Schlick(F0) - a cos(theta) (1 - cos(theta))^6,
         a = Schlick(F0, 1/7) (1 - f82_tint) / ((1/7) (1 - 1/7)^6)
