@@ -69,8 +69,9 @@ def light_arrays(scene: Scene) -> LightArrays:
     is linear in every light's power)."""
     vector = [l.position if l.type == "point" else l.direction for l in scene.lights]
     gain = 2.0 ** scene.camera.exposure
-    return LightArrays(np.asarray(vector, np.float32),
-                       (np.asarray([l.power for l in scene.lights]) * gain).astype(np.float32),
+    with np.errstate(over="ignore"):    # a power beyond float32 becomes inf: render() refuses it by name
+        power = (np.asarray([l.power for l in scene.lights]) * gain).astype(np.float32)
+    return LightArrays(np.asarray(vector, np.float32), power,
                        np.asarray([l.type == "point" for l in scene.lights], np.float32))
 
 

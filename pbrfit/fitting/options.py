@@ -211,8 +211,8 @@ class Options:
         for name in ("rtol", "atol"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value) \
-                    or value <= 0:
-                raise InputError(f"{name} must be a finite number > 0, got {value!r}")
+                    or not 0 < value <= 1:
+                raise InputError(f"{name} must be a number in (0, 1], got {value!r}")
         object.__setattr__(self, "dtype", check_dtype(self.dtype))
 
     @property
