@@ -144,3 +144,56 @@ def test_fresnel_from_the_command_line(tmp_path, capsys):
     assert "--fresnel f82 fits the specular workflow" in capsys.readouterr().err
     assert main([*argv, "--fresnel", "fresnel"]) == 2
     assert "unknown fresnel 'fresnel'; choose one of schlick, f82, conductor" in capsys.readouterr().err
+
+
+def _mitsuba(bsdf, scene, spp=256):
+    """Mitsuba 3 (scalar_rgb) of ``scene``: one render per light, summed (its direct integrator
+    picks one emitter at random per sample), a narrow Gaussian pixel filter so that pixels are
+    sampled near their centres as pbrfit's are."""
+    import mitsuba as mi
+    from mitsuba import ScalarTransform4f as T
+
+    total = 0.0
+    for light in scene.lights:
+        d = {"type": "scene", "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
+             "sensor": {"type": "orthographic",
+                        "to_world": T().look_at(origin=[0, 0, 10], target=[0, 0, 0], up=[0, 1, 0])
+                        @ T().scale([scene.camera.extent, scene.camera.extent, 1]),
+                        "film": {"type": "hdrfilm", "width": scene.camera.width, "height": scene.camera.height,
+                                 "rfilter": {"type": "gaussian", "stddev": 0.1}, "pixel_format": "rgb"},
+                        "sampler": {"type": "independent", "sample_count": spp}},
+             "sphere": {"type": "sphere", "center": list(scene.sphere.center), "radius": scene.sphere.radius,
+                        "bsdf": bsdf},
+             "light": {"type": "directional", "direction": [-x for x in light.direction],
+                       "irradiance": {"type": "rgb", "value": list(light.power)}}}
+        total = total + np.array(mi.render(mi.load_dict(d)))
+    return total.astype(np.float32)
+
+
+@pytest.mark.parametrize("metal", ["Au", "Al", "Cr", "Cu"])
+def test_mitsuba_conductors_are_recovered_by_the_conductor_curve(metal):
+    """Mitsuba 3's roughconductor with its measured metals (RGB variant) at alpha 0.2 and 0.5:
+    the conductor fit gives F0 within 0.01 and alpha within 3 % (measured: 0.0021 and 0.2 % at
+    worst over the four metals), Schlick's fit is further off. The sphere's outer pixels
+    (n.v < 0.3) are left out: Mitsuba averages a pixel the silhouette crosses, pbrfit samples
+    its centre (there the two differ by up to 30 %; elsewhere by 0.1 %). At alpha 0.05 the
+    highlight spans a few pixels and the sampling differs by 4 %: not tested here."""
+    import mitsuba as mi
+
+    from pbrfit.geometry import pixel_geometry
+    mi.set_variant("scalar_rgb")
+    scene = grazing_scene(64)
+    geom = pixel_geometry(scene)
+    inner = geom.mask & (geom.normal[..., 2] > 0.3)
+    for alpha in (0.2, 0.5):
+        bsdf = {"type": "roughconductor", "material": metal, "alpha": alpha, "distribution": "ggx"}
+        params = mi.traverse(mi.load_dict(bsdf))
+        eta, k = np.array(params["eta.value"]), np.array(params["k.value"])
+        f0 = np.asarray(f0_from_conductor(eta, k))
+        image = _mitsuba(bsdf, scene)
+        exact = fit(image, scene, model="specular", geometry="smith-ggx", fresnel="conductor", mask=inner)
+        schlick = fit(image, scene, model="specular", geometry="smith-ggx", mask=inner)
+        assert exact.converged
+        assert np.abs(np.subtract(exact.f0, f0)).max() < 0.01, (alpha, exact.f0, f0)
+        assert exact.alpha == pytest.approx(alpha, rel=0.03)
+        assert np.abs(np.subtract(schlick.f0, f0)).max() > np.abs(np.subtract(exact.f0, f0)).max()
