@@ -186,11 +186,18 @@ def mitsuba_dict(material: Material, bsdf: str = "principled", warnings: list[st
 
     ``bsdf="principled"`` (default) keeps the metallic workflow; ``"rough"`` chooses
     ``roughconductor`` for a metal (metallic >= 0.5) and ``roughplastic`` otherwise, with
-    ``alpha = roughness^2``.
+    ``alpha = roughness^2``. A material of the exact conductor curve is always a
+    ``roughconductor`` with its ``eta`` and ``k``.
     """
     warnings = [] if warnings is None else warnings
     rgb = lambda v: {"type": "rgb", "value": [float(x) for x in v]}
     alpha = float(material.roughness) ** 2
+    if material.fresnel == "conductor":        # its own curve: Mitsuba's exact conductor, whatever bsdf says
+        if max(material.albedo) > 0:
+            warnings.append(f"roughconductor has no diffuse lobe: the fitted diffuse "
+                            f"{np.round(material.albedo, 4).tolist()} is left out")
+        return {"type": "roughconductor", "distribution": "ggx", "alpha": alpha,
+                "eta": rgb(material.eta), "k": rgb(material.k)}
     if bsdf == "principled":
         d = {"type": "principled", "base_color": rgb(material.albedo), "roughness": float(material.roughness)}
         if material.model == "metallic":
@@ -266,7 +273,7 @@ def export(material: Material, path: str, fmt: str | None = None, *, result: dic
     warnings about what the format could not hold. The file is written atomically."""
     fmt = format_of(path, fmt)
     warnings: list[str] = []
-    if material.fresnel != "schlick" and fmt != "json":
+    if material.fresnel == "f82" or (material.fresnel == "conductor" and fmt in ("gltf", "materialx")):
         what = "F82 tint" if material.fresnel == "f82" else "complex index (eta, k)"
         warnings.append(f"the {fmt} export does not carry the fitted {what} yet: written with the material's F0 "
                         "under Schlick's curve")

@@ -23,6 +23,7 @@ from pbrfit.brdf import (
 )
 from pbrfit.cli import main
 from pbrfit.ior import fresnel_reflectance
+from pbrfit.reference import mitsuba_render
 
 #: Measured-like indices: aluminium and gold at about 650, 550, 450 nm.
 ALUMINIUM = ((1.66, 0.88, 0.52), (9.22, 6.27, 4.84))
@@ -146,30 +147,6 @@ def test_fresnel_from_the_command_line(tmp_path, capsys):
     assert "unknown fresnel 'fresnel'; choose one of schlick, f82, conductor" in capsys.readouterr().err
 
 
-def _mitsuba(bsdf, scene, spp=256):
-    """Mitsuba 3 (scalar_rgb) of ``scene``: one render per light, summed (its direct integrator
-    picks one emitter at random per sample), a narrow Gaussian pixel filter so that pixels are
-    sampled near their centres as pbrfit's are."""
-    import mitsuba as mi
-    from mitsuba import ScalarTransform4f as T
-
-    total = 0.0
-    for light in scene.lights:
-        d = {"type": "scene", "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
-             "sensor": {"type": "orthographic",
-                        "to_world": T().look_at(origin=[0, 0, 10], target=[0, 0, 0], up=[0, 1, 0])
-                        @ T().scale([scene.camera.extent, scene.camera.extent, 1]),
-                        "film": {"type": "hdrfilm", "width": scene.camera.width, "height": scene.camera.height,
-                                 "rfilter": {"type": "gaussian", "stddev": 0.1}, "pixel_format": "rgb"},
-                        "sampler": {"type": "independent", "sample_count": spp}},
-             "sphere": {"type": "sphere", "center": list(scene.sphere.center), "radius": scene.sphere.radius,
-                        "bsdf": bsdf},
-             "light": {"type": "directional", "direction": [-x for x in light.direction],
-                       "irradiance": {"type": "rgb", "value": list(light.power)}}}
-        total = total + np.array(mi.render(mi.load_dict(d)))
-    return total.astype(np.float32)
-
-
 @pytest.mark.parametrize("metal", ["Au", "Al", "Cr", "Cu"])
 def test_mitsuba_conductors_are_recovered_by_the_conductor_curve(metal):
     """Mitsuba 3's roughconductor with its measured metals (RGB variant) at alpha 0.2 and 0.5:
@@ -190,10 +167,32 @@ def test_mitsuba_conductors_are_recovered_by_the_conductor_curve(metal):
         params = mi.traverse(mi.load_dict(bsdf))
         eta, k = np.array(params["eta.value"]), np.array(params["k.value"])
         f0 = np.asarray(f0_from_conductor(eta, k))
-        image = _mitsuba(bsdf, scene)
+        image = mitsuba_render(bsdf, scene)
         exact = fit(image, scene, model="specular", geometry="smith-ggx", fresnel="conductor", mask=inner)
         schlick = fit(image, scene, model="specular", geometry="smith-ggx", mask=inner)
         assert exact.converged
         assert np.abs(np.subtract(exact.f0, f0)).max() < 0.01, (alpha, exact.f0, f0)
         assert exact.alpha == pytest.approx(alpha, rel=0.03)
         assert np.abs(np.subtract(schlick.f0, f0)).max() > np.abs(np.subtract(exact.f0, f0)).max()
+
+
+def test_a_conductor_fit_exported_to_mitsuba_renders_the_input(tmp_path):
+    """Mitsuba's gold at alpha 0.2, fitted with the conductor curve, exported as a Mitsuba XML
+    roughconductor (eta, k) and rendered by Mitsuba again: within 2 % of the input image
+    (summed absolute difference over the summed image; measured 0.2 %)."""
+    import mitsuba as mi
+
+    from pbrfit.exports import export
+    from pbrfit.geometry import pixel_geometry
+    mi.set_variant("scalar_rgb")
+    scene = grazing_scene(64)
+    geom = pixel_geometry(scene)
+    image = mitsuba_render({"type": "roughconductor", "material": "Au", "alpha": 0.2, "distribution": "ggx"}, scene)
+    result = fit(image, scene, model="specular", geometry="smith-ggx", fresnel="conductor",
+                 mask=geom.mask & (geom.normal[..., 2] > 0.3))
+    warnings = export(result.material, str(tmp_path / "au.xml"))
+    assert not any("eta" in w for w in warnings)
+    text = (tmp_path / "au.xml").read_text()
+    assert 'type="roughconductor"' in text and '<rgb name="eta"' in text and '<rgb name="k"' in text
+    again = mitsuba_render(mi.load_file(str(tmp_path / "au.xml")), scene)
+    assert np.abs(again - image).sum() / image.sum() < 0.02

@@ -1,0 +1,48 @@
+"""Reference renders of pbrfit's scenes by Mitsuba 3 (the test extra): an independent renderer
+to measure pbrfit's model and fits against.
+
+The scene is pbrfit's: the orthographic camera on +z, the sphere, the point and directional
+lights (a directional light's ``direction`` points towards the light in pbrfit and along its
+travel in Mitsuba: it is negated). Each light is rendered alone and the images summed, because
+Mitsuba's direct integrator picks one emitter at random per sample; the pixel filter is a
+narrow Gaussian, so that a pixel is sampled near its centre as pbrfit samples it (a box filter
+averages the whole pixel, which differs at the silhouette and at highlights of a few pixels).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .scene import Scene
+
+__all__ = ["mitsuba_render"]
+
+
+def mitsuba_render(bsdf, scene: Scene, *, spp: int = 256, variant: str = "scalar_rgb") -> np.ndarray:
+    """Mitsuba 3's image ``(height, width, 3)`` float32 of the scene's sphere made of ``bsdf``
+    (a Mitsuba plugin dict, or a loaded BSDF), with its ``direct`` integrator."""
+    import mitsuba as mi
+    from mitsuba import ScalarTransform4f as T
+
+    mi.set_variant(variant)
+    cam = scene.camera
+    total = np.zeros((cam.height, cam.width, 3), np.float64)
+    for light in scene.lights:
+        if light.type == "point":
+            emitter = {"type": "point", "position": list(light.position),
+                       "intensity": {"type": "rgb", "value": list(light.power)}}
+        else:
+            emitter = {"type": "directional", "direction": [-x for x in light.direction],
+                       "irradiance": {"type": "rgb", "value": list(light.power)}}
+        d = {"type": "scene", "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
+             "sensor": {"type": "orthographic",
+                        "to_world": T().look_at(origin=[0, 0, 10], target=[0, 0, 0], up=[0, 1, 0])
+                        @ T().scale([cam.extent, cam.extent, 1]),
+                        "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height,
+                                 "rfilter": {"type": "gaussian", "stddev": 0.1}, "pixel_format": "rgb"},
+                        "sampler": {"type": "independent", "sample_count": spp}},
+             "sphere": {"type": "sphere", "center": list(scene.sphere.center), "radius": scene.sphere.radius,
+                        "bsdf": bsdf},
+             "light": emitter}
+        total += np.array(mi.render(mi.load_dict(d)))
+    return (total * 2.0 ** cam.exposure).astype(np.float32)
