@@ -137,10 +137,12 @@ def _specular_bases_jvp(geometry, primals, tangents):
     return out, tuple(d * dr for d in d_out)
 
 
-def radiance_from_terms(terms: ShadingTerms, f0, diffuse, roughness, geometry="schlick-ggx",
-                        fresnel_kind="schlick", fresnel_params=None):
+def radiance_from_terms(terms: ShadingTerms, f0, diffuse, roughness, fresnel_params=None, geometry="schlick-ggx",
+                        fresnel_kind="schlick"):
     """Outgoing radiance ``(3, N)`` from :class:`ShadingTerms` (linear RGB ``f0``, ``diffuse``
     of shape ``(3,)``): the transpose of :func:`outgoing_radiance` of the same incidence.
+    ``fresnel_kind`` and ``fresnel_params`` as :func:`pbrfit.brdf.fresnel` (the params are data,
+    positional, so that a kept program takes them as arguments).
 
     Schlick's curve is linear in F0 (the bases ``A``, ``B``, ``C``). Hoffman's F82 term
     ``- a (h.v)(1 - h.v)^6`` adds two bases, ``P = sum E q`` and ``Q(roughness) = sum E lobe q``
@@ -192,7 +194,7 @@ def radiance_at(inc: Incidence, material: Material, geometry: str = "schlick-ggx
     :func:`render` (so a prediction at held-out samples is the renderer's, value for value)."""
     check("geometry", geometry)
     return np.asarray(_radiance_from_terms(shading_terms_kept(inc), *material.shading_params(),
-                                           fresnel_params=material.fresnel_params(), geometry=geometry,
+                                           material.fresnel_params(), geometry=geometry,
                                            fresnel_kind=material.fresnel)).T
 
 
@@ -251,8 +253,8 @@ def _render_traced(material: Material, scene: Scene, geometry: str):
         geom = pixel_geometry(scene)
         idx = np.flatnonzero(geom.mask)
         inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], light_arrays(scene))
-        radiance = radiance_from_terms(shading_terms(inc), f0, diffuse, material.roughness, geometry,
-                                       material.fresnel, params).T
+        radiance = radiance_from_terms(shading_terms(inc), f0, diffuse, material.roughness, params,
+                                       geometry=geometry, fresnel_kind=material.fresnel).T
         return jnp.zeros((geom.mask.size, 3), radiance.dtype).at[idx].set(radiance).reshape(*geom.mask.shape, 3)
     geom = traced_geometry(scene)
     inc = incidence(geom.normal, geom.position, traced_lights(scene))

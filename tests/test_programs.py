@@ -64,3 +64,21 @@ def test_a_damaged_program_is_exported_again(tmp_path, small_scene):
         assert np.allclose(result.f0, traced.f0, atol=1e-6)
         assert result.material.roughness == pytest.approx(traced.material.roughness, abs=1e-6)
         assert result.iterations == traced.iterations
+
+
+@pytest.mark.parametrize("material", [
+    Material.from_table("gold", 0.35),
+    Material.specular_workflow((0.9, 0.9, 0.9), (0, 0, 0), 0.3, f82_tint=(0.8, 0.8, 0.8)),
+    Material.conductor((0.18, 0.42, 1.37), (3.4, 2.35, 1.77), 0.4)])
+def test_a_kept_render_is_the_traced_one_for_every_fresnel_curve(tmp_path, small_scene, material):
+    """The kept renderer takes the Fresnel curve's parameters as data (a keyword argument
+    once slipped out of the kept program's signature, and every render failed)."""
+    from pbrfit import aot as programs
+    programs.disable()
+    traced = render(material, small_scene)
+    programs.enable(str(tmp_path))
+    try:
+        kept = render(material, small_scene)
+    finally:
+        programs.disable()
+    np.testing.assert_allclose(kept, traced, rtol=0, atol=1e-6 * traced.max())

@@ -26,7 +26,8 @@ def predict(p, terms, model, geometry):
     a key of :data:`~pbrfit.fitting.options.PARAMETRISATIONS`)."""
     par = PARAMETRISATIONS[model]
     f0, diffuse, roughness = par.shading(p)
-    return radiance_from_terms(terms, f0, diffuse, roughness, geometry, par.fresnel, par.fresnel_params(p))
+    return radiance_from_terms(terms, f0, diffuse, roughness, par.fresnel_params(p), geometry=geometry,
+                               fresnel_kind=par.fresnel)
 
 
 def residuals(p, args, model, geometry, scale="none"):
