@@ -22,9 +22,9 @@ def mitsuba_render(bsdf, scene: Scene, *, spp: int = 256, variant: str = "scalar
     """Mitsuba 3's image ``(height, width, 3)`` float32 of the scene's sphere made of ``bsdf``
     (a Mitsuba plugin dict, or a loaded BSDF), with its ``direct`` integrator."""
     import mitsuba as mi
-    from mitsuba import ScalarTransform4f as T
 
-    mi.set_variant(variant)
+    mi.set_variant(variant)              # before the names that depend on it
+    T = mi.ScalarTransform4f
     cam = scene.camera
     total = np.zeros((cam.height, cam.width, 3), np.float64)
     for light in scene.lights:

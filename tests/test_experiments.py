@@ -131,3 +131,15 @@ def test_inverse_rendering(tmp_path):
     assert lm["light_error"] < 1e-3 and lm["material_error"] < 1e-3, lm
     assert math.isfinite(adam["light_error"]) and adam["seconds"] > 0
     assert "Conclusion: Levenberg-Marquardt reaches" in stdout
+
+
+def test_fresnel_modes(tmp_path):
+    """Mitsuba 3's measured metals fitted with each Fresnel curve: the exact conductor's F0 is
+    within 0.01 and better than Schlick's, and the study says which curve to fit."""
+    out = tmp_path / "fresnel_modes"
+    stdout = run_quick("fresnel_modes", out)
+    data = files(out, "fresnel_modes.png", "fresnel_modes.csv")
+    s = data["summary"]
+    assert s["conductor"]["max_f0_error"] < 0.01 and s["conductor"]["max_alpha_error"] < 0.03, s
+    assert s["conductor"]["median_f0_error"] < s["schlick"]["median_f0_error"]
+    assert f"Conclusion: fit metals with --fresnel {data['best']}" in stdout
