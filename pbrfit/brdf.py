@@ -34,6 +34,7 @@ __all__ = [
     "F82_COS",
     "FRESNELS",
     "conductor_from_edge_tint",
+    "conductor_from_f0_f82",
     "edge_tint_from_conductor",
     "f0_from_conductor",
     "fresnel",
@@ -147,6 +148,29 @@ def edge_tint_from_conductor(eta, k):
     sr = jnp.sqrt(r)
     lo, hi = (1.0 - r) / (1.0 + r), (1.0 + sr) / (1.0 - sr)
     return r, jnp.clip((hi - eta) / (hi - lo), 0.0, 1.0)
+
+
+def conductor_from_f0_f82(f0, f82, steps: int = 60):
+    """The conductor ``(eta, k)`` whose exact Fresnel curve has reflectance ``f0`` head-on and
+    ``f82`` at ``cos = 1/7`` (82 degrees), per channel: the edge tint of
+    :func:`conductor_from_edge_tint` found by bisection (the 82-degree reflectance grows with it
+    at every F0). A ``f82`` outside what a conductor of that ``f0`` can reach gives the nearest
+    end (edge tint 0 or 1); :func:`fresnel_conductor` of the result tells which."""
+    import jax
+
+    f0, f82 = jnp.asarray(f0), jnp.asarray(f82)
+
+    def at(g):
+        return fresnel_conductor(F82_COS, *conductor_from_edge_tint(f0, g))
+
+    def halve(_, bounds):
+        lo, hi = bounds
+        mid = 0.5 * (lo + hi)
+        below = at(mid) < f82
+        return jnp.where(below, mid, lo), jnp.where(below, hi, mid)
+
+    lo, hi = jax.lax.fori_loop(0, steps, halve, (jnp.zeros_like(f0), jnp.ones_like(f0)))
+    return conductor_from_edge_tint(f0, 0.5 * (lo + hi))
 
 
 def fresnel(cos_theta, f0, kind="schlick", params=None):

@@ -196,3 +196,21 @@ def test_a_conductor_fit_exported_to_mitsuba_renders_the_input(tmp_path):
     assert 'type="roughconductor"' in text and '<rgb name="eta"' in text and '<rgb name="k"' in text
     again = mitsuba_render(mi.load_file(str(tmp_path / "au.xml")), scene)
     assert np.abs(again - image).sum() / image.sum() < 0.02
+
+
+def test_convert_between_f0_f82_and_the_complex_index(capsys):
+    """``pbrfit convert``: eta + ik -> F0, F82 and back to the same index (1e-3 relative: the
+    bisection's 60 halvings are exact, float32 limits); a pair no conductor reaches is named."""
+    import re
+    eta, k = GOLD
+    assert main(["convert", "--eta", ",".join(map(str, eta)), "--k", ",".join(map(str, k))]) == 0
+    out = capsys.readouterr().out
+    f0, f82 = (re.search(rf"{name} \(([^)]*)\)", out).group(1) for name in ("-> F0", "F82"))
+    assert main(["convert", "--metal-f0", f0.replace(" ", ""), "--f82", f82.replace(" ", "")]) == 0
+    back = re.search(r"-> eta \(([^)]*)\), k \(([^)]*)\)", capsys.readouterr().out)
+    np.testing.assert_allclose([float(x) for x in back.group(1).split(",")], eta, rtol=1e-3)
+    np.testing.assert_allclose([float(x) for x in back.group(2).split(",")], k, rtol=1e-3)
+    assert main(["convert", "--metal-f0", "0.9", "--f82", "0.2"]) == 0
+    assert "no conductor of that F0 reaches F82 (0.2, 0.2, 0.2)" in capsys.readouterr().err
+    assert main(["convert", "--eta", "1"]) == 2
+    assert "--eta and --k go together; pass both" in capsys.readouterr().err

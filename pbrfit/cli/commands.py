@@ -139,9 +139,11 @@ def cmd_export(args) -> int:
 def cmd_convert(args) -> int:
     from .. import conventions as C
 
-    given = [k for k in ("roughness", "alpha", "srgb", "linear", "f0", "ior") if getattr(args, k) is not None]
+    given = [k for k in ("roughness", "alpha", "srgb", "linear", "f0", "ior", "metal_f0", "f82", "eta", "k")
+             if getattr(args, k) is not None]
     if not given:
-        raise InputError("nothing to convert; pass --roughness, --alpha, --srgb, --linear, --f0 or --ior")
+        raise InputError("nothing to convert; pass --roughness, --alpha, --srgb, --linear, --f0, --ior, "
+                         "--metal-f0 with --f82, or --eta with --k")
     for k in given:
         if not np.all(np.isfinite(getattr(args, k))):
             raise InputError(f"--{k} must be finite, got {getattr(args, k)}")
@@ -168,7 +170,37 @@ def cmd_convert(args) -> int:
         if args.ior < 1:
             raise InputError(f"--ior must be >= 1, got {args.ior:g}")
         print(f"IOR {args.ior:g} -> F0 {float(C.ior_to_f0(args.ior)):.6g}")
+    _convert_conductor(args, fmt)
     return EXIT_OK
+
+
+def _convert_conductor(args, fmt) -> None:
+    """F0 + F82 <-> eta + ik, per RGB channel (the conversion needs no wavelength: each channel's
+    index is the one its colour's reflectance implies)."""
+    from .. import brdf
+
+    for a, b in (("metal_f0", "f82"), ("eta", "k")):
+        if (getattr(args, a) is None) != (getattr(args, b) is None):
+            raise InputError(f"--{a.replace('_', '-')} and --{b} go together; pass both")
+    if args.metal_f0 is not None:
+        f0, f82 = np.asarray(args.metal_f0), np.asarray(args.f82)
+        if f0.min() < 0 or f0.max() >= 1 or f82.min() < 0 or f82.max() > 1:
+            raise InputError("--metal-f0 must be in [0, 1) and --f82 in [0, 1]")
+        eta, k = (np.asarray(x) for x in brdf.conductor_from_f0_f82(f0, f82))
+        reached = np.asarray(brdf.fresnel_conductor(brdf.F82_COS, eta, k))
+        print(f"F0 ({fmt(f0)}), F82 ({fmt(f82)}) -> eta ({fmt(eta)}), k ({fmt(k)})")
+        if np.abs(reached - f82).max() > 1e-3:
+            print(f"pbrfit: warning: no conductor of that F0 reaches F82 ({fmt(f82)}); the nearest reaches "
+                  f"({fmt(reached)})", file=sys.stderr)
+    if args.eta is not None:
+        eta, k = np.asarray(args.eta), np.asarray(args.k)
+        if eta.min() <= 0 or k.min() < 0:
+            raise InputError("--eta must be > 0 and --k >= 0")
+        f0, tint = (np.asarray(x) for x in brdf.edge_tint_from_conductor(eta, k))
+        f82 = np.asarray(brdf.fresnel_conductor(brdf.F82_COS, eta, k))
+        f82_tint = f82 / np.asarray(brdf.fresnel_schlick(brdf.F82_COS, f0))
+        print(f"eta ({fmt(eta)}), k ({fmt(k)}) -> F0 ({fmt(f0)}), F82 ({fmt(f82)}), F82 tint ({fmt(f82_tint)}), "
+              f"edge tint ({fmt(tint)})")
 
 
 def cmd_calibrate(args) -> int:

@@ -220,6 +220,12 @@ def _convert(sub):
     v.add_argument("--linear", type=_rgb, help="linear r,g,b -> sRGB-encoded")
     v.add_argument("--f0", type=float, help="dielectric F0 -> index of refraction")
     v.add_argument("--ior", type=float, help="index of refraction -> F0")
+    v.add_argument("--metal-f0", type=_rgb, metavar="R,G,B",
+                   help="a conductor's F0 (with --f82) -> its complex index eta + ik per channel")
+    v.add_argument("--f82", type=_rgb, metavar="R,G,B",
+                   help="a conductor's reflectance at 82 degrees (with --metal-f0)")
+    v.add_argument("--eta", type=_rgb, metavar="R,G,B", help="a conductor's eta (with --k) -> F0, F82, edge tint")
+    v.add_argument("--k", type=_rgb, metavar="R,G,B", help="a conductor's k (with --eta)")
     _common(v)
 
 
