@@ -202,6 +202,15 @@ class FitRow:
     converged: bool
     truth_f0: tuple[float, float, float] | None = None
     truth_roughness: float | None = None
+    #: The fitted curve's reflectance at 82 degrees (cos = 1/7), and a measured one to compare.
+    f82: tuple[float, float, float] | None = None
+    measured_f82: tuple[float, float, float] | None = None
+
+    @property
+    def f82_difference(self) -> float | None:
+        if self.f82 is None or self.measured_f82 is None:
+            return None
+        return float(np.abs(np.subtract(self.f82, self.measured_f82)).max())
 
     @property
     def f0_error(self) -> float | None:
@@ -213,8 +222,22 @@ class FitRow:
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
-        d.update(f0_error=self.f0_error, roughness_error=self.roughness_error)
+        d.update(f0_error=self.f0_error, roughness_error=self.roughness_error, f82_difference=self.f82_difference)
         return d
+
+
+def _fitted_f82(d: dict) -> tuple[float, float, float] | None:
+    """The reflectance at 82 degrees of a result's Fresnel curve (Schlick's, F82's or the conductor's)."""
+    from .brdf import F82_COS, fresnel
+
+    kind = d.get("fresnel", "schlick")
+    params = {"schlick": None, "f82": d.get("f82_tint"), "conductor": (d.get("eta"), d.get("k"))}.get(kind)
+    try:
+        params = None if params is None else np.asarray(params, float) if kind == "f82" else \
+            tuple(np.asarray(p, float) for p in params)
+        return tuple(float(x) for x in np.asarray(fresnel(F82_COS, np.asarray(d["f0"], float), kind, params)))
+    except (TypeError, ValueError, KeyError):
+        return None
 
 
 def _truth_beside(image: str | None, result_path: str):
@@ -260,9 +283,17 @@ def _records(path: str) -> list[tuple[str, dict]]:
     return records
 
 
-def fits_table(paths: Iterable[str]) -> list[FitRow]:
-    """Rows of F0 and roughness from ``pbrfit fit --json`` files (or the lines of ``--jsonl``
-    files), each beside its truth."""
+def fits_table(paths: Iterable[str], measured: str | None = None) -> list[FitRow]:
+    """Rows of F0, roughness and F82 from ``pbrfit fit --json`` files (or the lines of
+    ``--jsonl`` files), each beside its truth; with ``measured`` (a material of
+    :func:`f0_table`, e.g. ``"Au"``), beside that material's F82 from measured spectra."""
+    measured_f82 = None
+    if measured is not None:
+        row = f0_table([measured])[0]
+        if row.f82_linear is None:
+            raise InputError(f"{measured} is not a metal of the refractive index database: it has no F82 to "
+                             "compare; pass a metal such as Au, Ag, Cu, Al, Cr")
+        measured_f82 = row.f82_linear
     rows = []
     for path in paths:
         for label, d in _records(path):
@@ -275,7 +306,8 @@ def fits_table(paths: Iterable[str]) -> list[FitRow]:
             rows.append(FitRow(label, d.get("image") or d.get("input"), d.get("model", "?"), d.get("geometry", "?"),
                                f0, roughness, bool(d.get("converged")),
                                None if truth is None else truth.f0,
-                               None if truth is None else truth.roughness))
+                               None if truth is None else truth.roughness,
+                               _fitted_f82(d), measured_f82))
     return rows
 
 
@@ -299,12 +331,17 @@ def format_rows(rows: list, fmt: str = "md", *, compare: bool = False) -> str:
     fits = bool(rows) and isinstance(rows[0], FitRow)
     if fits:
         header = ["result", "model", "F0 (fit)", "roughness (fit)", "F0 (truth)", "roughness (truth)",
-                  "max F0 error", "roughness error", "converged"]
+                  "max F0 error", "roughness error", "F82 (fit)", "converged"]
         body = [[r.result, r.model, _fmt(r.f0, 4), f"{r.roughness:.4f}", _fmt(r.truth_f0, 4),
                  "—" if r.truth_roughness is None else f"{r.truth_roughness:.4f}",
                  "—" if r.f0_error is None else f"{r.f0_error:.2e}",
                  "—" if r.roughness_error is None else f"{r.roughness_error:.2e}",
-                 "yes" if r.converged else "NO"] for r in rows]
+                 _fmt(r.f82, 4), "yes" if r.converged else "NO"] for r in rows]
+        if any(r.measured_f82 is not None for r in rows):
+            header[-1:-1] = ["F82 (measured)", "max F82 difference"]
+            for r, cells in zip(rows, body):
+                cells[-1:-1] = [_fmt(r.measured_f82, 4),
+                                "—" if r.f82_difference is None else f"{r.f82_difference:.2e}"]
     else:
         space = rows[0].colourspace if rows else "sRGB"
         header = ["Material", f"F0 (Linear {space})", "F0 (sRGB)", "Color", "F82 (Linear)", "Source"]

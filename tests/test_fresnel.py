@@ -214,3 +214,26 @@ def test_convert_between_f0_f82_and_the_complex_index(capsys):
     assert "no conductor of that F0 reaches F82 (0.2, 0.2, 0.2)" in capsys.readouterr().err
     assert main(["convert", "--eta", "1"]) == 2
     assert "--eta and --k go together; pass both" in capsys.readouterr().err
+
+
+def test_table_compares_fitted_f82_with_the_measured_one(tmp_path, capsys):
+    """Aluminium as pbrfit's table measures it (F0 and F82 from refractive-index spectra), made
+    a conductor by ``conductor_from_f0_f82``, rendered and fitted with ``--fresnel conductor``:
+    ``pbrfit table --from-fits --material Al`` puts the fitted F82 beside the measured one,
+    within 0.03 (measured here: under 1e-3; noise-free)."""
+    from pbrfit.brdf import conductor_from_f0_f82
+    from pbrfit.table import f0_table
+    row = f0_table(["Al"])[0]
+    eta, k = (np.asarray(x) for x in conductor_from_f0_f82(np.asarray(row.f0_linear), np.asarray(row.f82_linear)))
+    scene = grazing_scene(48)
+    (tmp_path / "s.json").write_text(json.dumps(scene.to_dict()))
+    write_image(tmp_path / "al.exr", render(Material.conductor(eta, k, 0.4), scene))
+    assert main(["fit", str(tmp_path / "al.exr"), "--scene", str(tmp_path / "s.json"), "--fresnel", "conductor",
+                 "--json", str(tmp_path / "r.json")]) == 0
+    capsys.readouterr()
+    assert main(["table", "--from-fits", str(tmp_path / "r.json"), "--material", "Al", "--format", "json"]) == 0
+    (fitted,) = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(fitted["measured_f82"], row.f82_linear)
+    assert fitted["f82_difference"] < 0.03
+    assert main(["table", "--from-fits", str(tmp_path / "r.json"), "--material", "Al"]) == 0
+    assert "| F82 (fit) | F82 (measured) | max F82 difference |" in capsys.readouterr().out

@@ -245,9 +245,10 @@ def cmd_table(args) -> int:
             print(name + ("   (default)" if default and name.endswith("/" + default) else ""))
         return EXIT_OK
     if args.from_fits:
-        if args.material or args.plot:
-            raise InputError("--from-fits cannot be combined with --material or --plot")
-        rows = T.fits_table(args.from_fits)
+        if args.plot or (args.material and len(args.material) > 1):
+            raise InputError("--from-fits takes at most one --material (whose measured F82 the fits are compared "
+                             "with) and no --plot")
+        rows = T.fits_table(args.from_fits, measured=args.material[0] if args.material else None)
     else:
         rows = T.f0_table(args.material or None, colourspace=args.colourspace, clip=args.clip)
     text = T.format_rows(rows, args.format, compare=args.compare)
