@@ -213,11 +213,11 @@ class Material:
     def to_dict(self) -> dict[str, Any]:
         out = {"model": self.model, "albedo": list(self.albedo), "metallic": self.metallic,
                "roughness": self.roughness, "alpha": self.alpha, "f0": list(self.f0),
-               "diffuse": list(self.diffuse), "fresnel": self.fresnel}
-        if self.fresnel == "f82":
-            out["f82_tint"] = list(self.f82_tint)
+               "diffuse": list(self.diffuse)}
+        if self.fresnel == "f82":          # Schlick's (the lecture's) is the default and is not written
+            out.update(fresnel="f82", f82_tint=list(self.f82_tint))
         if self.fresnel == "conductor":
-            out.update(eta=list(self.eta), k=list(self.k))
+            out.update(fresnel="conductor", eta=list(self.eta), k=list(self.k))
         return out
 
     @classmethod
