@@ -96,7 +96,7 @@ def test_the_shading_terms_render_the_light_loop(material):
 @pytest.fixture(scope="module")
 def fits():
     """Noise-free renders of an F82 metal and of aluminium, each fitted with Schlick and with its own curve."""
-    scene = grazing_scene()
+    scene = grazing_scene(48)
     f82 = Material.specular_workflow((0.91, 0.92, 0.92), (0.0, 0.0, 0.0), 0.3, f82_tint=(0.75, 0.8, 0.85))
     al = Material.conductor(*ALUMINIUM, 0.4)
     out = {}
@@ -150,8 +150,9 @@ def test_fresnel_from_the_command_line(tmp_path, capsys):
 @pytest.mark.parametrize("metal", ["Au", "Al", "Cr", "Cu"])
 def test_mitsuba_conductors_are_recovered_by_the_conductor_curve(metal):
     """Mitsuba 3's roughconductor with its measured metals (RGB variant) at alpha 0.2 and 0.5:
-    the conductor fit gives F0 within 0.01 and alpha within 3 % (measured: 0.0021 and 0.2 % at
-    worst over the four metals), Schlick's fit is further off. The sphere's outer pixels
+    the conductor fit gives F0 within 0.01 and alpha within 3 % (at 64x64 in
+    experiments/fresnel_modes.py: 0.0021 and 0.2 % at worst; here 48x48), Schlick's fit is
+    further off. The sphere's outer pixels
     (n.v < 0.3) are left out: Mitsuba averages a pixel the silhouette crosses, pbrfit samples
     its centre (there the two differ by up to 30 %; elsewhere by 0.1 %). At alpha 0.05 the
     highlight spans a few pixels and the sampling differs by 4 %: not tested here."""
@@ -159,7 +160,7 @@ def test_mitsuba_conductors_are_recovered_by_the_conductor_curve(metal):
 
     from pbrfit.geometry import pixel_geometry
     mi.set_variant("scalar_rgb")
-    scene = grazing_scene(64)
+    scene = grazing_scene(48)
     geom = pixel_geometry(scene)
     inner = geom.mask & (geom.normal[..., 2] > 0.3)
     for alpha in (0.2, 0.5):
@@ -179,13 +180,13 @@ def test_mitsuba_conductors_are_recovered_by_the_conductor_curve(metal):
 def test_a_conductor_fit_exported_to_mitsuba_renders_the_input(tmp_path):
     """Mitsuba's gold at alpha 0.2, fitted with the conductor curve, exported as a Mitsuba XML
     roughconductor (eta, k) and rendered by Mitsuba again: within 2 % of the input image
-    (summed absolute difference over the summed image; measured 0.2 %)."""
+    (summed absolute difference over the summed image; 0.2 % measured at 64x64)."""
     import mitsuba as mi
 
     from pbrfit.exports import export
     from pbrfit.geometry import pixel_geometry
     mi.set_variant("scalar_rgb")
-    scene = grazing_scene(64)
+    scene = grazing_scene(48)
     geom = pixel_geometry(scene)
     image = mitsuba_render({"type": "roughconductor", "material": "Au", "alpha": 0.2, "distribution": "ggx"}, scene)
     result = fit(image, scene, model="specular", geometry="smith-ggx", fresnel="conductor",
