@@ -20,22 +20,14 @@ fresnel_modes.png (F0 error per metal and roughness, one bar per curve).
 import numpy as np
 from _common import finish, parse_args, print_table, write_csv, write_json
 
-from pbrfit import Scene, fit
+from pbrfit import fit
 from pbrfit.brdf import F82_COS, f0_from_conductor, fresnel_conductor, fresnel_schlick
 from pbrfit.geometry import pixel_geometry
-from pbrfit.reference import mitsuba_render
+from pbrfit.reference import grazing_scene, mitsuba_render
 
 MODES = ("schlick", "f82", "conductor")
 
 
-def grazing_scene(size: int) -> Scene:
-    lights = []
-    for theta, phi, e in ((25, 30, 2.0), (70, 160, 2.5), (120, 280, 3.0), (150, 45, 3.0)):
-        t, p = np.radians(theta), np.radians(phi)
-        lights.append({"type": "directional", "irradiance": e,
-                       "direction": [float(np.sin(t) * np.cos(p)), float(np.sin(t) * np.sin(p)), float(np.cos(t))]})
-    return Scene.from_dict({"camera": {"width": size, "height": size, "extent": 1.05}, "lights": lights},
-                           "study scene")
 
 
 def main():

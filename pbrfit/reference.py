@@ -15,7 +15,19 @@ import numpy as np
 
 from .scene import Scene
 
-__all__ = ["mitsuba_render"]
+__all__ = ["grazing_scene", "mitsuba_render"]
+
+
+def grazing_scene(size: int = 64) -> Scene:
+    """Four directional lights at 25, 70, 120 and 150 degrees from the view axis: half vectors
+    down to cos 75 degrees, where the Fresnel curves differ (lights near the camera see none of it)."""
+    lights = []
+    for theta, phi, e in ((25, 30, 2.0), (70, 160, 2.5), (120, 280, 3.0), (150, 45, 3.0)):
+        t, p = np.radians(theta), np.radians(phi)
+        lights.append({"type": "directional", "irradiance": e,
+                       "direction": [float(np.sin(t) * np.cos(p)), float(np.sin(t) * np.sin(p)), float(np.cos(t))]})
+    return Scene.from_dict({"camera": {"width": size, "height": size, "extent": 1.05}, "lights": lights},
+                           "grazing scene")
 
 
 def mitsuba_render(bsdf, scene: Scene, *, spp: int = 256, variant: str = "scalar_rgb") -> np.ndarray:

@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from pbrfit import Material, Scene, fit, render, write_image
+from pbrfit import Material, fit, render, write_image
 from pbrfit.brdf import (
     conductor_from_edge_tint,
     edge_tint_from_conductor,
@@ -23,21 +23,13 @@ from pbrfit.brdf import (
 )
 from pbrfit.cli import main
 from pbrfit.ior import fresnel_reflectance
-from pbrfit.reference import mitsuba_render
+from pbrfit.reference import grazing_scene, mitsuba_render
 
 #: Measured-like indices: aluminium and gold at about 650, 550, 450 nm.
 ALUMINIUM = ((1.66, 0.88, 0.52), (9.22, 6.27, 4.84))
 GOLD = ((0.14, 0.38, 1.44), (3.98, 2.39, 1.60))
 
 
-def grazing_scene(size=64) -> Scene:
-    """Four directional lights at 25, 70, 120 and 150 degrees from the view axis."""
-    lights = []
-    for theta, phi, e in ((25, 30, 2.0), (70, 160, 2.5), (120, 280, 3.0), (150, 45, 3.0)):
-        t, p = np.radians(theta), np.radians(phi)
-        lights.append({"type": "directional", "irradiance": e,
-                       "direction": [float(np.sin(t) * np.cos(p)), float(np.sin(t) * np.sin(p)), float(np.cos(t))]})
-    return Scene.from_dict({"camera": {"width": size, "height": size, "extent": 1.05}, "lights": lights})
 
 
 def test_the_conductor_curve_is_the_exact_fresnel_equations():

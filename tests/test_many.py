@@ -180,18 +180,28 @@ _SLOW_CLI = textwrap.dedent("""\
 """)
 
 
+def _slow_run(argv, env, batch):
+    """``pbrfit`` in its own process, slowed after each batch so that it can be interrupted."""
+    return subprocess.Popen([sys.executable, "-c", _SLOW_CLI, *argv, "--batch", str(batch)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_lines(proc, out, n, seconds=300):
+    """Until ``out`` holds ``n`` lines, while ``proc`` still runs."""
+    deadline = time.monotonic() + seconds
+    while not (out.exists() and out.read_text().count("\n") >= n):
+        assert proc.poll() is None, f"pbrfit ended before it was interrupted: {proc.communicate()}"
+        assert time.monotonic() < deadline, f"no {n} lines within {seconds} s"
+        time.sleep(0.01)
+
+
 def test_ctrl_c_keeps_finished_lines_and_resume_completes(tmp_path, capsys, files, monkeypatch):
     six, out = files["six"], tmp_path / "results.jsonl"
     env = {**os.environ, "PBRFIT_CACHE_DIR": str(tmp_path / "jax-cache")}
     argv = ["fit", *six, "--scene", files["scene"], "--jsonl", str(out)]
-    proc = subprocess.Popen([sys.executable, "-c", _SLOW_CLI, *argv, "--batch", "1"], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _slow_run(argv, env, batch=1)
     try:
-        deadline = time.monotonic() + 300
-        while not (out.exists() and out.read_text().count("\n") >= 2):
-            assert proc.poll() is None, f"pbrfit ended before it was interrupted: {proc.communicate()}"
-            assert time.monotonic() < deadline, "no two lines within 300 s"
-            time.sleep(0.01)
+        _wait_for_lines(proc, out, 2)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
@@ -334,14 +344,9 @@ def test_stress_two_processes_200_inputs_interrupted_and_resumed(tmp_path, capsy
     out = tmp_path / "results.jsonl"
     env = {**os.environ, "PBRFIT_CACHE_DIR": str(tmp_path / "jax-cache")}
     argv = ["fit", *truth, "--scene", str(tmp_path / "scene.json"), "--jsonl", str(out)]
-    first = subprocess.Popen([sys.executable, "-c", _SLOW_CLI, *argv, "--batch", "8"], env=env,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = _slow_run(argv, env, batch=8)
     try:
-        deadline = time.monotonic() + 300
-        while not (out.exists() and out.read_text().count("\n") >= 16):
-            assert first.poll() is None, f"pbrfit ended before it was interrupted: {first.communicate()}"
-            assert time.monotonic() < deadline, "no 16 lines within 300 s"
-            time.sleep(0.01)
+        _wait_for_lines(first, out, 16)
         second = subprocess.run([sys.executable, "-m", "pbrfit.cli", *argv, "--resume"], env=env,
                                 capture_output=True, text=True, timeout=120)
         assert second.returncode == 2 and "is being written by another pbrfit" in second.stderr
