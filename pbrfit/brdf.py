@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .choices import ALPHA_MIN, FRESNELS, GEOMETRIES
+from .choices import ALPHA_MIN, F82_COS, FRESNELS, GEOMETRIES
 
 __all__ = [
     "ALPHA_MIN",
@@ -86,10 +86,6 @@ def fresnel_schlick(cos_theta, f0):
     reflectance at normal incidence. Returns linear RGB, broadcast over ``cos_theta[..., None]``.
     """
     return f0 + (1.0 - f0) * schlick_weight(cos_theta)[..., None]
-
-
-#: ``cos(82 degrees)`` as Hoffman's F82 model takes it: ``1/7`` (82.0 degrees).
-F82_COS = 1.0 / 7.0
 
 
 def fresnel_f82(cos_theta, f0, f82_tint):

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from .errors import InputError
 
-__all__ = ["ALPHA_MIN", "ENCODINGS", "FRESNELS", "GEOMETRIES", "LOSSES", "MODELS", "SCALES", "check"]
+__all__ = ["ALPHA_MIN", "ENCODINGS", "F82_COS", "FRESNELS", "GEOMETRIES", "LOSSES", "MAX_SUPERSAMPLE", "MODELS",
+           "SCALES", "check", "check_supersample"]
 
 #: Parametrisations of a material: albedo/metallic/roughness or F0/diffuse/roughness.
 MODELS = ("metallic", "specular")
@@ -27,6 +28,12 @@ ENCODINGS = ("srgb", "linear")
 #: Smallest GGX alpha (as in Mitsuba 3): keeps the NDF finite as roughness -> 0.
 ALPHA_MIN = 1e-3
 
+#: ``cos(82 degrees)`` as Hoffman's F82 model takes it: ``1/7`` (81.8 degrees).
+F82_COS = 1.0 / 7.0
+
+#: The most rays per pixel side a supersampled render or fit takes (16 x 16 = 256 per pixel).
+MAX_SUPERSAMPLE = 16
+
 _CHOICES = {"model": MODELS, "geometry": GEOMETRIES, "scale": SCALES, "loss": LOSSES, "fresnel": FRESNELS,
             "encoding": ENCODINGS}
 
@@ -39,3 +46,12 @@ def check(kind: str, value):
     if value not in names:
         raise InputError(f"unknown {kind} {value!r}; choose one of {', '.join(names)}")
     return value
+
+
+def check_supersample(value) -> int:
+    """``value`` if it is a whole number of rays per pixel side from 1 to
+    :data:`MAX_SUPERSAMPLE`, else an :class:`~pbrfit.errors.InputError` that says so."""
+    if isinstance(value, bool) or not hasattr(value, "__index__") or not 1 <= value <= MAX_SUPERSAMPLE:
+        raise InputError(f"supersample must be a whole number from 1 to {MAX_SUPERSAMPLE} (rays per pixel side), "
+                         f"got {value!r}")
+    return int(value)

@@ -3,7 +3,9 @@
 The orthographic camera of :mod:`pbrfit.scene` looks along -z: the view direction (surface to
 camera) is ``(0, 0, 1)`` at every pixel, and pixel ``(row, col)`` has its centre at
 ``x = (col + 0.5 - width / 2) s``, ``y = (height / 2 - row - 0.5) s`` (row 0 at the top).
-A light's direction points from the surface towards the light. Nothing here depends on the
+A supersampled pixel (:func:`subpixel_geometry`) is the mean of ``S x S`` rays on a regular grid
+inside its square (a box filter: the area average a camera's pixel records); a ray that
+misses the sphere adds 0. A light's direction points from the surface towards the light. Nothing here depends on the
 material: :mod:`pbrfit.shading` turns an :class:`Incidence` into radiance.
 """
 
@@ -21,8 +23,9 @@ from .tracing import register_pending
 
 register_pending()     # the scene and the material as pytrees, now that JAX is here (pbrfit.tracing)
 
-__all__ = ["Incidence", "LightArrays", "PixelGeometry", "incidence", "incidence_kept", "light_arrays",
-           "pixel_geometry", "safe_normalize", "traced_geometry", "traced_lights"]
+__all__ = ["Incidence", "LightArrays", "PixelGeometry", "incidence", "incidence_kept",
+           "light_arrays", "pixel_geometry", "pixel_mean", "safe_normalize", "subpixel_geometry", "traced_geometry",
+           "traced_lights"]
 
 
 class PixelGeometry(NamedTuple):
@@ -45,13 +48,13 @@ class LightArrays(NamedTuple):
     is_point: np.ndarray
 
 
-def pixel_geometry(scene: Scene, dtype=np.float32) -> PixelGeometry:
+def pixel_geometry(scene: Scene, dtype=np.float32, offset=(0.0, 0.0)) -> PixelGeometry:
     """Intersect the orthographic camera rays with the sphere (computed in float64, returned
-    as ``dtype``)."""
+    as ``dtype``), through the pixel centres or ``offset`` (right, down; in pixels) from them."""
     cam, sph = scene.camera, scene.sphere
     s = cam.pixel_size
-    x = (np.arange(cam.width) + 0.5 - cam.width / 2) * s
-    y = (cam.height / 2 - np.arange(cam.height) - 0.5) * s
+    x = (np.arange(cam.width) + 0.5 + offset[0] - cam.width / 2) * s
+    y = (cam.height / 2 - np.arange(cam.height) - 0.5 - offset[1]) * s
     xx, yy = np.meshgrid(x, y)
     cx, cy, cz = sph.center
     dx, dy = (xx - cx) / sph.radius, (yy - cy) / sph.radius
@@ -61,6 +64,25 @@ def pixel_geometry(scene: Scene, dtype=np.float32) -> PixelGeometry:
     normal = np.where(mask[..., None], np.stack([dx, dy, dz], -1), np.array([0.0, 0.0, 1.0]))
     position = np.array(sph.center) + sph.radius * normal
     return PixelGeometry(normal.astype(dtype), position.astype(dtype), mask)
+
+
+def subpixel_geometry(scene: Scene, supersample: int, dtype=np.float32) -> PixelGeometry:
+    """:func:`pixel_geometry` of ``supersample x supersample`` rays per pixel, at the centres of
+    a regular grid of sub-squares (row-major): ``normal``, ``position`` ``(H, W, S*S, 3)`` and
+    ``mask`` ``(H, W, S*S)``, True where a ray meets the sphere. ``supersample=1`` is the centre."""
+    steps = (np.arange(supersample) + 0.5) / supersample - 0.5
+    rays = [pixel_geometry(scene, dtype, (dx, dy)) for dy in steps for dx in steps]
+    return PixelGeometry(*(np.stack(part, 2) for part in zip(*rays)))
+
+
+def pixel_mean(values, n_pixels: int):
+    """The mean over each pixel's rays of ``values`` ``(..., n_pixels * S)`` whose last axis holds
+    the ``S`` rays of pixel 0, then of pixel 1, ...: ``(..., n_pixels)`` (the values themselves
+    when ``S = 1``)."""
+    rays = values.shape[-1] // n_pixels
+    if rays == 1:
+        return values
+    return jnp.mean(values.reshape(*values.shape[:-1], n_pixels, rays), -1)
 
 
 def light_arrays(scene: Scene) -> LightArrays:

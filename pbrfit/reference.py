@@ -4,9 +4,11 @@ to measure pbrfit's model and fits against.
 The scene is pbrfit's: the orthographic camera on +z, the sphere, the point and directional
 lights (a directional light's ``direction`` points towards the light in pbrfit and along its
 travel in Mitsuba: it is negated). Each light is rendered alone and the images summed, because
-Mitsuba's direct integrator picks one emitter at random per sample; the pixel filter is a
-narrow Gaussian, so that a pixel is sampled near its centre as pbrfit samples it (a box filter
-averages the whole pixel, which differs at the silhouette and at highlights of a few pixels).
+Mitsuba's direct integrator picks one emitter at random per sample. A pixel is sampled near
+its centre (``footprint="centre"``: a narrow Gaussian filter), as pbrfit renders it by default,
+or averaged over its square (``"area"``: a box filter and stratified samples), as a camera's
+pixel records it and as pbrfit's ``supersample`` renders and fits it; the two differ at the
+silhouette and at highlights of a few pixels.
 """
 
 from __future__ import annotations
@@ -18,11 +20,12 @@ from .scene import Scene
 __all__ = ["grazing_scene", "mitsuba_render"]
 
 
-def grazing_scene(size: int = 64) -> Scene:
-    """Four directional lights at 25, 70, 120 and 150 degrees from the view axis: half vectors
-    down to cos 75 degrees, where the Fresnel curves differ (lights near the camera see none of it)."""
+def grazing_scene(size: int = 64, thetas=(25, 70, 120, 150)) -> Scene:
+    """Four directional lights at ``thetas`` degrees from the view axis (by default 25, 70, 120
+    and 150: half vectors down to cos 75 degrees, where the Fresnel curves differ; lights near
+    the camera see none of it), at azimuths 30, 160, 280 and 45 degrees."""
     lights = []
-    for theta, phi, e in ((25, 30, 2.0), (70, 160, 2.5), (120, 280, 3.0), (150, 45, 3.0)):
+    for theta, phi, e in zip(thetas, (30, 160, 280, 45), (2.0, 2.5, 3.0, 3.0)):
         t, p = np.radians(theta), np.radians(phi)
         lights.append({"type": "directional", "irradiance": e,
                        "direction": [float(np.sin(t) * np.cos(p)), float(np.sin(t) * np.sin(p)), float(np.cos(t))]})
@@ -30,10 +33,18 @@ def grazing_scene(size: int = 64) -> Scene:
                            "grazing scene")
 
 
-def mitsuba_render(bsdf, scene: Scene, *, spp: int = 256, variant: str = "scalar_rgb") -> np.ndarray:
+def mitsuba_render(bsdf, scene: Scene, *, spp: int = 256, variant: str = "scalar_rgb",
+                   footprint: str = "centre") -> np.ndarray:
     """Mitsuba 3's image ``(height, width, 3)`` float32 of the scene's sphere made of ``bsdf``
-    (a Mitsuba plugin dict, or a loaded BSDF), with its ``direct`` integrator."""
+    (a Mitsuba plugin dict, or a loaded BSDF), with its ``direct`` integrator; ``footprint``
+    ``"centre"`` or ``"area"`` (``spp`` then rounded to a square, the sub-squares of the grid)."""
     import mitsuba as mi
+
+    if footprint not in ("centre", "area"):
+        raise ValueError(f"footprint must be 'centre' or 'area', got {footprint!r}")
+    rfilter, sampler = {"type": "gaussian", "stddev": 0.1}, {"type": "independent", "sample_count": spp}
+    if footprint == "area":
+        rfilter, sampler = {"type": "box"}, {"type": "stratified", "sample_count": spp}
 
     mi.set_variant(variant)              # before the names that depend on it
     T = mi.ScalarTransform4f
@@ -51,8 +62,8 @@ def mitsuba_render(bsdf, scene: Scene, *, spp: int = 256, variant: str = "scalar
                         "to_world": T().look_at(origin=[0, 0, 10], target=[0, 0, 0], up=[0, 1, 0])
                         @ T().scale([cam.extent, cam.extent, 1]),
                         "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height,
-                                 "rfilter": {"type": "gaussian", "stddev": 0.1}, "pixel_format": "rgb"},
-                        "sampler": {"type": "independent", "sample_count": spp}},
+                                 "rfilter": rfilter, "pixel_format": "rgb"},
+                        "sampler": sampler},
              "sphere": {"type": "sphere", "center": list(scene.sphere.center), "radius": scene.sphere.radius,
                         "bsdf": bsdf},
              "light": emitter}

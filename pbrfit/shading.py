@@ -32,7 +32,7 @@ from .brdf import (
     ndf_ggx,
     schlick_weight,
 )
-from .choices import check
+from .choices import check, check_supersample
 from .errors import InputError
 from .geometry import (
     Incidence,
@@ -41,6 +41,7 @@ from .geometry import (
     incidence_kept,
     light_arrays,
     pixel_geometry,
+    subpixel_geometry,
     traced_geometry,
     traced_lights,
 )
@@ -198,10 +199,12 @@ def radiance_at(inc: Incidence, material: Material, geometry: str = "schlick-ggx
                                            fresnel_kind=material.fresnel)).T
 
 
-def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -> np.ndarray:
+def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx", supersample: int = 1) -> np.ndarray:
     """Render ``material`` on the scene's sphere: linear radiance, ``(height, width, 3)``, row
     0 at the top, 0 off the sphere. ``geometry`` is ``"schlick-ggx"`` (the lecture's, default)
-    or ``"smith-ggx"`` (exact Smith G1 of GGX).
+    or ``"smith-ggx"`` (exact Smith G1 of GGX). ``supersample=S`` renders each pixel as the
+    mean of ``S x S`` rays over its square (a camera's area average: the silhouette's pixels
+    partly covered, highlights of a few pixels integrated), as ``fit(..., supersample=S)`` models it.
 
     Called on concrete values it returns a NumPy float32 array (the sphere's geometry computed
     in float64, as the fit sees it). Inside ``jax.jit``, ``jax.grad``, ``jax.vmap`` (any field
@@ -216,8 +219,14 @@ def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -
     if not isinstance(scene, Scene):
         raise InputError("render() needs a Scene (default_scene(), load_scene(path) or Scene.from_dict(data)), "
                          f"got {type(scene).__name__}")
+    supersample = check_supersample(supersample)
     if is_traced(material, scene):
+        if supersample > 1:
+            raise InputError("render() supersamples concrete values only; inside jax.jit or jax.grad pass "
+                             "supersample=1 (or render a larger image and average its pixels)")
         return _render_traced(material, scene, geometry)
+    if supersample > 1:
+        return _render_supersampled(material, scene, geometry, supersample)
     geom = pixel_geometry(scene)
     idx = np.flatnonzero(geom.mask)
     # The same incidence as the fit computes (pbrfit.fitting), value for value: at roughness 0.05
@@ -227,11 +236,31 @@ def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx") -
                          light_arrays(scene))
     out = np.zeros((geom.mask.size, 3), np.float32)
     out[idx] = radiance_at(inc, material, geometry)
-    bad = int((~np.isfinite(out[idx])).any(-1).sum())
+    _check_finite(out[idx])
+    return out.reshape(*geom.mask.shape, 3)
+
+
+def _check_finite(radiance) -> None:
+    bad = int((~np.isfinite(radiance)).any(-1).sum())
     if bad:
         raise InputError(f"the render is not finite on {bad} sphere pixels (float32 overflow): the scene's "
                          "light powers or distances are too extreme; use units closer to the sphere's size")
-    return out.reshape(*geom.mask.shape, 3)
+
+
+def _render_supersampled(material: Material, scene: Scene, geometry: str, supersample: int) -> np.ndarray:
+    """:func:`render` of the mean of each pixel's rays (:func:`~pbrfit.geometry.subpixel_geometry`),
+    every pixel a ray of which meets the sphere; a ray that misses it adds 0."""
+    sub = subpixel_geometry(scene, supersample)
+    rays = supersample * supersample
+    hit = sub.mask.reshape(-1, rays)
+    idx = np.flatnonzero(hit.any(-1))
+    normal, position = (x.reshape(-1, rays, 3)[idx].reshape(-1, 3) for x in (sub.normal, sub.position))
+    inc = incidence_kept(normal, position, light_arrays(scene))
+    inc = inc._replace(radiance=np.asarray(inc.radiance) * hit[idx].reshape(-1, 1, 1))
+    out = np.zeros((hit.shape[0], 3), np.float32)
+    out[idx] = radiance_at(inc, material, geometry).reshape(len(idx), rays, 3).mean(1)
+    _check_finite(out[idx])
+    return out.reshape(*sub.mask.shape[:2], 3)
 
 
 def _render_traced(material: Material, scene: Scene, geometry: str):

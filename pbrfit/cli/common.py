@@ -84,6 +84,11 @@ def fit_options(args, dataset: bool = True) -> dict:
             raise InputError(f"--fresnel {args.fresnel} fits the specular workflow (its F0 or n, k are free); "
                              "drop --model or pass --model specular")
         given.update(fresnel=args.fresnel, model="specular")
+    if args.supersample != 1:
+        if dataset:
+            raise InputError("--supersample applies to single images of a scene; a dataset's photographs are "
+                             "fitted at pixel centres (drop --supersample)")
+        given.update(supersample=args.supersample)
     return given
 
 
@@ -93,6 +98,7 @@ def fit_one_dataset(args, path):
 
     if args.scene or args.mask:
         raise InputError("--scene and --mask apply to single images; a dataset carries its lights and mask")
+    options = fit_options(args)          # a bad option is named before the photographs are read
     dataset = load_dataset(path, encoding=args.encoding)
-    return dataset, fit_dataset(dataset, **fit_options(args), holdout=args.holdout or 0.0, seed=args.seed,
+    return dataset, fit_dataset(dataset, **options, holdout=args.holdout or 0.0, seed=args.seed,
                                 edge=args.edge, max_samples=args.max_samples)

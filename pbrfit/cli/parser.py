@@ -164,6 +164,9 @@ def _fit(sub):
                    help="camera unknowns to fit (default: none for an image, exposure for a dataset)")
     f.add_argument("--loss", choices=LOSSES,
                    help="least squares or a robust loss (default: linear for an image, huber for a dataset)")
+    f.add_argument("--supersample", type=int, default=1, metavar="S",
+                   help="images: render each pixel as the mean of SxS rays over its square, for highlights "
+                        "a few pixels wide (default 1: pixel centres; costs S^2)")
     f.add_argument("--holdout", type=float, help="datasets: fraction of images left out and predicted")
     f.add_argument("--seed", type=int, default=0, help="datasets: seed of the held-out choice (default 0)")
     f.add_argument("--max-samples", type=int,

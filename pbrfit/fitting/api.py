@@ -25,7 +25,8 @@ __all__ = ["diagnosed", "fit", "fit_batch"]
 
 def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlick-ggx",
         mask=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
-        rtol: float = 1e-4, atol: float = 1e-5, dtype: str = "float32", fresnel: str = "schlick") -> FitResult:
+        rtol: float = 1e-4, atol: float = 1e-5, dtype: str = "float32", fresnel: str = "schlick",
+        supersample: int = 1) -> FitResult:
     """Recover a material from an image of the scene's sphere.
 
     Parameters
@@ -59,10 +60,17 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
         ``"schlick"`` (the lecture's, default), ``"f82"`` (F0 and Hoffman's F82 tint, RGB each)
         or ``"conductor"`` (the exact Fresnel of a complex index ``eta + i k`` per channel; the
         result's F0 is theirs); the latter two in the specular workflow.
+    supersample
+        Rays per pixel side: each pixel is rendered as the mean of ``S x S`` rays over its
+        square (what a camera's pixel records: its area average), for highlights only a few
+        pixels wide (GGX alpha about 0.05 on a sphere a few dozen pixels across), where a
+        pixel-centre render differs from the image by several percent. Costs ``S^2`` times
+        the samples; 1 (default) renders pixel centres.
     """
     started = time.perf_counter()
-    options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype, fresnel=fresnel)
-    seen = scene_samples(scene, options.dtype)
+    options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype, fresnel=fresnel,
+                      supersample=supersample)
+    seen = scene_samples(scene, options.dtype, options.supersample)
     samples = image_samples(image, scene, mask, options.dtype, seen)
     sol = solve(samples.target, samples.weight, samples.incidence, coarse(len(samples.target)), options)
     result = to_result(sol, options, n_clipped=samples.n_clipped, seconds=time.perf_counter() - started)
@@ -100,7 +108,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
               masks=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
               rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 256,
               memory_budget: float = 512e6, devices=None, dtype: str = "float32",
-              threads: int | None = None, fresnel: str = "schlick") -> list:
+              threads: int | None = None, fresnel: str = "schlick", supersample: int = 1) -> list:
     """:func:`fit` over many images at once: vmapped, sharded over ``devices`` (all of JAX's
     devices by default, every host's in a multi-host run) with :mod:`jax.sharding`, in chunks
     so that memory stays bounded for any number of images.
@@ -117,7 +125,8 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     :mod:`pbrfit.fitting.schedule`, split between ``threads`` lane schedulers (2 by default;
     1 in a multi-host run, whose processes must issue their programs in the same order).
     """
-    options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype, fresnel=fresnel)
+    options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype, fresnel=fresnel,
+                      supersample=supersample)
     images = list(images)
     n = len(images)
     scenes = list(scenes) if isinstance(scenes, (list, tuple)) else [scenes] * n
@@ -136,7 +145,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     for i in range(n):
         try:
             if id(scenes[i]) not in seen:
-                seen[id(scenes[i])] = scene_samples(scenes[i], options.dtype)
+                seen[id(scenes[i])] = scene_samples(scenes[i], options.dtype, options.supersample)
             samples = image_samples(images[i], scenes[i], masks[i], options.dtype, seen[id(scenes[i])])
         except InputError as e:
             out[i] = FitFailure(str(e))

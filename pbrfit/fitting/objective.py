@@ -5,7 +5,8 @@ The render comes from the samples' :class:`~pbrfit.shading.ShadingTerms` (one pa
 lobe per evaluation, two for a Jacobian), and the camera scale ``k`` is solved in closed form
 inside (:meth:`~pbrfit.fitting.options.CameraScale.best`, variable projection), so the solver
 only sees the material's parameters. ``target`` is ``(3, N)``: the sample axis last, as in the
-shading terms.
+shading terms. Supersampled terms hold ``S`` rays per pixel (``(..., N * S)``): the render of a
+pixel is their mean (:func:`~pbrfit.geometry.pixel_mean`).
 """
 
 from __future__ import annotations
@@ -15,33 +16,36 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from ..geometry import pixel_mean
 from ..shading import radiance_from_terms
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
 __all__ = ["evaluate", "predict", "residuals", "scaled_residuals"]
 
 
-def predict(p, terms, model, geometry):
+def predict(p, terms, model, geometry, n_pixels=None):
     """The render ``(3, N)`` of parameter vector ``p`` at the samples of ``terms`` (``model``
-    a key of :data:`~pbrfit.fitting.options.PARAMETRISATIONS`)."""
+    a key of :data:`~pbrfit.fitting.options.PARAMETRISATIONS`), averaged over each of
+    ``n_pixels`` pixels' rays when given."""
     par = PARAMETRISATIONS[model]
     f0, diffuse, roughness = par.shading(p)
-    return radiance_from_terms(terms, f0, diffuse, roughness, par.fresnel_params(p), geometry=geometry,
+    pred = radiance_from_terms(terms, f0, diffuse, roughness, par.fresnel_params(p), geometry=geometry,
                                fresnel_kind=par.fresnel)
+    return pred if n_pixels is None else pixel_mean(pred, n_pixels)
 
 
 def residuals(p, args, model, geometry, scale="none"):
     """What the solver minimises: ``weight * (k * render - target)``, ``args`` being
     ``(target, weight, terms)``."""
     target, weight, terms = args
-    pred = predict(p, terms, model, geometry)
+    pred = predict(p, terms, model, geometry, target.shape[-1])
     return weight * (CAMERA_SCALES[scale].best(pred, target, weight)[:, None] * pred - target)
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
 def scaled_residuals(p, target, weight, terms, *, model, geometry, scale):
     """Camera scale and unweighted residuals ``k * render - image`` (what IRLS reweights)."""
-    pred = predict(p, terms, model, geometry)
+    pred = predict(p, terms, model, geometry, target.shape[-1])
     k = CAMERA_SCALES[scale].best(pred, target, weight)
     return k, k[:, None] * pred - target
 
@@ -57,7 +61,7 @@ def evaluate(p, target, weight, terms, *, model, geometry, scale):
     def explicit(q):
         pp, logk = q[:p.shape[0]], q[p.shape[0]:]
         kk = jnp.ones(3) if n_k == 0 else jnp.broadcast_to(jnp.exp(logk), (3,))
-        return (weight * (kk[:, None] * predict(pp, terms, model, geometry) - target)).reshape(-1)
+        return (weight * (kk[:, None] * predict(pp, terms, model, geometry, target.shape[-1]) - target)).reshape(-1)
 
     q = jnp.concatenate([p, jnp.log(jnp.maximum(k[:n_k], 1e-30))])
     d_f0, d_diffuse = jax.jacfwd(lambda pp: PARAMETRISATIONS[model].shading(pp)[:2])(p)     # each (3, P)

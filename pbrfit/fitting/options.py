@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..choices import ALPHA_MIN, check
+from ..choices import ALPHA_MIN, check, check_supersample
 from ..errors import InputError
 from ..material import ETA_MAX, F82_TINT_MAX, K_MAX, Material
 
@@ -185,7 +185,8 @@ class Options:
     active set) and tolerances (RMS norm, on the parameters and on the residuals in units of
     the image's mean); ``dtype`` the float width of the whole fit; ``irls_steps`` the most
     reweightings of a robust loss; ``fresnel`` the Fresnel curve (:data:`pbrfit.choices.FRESNELS`;
-    other than Schlick's in the specular workflow only)."""
+    other than Schlick's in the specular workflow only); ``supersample`` the rays per pixel side
+    (each pixel rendered as the mean of ``S x S`` rays: for highlights a few pixels wide)."""
 
     model: str = "metallic"
     geometry: str = "schlick-ggx"
@@ -197,6 +198,7 @@ class Options:
     dtype: str = "float32"
     irls_steps: int = 5
     fresnel: str = "schlick"
+    supersample: int = 1
 
     def __post_init__(self):
         for kind in ("model", "geometry", "fresnel", "scale", "loss"):
@@ -208,6 +210,7 @@ class Options:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise InputError(f"{name} must be a whole number >= 1, got {value!r}")
+        object.__setattr__(self, "supersample", check_supersample(self.supersample))
         for name in ("rtol", "atol"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value) \

@@ -14,7 +14,15 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import InputError, InputWarning
-from ..geometry import Incidence, LightArrays, PixelGeometry, incidence_kept, light_arrays, pixel_geometry
+from ..geometry import (
+    Incidence,
+    LightArrays,
+    PixelGeometry,
+    incidence_kept,
+    light_arrays,
+    pixel_geometry,
+    subpixel_geometry,
+)
 from ..imageio import Image
 from ..scene import Scene
 
@@ -31,7 +39,10 @@ NOTHING_LIT = ("the scene's lights reach no visible pixel of the sphere (each is
 
 class SceneSamples(NamedTuple):
     """What the scene alone decides: the sphere's pixels, the lights and the incidence at each
-    sphere pixel (the same for every image of the scene; a mask only changes weights)."""
+    sphere pixel (the same for every image of the scene; a mask only changes weights). With
+    supersampling, ``incidence`` holds ``S`` rays per pixel, pixel after pixel (``(N * S, L)``;
+    a ray that misses the sphere has zero radiance); the sphere's pixels are those whose centre
+    is on it."""
 
     geometry: PixelGeometry
     lights: LightArrays
@@ -48,16 +59,24 @@ class Samples(NamedTuple):
     n_clipped: int
 
 
-def scene_samples(scene: Scene, dtype: str = "float32") -> SceneSamples:
+def scene_samples(scene: Scene, dtype: str = "float32", supersample: int = 1) -> SceneSamples:
     """The :class:`SceneSamples` of ``scene``, in ``dtype`` (the geometry itself computed in
-    float64, not float32 values widened)."""
+    float64, not float32 values widened), with ``supersample x supersample`` rays per pixel
+    (:func:`~pbrfit.geometry.subpixel_geometry`; 1: the pixel centre)."""
     check_scene(scene)
     geom = pixel_geometry(scene, dtype)
     idx = np.flatnonzero(geom.mask)
     lights = light_arrays(scene)
     lights = lights._replace(**{k: np.asarray(v, dtype) for k, v in lights._asdict().items()})
-    inc = incidence_kept(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights)
-    return SceneSamples(geom, lights, inc)
+    if supersample == 1:
+        inc = incidence_kept(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights)
+        return SceneSamples(geom, lights, inc)
+    sub = subpixel_geometry(scene, supersample, dtype)
+    rays = supersample * supersample
+    normal, position = (x.reshape(-1, rays, 3)[idx].reshape(-1, 3) for x in (sub.normal, sub.position))
+    inc = incidence_kept(normal, position, lights)
+    hit = sub.mask.reshape(-1, rays)[idx].reshape(-1).astype(dtype)
+    return SceneSamples(geom, lights, inc._replace(radiance=np.asarray(inc.radiance) * hit[:, None, None]))
 
 
 def image_samples(image, scene: Scene, mask=None, dtype: str = "float32",
@@ -126,7 +145,8 @@ def check_finite(values, keep, name: str = "the image") -> None:
 def check_lit(inc: Incidence, weight, power, message: str = NOTHING_LIT) -> None:
     """Refuse a fit where no light of ``power`` ``(L, 3)`` reaches any usable sample (every
     parameter would be free)."""
-    lit = (np.asarray(inc.n_dot_l) > 0) & (np.asarray(power).max(-1) > 0)      # (N, L)
+    lit = (np.asarray(inc.n_dot_l) > 0) & (np.asarray(power).max(-1) > 0)      # (N, L), or (N * S, L)
+    lit = lit.reshape(len(weight), -1, lit.shape[-1]).any(1)                      # a pixel is lit by any ray
     if not np.any(lit[np.asarray(weight) > 0]):
         raise InputError(message)
 

@@ -198,18 +198,21 @@ def chunk_size(n_samples: int, n_params: int, budget_bytes: float) -> int:
 
 def pad_samples(items, n_samples: int, lanes: int):
     """The one padding rule of a batch: each fit's samples ``(target, weight, incidence)`` padded
-    to ``n_samples`` with zeros of weight 0 (they add nothing to any sum of the fit), and a
+    to ``n_samples`` with zeros of weight 0 (they add nothing to any sum of the fit; a
+    supersampled incidence to as many times its rays per pixel), and a
     batch of fewer fits than ``lanes`` padded with repeats of its last one, so that a short
     last chunk runs the same compiled lanes. Returns stacked ``target``, ``weight``,
     ``incidence`` with the batch axis first."""
-    def pad(x):
+    def pad(x, n=n_samples):
         x = np.asarray(x)
-        return np.concatenate([x, np.zeros((n_samples - len(x),) + x.shape[1:], x.dtype)])
+        return np.concatenate([x, np.zeros((n - len(x),) + x.shape[1:], x.dtype)])
 
     padded = list(items) + [items[-1]] * (lanes - len(items))
     target = np.stack([pad(t) for t, _, _ in padded])
     weight = np.stack([pad(w) for _, w, _ in padded])
-    inc = jax.tree_util.tree_map(lambda *a: np.stack([pad(x) for x in a]), *[i for _, _, i in padded])
+    rays = len(padded[0][2].n_dot_l) // len(padded[0][0])      # supersampled: rays per pixel
+    inc = jax.tree_util.tree_map(lambda *a: np.stack([pad(x, n_samples * rays) for x in a]),
+                                 *[i for _, _, i in padded])
     return target, weight, inc
 
 

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..brdf import DIELECTRIC_F0
+from ..geometry import pixel_mean
 from ..shading import specular_bases
 from .options import CAMERA_SCALES, ROUGHNESS_MIN
 
@@ -41,12 +42,13 @@ def profile_start(target, weight, terms, model, geometry, scale="none"):
     its bound, which would bend the others), and each candidate is scored with its best
     ``k``, as the solver will (closed form)."""
     w2 = jnp.square(weight)
-    a = terms.diffuse_basis
+    n = target.shape[-1]
+    a = pixel_mean(terms.diffuse_basis, n)
     dt = target.dtype
     free = scale != "none"
 
     def colours(r):
-        b, c = specular_bases(r, terms, geometry)
+        b, c = (pixel_mean(x, n) for x in specular_bases(r, terms, geometry))
         y = target - c
         aa, ab, bb = jnp.sum(w2 * a * a, -1), jnp.sum(w2 * a * b, -1), jnp.sum(w2 * b * b, -1)
         ay, by = jnp.sum(w2 * a * y, -1), jnp.sum(w2 * b * y, -1)
@@ -112,6 +114,8 @@ def profile_start(target, weight, terms, model, geometry, scale="none"):
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
 def coarse_start(target, weight, terms, coarse, *, model, geometry, scale="none"):
-    """:func:`profile_start` on the ``coarse`` samples."""
-    sub = jax.tree_util.tree_map(lambda x: x[..., coarse], (target, weight, terms))
-    return profile_start(*sub, model, geometry, scale)
+    """:func:`profile_start` on the ``coarse`` samples (pixels: all their rays)."""
+    rays = terms.diffuse_basis.shape[-1] // target.shape[-1]
+    sub = jax.tree_util.tree_map(lambda x: x[..., coarse], (target, weight))
+    ray_idx = (coarse[:, None] * rays + jnp.arange(rays)).reshape(-1)
+    return profile_start(*sub, jax.tree_util.tree_map(lambda x: x[..., ray_idx], terms), model, geometry, scale)
