@@ -7,7 +7,11 @@
   F0) and ``KHR_materials_specular`` (``specularColorFactor`` = F0 / that mean), which together
   reproduce the fitted RGB F0.
 * **MaterialX** (``.mtlx``): a ``standard_surface`` node (``base_color``, ``metalness``,
-  ``specular_roughness`` = roughness, ``specular_IOR``, ``specular_color``) and its material.
+  ``specular_roughness`` = roughness, ``specular_IOR``, ``specular_color``) and its material;
+  a fit with the F82 or the conductor curve becomes an OpenPBR ``open_pbr_surface`` metal
+  (``base_metalness`` 1, ``base_color`` = F0, ``specular_color`` = the F82 tint: OpenPBR's
+  metal Fresnel is Hoffman's F82-tint curve, the same as pbrfit's; a conductor's tint is its
+  exact F(82 deg) over Schlick's there), ``specular_roughness`` = roughness.
 * **Mitsuba 3** (``.xml`` whose root is one ``<bsdf version="3.0.0">``, and
   :func:`mitsuba_dict`): ``principled`` (``roughness``; Mitsuba's alpha = roughness^2), or
   ``roughconductor`` / ``roughplastic`` with ``alpha = roughness^2`` written out.
@@ -26,13 +30,15 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from .choices import F82_COS
 from .conventions import f0_to_ior
 from .errors import InputError
 from .files import missing, write_text
+from .ior import f0_from_ior, fresnel_reflectance
 from .material import Material, check_material_dict
 from .result import SCHEMA
 
-__all__ = ["FORMATS", "SCHEMA", "export", "gltf_document", "load_result", "materialx_document",
+__all__ = ["FORMATS", "SCHEMA", "export", "f82_tint_of", "gltf_document", "load_result", "materialx_document",
            "mitsuba_dict", "mitsuba_xml"]
 
 #: Export formats by name, and the extension each is written with.
@@ -145,12 +151,54 @@ def gltf_document(material: Material, name: str = "pbrfit material", warnings: l
 
 # --- MaterialX ------------------------------------------------------------------------------
 
+def f82_tint_of(material: Material) -> np.ndarray:
+    """The F82 tint of a material's Fresnel curve: its own (F82 curve), the exact ``F(1/7)``
+    of its ``eta + i k`` over Schlick's of its F0 there (conductor), 1 (Schlick)."""
+    if material.fresnel == "f82":
+        return np.asarray(material.f82_tint, np.float64)
+    if material.fresnel != "conductor":
+        return np.ones(3)
+    n = np.asarray(material.eta, np.float64) + 1j * np.asarray(material.k, np.float64)
+    f0 = f0_from_ior(n)
+    return fresnel_reflectance(n, F82_COS) / (f0 + (1.0 - f0) * (1.0 - F82_COS) ** 5)
+
+
+def _open_pbr(doc, material: Material, name: str, warnings: list[str]):
+    """The ``open_pbr_surface`` metal of an F82 or conductor fit."""
+    import MaterialX as mx
+
+    shader = doc.addNode("open_pbr_surface", f"{name}_surface", "surfaceshader")
+    tint = f82_tint_of(material)
+    if np.any(tint > 1.0):
+        warnings.append(f"OpenPBR's specular_color is a colour in [0, 1]; the F82 tint {_rgb_text(tint)} is "
+                        "written as it is (a renderer may clamp it)")
+    diffuse = np.asarray(material.albedo, np.float64)
+    if np.any(diffuse > 0.01):
+        warnings.append(f"OpenPBR's metal has no diffuse lobe: the fitted diffuse colour {_rgb_text(diffuse)} is "
+                        "not written")
+    shader.setInputValue("base_weight", 1.0)
+    shader.setInputValue("base_metalness", 1.0)
+    shader.setInputValue("base_color", mx.Color3(*map(float, material.f0)))
+    shader.setInputValue("specular_weight", 1.0)
+    shader.setInputValue("specular_color", mx.Color3(*map(float, tint)))
+    shader.setInputValue("specular_roughness", float(material.roughness))
+    return shader
+
+
+def _rgb_text(values) -> str:
+    return "(" + ", ".join(f"{v:.3g}" for v in values) + ")"
+
+
 def materialx_document(material: Material, name: str = "pbrfit_material", warnings: list[str] | None = None):
-    """A ``MaterialX.Document`` with a ``standard_surface`` shader and a surface material."""
+    """A ``MaterialX.Document`` with a ``standard_surface`` shader (or, for a fit with the F82 or
+    conductor curve, an ``open_pbr_surface`` metal) and a surface material."""
     import MaterialX as mx
 
     warnings = [] if warnings is None else warnings
     doc = mx.createDocument()
+    if material.fresnel != "schlick":
+        doc.addMaterialNode(name, _open_pbr(doc, material, name, warnings))
+        return doc
     shader = doc.addNode("standard_surface", f"{name}_surface", "surfaceshader")
     shader.setInputValue("base", 1.0)
     shader.setInputValue("base_color", mx.Color3(*map(float, material.albedo)))
@@ -273,10 +321,14 @@ def export(material: Material, path: str, fmt: str | None = None, *, result: dic
     warnings about what the format could not hold. The file is written atomically."""
     fmt = format_of(path, fmt)
     warnings: list[str] = []
-    if material.fresnel == "f82" or (material.fresnel == "conductor" and fmt in ("gltf", "materialx")):
+    if (material.fresnel == "f82" and fmt in ("gltf", "mitsuba")) or (material.fresnel == "conductor"
+                                                                       and fmt == "gltf"):
         what = "F82 tint" if material.fresnel == "f82" else "complex index (eta, k)"
-        warnings.append(f"the {fmt} export does not carry the fitted {what} yet: written with the material's F0 "
-                        "under Schlick's curve")
+        warnings.append(f"the {fmt} export does not carry the fitted {what}: written with the material's F0 "
+                        "under Schlick's curve (MaterialX's OpenPBR carries it: --to materialx)")
+    elif material.fresnel == "conductor" and fmt == "materialx":
+        warnings.append("OpenPBR carries a conductor as F0 and its F82 tint (Hoffman's curve), not eta and k: "
+                        "Mitsuba's roughconductor (--to mitsuba) keeps the exact curve")
     if fmt == "gltf":
         doc = gltf_document(material, warnings=warnings)
         text = doc.to_json()

@@ -140,6 +140,8 @@ def test_fresnel_modes(tmp_path):
     stdout = run_quick("fresnel_modes", out)
     data = files(out, "fresnel_modes.png", "fresnel_modes.csv")
     s = data["summary"]
-    assert s["conductor"]["max_f0_error"] < 0.01 and s["conductor"]["max_alpha_error"] < 0.03, s
-    assert s["conductor"]["median_f0_error"] < s["schlick"]["median_f0_error"]
+    for setup in ("grazing", "to 90"):
+        c = s[f"{setup}, conductor"]
+        assert c["max_f0_error"] < 0.01 and c["max_alpha_error"] < 0.03, s
+        assert c["median_f0_error"] < s[f"{setup}, schlick"]["median_f0_error"]
     assert f"Conclusion: fit metals with --fresnel {data['best']}" in stdout

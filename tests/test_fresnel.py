@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from pbrfit import Material, fit, render, write_image
+from pbrfit import InputError, Material, fit, render, write_image
 from pbrfit.brdf import (
     conductor_from_edge_tint,
     edge_tint_from_conductor,
@@ -139,34 +139,83 @@ def test_fresnel_from_the_command_line(tmp_path, capsys):
     assert "unknown fresnel 'fresnel'; choose one of schlick, f82, conductor" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("metal", ["Au", "Al", "Cr", "Cu"])
-def test_mitsuba_conductors_are_recovered_by_the_conductor_curve(metal):
-    """Mitsuba 3's roughconductor with its measured metals (RGB variant) at alpha 0.2 and 0.5:
-    the conductor fit gives F0 within 0.01 and alpha within 3 % (at 64x64 in
-    experiments/fresnel_modes.py: 0.0021 and 0.2 % at worst; here 48x48), Schlick's fit is
-    further off. The sphere's outer pixels
-    (n.v < 0.3) are left out: Mitsuba averages a pixel the silhouette crosses, pbrfit samples
-    its centre (there the two differ by up to 30 %; elsewhere by 0.1 %). At alpha 0.05 the
-    highlight spans a few pixels and the sampling differs by 4 %: not tested here."""
+def _mitsuba_metal(metal, alpha):
+    """Mitsuba's roughconductor of its measured ``metal`` (GGX ``alpha``), its eta, k and F0."""
     import mitsuba as mi
-
-    from pbrfit.geometry import pixel_geometry
     mi.set_variant("scalar_rgb")
-    scene = grazing_scene(48)
+    bsdf = {"type": "roughconductor", "material": metal, "alpha": alpha, "distribution": "ggx"}
+    params = mi.traverse(mi.load_dict(bsdf))
+    eta, k = np.array(params["eta.value"]), np.array(params["k.value"])
+    return bsdf, eta, k, np.asarray(f0_from_conductor(eta, k))
+
+
+def _inner(scene):
+    """The sphere's pixels with n.v > 0.3: the silhouette's, where a 48-pixel sphere's few
+    pixels see Mitsuba's and pbrfit's rays at angles too grazing to compare, left out."""
+    from pbrfit.geometry import pixel_geometry
     geom = pixel_geometry(scene)
-    inner = geom.mask & (geom.normal[..., 2] > 0.3)
-    for alpha in (0.2, 0.5):
-        bsdf = {"type": "roughconductor", "material": metal, "alpha": alpha, "distribution": "ggx"}
-        params = mi.traverse(mi.load_dict(bsdf))
-        eta, k = np.array(params["eta.value"]), np.array(params["k.value"])
-        f0 = np.asarray(f0_from_conductor(eta, k))
-        image = mitsuba_render(bsdf, scene)
-        exact = fit(image, scene, model="specular", geometry="smith-ggx", fresnel="conductor", mask=inner)
-        schlick = fit(image, scene, model="specular", geometry="smith-ggx", mask=inner)
+    return geom.mask & (geom.normal[..., 2] > 0.3)
+
+
+@pytest.mark.parametrize("metal", ["Au", "Al", "Cr", "Cu", "Ni_palik"])
+def test_mitsuba_conductors_are_recovered_by_the_conductor_curve(metal):
+    """Mitsuba 3's roughconductor with its measured metals (RGB variant) at alpha 0.05, 0.2 and
+    0.5, each pixel its square's average (box filter, 16x16 stratified rays), fitted with
+    ``supersample=4``: F0 within 0.01 and alpha within 3 % (measured at 48x48: 0.0037 and
+    1.1 % at worst, at alpha 0.05), Schlick's fit further off in F0. At alpha 0.05 the
+    highlight is a few pixels wide: pixel centres alone (``supersample=1``) miss the bounds
+    (gold: F0 0.034 off, alpha 2.3 %)."""
+    scene = grazing_scene(48)
+    inner = _inner(scene)
+    for alpha in (0.05, 0.2, 0.5):
+        bsdf, eta, k, f0 = _mitsuba_metal(metal, alpha)
+        image = mitsuba_render(bsdf, scene, footprint="area")
+        exact = fit(image, scene, model="specular", geometry="smith-ggx", fresnel="conductor", mask=inner,
+                    supersample=4)
+        schlick = fit(image, scene, model="specular", geometry="smith-ggx", mask=inner, supersample=4)
         assert exact.converged
         assert np.abs(np.subtract(exact.f0, f0)).max() < 0.01, (alpha, exact.f0, f0)
         assert exact.alpha == pytest.approx(alpha, rel=0.03)
         assert np.abs(np.subtract(schlick.f0, f0)).max() > np.abs(np.subtract(exact.f0, f0)).max()
+
+
+def test_mitsuba_metals_are_recovered_by_the_f82_curve_under_lights_to_90_degrees():
+    """The F82 curve on Mitsuba's measured metals at alpha 0.5 under lights 20-90 degrees from
+    the view (half vectors to 45 degrees): F0 within 0.01 and alpha within 3 % for all five
+    (measured: 0.005 at worst, chromium), where Schlick's curve is off by more than 0.01 on
+    chromium and nickel (0.020, 0.014). With lights further round (to 150 degrees) Hoffman's
+    curve itself departs from the exact one by up to 0.06 and its F0 by up to 0.03: fit
+    ``--fresnel conductor`` there (experiments/fresnel_modes.py)."""
+    scene = grazing_scene(48, thetas=(20, 45, 70, 90))
+    inner = _inner(scene)
+    worst = {}
+    for metal in ("Au", "Al", "Cr", "Cu", "Ni_palik"):
+        bsdf, eta, k, f0 = _mitsuba_metal(metal, 0.5)
+        image = mitsuba_render(bsdf, scene, footprint="area")
+        f82 = fit(image, scene, model="specular", geometry="smith-ggx", fresnel="f82", mask=inner, supersample=4)
+        schlick = fit(image, scene, model="specular", geometry="smith-ggx", mask=inner, supersample=4)
+        assert f82.converged and np.abs(np.subtract(f82.f0, f0)).max() < 0.01, (metal, f82.f0, f0)
+        assert f82.alpha == pytest.approx(0.5, rel=0.03)
+        worst[metal] = np.abs(np.subtract(schlick.f0, f0)).max()
+    assert worst["Cr"] > 0.01 and worst["Ni_palik"] > 0.01, worst
+
+
+def test_supersampling_fits_highlights_a_few_pixels_wide():
+    """A gold sphere at alpha 0.05 whose pixels are area averages (rendered 4x larger and
+    binned 4x4, 32x32): fitted at pixel centres, F0 is off by 0.14 and alpha by 55 %; with
+    ``supersample=4`` (the same rays) it comes back to float32 rounding, and ``render``'s own
+    ``supersample`` is the binned image."""
+    truth = Material.conductor(*GOLD, 0.05 ** 0.5)
+    scene = grazing_scene(32)
+    binned = render(truth, grazing_scene(128), geometry="smith-ggx").reshape(32, 4, 32, 4, 3).mean((1, 3))
+    supersampled = render(truth, scene, geometry="smith-ggx", supersample=4)
+    np.testing.assert_allclose(supersampled, binned, rtol=1e-4, atol=1e-5 * binned.max())
+    centres = fit(binned, scene, model="specular", geometry="smith-ggx", fresnel="conductor")
+    area = fit(binned, scene, model="specular", geometry="smith-ggx", fresnel="conductor", supersample=4)
+    assert np.abs(np.subtract(centres.f0, truth.f0)).max() > 0.05 and abs(centres.alpha / 0.05 - 1) > 0.2
+    np.testing.assert_allclose(area.f0, truth.f0, atol=2e-3)
+    assert area.alpha == pytest.approx(0.05, rel=0.01)
+    assert area.rms < 0.01 * centres.rms
 
 
 def test_a_conductor_fit_exported_to_mitsuba_renders_the_input(tmp_path):
@@ -230,3 +279,46 @@ def test_table_compares_fitted_f82_with_the_measured_one(tmp_path, capsys):
     assert fitted["f82_difference"] < 0.03
     assert main(["table", "--from-fits", str(tmp_path / "r.json"), "--material", "Al"]) == 0
     assert "| F82 (fit) | F82 (measured) | max F82 difference |" in capsys.readouterr().out
+
+
+def test_bad_supersampling_is_refused_by_name(tmp_path, capsys):
+    scene = grazing_scene(16)
+    image = np.zeros((16, 16, 3), np.float32)
+    for bad in (0, 17, 2.5, True):
+        with pytest.raises(InputError, match="supersample must be a whole number from 1 to 16"):
+            fit(image, scene, supersample=bad)
+        with pytest.raises(InputError, match="supersample must be a whole number from 1 to 16"):
+            render(Material.metallic_workflow((0.5, 0.5, 0.5), 0.0, 0.5), scene, supersample=bad)
+    write_image(tmp_path / "x.exr", image)
+    assert main(["fit", str(tmp_path / "x.exr"), "--supersample", "0"]) == 2
+    assert "supersample must be a whole number from 1 to 16 (rays per pixel side), got 0" in capsys.readouterr().err
+    (tmp_path / "d.json").write_text("{}")
+    assert main(["fit", str(tmp_path / "d.json"), "--supersample", "2"]) == 2
+    assert "--supersample applies to single images of a scene" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("material", [
+    Material.specular_workflow((0.91, 0.92, 0.92), (0.0, 0.0, 0.0), 0.3, f82_tint=(0.75, 0.8, 0.85)),
+    Material.conductor(*GOLD, 0.4),
+], ids=["f82", "conductor"])
+def test_materialx_carries_the_f82_tint_as_openpbr(tmp_path, material):
+    """F82 and conductor fits export as OpenPBR metals, which the MaterialX libraries validate:
+    ``base_color`` = F0 and ``specular_color`` = the F82 tint, with which OpenPBR's metal
+    Fresnel (Hoffman's curve) meets the material's own reflectance at 82 degrees."""
+    import MaterialX as mx
+
+    from pbrfit.brdf import F82_COS, fresnel
+    from pbrfit.exports import export, validate_materialx
+    warnings = export(material, str(tmp_path / "m.mtlx"))
+    text = (tmp_path / "m.mtlx").read_text()
+    assert validate_materialx(text)[0]
+    doc = mx.createDocument()
+    mx.readFromXmlString(doc, text)
+    shader = next(n for n in doc.getChildren() if n.getCategory() == "open_pbr_surface")
+    base, tint = (np.array(list(shader.getInputValue(n))) for n in ("base_color", "specular_color"))
+    assert shader.getInputValue("base_metalness") == 1.0
+    assert shader.getInputValue("specular_roughness") == pytest.approx(material.roughness, abs=1e-6)
+    np.testing.assert_allclose(base, material.f0, atol=1e-6)
+    own_82 = np.asarray(fresnel(F82_COS, np.asarray(material.f0), material.fresnel, material.fresnel_params()))
+    np.testing.assert_allclose(np.asarray(fresnel_f82(F82_COS, base, tint)), own_82, atol=1e-5)
+    assert any("eta and k" in w for w in warnings) == (material.fresnel == "conductor")
