@@ -197,3 +197,20 @@ def test_a_subsample_keeps_the_highlights(photo_set):
     assert sub.samples <= r["samples"] // 10 + N_LIGHTS
     assert abs(sub.material.roughness - SHINY_PLASTIC.roughness) < 0.01
     assert sub.holdout["relative_rms"] <= 1.1 * noise_floor(truth, sub.holdout["test_images"])
+
+
+def test_light_intensities_in_other_units_leave_the_material_as_it_is(tmp_path):
+    """light_intensities.txt given in units 64 times smaller (a unit slip: the images then read
+    64 times brighter than the lights explain): only the exposure changes, 64 times. Before the
+    start scaled k F0 down before taking kD = 1 - F0, this set ended on the roughness bound
+    with an exposure of 2e7 (the start's F0 exceeded 1 and sent the diffuse colour to its bound)."""
+    from pbrfit.photos import fit_dataset
+    simulate_photos(tmp_path, n_lights=32, size=72, radius_px=26.0, seed=4)
+    first = fit_dataset(load_dataset(tmp_path), model="metallic", holdout=0.5)
+    path = tmp_path / "light_intensities.txt"
+    rows = np.loadtxt(path) / 64.0
+    path.write_text("".join(" ".join(f"{v:.9g}" for v in row) + "\n" for row in rows))
+    slipped = fit_dataset(load_dataset(tmp_path), model="metallic", holdout=0.5)
+    assert slipped.converged and abs(slipped.material.roughness - SHINY_PLASTIC.roughness) < 0.01
+    np.testing.assert_allclose(slipped.material.albedo, first.material.albedo, rtol=0.01)
+    assert slipped.exposure == pytest.approx(64 * first.exposure, rel=0.01)

@@ -37,10 +37,11 @@ def profile_start(target, weight, terms, model, geometry, scale="none"):
     roughness, and (metallic workflow) the F0 and diffuse colour found are matched by the
     best of :data:`PROFILE_METALLIC` and its albedo.
 
-    Under an unknown camera ``scale`` the colours found are ``k`` times the material's: they
-    are divided by their largest value when it exceeds 1 (so that no colour starts clipped at
-    its bound, which would bend the others), and each candidate is scored with its best
-    ``k``, as the solver will (closed form)."""
+    Under an unknown camera ``scale`` the colours found are ``k`` times the material's: F0 and
+    ``u`` are divided by the largest of them when it exceeds 1 before the diffuse colour is
+    taken from ``u`` (whose ``1 - F0`` needs the material's F0), and the colours again by their
+    largest when it exceeds 1 (so that no colour starts clipped at its bound, which would bend
+    the others); each candidate is scored with its best ``k``, as the solver will (closed form)."""
     w2 = jnp.square(weight)
     n = target.shape[-1]
     a = pixel_mean(terms.diffuse_basis, n)
@@ -56,7 +57,11 @@ def profile_start(target, weight, terms, model, geometry, scale="none"):
         f0 = (aa * by - ab * ay) / det
         u = jnp.maximum((bb * ay - ab * by) / det, 0.0)
         if free:
+            # k F0 and k u are seen: scale both down first (kD = 1 - F0 needs F0 itself, not
+            # k F0, which at k >> 1 exceeds 1 and sent the diffuse colour to its bound)
             f0 = jnp.maximum(f0, 0.0)
+            s1 = jnp.maximum(1.0, jnp.maximum(jnp.max(f0), jnp.pi * jnp.max(u)))
+            f0, u = f0 / s1, u / s1
             diffuse = jnp.pi * u / jnp.maximum(1.0 - jnp.clip(f0, 0.0, 1.0), 1e-3)
             s = jnp.maximum(1.0, jnp.maximum(jnp.max(diffuse), jnp.max(f0)))
             return jnp.clip(f0 / s, 0.0, 1.0), jnp.clip(diffuse / s, 0.0, 1.0), b, c
