@@ -3,6 +3,8 @@
 The orthographic camera of :mod:`pbrfit.scene` looks along -z: the view direction (surface to
 camera) is ``(0, 0, 1)`` at every pixel, and pixel ``(row, col)`` has its centre at
 ``x = (col + 0.5 - width / 2) s``, ``y = (height / 2 - row - 0.5) s`` (row 0 at the top).
+The pinhole camera casts a ray from its position through each pixel centre (the scene's
+module docstring); the view direction is the ray's reversed, pixel by pixel.
 A supersampled pixel (:func:`subpixel_geometry`) is the mean of ``S x S`` rays on a regular grid
 inside its square (a box filter: the area average a camera's pixel records); a ray that
 misses the sphere adds 0. A light's direction points from the surface towards the light. Nothing here depends on the
@@ -23,35 +25,43 @@ from .tracing import register_pending
 
 register_pending()     # the scene and the material as pytrees, now that JAX is here (pbrfit.tracing)
 
-__all__ = ["Incidence", "LightArrays", "PixelGeometry", "incidence", "incidence_kept",
-           "light_arrays", "pixel_geometry", "pixel_mean", "safe_normalize", "subpixel_geometry", "traced_geometry",
-           "traced_lights"]
+__all__ = ["Incidence", "LightArrays", "PixelGeometry", "camera_frame", "incidence", "incidence_at",
+           "incidence_kept", "led_falloff", "light_arrays", "pixel_geometry", "pixel_mean", "safe_normalize",
+           "subpixel_geometry", "traced_geometry", "traced_lights"]
 
 
 class PixelGeometry(NamedTuple):
     """Where each pixel's camera ray meets the sphere: unit ``normal`` and ``position``
-    (``(H, W, 3)`` float32, world units) and ``mask`` (``(H, W)`` bool, True on the sphere)."""
+    (``(H, W, 3)`` float32, world units), ``mask`` (``(H, W)`` bool, True on the sphere) and,
+    for a pinhole camera, the unit ``view`` direction towards the camera (``(H, W, 3)``; None
+    for the orthographic camera, whose view is ``(0, 0, 1)`` everywhere)."""
 
     normal: np.ndarray
     position: np.ndarray
     mask: np.ndarray
+    view: np.ndarray | None = None
 
 
 @serialisable
 class LightArrays(NamedTuple):
     """A scene's lights as arrays, so new light values never recompile: ``vector`` is a point
     light's position or a directional light's unit direction (``(L, 3)``), ``power`` is
-    ``color * intensity`` or ``color * irradiance`` (``(L, 3)``), ``is_point`` is 1 or 0 (``(L,)``)."""
+    ``color * intensity`` or ``color * irradiance`` (``(L, 3)``), ``is_point`` is 1 or 0 (``(L,)``);
+    when any light is an LED, its unit ``axis`` ``(L, 3)`` and ``falloff`` ``(L,)`` (0: isotropic)."""
 
     vector: np.ndarray
     power: np.ndarray
     is_point: np.ndarray
+    axis: np.ndarray | None = None
+    falloff: np.ndarray | None = None
 
 
 def pixel_geometry(scene: Scene, dtype=np.float32, offset=(0.0, 0.0)) -> PixelGeometry:
-    """Intersect the orthographic camera rays with the sphere (computed in float64, returned
-    as ``dtype``), through the pixel centres or ``offset`` (right, down; in pixels) from them."""
+    """Intersect the camera rays with the sphere (computed in float64, returned as ``dtype``),
+    through the pixel centres or ``offset`` (right, down; in pixels) from them."""
     cam, sph = scene.camera, scene.sphere
+    if cam.projection == "perspective":
+        return _pinhole_geometry(scene, dtype, offset)
     s = cam.pixel_size
     x = (np.arange(cam.width) + 0.5 + offset[0] - cam.width / 2) * s
     y = (cam.height / 2 - np.arange(cam.height) - 0.5 - offset[1]) * s
@@ -66,13 +76,45 @@ def pixel_geometry(scene: Scene, dtype=np.float32, offset=(0.0, 0.0)) -> PixelGe
     return PixelGeometry(normal.astype(dtype), position.astype(dtype), mask)
 
 
+def camera_frame(camera):
+    """A pinhole camera's unit ``forward``, ``right`` and ``up`` vectors (world, float64):
+    right-handed, ``up`` the component of the camera's ``up`` across ``forward``."""
+    forward = np.subtract(camera.target, camera.position).astype(np.float64)
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, camera.up)
+    right /= np.linalg.norm(right)
+    return forward, right, np.cross(right, forward)
+
+
+def _pinhole_geometry(scene: Scene, dtype, offset) -> PixelGeometry:
+    """:func:`pixel_geometry` of the pinhole camera: the first hit of each pixel's ray."""
+    cam, sph = scene.camera, scene.sphere
+    forward, right, up = camera_frame(cam)
+    t = np.tan(np.radians(cam.fov) / 2.0) / (min(cam.width, cam.height) / 2.0)
+    x = (np.arange(cam.width) + 0.5 + offset[0] - cam.width / 2) * t
+    y = (cam.height / 2 - np.arange(cam.height) - 0.5 - offset[1]) * t
+    xx, yy = np.meshgrid(x, y)
+    d = forward + xx[..., None] * right + yy[..., None] * up
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    oc = np.subtract(cam.position, sph.center)
+    b = d @ oc                                       # ray o + s d meets |p - c| = R where
+    disc = b * b - (oc @ oc - sph.radius ** 2)       # s^2 + 2 b s + |oc|^2 - R^2 = 0
+    s = -b - np.sqrt(np.clip(disc, 0.0, None))
+    mask = (disc > 0) & (s > 0)
+    hit = np.asarray(cam.position) + s[..., None] * d
+    normal = np.where(mask[..., None], (hit - np.asarray(sph.center)) / sph.radius, np.array([0.0, 0.0, 1.0]))
+    normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+    position = np.array(sph.center) + sph.radius * normal
+    return PixelGeometry(normal.astype(dtype), position.astype(dtype), mask, (-d).astype(dtype))
+
+
 def subpixel_geometry(scene: Scene, supersample: int, dtype=np.float32) -> PixelGeometry:
     """:func:`pixel_geometry` of ``supersample x supersample`` rays per pixel, at the centres of
     a regular grid of sub-squares (row-major): ``normal``, ``position`` ``(H, W, S*S, 3)`` and
     ``mask`` ``(H, W, S*S)``, True where a ray meets the sphere. ``supersample=1`` is the centre."""
     steps = (np.arange(supersample) + 0.5) / supersample - 0.5
     rays = [pixel_geometry(scene, dtype, (dx, dy)) for dy in steps for dx in steps]
-    return PixelGeometry(*(np.stack(part, 2) for part in zip(*rays)))
+    return PixelGeometry(*(None if part[0] is None else np.stack(part, 2) for part in zip(*rays)))
 
 
 def pixel_mean(values, n_pixels: int):
@@ -93,8 +135,12 @@ def light_arrays(scene: Scene) -> LightArrays:
     gain = 2.0 ** scene.camera.exposure
     with np.errstate(over="ignore"):    # a power beyond float32 becomes inf: render() refuses it by name
         power = (np.asarray([l.power for l in scene.lights]) * gain).astype(np.float32)
-    return LightArrays(np.asarray(vector, np.float32), power,
-                       np.asarray([l.type == "point" for l in scene.lights], np.float32))
+    is_point = np.asarray([l.type == "point" for l in scene.lights], np.float32)
+    if all(l.axis is None for l in scene.lights):
+        return LightArrays(np.asarray(vector, np.float32), power, is_point)
+    axis = np.asarray([(0.0, 0.0, -1.0) if l.axis is None else l.axis for l in scene.lights], np.float32)
+    falloff = np.asarray([0.0 if l.axis is None else l.falloff for l in scene.lights], np.float32)
+    return LightArrays(np.asarray(vector, np.float32), power, is_point, axis, falloff)
 
 
 def safe_normalize(x):
@@ -116,11 +162,12 @@ class Incidence(NamedTuple):
 
 
 @jax.jit
-def incidence(normal, position, lights: LightArrays) -> Incidence:
+def incidence(normal, position, lights: LightArrays, view=None) -> Incidence:
     """Directions and radiance of every light at surface points ``(..., 3)``.
 
-    The view direction is ``(0, 0, 1)``; a point light's radiance is
-    ``color * intensity / d^2``, a directional light's ``color * irradiance``.
+    The view direction is ``view`` ``(..., 3)`` (a pinhole camera's), or ``(0, 0, 1)``; a point
+    light's radiance is ``color * intensity / d^2`` (times ``max(0, cos)^falloff`` of the angle
+    from an LED's axis), a directional light's ``color * irradiance``.
     """
     n = normal[..., None, :]                                     # (..., 1, 3)
     to_light = jnp.where(lights.is_point[:, None] > 0,
@@ -128,19 +175,48 @@ def incidence(normal, position, lights: LightArrays) -> Incidence:
                          lights.vector)                           # directional: its direction
     d2 = jnp.sum(to_light * to_light, -1)                        # (..., L)
     l = safe_normalize(to_light)
-    radiance = lights.power * jnp.where(lights.is_point > 0, 1.0 / d2, 1.0)[..., None]
-    v = jnp.array([0.0, 0.0, 1.0], dtype=l.dtype)
-    h = safe_normalize(v + l)
-    return Incidence(n_dot_v=jnp.broadcast_to(jnp.clip(n[..., 2], 0.0, 1.0), d2.shape),
+    spread = jnp.where(lights.is_point > 0, 1.0 / d2, 1.0)
+    if lights.falloff is not None:
+        spread = spread * led_falloff(-jnp.sum(l * lights.axis, -1), lights.falloff)
+    radiance = lights.power * spread[..., None]
+    if view is None:
+        v = jnp.array([0.0, 0.0, 1.0], dtype=l.dtype)
+        h = safe_normalize(v + l)
+        n_dot_v, h_dot_v = jnp.broadcast_to(jnp.clip(n[..., 2], 0.0, 1.0), d2.shape), h[..., 2]
+    else:
+        v = view[..., None, :]
+        h = safe_normalize(v + l)
+        n_dot_v, h_dot_v = jnp.clip(jnp.sum(n * v, -1), 0.0, 1.0), jnp.sum(h * v, -1)
+    return Incidence(n_dot_v=jnp.broadcast_to(n_dot_v, d2.shape),
                      n_dot_l=jnp.clip(jnp.sum(n * l, -1), 0.0, 1.0),
                      n_dot_h=jnp.clip(jnp.sum(n * h, -1), 0.0, 1.0),
-                     h_dot_v=jnp.clip(h[..., 2], 0.0, 1.0),
+                     h_dot_v=jnp.clip(h_dot_v, 0.0, 1.0),
                      radiance=radiance)
+
+
+def led_falloff(cos_axis, falloff):
+    """An LED's relative intensity ``max(0, cos_axis)^falloff`` towards a point at ``cos_axis``
+    from its axis; ``falloff`` 0 is isotropic (1 everywhere, behind the LED too). Safe to
+    differentiate (no ``0^0``, no power of a negative)."""
+    lit = cos_axis > 0
+    base = jnp.where(lit, cos_axis, 1.0)
+    return jnp.where(falloff > 0, jnp.where(lit, base ** falloff, 0.0), 1.0)
 
 
 #: :func:`incidence` as the host calls it: from a program kept between runs when the command
 #: line asks (:mod:`pbrfit.aot`).
 incidence_kept = kept(incidence, "geometry.incidence")
+
+
+def incidence_at(geom: PixelGeometry, idx, lights: LightArrays, program=incidence_kept) -> Incidence:
+    """:func:`incidence` at the pixels ``idx`` (flat indices of ``H x W``) of ``geom``, or at
+    all their rays for a :func:`subpixel_geometry` (pixel after pixel), through ``program``."""
+    h, w = geom.mask.shape[:2]
+
+    def take(x):
+        return None if x is None else x.reshape(h * w, -1, 3)[idx].reshape(-1, 3)
+
+    return program(take(geom.normal), take(geom.position), lights, take(geom.view))
 
 
 # --- the same, traced: every number of the scene may be a JAX tracer (pbrfit.tracing) ----------
@@ -150,6 +226,8 @@ def traced_geometry(scene: Scene) -> PixelGeometry:
     centre and radius (the image size is static). Off the sphere the normal is ``(0, 0, 1)``
     and the square root is taken of 0, so that no NaN reaches a gradient through ``where``."""
     cam, sph = scene.camera, scene.sphere
+    if cam.projection == "perspective":
+        return _traced_pinhole(scene)
     s = 2.0 * jnp.asarray(cam.extent) / min(cam.width, cam.height)
     x = (jnp.arange(cam.width) + 0.5 - cam.width / 2) * s
     y = (cam.height / 2 - jnp.arange(cam.height) - 0.5) * s
@@ -163,6 +241,29 @@ def traced_geometry(scene: Scene) -> PixelGeometry:
     return PixelGeometry(normal, center + sph.radius * normal, mask)
 
 
+def _traced_pinhole(scene: Scene) -> PixelGeometry:
+    """:func:`traced_geometry` of the pinhole camera, differentiable in its position, target,
+    up and fov too; a ray that misses takes the discriminant 0 (no NaN in a gradient)."""
+    cam, sph = scene.camera, scene.sphere
+    o, center = jnp.asarray(cam.position), jnp.asarray(sph.center)
+    forward = safe_normalize(jnp.asarray(cam.target) - o)
+    right = safe_normalize(jnp.cross(forward, jnp.asarray(cam.up)))
+    up = jnp.cross(right, forward)
+    t = jnp.tan(jnp.radians(jnp.asarray(cam.fov)) / 2.0) / (min(cam.width, cam.height) / 2.0)
+    x = (jnp.arange(cam.width) + 0.5 - cam.width / 2) * t
+    y = (cam.height / 2 - jnp.arange(cam.height) - 0.5) * t
+    xx, yy = jnp.meshgrid(x, y)
+    d = safe_normalize(forward + xx[..., None] * right + yy[..., None] * up)
+    oc = o - center
+    b = d @ oc
+    disc = b * b - (oc @ oc - sph.radius ** 2)
+    s = -b - jnp.sqrt(jnp.where(disc > 0, disc, 0.0))
+    mask = (disc > 0) & (s > 0)
+    normal = jnp.where(mask[..., None], (o + s[..., None] * d - center) / sph.radius,
+                       jnp.array([0.0, 0.0, 1.0], d.dtype))
+    return PixelGeometry(normal, center + sph.radius * normal, mask, -d)
+
+
 def traced_lights(scene: Scene) -> LightArrays:
     """:func:`light_arrays` in JAX: each light's position or direction, colour, intensity or
     irradiance and the camera's exposure may be traced (the light types are static)."""
@@ -171,4 +272,8 @@ def traced_lights(scene: Scene) -> LightArrays:
                        for l in scene.lights])
     gain = 2.0 ** jnp.asarray(scene.camera.exposure)
     is_point = np.asarray([l.type == "point" for l in scene.lights], np.float32)
-    return LightArrays(vector, power * gain, is_point)
+    if all(l.axis is None for l in scene.lights):
+        return LightArrays(vector, power * gain, is_point)
+    axis = jnp.stack([jnp.asarray((0.0, 0.0, -1.0) if l.axis is None else l.axis) for l in scene.lights])
+    falloff = jnp.stack([jnp.asarray(0.0 if l.axis is None else l.falloff) for l in scene.lights])
+    return LightArrays(vector, power * gain, is_point, safe_normalize(axis), falloff)

@@ -1,9 +1,10 @@
 """Reference renders of pbrfit's scenes by Mitsuba 3 (the test extra): an independent renderer
 to measure pbrfit's model and fits against.
 
-The scene is pbrfit's: the orthographic camera on +z, the sphere, the point and directional
-lights (a directional light's ``direction`` points towards the light in pbrfit and along its
-travel in Mitsuba: it is negated). Each light is rendered alone and the images summed, because
+The scene is pbrfit's: the orthographic camera on +z or the pinhole camera (Mitsuba's
+``perspective`` sensor, ``fov_axis: "smaller"``), the sphere, the point and directional lights
+(a directional light's ``direction`` points towards the light in pbrfit and along its travel in
+Mitsuba: it is negated). Each light is rendered alone and the images summed, because
 Mitsuba's direct integrator picks one emitter at random per sample. A pixel is sampled near
 its centre (``footprint="centre"``: a narrow Gaussian filter), as pbrfit renders it by default,
 or averaged over its square (``"area"``: a box filter and stratified samples), as a camera's
@@ -57,13 +58,19 @@ def mitsuba_render(bsdf, scene: Scene, *, spp: int = 256, variant: str = "scalar
         else:
             emitter = {"type": "directional", "direction": [-x for x in light.direction],
                        "irradiance": {"type": "rgb", "value": list(light.power)}}
+        if light.axis is not None and light.falloff > 0:
+            raise ValueError("Mitsuba has no cos^falloff LED; render isotropic point lights")
+        if cam.projection == "perspective":
+            sensor = {"type": "perspective", "fov": cam.fov, "fov_axis": "smaller",
+                      "to_world": T().look_at(origin=list(cam.position), target=list(cam.target), up=list(cam.up))}
+        else:
+            sensor = {"type": "orthographic",
+                      "to_world": T().look_at(origin=[0, 0, 10], target=[0, 0, 0], up=[0, 1, 0])
+                      @ T().scale([cam.extent, cam.extent, 1])}
+        sensor.update(film={"type": "hdrfilm", "width": cam.width, "height": cam.height, "rfilter": rfilter,
+                            "pixel_format": "rgb"}, sampler=sampler)
         d = {"type": "scene", "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
-             "sensor": {"type": "orthographic",
-                        "to_world": T().look_at(origin=[0, 0, 10], target=[0, 0, 0], up=[0, 1, 0])
-                        @ T().scale([cam.extent, cam.extent, 1]),
-                        "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height,
-                                 "rfilter": rfilter, "pixel_format": "rgb"},
-                        "sampler": sampler},
+             "sensor": sensor,
              "sphere": {"type": "sphere", "center": list(scene.sphere.center), "radius": scene.sphere.radius,
                         "bsdf": bsdf},
              "light": emitter}

@@ -1,18 +1,28 @@
-"""Scenes: an orthographic camera, one sphere and a list of lights, as data.
+"""Scenes: a camera (orthographic or pinhole), one sphere and a list of lights, as data.
 
 Conventions (also in the README)
 --------------------------------
-* Right-handed world: x right, y up, z towards the camera. The camera sits on +z and looks
-  towards -z; the view direction (surface to camera) is ``(0, 0, 1)`` at every pixel.
+* Right-handed world: x right, y up, z towards the camera. The orthographic camera (the
+  default) sits on +z and looks towards -z; the view direction (surface to camera) is
+  ``(0, 0, 1)`` at every pixel.
 * The orthographic image spans ``[-extent, extent]`` along its shorter axis; pixels are square,
   so a non-square image extends the longer axis. Pixel ``(row, col)`` has its centre at
   ``x = (col + 0.5 - width / 2) * s``, ``y = (height / 2 - row - 0.5) * s`` with
   ``s = 2 extent / min(width, height)``: row 0 is the top of the image (largest y).
+* A pinhole camera (``"projection": "perspective"``) sits at ``position`` (default
+  ``(0, 0, 5)``) looking at ``target`` (default the origin) with ``up`` (default +y) upwards
+  in the image; ``fov`` (degrees) spans the shorter image axis (Mitsuba's ``fov_axis:
+  "smaller"``). Pixel ``(row, col)``'s ray leaves the camera through
+  ``forward + t ((col + 0.5 - width / 2) right + (height / 2 - row - 0.5) up') / (min(width,
+  height) / 2)``, ``t = tan(fov / 2)``: the view direction changes across the image.
 * ``camera.exposure`` (stops, default 0) scales what the image records: ``2**exposure``
   times the radiance leaving the sphere.
 * Light positions are in world units. A point light delivers ``color * intensity / d^2`` to a
   surface point at distance ``d``; a directional light delivers ``color * irradiance``, and its
-  ``direction`` points **from the surface towards the light**.
+  ``direction`` points **from the surface towards the light**. A point light with an ``axis``
+  (the way it faces) and a ``falloff`` is an LED: its intensity towards a point at angle
+  ``theta`` from the axis is ``intensity * max(0, cos theta)^falloff`` (near-field photometric
+  stereo's model; falloff 0 is isotropic).
 
 A scene is written as JSON::
 
@@ -38,7 +48,7 @@ from .errors import InputError
 from .files import missing
 from .tracing import register_when_jax
 
-__all__ = ["Camera", "Light", "Scene", "Sphere", "default_scene", "is_finite", "load_json", "load_scene",
+__all__ = ["PROJECTIONS", "Camera", "Light", "Scene", "Sphere", "default_scene", "is_finite", "load_json", "load_scene",
            "parse_scene", "show_json"]
 
 _MAX_PIXELS = 8192
@@ -47,20 +57,43 @@ _MAX_PIXELS = 8192
 MAX_MAGNITUDE = 1e15
 
 
+#: A camera's projections: orthographic (the default) or a pinhole.
+PROJECTIONS = ("orthographic", "perspective")
+
+
 @dataclasses.dataclass(frozen=True)
 class Camera:
-    """Orthographic camera on +z looking towards -z; see the module docstring."""
+    """Orthographic camera on +z looking towards -z, or a pinhole (``projection="perspective"``
+    at ``position`` looking at ``target``, ``fov`` degrees along the shorter image axis); see
+    the module docstring."""
 
     width: int = 256
     height: int = 256
     extent: float = 1.0
     #: Exposure in stops: the image records ``2**exposure`` times the scene's radiance.
     exposure: float = 0.0
+    projection: str = "orthographic"
+    #: The pinhole's fields (None for the orthographic camera; a scene file's defaults:
+    #: position (0, 0, 5), target the origin, up +y).
+    fov: float | None = None
+    position: tuple[float, float, float] | None = None
+    target: tuple[float, float, float] | None = None
+    up: tuple[float, float, float] | None = None
 
     @property
     def pixel_size(self) -> float:
-        """World-space size of one (square) pixel."""
+        """World-space size of one (square) pixel of the orthographic camera."""
         return 2.0 * self.extent / min(self.width, self.height)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {"width": self.width, "height": self.height}
+        if self.projection == "perspective":
+            out.update(projection="perspective", fov=self.fov, position=list(self.position),
+                       target=list(self.target), up=list(self.up))
+        else:
+            out["extent"] = self.extent
+        out["exposure"] = self.exposure
+        return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,6 +121,10 @@ class Light:
     intensity: float | None = None
     direction: tuple[float, float, float] | None = None
     irradiance: float | None = None
+    #: A point light's facing (unit vector, from the light outwards) and the exponent of its
+    #: ``cos^falloff`` fall-off: an LED. None and 0: isotropic.
+    axis: tuple[float, float, float] | None = None
+    falloff: float | None = None
 
     def __post_init__(self):
         need = {"point": ("position", "intensity"), "directional": ("direction", "irradiance")}.get(self.type)
@@ -100,6 +137,8 @@ class Light:
                 raise InputError(f"a {self.type} light needs {name}=...; pass it by keyword")
         if len(self.color) != 3 or len(getattr(self, need[0])) != 3:
             raise InputError(f"a light's color and {need[0]} are 3 numbers each; pass them by keyword")
+        if self.axis is not None and self.falloff is None:
+            object.__setattr__(self, "falloff", 1.0)        # an LED's default: cos^1
 
     @property
     def power(self) -> tuple[float, float, float]:
@@ -109,8 +148,9 @@ class Light:
 
     def to_dict(self) -> dict[str, Any]:
         if self.type == "point":
+            led = {} if self.axis is None else {"axis": list(self.axis), "falloff": self.falloff}
             return {"type": "point", "position": list(self.position), "color": list(self.color),
-                    "intensity": self.intensity}
+                    "intensity": self.intensity, **led}
         return {"type": "directional", "direction": list(self.direction),
                 "color": list(self.color), "irradiance": self.irradiance}
 
@@ -133,11 +173,11 @@ class Scene:
         """The same scene seen by a camera of another resolution (same extent)."""
         height = width if height is None else height
         camera = dataclasses.replace(self.camera, width=int(width), height=int(height))
-        return Scene.from_dict({**self.to_dict(), "camera": dataclasses.asdict(camera)})
+        return Scene.from_dict({**self.to_dict(), "camera": camera.to_dict()})
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "camera": dataclasses.asdict(self.camera),
+            "camera": self.camera.to_dict(),
             "sphere": {"center": list(self.sphere.center), "radius": self.sphere.radius},
             "lights": [light.to_dict() for light in self.lights],
         }
@@ -338,18 +378,10 @@ class _Fields:
 def parse_scene(data: Any, source: str) -> Scene:
     """Validate a parsed JSON scene (``source`` names it in errors): :meth:`Scene.from_dict`."""
     top = _Fields(data, "scene", source, {"camera", "sphere", "lights"})
-    cam = _Fields(data.get("camera", {}), "camera", source, {"width", "height", "extent", "exposure"})
-    width = cam.number("width", 256, positive=True, integer=True)
-    height = cam.number("height", width, positive=True, integer=True)
-    if max(width, height) > _MAX_PIXELS:
-        cam.fail(f"camera size {width}x{height} is larger than {_MAX_PIXELS} pixels on a side; use a smaller image")
-    exposure = cam.number("exposure", 0.0)
-    if abs(exposure) > 64:
-        cam.fail(f"camera.exposure must be within [-64, 64] stops, got {exposure:g}")
-    camera = Camera(width, height, cam.number("extent", 1.0, positive=True), exposure)
-
     sph = _Fields(data.get("sphere", {}), "sphere", source, {"center", "radius"})
     sphere = Sphere(sph.vector("center", (0.0, 0.0, 0.0)), sph.number("radius", 1.0, positive=True))
+    camera = _camera(data.get("camera", {}), source, sphere)
+    exposure = camera.exposure
 
     if "lights" not in data:
         top.fail("missing field lights; add a list with at least one light")
@@ -367,40 +399,98 @@ def parse_scene(data: Any, source: str) -> Scene:
             top.fail(f"missing field {where}.type; add \"type\": \"point\" or \"directional\"")
         kind = raw["type"]
         if kind == "point":
-            f = _Fields(raw, where, source, {"type", "position", "color", "intensity"})
+            f = _Fields(raw, where, source, {"type", "position", "color", "intensity", "axis", "falloff"})
             position = f.vector("position")
             distance = math.dist(position, sphere.center)
             if distance <= sphere.radius:
                 f.fail(f"{where}.position {list(position)} is inside the sphere (distance {distance:g} "
                        f"<= radius {sphere.radius:g}); move the light outside it")
+            axis, falloff = None, None
+            if "axis" in raw or "falloff" in raw:
+                if "axis" not in raw:
+                    f.fail(f"{where}.falloff needs {where}.axis, the way the LED faces; add it as [x, y, z]")
+                axis = _unit(f.vector("axis", nonzero=True))
+                falloff = f.number("falloff", 1.0, minimum=0.0)
+                if falloff > MAX_FALLOFF:
+                    f.fail(f"{where}.falloff must be at most {MAX_FALLOFF:g} (cos^falloff), got {falloff:g}")
             lights.append(Light("point", f.vector("color", (1.0, 1.0, 1.0), nonnegative=True),
-                                position=position, intensity=f.number("intensity", minimum=0.0)))
+                                position=position, intensity=f.number("intensity", minimum=0.0),
+                                axis=axis, falloff=falloff))
         elif kind == "directional":
             f = _Fields(raw, where, source, {"type", "direction", "color", "irradiance"})
-            d = np.asarray(f.vector("direction", nonzero=True))
-            d = d / np.abs(d).max()          # so that a tiny vector's norm does not underflow
             lights.append(Light("directional", f.vector("color", (1.0, 1.0, 1.0), nonnegative=True),
-                                direction=tuple(float(x) for x in d / np.linalg.norm(d)),
+                                direction=_unit(f.vector("direction", nonzero=True)),
                                 irradiance=f.number("irradiance", minimum=0.0)))
         else:
             top.fail(f"{where}.type must be \"point\" or \"directional\", got {show_json(kind)}")
-    _check_gain(cam, exposure, lights)
+    _check_gain(source, exposure, lights)
     return Scene(camera, sphere, tuple(lights))
 
 
-def _check_gain(cam: _Fields, exposure: float, lights: list[Light]) -> None:
+#: The steepest LED fall-off a scene may give (``cos^falloff``; an LED of a 10-degree beam is about 90).
+MAX_FALLOFF = 1000.0
+
+
+def _unit(v) -> tuple[float, float, float]:
+    """``v`` over its length (scaled first, so that a tiny vector's norm does not underflow)."""
+    d = np.asarray(v, np.float64)
+    d = d / np.abs(d).max()
+    return tuple(float(x) for x in d / np.linalg.norm(d))
+
+
+def _camera(data: Any, source: str, sphere: Sphere) -> Camera:
+    """The camera of a scene JSON, checked field by field."""
+    projection = data.get("projection", "orthographic") if isinstance(data, dict) else "orthographic"
+    if projection not in PROJECTIONS:
+        raise InputError(f"{source}: camera.projection must be \"orthographic\" or \"perspective\", got "
+                         f"{show_json(projection)}")
+    if projection == "perspective" and "extent" in data:
+        raise InputError(f"{source}: camera.extent is the orthographic camera's; a perspective camera takes fov "
+                         "(degrees): drop extent")
+    fields = {"width", "height", "exposure", "projection"}
+    fields |= {"fov", "position", "target", "up"} if projection == "perspective" else {"extent"}
+    cam = _Fields(data, "camera", source, fields)
+    width = cam.number("width", 256, positive=True, integer=True)
+    height = cam.number("height", width, positive=True, integer=True)
+    if max(width, height) > _MAX_PIXELS:
+        cam.fail(f"camera size {width}x{height} is larger than {_MAX_PIXELS} pixels on a side; use a smaller image")
+    exposure = cam.number("exposure", 0.0)
+    if abs(exposure) > 64:
+        cam.fail(f"camera.exposure must be within [-64, 64] stops, got {exposure:g}")
+    if projection == "orthographic":
+        return Camera(width, height, cam.number("extent", 1.0, positive=True), exposure)
+    fov = cam.number("fov")
+    if not 0 < fov < 180:
+        cam.fail(f"camera.fov must be within (0, 180) degrees (along the shorter image axis), got {fov:g}")
+    position, target = cam.vector("position", (0.0, 0.0, 5.0)), cam.vector("target", (0.0, 0.0, 0.0))
+    up = cam.vector("up", (0.0, 1.0, 0.0), nonzero=True)
+    forward = np.subtract(target, position)
+    if not np.any(forward):
+        cam.fail("camera.target is the camera's position; look at a point away from it")
+    if np.linalg.norm(np.cross(forward / np.linalg.norm(forward), _unit(up))) < 1e-6:
+        cam.fail(f"camera.up {list(up)} is along the viewing direction; give a direction across it (e.g. [0, 1, 0])")
+    distance = math.dist(position, sphere.center)
+    if distance <= sphere.radius:
+        cam.fail(f"camera.position {list(position)} is inside the sphere (distance {distance:g} <= radius "
+                 f"{sphere.radius:g}); move the camera outside it")
+    return Camera(width, height, 1.0, exposure, "perspective", fov, position, target, up)
+
+
+def _check_gain(source: str, exposure: float, lights: list[Light]) -> None:
     """The image records ``2**exposure`` times each light's power: refuse a product float32
     cannot fit through (its squares overflow beyond about 1e19), naming the exposure."""
     for i, light in enumerate(lights):
         gain = 2.0 ** exposure * max(light.power)
         if gain > MAX_MAGNITUDE:
-            cam.fail(f"camera.exposure {exposure:g} stops times lights[{i}]'s power is {gain:.3g}, beyond the "
-                     f"{MAX_MAGNITUDE:g} pbrfit renders in float32; exposure is in stops (2**exposure), "
-                     "not a linear gain: lower it")
+            raise InputError(f"{source}: camera.exposure {exposure:g} stops times lights[{i}]'s power is "
+                             f"{gain:.3g}, beyond the {MAX_MAGNITUDE:g} pbrfit renders in float32; exposure is in "
+                             "stops (2**exposure), not a linear gain: lower it")
 
 
 # the scene as a JAX pytree (pbrfit.tracing): numbers are leaves, what fixes shapes is static
-register_when_jax(Camera, ["extent", "exposure"], ["width", "height"])
+register_when_jax(Camera, ["extent", "exposure", "fov", "position", "target", "up"],
+                  ["width", "height", "projection"])
 register_when_jax(Sphere, ["center", "radius"], [])
-register_when_jax(Light, ["color", "position", "intensity", "direction", "irradiance"], ["type"])
+register_when_jax(Light, ["color", "position", "intensity", "direction", "irradiance", "axis", "falloff"],
+                  ["type"])
 register_when_jax(Scene, ["camera", "sphere", "lights"], [])

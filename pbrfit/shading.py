@@ -38,7 +38,7 @@ from .geometry import (
     Incidence,
     LightArrays,
     incidence,
-    incidence_kept,
+    incidence_at,
     light_arrays,
     pixel_geometry,
     subpixel_geometry,
@@ -232,8 +232,7 @@ def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx", s
     # The same incidence as the fit computes (pbrfit.fitting), value for value: at roughness 0.05
     # one float32 rounding step of n.h changes the GGX peak by a few percent, so a render and a
     # fit that rounded n.h differently would disagree at the highlight.
-    inc = incidence_kept(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx],
-                         light_arrays(scene))
+    inc = incidence_at(geom, idx, light_arrays(scene))
     out = np.zeros((geom.mask.size, 3), np.float32)
     out[idx] = radiance_at(inc, material, geometry)
     _check_finite(out[idx])
@@ -254,8 +253,7 @@ def _render_supersampled(material: Material, scene: Scene, geometry: str, supers
     rays = supersample * supersample
     hit = sub.mask.reshape(-1, rays)
     idx = np.flatnonzero(hit.any(-1))
-    normal, position = (x.reshape(-1, rays, 3)[idx].reshape(-1, 3) for x in (sub.normal, sub.position))
-    inc = incidence_kept(normal, position, light_arrays(scene))
+    inc = incidence_at(sub, idx, light_arrays(scene))
     inc = inc._replace(radiance=np.asarray(inc.radiance) * hit[idx].reshape(-1, 1, 1))
     out = np.zeros((hit.shape[0], 3), np.float32)
     out[idx] = radiance_at(inc, material, geometry).reshape(len(idx), rays, 3).mean(1)
@@ -281,11 +279,11 @@ def _render_traced(material: Material, scene: Scene, geometry: str):
     if not is_traced(scene):
         geom = pixel_geometry(scene)
         idx = np.flatnonzero(geom.mask)
-        inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], light_arrays(scene))
+        inc = incidence_at(geom, idx, light_arrays(scene), incidence)
         radiance = radiance_from_terms(shading_terms(inc), f0, diffuse, material.roughness, params,
                                        geometry=geometry, fresnel_kind=material.fresnel).T
         return jnp.zeros((geom.mask.size, 3), radiance.dtype).at[idx].set(radiance).reshape(*geom.mask.shape, 3)
     geom = traced_geometry(scene)
-    inc = incidence(geom.normal, geom.position, traced_lights(scene))
+    inc = incidence(geom.normal, geom.position, traced_lights(scene), geom.view)
     radiance = outgoing_radiance(inc, f0, diffuse, material.roughness, geometry, material.fresnel, params)
     return jnp.where(geom.mask[..., None], radiance, 0.0)

@@ -119,10 +119,14 @@ def light_directions(n: int) -> np.ndarray:
 def simulate_photos(folder: str | os.PathLike, material: Material = SHINY_PLASTIC, *, layout: str = "diligent",
                     n_lights: int = 96, size: int = 112, radius_px: float = 40.0, bits: int = 16,
                     exposure: float = 2.2, white_balance=(1.0, 1.0, 1.0), full_well: float = 20000.0,
-                    read_noise: float = 1e-4, seed: int = 0, force: bool = False) -> dict:
+                    read_noise: float = 1e-4, seed: int = 0, near: float | None = None, falloff: float = 2.0,
+                    force: bool = False) -> dict:
     """Write a photograph set of ``material`` as a camera would record it, and return its truth.
 
-    One directional light per image (:func:`light_directions`), each of a slightly different
+    One directional light per image (:func:`light_directions`); with ``near``, an LED instead,
+    ``near`` sphere radii from the sphere's centre in that direction, facing 10 degrees off the
+    centre with ``cos^falloff`` (intensity ``near^2``: about unit irradiance; in the DiLiGenT
+    layout ``light_positions.txt`` and ``light_axes.txt``, not in the CSE 455 one). Each of a slightly different
     RGB intensity (written to ``light_intensities.txt`` in the DiLiGenT layout, folded into the
     light's colour in the JSON layout, and left unknown in the CSE 455 layout, where it is 1);
     a sphere of ``radius_px`` off the image centre; the camera records ``exposure *
@@ -152,10 +156,14 @@ def simulate_photos(folder: str | os.PathLike, material: Material = SHINY_PLASTI
     gain = exposure * np.asarray(white_balance, float)
     maxcode = 2 ** bits - 1
     stem = {"diligent": "{i:03d}.png", "cse455": "sphere.{i}.png", "json": "view{i:03d}.png"}[layout]
+    if near is not None and layout == "cse455":
+        raise InputError("the CSE 455 layout holds light directions only; simulate near lights with layout "
+                         "\"diligent\" or \"json\"")
+    lights = [{"type": "directional", "direction": d.tolist(), "irradiance": 1.0} for d in dirs] if near is None \
+        else _leds(dirs, np.asarray(base.sphere.center), near, falloff, rng)
     names, stats = [], []
-    for i, d in enumerate(dirs):
-        scene = Scene.from_dict({**base.to_dict(), "lights": [
-            {"type": "directional", "direction": d.tolist(), "irradiance": 1.0}]}, "simulated scene")
+    for i, light in enumerate(lights):
+        scene = Scene.from_dict({**base.to_dict(), "lights": [light]}, "simulated scene")
         clean = render(material, scene).astype(np.float64) * intensities[i] * gain
         var = clean / full_well + read_noise ** 2 + 1.0 / (12.0 * maxcode ** 2)
         recorded = np.round(np.clip(clean + rng.normal(size=clean.shape) * np.sqrt(var - 1.0 / (12.0 * maxcode ** 2)),
@@ -170,21 +178,39 @@ def simulate_photos(folder: str | os.PathLike, material: Material = SHINY_PLASTI
     write_image(os.path.join(folder, mask_name), mask.astype(np.float32), encoding="linear", bits=8, force=force)
     if layout == "diligent":
         write_text(os.path.join(folder, "filenames.txt"), "".join(n + "\n" for n in names), force=force)
-        write_text(os.path.join(folder, "light_directions.txt"), _rows(dirs), force=force)
+        if near is None:
+            write_text(os.path.join(folder, "light_directions.txt"), _rows(dirs), force=force)
+        else:
+            write_text(os.path.join(folder, "light_positions.txt"), _rows([l["position"] for l in lights]),
+                       force=force)
+            write_text(os.path.join(folder, "light_axes.txt"), _rows([[*l["axis"], l["falloff"]] for l in lights]),
+                       force=force)
         write_text(os.path.join(folder, "light_intensities.txt"), _rows(intensities), force=force)
     elif layout == "cse455":
         write_text(os.path.join(folder, "lights.txt"), f"{n_lights}\n" + _rows(dirs), force=force)
     else:
-        spec = {"images": [{"file": n, "lights": [{"type": "directional", "direction": d.tolist(),
-                                                  "color": c.tolist(), "irradiance": 1.0}]}
-                           for n, d, c in zip(names, dirs, intensities)],
+        spec = {"images": [{"file": n, "lights": [{**light, "color": c.tolist()}]}
+                           for n, light, c in zip(names, lights, intensities)],
                 "mask": mask_name, "encoding": "linear"}
         _write_json(os.path.join(folder, "dataset.json"), spec, force)
-    truth = {"material": material.to_dict(), "layout": layout, "exposure": exposure,
+    truth = {"material": material.to_dict(), "layout": layout, "near": near, "exposure": exposure,
              "white_balance": list(white_balance), "bits": bits, "full_well": full_well,
              "read_noise": read_noise, "center_px": list(center), "radius_px": radius_px, "images": stats}
     _write_json(os.path.join(folder, "truth.json"), truth, force)
     return truth
+
+
+def _leds(dirs, center, near: float, falloff: float, rng) -> list[dict]:
+    """LEDs ``near`` radii from ``center`` along ``dirs``, each facing 10 degrees off the centre
+    (towards a random side), of intensity ``near^2``."""
+    out = []
+    for d in dirs:
+        side = np.cross(d, rng.normal(size=3))
+        side /= np.linalg.norm(side)
+        axis = -np.cos(np.radians(10.0)) * d + np.sin(np.radians(10.0)) * side
+        out.append({"type": "point", "position": (center + near * d).tolist(), "intensity": near ** 2,
+                    "axis": axis.tolist(), "falloff": falloff})
+    return out
 
 
 def noise_floor(truth: dict, files=None) -> float:

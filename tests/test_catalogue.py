@@ -433,7 +433,7 @@ DATASET_FIELDS = [
     ("sphere unknown field", {"sphere": {"center_px": [32, 32], "radius_px": 30, "radius": 1}},
      "sphere has unknown field 'radius' beside center_px; allowed: center_px, radius_px"),
     ("camera size", {"sphere": {"center": [0, 0, 0], "radius": 1}, "camera": {"width": 64}},
-     "camera may hold extent and exposure only (its size is the images' size)"),
+     "camera may not hold width or height (its size is the images' size)"),
     ("light intensity", {"images0": {"file": "a.exr", "lights": [{**LIGHTS[0], "intensity": -1}]}},
      "images[0]: lights[0].intensity must be >= 0, got -1"),
     ("lights behind", {"images0": {"file": "a.exr", "lights": [{**LIGHTS[0], "position": [0, 0, -4]}]}},

@@ -210,7 +210,7 @@ def test_dataset_json_point_lights_are_checked_against_the_real_sphere(tmp_path,
     bad_camera = {**spec, "sphere": {"center": [0, 0, 0], "radius": 1}, "camera": {"width": 10}}
     (tmp_path / "cam.json").write_text(json.dumps(bad_camera))
     assert main(["fit", str(tmp_path / "cam.json")]) == 2
-    assert "camera may hold extent and exposure only" in capsys.readouterr().err
+    assert "camera may not hold width or height" in capsys.readouterr().err
     (tmp_path / "latin1.json").write_bytes('{"images": "\xe9"}'.encode("latin-1"))
     assert main(["fit", str(tmp_path / "latin1.json")]) == 2
     assert "cannot read dataset file" in capsys.readouterr().err

@@ -18,7 +18,7 @@ from ..geometry import (
     Incidence,
     LightArrays,
     PixelGeometry,
-    incidence_kept,
+    incidence_at,
     light_arrays,
     pixel_geometry,
     subpixel_geometry,
@@ -67,15 +67,12 @@ def scene_samples(scene: Scene, dtype: str = "float32", supersample: int = 1) ->
     geom = pixel_geometry(scene, dtype)
     idx = np.flatnonzero(geom.mask)
     lights = light_arrays(scene)
-    lights = lights._replace(**{k: np.asarray(v, dtype) for k, v in lights._asdict().items()})
+    lights = lights._replace(**{k: np.asarray(v, dtype) for k, v in lights._asdict().items() if v is not None})
     if supersample == 1:
-        inc = incidence_kept(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], lights)
-        return SceneSamples(geom, lights, inc)
+        return SceneSamples(geom, lights, incidence_at(geom, idx, lights))
     sub = subpixel_geometry(scene, supersample, dtype)
-    rays = supersample * supersample
-    normal, position = (x.reshape(-1, rays, 3)[idx].reshape(-1, 3) for x in (sub.normal, sub.position))
-    inc = incidence_kept(normal, position, lights)
-    hit = sub.mask.reshape(-1, rays)[idx].reshape(-1).astype(dtype)
+    inc = incidence_at(sub, idx, lights)
+    hit = sub.mask.reshape(len(geom.mask.ravel()), -1)[idx].reshape(-1).astype(dtype)
     return SceneSamples(geom, lights, inc._replace(radiance=np.asarray(inc.radiance) * hit[:, None, None]))
 
 

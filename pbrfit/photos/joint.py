@@ -266,6 +266,7 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
     if len(idx) == 0:
         raise InputError("no pixel of the sphere is left to fit (check the mask and the sphere's position)")
     normal, position = geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx]
+    view_dir = None if geom.view is None else geom.view.reshape(-1, 3)[idx]     # a pinhole camera's
     n_lights = max(len(dataset.views[v].lights) for v in view_ids)
     dark = Light("directional", (0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0), irradiance=0.0)
     per_view = None if max_samples is None else max(1, max_samples // len(view_ids))
@@ -275,7 +276,7 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
         view = dataset.views[v]
         lights = light_arrays(Scene(scene.camera, scene.sphere,
                                     tuple(view.lights) + (dark,) * (n_lights - len(view.lights))))
-        lights = lights._replace(**{k: np.asarray(x, dtype) for k, x in lights._asdict().items()})
+        lights = lights._replace(**{k: np.asarray(x, dtype) for k, x in lights._asdict().items() if x is not None})
         t = view.image.pixels.reshape(-1, 3)[idx]
         check_finite(t, np.ones(len(idx), bool), f"image {view.name}")
         c = view.image.clipped.ravel()[idx]
@@ -283,7 +284,7 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
         rows = np.arange(len(idx))
         if per_view is not None and per_view < len(idx):
             rows, w = _subsample(t, w, per_view)
-        inc = incidence_kept(normal[rows], position[rows], lights)
+        inc = incidence_kept(normal[rows], position[rows], lights, None if view_dir is None else view_dir[rows])
         check_lit(inc, np.ones(len(rows)), lights.power,
                   f"{dataset.source}: no light of {view.name} reaches a visible pixel of the sphere (each is "
                   "behind it or has zero power): nothing to fit; fix its lights or leave the image out")

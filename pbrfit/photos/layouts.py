@@ -6,7 +6,10 @@ Two layouts are read by :func:`load_dataset` (and ``pbrfit fit DIR``):
   name per line), ``light_directions.txt`` (one unit vector per line, camera coordinates: x
   right, y up, z towards the camera), optionally ``light_intensities.txt`` (RGB per image; the
   pixels are divided by them) and ``mask.png``. Images are linear (16-bit PNG) unless told
-  otherwise. Each light is directional with irradiance 1.
+  otherwise. Each light is directional with irradiance 1; or, with ``light_positions.txt``
+  instead (near lights: one ``x y z`` per line, in the dataset's world units, below), a point
+  light of intensity 1 there, an LED when ``light_axes.txt`` gives its facing ``x y z`` and
+  optionally its ``falloff`` (a 4th number, default 1: ``cos^falloff``) per line.
 * **pbrfit's dataset JSON**::
 
       {"images": [{"file": "a.png", "lights": [LIGHT, ...]}, ...],
@@ -46,7 +49,7 @@ from ..imageio import Image, read_image, read_mask
 from ..scene import Light, Scene, load_json, parse_scene, show_json
 from .sphere import place_sphere
 
-__all__ = ["Dataset", "View", "load_dataset", "numbered_images", "read_directions"]
+__all__ = ["Dataset", "View", "load_dataset", "numbered_images", "read_directions", "read_rows"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,19 +96,48 @@ def read_directions(path: str) -> np.ndarray:
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+def read_rows(path: str, what: str, widths=(3,), check=math.isfinite) -> list[list[float]]:
+    """Rows of numbers, one per line, of one of ``widths`` numbers each passing ``check``;
+    an :class:`InputError` names the first bad line and what it should hold."""
+    rows = []
+    for i, line in enumerate(read_lines(path, "light file"), 1):
+        try:
+            v = [float(x) for x in line.split()]
+        except ValueError:
+            v = []
+        if len(v) not in widths or not all(map(check, v)):
+            raise InputError(f"{path}, line {i}: expected {what}, got {line.strip()!r}")
+        rows.append(v)
+    return rows
+
+
+def _near_lights(folder: str, n: int) -> list[dict] | None:
+    """The point lights of ``light_positions.txt`` (LEDs with ``light_axes.txt``) as scene
+    lights, or None when the folder has no positions."""
+    ppath, apath = os.path.join(folder, "light_positions.txt"), os.path.join(folder, "light_axes.txt")
+    if not os.path.exists(ppath):
+        if os.path.exists(apath):
+            raise InputError(f"{folder} has light_axes.txt but no light_positions.txt; LED axes need the LEDs' "
+                             "positions (one x y z per line)")
+        return None
+    positions = read_rows(ppath, "three finite numbers x y z (a light's position)")
+    lights = [{"type": "point", "position": p, "intensity": 1.0} for p in positions]
+    if os.path.exists(apath):
+        axes = read_rows(apath, "x y z of an LED's facing and optionally its falloff (4 finite numbers)", (3, 4))
+        if len(axes) != len(positions):
+            raise InputError(f"{apath}: {len(axes)} lines for {len(positions)} light positions; one per light")
+        for light, a in zip(lights, axes):
+            light.update(axis=a[:3], falloff=a[3] if len(a) == 4 else 1.0)
+    if len(lights) != n:
+        raise InputError(f"{folder}: {len(lights)} light positions for {n} images; light_positions.txt needs one "
+                         "line per image of filenames.txt")
+    return lights
+
+
 def read_intensities(path: str) -> np.ndarray:
     """RGB light intensities, one ``r g b`` per line, each finite and > 0. Raises
     :class:`InputError` naming the bad line (a line of six numbers is not two lights)."""
-    rows = []
-    for i, line in enumerate(read_lines(path, "light file"), 1):
-        parts = line.split()
-        try:
-            v = [float(x) for x in parts]
-        except ValueError:
-            v = []
-        if len(v) != 3 or not all(math.isfinite(x) and x > 0 for x in v):
-            raise InputError(f"{path}, line {i}: expected three finite numbers r g b > 0, got {line.strip()!r}")
-        rows.append(v)
+    rows = read_rows(path, "three finite numbers r g b > 0", check=lambda x: math.isfinite(x) and x > 0)
     return np.asarray(rows, float).reshape(-1, 3)
 
 
@@ -128,7 +160,9 @@ def _load_diligent(folder: str, encoding) -> Dataset:
     names = read_lines(names_path, "image list")
     if not names:
         raise InputError(f"{names_path} lists no image; add one image name per line")
-    directions = read_directions(os.path.join(folder, "light_directions.txt"))
+    near = _near_lights(folder, len(names))
+    directions = read_directions(os.path.join(folder, "light_directions.txt")) if near is None else np.zeros(
+        (len(names), 3))
     if len(directions) != len(names):
         raise InputError(f"{folder}: {len(directions)} light directions for {len(names)} images; "
                          "light_directions.txt needs one line per image of filenames.txt")
@@ -147,11 +181,17 @@ def _load_diligent(folder: str, encoding) -> Dataset:
                              "or remove its line")
         img = read_image(path, encoding=encoding or "linear")
         img = dataclasses.replace(img, pixels=(img.pixels / rgb).astype(np.float32))
-        views.append(View(name, img, (_directional(d),)))
+        views.append(View(name, img, () if near else (_directional(d),)))
     _check_views(views, folder)
     mpath = os.path.join(folder, "mask.png")
     mask = read_mask(mpath, views[0].image.shape) if os.path.exists(mpath) else None
-    return Dataset(tuple(views), place_sphere(views, mask, None, None, folder), mask, folder, sphere_given=False)
+    scene = place_sphere(views, mask, None, None, folder)
+    if near:
+        sphere = {"center": list(scene.sphere.center), "radius": scene.sphere.radius}
+        views = [dataclasses.replace(v, lights=parse_scene({"sphere": sphere, "lights": [light]},
+                                                            f"{folder}/light_positions.txt, line {i + 1}").lights)
+                 for i, (v, light) in enumerate(zip(views, near))]
+    return Dataset(tuple(views), scene, mask, folder, sphere_given=False)
 
 
 _DATASET_FIELDS = {"images", "encoding", "mask", "sphere", "camera"}

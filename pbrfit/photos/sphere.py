@@ -117,7 +117,10 @@ def place_sphere(views, mask, sphere_spec, camera_spec, where) -> Scene:
             raise InputError(f"{where}: sphere.radius_px must be > 0, got {r:g}")
         return sphere_scene(w, h, (float(center[0]), float(center[1])), float(r))
     if camera_spec is not None and (not isinstance(camera_spec, dict) or {"width", "height"} & set(camera_spec)):
-        raise InputError(f"{where}: camera may hold extent and exposure only (its size is the images' size)")
+        raise InputError(f"{where}: camera may not hold width or height (its size is the images' size)")
+    if not sphere_spec and isinstance(camera_spec, dict) and camera_spec.get("projection") == "perspective":
+        raise InputError(f"{where}: a perspective camera needs the sphere in world units (\"sphere\": {{\"center\", "
+                         "\"radius\"}}); pbrfit does not yet find it from the mask under perspective")
     if sphere_spec:   # world units, as in a scene file
         scene = parse_scene({"camera": {"width": w, "height": h, **(camera_spec or {})},
                               "sphere": sphere_spec,

@@ -1,0 +1,238 @@
+"""Real capture set-ups (issue: a pinhole camera, near point lights, ...): the pinhole camera's
+rays, scenes and fits under perspective against Mitsuba 3's ``perspective`` sensor, and LED
+point lights (``cos^falloff``) in scenes and in photograph sets.
+
+Tolerances: ray geometry is float64 (1e-9); renders are float32 (1e-5 relative); against
+Mitsuba, the bounds are the issue's (F0 within 0.03, alpha within 10 %), measured with margin
+(F0 0.003, alpha 1.4 % at 48x48).
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from pbrfit import InputError, Material, Scene, fit, render
+from pbrfit.cli import main
+from pbrfit.geometry import pixel_geometry
+from pbrfit.synthetic import SHINY_PLASTIC, noise_floor, simulate_photos
+
+LIGHTS = [{"type": "point", "position": [2, 2, 4], "intensity": 16},
+          {"type": "point", "position": [-3, 0.5, 3], "intensity": 8},
+          {"type": "point", "position": [0.5, -2.5, 3], "intensity": 6}]
+
+
+def pinhole(size=48, **camera):
+    """The issue's set-up: a pinhole at fov 40 degrees, 4 radii from the unit sphere."""
+    return Scene.from_dict({"camera": {"projection": "perspective", "fov": 40, "position": [0, 0, 4],
+                                       "width": size, **camera}, "lights": LIGHTS})
+
+
+def test_pinhole_rays_meet_the_sphere_where_the_camera_sees_it():
+    scene = pinhole(64, height=40, position=[0.7, -0.4, 3.5], target=[0.1, 0.05, 0.0])
+    geom = pixel_geometry(scene, np.float64)
+    cam = np.array(scene.camera.position)
+    on = geom.mask
+    p, n, v = geom.position[on], geom.normal[on], geom.view[on]
+    np.testing.assert_allclose(np.linalg.norm(p, axis=-1), 1.0, atol=1e-9)            # on the sphere
+    np.testing.assert_allclose(n, p, atol=1e-9)                                        # unit sphere at 0
+    to_cam = (cam - p) / np.linalg.norm(cam - p, axis=-1, keepdims=True)
+    np.testing.assert_allclose(v, to_cam, atol=1e-9)                                   # the ray, reversed
+    assert np.all(np.sum(n * v, -1) > 0)                                               # the near side
+    # the silhouette: the sphere subtends asin(R / D) from the camera, fov 40 along the 40 rows
+    centre = pinhole(201)
+    rows = pixel_geometry(centre).mask[100]
+    radius_px = rows.sum() / 2
+    assert radius_px == pytest.approx(np.tan(np.arcsin(1 / 4)) / np.tan(np.radians(20)) * 100.5, abs=1.0)
+    # the view direction changes across the image; the orthographic one does not
+    left, right = (pixel_geometry(centre).view[100, c] for c in (60, 140))
+    assert np.degrees(np.arccos(np.dot(left, right))) > 10
+
+
+def test_scenes_hold_a_pinhole_camera_and_leds_and_name_bad_ones():
+    data = {"camera": {"projection": "perspective", "fov": 35.0, "position": [0, 1, 5], "target": [0, 0, 0],
+                       "up": [0, 1, 0], "width": 32, "height": 24, "exposure": 0.5},
+            "lights": [{"type": "point", "position": [1, 1, 3], "intensity": 9, "axis": [0, 0, -2], "falloff": 3}]}
+    scene = Scene.from_dict(data)
+    again = Scene.from_dict(json.loads(json.dumps(scene.to_dict())))
+    assert again == scene and scene.lights[0].axis == (0.0, 0.0, -1.0)
+    assert Scene.from_dict({"lights": LIGHTS}).to_dict()["camera"] == {"width": 256, "height": 256, "extent": 1.0,
+                                                                      "exposure": 0.0}
+    bad = [({"projection": "perspective"}, "missing field camera.fov"),
+           ({"projection": "perspective", "fov": 180}, "camera.fov must be within (0, 180) degrees"),
+           ({"projection": "perspective", "fov": 40, "extent": 2}, "camera.extent is the orthographic camera's"),
+           ({"projection": "perspective", "fov": 40, "up": [0, 0, 1]}, "camera.up [0.0, 0.0, 1.0] is along"),
+           ({"projection": "perspective", "fov": 40, "position": [0, 0, 0.5]}, "camera.position [0.0, 0.0, 0.5] "
+                                                                              "is inside the sphere"),
+           ({"projection": "fisheye"}, 'camera.projection must be "orthographic" or "perspective"')]
+    for camera, message in bad:
+        with pytest.raises(InputError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")
+                           .replace("]", r"\]").replace(".", r"\.")):
+            Scene.from_dict({"camera": camera, "lights": LIGHTS})
+    with pytest.raises(InputError, match=r"lights\[0\]\.falloff needs lights\[0\]\.axis"):
+        Scene.from_dict({"lights": [{"type": "point", "position": [1, 1, 3], "intensity": 9, "falloff": 2}]})
+    with pytest.raises(InputError, match=r"lights\[0\]\.falloff must be >= 0"):
+        Scene.from_dict({"lights": [{"type": "point", "position": [1, 1, 3], "intensity": 9, "axis": [0, 0, -1],
+                                     "falloff": -1}]})
+
+
+def test_an_led_is_its_isotropic_light_times_cos_to_the_power_of_its_falloff():
+    led = {"type": "point", "position": [1.5, 1.0, 2.5], "intensity": 12.0, "axis": [-0.3, -0.2, -1.0],
+           "falloff": 3.5}
+    iso = {k: v for k, v in led.items() if k not in ("axis", "falloff")}
+    material = Material.metallic_workflow((0.7, 0.5, 0.3), 0.2, 0.4)
+    a, b = (render(material, Scene.from_dict({"camera": {"width": 40}, "lights": [light]})) for light in (led, iso))
+    geom = pixel_geometry(Scene.from_dict({"camera": {"width": 40}, "lights": [iso]}), np.float64)
+    lit = geom.mask & (b.sum(-1) > 1e-3 * b.max())
+    to_p = geom.position[lit] - np.array(led["position"])
+    axis = np.array(led["axis"]) / np.linalg.norm(led["axis"])
+    expected = np.clip(to_p @ axis / np.linalg.norm(to_p, axis=-1), 0, None) ** led["falloff"]
+    np.testing.assert_allclose(a[lit] / b[lit], np.repeat(expected[:, None], 3, 1), rtol=2e-5)
+
+
+def test_a_perspective_render_is_mitsubas():
+    """Mitsuba 3's perspective sensor (fov_axis "smaller") and pbrfit's pinhole: the same image
+    (box-filtered Mitsuba against supersample=4; measured 0.12 % summed absolute difference),
+    on a non-square image whose rows and columns would show any flip."""
+    from pbrfit.reference import mitsuba_render
+    scene = pinhole(40, height=30, position=[0.3, 0.2, 4.0])
+    bsdf = {"type": "roughconductor", "material": "Au", "alpha": 0.2, "distribution": "ggx"}
+    import mitsuba as mi
+    mi.set_variant("scalar_rgb")
+    params = mi.traverse(mi.load_dict(bsdf))
+    ours = render(Material.conductor(np.array(params["eta.value"]), np.array(params["k.value"]), 0.2 ** 0.5), scene,
+                  geometry="smith-ggx", supersample=4)
+    theirs = mitsuba_render(bsdf, scene, footprint="area")
+    assert np.abs(theirs - ours).sum() / theirs.sum() < 0.005
+
+
+@pytest.mark.parametrize("name", ["gold", "black dielectric"])
+def test_perspective_fits_of_mitsuba_spheres_and_the_orthographic_misfit(name):
+    """Gold at alpha 0.2 and a black dielectric (roughplastic, no diffuse, index 1.5), rendered
+    by Mitsuba with a pinhole at fov 40 degrees 4 radii away, fitted with the pinhole scene:
+    F0 within 0.03 and alpha within 10 % (measured 0.0024 / 1.4 % and 0.0008 / 1.3 %). The
+    same image fitted as orthographic (the sphere's silhouette matched) is off: gold F0 by
+    0.098 and alpha 8.7 %, the dielectric's alpha 16 %, each with 20x the residual."""
+    import mitsuba as mi
+
+    from pbrfit.brdf import f0_from_conductor
+    from pbrfit.reference import mitsuba_render
+    mi.set_variant("scalar_rgb")
+    if name == "gold":
+        bsdf = {"type": "roughconductor", "material": "Au", "alpha": 0.2, "distribution": "ggx"}
+        params = mi.traverse(mi.load_dict(bsdf))
+        f0 = np.asarray(f0_from_conductor(np.array(params["eta.value"]), np.array(params["k.value"])))
+    else:
+        bsdf = {"type": "roughplastic", "diffuse_reflectance": {"type": "rgb", "value": [0, 0, 0]}, "int_ior": 1.5,
+                "alpha": 0.2, "distribution": "ggx", "nonlinear": False}
+        f0 = np.full(3, 0.04)
+    scene = pinhole(48)
+    image = mitsuba_render(bsdf, scene, footprint="area")
+    r = fit(image, scene, model="specular", geometry="smith-ggx")
+    assert r.converged
+    assert np.abs(np.subtract(r.f0, f0)).max() < 0.03
+    assert r.alpha == pytest.approx(0.2, rel=0.10)
+    extent = np.tan(np.radians(20)) / np.tan(np.arcsin(1 / 4))         # the same silhouette
+    ortho = fit(image, Scene.from_dict({"camera": {"width": 48, "extent": float(extent)}, "lights": LIGHTS}),
+                model="specular", geometry="smith-ggx")
+    assert ortho.rms > 10 * r.rms
+    assert abs(ortho.alpha / 0.2 - 1) > 3 * abs(r.alpha / 0.2 - 1)
+
+
+def test_the_pinhole_render_is_differentiable_in_the_camera():
+    """Traced and concrete renders agree (float32), and d(image)/d(fov, position) is finite
+    differences' (float64)."""
+    import jax
+    import jax.numpy as jnp
+    scene = pinhole(20, height=16, position=[0.2, 0.1, 4.0])
+    material = Material.metallic_workflow((0.8, 0.6, 0.3), 0.7, 0.5)
+    traced = jax.jit(render)(material, scene)
+    np.testing.assert_allclose(np.asarray(traced), render(material, scene), rtol=1e-4, atol=1e-5)
+    with jax.enable_x64(True):
+        weights = jax.random.uniform(jax.random.PRNGKey(1), (16, 20, 3), jnp.float64)
+
+        def loss(fov, x):
+            cam = scene.camera.__class__(**{**scene.camera.__dict__, "fov": fov,
+                                            "position": (x, scene.camera.position[1], scene.camera.position[2])})
+            return jnp.sum(weights * render(material, Scene(cam, scene.sphere, scene.lights)))
+
+        g = jax.grad(loss, argnums=(0, 1))(jnp.float64(40.0), jnp.float64(0.2))
+        at = jax.jit(loss)                      # traced in float64, as the gradient is
+        eps = 1e-6
+        fd = [(at(40.0 + eps, 0.2) - at(40.0 - eps, 0.2)) / (2 * eps),
+              (at(40.0, 0.2 + eps) - at(40.0, 0.2 - eps)) / (2 * eps)]
+    for got, want in zip(g, fd):
+        assert float(got) == pytest.approx(float(want), rel=1e-4)
+
+
+@pytest.fixture(scope="module", params=["diligent", "json"])
+def near_set(request, tmp_path_factory):
+    folder = tmp_path_factory.mktemp(f"near-{request.param}")
+    truth = simulate_photos(folder, layout=request.param, n_lights=32, size=72, radius_px=26.0, seed=4, near=4.0)
+    return truth, folder / "dataset.json" if request.param == "json" else folder
+
+
+def test_near_led_photo_sets_are_recovered_as_directional_ones_are(near_set, capsys):
+    """LEDs 4 radii from the sphere (cos^2 fall-off, aimed 10 degrees off it), given by their
+    positions and axes: the material within the bounds the directional sets meet
+    (test_photographs: roughness within 0.01, F0 over diffuse within 5 %) and held-out images
+    at the noise floor; read as directional lights (the directions from the sphere to the
+    LEDs), the same images are predicted several times worse."""
+    truth, target = near_set
+    out = target.parent / "near.json" if target.suffix else target / "near.json"
+    assert main(["fit", str(target), "--holdout", "0.5", "--json", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert abs(r["roughness"] - SHINY_PLASTIC.roughness) < 0.01
+    ratio = np.divide(r["f0"], r["diffuse"]) / np.divide(SHINY_PLASTIC.f0, SHINY_PLASTIC.diffuse)
+    assert np.all(np.abs(ratio - 1) < 0.05), ratio
+    floor = noise_floor(truth, r["holdout"]["test_images"])
+    assert r["holdout"]["relative_rms"] <= 1.05 * floor
+    if target.suffix:       # the JSON set, its lights made directional
+        data = json.loads(target.read_text())
+        for im in data["images"]:
+            light = im["lights"][0]
+            d = np.subtract(light["position"], [3.3 / 26.0, 2.1 / 26.0, 0.0])
+            im["lights"] = [{"type": "directional", "direction": list(d), "color": light["color"], "irradiance": 1.0}]
+        far = target.parent / "as_directional.json"
+        far.write_text(json.dumps(data))
+        code = main(["fit", str(far), "--holdout", "0.5", "--json", str(far.with_suffix(".result.json"))])
+        err = capsys.readouterr().err
+        assert code in (0, 3), err
+        wrong = json.loads(far.with_suffix(".result.json").read_text())
+        assert wrong["holdout"]["relative_rms"] > 3 * r["holdout"]["relative_rms"]
+
+
+def test_light_axes_need_light_positions(tmp_path, capsys):
+    simulate_photos(tmp_path, layout="diligent", n_lights=4, size=32, radius_px=12)
+    (tmp_path / "light_axes.txt").write_text("0 0 -1\n" * 4)
+    assert main(["fit", str(tmp_path)]) == 2
+    assert "has light_axes.txt but no light_positions.txt" in capsys.readouterr().err
+    (tmp_path / "light_positions.txt").write_text("0 0 4\n0 0 4\nnan 0 4\n0 0 4\n")
+    assert main(["fit", str(tmp_path)]) == 2
+    assert "light_positions.txt, line 3: expected three finite numbers x y z" in capsys.readouterr().err
+
+
+def test_a_dataset_seen_by_a_pinhole_with_its_sphere_in_world_units(tmp_path, capsys):
+    """A dataset JSON's camera may be a pinhole (its size is the images'), the sphere then given
+    in world units; a noise-free set of 12 directional lights comes back to float32 rounding.
+    Without the sphere the mask's circle is no answer under perspective: refused by name."""
+    from pbrfit import write_image
+    from pbrfit.photos import fit_dataset, load_dataset
+    from pbrfit.synthetic import light_directions
+    camera = {"projection": "perspective", "fov": 40, "position": [0.3, 0.0, 4.0]}
+    truth = Material.metallic_workflow((0.6, 0.3, 0.1), 0.0, 0.35)
+    images = []
+    for i, d in enumerate(light_directions(12)):
+        scene = Scene.from_dict({"camera": {**camera, "width": 40},
+                                 "lights": [{"type": "directional", "direction": d.tolist(), "irradiance": 1.0}]})
+        write_image(tmp_path / f"{i}.exr", render(truth, scene))
+        images.append({"file": f"{i}.exr", "lights": scene.to_dict()["lights"]})
+    spec = {"images": images, "camera": camera, "sphere": {"center": [0, 0, 0], "radius": 1.0}}
+    (tmp_path / "d.json").write_text(json.dumps(spec))
+    r = fit_dataset(load_dataset(tmp_path / "d.json"), model="metallic", scale="none")
+    assert r.converged and r.material.roughness == pytest.approx(0.35, abs=1e-3)
+    np.testing.assert_allclose(r.material.albedo, truth.albedo, atol=2e-3)
+    del spec["sphere"]
+    (tmp_path / "d.json").write_text(json.dumps(spec))
+    assert main(["fit", str(tmp_path / "d.json")]) == 2
+    assert "a perspective camera needs the sphere in world units" in capsys.readouterr().err
