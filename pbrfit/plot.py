@@ -106,7 +106,7 @@ def plot_dataset_fit(path: str | os.PathLike, dataset, result, *, max_images: in
     for k, i in enumerate(chosen):
         row = [fig.add_subplot(grid[k + top, j]) for j in range(3)]
         view = dataset.views[i]
-        scene = Scene(base.camera, base.sphere, view.lights)
+        scene = Scene(base.camera, base.sphere, _lights_used(view, rows_of.get(view.name, {})))
         fitted = render(result.material, scene, geometry=result.geometry) * result.camera_scale
         photo = np.where(on[..., None], view.image.pixels, 0.0)
         fitted = np.where(on[..., None], fitted, 0.0)
@@ -124,6 +124,54 @@ def plot_dataset_fit(path: str | os.PathLike, dataset, result, *, max_images: in
         for ax in row:
             ax.set_xticks([])
             ax.set_yticks([])
+    ext = os.path.splitext(os.fspath(path))[1] or ".png"
+    with atomic_output(path, force=force) as tmp:
+        fig.savefig(tmp, dpi=90, format=ext.lstrip("."))
+    plt.close(fig)
+
+
+def _lights_used(view, row):
+    """The lights the fit used for ``view``: its own, or the refined one of ``row["light"]``."""
+    from .scene import Light
+    if "light" not in row:
+        return view.lights
+    old = view.lights[0]
+    return (Light("directional", old.color, direction=tuple(row["light"]["direction"]),
+                  irradiance=old.irradiance * row["light"]["power"]),)
+
+
+def plot_light_corrections(path: str | os.PathLike, dataset, result, *, force: bool = False) -> None:
+    """The lights a ``--refine-lights`` fit found: given and refined directions seen from the
+    camera (x right, y up; the unit disc is the hemisphere towards the camera), and each
+    image's correction and power factor with their standard errors."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [im for im in (result.images or ()) if "light" in im]
+    given = {v.name: v.lights[0].direction for v in dataset.views}
+    fig, (disc, corr, power) = plt.subplots(1, 3, figsize=(13, 4.2), constrained_layout=True)
+    for im in rows:
+        g, r = np.asarray(given[im["file"]]), np.asarray(im["light"]["direction"])
+        disc.plot([g[0], r[0]], [g[1], r[1]], "-", color="k", lw=0.8)
+        disc.plot(*g[:2], "o", ms=3, color="tab:grey")
+        disc.plot(*r[:2], "o", ms=3, color="tab:red")
+    disc.add_patch(plt.Circle((0, 0), 1.0, fill=False, lw=0.8))
+    disc.set_aspect("equal")
+    disc.set_xlim(-1.05, 1.05)
+    disc.set_ylim(-1.05, 1.05)
+    disc.set_title("light directions seen from the camera: given (grey) to refined (red)", fontsize=9)
+    x = np.arange(len(rows))
+    corr.errorbar(x, [im["light"]["correction_deg"] for im in rows],
+                  yerr=[im["light"]["stderr"]["direction_deg"] for im in rows], fmt="o", ms=3)
+    corr.set_ylabel("correction (degrees)")
+    corr.set_ylim(bottom=0)
+    power.errorbar(x, [im["light"]["power"] for im in rows], yerr=[im["light"]["stderr"]["power"] for im in rows],
+                   fmt="o", ms=3)
+    power.set_ylabel("power / given power")
+    for ax in (corr, power):
+        ax.set_xticks(x, [os.path.basename(im["file"]) for im in rows], rotation=90, fontsize=6)
+        ax.set_title("each image, with its standard error", fontsize=9)
     ext = os.path.splitext(os.fspath(path))[1] or ".png"
     with atomic_output(path, force=force) as tmp:
         fig.savefig(tmp, dpi=90, format=ext.lstrip("."))

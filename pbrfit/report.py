@@ -117,8 +117,15 @@ def holdout_lines(h) -> str:
 
 def dataset_lines(result) -> str:
     """One line per image of a dataset fit: its role, pixels, clipped pixels, relative RMS."""
+    def light(im):
+        if "light" not in im:
+            return ""
+        lt = im["light"]
+        return (f"  light moved {lt['correction_deg']:.2f} ± {lt['stderr']['direction_deg']:.2f} deg, "
+                f"power x{lt['power']:.3f} ± {lt['stderr']['power']:.3f}")
+
     return "\n".join(f"    {im['file']:<28} {im['role']:<9} {im['pixels']:>6} px  {im['clipped']:>5} clipped  "
-                     f"relative rms {im['relative_rms']:.4f}" for im in result.images)
+                     f"relative rms {im['relative_rms']:.4f}{light(im)}" for im in result.images)
 
 
 def demo_table(truth, result) -> str:

@@ -236,3 +236,64 @@ def test_a_dataset_seen_by_a_pinhole_with_its_sphere_in_world_units(tmp_path, ca
     (tmp_path / "d.json").write_text(json.dumps(spec))
     assert main(["fit", str(tmp_path / "d.json")]) == 2
     assert "a perspective camera needs the sphere in world units" in capsys.readouterr().err
+
+
+def _turned(directions, degrees, rng):
+    """Each unit direction turned by ``degrees`` about a random axis across it."""
+    out = []
+    for v in directions:
+        axis = np.cross(v, rng.normal(size=3))
+        axis /= np.linalg.norm(axis)
+        t = np.radians(degrees)
+        out.append(v * np.cos(t) + np.cross(axis, v) * np.sin(t))
+    return np.array(out)
+
+
+def test_refined_lights_come_back_from_five_degrees_off(tmp_path, capsys):
+    """A 32-light DiLiGenT set whose light_directions.txt is 5 degrees off every true direction
+    (random axes): ``--refine-lights`` brings the directions back to a median of 0.5 degree
+    (measured 0.06; the sphere, found from the mask and first refined under the wrong lights,
+    is solved again with them) and the material within the bounds the unperturbed sets meet
+    (test_photographs); under the given lights the roughness is 0.03 off and the fit is named
+    poor (exit 3). Each image's refined
+    light, correction and standard errors are in the JSON and the report."""
+    from pbrfit.synthetic import light_directions
+    simulate_photos(tmp_path, n_lights=32, size=72, radius_px=26.0, seed=4)
+    truth = light_directions(32)
+    wrong = _turned(truth, 5.0, np.random.default_rng(1))
+    (tmp_path / "light_directions.txt").write_text("".join(" ".join(f"{x:.6f}" for x in row) + "\n" for row in wrong))
+    out = tmp_path / "r.json"
+    assert main(["fit", str(tmp_path), "--model", "metallic", "--refine-lights", "--json", str(out),
+                 "--lights-plot", str(tmp_path / "lights.png")]) == 0
+    report = capsys.readouterr().out
+    from pbrfit import read_image
+    assert read_image(tmp_path / "lights.png").shape[1] > 600          # the figure of the lights
+    assert "light moved" in report and "power x" in report
+    r = json.loads(out.read_text())
+    lights = {im["file"]: im["light"] for im in r["images"]}
+    got = np.array([lights[f"{i:03d}.png"]["direction"] for i in range(32)])
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-6)
+    error = np.degrees(np.arccos(np.clip(np.sum(got * truth, 1), -1, 1)))
+    assert np.median(error) < 0.5, np.median(error)
+    corrections = np.array([lights[f"{i:03d}.png"]["correction_deg"] for i in range(32)])
+    assert np.median(np.abs(corrections - 5.0)) < 0.5
+    assert all(0 < lt["stderr"]["direction_deg"] < 1 and lt["stderr"]["power"] > 0 for lt in lights.values())
+    assert np.exp(np.mean(np.log([lt["power"] for lt in lights.values()]))) == pytest.approx(1.0, abs=1e-4)  # gauge
+    assert abs(r["roughness"] - SHINY_PLASTIC.roughness) < 0.01
+    np.testing.assert_allclose(r["albedo"], SHINY_PLASTIC.albedo, rtol=0.05)
+    given = tmp_path / "given.json"
+    assert main(["fit", str(tmp_path), "--model", "metallic", "--json", str(given)]) == 3    # a poor fit
+    assert abs(json.loads(given.read_text())["roughness"] - SHINY_PLASTIC.roughness) > 0.02
+
+
+def test_refine_lights_refuses_what_it_does_not_model(tmp_path, capsys):
+    image = tmp_path / "x.exr"
+    from pbrfit import write_image
+    write_image(image, np.zeros((16, 16, 3), np.float32))
+    assert main(["fit", str(image), "--refine-lights"]) == 2
+    assert "--refine-lights refines a dataset's lights" in capsys.readouterr().err
+    assert main(["fit", str(image), "--lights-plot", str(tmp_path / "l.png")]) == 2
+    assert "--lights-plot draws the lights --refine-lights found; add --refine-lights" in capsys.readouterr().err
+    simulate_photos(tmp_path / "near", layout="json", n_lights=4, size=32, radius_px=12, near=4.0)
+    assert main(["fit", str(tmp_path / "near" / "dataset.json"), "--refine-lights"]) == 2
+    assert "--refine-lights refines one directional light per image" in capsys.readouterr().err

@@ -87,7 +87,7 @@ def cmd_fit(args) -> int:
     if args.resume:
         raise InputError("--resume continues a --jsonl file of several inputs; pass --jsonl FILE")
     args.image = inputs[0]
-    check_outputs(args, "json", "plot", "export")
+    check_outputs(args, "json", "plot", "export", "lights_plot")
     if args.export:
         from ..exports import format_of
         format_of(args.export, option=None)
@@ -118,6 +118,9 @@ def _fit_dataset(args, image_path) -> int:
     if args.plot:
         from ..plot import plot_dataset_fit
         plot_dataset_fit(args.plot, dataset, result, force=args.force)
+    if args.lights_plot:
+        from ..plot import plot_light_corrections
+        plot_light_corrections(args.lights_plot, dataset, result, force=args.force)
     return _finish_fit(args, None, result, dataset.scene, image_path=image_path)
 
 

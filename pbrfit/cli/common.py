@@ -26,11 +26,12 @@ def check_outputs(args, *names: str) -> None:
     seen = {}
     for name, path in paths:
         atomic_output(path, force=args.force)   # checks existence and folder; writes nothing
-        if name == "plot" and os.path.splitext(path)[1].lower() not in PLOT_EXTS:
+        if name in ("plot", "lights_plot") and os.path.splitext(path)[1].lower() not in PLOT_EXTS:
             raise InputError(f"cannot write the figure {path}: use one of {', '.join(PLOT_EXTS)}")
         key = os.path.abspath(path)
         if key in seen:
-            raise InputError(f"--{seen[key]} and --{name} both write {path}; give them different files")
+            raise InputError(f"--{seen[key].replace('_', '-')} and --{name.replace('_', '-')} both write {path}; "
+                             "give them different files")
         seen[key] = name
 
 
@@ -89,16 +90,22 @@ def fit_options(args, dataset: bool = True) -> dict:
             raise InputError("--supersample applies to single images of a scene; a dataset's photographs are "
                              "fitted at pixel centres (drop --supersample)")
         given.update(supersample=args.supersample)
+    if getattr(args, "lights_plot", None) and not getattr(args, "refine_lights", False):
+        raise InputError("--lights-plot draws the lights --refine-lights found; add --refine-lights")
+    if not dataset and getattr(args, "refine_lights", False):
+        raise InputError("--refine-lights refines a dataset's lights (a folder or a dataset JSON); one image's "
+                         "lights are the scene's: drop --refine-lights")
     return given
 
 
 def fit_one_dataset(args, path):
     """``(dataset, result)`` of a dataset folder or JSON, with the command's options."""
-    from ..photos import fit_dataset, load_dataset
+    from .. import photos
 
     if args.scene or args.mask:
         raise InputError("--scene and --mask apply to single images; a dataset carries its lights and mask")
     options = fit_options(args)          # a bad option is named before the photographs are read
-    dataset = load_dataset(path, encoding=args.encoding)
-    return dataset, fit_dataset(dataset, **options, holdout=args.holdout or 0.0, seed=args.seed,
-                                edge=args.edge, max_samples=args.max_samples)
+    dataset = photos.load_dataset(path, encoding=args.encoding)
+    fit = photos.fit_refining_lights if args.refine_lights else photos.fit_dataset
+    return dataset, fit(dataset, **options, holdout=args.holdout or 0.0, seed=args.seed, edge=args.edge,
+                        max_samples=args.max_samples)

@@ -167,6 +167,11 @@ def _fit(sub):
     f.add_argument("--supersample", type=int, default=1, metavar="S",
                    help="images: render each pixel as the mean of SxS rays over its square, for highlights "
                         "a few pixels wide (default 1: pixel centres; costs S^2)")
+    f.add_argument("--refine-lights", action="store_true",
+                   help="datasets: solve each image's light direction and power with the material, from the given "
+                        "lights (reported per image with standard errors)")
+    f.add_argument("--lights-plot", metavar="FILE",
+                   help="with --refine-lights: write a figure of the given and refined lights (.png/.pdf)")
     f.add_argument("--holdout", type=float, help="datasets: fraction of images left out and predicted")
     f.add_argument("--seed", type=int, default=0, help="datasets: seed of the held-out choice (default 0)")
     f.add_argument("--max-samples", type=int,

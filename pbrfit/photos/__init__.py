@@ -4,7 +4,8 @@
   :class:`Dataset`;
 * :mod:`~pbrfit.photos.sphere`: the sphere from a mask (a robust circle fit) and the scene it
   implies (NumPy only);
-* :mod:`~pbrfit.photos.joint`: one material fitted to all images, and its held-out error.
+* :mod:`~pbrfit.photos.joint`: one material fitted to all images, and its held-out error;
+* :mod:`~pbrfit.photos.lights`: the images' lights refined with the material.
 
 The names are loaded on first use, so that the NumPy-only modules (and
 :mod:`pbrfit.calibrate`) import no JAX.
@@ -15,7 +16,7 @@ from ..lazy import lazy_exports
 #: public name -> the module of this package that defines it
 _EXPORTS = {"Dataset": "layouts", "View": "layouts", "load_dataset": "layouts", "read_directions": "layouts",
             "fit_circle": "sphere", "sphere_scene": "sphere", "fit_dataset": "joint", "lambertian": "joint",
-            "relative_rms": "joint"}
+            "relative_rms": "joint", "fit_refining_lights": "lights", "refine_lights": "lights"}
 
 __all__ = sorted(_EXPORTS)
 

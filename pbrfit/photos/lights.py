@@ -1,0 +1,250 @@
+"""Lights refined with the material (``pbrfit fit DIR --refine-lights``).
+
+A chrome-ball calibration is good to a degree or two; on a shiny sphere that moves a highlight
+by pixels and biases roughness. Here each image's directional light is solved for jointly with
+the material, from the directions and powers the dataset gives:
+
+* **Unknowns.** The material's F0, diffuse colour and roughness (each through a logistic map
+  into its box), and per image two angles and a log power: the direction is
+  ``normalize(d0 + a e1 + b e2)`` (``e1``, ``e2`` across the given ``d0``: ``a``, ``b`` are the
+  tangents of the turn about them) and the power ``power0 * exp(q)``.
+* **The gauge.** The material's overall scale and the lights' common power are one unknown:
+  the log powers of the images solved together sum to 0 (the lights keep their mean power,
+  the material's colours carry the scale), and the camera scale stays the first fit's.
+* **The sphere.** When the dataset did not give it, the first fit's refined sphere (found
+  under the given lights, so biased by their errors: 0.3 px for 5-degree errors) is solved
+  again with them: its centre and radius as three more unknowns, each pixel's normal following.
+* **The solve.** Optimistix's Levenberg-Marquardt over at most :data:`MAX_SAMPLES` samples
+  (every image's brightest pixels and a regular subset, as the dataset fit's start takes them),
+  least squares on the unclipped pixels; standard errors from the Jacobian at the solution,
+  scaled by the residual variance. Held-out images are refined one by one with the material
+  held (three numbers from each image's own pixels), so that they can be predicted.
+
+The material of the result is then fitted again, by the dataset fit, under the refined lights.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..errors import InputError
+from ..geometry import Incidence, safe_normalize
+from ..material import Material
+from ..scene import Light, Scene, Sphere
+from ..shading import outgoing_radiance
+from .joint import dataset_samples, fit_dataset
+from .layouts import Dataset
+from .refine import sphere_in_pixels
+from .sphere import sphere_scene
+
+__all__ = ["MAX_SAMPLES", "RefinedLights", "fit_refining_lights", "light_rows", "refine_lights", "split_views",
+           "with_lights"]
+
+#: The most samples the joint solve takes (its Jacobian has a column per image and angle).
+MAX_SAMPLES = 20000
+
+
+class RefinedLights(NamedTuple):
+    """Per refined image: the unit ``direction`` ``(V, 3)`` (camera coordinates), its
+    ``correction_deg`` from the given one, the ``power`` factor on the given power, and the
+    standard errors of the direction (degrees, both angles together) and of the power factor."""
+
+    views: tuple[int, ...]
+    direction: np.ndarray
+    correction_deg: np.ndarray
+    power: np.ndarray
+    stderr_deg: np.ndarray
+    stderr_power: np.ndarray
+
+
+def check_refinable(dataset: Dataset, fresnel: str) -> None:
+    """Refuse what the refinement does not model, naming it."""
+    if dataset.scene.camera.projection != "orthographic":
+        raise InputError("--refine-lights works with an orthographic camera; drop it for a pinhole dataset")
+    if fresnel != "schlick":
+        raise InputError("--refine-lights fits Schlick's Fresnel curve; drop --fresnel or --refine-lights")
+    for view in dataset.views:
+        if len(view.lights) != 1 or view.lights[0].type != "directional":
+            raise InputError(f"--refine-lights refines one directional light per image; {view.name} has "
+                             f"{len(view.lights)} light(s) of type {', '.join(l.type for l in view.lights)}")
+
+
+def _frame(d):
+    """Two unit vectors across each unit direction ``d`` ``(V, 3)``."""
+    helper = np.where(np.abs(d[:, 2:3]) < 0.9, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]))
+    e1 = np.cross(d, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, np.cross(d, e1)
+
+
+def _logit(x, lo, hi):
+    u = np.clip((np.asarray(x, np.float64) - lo) / (hi - lo), 1e-4, 1 - 1e-4)
+    return np.log(u / (1 - u))
+
+
+def _squash(z, lo, hi):
+    return lo + (hi - lo) * jax.nn.sigmoid(z)
+
+
+def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camera_scale, geometry: str,
+                  *, free_material: bool = True, free_sphere: bool = False):
+    """Refine the lights of ``view_ids`` (whose :class:`~pbrfit.photos.joint.DatasetSamples`
+    are ``samples``, in that order) with ``material`` (and the camera scale ``camera_scale``
+    of the fit it came from) as the start; with ``free_material`` False the material is held
+    and each image's log power is free; with ``free_sphere`` the sphere's centre and radius are
+    solved too (each pixel stays where it is; its normal follows the sphere). Returns the
+    lights, the material and the sphere ``(center, radius)`` solved with them."""
+    import optimistix as optx
+
+    from ..fitting.options import ROUGHNESS_MIN
+
+    lights = [dataset.views[v].lights[0] for v in view_ids]
+    d0 = np.array([l.direction for l in lights], np.float64)
+    p0 = np.array([np.multiply(l.color, l.irradiance) for l in lights], np.float64)     # (V, 3)
+    e1, e2 = _frame(d0)
+    n_views = len(view_ids)
+    view_of = np.concatenate([np.full(sl.stop - sl.start, i) for i, sl in enumerate(samples.slices)])
+    keep = np.flatnonzero(samples.weight > 0)
+    if len(keep) > MAX_SAMPLES:
+        keep = keep[np.linspace(0, len(keep) - 1, MAX_SAMPLES).astype(int)]
+    target = jnp.asarray(samples.target[keep], jnp.float32)
+    normal = jnp.asarray(samples.normal[keep], jnp.float32)
+    vid = jnp.asarray(view_of[keep])
+    k = jnp.asarray(np.broadcast_to(np.asarray(camera_scale, np.float64), (3,)), jnp.float32)
+    lo = np.array([0.0] * 6 + [ROUGHNESS_MIN])
+    hi = np.ones(7)
+    f0, diffuse, roughness = (np.asarray(x, np.float64) for x in material.shading_params())
+    z0 = _logit(np.concatenate([f0, diffuse, [roughness]]), lo, hi)
+    n_q = n_views - 1 if free_material else n_views
+    consts = (jnp.asarray(d0, jnp.float32), jnp.asarray(e1, jnp.float32), jnp.asarray(e2, jnp.float32),
+              jnp.asarray(p0, jnp.float32), jnp.asarray(z0, jnp.float32), jnp.asarray(lo, jnp.float32),
+              jnp.asarray(hi, jnp.float32))
+
+    n_s = 3 if free_sphere else 0
+    c0, r0 = np.asarray(dataset.scene.sphere.center, np.float64), float(dataset.scene.sphere.radius)
+    pixel_xy = jnp.asarray(c0[:2] + r0 * samples.normal[keep][:, :2], jnp.float32)    # where each sample is
+
+    def normals(s):
+        if not free_sphere:
+            return normal
+        xy = (pixel_xy - (jnp.asarray(c0[:2], jnp.float32) + s[:2])) / (r0 * jnp.exp(s[2]))
+        return jnp.concatenate([xy, jnp.sqrt(jnp.maximum(1.0 - jnp.sum(xy * xy, -1, keepdims=True), 1e-6))], -1)
+
+    def unpack(y):
+        d0j, e1j, e2j, p0j, z0j, loj, hij = consts
+        z = y[:7] if free_material else z0j
+        rest = y[7:] if free_material else y
+        rest, s = rest[:rest.shape[0] - n_s], rest[rest.shape[0] - n_s:]
+        a, b, q = rest[:n_views], rest[n_views:2 * n_views], rest[2 * n_views:]
+        q = jnp.concatenate([q, -jnp.sum(q, keepdims=True)]) if free_material else q
+        direction = safe_normalize(d0j + a[:, None] * e1j + b[:, None] * e2j)
+        return _squash(z, loj, hij), direction, p0j * jnp.exp(q)[:, None], q, s
+
+    def residual(y, _):
+        m, direction, power, _, s = unpack(y)
+        normal = normals(s)
+        l = direction[vid]
+        v = jnp.array([0.0, 0.0, 1.0], jnp.float32)
+        h = safe_normalize(v + l)
+        inc = Incidence(n_dot_v=jnp.clip(normal[:, 2:3], 0.0, 1.0),
+                        n_dot_l=jnp.clip(jnp.sum(normal * l, -1, keepdims=True), 0.0, 1.0),
+                        n_dot_h=jnp.clip(jnp.sum(normal * h, -1, keepdims=True), 0.0, 1.0),
+                        h_dot_v=jnp.clip(h[:, 2:3], 0.0, 1.0), radiance=power[vid][:, None, :])
+        pred = outgoing_radiance(inc, m[:3], m[3:6], m[6], geometry)
+        return ((k * pred - target) / scale).reshape(-1)
+
+    scale = jnp.maximum(jnp.mean(target), 1e-12)
+    y0 = jnp.concatenate([jnp.asarray(z0, jnp.float32) if free_material else jnp.zeros(0, jnp.float32),
+                          jnp.zeros(2 * n_views + n_q + n_s, jnp.float32)])
+    solver = optx.LevenbergMarquardt(rtol=1e-6, atol=1e-8)
+    y = optx.least_squares(residual, solver, y0, max_steps=200, throw=False).value
+    r = residual(y, None)
+    jac = np.asarray(jax.jacfwd(residual)(y, None), np.float64)
+    dof = max(r.size - y.size, 1)
+    sigma2 = float(jnp.sum(jnp.square(r))) / dof
+    cov = sigma2 * np.linalg.pinv(jac.T @ jac)
+    off = 7 if free_material else 0
+    var_a = np.diag(cov)[off:off + n_views]
+    var_b = np.diag(cov)[off + n_views:off + 2 * n_views]
+    qcov = cov[off + 2 * n_views:off + 2 * n_views + n_q, off + 2 * n_views:off + 2 * n_views + n_q]
+    if free_material:              # the last log power is minus the sum of the others
+        t = np.vstack([np.eye(n_q), -np.ones((1, n_q))])
+        qcov = t @ qcov @ t.T
+    m, direction, _, q, sph = (np.asarray(x, np.float64) for x in unpack(y))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    factor = np.exp(q)
+    out = RefinedLights(tuple(view_ids), direction,
+                        np.degrees(np.arccos(np.clip(np.sum(direction * d0, 1), -1.0, 1.0))), factor,
+                        np.degrees(np.sqrt(np.maximum(var_a + var_b, 0.0))),
+                        factor * np.sqrt(np.maximum(np.diag(qcov), 0.0)))
+    solved = Material.specular_workflow(tuple(m[:3]), tuple(m[3:6]), float(m[6])) if free_material else material
+    sphere = (c0, r0) if not free_sphere else ((c0[0] + sph[0], c0[1] + sph[1], c0[2]), r0 * float(np.exp(sph[2])))
+    return out, solved, sphere
+
+
+def with_lights(dataset: Dataset, refined: RefinedLights) -> Dataset:
+    """``dataset`` with the refined images' lights replaced by their refined ones."""
+    views = list(dataset.views)
+    for i, v in enumerate(refined.views):
+        old = views[v].lights[0]
+        views[v] = dataclasses.replace(views[v], lights=(Light(
+            "directional", old.color, direction=tuple(float(x) for x in refined.direction[i]),
+            irradiance=float(old.irradiance * refined.power[i])),))
+    return dataclasses.replace(dataset, views=tuple(views))
+
+
+def light_rows(refined: RefinedLights, names) -> dict[str, dict]:
+    """The result JSON's ``images[i]["light"]`` of each refined image, by file name."""
+    return {names[v]: {"direction": [float(x) for x in refined.direction[i]],
+                       "correction_deg": float(refined.correction_deg[i]), "power": float(refined.power[i]),
+                       "stderr": {"direction_deg": float(refined.stderr_deg[i]),
+                                  "power": float(refined.stderr_power[i])}}
+            for i, v in enumerate(refined.views)}
+
+
+def split_views(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
+    """The training and held-out images of :func:`~pbrfit.photos.joint.fit_dataset`'s choice."""
+    if holdout <= 0 or n < 2:
+        return list(range(n)), []
+    n_test = min(max(1, round(holdout * n)), n - 1)
+    test = sorted(np.random.default_rng(seed).permutation(n)[:n_test].tolist())
+    return [i for i in range(n) if i not in test], test
+
+
+def fit_refining_lights(dataset: Dataset, **options):
+    """:func:`~pbrfit.photos.joint.fit_dataset` with every image's light refined: a first fit
+    under the given lights (its sphere refined as usual), the training images' lights solved
+    with the material (:func:`refine_lights`), the held-out ones each with the material held,
+    and the material fitted again under the refined lights. ``options`` are
+    :func:`~pbrfit.photos.joint.fit_dataset`'s. The result's ``images[i]["light"]`` holds each
+    image's refined light, its correction and their standard errors."""
+    check_refinable(dataset, options.get("fresnel", "schlick"))
+    geometry = options.get("geometry", "schlick-ggx")
+    first = fit_dataset(dataset, **options)
+    if first.sphere_px is not None:
+        cam = dataset.scene.camera
+        dataset = dataclasses.replace(dataset, scene=sphere_scene(cam.width, cam.height, first.sphere_px[:2],
+                                                                  first.sphere_px[2]), sphere_given=True)
+    train_ids, test = split_views(len(dataset.views), options.get("holdout", 0.0), options.get("seed", 0))
+    edge, max_samples = options.get("edge", 0.95), options.get("max_samples")
+    train = dataset_samples(dataset, train_ids, edge, max_samples)
+    refined, material, (center, radius) = refine_lights(dataset, train, train_ids, first.material, first.camera_scale,
+                                                        geometry, free_sphere=first.sphere_px is not None)
+    dataset = with_lights(dataclasses.replace(dataset, scene=Scene(dataset.scene.camera, Sphere(
+        tuple(float(c) for c in center), radius), dataset.scene.lights)), refined)
+    rows = light_rows(refined, [v.name for v in dataset.views])
+    if test:
+        held = dataset_samples(dataset, test, edge, None)
+        refined_held, _, _ = refine_lights(dataset, held, test, material, first.camera_scale, geometry,
+                                           free_material=False)
+        dataset = with_lights(dataset, refined_held)
+        rows.update(light_rows(refined_held, [v.name for v in dataset.views]))
+    final = fit_dataset(dataset, **options)
+    images = tuple({**row, "light": rows[row["file"]]} for row in final.images)
+    sphere_px = None if first.sphere_px is None else [float(v) for v in sphere_in_pixels(dataset.scene)]
+    return dataclasses.replace(final, images=images, sphere_px=sphere_px)
