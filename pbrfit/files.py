@@ -84,10 +84,11 @@ def missing(path: str, what: str, fix: str = "check the path") -> InputError:
 
 
 def read_lines(path: str, what: str) -> list[str]:
-    """The non-empty lines of a small text file, or an :class:`InputError` saying why not."""
+    """The non-empty lines of a small text file, lines starting with ``#`` (comments) left
+    out, or an :class:`InputError` saying why not."""
     try:
         with open(path, encoding="utf-8-sig") as f:
-            return [line.strip() for line in f if line.strip()]
+            return [line.strip() for line in f if line.strip() and not line.lstrip().startswith("#")]
     except FileNotFoundError:
         raise missing(path, what, "add it") from None
     except (OSError, UnicodeDecodeError) as e:

@@ -32,7 +32,7 @@ from .material import F0_TABLE, Material
 from .scene import Scene, default_scene
 from .shading import render
 
-__all__ = ["NOISE", "PHOTO_LAYOUTS", "ROUGHNESSES", "SHINY_PLASTIC", "SIZE", "add_noise", "generate",
+__all__ = ["NOISE", "PHOTO_LAYOUTS", "ROUGHNESSES", "SHINY_PLASTIC", "SIZE", "add_noise", "generate", "simulate_chrome",
            "light_directions", "noise_floor", "simulate_photos", "truth_files"]
 
 ROUGHNESSES = (0.1, 0.3, 0.5, 0.8)
@@ -211,6 +211,41 @@ def _leds(dirs, center, near: float, falloff: float, rng) -> list[dict]:
         out.append({"type": "point", "position": (center + near * d).tolist(), "intensity": near ** 2,
                     "axis": axis.tolist(), "falloff": falloff})
     return out
+
+
+def simulate_chrome(folder: str | os.PathLike, *, n_lights: int = 24, size: int = 96, radius_px: float = 40.0,
+                    roughness: float = 0.15, overexposure: float = 50.0, seed: int = 0, force: bool = False) -> dict:
+    """Write a chrome-sphere calibration set as an 8-bit sRGB camera records it (DiLiGenT
+    layout: ``filenames.txt``, ``NNN.png``, ``mask.png``) and return its truth (the light
+    directions, camera coordinates). One directional light per image (:func:`light_directions`);
+    the sphere (off the image centre) a near-mirror metal of ``roughness``, each pixel its
+    square's average (``supersample=4``), exposed so that the highlight's peak is
+    ``overexposure`` times white: a clipped blob of a few pixels, as chrome balls are shot."""
+    from .photos.sphere import sphere_scene
+
+    folder = os.fspath(folder)
+    os.makedirs(folder, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    center = (size / 2 + 2.4, size / 2 - 1.7)
+    base = sphere_scene(size, size, center, radius_px)
+    chrome = Material.metallic_workflow((0.9, 0.9, 0.9), 1.0, roughness)
+    dirs = light_directions(n_lights)
+    names = []
+    for i, d in enumerate(dirs):
+        scene = Scene.from_dict({**base.to_dict(), "lights": [
+            {"type": "directional", "direction": d.tolist(), "irradiance": 1.0}]}, "simulated chrome")
+        clean = render(chrome, scene, supersample=4).astype(np.float64)
+        clean *= overexposure / clean.max()
+        noisy = np.clip(clean + rng.normal(scale=2e-3, size=clean.shape), 0.0, 1.0)
+        names.append(f"{i:03d}.png")
+        write_image(os.path.join(folder, names[-1]), noisy.astype(np.float32), encoding="srgb", bits=8, force=force)
+    mask, _ = _sphere_pixels(base)
+    write_image(os.path.join(folder, "mask.png"), mask.astype(np.float32), encoding="linear", bits=8, force=force)
+    write_text(os.path.join(folder, "filenames.txt"), "".join(n + "\n" for n in names), force=force)
+    truth = {"directions": dirs.tolist(), "center_px": list(center), "radius_px": radius_px, "roughness": roughness,
+             "overexposure": overexposure}
+    _write_json(os.path.join(folder, "truth.json"), truth, force)
+    return truth
 
 
 def noise_floor(truth: dict, files=None) -> float:

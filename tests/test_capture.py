@@ -297,3 +297,24 @@ def test_refine_lights_refuses_what_it_does_not_model(tmp_path, capsys):
     simulate_photos(tmp_path / "near", layout="json", n_lights=4, size=32, radius_px=12, near=4.0)
     assert main(["fit", str(tmp_path / "near" / "dataset.json"), "--refine-lights"]) == 2
     assert "--refine-lights refines one directional light per image" in capsys.readouterr().err
+
+
+def test_calibrate_lights_finds_clipped_chrome_highlights_within_a_third_of_a_degree(tmp_path, capsys):
+    """8-bit sRGB chrome balls (roughness 0.1, the highlight's peak 200 times white: a clipped
+    core and its glow, 24 lights): the area- and edge-weighted mean normal of the blob gives
+    the lights to a median of 0.3 degree (measured 0.10; the centroid of the brightest pixels,
+    the method before, 0.51), and each light's stated uncertainty (written as a comment the
+    readers skip) is of the size of its error (median 0.24 against 0.10)."""
+    from pbrfit.photos.layouts import read_directions
+    from pbrfit.synthetic import simulate_chrome
+    truth = np.array(simulate_chrome(tmp_path / "chrome", roughness=0.1, overexposure=200.0)["directions"])
+    out = tmp_path / "lights.txt"
+    assert main(["calibrate-lights", str(tmp_path / "chrome"), "--encoding", "srgb", "-o", str(out)]) == 0
+    assert "+- " in capsys.readouterr().out
+    text = out.read_text()
+    assert text.startswith("# 000.png: +- ") and text.count("\n# ") == 23
+    got = read_directions(str(out))
+    error = np.degrees(np.arccos(np.clip(np.sum(got * truth, 1), -1, 1)))
+    assert np.median(error) < 0.3, error
+    stated = np.array([float(line.split("+- ")[1].split()[0]) for line in text.splitlines() if line.startswith("#")])
+    assert 0.3 < np.median(stated) / np.median(error) < 5

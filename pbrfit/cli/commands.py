@@ -210,10 +210,10 @@ def cmd_calibrate(args) -> int:
     from ..calibrate import calibrate_lights, write_directions
 
     check_outputs(args, "output")
-    directions, images = calibrate_lights(args.folder, encoding=args.encoding)
-    for path, d in zip(images, directions):
-        print(f"  {os.path.basename(path):<24} {d[0]:+.4f} {d[1]:+.4f} {d[2]:+.4f}")
-    write_directions(args.output, directions, force=args.force)
+    directions, images, spread = calibrate_lights(args.folder, encoding=args.encoding, uncertainty=True)
+    for path, d, u in zip(images, directions, spread):
+        print(f"  {os.path.basename(path):<24} {d[0]:+.4f} {d[1]:+.4f} {d[2]:+.4f}   +- {u:.2f} deg")
+    write_directions(args.output, directions, force=args.force, uncertainty=spread, names=images)
     print(f"wrote {args.output} ({len(directions)} light directions, camera coordinates)")
     return EXIT_OK
 
