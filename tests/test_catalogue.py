@@ -332,9 +332,9 @@ SCENE_FIELDS = [
      "lights[2].position [0.0, 0.0, 1.0] is inside the sphere (distance 1 <= radius 1); move the light outside it"),
     # unknown fields
     ("unknown camera field", {"camera.widht": 64},
-     "camera has unknown field 'widht'; allowed: exposure, extent, height, width"),
+     "camera has unknown field 'widht'; allowed: exposure, extent, height, projection, width"),
     ("unknown light field", {"lights[0].radius": 0.1},
-     "lights[0] has unknown field 'radius'; allowed: color, intensity, position, type"),
+     "lights[0] has unknown field 'radius'; allowed: axis, color, falloff, intensity, position, type"),
     ("unknown top field", {"light": []}, "scene has unknown field 'light'; allowed: camera, lights, sphere"),
 ]
 
