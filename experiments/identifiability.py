@@ -74,7 +74,7 @@ class Model:
 
 
 def lights_of(scene):
-    return LightArrays(*(jnp.asarray(a) for a in light_arrays(scene)))
+    return LightArrays(*(None if a is None else jnp.asarray(a) for a in light_arrays(scene)))
 
 
 # --- 1. landscape ------------------------------------------------------------------------------
