@@ -26,8 +26,8 @@ from .tracing import register_pending
 register_pending()     # the scene and the material as pytrees, now that JAX is here (pbrfit.tracing)
 
 __all__ = ["Incidence", "LightArrays", "PixelGeometry", "camera_frame", "incidence", "incidence_at",
-           "incidence_kept", "led_falloff", "light_arrays", "pixel_geometry", "pixel_mean", "safe_normalize",
-           "subpixel_geometry", "traced_geometry", "traced_lights"]
+           "incidence_kept", "led_falloff", "light_arrays", "pixel_geometry", "pixel_mean", "principal_point",
+           "safe_normalize", "subpixel_geometry", "traced_geometry", "traced_lights"]
 
 
 class PixelGeometry(NamedTuple):
@@ -86,13 +86,19 @@ def camera_frame(camera):
     return forward, right, np.cross(right, forward)
 
 
+def principal_point(camera) -> tuple[float, float]:
+    """A pinhole's principal point in pixels (x right, y down): its own, or the image centre."""
+    return (camera.width / 2, camera.height / 2) if camera.principal_px is None else camera.principal_px
+
+
 def _pinhole_geometry(scene: Scene, dtype, offset) -> PixelGeometry:
     """:func:`pixel_geometry` of the pinhole camera: the first hit of each pixel's ray."""
     cam, sph = scene.camera, scene.sphere
     forward, right, up = camera_frame(cam)
     t = np.tan(np.radians(cam.fov) / 2.0) / (min(cam.width, cam.height) / 2.0)
-    x = (np.arange(cam.width) + 0.5 + offset[0] - cam.width / 2) * t
-    y = (cam.height / 2 - np.arange(cam.height) - 0.5 - offset[1]) * t
+    px, py = principal_point(cam)
+    x = (np.arange(cam.width) + 0.5 + offset[0] - px) * t
+    y = (py - np.arange(cam.height) - 0.5 - offset[1]) * t
     xx, yy = np.meshgrid(x, y)
     d = forward + xx[..., None] * right + yy[..., None] * up
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
@@ -250,8 +256,9 @@ def _traced_pinhole(scene: Scene) -> PixelGeometry:
     right = safe_normalize(jnp.cross(forward, jnp.asarray(cam.up)))
     up = jnp.cross(right, forward)
     t = jnp.tan(jnp.radians(jnp.asarray(cam.fov)) / 2.0) / (min(cam.width, cam.height) / 2.0)
-    x = (jnp.arange(cam.width) + 0.5 - cam.width / 2) * t
-    y = (cam.height / 2 - jnp.arange(cam.height) - 0.5) * t
+    px, py = principal_point(cam)
+    x = (jnp.arange(cam.width) + 0.5 - px) * t
+    y = (py - jnp.arange(cam.height) - 0.5) * t
     xx, yy = jnp.meshgrid(x, y)
     d = safe_normalize(forward + xx[..., None] * right + yy[..., None] * up)
     oc = o - center

@@ -60,6 +60,8 @@ def mitsuba_render(bsdf, scene: Scene, *, spp: int = 256, variant: str = "scalar
                        "irradiance": {"type": "rgb", "value": list(light.power)}}
         if light.axis is not None and light.falloff > 0:
             raise ValueError("Mitsuba has no cos^falloff LED; render isotropic point lights")
+        if cam.projection == "perspective" and cam.principal_px not in (None, (cam.width / 2, cam.height / 2)):
+            raise ValueError("this reference renders pinholes whose principal point is the image centre")
         if cam.projection == "perspective":
             sensor = {"type": "perspective", "fov": cam.fov, "fov_axis": "smaller",
                       "to_world": T().look_at(origin=list(cam.position), target=list(cam.target), up=list(cam.up))}

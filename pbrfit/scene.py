@@ -14,7 +14,9 @@ Conventions (also in the README)
   in the image; ``fov`` (degrees) spans the shorter image axis (Mitsuba's ``fov_axis:
   "smaller"``). Pixel ``(row, col)``'s ray leaves the camera through
   ``forward + t ((col + 0.5 - width / 2) right + (height / 2 - row - 0.5) up') / (min(width,
-  height) / 2)``, ``t = tan(fov / 2)``: the view direction changes across the image.
+  height) / 2)``, ``t = tan(fov / 2)``: the view direction changes across the image. A
+  ``principal_px`` ``[x, y]`` (pixels, x right, y down) moves the principal point off the
+  image centre: ``width / 2`` and ``height / 2`` above become its ``x`` and ``y``.
 * ``camera.exposure`` (stops, default 0) scales what the image records: ``2**exposure``
   times the radiance leaving the sphere.
 * Light positions are in world units. A point light delivers ``color * intensity / d^2`` to a
@@ -79,6 +81,9 @@ class Camera:
     position: tuple[float, float, float] | None = None
     target: tuple[float, float, float] | None = None
     up: tuple[float, float, float] | None = None
+    #: The pinhole's principal point in pixels (x right, y down from the top-left corner);
+    #: None: the image centre.
+    principal_px: tuple[float, float] | None = None
 
     @property
     def pixel_size(self) -> float:
@@ -90,6 +95,8 @@ class Camera:
         if self.projection == "perspective":
             out.update(projection="perspective", fov=self.fov, position=list(self.position),
                        target=list(self.target), up=list(self.up))
+            if self.principal_px is not None:
+                out["principal_px"] = list(self.principal_px)
         else:
             out["extent"] = self.extent
         out["exposure"] = self.exposure
@@ -448,7 +455,7 @@ def _camera(data: Any, source: str, sphere: Sphere) -> Camera:
         raise InputError(f"{source}: camera.extent is the orthographic camera's; a perspective camera takes fov "
                          "(degrees): drop extent")
     fields = {"width", "height", "exposure", "projection"}
-    fields |= {"fov", "position", "target", "up"} if projection == "perspective" else {"extent"}
+    fields |= {"fov", "position", "target", "up", "principal_px"} if projection == "perspective" else {"extent"}
     cam = _Fields(data, "camera", source, fields)
     width = cam.number("width", 256, positive=True, integer=True)
     height = cam.number("height", width, positive=True, integer=True)
@@ -473,7 +480,13 @@ def _camera(data: Any, source: str, sphere: Sphere) -> Camera:
     if distance <= sphere.radius:
         cam.fail(f"camera.position {list(position)} is inside the sphere (distance {distance:g} <= radius "
                  f"{sphere.radius:g}); move the camera outside it")
-    return Camera(width, height, 1.0, exposure, "perspective", fov, position, target, up)
+    principal = data.get("principal_px")
+    if principal is not None:
+        if not (isinstance(principal, list) and len(principal) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and is_finite(v) for v in principal)):
+            cam.fail(f"camera.principal_px must be [x, y], two finite numbers of pixels, got {show_json(principal)}")
+        principal = (float(principal[0]), float(principal[1]))
+    return Camera(width, height, 1.0, exposure, "perspective", fov, position, target, up, principal)
 
 
 def _check_gain(source: str, exposure: float, lights: list[Light]) -> None:
@@ -489,7 +502,7 @@ def _check_gain(source: str, exposure: float, lights: list[Light]) -> None:
 
 # the scene as a JAX pytree (pbrfit.tracing): numbers are leaves, what fixes shapes is static
 register_when_jax(Camera, ["extent", "exposure", "fov", "position", "target", "up"],
-                  ["width", "height", "projection"])
+                  ["width", "height", "projection", "principal_px"])
 register_when_jax(Sphere, ["center", "radius"], [])
 register_when_jax(Light, ["color", "position", "intensity", "direction", "irradiance", "axis", "falloff"],
                   ["type"])

@@ -318,3 +318,42 @@ def test_calibrate_lights_finds_clipped_chrome_highlights_within_a_third_of_a_de
     assert np.median(error) < 0.3, error
     stated = np.array([float(line.split("+- ")[1].split()[0]) for line in text.splitlines() if line.startswith("#")])
     assert 0.3 < np.median(stated) / np.median(error) < 5
+
+
+def test_photographs_by_a_calibrated_pinhole_find_the_sphere_from_its_silhouette(tmp_path):
+    """A dataset JSON with the camera's intrinsics only (focal_px, an off-centre principal_px)
+    and a mask: the sphere, off the optical axis (an ellipse in the image), is found from the
+    silhouette's cone (centre direction within 0.2 degree, R/D within 2 %; measured 0.06 and
+    0.6 % for a 14-pixel radius) and the material fitted through the pinhole (roughness within
+    0.01, albedo within 1 %); the same images read as orthographic give 4.7x the residual."""
+    from pbrfit import write_image
+    from pbrfit.photos import fit_dataset, load_dataset
+    from pbrfit.photos.sphere import fit_cone
+    from pbrfit.synthetic import light_directions
+    width, height, focal, principal = 64, 48, 70.0, [30.5, 25.0]
+    camera = {"projection": "perspective", "fov": float(np.degrees(2 * np.arctan(height / 2 / focal))),
+              "position": [0, 0, 0], "target": [0, 0, -1], "up": [0, 1, 0], "width": width, "height": height,
+              "principal_px": principal}
+    sphere = {"center": [0.9, 0.35, -5.0], "radius": 1.0}
+    truth = Material.metallic_workflow((0.6, 0.3, 0.1), 0.0, 0.35)
+    mask = pixel_geometry(Scene.from_dict({"camera": camera, "sphere": sphere, "lights": LIGHTS})).mask
+    c, ratio = fit_cone(mask, focal, principal)
+    centre = np.array(sphere["center"])
+    assert np.degrees(np.arccos(c @ centre / np.linalg.norm(centre))) < 0.2
+    assert ratio == pytest.approx(1 / np.linalg.norm(centre), rel=0.02)
+    images = []
+    for i, d in enumerate(light_directions(12)):
+        light = {"type": "directional", "direction": d.tolist(), "irradiance": 1.0}
+        scene = Scene.from_dict({"camera": camera, "sphere": sphere, "lights": [light]})
+        write_image(tmp_path / f"{i}.exr", render(truth, scene, supersample=4))
+        images.append({"file": f"{i}.exr", "lights": [light]})
+    write_image(tmp_path / "mask.png", mask.astype(np.float32), encoding="linear", bits=8)
+    spec = {"images": images, "mask": "mask.png", "camera": {"focal_px": focal, "principal_px": principal}}
+    (tmp_path / "d.json").write_text(json.dumps(spec))
+    r = fit_dataset(load_dataset(tmp_path / "d.json"), model="metallic", scale="none")
+    assert r.converged and abs(r.material.roughness - 0.35) < 0.01
+    np.testing.assert_allclose(r.material.albedo, truth.albedo, rtol=0.01)
+    del spec["camera"]
+    (tmp_path / "o.json").write_text(json.dumps(spec))
+    ortho = fit_dataset(load_dataset(tmp_path / "o.json"), model="metallic", scale="none")
+    assert ortho.rms > 3 * r.rms

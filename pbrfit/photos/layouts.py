@@ -239,7 +239,8 @@ def _load_json(path: str, encoding) -> Dataset:
     views = [dataclasses.replace(v, lights=parse_scene({"sphere": sphere, "lights": lights},
                                                         f"{path}: images[{i}]").lights)
              for i, (v, (_, _, lights)) in enumerate(zip(views, images))]
-    return Dataset(tuple(views), scene, mask, path, sphere_given=data.get("sphere") is not None)
+    intrinsics = isinstance(data.get("camera"), dict) and "focal_px" in data["camera"]   # the sphere from its cone
+    return Dataset(tuple(views), scene, mask, path, sphere_given=data.get("sphere") is not None or intrinsics)
 
 
 def numbered_images(folder: str) -> tuple[list[str], str] | None:

@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import InputError
 from ..scene import Scene, is_finite, parse_scene, show_json
 
-__all__ = ["fit_circle", "lit_region", "place_sphere", "sphere_scene"]
+__all__ = ["fit_circle", "fit_cone", "lit_region", "pinhole_scene", "place_sphere", "sphere_scene"]
 
 
 #: What the convex hull of a digitised disc's pixel centres lacks of its radius, in pixels
@@ -54,6 +54,57 @@ def fit_circle(mask: np.ndarray) -> tuple[float, float, float]:
         return float(cx), float(cy), float(r + 0.5)
     hx, hy, hr = _kasa(v[:, 0], v[:, 1])
     return float(hx), float(hy), float(hr + HULL_OFFSET)
+
+
+def fit_cone(mask: np.ndarray, focal_px: float, principal_px) -> tuple[np.ndarray, float]:
+    """The sphere a pinhole camera (``focal_px``, principal point ``principal_px``, pixels x
+    right, y down) sees as the disc-like region of ``mask``: the unit direction of its centre
+    (camera coordinates: x right, y up, z towards the camera, so ``z < 0``) and ``R / D``, its
+    radius over its distance.
+
+    A sphere's silhouette is where the camera's rays graze it: a circular cone of half-angle
+    ``asin(R / D)`` about the centre's direction ``c``, so every rim ray ``r`` has ``r . c``
+    equal. ``c`` is the least-squares answer, the eigenvector of the rim rays' covariance with
+    the smallest eigenvalue (an ellipse in the image, whatever its shape). The rim points are
+    the convex hull's vertices of the mask's pixels (bites out of the rim do not move a hull),
+    pushed out by :data:`HULL_OFFSET` from the region's centroid, as :func:`fit_circle` does."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    ys, xs = np.nonzero(mask)
+    if len(xs) < 20:
+        raise InputError("the mask's sphere is too small to find (fewer than 20 pixels)")
+    points = np.stack([xs + 0.5, ys + 0.5], 1)
+    try:
+        hull = ConvexHull(points)
+    except (QhullError, ValueError):
+        raise InputError("the mask's sphere is too thin to find; check the mask") from None
+    v = points[hull.vertices]
+    mid = points.mean(0)
+    out = v - mid
+    v = v + HULL_OFFSET * out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)
+    rays = np.stack([(v[:, 0] - principal_px[0]) / focal_px, -(v[:, 1] - principal_px[1]) / focal_px,
+                     -np.ones(len(v))], 1)
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    _, vectors = np.linalg.eigh(np.cov(rays.T))
+    c = vectors[:, 0] * np.sign(vectors[:, 0] @ rays.mean(0))
+    cos_half = float(np.clip(np.mean(rays @ c), -1.0, 1.0))
+    return c, math.sqrt(max(1.0 - cos_half * cos_half, 1e-12))
+
+
+def pinhole_scene(width: int, height: int, mask, focal_px: float, principal_px, radius: float = 1.0,
+                  exposure: float = 0.0) -> Scene:
+    """The scene of a photograph by a calibrated pinhole (camera at the origin looking along -z,
+    up +y: camera coordinates are world coordinates), its sphere of ``radius`` found from the
+    mask by :func:`fit_cone`."""
+    c, ratio = fit_cone(mask, focal_px, principal_px)
+    fov = math.degrees(2.0 * math.atan(min(width, height) / 2.0 / focal_px))
+    return parse_scene({"camera": {"projection": "perspective", "fov": fov, "position": [0, 0, 0],
+                                   "target": [0, 0, -1], "up": [0, 1, 0], "width": width, "height": height,
+                                   "principal_px": [float(principal_px[0]), float(principal_px[1])],
+                                   "exposure": exposure},
+                        "sphere": {"center": (c * radius / ratio).tolist(), "radius": radius},
+                        "lights": [{"type": "directional", "direction": [0, 0, 1], "irradiance": 1}]},
+                       "dataset sphere")
 
 
 def _kasa(x, y):
@@ -118,6 +169,8 @@ def place_sphere(views, mask, sphere_spec, camera_spec, where) -> Scene:
         return sphere_scene(w, h, (float(center[0]), float(center[1])), float(r))
     if camera_spec is not None and (not isinstance(camera_spec, dict) or {"width", "height"} & set(camera_spec)):
         raise InputError(f"{where}: camera may not hold width or height (its size is the images' size)")
+    if isinstance(camera_spec, dict) and "focal_px" in camera_spec:
+        return _calibrated(views, mask, sphere_spec, camera_spec, where)
     if not sphere_spec and isinstance(camera_spec, dict) and camera_spec.get("projection") == "perspective":
         raise InputError(f"{where}: a perspective camera needs the sphere in world units (\"sphere\": {{\"center\", "
                          "\"radius\"}}); pbrfit does not yet find it from the mask under perspective")
@@ -130,6 +183,33 @@ def place_sphere(views, mask, sphere_spec, camera_spec, where) -> Scene:
     region = mask if mask is not None else lit_region(views)
     cx, cy, r = fit_circle(region)
     return sphere_scene(w, h, (cx, cy), r)
+
+
+def _calibrated(views, mask, sphere_spec, camera_spec, where) -> Scene:
+    """The scene of a dataset whose camera gives its intrinsics (``focal_px``, optionally
+    ``principal_px``, the image centre by default): the sphere from the mask's silhouette."""
+    h, w = views[0].image.shape
+    unknown = sorted(set(camera_spec) - {"focal_px", "principal_px", "exposure"})
+    if unknown:
+        raise InputError(f"{where}: camera has unknown field {unknown[0]!r} beside focal_px; allowed: focal_px, "
+                         "principal_px, exposure")
+    f, principal = camera_spec["focal_px"], camera_spec.get("principal_px", [w / 2, h / 2])
+    if not _is_number(f) or f <= 0:
+        raise InputError(f"{where}: camera.focal_px must be a positive number of pixels, got {show_json(f)}")
+    if not (isinstance(principal, list) and len(principal) == 2 and all(_is_number(v) for v in principal)):
+        raise InputError(f"{where}: camera.principal_px must be [x, y], two finite numbers of pixels, got "
+                         f"{show_json(principal)}")
+    if sphere_spec and set(sphere_spec) - {"radius"}:
+        raise InputError(f"{where}: with the camera's intrinsics the sphere is found from the mask; give only "
+                         "sphere.radius (world units, for point lights)")
+    radius = (sphere_spec or {}).get("radius", 1.0)
+    if not _is_number(radius) or radius <= 0:
+        raise InputError(f"{where}: sphere.radius must be a positive number, got {show_json(radius)}")
+    if mask is None:
+        raise InputError(f"{where}: with the camera's intrinsics the sphere is found from the mask; add \"mask\"")
+    exposure = camera_spec.get("exposure", 0.0)
+    return pinhole_scene(w, h, mask, float(f), principal, float(radius), float(exposure) if _is_number(exposure)
+                         else exposure)
 
 
 def _is_number(value) -> bool:
