@@ -135,9 +135,12 @@ def _lights_used(view, row):
     from .scene import Light
     if "light" not in row:
         return view.lights
-    old = view.lights[0]
+    old, power = view.lights[0], row["light"]["power"]
+    if isinstance(power, list):         # RGB
+        return (Light("directional", tuple(c * p for c, p in zip(old.color, power)),
+                      direction=tuple(row["light"]["direction"]), irradiance=old.irradiance),)
     return (Light("directional", old.color, direction=tuple(row["light"]["direction"]),
-                  irradiance=old.irradiance * row["light"]["power"]),)
+                  irradiance=old.irradiance * power),)
 
 
 def plot_light_corrections(path: str | os.PathLike, dataset, result, *, force: bool = False) -> None:
@@ -166,8 +169,12 @@ def plot_light_corrections(path: str | os.PathLike, dataset, result, *, force: b
                   yerr=[im["light"]["stderr"]["direction_deg"] for im in rows], fmt="o", ms=3)
     corr.set_ylabel("correction (degrees)")
     corr.set_ylim(bottom=0)
-    power.errorbar(x, [im["light"]["power"] for im in rows], yerr=[im["light"]["stderr"]["power"] for im in rows],
-                   fmt="o", ms=3)
+    values = np.array([np.atleast_1d(im["light"]["power"]) for im in rows])
+    errors = np.array([np.atleast_1d(im["light"]["stderr"]["power"]) for im in rows])
+    for c in range(values.shape[1]):
+        colour_of = ("tab:blue",) if values.shape[1] == 1 else ("tab:red", "tab:green", "tab:blue")
+        power.errorbar(x + 0.15 * (c - (values.shape[1] - 1) / 2), values[:, c], yerr=errors[:, c], fmt="o", ms=3,
+                       color=colour_of[c])
     power.set_ylabel("power / given power")
     for ax in (corr, power):
         ax.set_xticks(x, [os.path.basename(im["file"]) for im in rows], rotation=90, fontsize=6)

@@ -121,8 +121,12 @@ def dataset_lines(result) -> str:
         if "light" not in im:
             return ""
         lt = im["light"]
+        power, err = lt["power"], lt["stderr"]["power"]
+        if isinstance(power, list):        # RGB (--scale white-balance)
+            return (f"  light moved {lt['correction_deg']:.2f} ± {lt['stderr']['direction_deg']:.2f} deg, "
+                    "power x(" + ", ".join(f"{p:.3f} ± {e:.3f}" for p, e in zip(power, err)) + ")")
         return (f"  light moved {lt['correction_deg']:.2f} ± {lt['stderr']['direction_deg']:.2f} deg, "
-                f"power x{lt['power']:.3f} ± {lt['stderr']['power']:.3f}")
+                f"power x{power:.3f} ± {err:.3f}")
 
     return "\n".join(f"    {im['file']:<28} {im['role']:<9} {im['pixels']:>6} px  {im['clipped']:>5} clipped  "
                      f"relative rms {im['relative_rms']:.4f}{light(im)}" for im in result.images)

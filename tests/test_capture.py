@@ -357,3 +357,29 @@ def test_photographs_by_a_calibrated_pinhole_find_the_sphere_from_its_silhouette
     (tmp_path / "o.json").write_text(json.dumps(spec))
     ortho = fit_dataset(load_dataset(tmp_path / "o.json"), model="metallic", scale="none")
     assert ortho.rms > 3 * r.rms
+
+
+def test_refined_lights_under_white_balance_take_a_power_per_channel(tmp_path, capsys):
+    """``--scale white-balance --refine-lights``: each light's power is RGB. A 16-light set
+    whose light_intensities.txt overstates red by 5 % on every other image (directions 4
+    degrees off): the refined red powers of those images come out 1/1.05 of the others'
+    (measured 0.951), green unchanged, directions within 0.5 degree (median; measured 0.08)."""
+    from pbrfit.synthetic import light_directions
+    simulate_photos(tmp_path, n_lights=16, size=64, radius_px=24.0, seed=2, white_balance=(1.1, 1.0, 0.8))
+    truth = light_directions(16)
+    wrong = _turned(truth, 4.0, np.random.default_rng(0))
+    (tmp_path / "light_directions.txt").write_text("".join(" ".join(f"{x:.6f}" for x in r) + "\n" for r in wrong))
+    rows = np.loadtxt(tmp_path / "light_intensities.txt")
+    rows[1::2, 0] *= 1.05
+    (tmp_path / "light_intensities.txt").write_text("".join(" ".join(f"{x:.9g}" for x in r) + "\n" for r in rows))
+    out = tmp_path / "r.json"
+    assert main(["fit", str(tmp_path), "--model", "metallic", "--scale", "white-balance", "--refine-lights",
+                 "--json", str(out)]) == 0
+    assert "power x(" in capsys.readouterr().out
+    images = sorted(json.loads(out.read_text())["images"], key=lambda im: im["file"])
+    power = np.array([im["light"]["power"] for im in images])
+    assert power.shape == (16, 3)
+    assert power[1::2, 0].mean() / power[0::2, 0].mean() == pytest.approx(1 / 1.05, rel=0.01)
+    assert power[1::2, 1].mean() / power[0::2, 1].mean() == pytest.approx(1.0, rel=0.01)
+    got = np.array([im["light"]["direction"] for im in images])
+    assert np.median(np.degrees(np.arccos(np.clip(np.sum(got * truth, 1), -1, 1)))) < 0.5

@@ -7,7 +7,8 @@ the material, from the directions and powers the dataset gives:
 * **Unknowns.** The material's F0, diffuse colour and roughness (each through a logistic map
   into its box), and per image two angles and a log power: the direction is
   ``normalize(d0 + a e1 + b e2)`` (``e1``, ``e2`` across the given ``d0``: ``a``, ``b`` are the
-  tangents of the turn about them) and the power ``power0 * exp(q)``.
+  tangents of the turn about them) and the power ``power0 * exp(q)`` (``q`` one number, or one
+  per channel under ``--scale white-balance``: RGB powers).
 * **The gauge.** The material's overall scale and the lights' common power are one unknown:
   the log powers of the images solved together sum to 0 (the lights keep their mean power,
   the material's colours carry the scale), and the camera scale stays the first fit's.
@@ -92,12 +93,13 @@ def _squash(z, lo, hi):
 
 
 def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camera_scale, geometry: str,
-                  *, free_material: bool = True, free_sphere: bool = False):
+                  *, free_material: bool = True, free_sphere: bool = False, rgb: bool = False):
     """Refine the lights of ``view_ids`` (whose :class:`~pbrfit.photos.joint.DatasetSamples`
     are ``samples``, in that order) with ``material`` (and the camera scale ``camera_scale``
     of the fit it came from) as the start; with ``free_material`` False the material is held
     and each image's log power is free; with ``free_sphere`` the sphere's centre and radius are
-    solved too (each pixel stays where it is; its normal follows the sphere). Returns the
+    solved too (each pixel stays where it is; its normal follows the sphere); with ``rgb`` each
+    light's power has a factor per channel (the gauge holds per channel). Returns the
     lights, the material and the sphere ``(center, radius)`` solved with them."""
     import optimistix as optx
 
@@ -121,6 +123,7 @@ def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camer
     f0, diffuse, roughness = (np.asarray(x, np.float64) for x in material.shading_params())
     z0 = _logit(np.concatenate([f0, diffuse, [roughness]]), lo, hi)
     n_q = n_views - 1 if free_material else n_views
+    ch = 3 if rgb else 1
     consts = (jnp.asarray(d0, jnp.float32), jnp.asarray(e1, jnp.float32), jnp.asarray(e2, jnp.float32),
               jnp.asarray(p0, jnp.float32), jnp.asarray(z0, jnp.float32), jnp.asarray(lo, jnp.float32),
               jnp.asarray(hi, jnp.float32))
@@ -140,10 +143,10 @@ def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camer
         z = y[:7] if free_material else z0j
         rest = y[7:] if free_material else y
         rest, s = rest[:rest.shape[0] - n_s], rest[rest.shape[0] - n_s:]
-        a, b, q = rest[:n_views], rest[n_views:2 * n_views], rest[2 * n_views:]
-        q = jnp.concatenate([q, -jnp.sum(q, keepdims=True)]) if free_material else q
+        a, b, q = rest[:n_views], rest[n_views:2 * n_views], rest[2 * n_views:].reshape(n_q, ch)
+        q = jnp.concatenate([q, -jnp.sum(q, 0, keepdims=True)]) if free_material else q
         direction = safe_normalize(d0j + a[:, None] * e1j + b[:, None] * e2j)
-        return _squash(z, loj, hij), direction, p0j * jnp.exp(q)[:, None], q, s
+        return _squash(z, loj, hij), direction, p0j * jnp.exp(q), q, s
 
     def residual(y, _):
         m, direction, power, _, s = unpack(y)
@@ -160,7 +163,7 @@ def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camer
 
     scale = jnp.maximum(jnp.mean(target), 1e-12)
     y0 = jnp.concatenate([jnp.asarray(z0, jnp.float32) if free_material else jnp.zeros(0, jnp.float32),
-                          jnp.zeros(2 * n_views + n_q + n_s, jnp.float32)])
+                          jnp.zeros(2 * n_views + n_q * ch + n_s, jnp.float32)])
     solver = optx.LevenbergMarquardt(rtol=1e-6, atol=1e-8)
     y = optx.least_squares(residual, solver, y0, max_steps=200, throw=False).value
     r = residual(y, None)
@@ -171,17 +174,23 @@ def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camer
     off = 7 if free_material else 0
     var_a = np.diag(cov)[off:off + n_views]
     var_b = np.diag(cov)[off + n_views:off + 2 * n_views]
-    qcov = cov[off + 2 * n_views:off + 2 * n_views + n_q, off + 2 * n_views:off + 2 * n_views + n_q]
-    if free_material:              # the last log power is minus the sum of the others
-        t = np.vstack([np.eye(n_q), -np.ones((1, n_q))])
-        qcov = t @ qcov @ t.T
+    var_q = []
+    for c in range(ch):            # each channel's log powers, at indices q0 + i * ch + c
+        idx = off + 2 * n_views + np.arange(n_q) * ch + c
+        qcov = cov[np.ix_(idx, idx)]
+        if free_material:          # the last log power is minus the sum of the others
+            t = np.vstack([np.eye(n_q), -np.ones((1, n_q))])
+            qcov = t @ qcov @ t.T
+        var_q.append(np.diag(qcov))
+    var_q = np.stack(var_q, 1)     # (V, ch)
     m, direction, _, q, sph = (np.asarray(x, np.float64) for x in unpack(y))
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-    factor = np.exp(q)
+    factor = np.exp(q) if rgb else np.exp(q[:, 0])
+    var_q = var_q if rgb else var_q[:, 0]
     out = RefinedLights(tuple(view_ids), direction,
                         np.degrees(np.arccos(np.clip(np.sum(direction * d0, 1), -1.0, 1.0))), factor,
                         np.degrees(np.sqrt(np.maximum(var_a + var_b, 0.0))),
-                        factor * np.sqrt(np.maximum(np.diag(qcov), 0.0)))
+                        factor * np.sqrt(np.maximum(var_q, 0.0)))
     solved = Material.specular_workflow(tuple(m[:3]), tuple(m[3:6]), float(m[6])) if free_material else material
     sphere = (c0, r0) if not free_sphere else ((c0[0] + sph[0], c0[1] + sph[1], c0[2]), r0 * float(np.exp(sph[2])))
     return out, solved, sphere
@@ -191,20 +200,27 @@ def with_lights(dataset: Dataset, refined: RefinedLights) -> Dataset:
     """``dataset`` with the refined images' lights replaced by their refined ones."""
     views = list(dataset.views)
     for i, v in enumerate(refined.views):
-        old = views[v].lights[0]
+        old, f = views[v].lights[0], np.asarray(refined.power[i], np.float64)
+        color = tuple(float(c) for c in np.multiply(old.color, f)) if f.ndim else old.color
         views[v] = dataclasses.replace(views[v], lights=(Light(
-            "directional", old.color, direction=tuple(float(x) for x in refined.direction[i]),
-            irradiance=float(old.irradiance * refined.power[i])),))
+            "directional", color, direction=tuple(float(x) for x in refined.direction[i]),
+            irradiance=float(old.irradiance * (f if not f.ndim else 1.0))),))
     return dataclasses.replace(dataset, views=tuple(views))
 
 
 def light_rows(refined: RefinedLights, names) -> dict[str, dict]:
     """The result JSON's ``images[i]["light"]`` of each refined image, by file name."""
     return {names[v]: {"direction": [float(x) for x in refined.direction[i]],
-                       "correction_deg": float(refined.correction_deg[i]), "power": float(refined.power[i]),
+                       "correction_deg": float(refined.correction_deg[i]), "power": _number(refined.power[i]),
                        "stderr": {"direction_deg": float(refined.stderr_deg[i]),
-                                  "power": float(refined.stderr_power[i])}}
+                                  "power": _number(refined.stderr_power[i])}}
             for i, v in enumerate(refined.views)}
+
+
+def _number(x):
+    """A float, or a list of three (an RGB power)."""
+    x = np.asarray(x, np.float64)
+    return float(x) if x.ndim == 0 else [float(v) for v in x]
 
 
 def split_views(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
@@ -233,15 +249,16 @@ def fit_refining_lights(dataset: Dataset, **options):
     train_ids, test = split_views(len(dataset.views), options.get("holdout", 0.0), options.get("seed", 0))
     edge, max_samples = options.get("edge", 0.95), options.get("max_samples")
     train = dataset_samples(dataset, train_ids, edge, max_samples)
+    rgb = options.get("scale", "exposure") == "white-balance"
     refined, material, (center, radius) = refine_lights(dataset, train, train_ids, first.material, first.camera_scale,
-                                                        geometry, free_sphere=first.sphere_px is not None)
+                                                        geometry, free_sphere=first.sphere_px is not None, rgb=rgb)
     dataset = with_lights(dataclasses.replace(dataset, scene=Scene(dataset.scene.camera, Sphere(
         tuple(float(c) for c in center), radius), dataset.scene.lights)), refined)
     rows = light_rows(refined, [v.name for v in dataset.views])
     if test:
         held = dataset_samples(dataset, test, edge, None)
         refined_held, _, _ = refine_lights(dataset, held, test, material, first.camera_scale, geometry,
-                                           free_material=False)
+                                           free_material=False, rgb=rgb)
         dataset = with_lights(dataset, refined_held)
         rows.update(light_rows(refined_held, [v.name for v in dataset.views]))
     final = fit_dataset(dataset, **options)
