@@ -37,9 +37,9 @@ def profile_start(target, weight, terms, model, geometry, scale="none"):
     roughness, and (metallic workflow) the F0 and diffuse colour found are matched by the
     best of :data:`PROFILE_METALLIC` and its albedo.
 
-    Under an unknown camera ``scale`` the colours found are ``k`` times the material's: F0 and
-    ``u`` are divided by the largest of them when it exceeds 1 before the diffuse colour is
-    taken from ``u`` (whose ``1 - F0`` needs the material's F0), and the colours again by their
+    Under an unknown camera ``scale`` the colours found are ``k`` times the material's: when
+    ``k F0`` exceeds 1, F0 and ``u`` are divided by the largest of them before the diffuse
+    colour is taken from ``u`` (whose ``1 - F0`` needs the material's F0), and the colours again by their
     largest when it exceeds 1 (so that no colour starts clipped at its bound, which would bend
     the others); each candidate is scored with its best ``k``, as the solver will (closed form)."""
     w2 = jnp.square(weight)
@@ -60,7 +60,7 @@ def profile_start(target, weight, terms, model, geometry, scale="none"):
             # k F0 and k u are seen: scale both down first (kD = 1 - F0 needs F0 itself, not
             # k F0, which at k >> 1 exceeds 1 and sent the diffuse colour to its bound)
             f0 = jnp.maximum(f0, 0.0)
-            s1 = jnp.maximum(1.0, jnp.maximum(jnp.max(f0), jnp.pi * jnp.max(u)))
+            s1 = jnp.where(jnp.max(f0) > 1.0, jnp.maximum(jnp.max(f0), jnp.pi * jnp.max(u)), 1.0)
             f0, u = f0 / s1, u / s1
             diffuse = jnp.pi * u / jnp.maximum(1.0 - jnp.clip(f0, 0.0, 1.0), 1e-3)
             s = jnp.maximum(1.0, jnp.maximum(jnp.max(diffuse), jnp.max(f0)))
