@@ -216,13 +216,18 @@ incidence_kept = kept(incidence, "geometry.incidence")
 
 def incidence_at(geom: PixelGeometry, idx, lights: LightArrays, program=incidence_kept) -> Incidence:
     """:func:`incidence` at the pixels ``idx`` (flat indices of ``H x W``) of ``geom``, or at
-    all their rays for a :func:`subpixel_geometry` (pixel after pixel), through ``program``."""
+    all their rays for a :func:`subpixel_geometry` (pixel after pixel; a ray that misses the
+    sphere gets zero radiance), through ``program``."""
     h, w = geom.mask.shape[:2]
 
     def take(x):
         return None if x is None else x.reshape(h * w, -1, 3)[idx].reshape(-1, 3)
 
-    return program(take(geom.normal), take(geom.position), lights, take(geom.view))
+    inc = program(take(geom.normal), take(geom.position), lights, take(geom.view))
+    if geom.mask.ndim == 2:
+        return inc
+    hit = geom.mask.reshape(h * w, -1)[idx].reshape(-1, 1, 1)
+    return inc._replace(radiance=np.asarray(inc.radiance) * hit.astype(np.asarray(inc.radiance).dtype))
 
 
 # --- the same, traced: every number of the scene may be a JAX tracer (pbrfit.tracing) ----------

@@ -254,7 +254,6 @@ def _render_supersampled(material: Material, scene: Scene, geometry: str, supers
     hit = sub.mask.reshape(-1, rays)
     idx = np.flatnonzero(hit.any(-1))
     inc = incidence_at(sub, idx, light_arrays(scene))
-    inc = inc._replace(radiance=np.asarray(inc.radiance) * hit[idx].reshape(-1, 1, 1))
     out = np.zeros((hit.shape[0], 3), np.float32)
     out[idx] = radiance_at(inc, material, geometry).reshape(len(idx), rays, 3).mean(1)
     _check_finite(out[idx])

@@ -70,10 +70,7 @@ def scene_samples(scene: Scene, dtype: str = "float32", supersample: int = 1) ->
     lights = lights._replace(**{k: np.asarray(v, dtype) for k, v in lights._asdict().items() if v is not None})
     if supersample == 1:
         return SceneSamples(geom, lights, incidence_at(geom, idx, lights))
-    sub = subpixel_geometry(scene, supersample, dtype)
-    inc = incidence_at(sub, idx, lights)
-    hit = sub.mask.reshape(len(geom.mask.ravel()), -1)[idx].reshape(-1).astype(dtype)
-    return SceneSamples(geom, lights, inc._replace(radiance=np.asarray(inc.radiance) * hit[:, None, None]))
+    return SceneSamples(geom, lights, incidence_at(subpixel_geometry(scene, supersample, dtype), idx, lights))
 
 
 def image_samples(image, scene: Scene, mask=None, dtype: str = "float32",
