@@ -5,7 +5,8 @@ The pipeline, one module (or package) each: :mod:`~pbrfit.scene` (camera, sphere
 BRDF terms) -> :mod:`~pbrfit.shading` (the point-light rendering equation, :func:`render`) ->
 :mod:`~pbrfit.fitting` (least squares with optimistix: :func:`fit`, :func:`fit_batch`, and the
 seam for inverse-rendering experiments) -> :mod:`~pbrfit.result` and :mod:`~pbrfit.report`;
-photographs in :mod:`~pbrfit.photos`; files through :mod:`~pbrfit.imageio` and
+photographs in :mod:`~pbrfit.photos`; known surfaces in :mod:`~pbrfit.normals` and per-pixel
+material maps in :mod:`~pbrfit.maps`; files through :mod:`~pbrfit.imageio` and
 :mod:`~pbrfit.files`; tables, exports and figures in :mod:`~pbrfit.table`,
 :mod:`~pbrfit.exports` and :mod:`~pbrfit.plot`; the command line in :mod:`~pbrfit.cli`.
 
@@ -23,6 +24,7 @@ _EXPORTS = {
     "InputError": "errors", "InputWarning": "errors", "FitFailure": "result", "FitResult": "result", "Status": "result",
     "fit": "fitting", "fit_batch": "fitting", "Options": "fitting",
     "Dataset": "photos", "fit_dataset": "photos", "load_dataset": "photos",
+    "Maps": "maps", "fit_maps": "maps", "write_maps": "maps", "NormalMap": "normals", "read_normals": "normals",
     "Image": "imageio", "read_image": "imageio", "write_image": "imageio",
     "f0_from_ior": "ior", "F0_TABLE": "material", "Material": "material", "render": "shading",
     "Camera": "scene", "Light": "scene", "Scene": "scene", "Sphere": "scene",

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .aot import kept, serialisable
+from .normals import normal_geometry_arrays
 from .scene import Scene
 from .tracing import register_pending
 
@@ -27,7 +28,7 @@ register_pending()     # the scene and the material as pytrees, now that JAX is 
 
 __all__ = ["Incidence", "LightArrays", "PixelGeometry", "camera_frame", "incidence", "incidence_at",
            "incidence_kept", "led_falloff", "light_arrays", "pixel_geometry", "pixel_mean", "principal_point",
-           "safe_normalize", "subpixel_geometry", "traced_geometry", "traced_lights"]
+           "safe_normalize", "subpixel_geometry", "surface_geometry", "traced_geometry", "traced_lights"]
 
 
 class PixelGeometry(NamedTuple):
@@ -73,6 +74,14 @@ def pixel_geometry(scene: Scene, dtype=np.float32, offset=(0.0, 0.0)) -> PixelGe
     dz = np.sqrt(np.clip(1.0 - r2, 0.0, None))
     normal = np.where(mask[..., None], np.stack([dx, dy, dz], -1), np.array([0.0, 0.0, 1.0]))
     position = np.array(sph.center) + sph.radius * normal
+    return PixelGeometry(normal.astype(dtype), position.astype(dtype), mask)
+
+
+def surface_geometry(scene: Scene, normals, depth=None, dtype=np.float32) -> PixelGeometry:
+    """:func:`pixel_geometry` of a known surface instead of the sphere: the unit normals of a
+    :class:`~pbrfit.normals.NormalMap` (camera coordinates), at world ``z`` from ``depth``
+    (:func:`~pbrfit.normals.normal_geometry_arrays`); ``mask`` is where the map is valid."""
+    normal, position, mask = normal_geometry_arrays(scene, normals, depth)
     return PixelGeometry(normal.astype(dtype), position.astype(dtype), mask)
 
 

@@ -85,7 +85,8 @@ def plot_dataset_fit(path: str | os.PathLike, dataset, result, *, max_images: in
     base = dataset.scene
     if result.sphere_px is not None:
         base = sphere_scene(base.camera.width, base.camera.height, result.sphere_px[:2], result.sphere_px[2])
-    on = pixel_geometry(base).mask
+    known = dict(normals=dataset.normals, depth=dataset.depth) if dataset.normals is not None else {}
+    on = pixel_geometry(base).mask if not known else dataset.normals.valid
     if dataset.mask is not None:
         on = on & dataset.mask
     top = 1 if held and "limit_relative_rms" in held[0] else 0
@@ -107,7 +108,7 @@ def plot_dataset_fit(path: str | os.PathLike, dataset, result, *, max_images: in
         row = [fig.add_subplot(grid[k + top, j]) for j in range(3)]
         view = dataset.views[i]
         scene = Scene(base.camera, base.sphere, _lights_used(view, rows_of.get(view.name, {})))
-        fitted = render(result.material, scene, geometry=result.geometry) * result.camera_scale
+        fitted = render(result.material, scene, geometry=result.geometry, **known) * result.camera_scale
         photo = np.where(on[..., None], view.image.pixels, 0.0)
         fitted = np.where(on[..., None], fitted, 0.0)
         white = display_white(photo)

@@ -42,10 +42,12 @@ from .geometry import (
     light_arrays,
     pixel_geometry,
     subpixel_geometry,
+    surface_geometry,
     traced_geometry,
     traced_lights,
 )
 from .material import Material
+from .normals import NormalMap
 from .scene import Scene
 from .tracing import is_traced
 
@@ -199,12 +201,15 @@ def radiance_at(inc: Incidence, material: Material, geometry: str = "schlick-ggx
                                            fresnel_kind=material.fresnel)).T
 
 
-def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx", supersample: int = 1) -> np.ndarray:
-    """Render ``material`` on the scene's sphere: linear radiance, ``(height, width, 3)``, row
-    0 at the top, 0 off the sphere. ``geometry`` is ``"schlick-ggx"`` (the lecture's, default)
-    or ``"smith-ggx"`` (exact Smith G1 of GGX). ``supersample=S`` renders each pixel as the
-    mean of ``S x S`` rays over its square (a camera's area average: the silhouette's pixels
-    partly covered, highlights of a few pixels integrated), as ``fit(..., supersample=S)`` models it.
+def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx", supersample: int = 1,
+           normals=None, depth=None) -> np.ndarray:
+    """Render ``material`` on the scene's sphere (or on the surface of a normal map
+    ``normals``, at world z ``depth``: :mod:`pbrfit.normals`): linear radiance,
+    ``(height, width, 3)``, row 0 at the top, 0 off the surface. ``geometry`` is
+    ``"schlick-ggx"`` (the lecture's, default) or ``"smith-ggx"`` (exact Smith G1 of GGX).
+    ``supersample=S`` renders each pixel as the mean of ``S x S`` rays over its square (a
+    camera's area average: the silhouette's pixels partly covered, highlights of a few pixels
+    integrated), as ``fit(..., supersample=S)`` models it.
 
     Called on concrete values it returns a NumPy float32 array (the sphere's geometry computed
     in float64, as the fit sees it). Inside ``jax.jit``, ``jax.grad``, ``jax.vmap`` (any field
@@ -220,6 +225,12 @@ def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx", s
         raise InputError("render() needs a Scene (default_scene(), load_scene(path) or Scene.from_dict(data)), "
                          f"got {type(scene).__name__}")
     supersample = check_supersample(supersample)
+    if normals is not None:
+        if supersample > 1 or is_traced(material, scene):
+            raise InputError("render() of a normal map takes concrete values at pixel centres; pass "
+                             "supersample=1 outside jax.jit")
+        normals = normals if isinstance(normals, NormalMap) else NormalMap.from_array(normals)
+        return _render_at(material, surface_geometry(scene, normals, depth), light_arrays(scene), geometry)
     if is_traced(material, scene):
         if supersample > 1:
             raise InputError("render() supersamples concrete values only; inside jax.jit or jax.grad pass "
@@ -227,12 +238,16 @@ def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx", s
         return _render_traced(material, scene, geometry)
     if supersample > 1:
         return _render_supersampled(material, scene, geometry, supersample)
-    geom = pixel_geometry(scene)
+    return _render_at(material, pixel_geometry(scene), light_arrays(scene), geometry)
+
+
+def _render_at(material: Material, geom, lights, geometry: str) -> np.ndarray:
+    """:func:`render` at the pixels of a :class:`~pbrfit.geometry.PixelGeometry`."""
     idx = np.flatnonzero(geom.mask)
     # The same incidence as the fit computes (pbrfit.fitting), value for value: at roughness 0.05
     # one float32 rounding step of n.h changes the GGX peak by a few percent, so a render and a
     # fit that rounded n.h differently would disagree at the highlight.
-    inc = incidence_at(geom, idx, light_arrays(scene))
+    inc = incidence_at(geom, idx, lights)
     out = np.zeros((geom.mask.size, 3), np.float32)
     out[idx] = radiance_at(inc, material, geometry)
     _check_finite(out[idx])

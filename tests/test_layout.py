@@ -19,7 +19,7 @@ NUMPY_ONLY = ["pbrfit.choices", "pbrfit.errors", "pbrfit.files", "pbrfit.convent
               "pbrfit.material", "pbrfit.ior", "pbrfit.imageio", "pbrfit.result", "pbrfit.report",
               "pbrfit.calibrate", "pbrfit.photos.sphere", "pbrfit.photos.layouts", "pbrfit.table",
               "pbrfit.exports", "pbrfit.aot", "pbrfit.cli", "pbrfit.cli.parser", "pbrfit", "pbrfit.lazy",
-              "pbrfit.tracing"]
+              "pbrfit.tracing", "pbrfit.normals", "pbrfit.maps"]
 
 MAX_LINES = 500
 

@@ -26,8 +26,9 @@ __all__ = ["diagnosed", "fit", "fit_batch"]
 def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlick-ggx",
         mask=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
         rtol: float = 1e-4, atol: float = 1e-5, dtype: str = "float32", fresnel: str = "schlick",
-        supersample: int = 1) -> FitResult:
-    """Recover a material from an image of the scene's sphere.
+        supersample: int = 1, normals=None, depth=None) -> FitResult:
+    """Recover a material from an image of the scene's sphere (or of any surface whose
+    ``normals`` are known).
 
     Parameters
     ----------
@@ -66,11 +67,16 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
         pixels wide (GGX alpha about 0.05 on a sphere a few dozen pixels across), where a
         pixel-centre render differs from the image by several percent. Costs ``S^2`` times
         the samples; 1 (default) renders pixel centres.
+    normals, depth
+        A known surface instead of the sphere: an ``(H, W, 3)`` array of unit normals in
+        camera coordinates (x right, y up, z towards the camera; zero or non-finite where
+        there is none) or a :class:`~pbrfit.normals.NormalMap`, and optionally the world z of
+        each pixel's surface point (for point lights; default 0, see :mod:`pbrfit.normals`).
     """
     started = time.perf_counter()
     options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype, fresnel=fresnel,
                       supersample=supersample)
-    seen = scene_samples(scene, options.dtype, options.supersample)
+    seen = scene_samples(scene, options.dtype, options.supersample, normals, depth)
     samples = image_samples(image, scene, mask, options.dtype, seen)
     sol = solve(samples.target, samples.weight, samples.incidence, coarse(len(samples.target)), options)
     result = to_result(sol, options, n_clipped=samples.n_clipped, seconds=time.perf_counter() - started)

@@ -22,8 +22,10 @@ from ..geometry import (
     light_arrays,
     pixel_geometry,
     subpixel_geometry,
+    surface_geometry,
 )
 from ..imageio import Image
+from ..normals import NormalMap
 from ..scene import Scene
 
 __all__ = ["MIN_PIXELS", "NOTHING_LIT", "Samples", "SceneSamples", "check_finite", "check_lit", "check_usable",
@@ -59,12 +61,22 @@ class Samples(NamedTuple):
     n_clipped: int
 
 
-def scene_samples(scene: Scene, dtype: str = "float32", supersample: int = 1) -> SceneSamples:
+def scene_samples(scene: Scene, dtype: str = "float32", supersample: int = 1, normals=None,
+                  depth=None) -> SceneSamples:
     """The :class:`SceneSamples` of ``scene``, in ``dtype`` (the geometry itself computed in
     float64, not float32 values widened), with ``supersample x supersample`` rays per pixel
-    (:func:`~pbrfit.geometry.subpixel_geometry`; 1: the pixel centre)."""
+    (:func:`~pbrfit.geometry.subpixel_geometry`; 1: the pixel centre). With ``normals`` (a
+    :class:`~pbrfit.normals.NormalMap` or an ``(H, W, 3)`` array) the surface is theirs
+    (:func:`~pbrfit.geometry.surface_geometry`, at world z ``depth``), not the sphere."""
     check_scene(scene)
-    geom = pixel_geometry(scene, dtype)
+    if normals is not None:
+        if supersample != 1:
+            raise InputError(f"supersample={supersample} with a normal map: a normal map gives one normal per "
+                             "pixel, not its sub-pixel rays; drop --supersample")
+        normals = normals if isinstance(normals, NormalMap) else NormalMap.from_array(normals)
+        geom = surface_geometry(scene, normals, depth, dtype)
+    else:
+        geom = pixel_geometry(scene, dtype)
     idx = np.flatnonzero(geom.mask)
     lights = light_arrays(scene)
     lights = lights._replace(**{k: np.asarray(v, dtype) for k, v in lights._asdict().items() if v is not None})

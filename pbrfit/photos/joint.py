@@ -31,7 +31,7 @@ from ..errors import InputError
 from ..fitting import Options, check_finite, check_lit, check_usable, solve, to_result
 from ..fitting.diagnosis import image_noise, likely_cause, poor_fit, relative
 from ..fitting.uncertainty import TRADE_OFF_SE
-from ..geometry import Incidence, incidence_kept, light_arrays, pixel_geometry
+from ..geometry import Incidence, incidence_kept, light_arrays, pixel_geometry, surface_geometry
 from ..result import FitResult
 from ..scene import Light, Scene
 from ..shading import radiance_at
@@ -115,7 +115,7 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
     held = dataset_samples(dataset, test, edge, None, dtype) if test else None
     refined = None
     candidates = {}
-    if not dataset.sphere_given and refine:
+    if not dataset.sphere_given and refine and dataset.normals is None:
         first = _fit_model("metallic", train, held, start, base, None)
         scene = None
         if first.fit.converged:
@@ -257,7 +257,8 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
     """The :class:`DatasetSamples` of the views ``view_ids``: every usable pixel, or with
     ``max_samples`` a subsample that keeps each image's brightest pixels."""
     scene = dataset.scene
-    geom = pixel_geometry(scene, dtype)
+    geom = pixel_geometry(scene, dtype) if dataset.normals is None else surface_geometry(scene, dataset.normals,
+                                                                                          dataset.depth, dtype)
     # distance from the sphere's centre in radii, as seen by the camera: |(n_x, n_y)|
     keep = geom.mask & (np.hypot(geom.normal[..., 0], geom.normal[..., 1]) <= edge)
     if dataset.mask is not None:

@@ -6,10 +6,12 @@ Two layouts are read by :func:`load_dataset` (and ``pbrfit fit DIR``):
   name per line), ``light_directions.txt`` (one unit vector per line, camera coordinates: x
   right, y up, z towards the camera), optionally ``light_intensities.txt`` (RGB per image; the
   pixels are divided by them) and ``mask.png``. Images are linear (16-bit PNG) unless told
-  otherwise. Each light is directional with irradiance 1; or, with ``light_positions.txt``
-  instead (near lights: one ``x y z`` per line, in the dataset's world units, below), a point
-  light of intensity 1 there, an LED when ``light_axes.txt`` gives its facing ``x y z`` and
-  optionally its ``falloff`` (a 4th number, default 1: ``cos^falloff``) per line.
+  otherwise; ``Normal_gt.mat`` or ``normals.exr`` beside them is the object's normal map
+  (:mod:`pbrfit.normals`), fitted in place of a sphere. Each light is directional with
+  irradiance 1; or, with ``light_positions.txt`` instead (near lights: one ``x y z`` per
+  line, in the dataset's world units, below), a point light of intensity 1 there, an LED
+  when ``light_axes.txt`` gives its facing ``x y z`` and optionally its ``falloff`` (a 4th
+  number, default 1: ``cos^falloff``) per line.
 * **pbrfit's dataset JSON**::
 
       {"images": [{"file": "a.png", "lights": [LIGHT, ...]}, ...],
@@ -46,6 +48,7 @@ import numpy as np
 from ..errors import InputError
 from ..files import missing, read_lines
 from ..imageio import Image, read_image, read_mask
+from ..normals import NORMAL_FILES, NormalMap, read_depth, read_normals
 from ..scene import Light, Scene, load_json, parse_scene, show_json
 from .sphere import place_sphere
 
@@ -74,6 +77,50 @@ class Dataset:
     #: True when the dataset gave the sphere; False when it was found from the mask or the
     #: images (then a fit may refine it, :func:`pbrfit.photos.refine.refine_sphere`).
     sphere_given: bool = True
+    #: A known surface instead of the sphere (:mod:`pbrfit.normals`): its normal map and
+    #: optionally the world z of each pixel (for point lights).
+    normals: NormalMap | None = None
+    depth: np.ndarray | None = None
+
+    def with_normals(self, normals, depth=None) -> Dataset:
+        """The dataset with a known surface: ``normals`` a path (:func:`~pbrfit.normals.read_normals`),
+        an ``(H, W, 3)`` array or a :class:`~pbrfit.normals.NormalMap`; ``depth`` a path or an
+        ``(H, W)`` array of world z."""
+        shape = self.views[0].image.shape
+        if isinstance(normals, (str, os.PathLike)):
+            normals = read_normals(normals, shape)
+        elif not isinstance(normals, NormalMap):
+            normals = NormalMap.from_array(normals)
+        normals.check_shape(shape)
+        if isinstance(depth, (str, os.PathLike)):
+            depth = read_depth(depth, shape)
+        return dataclasses.replace(self, normals=normals, depth=None if depth is None else np.asarray(depth, float),
+                                   sphere_given=True)
+
+    @classmethod
+    def from_arrays(cls, images, lights, *, normals=None, mask=None, depth=None, name: str = "arrays") -> Dataset:
+        """A dataset built in memory: ``images`` ``(V, H, W, 3)`` linear radiance (or a list of
+        :class:`~pbrfit.imageio.Image`), ``lights`` one entry per image (a
+        :class:`~pbrfit.scene.Light`, a list of them, or a unit direction ``(3,)``: a
+        directional light of irradiance 1), ``mask`` ``(H, W)`` bool, and ``normals`` (as
+        :meth:`with_normals`; without them, the sphere is found from the mask or the lit region)."""
+        views = []
+        for i, (img, light) in enumerate(zip(images, lights)):
+            if not isinstance(img, Image):
+                pixels = np.asarray(img, np.float32)
+                img = Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", f"{name}[{i}]")
+            if isinstance(light, Light):
+                light = (light,)
+            elif not isinstance(light, (list, tuple)) or not all(isinstance(x, Light) for x in light):
+                light = (_directional(np.asarray(light, float)),)
+            views.append(View(f"{name}[{i}]", img, tuple(light)))
+        if not views or len(views) != len(lights):
+            raise InputError(f"Dataset.from_arrays got {len(views)} images and {len(lights)} lights; pass one "
+                             "light (or list of lights) per image")
+        _check_views(views, name)
+        mask = None if mask is None else np.asarray(mask, bool)
+        out = cls(tuple(views), place_sphere(views, mask, None, None, name), mask, name, sphere_given=False)
+        return out if normals is None else out.with_normals(normals, depth)
 
 
 def read_directions(path: str) -> np.ndarray:
@@ -191,7 +238,9 @@ def _load_diligent(folder: str, encoding) -> Dataset:
         views = [dataclasses.replace(v, lights=parse_scene({"sphere": sphere, "lights": [light]},
                                                             f"{folder}/light_positions.txt, line {i + 1}").lights)
                  for i, (v, light) in enumerate(zip(views, near))]
-    return Dataset(tuple(views), scene, mask, folder, sphere_given=False)
+    out = Dataset(tuple(views), scene, mask, folder, sphere_given=False)
+    known = next((os.path.join(folder, f) for f in NORMAL_FILES if os.path.exists(os.path.join(folder, f))), None)
+    return out if known is None else out.with_normals(known)
 
 
 _DATASET_FIELDS = {"images", "encoding", "mask", "sphere", "camera"}
@@ -280,15 +329,20 @@ def _load_cse455(folder: str, listing, encoding) -> Dataset:
     return Dataset(tuple(views), place_sphere(views, mask, None, None, folder), mask, folder, sphere_given=False)
 
 
-def load_dataset(path: str | os.PathLike, *, encoding: str | None = None) -> Dataset:
+def load_dataset(path: str | os.PathLike, *, encoding: str | None = None, normals=None, depth=None) -> Dataset:
     """Read a DiLiGenT folder, a CSE 455 folder or a pbrfit dataset JSON (see the module
-    docstring)."""
+    docstring); with ``normals`` (and ``depth``), a known surface (:meth:`Dataset.with_normals`)
+    in place of the sphere or of the folder's own normal map."""
     path = os.fspath(path)
     if os.path.isdir(path):
         listing = None if os.path.exists(os.path.join(path, "filenames.txt")) else numbered_images(path)
-        if listing is not None:
-            return _load_cse455(path, listing, encoding)
-        return _load_diligent(path, encoding)
-    if not os.path.exists(path):
+        out = _load_cse455(path, listing, encoding) if listing is not None else _load_diligent(path, encoding)
+    elif not os.path.exists(path):
         raise missing(path, "dataset", "pass a DiLiGenT folder or a dataset JSON")
-    return _load_json(path, encoding)
+    else:
+        out = _load_json(path, encoding)
+    if normals is None and depth is not None:
+        if out.normals is None:
+            raise InputError("--depth places the surface of a normal map; pass --normals FILE too")
+        return out.with_normals(out.normals, depth)
+    return out if normals is None else out.with_normals(normals, depth)

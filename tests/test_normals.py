@@ -1,0 +1,112 @@
+"""Known normals (pbrfit.normals): normal maps read from EXR, PNG and DiLiGenT's .mat, and fits of
+surfaces that are not spheres through them, from Python and the command line."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import scipy.io
+
+from pbrfit import InputError, Material, default_scene, fit, render, write_image
+from pbrfit.cli import main
+from pbrfit.geometry import pixel_geometry
+from pbrfit.maps.objects import bumps
+from pbrfit.normals import NormalMap, read_normals
+from pbrfit.photos import fit_dataset, load_dataset
+from pbrfit.synthetic import light_directions
+
+PLASTIC = Material.metallic_workflow((0.6, 0.25, 0.15), 0.0, 0.35)
+
+
+def _angle_deg(a, b):
+    return np.degrees(np.arccos(np.clip(np.sum(a * b, -1), -1, 1)))
+
+
+@pytest.mark.parametrize("ext,bits,tol_deg", [("exr", None, 1e-3), ("png", 16, 0.01), ("png", 8, 0.9)])
+def test_normal_maps_read_back_from_float_and_encoded_files(tmp_path, ext, bits, tol_deg):
+    """Float files hold the vectors; PNGs hold n * 0.5 + 0.5 (8 bits: 1/255 per component, under
+    a degree; 16 bits: hundredths of a degree). Zero pixels are no normal in either."""
+    nm = bumps(32)
+    stored = np.where(nm.valid[..., None], nm.normal, 0.0)
+    path = str(tmp_path / f"n.{ext}")
+    if ext == "exr":
+        write_image(path, stored)
+    else:
+        write_image(path, np.where(nm.valid[..., None], stored * 0.5 + 0.5, 0.0), bits=bits, encoding="linear")
+    back = read_normals(path, (32, 32))
+    assert np.array_equal(back.valid, nm.valid)
+    assert _angle_deg(back.normal, nm.normal)[nm.valid].max() < tol_deg
+
+
+def test_diligent_mat_normals_and_bad_maps_are_named(tmp_path):
+    nm = bumps(24)
+    scipy.io.savemat(tmp_path / "Normal_gt.mat", {"Normal_gt": np.where(nm.valid[..., None], nm.normal, 0.0)})
+    back = read_normals(tmp_path / "Normal_gt.mat")
+    assert _angle_deg(back.normal, nm.normal)[nm.valid].max() < 1e-4
+    scipy.io.savemat(tmp_path / "other.mat", {"a": np.zeros((4, 4, 3)), "b": np.ones((4, 4, 3))})
+    with pytest.raises(InputError, match="no .height, width, 3. array named Normal_gt"):
+        read_normals(tmp_path / "other.mat")
+    encoded = np.where(nm.valid[..., None], nm.normal * 0.5 + 0.5, 0.0)      # in [0, 1]: mostly not unit
+    write_image(tmp_path / "enc.exr", encoded)
+    with pytest.raises(InputError, match="encoded n \\* 0.5 \\+ 0.5 map stored as float"):
+        read_normals(tmp_path / "enc.exr")
+    with pytest.raises(InputError, match="faces away from the camera"):
+        NormalMap.from_array(np.tile([0.0, 0.0, -1.0], (4, 4, 1)))
+    with pytest.raises(InputError, match="is 24x24 but the images are 32x32"):
+        read_normals(tmp_path / "Normal_gt.mat", (32, 32))
+
+
+def test_the_sphere_as_a_normal_map_fits_as_the_sphere(small_scene):
+    """The sphere path is one source of normals among others: its own normals (and depths, for
+    the default scene's point lights) as a map give the same fit."""
+    geom = pixel_geometry(small_scene, np.float64)
+    normals = np.where(geom.mask[..., None], geom.normal, 0.0)
+    depth = np.where(geom.mask, geom.position[..., 2], 0.0)
+    image = render(PLASTIC, small_scene)
+    assert np.allclose(render(PLASTIC, small_scene, normals=normals, depth=depth), image, rtol=1e-5, atol=1e-6)
+    a, b = fit(image, small_scene), fit(image, small_scene, normals=normals, depth=depth)
+    assert b.converged
+    assert np.allclose(a.material.albedo, b.material.albedo, atol=1e-5)
+    assert b.material.roughness == pytest.approx(a.material.roughness, abs=1e-5)
+
+
+def test_fit_an_image_of_bumps_through_normals_on_the_command_line(tmp_path):
+    """``pbrfit fit IMAGE --normals FILE``: a height field under the default scene's point lights
+    (surface at z = 0, the stated default) gives back its material to float32 rounding."""
+    scene = default_scene(48)
+    nm = bumps(48)
+    write_image(tmp_path / "bumps.exr", render(PLASTIC, scene, normals=nm))
+    write_image(tmp_path / "normals.exr", np.where(nm.valid[..., None], nm.normal, 0.0))
+    (tmp_path / "scene.json").write_text(json.dumps(scene.to_dict()))
+    out = tmp_path / "fit.json"
+    code = main(["fit", str(tmp_path / "bumps.exr"), "--scene", str(tmp_path / "scene.json"), "--normals",
+                 str(tmp_path / "normals.exr"), "--json", str(out)])
+    assert code == 0
+    result = json.loads(out.read_text())
+    assert np.allclose(result["albedo"], PLASTIC.albedo, atol=2e-3)
+    assert result["roughness"] == pytest.approx(0.35, abs=2e-3)
+    assert main(["fit", str(tmp_path / "bumps.exr"), "--depth", str(tmp_path / "normals.exr")]) == 2
+
+
+def test_a_diligent_folder_with_normal_gt_is_fitted_on_its_normals(tmp_path):
+    """A DiLiGenT object folder: its Normal_gt.mat is picked up by itself, and the uniform fit
+    on those normals gives the material back (24 lights, 1% noise: within 0.01)."""
+    from pbrfit.maps.objects import simulate_object, uniform
+
+    nm = bumps(40, seed=3)
+    data, _ = simulate_object(nm, uniform(PLASTIC, 40), n_lights=24, noise=0.01, seed=5)
+    names = []
+    for i, view in enumerate(data.views):
+        names.append(f"{i:03d}.exr")
+        write_image(tmp_path / names[-1], view.image.pixels)
+    (tmp_path / "filenames.txt").write_text("\n".join(names) + "\n")
+    np.savetxt(tmp_path / "light_directions.txt", light_directions(24))
+    write_image(tmp_path / "mask.png", nm.valid.astype(np.float32), bits=8, encoding="linear")
+    scipy.io.savemat(tmp_path / "Normal_gt.mat", {"Normal_gt": np.where(nm.valid[..., None], nm.normal, 0.0)})
+    dataset = load_dataset(tmp_path)
+    assert dataset.normals is not None and os.path.basename(dataset.normals.source) == "Normal_gt.mat"
+    result = fit_dataset(dataset, model="metallic", scale="none")
+    assert result.converged
+    assert np.allclose(result.material.albedo, PLASTIC.albedo, atol=0.01)
+    assert result.material.roughness == pytest.approx(0.35, abs=0.01)
