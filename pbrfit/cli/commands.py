@@ -57,7 +57,7 @@ def cmd_render(args) -> int:
     return EXIT_OK
 
 
-def _finish_fit(args, image, result, scene, truth=None, image_path=None) -> int:
+def _finish_fit(args, image, result, scene, truth=None, image_path=None, known=None) -> int:
     from ..files import write_text
     from ..shading import render
 
@@ -71,7 +71,7 @@ def _finish_fit(args, image, result, scene, truth=None, image_path=None) -> int:
         write_text(args.json, json.dumps(data, indent=2) + "\n", force=args.force)
     if args.plot and image is not None:   # a dataset's figure is drawn by plot_dataset_fit
         from ..plot import plot_fit
-        fitted = render(result.material, scene, geometry=result.geometry) * result.camera_scale
+        fitted = render(result.material, scene, geometry=result.geometry, **(known or {})) * result.camera_scale
         plot_fit(args.plot, image, fitted, result, truth=truth, force=args.force)
     return exit_code(args, result)
 
@@ -98,23 +98,48 @@ def cmd_fit(args) -> int:
         return _fit_dataset(args, image_path)
     if args.holdout:
         raise InputError("--holdout needs a dataset of several images (a folder or a dataset JSON)")
+    if args.maps:
+        raise InputError("--maps fits every pixel from many images under different lights; pass a dataset "
+                         "(a folder or a dataset JSON)")
     scene = load_scene(args.scene)
     image = read_image(args.image, encoding=args.encoding)
     mask = None
     if args.mask:
         from ..imageio import read_mask
         mask = read_mask(args.mask, image.shape)
-    result = fit(image, scene, mask=mask, **fit_options(args, dataset=False))
+    known = {}
+    if args.normals:
+        from ..normals import read_depth, read_normals
+        known = {"normals": read_normals(args.normals, image.shape),
+                 "depth": read_depth(args.depth, image.shape) if args.depth else None}
+    elif args.depth:
+        raise InputError("--depth places the surface of a normal map; pass --normals FILE too")
+    result = fit(image, scene, mask=mask, **fit_options(args, dataset=False), **known)
     print(f"{args.image}: {result.summary()}")
-    return _finish_fit(args, image.pixels, result, scene, image_path=image_path)
+    return _finish_fit(args, image.pixels, result, scene, image_path=image_path, known=known)
 
 
 def _fit_dataset(args, image_path) -> int:
     from ..report import dataset_lines
 
+    if args.maps and (args.fresnel != "schlick" or args.refine_lights):
+        raise InputError("--maps fits Schlick's Fresnel with the dataset's lights; drop --fresnel and --refine-lights")
+    if args.maps and os.path.exists(args.maps) and not args.force:
+        raise InputError(f"{args.maps} already exists; pass --force to replace it")
     dataset, result = fit_one_dataset(args, args.image)
     print(f"{args.image} ({len(dataset.views)} images): {result.summary()}")
     print(dataset_lines(result))
+    if args.maps:
+        from ..maps.files import write_maps
+        from ..maps.fit import fit_maps
+        maps = fit_maps(dataset, model=result.model, geometry=result.geometry, fill=args.fill, edge=args.edge,
+                        uniform=result)
+        write_maps(maps, args.maps, normals=None if dataset.normals is None else dataset.normals.normal,
+                   force=args.force)
+        roughness = maps.names.index("roughness")
+        print(f"wrote {args.maps}: {int(maps.mask.sum())} pixels, median relative residual "
+              f"{float(np.nanmedian(maps.residual)):.4f}, roughness filled at "
+              f"{int(maps.filled[..., roughness].sum())} ({args.fill}), {maps.seconds:.1f} s")
     if args.plot:
         from ..plot import plot_dataset_fit
         plot_dataset_fit(args.plot, dataset, result, force=args.force)

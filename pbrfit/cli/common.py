@@ -105,7 +105,8 @@ def fit_one_dataset(args, path):
     if args.scene or args.mask:
         raise InputError("--scene and --mask apply to single images; a dataset carries its lights and mask")
     options = fit_options(args)          # a bad option is named before the photographs are read
-    dataset = photos.load_dataset(path, encoding=args.encoding)
+    dataset = photos.load_dataset(path, encoding=args.encoding, normals=getattr(args, "normals", None),
+                                  depth=getattr(args, "depth", None))
     fit = photos.fit_refining_lights if args.refine_lights else photos.fit_dataset
     return dataset, fit(dataset, **options, holdout=args.holdout or 0.0, seed=args.seed, edge=args.edge,
                         max_samples=args.max_samples)

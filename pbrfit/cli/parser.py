@@ -167,6 +167,17 @@ def _fit(sub):
     f.add_argument("--supersample", type=int, default=1, metavar="S",
                    help="images: render each pixel as the mean of SxS rays over its square, for highlights "
                         "a few pixels wide (default 1: pixel centres; costs S^2)")
+    f.add_argument("--normals", metavar="FILE",
+                   help="a known surface instead of the sphere: a normal map (float EXR/TIFF of unit vectors, "
+                        "8/16-bit PNG of n*0.5+0.5, or DiLiGenT's Normal_gt.mat; x right, y up, z towards the camera)")
+    f.add_argument("--depth", metavar="FILE",
+                   help="with --normals: world z of each pixel (float EXR/TIFF), for point lights (default z = 0)")
+    f.add_argument("--maps", metavar="OUT_DIR",
+                   help="datasets: fit every pixel (albedo/metallic/roughness or F0/diffuse/roughness) and write "
+                        "the maps, their standard errors, maps.json and material.gltf into this new folder")
+    f.add_argument("--fill", choices=("spatial", "uniform", "none"), default="spatial",
+                   help="with --maps: where a pixel's images cannot tell its roughness, take it from sure "
+                        "neighbours (spatial, default), the uniform fit, or keep the pixel's own (none)")
     f.add_argument("--refine-lights", action="store_true",
                    help="datasets: solve each image's light direction and power with the material, from the given "
                         "lights (reported per image with standard errors)")

@@ -1,0 +1,253 @@
+"""Spatially varying materials: the workflow's parameters fitted at every pixel of a dataset.
+
+:func:`fit_maps` runs in three stages:
+
+1. **One material for all pixels** (:func:`pbrfit.photos.fit_dataset`): the uniform fit, whose
+   camera scale (exposure, white balance) every pixel then shares -- a per-pixel albedo and a
+   per-pixel exposure would be the same unknown.
+2. **Every pixel on its own** (:func:`pbrfit.maps.solve.solve_pixels`): its values in all
+   images, the profile start, Levenberg-Marquardt, standard errors from the Jacobian with the
+   noise of its own residuals.
+3. **The fill** (:func:`fill`): a pixel none of whose images holds a highlight cannot tell its
+   roughness (nor, then, metallic from albedo, or F0): where such a parameter's standard error
+   exceeds :data:`SURE`, its value is the confidence-weighted mean of the sure pixels around
+   it (a Gaussian of :data:`FILL_SIGMA` of the object's size; the uniform fit's value where
+   no sure pixel is near), and the pixel's other parameters are solved again with it held.
+   The standard-error maps keep the data's own (stage 2) errors of those pixels, capped at
+   the spread of a value that is anywhere in its box (:data:`SE_CAP`): large, where the
+   images say little, so that they tell where the maps are unsure. ``filled`` says which.
+   ``fill="none"`` keeps stage 2's values, ``fill="uniform"`` takes the uniform fit's value
+   (experiments/maps_fill.py compares the three).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import numpy as np
+from scipy import ndimage
+
+from ..choices import check
+from ..errors import InputError
+from ..fitting.options import PARAMETRISATIONS
+from ..geometry import Incidence, incidence_kept, light_arrays, pixel_geometry, surface_geometry
+from ..photos import Dataset, fit_dataset
+from ..result import FitResult
+from ..scene import Light, Scene
+from .solve import solve_pixels
+
+__all__ = ["FILLS", "FILL_SIGMA", "Maps", "SE_CAP", "SURE", "fill", "fit_maps", "map_samples", "view_incidence"]
+
+#: How unsure pixels get their values: from sure neighbours, from the uniform fit, or as solved.
+FILLS = ("spatial", "uniform", "none")
+#: The standard error above which a parameter counts as not told by a pixel's images.
+SURE = {"roughness": 0.05}
+#: The width of the fill's Gaussian, as a fraction of the larger side of the object's bounding box.
+FILL_SIGMA = 0.05
+#: The standard deviation of a value anywhere in [0, 1]: no standard error is reported above it.
+SE_CAP = float(np.sqrt(1.0 / 12.0))
+
+
+@dataclasses.dataclass(frozen=True)
+class Maps:
+    """Per-pixel parameters of a fit (:func:`fit_maps`). ``values``, ``stderr`` ``(H, W, P)``
+    in the order of ``names`` (NaN off ``mask``); ``filled`` ``(H, W, P)``: True where the
+    value came from the fill, not the pixel's images; ``residual`` ``(H, W)``: each pixel's
+    relative RMS residual over its images; ``uniform``: the stage-1 fit."""
+
+    model: str
+    geometry: str
+    names: tuple[str, ...]
+    values: np.ndarray
+    stderr: np.ndarray
+    filled: np.ndarray
+    mask: np.ndarray
+    residual: np.ndarray
+    uniform: FitResult
+    fill: str
+    seconds: float
+    #: derived maps: ``f0`` and ``diffuse`` ``(H, W, 3)`` with their standard errors
+    derived: dict
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """One map by name: ``albedo``/``f0``/``diffuse`` ``(H, W, 3)``, ``metallic``/``roughness``
+        ``(H, W)``; ``NAME_stderr`` its standard error."""
+        base, se = (name[:-7], True) if name.endswith("_stderr") else (name, False)
+        if base in self.derived:
+            return self.derived[base][1 if se else 0]
+        arr = self.stderr if se else self.values
+        idx = [i for i, n in enumerate(self.names) if n == base or n.rsplit("_", 1)[0] == base]
+        if not idx:
+            raise KeyError(f"no map {name!r}; maps: {', '.join(self.map_names())}")
+        return arr[..., idx] if len(idx) == 3 else arr[..., idx[0]]
+
+    def map_names(self) -> list[str]:
+        """The maps there are, parameters first."""
+        seen = dict.fromkeys(n.rsplit("_", 1)[0] if n[-2:] in ("_r", "_g", "_b") else n for n in self.names)
+        return [*seen, *(k for k in self.derived if k not in seen)]
+
+
+class MapSamples:
+    """The pixels of a dataset as per-pixel problems: ``index`` (flat pixel indices of the
+    fitted pixels), ``target`` ``(B, 3, V)``, ``weight`` ``(B, V)``, ``incidence`` of ``(B, V, L)``."""
+
+    def __init__(self, index, target, weight, incidence, shape):
+        self.index, self.target, self.weight, self.incidence, self.shape = index, target, weight, incidence, shape
+
+
+def map_samples(dataset: Dataset, k=(1.0, 1.0, 1.0), edge: float = 0.95, dtype: str = "float32") -> MapSamples:
+    """Every fitted pixel's values in all images (divided by the camera scale ``k``) and the
+    incidence of each image's lights there."""
+    scene = dataset.scene
+    geom = pixel_geometry(scene, dtype) if dataset.normals is None else surface_geometry(
+        scene, dataset.normals, dataset.depth, dtype)
+    keep = geom.mask & (np.hypot(geom.normal[..., 0], geom.normal[..., 1]) <= edge)
+    if dataset.mask is not None:
+        keep &= dataset.mask
+    idx = np.flatnonzero(keep)
+    if len(idx) == 0:
+        raise InputError("no pixel of the object is left to fit (check the mask and the normal map)")
+    normal, position = geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx]
+    inc = view_incidence(scene, normal, position, [v.lights for v in dataset.views], dtype)
+    target = np.stack([v.image.pixels.reshape(-1, 3)[idx] for v in dataset.views], 2) / np.asarray(k)[:, None]
+    weight = np.stack([~v.image.clipped.ravel()[idx] for v in dataset.views], 1)
+    if not np.isfinite(target).all():
+        raise InputError(f"{dataset.source}: the images are not finite on the object's pixels; fix or mask them")
+    return MapSamples(idx, target.astype(dtype), weight.astype(dtype), inc, keep.shape)
+
+
+def view_incidence(scene: Scene, normal, position, lights_per_view, dtype: str = "float32") -> Incidence:
+    """The :class:`~pbrfit.geometry.Incidence` ``(B, V, L)`` of each view's lights (padded with
+    dark ones to the most any view has) at the surface points ``normal``, ``position`` ``(B, 3)``."""
+    n_lights = max(len(lights) for lights in lights_per_view)
+    dark = Light("directional", (0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0), irradiance=0.0)
+    incs = []
+    for view_lights in lights_per_view:
+        lights = light_arrays(Scene(scene.camera, scene.sphere, tuple(view_lights) + (dark,) * (n_lights - len(
+            view_lights))))
+        lights = lights._replace(**{k: np.asarray(x, dtype) for k, x in lights._asdict().items() if x is not None})
+        incs.append(jax.tree_util.tree_map(np.asarray, incidence_kept(normal, position, lights)))
+    return Incidence(*(np.stack(parts, 1) for parts in zip(*incs)))
+
+
+def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schlick-ggx", scale: str = "exposure",
+             fill: str = "spatial", edge: float = 0.95, dtype: str = "float32", uniform: FitResult | None = None,
+             chunk: int = 2048) -> Maps:
+    """Fit the workflow's parameters at every pixel of ``dataset`` (a sphere, or any object
+    with a normal map: :meth:`~pbrfit.photos.Dataset.with_normals`), from all its images
+    jointly; see the module docstring for the stages. ``model``: ``"metallic"`` or
+    ``"specular"`` (Schlick's Fresnel). ``scale``: the camera unknowns of the uniform fit
+    (shared by all pixels). ``fill``: one of :data:`FILLS`. ``uniform``: a uniform fit already
+    made (its camera scale is used). Returns :class:`Maps`."""
+    started = time.perf_counter()
+    check("model", model)
+    check("geometry", geometry)
+    if fill not in FILLS:
+        raise InputError(f"fill must be one of {', '.join(FILLS)}, got {fill!r}")
+    if uniform is None:
+        uniform = fit_dataset(dataset, model=model, geometry=geometry, scale=scale, edge=edge, dtype=dtype)
+    samples = map_samples(dataset, uniform.camera_scale, edge, dtype)
+    par = PARAMETRISATIONS[model]
+    n, n_p = len(samples.index), par.size
+    p_uniform = par.vector(uniform.material) if uniform.model == model else np.full(n_p, 0.5)
+    free = np.ones((n, n_p), bool)
+    opts = dict(model=model, geometry=geometry, chunk=chunk)
+    first = solve_pixels(samples.target, samples.weight, samples.incidence, np.tile(p_uniform, (n, 1)), free, **opts)
+    se = np.minimum(np.sqrt(np.clip(np.diagonal(first.cov, 0, 1, 2), 0.0, None)), SE_CAP)
+    se = np.where(np.isfinite(se), se, SE_CAP)
+    p, filled = first.p.copy(), np.zeros((n, n_p), bool)
+    pred = first.pred
+    if fill != "none":
+        p, filled = _filled(first.p, se, samples, par, p_uniform, fill)
+        redo = np.flatnonzero(filled.any(1))
+        if len(redo):
+            again = solve_pixels(samples.target[redo], samples.weight[redo],
+                                 jax.tree_util.tree_map(lambda x: x[redo], samples.incidence), p[redo],
+                                 ~filled[redo], start=False, **opts)
+            p[redo] = again.p
+            pred = pred.copy()
+            pred[redo] = again.pred
+    w = samples.weight[:, None, :]
+    rel = np.sqrt(np.sum(w * (pred - samples.target) ** 2, (1, 2)) / np.maximum(np.sum(w * samples.target ** 2,
+                                                                                      (1, 2)), 1e-30))
+    derived = _derived(p, first.cov, par, samples)
+    maps = [_image(samples, x) for x in (p, se, filled)]
+    return Maps(model, geometry, par.names, *maps, _mask(samples), _image(samples, rel), uniform, fill,
+                time.perf_counter() - started, derived)
+
+
+def _mask(samples: MapSamples) -> np.ndarray:
+    out = np.zeros(int(np.prod(samples.shape)), bool)
+    out[samples.index] = True
+    return out.reshape(samples.shape)
+
+
+def _image(samples: MapSamples, values) -> np.ndarray:
+    """Per-pixel values ``(B, ...)`` as an image ``(H, W, ...)``: NaN (False) off the fitted pixels."""
+    values = np.asarray(values)
+    out = np.full((int(np.prod(samples.shape)),) + values.shape[1:], False if values.dtype == bool else np.nan,
+                  values.dtype if values.dtype == bool else np.float64)
+    out[samples.index] = values
+    return out.reshape(*samples.shape, *values.shape[1:])
+
+
+def _fill_groups(par) -> dict[str, list[int]]:
+    """The parameters the fill may take from neighbours, by :data:`SURE`'s names."""
+    groups: dict[str, list[int]] = {}
+    for i, name in enumerate(par.names):
+        base = name.rsplit("_", 1)[0] if name[-2:] in ("_r", "_g", "_b") else name
+        if base in SURE:
+            groups.setdefault(base, []).append(i)
+    return groups
+
+
+def fill(values, sure, shape, index, fallback):
+    """The fill of one parameter: at every pixel, the mean of the ``sure`` pixels' ``values``
+    (``(B,)``, at flat pixel ``index`` of an image of ``shape``) weighted by a Gaussian of
+    :data:`FILL_SIGMA` of the object's size and by their confidence (``sure`` ``(B,)``
+    weights, 0 for an unsure pixel); ``fallback`` where no sure pixel is within reach."""
+    rows, cols = np.unravel_index(index, shape)
+    sigma = FILL_SIGMA * max(np.ptp(rows) + 1, np.ptp(cols) + 1)
+    num, den = np.zeros(shape), np.zeros(shape)
+    num.flat[index] = sure * values
+    den.flat[index] = sure
+    num, den = ndimage.gaussian_filter(num, sigma), ndimage.gaussian_filter(den, sigma)
+    near = den.flat[index] > 1e-3 * max(float(den.max()), 1e-30)
+    return np.where(near, num.flat[index] / np.where(near, den.flat[index], 1.0), fallback)
+
+
+def _filled(p, se, samples: MapSamples, par, p_uniform, how: str):
+    """Stage 3's values and ``filled`` mask (see the module docstring)."""
+    p, filled = p.copy(), np.zeros(p.shape, bool)
+    for name, cols in _fill_groups(par).items():
+        unsure = (se[:, cols] > SURE[name]).any(1)
+        if not unsure.any():
+            continue
+        for c in cols:
+            if how == "uniform":
+                value = np.full(len(p), p_uniform[c])
+            else:
+                weight = np.where(unsure, 0.0, 1.0 / np.maximum(se[:, c], 1e-4) ** 2)
+                value = fill(p[:, c], weight, samples.shape, samples.index, p_uniform[c])
+            p[unsure, c] = value[unsure]
+            filled[unsure, c] = True
+    return p, filled
+
+
+def _derived(p, cov, par, samples: MapSamples) -> dict:
+    """F0 and the diffuse colour per pixel with standard errors (their Jacobians in the parameters)."""
+    import jax.numpy as jnp
+
+    def shade(q):
+        f0, diffuse, _ = par.shading(q)
+        return jnp.concatenate([f0, diffuse])
+
+    jac = np.asarray(jax.vmap(jax.jacfwd(shade))(jnp.asarray(p, jnp.float32)), np.float64)      # (B, 6, P)
+    values = np.asarray(jax.vmap(shade)(jnp.asarray(p, jnp.float32)), np.float64)
+    var = np.einsum("bij,bjk,bik->bi", jac, cov, jac)
+    se = np.minimum(np.sqrt(np.clip(var, 0.0, None)), SE_CAP)
+    return {"f0": (_image(samples, values[:, :3]), _image(samples, se[:, :3])),
+            "diffuse": (_image(samples, values[:, 3:]), _image(samples, se[:, 3:]))}
+

@@ -1,0 +1,144 @@
+"""Spatially varying materials (pbrfit.maps): per-pixel maps of objects that are not spheres,
+recovered from renders with noise, their standard errors checked against the truth, and the
+maps written as textures and a glTF material that the Khronos validator accepts."""
+
+import json
+import os
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from conftest import REPO
+
+from pbrfit import InputError, Material, write_image
+from pbrfit.brdf import alpha_from_roughness, ndf_ggx
+from pbrfit.cli import main
+from pbrfit.maps import fit_maps, write_maps
+from pbrfit.maps.objects import bumps, cylinder, painted, simulate_object, uniform
+from pbrfit.synthetic import light_directions
+
+NODE_MODULES = REPO / ".ci" / "node" / "node_modules"
+
+
+def _sees_highlight(normals, roughness, directions):
+    """Pixels where some light's half vector lies within the GGX lobe: D(n.h) at least a quarter
+    of its peak (with the true roughness)."""
+    h = directions + [0.0, 0.0, 1.0]
+    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    n_dot_h = np.clip(np.einsum("hwc,lc->hwl", normals, h), 0.0, 1.0)
+    a = alpha_from_roughness(roughness)[..., None]
+    return (np.asarray(ndf_ggx(n_dot_h, a)) / np.asarray(ndf_ggx(np.ones_like(a), a))).max(-1) > 0.25
+
+
+@pytest.mark.parametrize("shape", ["bumps", "cylinder"])
+def test_painted_objects_give_back_their_maps(shape):
+    """Gold letters on red plastic on white paint with a roughness gradient, on a height field
+    and on a cylinder, 48 lights, 1% noise: on pixels that see a highlight the median error is
+    within the issue's 0.02 (albedo, F0) and 0.03 (roughness) -- measured 0.002 and 0.003 --
+    and the error maps say where the others are unsure (larger standard errors there), and are
+    honest: at least 85% of pixels within 3 standard errors of the truth in every parameter."""
+    size = 48
+    normals = bumps(size) if shape == "bumps" else cylinder(size)
+    truth = painted(size)
+    data, _ = simulate_object(normals, truth, n_lights=48, noise=0.01)
+    maps = fit_maps(data, scale="none")
+    on = maps.mask
+    sees = _sees_highlight(normals.normal, truth[..., 4], light_directions(48)) & on
+    err = np.abs(maps.values - truth)
+    assert sees.sum() > 0.3 * on.sum()
+    assert np.median(err[sees][:, :3]) < 0.02
+    assert np.median(err[sees][:, 4]) < 0.03
+    f0_truth = np.where(truth[..., 3:4] > 0.5, truth[..., :3], 0.04)
+    assert np.median(np.abs(maps["f0"] - f0_truth)[sees]) < 0.02
+    se = maps.stderr
+    assert np.median(se[on & ~sees][:, 4]) > np.median(se[sees][:, 4])
+    assert ((err[on] < 3 * se[on] + 1e-4).mean(0) > 0.85).all()
+
+
+def test_a_uniform_object_has_no_invented_texture():
+    """One material on a height field, 48 lights, 1% noise: the maps' spread across pixels is
+    what their standard errors say (the median of |value - median| / stderr at most 1, where
+    an exact normal spread gives 0.67; at most 5% of pixels beyond 3 standard errors)."""
+    material = Material.metallic_workflow((0.7, 0.3, 0.2), 0.0, 0.4)
+    normals = bumps(40, seed=1)
+    data, _ = simulate_object(normals, uniform(material, 40), n_lights=48, noise=0.01, seed=7)
+    maps = fit_maps(data, scale="none", fill="none")
+    v, se = maps.values[maps.mask], maps.stderr[maps.mask]
+    z = np.abs(v - np.median(v, 0)) / np.maximum(se, 1e-6)
+    for i, name in enumerate(maps.names):
+        if name == "metallic":       # on its bound 0 for most pixels: no spread to speak of
+            continue
+        assert np.median(z[:, i]) < 1.0, name
+        assert (z[:, i] > 3).mean() < 0.05, name
+
+
+def test_noise_free_maps_are_exact_and_unsure_pixels_are_filled():
+    """Noise-free renders give the maps to float32 rounding; a glossy object under 24 lights has
+    pixels whose images hold no highlight: the fill takes their roughness from the sure pixels
+    (the uniform fit's, or as solved: the three choices of experiments/maps_fill.py), and says where."""
+    size = 32
+    normals, truth = bumps(size), painted(size)
+    data, _ = simulate_object(normals, truth, n_lights=24)
+    maps = fit_maps(data, scale="none")
+    assert np.median(np.abs(maps.values - truth)[maps.mask]) < 1e-4
+    glossy = truth.copy()
+    glossy[..., 4] *= 0.5
+    data, _ = simulate_object(normals, glossy, n_lights=24, noise=0.01)
+    filled = fit_maps(data, scale="none", fill="uniform")
+    kept = fit_maps(data, scale="none", fill="none", uniform=filled.uniform)
+    unsure = filled.filled[..., 4]
+    assert unsure.sum() > 20 and not kept.filled.any()
+    err = lambda m: np.median(np.abs(m.values[..., 4] - glossy[..., 4])[unsure])
+    assert err(filled) < err(kept)
+
+
+@pytest.fixture(scope="module")
+def object_folder(tmp_path_factory):
+    """A DiLiGenT-style folder of a painted height field: EXR images, lights, mask, normals.exr."""
+    folder = tmp_path_factory.mktemp("object")
+    normals = bumps(32, seed=2)
+    data, _ = simulate_object(normals, painted(32), n_lights=24, noise=0.01)
+    names = []
+    for i, view in enumerate(data.views):
+        names.append(f"{i:03d}.exr")
+        write_image(folder / names[-1], view.image.pixels)
+    (folder / "filenames.txt").write_text("\n".join(names) + "\n")
+    np.savetxt(folder / "light_directions.txt", light_directions(24))
+    write_image(folder / "mask.png", normals.valid.astype(np.float32), bits=8, encoding="linear")
+    write_image(folder / "normals.exr", np.where(normals.valid[..., None], normals.normal, 0.0))
+    return folder
+
+
+def test_fit_dir_maps_writes_the_textures_json_and_gltf(object_folder, tmp_path):
+    out = tmp_path / "maps"
+    assert main(["fit", str(object_folder), "--model", "metallic", "--scale", "none", "--maps", str(out)]) in (0, 3)
+    names = {f"{n}{s}" for n in ("albedo", "metallic", "roughness", "f0", "diffuse")
+             for s in (".exr", ".png", "_stderr.exr")}
+    assert names | {"residual.exr", "mask.png", "maps.json", "material.gltf"} <= set(os.listdir(out))
+    info = json.loads((out / "maps.json").read_text())
+    assert info["model"] == "metallic" and info["pixels"] == int(np.sum(bumps(32, seed=2).valid))
+    assert info["median_relative_residual"] < 0.02          # the noise is 1%
+    import pygltflib
+    doc = pygltflib.GLTF2().load(str(out / "material.gltf"))
+    pbr = doc.materials[0].pbrMetallicRoughness
+    assert doc.images[pbr.metallicRoughnessTexture.index].uri == "metal_rough.png"
+    assert doc.images[doc.materials[0].normalTexture.index].uri == "normal.png"
+    # an existing folder is never overwritten (refused before the fit), from the shell or Python
+    before = (out / "maps.json").read_bytes()
+    assert main(["fit", str(object_folder), "--maps", str(out)]) == 2
+    with pytest.raises(InputError, match="already exists"):
+        write_maps(None, str(out))
+    assert (out / "maps.json").read_bytes() == before
+
+
+@pytest.mark.skipif(shutil.which("node") is None or not (NODE_MODULES / "gltf-validator").is_dir(),
+                    reason="Khronos glTF-Validator not installed (npm install --prefix .ci/node gltf-validator)")
+def test_the_maps_gltf_passes_the_khronos_validator(object_folder, tmp_path):
+    out = tmp_path / "maps"
+    main(["fit", str(object_folder), "--model", "metallic", "--scale", "none", "--maps", str(out)])
+    report = subprocess.run(["node", str(REPO / "tests" / "gltf_validate.js"), str(out / "material.gltf")],
+                            capture_output=True, text=True, env={**os.environ, "NODE_PATH": str(NODE_MODULES)},
+                            check=True).stdout
+    report = json.loads(report)
+    assert report["numErrors"] == 0 and report["numWarnings"] == 0, report["messages"]
