@@ -75,8 +75,9 @@ def test_a_uniform_object_has_no_invented_texture():
 
 def test_noise_free_maps_are_exact_and_unsure_pixels_are_filled():
     """Noise-free renders give the maps to float32 rounding; a glossy object under 24 lights has
-    pixels whose images hold no highlight: the fill takes their roughness from the sure pixels
-    (the uniform fit's, or as solved: the three choices of experiments/maps_fill.py), and says where."""
+    pixels whose images hold no highlight: the spatial fill (their own value and their sure
+    neighbours', by inverse variance) brings their roughness closer than their own solution
+    (experiments/maps_fill.py: 0.040 against 0.074 at 64x64), without costing albedo, and says where."""
     size = 32
     normals, truth = bumps(size), painted(size)
     data, _ = simulate_object(normals, truth, n_lights=24)
@@ -85,12 +86,13 @@ def test_noise_free_maps_are_exact_and_unsure_pixels_are_filled():
     glossy = truth.copy()
     glossy[..., 4] *= 0.5
     data, _ = simulate_object(normals, glossy, n_lights=24, noise=0.01)
-    filled = fit_maps(data, scale="none", fill="uniform")
+    filled = fit_maps(data, scale="none")
     kept = fit_maps(data, scale="none", fill="none", uniform=filled.uniform)
     unsure = filled.filled[..., 4]
     assert unsure.sum() > 20 and not kept.filled.any()
-    err = lambda m: np.median(np.abs(m.values[..., 4] - glossy[..., 4])[unsure])
-    assert err(filled) < err(kept)
+    err = lambda m, i: np.median(np.abs(m.values[..., i] - glossy[..., i])[unsure])
+    assert err(filled, 4) < 0.8 * err(kept, 4)           # measured 0.04 against 0.07 (64x64)
+    assert err(filled, 0) < err(kept, 0) + 0.005
 
 
 @pytest.fixture(scope="module")

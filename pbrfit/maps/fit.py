@@ -9,15 +9,16 @@
    images, the profile start, Levenberg-Marquardt, standard errors from the Jacobian with the
    noise of its own residuals.
 3. **The fill** (:func:`fill`): a pixel none of whose images holds a highlight cannot tell its
-   roughness (nor, then, metallic from albedo, or F0): where such a parameter's standard error
-   exceeds :data:`SURE`, its value is the confidence-weighted mean of the sure pixels around
-   it (a Gaussian of :data:`FILL_SIGMA` of the object's size; the uniform fit's value where
-   no sure pixel is near), and the pixel's other parameters are solved again with it held.
+   roughness well: where its standard error exceeds :data:`SURE`, its value becomes the
+   inverse-variance mean of its own and a prior's: the mean and spread of the sure pixels
+   around it (a Gaussian of :data:`FILL_SIGMA` of the object's size; the uniform fit's value
+   and the sure pixels' spread where none is near), never surer than :data:`PRIOR_FLOOR`;
+   then the pixel's other parameters are solved again with it held.
    The standard-error maps keep the data's own (stage 2) errors of those pixels, capped at
    the spread of a value that is anywhere in its box (:data:`SE_CAP`): large, where the
    images say little, so that they tell where the maps are unsure. ``filled`` says which.
    ``fill="none"`` keeps stage 2's values, ``fill="uniform"`` takes the uniform fit's value
-   (experiments/maps_fill.py compares the three).
+   and the sure pixels' spread as the prior (experiments/maps_fill.py compares the three).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from ..result import FitResult
 from ..scene import Light, Scene
 from .solve import solve_pixels
 
-__all__ = ["FILLS", "FILL_SIGMA", "Maps", "SE_CAP", "SURE", "fill", "fit_maps", "map_samples", "view_incidence"]
+__all__ = ["FILLS", "FILL_SIGMA", "Maps", "PRIOR_FLOOR", "SE_CAP", "SURE", "fill", "fit_maps", "map_samples", "view_incidence"]
 
 #: How unsure pixels get their values: from sure neighbours, from the uniform fit, or as solved.
 FILLS = ("spatial", "uniform", "none")
@@ -46,6 +47,8 @@ FILLS = ("spatial", "uniform", "none")
 SURE = {"roughness": 0.05}
 #: The width of the fill's Gaussian, as a fraction of the larger side of the object's bounding box.
 FILL_SIGMA = 0.05
+#: The least standard deviation of a fill's prior: neighbours never count as exact.
+PRIOR_FLOOR = 0.02
 #: The standard deviation of a value anywhere in [0, 1]: no standard error is reported above it.
 SE_CAP = float(np.sqrt(1.0 / 12.0))
 
@@ -204,33 +207,44 @@ def _fill_groups(par) -> dict[str, list[int]]:
 
 
 def fill(values, sure, shape, index, fallback):
-    """The fill of one parameter: at every pixel, the mean of the ``sure`` pixels' ``values``
-    (``(B,)``, at flat pixel ``index`` of an image of ``shape``) weighted by a Gaussian of
-    :data:`FILL_SIGMA` of the object's size and by their confidence (``sure`` ``(B,)``
-    weights, 0 for an unsure pixel); ``fallback`` where no sure pixel is within reach."""
+    """The neighbourhood of one parameter: at every pixel, the mean and variance of the
+    ``sure`` pixels' ``values`` (``(B,)`` each, at flat pixel ``index`` of an image of
+    ``shape``) under a Gaussian of :data:`FILL_SIGMA` of the object's size; ``fallback``
+    ``(mean, variance)`` where no sure pixel is within reach."""
     rows, cols = np.unravel_index(index, shape)
     sigma = FILL_SIGMA * max(np.ptp(rows) + 1, np.ptp(cols) + 1)
-    num, den = np.zeros(shape), np.zeros(shape)
-    num.flat[index] = sure * values
-    den.flat[index] = sure
-    num, den = ndimage.gaussian_filter(num, sigma), ndimage.gaussian_filter(den, sigma)
-    near = den.flat[index] > 1e-3 * max(float(den.max()), 1e-30)
-    return np.where(near, num.flat[index] / np.where(near, den.flat[index], 1.0), fallback)
+    sums = []
+    for x in (sure * values, sure * values * values, sure.astype(float)):
+        img = np.zeros(shape)
+        img.flat[index] = x
+        sums.append(ndimage.gaussian_filter(img, sigma, truncate=3.0).flat[index])
+    num, num2, den = sums
+    near = den > 1e-3
+    safe = np.where(near, den, 1.0)
+    mean = np.where(near, num / safe, fallback[0])
+    var = np.where(near, np.clip(num2 / safe - (num / safe) ** 2, 0.0, None), fallback[1])
+    return mean, var
 
 
 def _filled(p, se, samples: MapSamples, par, p_uniform, how: str):
-    """Stage 3's values and ``filled`` mask (see the module docstring)."""
+    """Stage 3's values and ``filled`` mask (see the module docstring): an unsure pixel's value
+    is its own and its prior's (the neighbourhood's, or the uniform fit's with the spread of
+    the sure pixels) weighted by their inverse variances."""
     p, filled = p.copy(), np.zeros(p.shape, bool)
     for name, cols in _fill_groups(par).items():
         unsure = (se[:, cols] > SURE[name]).any(1)
-        if not unsure.any():
+        if not unsure.any() or unsure.all():
             continue
         for c in cols:
+            spread = float(np.var(p[~unsure, c])) + PRIOR_FLOOR ** 2
             if how == "uniform":
-                value = np.full(len(p), p_uniform[c])
+                mean, var = np.full(len(p), p_uniform[c]), np.full(len(p), spread)
             else:
-                weight = np.where(unsure, 0.0, 1.0 / np.maximum(se[:, c], 1e-4) ** 2)
-                value = fill(p[:, c], weight, samples.shape, samples.index, p_uniform[c])
+                mean, var = fill(p[:, c], (~unsure).astype(float), samples.shape, samples.index,
+                                 (p_uniform[c], spread))
+                var = var + PRIOR_FLOOR ** 2
+            w_own, w_prior = 1.0 / np.maximum(se[:, c], 1e-6) ** 2, 1.0 / var
+            value = (w_own * p[:, c] + w_prior * mean) / (w_own + w_prior)
             p[unsure, c] = value[unsure]
             filled[unsure, c] = True
     return p, filled

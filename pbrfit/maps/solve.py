@@ -28,8 +28,9 @@ from ..shading import shading_terms
 
 __all__ = ["LM_STEPS", "PixelSolution", "render_pixels", "solve_pixels"]
 
-#: Levenberg-Marquardt steps per pixel (each a Jacobian, a P x P solve and a residual).
-LM_STEPS = 40
+#: Levenberg-Marquardt steps per pixel and start (each a Jacobian, a P x P solve and a residual): on
+#: the painted height field, 25 give the errors of 40 (medians and 90th percentiles), 15 a larger tail.
+LM_STEPS = 25
 #: Two starts whose ends differ in cost by less than this many times the noise variance
 #: (chi-square units) are both answers: half their distance is added to the standard error.
 AMBIGUOUS_CHI2 = 4.0
