@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import colour
@@ -183,4 +184,62 @@ def plot_light_corrections(path: str | os.PathLike, dataset, result, *, force: b
     ext = os.path.splitext(os.fspath(path))[1] or ".png"
     with atomic_output(path, force=force) as tmp:
         fig.savefig(tmp, dpi=90, format=ext.lstrip("."))
+    plt.close(fig)
+
+
+def plot_maps(path: str | os.PathLike, maps, dataset, *, n_images: int = 3, force: bool = False) -> None:
+    """The maps' figure: the maps side by side (albedo or diffuse, metallic or F0, roughness,
+    its standard error, the residual), then photo / render of the maps / signed residual for
+    ``n_images`` of the dataset's images (spread over its lights)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .maps.fit import map_samples
+    from .maps.solve import render_pixels
+
+    chosen = np.unique(np.linspace(0, len(dataset.views) - 1, n_images).round().astype(int))
+    samples = map_samples(dataclasses.replace(dataset, views=tuple(dataset.views[i] for i in chosen)),
+                          maps.uniform.camera_scale)
+    p = maps.values.reshape(-1, len(maps.names))[samples.index]
+    pred = render_pixels(p, samples.incidence, model=maps.model, geometry=maps.geometry)
+    scale = np.asarray(maps.uniform.camera_scale)[None, :, None]      # the samples are divided by it
+    colour = "albedo" if maps.model == "metallic" else "diffuse"
+    second = "metallic" if maps.model == "metallic" else "f0"
+    panels = [(colour, maps[colour]), (second, maps[second]), ("roughness", maps["roughness"]),
+              ("roughness stderr", maps["roughness_stderr"]), ("relative residual", maps.residual)]
+    fig = plt.figure(figsize=(13, 2.8 * (1 + len(chosen))), constrained_layout=True)
+    grid = fig.add_gridspec(1 + len(chosen), 5)
+    for j, (name, img) in enumerate(panels):
+        ax = fig.add_subplot(grid[0, j])
+        if img.ndim == 3:
+            ax.imshow(to_display(np.nan_to_num(img), 1.0))
+        else:
+            fig.colorbar(ax.imshow(img, cmap="magma", vmin=0, vmax=float(np.nanmax(img)) or 1.0), ax=ax, shrink=0.7)
+        ax.set_title(name, fontsize=9)
+    shape = maps.mask.shape
+    for k, i in enumerate(chosen):
+        photo = np.zeros((shape[0] * shape[1], 3))
+        fitted = np.zeros_like(photo)
+        photo[samples.index] = dataset.views[i].image.pixels.reshape(-1, 3)[samples.index]
+        fitted[samples.index] = (pred * scale)[:, :, k]
+        photo, fitted = photo.reshape(*shape, 3), fitted.reshape(*shape, 3)
+        white = display_white(photo)
+        residual = np.where(maps.mask, (fitted - photo).mean(-1), np.nan)
+        lim = float(np.nanpercentile(np.abs(residual), 99)) or 1.0
+        for j, (title, img) in enumerate(((os.path.basename(dataset.views[i].name), to_display(photo, white)),
+                                          ("render of the maps", to_display(fitted, white)))):
+            ax = fig.add_subplot(grid[1 + k, j])
+            ax.imshow(img)
+            ax.set_title(title, fontsize=9)
+        ax = fig.add_subplot(grid[1 + k, 2])
+        fig.colorbar(ax.imshow(residual, cmap="RdBu_r", vmin=-lim, vmax=lim), ax=ax, shrink=0.7)
+        ax.set_title("render - photo (mean RGB)", fontsize=9)
+    for ax in fig.axes:
+        if ax.get_label() != "<colorbar>":
+            ax.set_xticks([])
+            ax.set_yticks([])
+    ext = os.path.splitext(os.fspath(path))[1] or ".png"
+    with atomic_output(path, force=force) as tmp:
+        fig.savefig(tmp, dpi=80, format=ext.lstrip("."))
     plt.close(fig)

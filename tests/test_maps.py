@@ -35,9 +35,10 @@ def _sees_highlight(normals, roughness, directions):
 def test_painted_objects_give_back_their_maps(shape):
     """Gold letters on red plastic on white paint with a roughness gradient, on a height field
     and on a cylinder, 48 lights, 1% noise: on pixels that see a highlight the median error is
-    within the issue's 0.02 (albedo, F0) and 0.03 (roughness) -- measured 0.002 and 0.003 --
+    within the issue's 0.02 (albedo, F0) and 0.03 (roughness) -- measured 0.0007 and 0.0013 --
     and the error maps say where the others are unsure (larger standard errors there), and are
-    honest: at least 85% of pixels within 3 standard errors of the truth in every parameter."""
+    honest: at least 85% of pixels within 3 standard errors of the truth in every parameter
+    (measured 96-98%)."""
     size = 48
     normals = bumps(size) if shape == "bumps" else cylinder(size)
     truth = painted(size)
@@ -117,7 +118,7 @@ def test_fit_dir_maps_writes_the_textures_json_and_gltf(object_folder, tmp_path)
     assert main(["fit", str(object_folder), "--model", "metallic", "--scale", "none", "--maps", str(out)]) in (0, 3)
     names = {f"{n}{s}" for n in ("albedo", "metallic", "roughness", "f0", "diffuse")
              for s in (".exr", ".png", "_stderr.exr")}
-    assert names | {"residual.exr", "mask.png", "maps.json", "material.gltf"} <= set(os.listdir(out))
+    assert names | {"residual.exr", "mask.png", "maps.json", "material.gltf", "maps.png"} <= set(os.listdir(out))
     info = json.loads((out / "maps.json").read_text())
     assert info["model"] == "metallic" and info["pixels"] == int(np.sum(bumps(32, seed=2).valid))
     assert info["median_relative_residual"] < 0.02          # the noise is 1%
@@ -144,3 +145,75 @@ def test_the_maps_gltf_passes_the_khronos_validator(object_folder, tmp_path):
                             check=True).stdout
     report = json.loads(report)
     assert report["numErrors"] == 0 and report["numWarnings"] == 0, report["messages"]
+
+
+def test_mitsuba_renders_the_gltf_maps_as_pbrfit_does(tmp_path):
+    """The glTF's quad, textures and packing read by Mitsuba 3: its uv (glTF's: (0, 0) the
+    image's top-left) written as an OBJ (v up), albedo.png as the principled base colour,
+    metal_rough.png's G and B as roughness and metallic, normal.png through Mitsuba's
+    normalmap; a gold height field with a roughness gradient under a directional light.
+    Mitsuba's render (box filter, 64 samples a pixel) and pbrfit's render of the maps (exact
+    Smith G, as Mitsuba's) agree in total within 1% and pixel by pixel within 4% (measured
+    0.3% and 2.1%: 8-bit textures, nearest-texel lookups, a pixel's area against its centre)."""
+    import mitsuba as mi
+    import pygltflib
+
+    from pbrfit import read_image
+    from pbrfit.geometry import surface_geometry
+    from pbrfit.maps.fit import view_incidence
+    from pbrfit.maps.objects import GOLD
+    from pbrfit.maps.solve import render_pixels
+    from pbrfit.scene import Light, default_scene
+
+    mi.set_variant("scalar_rgb")
+    size = 48
+    normals = bumps(size)
+    truth = np.empty((size, size, 5))
+    truth[:] = GOLD
+    truth[..., 4] = 0.3 + 0.3 * np.arange(size)[None, :] / size
+    data, _ = simulate_object(normals, truth, n_lights=24)
+    out = tmp_path / "maps"
+    write_maps(fit_maps(data, scale="none"), out, normals=normals.normal)
+    doc = pygltflib.GLTF2().load(str(out / "material.gltf"))
+    blob = (out / doc.buffers[0].uri).read_bytes()
+
+    def accessor(i, width):
+        view = doc.bufferViews[doc.accessors[i].bufferView]
+        return np.frombuffer(blob[view.byteOffset:view.byteOffset + view.byteLength], np.float32).reshape(-1, width)
+
+    attributes = doc.meshes[0].primitives[0].attributes
+    pos, uv = accessor(attributes.POSITION, 3), accessor(attributes.TEXCOORD_0, 2)
+    obj = "".join(f"v {x} {y} {z}\n" for x, y, z in pos) + "".join(f"vt {u} {1 - v}\n" for u, v in uv)
+    (tmp_path / "quad.obj").write_text(obj + "vn 0 0 1\nf 1/1/1 2/2/1 3/3/1\nf 1/1/1 3/3/1 4/4/1\n")
+    packed = read_image(out / doc.images[doc.materials[0].pbrMetallicRoughness.metallicRoughnessTexture.index].uri,
+                        encoding="linear").pixels
+    for name, channel in (("rough", 1), ("metal", 2)):
+        write_image(tmp_path / f"{name}.png", packed[..., channel], bits=8, encoding="linear")
+    tex = lambda path, raw=True: {"type": "bitmap", "filename": str(path), "raw": raw, "filter_type": "nearest"}
+    images = doc.images
+    bsdf = {"type": "normalmap", "normalmap": tex(out / images[doc.materials[0].normalTexture.index].uri),
+            "bsdf": {"type": "principled", "specular": 0.5,
+                     "base_color": tex(out / images[doc.materials[0].pbrMetallicRoughness.baseColorTexture.index].uri,
+                                       raw=False),
+                     "roughness": tex(tmp_path / "rough.png"), "metallic": tex(tmp_path / "metal.png")}}
+    d = np.array([0.3, 0.5, 0.81]) / np.linalg.norm([0.3, 0.5, 0.81])
+    T = mi.ScalarTransform4f
+    theirs = np.array(mi.render(mi.load_dict({
+        "type": "scene", "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
+        "sensor": {"type": "orthographic", "to_world": T().look_at(origin=[0, 0, 10], target=[0, 0, 0], up=[0, 1, 0]),
+                   "film": {"type": "hdrfilm", "width": size, "height": size, "rfilter": {"type": "box"},
+                            "pixel_format": "rgb"},
+                   "sampler": {"type": "stratified", "sample_count": 64}},
+        "quad": {"type": "obj", "filename": str(tmp_path / "quad.obj"), "bsdf": bsdf},
+        "light": {"type": "directional", "direction": list(-d), "irradiance": {"type": "rgb", "value": [1, 1, 1]}}})))
+    scene = default_scene(size)
+    geom = surface_geometry(scene, normals)
+    idx = np.flatnonzero(geom.mask)
+    inc = view_incidence(scene, geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx],
+                         [(Light("directional", (1.0, 1.0, 1.0), direction=tuple(d), irradiance=1.0),)])
+    ours = np.zeros((size * size, 3))
+    ours[idx] = render_pixels(truth.reshape(-1, 5)[idx], inc, model="metallic", geometry="smith-ggx")[..., 0]
+    ours = ours.reshape(size, size, 3)
+    on = geom.mask
+    assert theirs[on].sum() / ours[on].sum() == pytest.approx(1.0, abs=0.01)
+    assert np.abs(theirs - ours)[on].sum() / ours[on].sum() < 0.04

@@ -135,7 +135,7 @@ def _fit_dataset(args, image_path) -> int:
         maps = fit_maps(dataset, model=result.model, geometry=result.geometry, fill=args.fill, edge=args.edge,
                         uniform=result)
         write_maps(maps, args.maps, normals=None if dataset.normals is None else dataset.normals.normal,
-                   force=args.force)
+                   dataset=dataset, force=args.force)
         roughness = maps.names.index("roughness")
         print(f"wrote {args.maps}: {int(maps.mask.sum())} pixels, median relative residual "
               f"{float(np.nanmedian(maps.residual)):.4f}, roughness filled at "

@@ -8,6 +8,8 @@ of the metallic workflow, ``f0``, ``diffuse`` of both):
 * ``residual.exr`` (each pixel's relative RMS residual), ``mask.png``, ``filled.png`` (white
   where the fill gave the roughness, :mod:`pbrfit.maps.fit`);
 * ``maps.json``: model, geometry, camera scale, the uniform fit, pixel counts and file names;
+* ``maps.png`` (given the dataset): the maps side by side, and photo / render / residual for
+  three of its images;
 * ``material.gltf`` (with ``quad.bin``): a quad the size of the image whose
   ``pbrMetallicRoughness`` uses ``albedo.png`` as base colour and ``metal_rough.png``
   (glTF's packing: roughness in G, metallic in B), and ``normal.png`` as ``normalTexture``
@@ -39,9 +41,10 @@ def _zeros(x):
     return np.where(np.isfinite(x), x, 0.0).astype(np.float32)
 
 
-def write_maps(maps: Maps, folder: str | os.PathLike, *, normals=None, force: bool = False) -> list[str]:
+def write_maps(maps: Maps, folder: str | os.PathLike, *, normals=None, dataset=None, force: bool = False) -> list[str]:
     """Write ``maps`` into ``folder`` (see the module docstring); ``normals`` (an ``(H, W, 3)``
-    array, camera coordinates) for the glTF's normal texture. Returns the files written."""
+    array, camera coordinates) for the glTF's normal texture; with the ``dataset`` they were
+    fitted to, also ``maps.png`` (:func:`pbrfit.plot.plot_maps`). Returns the files written."""
     folder = os.fspath(folder)
     if os.path.exists(folder) and not (force and os.path.isdir(folder)):
         raise InputError(f"{folder} already exists; pass --force to replace it (force=True from Python)")
@@ -51,6 +54,10 @@ def write_maps(maps: Maps, folder: str | os.PathLike, *, normals=None, force: bo
     tmp = tempfile.mkdtemp(prefix=".maps-", dir=parent)
     try:
         files = _write_all(maps, tmp, normals)
+        if dataset is not None:
+            from ..plot import plot_maps
+            plot_maps(os.path.join(tmp, "maps.png"), maps, dataset)
+            files = sorted(files + ["maps.png"])
         if os.path.exists(folder):
             shutil.rmtree(folder)
         os.rename(tmp, folder)

@@ -39,7 +39,8 @@ from ..result import FitResult
 from ..scene import Light, Scene
 from .solve import solve_pixels
 
-__all__ = ["FILLS", "FILL_SIGMA", "Maps", "PRIOR_FLOOR", "SE_CAP", "SURE", "fill", "fit_maps", "map_samples", "view_incidence"]
+__all__ = ["FILLS", "FILL_SIGMA", "Maps", "PRIOR_FLOOR", "SE_CAP", "SURE", "fill", "fit_maps", "map_samples",
+           "view_incidence"]
 
 #: How unsure pixels get their values: from sure neighbours, from the uniform fit, or as solved.
 FILLS = ("spatial", "uniform", "none")
