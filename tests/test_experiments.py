@@ -145,3 +145,16 @@ def test_fresnel_modes(tmp_path):
         assert c["max_f0_error"] < 0.01 and c["max_alpha_error"] < 0.03, s
         assert c["median_f0_error"] < s[f"{setup}, schlick"]["median_f0_error"]
     assert f"Conclusion: fit metals with --fresnel {data['best']}" in stdout
+
+
+def test_maps_fill(tmp_path):
+    """Pixels without a highlight: the spatial fill gives their roughness closer than their own
+    solutions and than the uniform fit's value, in each case of the study."""
+    out = tmp_path / "maps_fill"
+    stdout = run_quick("maps_fill", out)
+    data = files(out, "maps_fill.png", "maps_fill.csv")
+    for case, best in data["best"].items():
+        rows = {r["fill"]: r for r in data["rows"] if r["case"] == case}
+        assert best == "spatial", rows
+        assert rows["spatial"]["unsure_roughness_error"] < 0.8 * rows["none"]["unsure_roughness_error"], rows
+    assert "Best fill for the unsure pixels' roughness" in stdout
