@@ -10,7 +10,18 @@ import numpy as np
 
 from .files import atomic_output
 
-__all__ = ["display_white", "plot_dataset_fit", "plot_fit", "to_display"]
+__all__ = ["display_white", "plot_dataset_fit", "plot_fit", "plot_light_corrections", "plot_maps", "save_figure",
+           "to_display"]
+
+
+def save_figure(fig, path, force: bool, dpi: int = 90) -> None:
+    """Write a matplotlib figure whole (its format from the extension, PNG without one) and close it."""
+    import matplotlib.pyplot as plt
+
+    ext = os.path.splitext(os.fspath(path))[1] or ".png"
+    with atomic_output(path, force=force) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=ext.lstrip("."))
+    plt.close(fig)
 
 
 def display_white(linear: np.ndarray) -> float:
@@ -57,10 +68,7 @@ def plot_fit(path: str | os.PathLike, image: np.ndarray, fitted: np.ndarray, res
             f", roughness {truth.roughness:.3f}"
     axes[3].text(0.0, 1.0, text, va="top", family="monospace", fontsize=8,
                  transform=axes[3].transAxes)
-    ext = os.path.splitext(os.fspath(path))[1] or ".png"
-    with atomic_output(path, force=force) as tmp:
-        fig.savefig(tmp, dpi=100, format=ext.lstrip("."))
-    plt.close(fig)
+    save_figure(fig, path, force, dpi=100)
 
 
 def plot_dataset_fit(path: str | os.PathLike, dataset, result, *, max_images: int = 4,
@@ -126,10 +134,7 @@ def plot_dataset_fit(path: str | os.PathLike, dataset, result, *, max_images: in
         for ax in row:
             ax.set_xticks([])
             ax.set_yticks([])
-    ext = os.path.splitext(os.fspath(path))[1] or ".png"
-    with atomic_output(path, force=force) as tmp:
-        fig.savefig(tmp, dpi=90, format=ext.lstrip("."))
-    plt.close(fig)
+    save_figure(fig, path, force, dpi=90)
 
 
 def _lights_used(view, row):
@@ -181,10 +186,7 @@ def plot_light_corrections(path: str | os.PathLike, dataset, result, *, force: b
     for ax in (corr, power):
         ax.set_xticks(x, [os.path.basename(im["file"]) for im in rows], rotation=90, fontsize=6)
         ax.set_title("each image, with its standard error", fontsize=9)
-    ext = os.path.splitext(os.fspath(path))[1] or ".png"
-    with atomic_output(path, force=force) as tmp:
-        fig.savefig(tmp, dpi=90, format=ext.lstrip("."))
-    plt.close(fig)
+    save_figure(fig, path, force, dpi=90)
 
 
 def plot_maps(path: str | os.PathLike, maps, dataset, *, n_images: int = 3, force: bool = False) -> None:
@@ -239,7 +241,4 @@ def plot_maps(path: str | os.PathLike, maps, dataset, *, n_images: int = 3, forc
         if ax.get_label() != "<colorbar>":
             ax.set_xticks([])
             ax.set_yticks([])
-    ext = os.path.splitext(os.fspath(path))[1] or ".png"
-    with atomic_output(path, force=force) as tmp:
-        fig.savefig(tmp, dpi=80, format=ext.lstrip("."))
-    plt.close(fig)
+    save_figure(fig, path, force, dpi=80)

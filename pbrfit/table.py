@@ -394,8 +394,7 @@ def plot_swatches(path: str | os.PathLike, rows: list[F0Row], *, force: bool = F
     import matplotlib.patches
     import matplotlib.pyplot as plt
 
-    from .files import atomic_output
-    from .plot import to_display
+    from .plot import save_figure, to_display
     from .scene import default_scene
     from .shading import render
 
@@ -423,7 +422,4 @@ def plot_swatches(path: str | os.PathLike, rows: list[F0Row], *, force: bool = F
     fig.suptitle(f"F0 from measured refractive indices (linear {rows[0].colourspace if rows else 'sRGB'}, "
                  "CIE 1931 2°, D65)", fontsize=9)
     fig.tight_layout()
-    ext = os.path.splitext(os.fspath(path))[1] or ".png"
-    with atomic_output(path, force=force) as tmp:
-        fig.savefig(tmp, dpi=110, format=ext.lstrip("."))
-    plt.close(fig)
+    save_figure(fig, path, force, dpi=110)

@@ -553,6 +553,37 @@ def render_unsupported_extension(tmp, good):
     return ["render", "--material", "gold", "--scene", good / "scene.json", "-o", tmp / "out.jpg"]
 
 
+# normal maps and per-pixel maps
+
+@case("normal map {tmp}/n.exr does not exist; check the path")
+def missing_normal_map(tmp, good):
+    return fit_image(tmp, good, good / "gold.exr", "--normals", tmp / "n.exr")
+
+
+@case("normal map {tmp}/n.exr is 32x32 but the images are 64x64; use a normal map of the images' size")
+def normal_map_of_another_size(tmp, good):
+    write_image(tmp / "n.exr", np.tile(np.float32([0, 0, 1]), (32, 32, 1)))
+    return fit_image(tmp, good, good / "gold.exr", "--normals", tmp / "n.exr")
+
+
+@case("{tmp}/n.exr holds mostly no unit normals (its values lie in [0, 1]: an encoded n * 0.5 + 0.5 map stored "
+      "as float; store it as an 8/16-bit PNG or decode it); write unit vectors (x right, y up, z towards the camera)")
+def encoded_normal_map_stored_as_float(tmp, good):
+    write_image(tmp / "n.exr", np.tile(np.float32([0.5, 0.5, 1.0]), (64, 64, 1)))
+    return fit_image(tmp, good, good / "gold.exr", "--normals", tmp / "n.exr")
+
+
+@case("--depth places the surface of a normal map; pass --normals FILE too")
+def depth_without_normals(tmp, good):
+    return fit_image(tmp, good, good / "gold.exr", "--depth", good / "gold.exr")
+
+
+@case("--maps fits every pixel from many images under different lights; pass a dataset (a folder or a dataset "
+      "JSON)")
+def maps_of_one_image(tmp, good):
+    return fit_image(tmp, good, good / "gold.exr", "--maps", tmp / "maps")
+
+
 def _params():
     for name, (fn, message, xfail) in CASES.items():
         marks = [pytest.mark.xfail(strict=True, reason=xfail)] if xfail else []

@@ -15,7 +15,7 @@ from pbrfit import InputError, Material, write_image
 from pbrfit.brdf import alpha_from_roughness, ndf_ggx
 from pbrfit.cli import main
 from pbrfit.maps import fit_maps, write_maps
-from pbrfit.maps.objects import bumps, cylinder, painted, simulate_object, uniform
+from pbrfit.maps.objects import bumps, cylinder, painted, simulate_object, uniform, write_diligent
 from pbrfit.synthetic import light_directions
 
 NODE_MODULES = REPO / ".ci" / "node" / "node_modules"
@@ -100,16 +100,8 @@ def test_noise_free_maps_are_exact_and_unsure_pixels_are_filled():
 def object_folder(tmp_path_factory):
     """A DiLiGenT-style folder of a painted height field: EXR images, lights, mask, normals.exr."""
     folder = tmp_path_factory.mktemp("object")
-    normals = bumps(32, seed=2)
-    data, _ = simulate_object(normals, painted(32), n_lights=24, noise=0.01)
-    names = []
-    for i, view in enumerate(data.views):
-        names.append(f"{i:03d}.exr")
-        write_image(folder / names[-1], view.image.pixels)
-    (folder / "filenames.txt").write_text("\n".join(names) + "\n")
-    np.savetxt(folder / "light_directions.txt", light_directions(24))
-    write_image(folder / "mask.png", normals.valid.astype(np.float32), bits=8, encoding="linear")
-    write_image(folder / "normals.exr", np.where(normals.valid[..., None], normals.normal, 0.0))
+    data, _ = simulate_object(bumps(32, seed=2), painted(32), n_lights=24, noise=0.01)
+    write_diligent(data, folder)
     return folder
 
 

@@ -14,7 +14,6 @@ from pbrfit.geometry import pixel_geometry
 from pbrfit.maps.objects import bumps
 from pbrfit.normals import NormalMap, read_normals
 from pbrfit.photos import fit_dataset, load_dataset
-from pbrfit.synthetic import light_directions
 
 PLASTIC = Material.metallic_workflow((0.6, 0.25, 0.15), 0.0, 0.35)
 
@@ -92,18 +91,10 @@ def test_fit_an_image_of_bumps_through_normals_on_the_command_line(tmp_path):
 def test_a_diligent_folder_with_normal_gt_is_fitted_on_its_normals(tmp_path):
     """A DiLiGenT object folder: its Normal_gt.mat is picked up by itself, and the uniform fit
     on those normals gives the material back (24 lights, 1% noise: within 0.01)."""
-    from pbrfit.maps.objects import simulate_object, uniform
+    from pbrfit.maps.objects import simulate_object, uniform, write_diligent
 
-    nm = bumps(40, seed=3)
-    data, _ = simulate_object(nm, uniform(PLASTIC, 40), n_lights=24, noise=0.01, seed=5)
-    names = []
-    for i, view in enumerate(data.views):
-        names.append(f"{i:03d}.exr")
-        write_image(tmp_path / names[-1], view.image.pixels)
-    (tmp_path / "filenames.txt").write_text("\n".join(names) + "\n")
-    np.savetxt(tmp_path / "light_directions.txt", light_directions(24))
-    write_image(tmp_path / "mask.png", nm.valid.astype(np.float32), bits=8, encoding="linear")
-    scipy.io.savemat(tmp_path / "Normal_gt.mat", {"Normal_gt": np.where(nm.valid[..., None], nm.normal, 0.0)})
+    data, _ = simulate_object(bumps(40, seed=3), uniform(PLASTIC, 40), n_lights=24, noise=0.01, seed=5)
+    write_diligent(data, tmp_path, normals="Normal_gt.mat")
     dataset = load_dataset(tmp_path)
     assert dataset.normals is not None and os.path.basename(dataset.normals.source) == "Normal_gt.mat"
     result = fit_dataset(dataset, model="metallic", scale="none")

@@ -33,8 +33,9 @@ from scipy import ndimage
 from ..choices import check
 from ..errors import InputError
 from ..fitting.options import PARAMETRISATIONS
-from ..geometry import Incidence, incidence_kept, light_arrays, pixel_geometry, surface_geometry
+from ..geometry import Incidence, incidence_kept, light_arrays
 from ..photos import Dataset, fit_dataset
+from ..photos.joint import fitted_pixels
 from ..result import FitResult
 from ..scene import Light, Scene
 from .solve import solve_pixels
@@ -105,21 +106,14 @@ def map_samples(dataset: Dataset, k=(1.0, 1.0, 1.0), edge: float = 0.95, dtype: 
     """Every fitted pixel's values in all images (divided by the camera scale ``k``) and the
     incidence of each image's lights there."""
     scene = dataset.scene
-    geom = pixel_geometry(scene, dtype) if dataset.normals is None else surface_geometry(
-        scene, dataset.normals, dataset.depth, dtype)
-    keep = geom.mask & (np.hypot(geom.normal[..., 0], geom.normal[..., 1]) <= edge)
-    if dataset.mask is not None:
-        keep &= dataset.mask
-    idx = np.flatnonzero(keep)
-    if len(idx) == 0:
-        raise InputError("no pixel of the object is left to fit (check the mask and the normal map)")
+    geom, idx = fitted_pixels(dataset, edge, dtype)
     normal, position = geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx]
     inc = view_incidence(scene, normal, position, [v.lights for v in dataset.views], dtype)
     target = np.stack([v.image.pixels.reshape(-1, 3)[idx] for v in dataset.views], 2) / np.asarray(k)[:, None]
     weight = np.stack([~v.image.clipped.ravel()[idx] for v in dataset.views], 1)
     if not np.isfinite(target).all():
         raise InputError(f"{dataset.source}: the images are not finite on the object's pixels; fix or mask them")
-    return MapSamples(idx, target.astype(dtype), weight.astype(dtype), inc, keep.shape)
+    return MapSamples(idx, target.astype(dtype), weight.astype(dtype), inc, geom.mask.shape)
 
 
 def view_incidence(scene: Scene, normal, position, lights_per_view, dtype: str = "float32") -> Incidence:

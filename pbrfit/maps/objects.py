@@ -9,10 +9,13 @@ whose roughness rises smoothly from left to right) and :func:`uniform` (one mate
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from ..fitting.options import PARAMETRISATIONS
 from ..geometry import surface_geometry
+from ..imageio import write_image
 from ..material import Material
 from ..normals import NormalMap
 from ..photos import Dataset
@@ -21,7 +24,8 @@ from ..synthetic import add_noise, light_directions
 from .fit import view_incidence
 from .solve import render_pixels
 
-__all__ = ["GOLD", "RED_PLASTIC", "WHITE_PAINT", "bumps", "cylinder", "painted", "simulate_object", "uniform"]
+__all__ = ["GOLD", "RED_PLASTIC", "WHITE_PAINT", "bumps", "cylinder", "painted", "simulate_object", "uniform",
+           "write_diligent"]
 
 #: The paints of :func:`painted` (metallic workflow: albedo RGB, metallic, roughness).
 GOLD = (1.0, 0.766, 0.336, 1.0, 0.3)
@@ -103,3 +107,25 @@ def simulate_object(normals: NormalMap, params, *, model: str = "metallic", n_li
         images = np.stack([add_noise(im, noise, seed + i) for i, im in enumerate(clean)])
     data = Dataset.from_arrays(images, [lt[0] for lt in lights], normals=normals, mask=geom.mask, name="object")
     return data, clean
+
+
+def write_diligent(dataset: Dataset, folder, *, normals: str = "normals.exr") -> None:
+    """Write a dataset of directional lights (one per image) as a DiLiGenT object folder:
+    ``000.exr``, ... with ``filenames.txt``, ``light_directions.txt``, ``mask.png`` and its
+    normal map as ``normals`` (``normals.exr``, or ``Normal_gt.mat`` as DiLiGenT ships it)."""
+    import scipy.io
+
+    folder = os.fspath(folder)
+    names = [f"{i:03d}.exr" for i in range(len(dataset.views))]
+    for name, view in zip(names, dataset.views):
+        write_image(os.path.join(folder, name), view.image.pixels)
+    with open(os.path.join(folder, "filenames.txt"), "w") as f:
+        f.write("\n".join(names) + "\n")
+    np.savetxt(os.path.join(folder, "light_directions.txt"), [v.lights[0].direction for v in dataset.views])
+    mask = dataset.mask if dataset.mask is not None else dataset.normals.valid
+    write_image(os.path.join(folder, "mask.png"), mask.astype(np.float32), bits=8, encoding="linear")
+    n = np.where(dataset.normals.valid[..., None], dataset.normals.normal, 0.0)
+    if normals.endswith(".mat"):
+        scipy.io.savemat(os.path.join(folder, normals), {"Normal_gt": n})
+    else:
+        write_image(os.path.join(folder, normals), n)

@@ -39,7 +39,7 @@ from .layouts import Dataset
 from .limit import fit_binned
 from .refine import refine_sphere, sphere_in_pixels
 
-__all__ = ["DatasetSamples", "dataset_samples", "fit_dataset", "lambertian", "relative_rms"]
+__all__ = ["DatasetSamples", "dataset_samples", "fit_dataset", "fitted_pixels", "lambertian", "relative_rms"]
 
 #: Samples brighter than this quantile of their image are all kept by ``max_samples``.
 PEAK_QUANTILE = 0.9
@@ -252,20 +252,29 @@ def _holdout_report(held, result, fraction, seed) -> dict:
             "limit_relative_rms": relative_rms(refs["limit"], held.target, held.weight)}
 
 
-def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples: int | None = None,
-                    dtype: str = "float32") -> DatasetSamples:
-    """The :class:`DatasetSamples` of the views ``view_ids``: every usable pixel, or with
-    ``max_samples`` a subsample that keeps each image's brightest pixels."""
-    scene = dataset.scene
-    geom = pixel_geometry(scene, dtype) if dataset.normals is None else surface_geometry(scene, dataset.normals,
-                                                                                          dataset.depth, dtype)
-    # distance from the sphere's centre in radii, as seen by the camera: |(n_x, n_y)|
+def fitted_pixels(dataset: Dataset, edge: float = 0.95, dtype: str = "float32"):
+    """``(geometry, idx)``: the dataset's surface (the sphere, or its normal map) and the flat
+    indices of the pixels a fit uses: on it, in the mask, and whose normal is within ``edge``
+    of the view axis as the camera sees it (``|(n_x, n_y)| <= edge``: on a sphere, the distance
+    from its centre in radii)."""
+    geom = pixel_geometry(dataset.scene, dtype) if dataset.normals is None else surface_geometry(
+        dataset.scene, dataset.normals, dataset.depth, dtype)
     keep = geom.mask & (np.hypot(geom.normal[..., 0], geom.normal[..., 1]) <= edge)
     if dataset.mask is not None:
         keep &= dataset.mask
     idx = np.flatnonzero(keep)
     if len(idx) == 0:
-        raise InputError("no pixel of the sphere is left to fit (check the mask and the sphere's position)")
+        raise InputError("no pixel of the surface is left to fit (check the mask, and the sphere's position or "
+                         "the normal map)")
+    return geom, idx
+
+
+def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples: int | None = None,
+                    dtype: str = "float32") -> DatasetSamples:
+    """The :class:`DatasetSamples` of the views ``view_ids``: every usable pixel, or with
+    ``max_samples`` a subsample that keeps each image's brightest pixels."""
+    scene = dataset.scene
+    geom, idx = fitted_pixels(dataset, edge, dtype)
     normal, position = geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx]
     view_dir = None if geom.view is None else geom.view.reshape(-1, 3)[idx]     # a pinhole camera's
     n_lights = max(len(dataset.views[v].lights) for v in view_ids)
