@@ -132,13 +132,14 @@ def view_incidence(scene: Scene, normal, position, lights_per_view, dtype: str =
 
 def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schlick-ggx", scale: str = "exposure",
              fill: str = "spatial", edge: float = 0.95, dtype: str = "float32", uniform: FitResult | None = None,
-             chunk: int = 2048) -> Maps:
+             chunk: int = 2048, devices=None) -> Maps:
     """Fit the workflow's parameters at every pixel of ``dataset`` (a sphere, or any object
     with a normal map: :meth:`~pbrfit.photos.Dataset.with_normals`), from all its images
     jointly; see the module docstring for the stages. ``model``: ``"metallic"`` or
     ``"specular"`` (Schlick's Fresnel). ``scale``: the camera unknowns of the uniform fit
     (shared by all pixels). ``fill``: one of :data:`FILLS`. ``uniform``: a uniform fit already
-    made (its camera scale is used). Returns :class:`Maps`."""
+    made (its camera scale is used). ``chunk`` pixels are solved per call, split over
+    ``devices`` (all of JAX's by default: one SPMD program). Returns :class:`Maps`."""
     started = time.perf_counter()
     check("model", model)
     check("geometry", geometry)
@@ -151,7 +152,7 @@ def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schl
     n, n_p = len(samples.index), par.size
     p_uniform = par.vector(uniform.material) if uniform.model == model else np.full(n_p, 0.5)
     free = np.ones((n, n_p), bool)
-    opts = dict(model=model, geometry=geometry, chunk=chunk)
+    opts = dict(model=model, geometry=geometry, chunk=chunk, devices=devices)
     first = solve_pixels(samples.target, samples.weight, samples.incidence, np.tile(p_uniform, (n, 1)), free, **opts)
     se = np.minimum(np.sqrt(np.clip(np.diagonal(first.cov, 0, 1, 2), 0.0, None)), SE_CAP)
     se = np.where(np.isfinite(se), se, SE_CAP)

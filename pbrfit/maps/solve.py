@@ -23,10 +23,11 @@ import numpy as np
 
 from ..fitting.objective import predict
 from ..fitting.options import PARAMETRISATIONS
+from ..fitting.schedule import Lanes
 from ..fitting.start import profile_start
 from ..shading import shading_terms
 
-__all__ = ["LM_STEPS", "PixelSolution", "render_pixels", "solve_pixels"]
+__all__ = ["LM_STEPS", "PixelSolution", "render_pixels", "solve_pixels", "spd_solve"]
 
 #: Levenberg-Marquardt steps per pixel and start (each a Jacobian, a P x P solve and a residual): on
 #: the painted height field, 25 give the errors of 40 (medians and 90th percentiles), 15 a larger tail.
@@ -47,6 +48,27 @@ class PixelSolution(NamedTuple):
     n_res: np.ndarray
     cov: np.ndarray
     pred: np.ndarray
+
+
+def spd_solve(a, b):
+    """``x`` with ``a x = b`` for a small symmetric positive definite ``a`` (``(n, n)``; ``b``
+    ``(n,)`` or ``(n, k)``), by a Cholesky factorisation written out (n is 5 to 10) rather than
+    LAPACK's: a batched LAPACK call on CPU devices that share a thread pool can hang (see
+    :func:`pbrfit.fitting.solver.householder`); pivots are floored at 1e-30."""
+    n = a.shape[0]
+    low = jnp.zeros_like(a)
+    for j in range(n):
+        d = jnp.sqrt(jnp.maximum(a[j, j] - low[j, :j] @ low[j, :j], 1e-30))
+        low = low.at[j, j].set(d)
+        for i in range(j + 1, n):
+            low = low.at[i, j].set((a[i, j] - low[i, :j] @ low[j, :j]) / d)
+    y = jnp.zeros_like(b)
+    for i in range(n):
+        y = y.at[i].set((b[i] - low[i, :i] @ y[:i]) / low[i, i])
+    x = jnp.zeros_like(b)
+    for i in reversed(range(n)):
+        x = x.at[i].set((y[i] - low[i + 1:, i] @ x[i + 1:]) / low[i, i])
+    return x
 
 
 def _one(target, weight, inc, p0, free, *, model, geometry, start, steps):
@@ -74,8 +96,8 @@ def _one(target, weight, inc, p0, free, *, model, geometry, start, steps):
         pinned = ((p <= lo) & (g > 0)) | ((p >= hi) & (g < 0)) | ~free
         move = (~pinned).astype(target.dtype)
         h = (jac.T @ jac) * move[:, None] * move[None, :]
-        a = h + lam * jnp.diag(jnp.diag(h) + 1e-12) + jnp.diag(1.0 - move)
-        q = jnp.clip(p - move * jnp.linalg.solve(a, move * g), lo, hi)
+        a = h + lam * jnp.diag(jnp.diag(h) + 1e-12) + jnp.diag(1.0 - move) + 1e-12 * jnp.eye(len(p))
+        q = jnp.clip(p - move * spd_solve(a, move * g), lo, hi)
         c = cost_of(q)
         better = jnp.isfinite(c) & (c < cost)
         return (jnp.where(better, q, p), jnp.where(better, lam * 0.3, jnp.minimum(lam * 10.0, 1e8)),
@@ -99,7 +121,8 @@ def _one(target, weight, inc, p0, free, *, model, geometry, start, steps):
     n_res = 3.0 * jnp.sum(weight)
     h = jac.T @ jac
     scale = jnp.sqrt(jnp.maximum(jnp.diag(h), 1e-30))
-    inv = jnp.linalg.pinv(h / scale[:, None] / scale[None, :], rtol=1e-6) / scale[:, None] / scale[None, :]
+    eye = jnp.eye(len(p), dtype=h.dtype)
+    inv = spd_solve(h / scale[:, None] / scale[None, :] + 1e-6 * eye, eye) / scale[:, None] / scale[None, :]
     # the sandwich (HC3): noise whose variance changes from sample to sample (a camera's grows
     # with the signal, a highlight's is the largest) is weighted as it is, not pooled, and a
     # sample that alone decides a parameter (the one highlight of a sharp lobe) by its leverage
@@ -115,22 +138,30 @@ def _chunk(target, weight, inc, p0, free, *, model, geometry, start, steps):
         target, weight, inc, p0, free)
 
 
-def solve_pixels(target, weight, inc, p0, free, *, model: str, geometry: str, start: bool = True,
-                 steps: int = LM_STEPS, chunk: int = 2048) -> PixelSolution:
-    """Solve every pixel: ``target`` ``(B, 3, V)`` linear radiance, ``weight`` ``(B, V)`` 0/1,
-    ``inc`` an :class:`~pbrfit.geometry.Incidence` of ``(B, V, L)``, ``p0`` ``(B, P)`` the
-    values of parameters not ``free`` (``(B, P)`` bool; with ``start``, the free ones start
-    from the profile start, else from ``p0``). Chunks of ``chunk`` pixels are one call each
-    (fewer pixels: a multiple of 256; the last padded, so that every chunk has one shape)."""
-    n = len(target)
-    size = min(chunk, -(-n // 256) * 256)      # pixel counts bucketed: a new object rarely compiles
+def _in_chunks(program, n: int, chunk: int, devices, *args, **static):
+    """``program`` over the ``n`` rows of ``args`` (host arrays, rows first), ``chunk`` rows a
+    call (fewer rows: a multiple of 256, so that a new object rarely compiles; the last chunk
+    padded with repeats), each call's rows split over ``devices`` (all of JAX's by default) as
+    one SPMD program (:class:`pbrfit.fitting.schedule.Lanes`); the outputs as host arrays."""
+    lanes = Lanes.over(list(jax.devices() if devices is None else devices))
+    d = 1 if lanes.sharding is None else len(lanes.sharding.mesh.devices.flat)
+    size = -(-min(chunk, -(-n // 256) * 256) // d) * d
     outs = []
     for first in range(0, n, size):
         idx = np.minimum(np.arange(first, first + size), n - 1)
-        part = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], (target, weight, inc, p0, free))
-        out = _chunk(*part, model=model, geometry=geometry, start=start, steps=steps)
-        outs.append([np.asarray(x)[:n - first] for x in out])
-    return PixelSolution(*(np.concatenate(x) for x in zip(*outs)))
+        part = lanes.put(jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], args))
+        outs.append([x[:n - first] for x in jax.tree_util.tree_leaves(lanes.get(program(*part, **static)))])
+    return [np.concatenate(x) for x in zip(*outs)]
+
+
+def solve_pixels(target, weight, inc, p0, free, *, model: str, geometry: str, start: bool = True,
+                 steps: int = LM_STEPS, chunk: int = 2048, devices=None) -> PixelSolution:
+    """Solve every pixel: ``target`` ``(B, 3, V)`` linear radiance, ``weight`` ``(B, V)`` 0/1,
+    ``inc`` an :class:`~pbrfit.geometry.Incidence` of ``(B, V, L)``, ``p0`` ``(B, P)`` the
+    values of parameters not ``free`` (``(B, P)`` bool; with ``start``, the free ones start
+    from the profile start, else from ``p0``), ``chunk`` pixels a call, over ``devices``."""
+    return PixelSolution(*_in_chunks(_chunk, len(target), chunk, devices, target, weight, inc, p0, free,
+                                     model=model, geometry=geometry, start=start, steps=steps))
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry"))
@@ -138,14 +169,8 @@ def _render_chunk(p, inc, *, model, geometry):
     return jax.vmap(lambda q, i: predict(q, shading_terms(i), model, geometry))(p, inc)
 
 
-def render_pixels(p, inc, *, model: str, geometry: str = "schlick-ggx", chunk: int = 8192) -> np.ndarray:
+def render_pixels(p, inc, *, model: str, geometry: str = "schlick-ggx", chunk: int = 8192,
+                  devices=None) -> np.ndarray:
     """The render ``(B, 3, V)`` of per-pixel parameters ``p`` ``(B, P)`` under an
     :class:`~pbrfit.geometry.Incidence` of ``(B, V, L)``: the solver's own model, pixel by pixel."""
-    n = len(p)
-    size = min(chunk, -(-n // 256) * 256)
-    out = []
-    for first in range(0, n, size):
-        idx = np.minimum(np.arange(first, first + size), n - 1)
-        part = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], (p, inc))
-        out.append(np.asarray(_render_chunk(*part, model=model, geometry=geometry))[:n - first])
-    return np.concatenate(out)
+    return _in_chunks(_render_chunk, len(p), chunk, devices, p, inc, model=model, geometry=geometry)[0]
