@@ -5,7 +5,8 @@
 Objects of pbrfit.maps.objects (a height field of bumps, 64x64; 32x32 with --quick) rendered
 under directional lights with 1% noise, fitted with ``fit_maps`` and each ``fill``:
 ``spatial`` (the confidence-weighted mean of the sure pixels around, the default), ``uniform``
-(the uniform fit's value) and ``none`` (each pixel's own solution). Three cases:
+(the uniform fit's value) and ``none`` (each pixel's own solution), without the Occam stage
+(``occam=False``: the pixels the uniform material explains would take it, whatever the fill). Three cases:
 
 * ``painted, 48 lights``: the issue's object (gold letters on red plastic on white paint, the
   paint's roughness 0.3 to 0.7 left to right);
@@ -50,7 +51,7 @@ def main():
         uniform_fit = None
         fitted = {}
         for fill in FILLS:
-            maps = fit_maps(data, scale="none", fill=fill, uniform=uniform_fit)
+            maps = fit_maps(data, scale="none", fill=fill, uniform=uniform_fit, occam=False)
             uniform_fit = maps.uniform
             fitted[fill] = maps
         unsure = fitted["spatial"].filled[..., 4]

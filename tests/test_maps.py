@@ -39,7 +39,7 @@ def test_painted_objects_give_back_their_maps(shape):
     within the issue's 0.02 (albedo, F0) and 0.03 (roughness) -- measured 0.0007 and 0.0013 --
     and the error maps say where the others are unsure (larger standard errors there), and are
     honest: at least 85% of pixels within 3 standard errors of the truth in every parameter
-    (measured 96-98%)."""
+    (measured 97-99%)."""
     size = 48
     normals = bumps(size) if shape == "bumps" else cylinder(size)
     truth = painted(size)
@@ -59,13 +59,18 @@ def test_painted_objects_give_back_their_maps(shape):
 
 
 def test_a_uniform_object_has_no_invented_texture():
-    """One material on a height field, 48 lights, 1% noise: the maps' spread across pixels is
-    what their standard errors say (the median of |value - median| / stderr at most 1, where
-    an exact normal spread gives 0.67; at most 5% of pixels beyond 3 standard errors)."""
+    """One material on a height field, 48 lights (a quarter held out), 1% noise: nearly every
+    pixel takes the uniform material (Occam: measured 98.8%), and the maps predict the held-out
+    images as the uniform fit does (measured 0.7% apart); without Occam each pixel's own values
+    spread as their standard errors say (the median of |value - median| / stderr at most 1,
+    where an exact normal spread gives 0.67; at most 5% of pixels beyond 3 standard errors)."""
     material = Material.metallic_workflow((0.7, 0.3, 0.2), 0.0, 0.4)
     normals = bumps(40, seed=1)
     data, _ = simulate_object(normals, uniform(material, 40), n_lights=48, noise=0.01, seed=7)
-    maps = fit_maps(data, scale="none", fill="none")
+    maps = fit_maps(data, scale="none", holdout=0.25)
+    assert maps.shared[maps.mask].mean() > 0.95
+    assert maps.holdout["relative_rms"] < 1.02 * maps.holdout["uniform_relative_rms"]
+    maps = fit_maps(data, scale="none", fill="none", occam=False, uniform=maps.uniform)
     v, se = maps.values[maps.mask], maps.stderr[maps.mask]
     z = np.abs(v - np.median(v, 0)) / np.maximum(se, 1e-6)
     for i, name in enumerate(maps.names):
@@ -79,7 +84,7 @@ def test_noise_free_maps_are_exact_and_unsure_pixels_are_filled():
     """Noise-free renders give the maps to float32 rounding; a glossy object under 24 lights has
     pixels whose images hold no highlight: the spatial fill (their own value and their sure
     neighbours', by inverse variance) brings their roughness closer than their own solution
-    (here 0.046 against 0.056; experiments/maps_fill.py: 0.041 against 0.073 at 64x64), without
+    (here 0.046 against 0.056; experiments/maps_fill.py: 0.039 against 0.064 at 64x64), without
     costing albedo, and says where."""
     size = 32
     normals, truth = bumps(size), painted(size)
@@ -116,6 +121,7 @@ def test_fit_dir_maps_writes_the_textures_json_and_gltf(object_folder, tmp_path)
     info = json.loads((out / "maps.json").read_text())
     assert info["model"] == "metallic" and info["pixels"] == int(np.sum(bumps(32, seed=2).valid))
     assert info["median_relative_residual"] < 0.02          # the noise is 1%
+    assert info["pixels_shared"] < 0.02 * info["pixels"]     # painted: the average explains almost no pixel
     import pygltflib
     doc = pygltflib.GLTF2().load(str(out / "material.gltf"))
     pbr = doc.materials[0].pbrMetallicRoughness

@@ -140,6 +140,9 @@ def _fit_dataset(args, image_path) -> int:
         print(f"wrote {args.maps}: {int(maps.mask.sum())} pixels, median relative residual "
               f"{float(np.nanmedian(maps.residual)):.4f}, roughness filled at "
               f"{int(maps.filled[..., roughness].sum())} ({args.fill}), {maps.seconds:.1f} s")
+        if maps.holdout:
+            print(f"held out ({len(maps.holdout['test_images'])} images): relative RMS of the maps "
+                  f"{maps.holdout['relative_rms']:.4f}, of the uniform fit {maps.holdout['uniform_relative_rms']:.4f}")
     if args.plot:
         from ..plot import plot_dataset_fit
         plot_dataset_fit(args.plot, dataset, result, force=args.force)

@@ -6,7 +6,8 @@ of the metallic workflow, ``f0``, ``diffuse`` of both):
 * ``NAME.exr`` (linear float, NaN-free: 0 off the mask) and ``NAME.png`` (8-bit; colour maps
   sRGB-encoded, ``metallic`` and ``roughness`` linear, as glTF expects), ``NAME_stderr.exr``;
 * ``residual.exr`` (each pixel's relative RMS residual), ``mask.png``, ``filled.png`` (white
-  where the fill gave the roughness, :mod:`pbrfit.maps.fit`);
+  where the fill gave the roughness) and ``shared.png`` (white where the pixel took the
+  uniform material; :mod:`pbrfit.maps.fit`);
 * ``maps.json``: model, geometry, camera scale, the uniform fit, pixel counts and file names;
 * ``maps.png`` (given the dataset): the maps side by side, and photo / render / residual for
   three of its images;
@@ -84,6 +85,7 @@ def _write_all(maps: Maps, out: str, normals) -> list[str]:
     image("mask.png", maps.mask.astype(np.float32), bits=8, encoding="linear")
     roughness = maps.names.index("roughness")
     image("filled.png", maps.filled[..., roughness].astype(np.float32), bits=8, encoding="linear")
+    image("shared.png", maps.shared.astype(np.float32), bits=8, encoding="linear")
     if maps.model == "metallic":
         files += _gltf(maps, out, normals, image)
     u = maps.uniform
@@ -91,9 +93,11 @@ def _write_all(maps: Maps, out: str, normals) -> list[str]:
             "camera_scale": [float(x) for x in u.camera_scale],
             "exposure": u.exposure, "white_balance": None if u.white_balance is None else list(u.white_balance),
             "pixels": int(maps.mask.sum()), "pixels_filled": int(maps.filled[..., roughness].sum()),
+            "pixels_shared": int(maps.shared.sum()),
             "size": [int(maps.mask.shape[1]), int(maps.mask.shape[0])],
             "median_relative_residual": float(np.nanmedian(maps.residual)),
-            "seconds": maps.seconds, "uniform_fit": u.to_dict(), "files": sorted(files + ["maps.json"])}
+            "seconds": maps.seconds, "holdout": maps.holdout, "uniform_fit": u.to_dict(),
+            "files": sorted(files + ["maps.json"])}
     with open(os.path.join(out, "maps.json"), "w", encoding="utf-8") as f:
         f.write(json.dumps(data, indent=2) + "\n")
     return sorted(files + ["maps.json"])

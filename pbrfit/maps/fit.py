@@ -19,6 +19,12 @@
    images say little, so that they tell where the maps are unsure. ``filled`` says which.
    ``fill="none"`` keeps stage 2's values, ``fill="uniform"`` takes the uniform fit's value
    and the sure pixels' spread as the prior (experiments/maps_fill.py compares the three).
+4. **Occam** (:func:`fit_maps`'s ``occam``): a pixel whose images the uniform material explains
+   as well as its own values -- a cost at most ``log(n)`` times Takeuchi's penalty
+   ``tr(H^-1 M)`` above its own (Schwarz's criterion, ``log(n) P`` noise variances for ``n``
+   residuals, for noise that varies from sample to sample; Akaike's ``2 P`` left 8% of a
+   uniform object's pixels with texture of their own) -- takes the uniform material: a uniform
+   object gets no invented texture, and predicts held-out images as the uniform fit does.
 """
 
 from __future__ import annotations
@@ -35,10 +41,10 @@ from ..errors import InputError
 from ..fitting.options import PARAMETRISATIONS
 from ..geometry import Incidence, incidence_kept, light_arrays
 from ..photos import Dataset, fit_dataset
-from ..photos.joint import fitted_pixels
+from ..photos.joint import fitted_pixels, relative_rms
 from ..result import FitResult
 from ..scene import Light, Scene
-from .solve import solve_pixels
+from .solve import render_pixels, solve_pixels
 
 __all__ = ["FILLS", "FILL_SIGMA", "Maps", "PRIOR_FLOOR", "SE_CAP", "SURE", "fill", "fit_maps", "map_samples",
            "view_incidence"]
@@ -75,6 +81,11 @@ class Maps:
     seconds: float
     #: derived maps: ``f0`` and ``diffuse`` ``(H, W, 3)`` with their standard errors
     derived: dict
+    #: with held-out images: their names, pixel count, and the relative RMS error of the maps'
+    #: prediction of every fitted pixel of them beside the uniform fit's (``uniform_relative_rms``)
+    holdout: dict | None = None
+    #: ``(H, W)``: True where the pixel took the uniform fit's material (stage 4)
+    shared: np.ndarray | None = None
 
     def __getitem__(self, name: str) -> np.ndarray:
         """One map by name: ``albedo``/``f0``/``diffuse`` ``(H, W, 3)``, ``metallic``/``roughness``
@@ -132,13 +143,17 @@ def view_incidence(scene: Scene, normal, position, lights_per_view, dtype: str =
 
 def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schlick-ggx", scale: str = "exposure",
              fill: str = "spatial", edge: float = 0.95, dtype: str = "float32", uniform: FitResult | None = None,
-             chunk: int = 2048, devices=None) -> Maps:
+             chunk: int = 2048, devices=None, holdout: float = 0.0, seed: int = 0, occam: bool = True) -> Maps:
     """Fit the workflow's parameters at every pixel of ``dataset`` (a sphere, or any object
     with a normal map: :meth:`~pbrfit.photos.Dataset.with_normals`), from all its images
     jointly; see the module docstring for the stages. ``model``: ``"metallic"`` or
     ``"specular"`` (Schlick's Fresnel). ``scale``: the camera unknowns of the uniform fit
     (shared by all pixels). ``fill``: one of :data:`FILLS`. ``uniform``: a uniform fit already
-    made (its camera scale is used). ``chunk`` pixels are solved per call, split over
+    made (its camera scale is used, and its held-out images are left out of the maps too).
+    ``holdout``, ``seed``: images left out of both fits and predicted (as
+    :func:`~pbrfit.photos.fit_dataset`); the result's ``holdout`` compares the maps' prediction
+    with the uniform fit's. ``occam``: pixels the uniform material explains as well (stage 4)
+    take its values (``shared`` says which). ``chunk`` pixels are solved per call, split over
     ``devices`` (all of JAX's by default: one SPMD program). Returns :class:`Maps`."""
     started = time.perf_counter()
     check("model", model)
@@ -146,7 +161,11 @@ def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schl
     if fill not in FILLS:
         raise InputError(f"fill must be one of {', '.join(FILLS)}, got {fill!r}")
     if uniform is None:
-        uniform = fit_dataset(dataset, model=model, geometry=geometry, scale=scale, edge=edge, dtype=dtype)
+        uniform = fit_dataset(dataset, model=model, geometry=geometry, scale=scale, edge=edge, dtype=dtype,
+                              holdout=holdout, seed=seed)
+    held_names = set(uniform.holdout["test_images"]) if uniform.holdout else set()
+    held = dataclasses.replace(dataset, views=tuple(v for v in dataset.views if v.name in held_names))
+    dataset = dataclasses.replace(dataset, views=tuple(v for v in dataset.views if v.name not in held_names))
     samples = map_samples(dataset, uniform.camera_scale, edge, dtype)
     par = PARAMETRISATIONS[model]
     n, n_p = len(samples.index), par.size
@@ -168,13 +187,38 @@ def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schl
             p[redo] = again.p
             pred = pred.copy()
             pred[redo] = again.pred
+    shared = np.zeros(n, bool)
+    if occam and uniform.model == model:
+        p, pred, shared = _occam(p, pred, first.penalty, samples, p_uniform, model, geometry, devices)
     w = samples.weight[:, None, :]
     rel = np.sqrt(np.sum(w * (pred - samples.target) ** 2, (1, 2)) / np.maximum(np.sum(w * samples.target ** 2,
                                                                                       (1, 2)), 1e-30))
     derived = _derived(p, first.cov, par, samples)
+    report = None
+    if held.views:          # every fitted pixel of the held-out images, predicted by the maps
+        test = map_samples(held, (1.0, 1.0, 1.0), edge, dtype)
+        k = np.asarray(uniform.camera_scale)[None, :, None]
+        pred = render_pixels(p, test.incidence, model=model, geometry=geometry) * k
+        flat = lambda x: np.transpose(x, (0, 2, 1)).reshape(-1, 3)
+        report = {"test_images": [v.name for v in held.views], "pixels": int(np.count_nonzero(test.weight)),
+                  "relative_rms": relative_rms(flat(pred), flat(test.target), test.weight.reshape(-1)),
+                  "uniform_relative_rms": uniform.holdout["relative_rms"]}
     maps = [_image(samples, x) for x in (p, se, filled)]
     return Maps(model, geometry, par.names, *maps, _mask(samples), _image(samples, rel), uniform, fill,
-                time.perf_counter() - started, derived)
+                time.perf_counter() - started, derived, report, _image(samples, shared))
+
+
+def _occam(p, pred, penalty, samples: MapSamples, p_uniform, model, geometry, devices):
+    """Stage 4: the pixels whose images the uniform material explains as well as their own
+    values (Schwarz's criterion with Takeuchi's penalty: a cost at most ``log(n) penalty``
+    above theirs, ``n`` their residuals) take it."""
+    w = samples.weight[:, None, :]
+    cost = np.sum(w * np.square(pred - samples.target), (1, 2))
+    pred_u = render_pixels(np.tile(p_uniform, (len(p), 1)).astype(np.float32), samples.incidence, model=model,
+                           geometry=geometry, devices=devices)
+    cost_u = np.sum(w * np.square(pred_u - samples.target), (1, 2))
+    shared = cost_u <= cost + np.log(np.maximum(3.0 * samples.weight.sum(1), 2.0)) * penalty
+    return np.where(shared[:, None], p_uniform, p), np.where(shared[:, None, None], pred_u, pred), shared
 
 
 def _mask(samples: MapSamples) -> np.ndarray:

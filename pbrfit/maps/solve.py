@@ -40,14 +40,17 @@ AMBIGUOUS_CHI2 = 4.0
 class PixelSolution(NamedTuple):
     """Per pixel: ``p`` ``(B, P)``, ``cost`` (sum of squared residuals, in the pixel's
     units), ``n_res`` (residuals that count), ``cov`` ``(B, P, P)`` (the parameters'
-    covariance, noise from the residuals), ``pred`` ``(B, 3, V)`` (the render, in the
-    targets' units)."""
+    covariance: the sandwich of the Jacobian and the residuals, for noise that varies between
+    samples), ``pred`` ``(B, 3, V)`` (the render, in the targets' units) and ``penalty``
+    (Takeuchi's ``tr(H^-1 M)``: the cost the fit's own parameters take off, in the targets'
+    units squared)."""
 
     p: np.ndarray
     cost: np.ndarray
     n_res: np.ndarray
     cov: np.ndarray
     pred: np.ndarray
+    penalty: np.ndarray
 
 
 def spd_solve(a, b):
@@ -129,7 +132,10 @@ def _one(target, weight, inc, p0, free, *, model, geometry, start, steps):
     leverage = jnp.clip(jnp.einsum("ip,pq,iq->i", jac, inv, jac), 0.0, 0.99)
     meat = jac.T @ ((jnp.square(r) / jnp.square(1.0 - leverage))[:, None] * jac)
     cov = (inv @ meat @ inv + jnp.diag(jnp.square(p - other) / 4.0)) * free[:, None] * free[None, :]
-    return p, cost, n_res, cov, predict(p, terms, model, geometry) * unit
+    # Takeuchi's penalty tr(H^-1 M): what a fit's own parameters take off its cost on average
+    # (P noise variances for equal noise; more where the noisiest samples decide the fit)
+    penalty = jnp.trace(inv @ meat) * unit * unit
+    return p, cost, n_res, cov, predict(p, terms, model, geometry) * unit, penalty
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "start", "steps"))
