@@ -202,10 +202,10 @@ def plot_maps(path: str | os.PathLike, maps, dataset, *, n_images: int = 3, forc
 
     chosen = np.unique(np.linspace(0, len(dataset.views) - 1, n_images).round().astype(int))
     samples = map_samples(dataclasses.replace(dataset, views=tuple(dataset.views[i] for i in chosen)),
-                          maps.uniform.camera_scale)
+                          maps.camera_scale)
     p = maps.values.reshape(-1, len(maps.names))[samples.index]
     pred = render_pixels(p, samples.incidence, model=maps.model, geometry=maps.geometry)
-    scale = np.asarray(maps.uniform.camera_scale)[None, :, None]      # the samples are divided by it
+    scale = np.asarray(maps.camera_scale)[None, :, None]      # the samples are divided by it
     colour = "albedo" if maps.model == "metallic" else "diffuse"
     second = "metallic" if maps.model == "metallic" else "f0"
     panels = [(colour, maps[colour]), (second, maps[second]), ("roughness", maps["roughness"]),

@@ -114,13 +114,14 @@ def object_folder(tmp_path_factory):
 
 def test_fit_dir_maps_writes_the_textures_json_and_gltf(object_folder, tmp_path):
     out = tmp_path / "maps"
-    assert main(["fit", str(object_folder), "--model", "metallic", "--scale", "none", "--maps", str(out)]) in (0, 3)
+    # the uniform fit of a painted object is poor (exit 3 alone), but the maps explain its images: exit 0
+    assert main(["fit", str(object_folder), "--model", "metallic", "--scale", "none", "--maps", str(out)]) == 0
     names = {f"{n}{s}" for n in ("albedo", "metallic", "roughness", "f0", "diffuse")
              for s in (".exr", ".png", "_stderr.exr")}
     assert names | {"residual.exr", "mask.png", "maps.json", "material.gltf", "maps.png"} <= set(os.listdir(out))
     info = json.loads((out / "maps.json").read_text())
     assert info["model"] == "metallic" and info["pixels"] == int(np.sum(bumps(32, seed=2).valid))
-    assert info["median_relative_residual"] < 0.02          # the noise is 1%
+    assert info["median_relative_residual"] < 0.02 and info["relative_rms"] < 0.03      # the noise is 1%
     assert info["pixels_shared"] < 0.02 * info["pixels"]     # painted: the average explains almost no pixel
     import pygltflib
     doc = pygltflib.GLTF2().load(str(out / "material.gltf"))

@@ -137,8 +137,8 @@ def _fit_dataset(args, image_path) -> int:
         write_maps(maps, args.maps, normals=None if dataset.normals is None else dataset.normals.normal,
                    dataset=dataset, force=args.force)
         roughness = maps.names.index("roughness")
-        print(f"wrote {args.maps}: {int(maps.mask.sum())} pixels, median relative residual "
-              f"{float(np.nanmedian(maps.residual)):.4f}, roughness filled at "
+        print(f"wrote {args.maps}: {int(maps.mask.sum())} pixels, relative RMS residual {maps.relative_rms:.4f} "
+              f"(median pixel {float(np.nanmedian(maps.residual)):.4f}), roughness filled at "
               f"{int(maps.filled[..., roughness].sum())} ({args.fill}), {maps.seconds:.1f} s")
         if maps.holdout:
             print(f"held out ({len(maps.holdout['test_images'])} images): relative RMS of the maps "
@@ -149,7 +149,15 @@ def _fit_dataset(args, image_path) -> int:
     if args.lights_plot:
         from ..plot import plot_light_corrections
         plot_light_corrections(args.lights_plot, dataset, result, force=args.force)
-    return _finish_fit(args, None, result, dataset.scene, image_path=image_path)
+    code = _finish_fit(args, None, result, dataset.scene, image_path=image_path)
+    if args.maps:       # the uniform fit is the maps' start: whether the maps explain the images decides
+        from ..fitting.diagnosis import POOR_FIT
+        if maps.relative_rms > POOR_FIT:
+            print(f"pbrfit: warning: the maps do not explain the images either (relative RMS residual "
+                  f"{maps.relative_rms:.3f})", file=sys.stderr)
+            return 3
+        return EXIT_OK
+    return code
 
 
 def cmd_export(args) -> int:

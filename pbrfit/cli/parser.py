@@ -26,6 +26,8 @@ examples:
   pbrfit fit photo.png --scene lights.json --model specular --json result.json --plot fit.png
   pbrfit fit diligent_ball/ --holdout 0.5 --json ball.json     # a folder of photographs
   pbrfit fit dataset.json --scale white-balance --loss cauchy
+  pbrfit fit bumps.exr --scene lights.json --normals normals.exr   # any shape: its normal map
+  pbrfit fit diligent_cat/ --maps cat_maps/ --holdout 0.2          # per-pixel maps (Normal_gt.mat)
 """
 _EPILOG_CALIBRATE = """\
 example:

@@ -90,7 +90,8 @@ def _write_all(maps: Maps, out: str, normals) -> list[str]:
         files += _gltf(maps, out, normals, image)
     u = maps.uniform
     data = {"model": maps.model, "geometry": maps.geometry, "fill": maps.fill,
-            "camera_scale": [float(x) for x in u.camera_scale],
+            "camera_scale": [float(x) for x in maps.camera_scale],
+            "relative_rms": maps.relative_rms,
             "exposure": u.exposure, "white_balance": None if u.white_balance is None else list(u.white_balance),
             "pixels": int(maps.mask.sum()), "pixels_filled": int(maps.filled[..., roughness].sum()),
             "pixels_shared": int(maps.shared.sum()),

@@ -4,7 +4,11 @@
 
 1. **One material for all pixels** (:func:`pbrfit.photos.fit_dataset`): the uniform fit, whose
    camera scale (exposure, white balance) every pixel then shares -- a per-pixel albedo and a
-   per-pixel exposure would be the same unknown.
+   per-pixel exposure would be the same unknown (metallic moves F0 anywhere, so no pixel pins
+   the scale: the maps fit their images as well at another one). An unknown exposure is
+   therefore the uniform fit's, which one material fitted to a painted object gets wrong (1.55
+   for 1 on the painted height field, and held-out images predicted 7 times worse than with
+   the true scale): calibrate the lights (``scale="none"``) for the maps of such objects.
 2. **Every pixel on its own** (:func:`pbrfit.maps.solve.solve_pixels`): its values in all
    images, the profile start, Levenberg-Marquardt, standard errors from the Jacobian with the
    noise of its own residuals.
@@ -21,7 +25,7 @@
    and the sure pixels' spread as the prior (experiments/maps_fill.py compares the three).
 4. **Occam** (:func:`fit_maps`'s ``occam``): a pixel whose images the uniform material explains
    as well as its own values -- a cost at most ``log(n)`` times Takeuchi's penalty
-   ``tr(H^-1 M)`` above its own (Schwarz's criterion, ``log(n) P`` noise variances for ``n``
+   ``tr(H^-1 M)`` (at most ``4 P`` noise variances) above its own (Schwarz's criterion, ``log(n) P`` noise variances for ``n``
    residuals, for noise that varies from sample to sample; Akaike's ``2 P`` left 8% of a
    uniform object's pixels with texture of their own) -- takes the uniform material: a uniform
    object gets no invented texture, and predicts held-out images as the uniform fit does.
@@ -86,6 +90,10 @@ class Maps:
     holdout: dict | None = None
     #: ``(H, W)``: True where the pixel took the uniform fit's material (stage 4)
     shared: np.ndarray | None = None
+    #: what the images record per channel relative to the maps' render (the uniform fit's)
+    camera_scale: np.ndarray | None = None
+    #: the relative RMS residual of every fitted pixel of every image the maps were fitted to
+    relative_rms: float = float("nan")
 
     def __getitem__(self, name: str) -> np.ndarray:
         """One map by name: ``albedo``/``f0``/``diffuse`` ``(H, W, 3)``, ``metallic``/``roughness``
@@ -173,6 +181,7 @@ def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schl
     free = np.ones((n, n_p), bool)
     opts = dict(model=model, geometry=geometry, chunk=chunk, devices=devices)
     first = solve_pixels(samples.target, samples.weight, samples.incidence, np.tile(p_uniform, (n, 1)), free, **opts)
+    k = np.asarray(uniform.camera_scale, np.float64)
     se = np.minimum(np.sqrt(np.clip(np.diagonal(first.cov, 0, 1, 2), 0.0, None)), SE_CAP)
     se = np.where(np.isfinite(se), se, SE_CAP)
     p, filled = first.p.copy(), np.zeros((n, n_p), bool)
@@ -197,15 +206,15 @@ def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schl
     report = None
     if held.views:          # every fitted pixel of the held-out images, predicted by the maps
         test = map_samples(held, (1.0, 1.0, 1.0), edge, dtype)
-        k = np.asarray(uniform.camera_scale)[None, :, None]
-        pred = render_pixels(p, test.incidence, model=model, geometry=geometry) * k
+        guess = render_pixels(p, test.incidence, model=model, geometry=geometry) * k[None, :, None]
         flat = lambda x: np.transpose(x, (0, 2, 1)).reshape(-1, 3)
         report = {"test_images": [v.name for v in held.views], "pixels": int(np.count_nonzero(test.weight)),
-                  "relative_rms": relative_rms(flat(pred), flat(test.target), test.weight.reshape(-1)),
+                  "relative_rms": relative_rms(flat(guess), flat(test.target), test.weight.reshape(-1)),
                   "uniform_relative_rms": uniform.holdout["relative_rms"]}
     maps = [_image(samples, x) for x in (p, se, filled)]
     return Maps(model, geometry, par.names, *maps, _mask(samples), _image(samples, rel), uniform, fill,
-                time.perf_counter() - started, derived, report, _image(samples, shared))
+                time.perf_counter() - started, derived, report, _image(samples, shared), k,
+                float(np.sqrt(np.sum(w * (pred - samples.target) ** 2) / max(np.sum(w * samples.target ** 2), 1e-30))))
 
 
 def _occam(p, pred, penalty, samples: MapSamples, p_uniform, model, geometry, devices):

@@ -133,8 +133,11 @@ def _one(target, weight, inc, p0, free, *, model, geometry, start, steps):
     meat = jac.T @ ((jnp.square(r) / jnp.square(1.0 - leverage))[:, None] * jac)
     cov = (inv @ meat @ inv + jnp.diag(jnp.square(p - other) / 4.0)) * free[:, None] * free[None, :]
     # Takeuchi's penalty tr(H^-1 M): what a fit's own parameters take off its cost on average
-    # (P noise variances for equal noise; more where the noisiest samples decide the fit)
-    penalty = jnp.trace(inv @ meat) * unit * unit
+    # (P noise variances for equal noise; more where the noisiest samples decide the fit), at
+    # most 4 P noise variances: where one sample decides a parameter, HC3's leverage and an
+    # ill-conditioned inverse blow it up (gold letters then took a plastic's material)
+    n_free = jnp.sum(free)
+    penalty = jnp.minimum(jnp.trace(inv @ meat), 4.0 * n_free * cost / jnp.maximum(n_res - n_free, 1.0)) * unit * unit
     return p, cost, n_res, cov, predict(p, terms, model, geometry) * unit, penalty
 
 
