@@ -25,10 +25,11 @@
    and the sure pixels' spread as the prior (experiments/maps_fill.py compares the three).
 4. **Occam** (:func:`fit_maps`'s ``occam``): a pixel whose images the uniform material explains
    as well as its own values -- a cost at most ``log(n)`` times Takeuchi's penalty
-   ``tr(H^-1 M)`` (at most ``4 P`` noise variances) above its own (Schwarz's criterion, ``log(n) P`` noise variances for ``n``
-   residuals, for noise that varies from sample to sample; Akaike's ``2 P`` left 8% of a
-   uniform object's pixels with texture of their own) -- takes the uniform material: a uniform
-   object gets no invented texture, and predicts held-out images as the uniform fit does.
+   ``tr(H^-1 M)`` (at most ``4 P`` noise variances) above its own (Schwarz's criterion,
+   ``log(n) P`` noise variances for ``n`` residuals, for noise that varies from sample to
+   sample; Akaike's ``2 P`` left 8% of a uniform object's pixels with texture of their own)
+   -- takes the uniform material: a uniform object gets no invented texture, and predicts
+   held-out images as the uniform fit does.
 """
 
 from __future__ import annotations
