@@ -13,6 +13,7 @@ from pbrfit import InputError, Material, default_scene, render
 from pbrfit import conventions as C
 from pbrfit.cli import main
 from pbrfit.exports import SCHEMA, export, load_result, mitsuba_dict, validate_materialx
+from pbrfit.reference import mitsuba_render
 
 GOLD = Material.from_table("gold", 0.4)
 TINTED = Material.specular_workflow((0.06, 0.05, 0.04), (0.2, 0.5, 0.7), 0.3)
@@ -89,25 +90,6 @@ def test_materialx_is_valid_and_round_trips(tmp_path, material):
     assert "xi:include" not in text   # no paths of the machine that wrote it
 
 
-def _mitsuba_render(bsdf, scene, spp=256):
-    import mitsuba as mi
-    from mitsuba import ScalarTransform4f as T
-
-    d = {"type": "scene", "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
-         "sensor": {"type": "orthographic",
-                    "to_world": T().look_at(origin=[0, 0, 10], target=[0, 0, 0], up=[0, 1, 0])
-                    @ T().scale([scene.camera.extent, scene.camera.extent, 1]),
-                    "film": {"type": "hdrfilm", "width": scene.camera.width, "height": scene.camera.height,
-                             "rfilter": {"type": "box"}, "pixel_format": "rgb"},
-                    "sampler": {"type": "independent", "sample_count": spp}},
-         "sphere": {"type": "sphere", "center": list(scene.sphere.center), "radius": scene.sphere.radius,
-                    "bsdf": bsdf}}
-    for i, light in enumerate(scene.lights):
-        d[f"light{i}"] = {"type": "point", "position": list(light.position),
-                          "intensity": {"type": "rgb", "value": list(light.power)}}
-    return np.array(mi.render(mi.load_dict(d)))
-
-
 def test_mitsuba_xml_loads_and_renders_like_pbrfit(tmp_path):
     import mitsuba as mi
 
@@ -116,7 +98,7 @@ def test_mitsuba_xml_loads_and_renders_like_pbrfit(tmp_path):
     bsdf = mi.load_file(str(tmp_path / "g.xml"))
     assert "principled" in str(type(bsdf)).lower() or "Principled" in str(bsdf)
     scene = default_scene(64)
-    theirs = _mitsuba_render(mitsuba_dict(GOLD), scene)
+    theirs = mitsuba_render(mitsuba_dict(GOLD), scene, footprint="area")
     # pbrfit samples pixel centres, Mitsuba whole pixels: compare against 4x4 supersampling,
     # in 8x8 blocks (the highlights move within a pixel)
     ours = render(GOLD, scene.with_size(256), geometry="smith-ggx").reshape(64, 4, 64, 4, 3).mean((1, 3))

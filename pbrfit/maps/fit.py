@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from typing import NamedTuple
 
 import jax
 import numpy as np
@@ -44,11 +45,11 @@ from scipy import ndimage
 from ..choices import check
 from ..errors import InputError
 from ..fitting.options import PARAMETRISATIONS
-from ..geometry import Incidence, incidence_kept, light_arrays
+from ..geometry import Incidence, incidence_kept
 from ..photos import Dataset, fit_dataset
-from ..photos.joint import fitted_pixels, relative_rms
+from ..photos.joint import fitted_pixels, padded_lights, relative_rms
 from ..result import FitResult
-from ..scene import Light, Scene
+from ..scene import Scene
 from .solve import render_pixels, solve_pixels
 
 __all__ = ["FILLS", "FILL_SIGMA", "Maps", "PRIOR_FLOOR", "SE_CAP", "SURE", "fill", "fit_maps", "map_samples",
@@ -103,23 +104,35 @@ class Maps:
         if base in self.derived:
             return self.derived[base][1 if se else 0]
         arr = self.stderr if se else self.values
-        idx = [i for i, n in enumerate(self.names) if n == base or n.rsplit("_", 1)[0] == base]
+        idx = [i for i, n in enumerate(self.names) if map_of(n) == base]
         if not idx:
             raise KeyError(f"no map {name!r}; maps: {', '.join(self.map_names())}")
         return arr[..., idx] if len(idx) == 3 else arr[..., idx[0]]
 
     def map_names(self) -> list[str]:
         """The maps there are, parameters first."""
-        seen = dict.fromkeys(n.rsplit("_", 1)[0] if n[-2:] in ("_r", "_g", "_b") else n for n in self.names)
+        seen = dict.fromkeys(map_of(n) for n in self.names)
         return [*seen, *(k for k in self.derived if k not in seen)]
 
 
-class MapSamples:
-    """The pixels of a dataset as per-pixel problems: ``index`` (flat pixel indices of the
-    fitted pixels), ``target`` ``(B, 3, V)``, ``weight`` ``(B, V)``, ``incidence`` of ``(B, V, L)``."""
+def map_of(name: str) -> str:
+    """The map a parameter belongs to: an RGB channel's (``albedo_r`` -> ``albedo``), else its own."""
+    return name.rsplit("_", 1)[0] if name[-2:] in ("_r", "_g", "_b") else name
 
-    def __init__(self, index, target, weight, incidence, shape):
-        self.index, self.target, self.weight, self.incidence, self.shape = index, target, weight, incidence, shape
+
+class MapSamples(NamedTuple):
+    """The pixels of a dataset as per-pixel problems."""
+
+    #: flat pixel indices of the fitted pixels
+    index: np.ndarray
+    #: ``(B, 3, V)`` their values in each of the ``V`` images
+    target: np.ndarray
+    #: ``(B, V)`` 0 where clipped
+    weight: np.ndarray
+    #: the :class:`~pbrfit.geometry.Incidence` of ``(B, V, L)``
+    incidence: Incidence
+    #: the image's ``(H, W)``
+    shape: tuple
 
 
 def map_samples(dataset: Dataset, k=(1.0, 1.0, 1.0), edge: float = 0.95, dtype: str = "float32") -> MapSamples:
@@ -140,13 +153,8 @@ def view_incidence(scene: Scene, normal, position, lights_per_view, dtype: str =
     """The :class:`~pbrfit.geometry.Incidence` ``(B, V, L)`` of each view's lights (padded with
     dark ones to the most any view has) at the surface points ``normal``, ``position`` ``(B, 3)``."""
     n_lights = max(len(lights) for lights in lights_per_view)
-    dark = Light("directional", (0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0), irradiance=0.0)
-    incs = []
-    for view_lights in lights_per_view:
-        lights = light_arrays(Scene(scene.camera, scene.sphere, tuple(view_lights) + (dark,) * (n_lights - len(
-            view_lights))))
-        lights = lights._replace(**{k: np.asarray(x, dtype) for k, x in lights._asdict().items() if x is not None})
-        incs.append(jax.tree_util.tree_map(np.asarray, incidence_kept(normal, position, lights)))
+    incs = [jax.tree_util.tree_map(np.asarray, incidence_kept(normal, position, padded_lights(
+        scene, view_lights, n_lights, dtype))) for view_lights in lights_per_view]
     return Incidence(*(np.stack(parts, 1) for parts in zip(*incs)))
 
 
@@ -250,7 +258,7 @@ def _fill_groups(par) -> dict[str, list[int]]:
     """The parameters the fill may take from neighbours, by :data:`SURE`'s names."""
     groups: dict[str, list[int]] = {}
     for i, name in enumerate(par.names):
-        base = name.rsplit("_", 1)[0] if name[-2:] in ("_r", "_g", "_b") else name
+        base = map_of(name)
         if base in SURE:
             groups.setdefault(base, []).append(i)
     return groups

@@ -39,7 +39,8 @@ from .layouts import Dataset
 from .limit import fit_binned
 from .refine import refine_sphere, sphere_in_pixels
 
-__all__ = ["DatasetSamples", "dataset_samples", "fit_dataset", "fitted_pixels", "lambertian", "relative_rms"]
+__all__ = ["DatasetSamples", "dataset_samples", "fit_dataset", "fitted_pixels", "lambertian", "padded_lights",
+           "relative_rms", "split_views"]
 
 #: Samples brighter than this quantile of their image are all kept by ``max_samples``.
 PEAK_QUANTILE = 0.9
@@ -97,13 +98,9 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
         raise InputError(f"edge must be in (0, 1], got {edge:g}")
     if max_samples is not None and max_samples < 1000:
         raise InputError(f"--max-samples must be at least 1000, got {max_samples}")
-    test = []
-    if holdout > 0:
-        n_test = min(max(1, round(holdout * n)), n - 1)
-        if n < 2:
-            raise InputError("--holdout needs at least two images; add images or drop --holdout")
-        test = sorted(np.random.default_rng(seed).permutation(n)[:n_test].tolist())
-    train_ids = [i for i in range(n) if i not in test]
+    if holdout > 0 and n < 2:
+        raise InputError("--holdout needs at least two images; add images or drop --holdout")
+    train_ids, test = split_views(n, holdout, seed)
     base = dict(geometry=geometry, scale=scale, loss=loss, max_steps=max_steps, rtol=rtol, atol=atol, dtype=dtype,
                 fresnel=fresnel)
     if fresnel != "schlick" and model == "auto":
@@ -269,6 +266,24 @@ def fitted_pixels(dataset: Dataset, edge: float = 0.95, dtype: str = "float32"):
     return geom, idx
 
 
+def split_views(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
+    """The training and held-out images of :func:`fit_dataset`'s choice: ``round(holdout * n)``
+    of the ``n`` images (at least one, at most ``n - 1``) drawn by ``seed``."""
+    if holdout <= 0 or n < 2:
+        return list(range(n)), []
+    n_test = min(max(1, round(holdout * n)), n - 1)
+    test = sorted(np.random.default_rng(seed).permutation(n)[:n_test].tolist())
+    return [i for i in range(n) if i not in test], test
+
+
+def padded_lights(scene: Scene, lights, count: int, dtype: str = "float32"):
+    """The light arrays of ``lights`` in ``scene``, padded with dark lights to ``count`` (so that
+    every view of a dataset has the same shape), in ``dtype``."""
+    dark = Light("directional", (0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0), irradiance=0.0)
+    arrays = light_arrays(Scene(scene.camera, scene.sphere, tuple(lights) + (dark,) * (count - len(lights))))
+    return arrays._replace(**{k: np.asarray(x, dtype) for k, x in arrays._asdict().items() if x is not None})
+
+
 def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples: int | None = None,
                     dtype: str = "float32") -> DatasetSamples:
     """The :class:`DatasetSamples` of the views ``view_ids``: every usable pixel, or with
@@ -278,15 +293,12 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
     normal, position = geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx]
     view_dir = None if geom.view is None else geom.view.reshape(-1, 3)[idx]     # a pinhole camera's
     n_lights = max(len(dataset.views[v].lights) for v in view_ids)
-    dark = Light("directional", (0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0), irradiance=0.0)
     per_view = None if max_samples is None else max(1, max_samples // len(view_ids))
     targets, weights, incs, normals, slices, clipped, names = [], [], [], [], [], [], []
     first = 0
     for v in view_ids:
         view = dataset.views[v]
-        lights = light_arrays(Scene(scene.camera, scene.sphere,
-                                    tuple(view.lights) + (dark,) * (n_lights - len(view.lights))))
-        lights = lights._replace(**{k: np.asarray(x, dtype) for k, x in lights._asdict().items() if x is not None})
+        lights = padded_lights(scene, view.lights, n_lights, dtype)
         t = view.image.pixels.reshape(-1, 3)[idx]
         check_finite(t, np.ones(len(idx), bool), f"image {view.name}")
         c = view.image.clipped.ravel()[idx]

@@ -38,13 +38,12 @@ from ..geometry import Incidence, safe_normalize
 from ..material import Material
 from ..scene import Light, Scene, Sphere
 from ..shading import outgoing_radiance
-from .joint import dataset_samples, fit_dataset
+from .joint import dataset_samples, fit_dataset, split_views
 from .layouts import Dataset
 from .refine import sphere_in_pixels
 from .sphere import sphere_scene
 
-__all__ = ["MAX_SAMPLES", "RefinedLights", "fit_refining_lights", "light_rows", "refine_lights", "split_views",
-           "with_lights"]
+__all__ = ["MAX_SAMPLES", "RefinedLights", "fit_refining_lights", "light_rows", "refine_lights", "with_lights"]
 
 #: The most samples the joint solve takes (its Jacobian has a column per image and angle).
 MAX_SAMPLES = 20000
@@ -221,15 +220,6 @@ def _number(x):
     """A float, or a list of three (an RGB power)."""
     x = np.asarray(x, np.float64)
     return float(x) if x.ndim == 0 else [float(v) for v in x]
-
-
-def split_views(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
-    """The training and held-out images of :func:`~pbrfit.photos.joint.fit_dataset`'s choice."""
-    if holdout <= 0 or n < 2:
-        return list(range(n)), []
-    n_test = min(max(1, round(holdout * n)), n - 1)
-    test = sorted(np.random.default_rng(seed).permutation(n)[:n_test].tolist())
-    return [i for i in range(n) if i not in test], test
 
 
 def fit_refining_lights(dataset: Dataset, **options):
