@@ -13,6 +13,14 @@ towards the camera). The centroid of the brightest pixels alone in the image (th
 before) was 0.3-0.5 degree off on simulated 8-bit chrome balls (median), this 0.1-0.17
 (:func:`pbrfit.synthetic.simulate_chrome`, roughness 0.05-0.15).
 
+Under perspective (the camera's intrinsics given: ``focal_px``, ``principal_px``) the sphere
+is the cone of the mask's silhouette (:func:`~pbrfit.photos.sphere.fit_cone`: its centre's
+direction and radius over distance), each blob pixel's normal is where its ray meets the
+sphere, its area weight ``1 / (n . v)``, and the light is the mirror of the view at the mean
+normal's surface point (``v`` from there to the camera): the orthographic formula with the view
+each pixel really has. A sphere 4 radii away, read as orthographic, is off by degrees (the
+view turns by up to 15 degrees across it): measured in tests.
+
 Each light's uncertainty is how far the direction moves when the threshold does (from
 :data:`CORE` to :data:`CORE_HIGH`): a blob that is not a symmetric cap (a rough ball, a
 highlight cut by the rim) moves most. ``calibrate-lights`` writes it as a comment line.
@@ -26,6 +34,7 @@ Folders read by :func:`calibrate_lights`:
 from __future__ import annotations
 
 import os
+from typing import NamedTuple
 
 import numpy as np
 
@@ -33,9 +42,9 @@ from .errors import InputError
 from .files import read_lines, write_text
 from .imageio import read_image, read_mask
 from .photos.layouts import numbered_images
-from .photos.sphere import fit_circle
+from .photos.sphere import fit_circle, fit_cone
 
-__all__ = ["CORE", "CORE_HIGH", "calibrate_lights", "highlight_direction", "write_directions"]
+__all__ = ["CORE", "CORE_HIGH", "Pinhole", "calibrate_lights", "highlight_direction", "write_directions"]
 
 
 def _listing(folder: str) -> tuple[list[str], str]:
@@ -65,9 +74,36 @@ def _listing(folder: str) -> tuple[list[str], str]:
 CORE, CORE_HIGH = 0.25, 0.5
 
 
+class Pinhole(NamedTuple):
+    """A calibrated pinhole (pixels x right, y down) and the sphere it sees: its ``centre`` in
+    camera coordinates, in units of its radius."""
+
+    focal_px: float
+    principal_px: tuple[float, float]
+    centre: np.ndarray
+
+    @classmethod
+    def from_mask(cls, mask: np.ndarray, focal_px: float, principal_px) -> Pinhole:
+        direction, ratio = fit_cone(mask, focal_px, principal_px)
+        return cls(float(focal_px), (float(principal_px[0]), float(principal_px[1])), direction / ratio)
+
+    def surface(self, x, y):
+        """The unit normals ``(N, 3)`` where the rays through pixel positions ``x``, ``y`` first
+        meet the sphere (a ray that misses takes its closest approach: the rim), and the unit
+        views ``(N, 3)`` back along the rays."""
+        rays = np.stack([(x - self.principal_px[0]) / self.focal_px, -(y - self.principal_px[1]) / self.focal_px,
+                         -np.ones(len(x))], 1)
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        along = rays @ self.centre
+        t = along - np.sqrt(np.maximum(along * along - (self.centre @ self.centre - 1.0), 0.0))
+        normal = t[:, None] * rays - self.centre
+        return normal / np.linalg.norm(normal, axis=1, keepdims=True), -rays
+
+
 def highlight_direction(pixels: np.ndarray, mask: np.ndarray, circle, *, name: str = "image",
-                        core: float = CORE) -> np.ndarray:
-    """The light direction of one chrome image (see the module docstring)."""
+                        core: float = CORE, pinhole: Pinhole | None = None) -> np.ndarray:
+    """The light direction of one chrome image (see the module docstring): the sphere is
+    ``circle`` (orthographic) or, when given, the ``pinhole``'s."""
     from scipy import ndimage
 
     cx, cy, r = circle
@@ -83,12 +119,20 @@ def highlight_direction(pixels: np.ndarray, mask: np.ndarray, circle, *, name: s
         raise InputError(f"no highlight in chrome image {name}: its brightest region covers "
                          f"{100 * blob.sum() / mask.sum():.0f}% of the sphere; is it a mirror sphere?")
     ys, xs = np.nonzero(blob)
-    nx, ny = (xs + 0.5 - cx) / r, -(ys + 0.5 - cy) / r
-    nz = np.sqrt(np.clip(1.0 - nx * nx - ny * ny, 1e-6, None))
-    w = np.clip((value[ys, xs] - core * peak) / ((1.0 - core) * peak), 1e-3, 1.0) / nz
-    n = np.array([np.sum(w * nx), np.sum(w * ny), np.sum(w * nz)])
+    if pinhole is None:
+        nx, ny = (xs + 0.5 - cx) / r, -(ys + 0.5 - cy) / r
+        normals = np.stack([nx, ny, np.sqrt(np.clip(1.0 - nx * nx - ny * ny, 1e-6, None))], 1)
+        cos_view = normals[:, 2]
+    else:
+        normals, views = pinhole.surface(xs + 0.5, ys + 0.5)
+        cos_view = np.clip(np.sum(normals * views, 1), 1e-3, None)
+    w = np.clip((value[ys, xs] - core * peak) / ((1.0 - core) * peak), 1e-3, 1.0) / cos_view
+    n = w @ normals
     n /= np.linalg.norm(n)
-    light = 2.0 * n[2] * n - np.array([0.0, 0.0, 1.0])
+    view = np.array([0.0, 0.0, 1.0])
+    if pinhole is not None:
+        view = -(pinhole.centre + n) / np.linalg.norm(pinhole.centre + n)
+    light = 2.0 * (n @ view) * n - view
     return light / np.linalg.norm(light)
 
 
@@ -96,10 +140,13 @@ def _angle(a, b) -> float:
     return float(np.degrees(np.arccos(np.clip(np.dot(a, b), -1.0, 1.0))))
 
 
-def calibrate_lights(folder: str | os.PathLike, *, encoding: str | None = None, uncertainty: bool = False):
+def calibrate_lights(folder: str | os.PathLike, *, encoding: str | None = None, uncertainty: bool = False,
+                     focal_px: float | None = None, principal_px=None):
     """Light directions ``(N, 3)`` from a folder of chrome-sphere images, and their paths (and
     with ``uncertainty``, each light's in degrees, ``(N,)``, third). Integer images are read as
-    linear unless ``encoding="srgb"`` (as ``pbrfit fit DIR`` reads DiLiGenT folders)."""
+    linear unless ``encoding="srgb"`` (as ``pbrfit fit DIR`` reads DiLiGenT folders). With
+    ``focal_px`` (pixels) the camera is that pinhole, its principal point ``principal_px``
+    (pixels x right, y down; default the image centre); otherwise orthographic."""
     folder = os.fspath(folder)
     if not os.path.isdir(folder):
         raise InputError(f"{folder} is not a folder; pass the folder of chrome images")
@@ -108,15 +155,26 @@ def calibrate_lights(folder: str | os.PathLike, *, encoding: str | None = None, 
     first = read_image(images[0], encoding=encoding)
     mask = read_mask(mask_path, first.shape)
     circle = fit_circle(mask)
+    pinhole = None
+    if focal_px is not None:
+        if not (np.isfinite(focal_px) and focal_px > 0):
+            raise InputError(f"the focal length must be a positive number of pixels, got {focal_px:g}")
+        h, w = first.shape[:2]
+        principal_px = (w / 2, h / 2) if principal_px is None else tuple(principal_px)
+        if len(principal_px) != 2 or not np.all(np.isfinite(principal_px)):
+            raise InputError(f"the principal point is two finite pixel coordinates x,y; got {principal_px}")
+        pinhole = Pinhole.from_mask(mask, focal_px, principal_px)
     directions, spread = [], []
     for path in images:
         img = first if path == images[0] else read_image(path, encoding=encoding)
         if img.shape != first.shape:
             raise InputError(f"chrome image {path} is {img.shape[1]}x{img.shape[0]}, the others "
                              f"{first.shape[1]}x{first.shape[0]}; all must be the same size")
-        directions.append(highlight_direction(img.pixels, mask, circle, name=os.path.basename(path)))
+        directions.append(highlight_direction(img.pixels, mask, circle, name=os.path.basename(path),
+                                              pinhole=pinhole))
         if uncertainty:
-            high = highlight_direction(img.pixels, mask, circle, name=os.path.basename(path), core=CORE_HIGH)
+            high = highlight_direction(img.pixels, mask, circle, name=os.path.basename(path), core=CORE_HIGH,
+                                       pinhole=pinhole)
             spread.append(_angle(directions[-1], high))
     if uncertainty:
         return np.asarray(directions), images, np.asarray(spread)

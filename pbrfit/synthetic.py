@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 
@@ -214,13 +215,17 @@ def _leds(dirs, center, near: float, falloff: float, rng) -> list[dict]:
 
 
 def simulate_chrome(folder: str | os.PathLike, *, n_lights: int = 24, size: int = 96, radius_px: float = 40.0,
-                    roughness: float = 0.15, overexposure: float = 50.0, seed: int = 0, force: bool = False) -> dict:
+                    roughness: float = 0.15, overexposure: float = 50.0, seed: int = 0, fov: float | None = None,
+                    distance: float = 4.0, force: bool = False) -> dict:
     """Write a chrome-sphere calibration set as an 8-bit sRGB camera records it (DiLiGenT
     layout: ``filenames.txt``, ``NNN.png``, ``mask.png``) and return its truth (the light
     directions, camera coordinates). One directional light per image (:func:`light_directions`);
     the sphere (off the image centre) a near-mirror metal of ``roughness``, each pixel its
     square's average (``supersample=4``), exposed so that the highlight's peak is
-    ``overexposure`` times white: a clipped blob of a few pixels, as chrome balls are shot."""
+    ``overexposure`` times white: a clipped blob of a few pixels, as chrome balls are shot.
+    With ``fov`` (degrees) the camera is a pinhole at the origin looking along -z, the unit
+    sphere ``distance`` away a little off the axis (``radius_px`` unused); the truth then holds
+    its ``focal_px`` and ``principal_px``."""
     from .photos.sphere import sphere_scene
 
     folder = os.fspath(folder)
@@ -228,6 +233,15 @@ def simulate_chrome(folder: str | os.PathLike, *, n_lights: int = 24, size: int 
     rng = np.random.default_rng(seed)
     center = (size / 2 + 2.4, size / 2 - 1.7)
     base = sphere_scene(size, size, center, radius_px)
+    camera = {}
+    if fov is not None:
+        off = np.array([0.06, -0.04, -1.0])
+        base = Scene.from_dict({"camera": {"projection": "perspective", "fov": fov, "position": [0, 0, 0],
+                                           "target": [0, 0, -1], "width": size, "height": size},
+                                "sphere": {"center": (distance * off / np.linalg.norm(off)).tolist(), "radius": 1.0},
+                                "lights": [{"type": "directional", "direction": [0, 0, 1], "irradiance": 1.0}]},
+                               "simulated chrome")
+        camera = {"focal_px": size / 2 / math.tan(math.radians(fov) / 2), "principal_px": [size / 2, size / 2]}
     chrome = Material.metallic_workflow((0.9, 0.9, 0.9), 1.0, roughness)
     dirs = light_directions(n_lights)
     names = []
@@ -243,7 +257,7 @@ def simulate_chrome(folder: str | os.PathLike, *, n_lights: int = 24, size: int 
     write_image(os.path.join(folder, "mask.png"), mask.astype(np.float32), encoding="linear", bits=8, force=force)
     write_text(os.path.join(folder, "filenames.txt"), "".join(n + "\n" for n in names), force=force)
     truth = {"directions": dirs.tolist(), "center_px": list(center), "radius_px": radius_px, "roughness": roughness,
-             "overexposure": overexposure}
+             "overexposure": overexposure, **camera}
     _write_json(os.path.join(folder, "truth.json"), truth, force)
     return truth
 

@@ -294,9 +294,68 @@ def test_refine_lights_refuses_what_it_does_not_model(tmp_path, capsys):
     assert "--refine-lights refines a dataset's lights" in capsys.readouterr().err
     assert main(["fit", str(image), "--lights-plot", str(tmp_path / "l.png")]) == 2
     assert "--lights-plot draws the lights --refine-lights found; add --refine-lights" in capsys.readouterr().err
-    simulate_photos(tmp_path / "near", layout="json", n_lights=4, size=32, radius_px=12, near=4.0)
-    assert main(["fit", str(tmp_path / "near" / "dataset.json"), "--refine-lights"]) == 2
-    assert "--refine-lights refines one directional light per image" in capsys.readouterr().err
+    simulate_photos(tmp_path / "two", layout="json", n_lights=4, size=32, radius_px=12)
+    spec = json.loads((tmp_path / "two" / "dataset.json").read_text())
+    spec["images"][2]["lights"] *= 2
+    (tmp_path / "two" / "dataset.json").write_text(json.dumps(spec))
+    assert main(["fit", str(tmp_path / "two" / "dataset.json"), "--refine-lights"]) == 2
+    assert "--refine-lights refines one light per image; view002.png has 2" in capsys.readouterr().err
+
+
+def test_refined_leds_come_back_from_five_degrees_off(tmp_path):
+    """Near LEDs (4 radii away, cos^2, positions given): each position turned 5 degrees about
+    the sphere's centre (random axes). ``--refine-lights`` turns each LED back about the centre
+    at its given distance, keeping its axis: the directions to a median of 0.5 degree (the
+    issue's bound for directional lights; measured 0.05) and the material to the bounds the
+    unperturbed near sets meet (test_near_led_photo_sets_are_recovered_as_directional_ones_are)."""
+    from pbrfit.photos import fit_refining_lights, load_dataset
+    truth_set = simulate_photos(tmp_path, layout="json", n_lights=24, size=64, radius_px=24.0, seed=3, near=4.0)
+    assert truth_set["near"] == 4.0
+    spec = json.loads((tmp_path / "dataset.json").read_text())
+    centre = np.array([3.3 / 24.0, 2.1 / 24.0, 0.0])
+    true_pos = np.array([im["lights"][0]["position"] for im in spec["images"]])
+    to = true_pos - centre
+    dist = np.linalg.norm(to, axis=1, keepdims=True)
+    wrong = centre + dist * _turned(to / dist, 5.0, np.random.default_rng(2))
+    for im, p in zip(spec["images"], wrong):
+        im["lights"][0]["position"] = p.tolist()
+    (tmp_path / "wrong.json").write_text(json.dumps(spec))
+    r = fit_refining_lights(load_dataset(tmp_path / "wrong.json"), model="metallic")
+    got = np.array([im["light"]["position"] for im in r.images])
+    turned = np.degrees(np.arccos(np.clip(np.sum((got - centre) * to, 1) / (np.linalg.norm(got - centre, axis=1)
+                                                                        * dist[:, 0]), -1, 1)))
+    assert np.median(turned) < 0.5, np.median(turned)
+    np.testing.assert_allclose(np.linalg.norm(got - centre, axis=1), dist[:, 0], rtol=0.02)   # the centre is found
+    assert abs(r.material.roughness - SHINY_PLASTIC.roughness) < 0.01
+    ratio = np.divide(r.material.f0, r.material.diffuse) / np.divide(SHINY_PLASTIC.f0, SHINY_PLASTIC.diffuse)
+    assert np.all(np.abs(ratio - 1) < 0.05), ratio
+
+
+def test_refined_lights_of_a_pinhole_dataset(tmp_path):
+    """A dataset seen by a pinhole (fov 40, 4 radii, off the axis; the sphere in world units),
+    16 directional lights each given 5 degrees off: refined with the pinhole's view directions
+    to a median of 0.5 degree (measured 0.01, noise-free) and the material to 0.01."""
+    from pbrfit import write_image
+    from pbrfit.photos import fit_refining_lights, load_dataset
+    from pbrfit.synthetic import light_directions
+    camera = {"projection": "perspective", "fov": 40, "position": [0.3, 0.0, 4.0]}
+    truth = Material.metallic_workflow((0.6, 0.3, 0.1), 0.0, 0.35)
+    dirs = light_directions(16)
+    wrong = _turned(dirs, 5.0, np.random.default_rng(3))
+    images = []
+    for i, (d, w) in enumerate(zip(dirs, wrong)):
+        scene = Scene.from_dict({"camera": {**camera, "width": 40},
+                                 "lights": [{"type": "directional", "direction": d.tolist(), "irradiance": 1.0}]})
+        write_image(tmp_path / f"{i}.exr", render(truth, scene))
+        images.append({"file": f"{i}.exr", "lights": [{"type": "directional", "direction": w.tolist(),
+                                                       "irradiance": 1.0}]})
+    spec = {"images": images, "camera": camera, "sphere": {"center": [0, 0, 0], "radius": 1.0}}
+    (tmp_path / "d.json").write_text(json.dumps(spec))
+    r = fit_refining_lights(load_dataset(tmp_path / "d.json"), model="metallic", scale="none")
+    got = np.array([im["light"]["direction"] for im in sorted(r.images, key=lambda im: int(im["file"][:-4]))])
+    assert np.median(np.degrees(np.arccos(np.clip(np.sum(got * dirs, 1), -1, 1)))) < 0.5
+    assert r.material.roughness == pytest.approx(0.35, abs=0.01)
+    np.testing.assert_allclose(r.material.albedo, truth.albedo, atol=0.01)
 
 
 def test_calibrate_lights_finds_clipped_chrome_highlights_within_a_third_of_a_degree(tmp_path, capsys):
@@ -318,6 +377,37 @@ def test_calibrate_lights_finds_clipped_chrome_highlights_within_a_third_of_a_de
     assert np.median(error) < 0.3, error
     stated = np.array([float(line.split("+- ")[1].split()[0]) for line in text.splitlines() if line.startswith("#")])
     assert 0.3 < np.median(stated) / np.median(error) < 5
+
+
+def test_calibrate_lights_under_perspective(tmp_path, capsys):
+    """A chrome ball 4 radii from a pinhole (fov 40, off the axis), 8-bit, clipped highlights
+    (roughness 0.1, peak 200x white): with the intrinsics (``--focal-px``, ``--principal-px``)
+    the directions are within 0.3 degree (median; measured 0.11 here, 0.12-0.21 over roughness
+    0.05-0.15 and peaks of 50-1000x, 0.5 at roughness 0.05 and 50x, a blob of two pixels); read
+    as orthographic, degrees off (measured 5.0: the view turns by up to 15 degrees across the
+    ball). A ball cut by the image border is refused."""
+    from pbrfit.photos.layouts import read_directions
+    from pbrfit.synthetic import simulate_chrome
+    truth = simulate_chrome(tmp_path / "chrome", roughness=0.1, overexposure=200.0, fov=40.0, distance=4.0)
+    errors = {}
+    for name, flags in (("pinhole", ["--focal-px", str(truth["focal_px"]), "--principal-px",
+                                     ",".join(str(v) for v in truth["principal_px"])]), ("orthographic", [])):
+        out = tmp_path / f"{name}.txt"
+        assert main(["calibrate-lights", str(tmp_path / "chrome"), "--encoding", "srgb", "-o", str(out), *flags]) == 0
+        got = read_directions(str(out))
+        errors[name] = np.median(np.degrees(np.arccos(np.clip(np.sum(got * truth["directions"], 1), -1, 1))))
+    assert errors["pinhole"] < 0.3 and errors["orthographic"] > 2.0, errors
+    capsys.readouterr()
+    assert main(["calibrate-lights", str(tmp_path / "chrome"), "--principal-px", "48,48", "-o",
+                 str(tmp_path / "x.txt")]) == 2
+    assert "--principal-px goes with --focal-px" in capsys.readouterr().err
+    assert main(["calibrate-lights", str(tmp_path / "chrome"), "--focal-px", "-3", "-o", str(tmp_path / "x.txt")]) == 2
+    assert "the focal length must be a positive number of pixels, got -3" in capsys.readouterr().err
+    assert not (tmp_path / "x.txt").exists()
+    cut = simulate_chrome(tmp_path / "cut", n_lights=2, size=48, fov=30.0)      # the ball fills the frame
+    assert main(["calibrate-lights", str(tmp_path / "cut"), "--focal-px", str(cut["focal_px"]), "-o",
+                 str(tmp_path / "x.txt")]) == 2
+    assert "the mask's sphere touches the image border" in capsys.readouterr().err
 
 
 def test_photographs_by_a_calibrated_pinhole_find_the_sphere_from_its_silhouette(tmp_path):

@@ -246,7 +246,10 @@ def cmd_calibrate(args) -> int:
     from ..calibrate import calibrate_lights, write_directions
 
     check_outputs(args, "output")
-    directions, images, spread = calibrate_lights(args.folder, encoding=args.encoding, uncertainty=True)
+    if args.principal_px is not None and args.focal_px is None:
+        raise InputError("--principal-px goes with --focal-px (the perspective model); add --focal-px")
+    directions, images, spread = calibrate_lights(args.folder, encoding=args.encoding, uncertainty=True,
+                                                  focal_px=args.focal_px, principal_px=args.principal_px)
     for path, d, u in zip(images, directions, spread):
         print(f"  {os.path.basename(path):<24} {d[0]:+.4f} {d[1]:+.4f} {d[2]:+.4f}   +- {u:.2f} deg")
     write_directions(args.output, directions, force=args.force, uncertainty=spread, names=images)

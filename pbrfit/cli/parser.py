@@ -32,6 +32,7 @@ examples:
 _EPILOG_CALIBRATE = """\
 example:
   pbrfit calibrate-lights chrome/ -o light_directions.txt
+  pbrfit calibrate-lights chrome/ --focal-px 1850 --principal-px 612,512 -o light_directions.txt
 """
 _EPILOG_EXPORT = """\
 examples:
@@ -68,6 +69,16 @@ def _rgb(text: str) -> tuple[float, float, float]:
     if len(values) != 3:
         raise argparse.ArgumentTypeError(f"expected r,g,b (three numbers), got {text!r}")
     return tuple(values)
+
+def _xy(text: str) -> tuple[float, float]:
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 2:
+        raise argparse.ArgumentTypeError(f"expected x,y (two numbers), got {text!r}")
+    return tuple(values)
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -257,6 +268,10 @@ def _calibrate(sub):
     c.add_argument("folder", help="filenames.txt + mask.png (DiLiGenT), or NAME.N.EXT + NAME.mask.EXT")
     c.add_argument("-o", "--output", required=True, help="light directions file, one x y z per line")
     c.add_argument("--encoding", choices=("srgb", "linear"), help="encoding of integer images (default linear)")
+    c.add_argument("--focal-px", type=float, metavar="F",
+                   help="a calibrated pinhole's focal length in pixels: the perspective model (default orthographic)")
+    c.add_argument("--principal-px", type=_xy, metavar="X,Y",
+                   help="with --focal-px: the principal point in pixels, x right, y down (default the image centre)")
     _common(c)
 
 

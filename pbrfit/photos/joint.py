@@ -54,7 +54,9 @@ START_SAMPLES = 4096
 class DatasetSamples(NamedTuple):
     """Flat samples over (view, pixel): ``target`` ``(N, 3)``, ``weight`` ``(N,)`` (0 for a
     clipped pixel; a subsample's weight counts the pixels it stands for), ``incidence`` of
-    ``(N, L)``, and per view its name, its slice of the samples and its clipped pixels."""
+    ``(N, L)``, the surface's ``normal`` and world ``position`` ``(N, 3)`` there, and per view
+    its name, its slice of the samples and its clipped pixels; ``view`` ``(N, 3)`` the
+    directions towards a pinhole camera (None: orthographic, ``(0, 0, 1)``)."""
 
     target: np.ndarray
     weight: np.ndarray
@@ -63,6 +65,8 @@ class DatasetSamples(NamedTuple):
     views: tuple[str, ...]
     slices: tuple[slice, ...]
     clipped: tuple[int, ...]
+    position: np.ndarray | None = None
+    view: np.ndarray | None = None
 
 
 def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schlick-ggx",
@@ -294,7 +298,7 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
     view_dir = None if geom.view is None else geom.view.reshape(-1, 3)[idx]     # a pinhole camera's
     n_lights = max(len(dataset.views[v].lights) for v in view_ids)
     per_view = None if max_samples is None else max(1, max_samples // len(view_ids))
-    targets, weights, incs, normals, slices, clipped, names = [], [], [], [], [], [], []
+    targets, weights, incs, rows_of, slices, clipped, names = [], [], [], [], [], [], []
     first = 0
     for v in view_ids:
         view = dataset.views[v]
@@ -313,14 +317,15 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
         targets.append(t[rows])
         weights.append(w)
         incs.append(inc)
-        normals.append(normal[rows])
+        rows_of.append(rows)
         slices.append(slice(first, first + len(rows)))
         first += len(rows)
         clipped.append(int(c.sum()))
         names.append(view.name)
     inc = jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(x) for x in a]), *incs)
-    return DatasetSamples(np.concatenate(targets), np.concatenate(weights), inc, np.concatenate(normals),
-                          tuple(names), tuple(slices), tuple(clipped))
+    rows = np.concatenate(rows_of)
+    return DatasetSamples(np.concatenate(targets), np.concatenate(weights), inc, normal[rows], tuple(names),
+                          tuple(slices), tuple(clipped), position[rows], None if view_dir is None else view_dir[rows])
 
 
 def _subsample(target, weight, count):

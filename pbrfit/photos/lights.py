@@ -1,18 +1,24 @@
 """Lights refined with the material (``pbrfit fit DIR --refine-lights``).
 
 A chrome-ball calibration is good to a degree or two; on a shiny sphere that moves a highlight
-by pixels and biases roughness. Here each image's directional light is solved for jointly with
-the material, from the directions and powers the dataset gives:
+by pixels and biases roughness. Here each image's light is solved for jointly with the
+material, from the directions (or positions) and powers the dataset gives:
 
 * **Unknowns.** The material's F0, diffuse colour and roughness (each through a logistic map
   into its box), and per image two angles and a log power: the direction is
   ``normalize(d0 + a e1 + b e2)`` (``e1``, ``e2`` across the given ``d0``: ``a``, ``b`` are the
   tangents of the turn about them) and the power ``power0 * exp(q)`` (``q`` one number, or one
-  per channel under ``--scale white-balance``: RGB powers).
+  per channel under ``--scale white-balance``: RGB powers). A point light (an LED) turns about
+  :func:`pivot` (the sphere's centre) at its given distance, keeping its axis and fall-off: its
+  direction is the one from the pivot; its distance is the rig's, not solved (it trades against
+  the power unless the light is very near).
+* **The camera.** Orthographic or a pinhole: every sample keeps its surface point and its view
+  direction (:class:`~pbrfit.photos.joint.DatasetSamples`), so the incidence is
+  :func:`~pbrfit.geometry.incidence`'s.
 * **The gauge.** The material's overall scale and the lights' common power are one unknown:
   the log powers of the images solved together sum to 0 (the lights keep their mean power,
   the material's colours carry the scale), and the camera scale stays the first fit's.
-* **The sphere.** When the dataset did not give it, the first fit's refined sphere (found
+* **The sphere.** When the dataset did not give it (orthographic), the first fit's refined sphere (found
   under the given lights, so biased by their errors: 0.3 px for 5-degree errors) is solved
   again with them: its centre and radius as three more unknowns, each pixel's normal following.
 * **The solve.** Optimistix's Levenberg-Marquardt over at most :data:`MAX_SAMPLES` samples
@@ -34,9 +40,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InputError
-from ..geometry import Incidence, safe_normalize
+from ..geometry import LightArrays, incidence, safe_normalize
 from ..material import Material
-from ..scene import Light, Scene, Sphere
+from ..scene import Scene, Sphere
 from ..shading import outgoing_radiance
 from .joint import dataset_samples, fit_dataset, split_views
 from .layouts import Dataset
@@ -50,9 +56,11 @@ MAX_SAMPLES = 20000
 
 
 class RefinedLights(NamedTuple):
-    """Per refined image: the unit ``direction`` ``(V, 3)`` (camera coordinates), its
-    ``correction_deg`` from the given one, the ``power`` factor on the given power, and the
-    standard errors of the direction (degrees, both angles together) and of the power factor."""
+    """Per refined image: the unit ``direction`` ``(V, 3)`` (camera coordinates; a point
+    light's from :func:`pivot` towards it), its ``correction_deg`` from the given one, the
+    ``power`` factor on the given power, the standard errors of the direction (degrees, both
+    angles together) and of the power factor, and ``position`` ``(V, 3)`` of the point lights
+    (NaN for directional ones)."""
 
     views: tuple[int, ...]
     direction: np.ndarray
@@ -60,18 +68,25 @@ class RefinedLights(NamedTuple):
     power: np.ndarray
     stderr_deg: np.ndarray
     stderr_power: np.ndarray
+    position: np.ndarray | None = None
 
 
 def check_refinable(dataset: Dataset, fresnel: str) -> None:
     """Refuse what the refinement does not model, naming it."""
-    if dataset.scene.camera.projection != "orthographic":
-        raise InputError("--refine-lights works with an orthographic camera; drop it for a pinhole dataset")
     if fresnel != "schlick":
         raise InputError("--refine-lights fits Schlick's Fresnel curve; drop --fresnel or --refine-lights")
     for view in dataset.views:
-        if len(view.lights) != 1 or view.lights[0].type != "directional":
-            raise InputError(f"--refine-lights refines one directional light per image; {view.name} has "
-                             f"{len(view.lights)} light(s) of type {', '.join(l.type for l in view.lights)}")
+        if len(view.lights) != 1:
+            raise InputError(f"--refine-lights refines one light per image; {view.name} has {len(view.lights)}: "
+                             "give each image its own light, or drop --refine-lights")
+
+
+def pivot(dataset: Dataset, samples) -> np.ndarray:
+    """The point a point light's direction is measured from: the sphere's centre, or the mean
+    of the surface points of an object with a normal map."""
+    if dataset.normals is None:
+        return np.asarray(dataset.scene.sphere.center, np.float64)
+    return np.asarray(samples.position, np.float64).mean(0)
 
 
 def _frame(d):
@@ -91,54 +106,70 @@ def _squash(z, lo, hi):
     return lo + (hi - lo) * jax.nn.sigmoid(z)
 
 
+def _given(lights, centre):
+    """The given lights as arrays: unit directions (a point light's from ``centre``), distances
+    (0 for directional lights), RGB powers, point or not, LED axes and fall-offs."""
+    point = np.array([l.type == "point" for l in lights])
+    to = np.array([np.subtract(l.position, centre) if l.type == "point" else l.direction for l in lights], np.float64)
+    dist = np.where(point, np.linalg.norm(to, axis=1), 0.0)
+    if np.any(point & (dist < 1e-9)):
+        raise InputError("--refine-lights: a point light sits at the object's centre; fix its position")
+    axis = np.array([l.axis if l.axis is not None else (0.0, 0.0, -1.0) for l in lights], np.float64)
+    falloff = np.array([l.falloff if l.axis is not None else 0.0 for l in lights], np.float64)
+    return (to / np.linalg.norm(to, axis=1, keepdims=True), dist, np.array([l.power for l in lights], np.float64),
+            point, axis, falloff)
+
+
 def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camera_scale, geometry: str,
                   *, free_material: bool = True, free_sphere: bool = False, rgb: bool = False):
     """Refine the lights of ``view_ids`` (whose :class:`~pbrfit.photos.joint.DatasetSamples`
     are ``samples``, in that order) with ``material`` (and the camera scale ``camera_scale``
     of the fit it came from) as the start; with ``free_material`` False the material is held
     and each image's log power is free; with ``free_sphere`` the sphere's centre and radius are
-    solved too (each pixel stays where it is; its normal follows the sphere); with ``rgb`` each
-    light's power has a factor per channel (the gauge holds per channel). Returns the
-    lights, the material and the sphere ``(center, radius)`` solved with them."""
+    solved too (orthographic camera; each pixel stays where it is, its normal follows the
+    sphere); with ``rgb`` each light's power has a factor per channel (the gauge holds per
+    channel). A point light turns about :func:`pivot` at its given distance; an LED keeps its
+    axis. Returns the lights, the material and the sphere ``(center, radius)`` solved with them."""
     import optimistix as optx
 
     from ..fitting.options import ROUGHNESS_MIN
 
-    lights = [dataset.views[v].lights[0] for v in view_ids]
-    d0 = np.array([l.direction for l in lights], np.float64)
-    p0 = np.array([np.multiply(l.color, l.irradiance) for l in lights], np.float64)     # (V, 3)
+    centre = pivot(dataset, samples)
+    d0, dist, p0, point, axis, falloff = _given([dataset.views[v].lights[0] for v in view_ids], centre)
     e1, e2 = _frame(d0)
     n_views = len(view_ids)
     view_of = np.concatenate([np.full(sl.stop - sl.start, i) for i, sl in enumerate(samples.slices)])
     keep = np.flatnonzero(samples.weight > 0)
     if len(keep) > MAX_SAMPLES:
         keep = keep[np.linspace(0, len(keep) - 1, MAX_SAMPLES).astype(int)]
-    target = jnp.asarray(samples.target[keep], jnp.float32)
-    normal = jnp.asarray(samples.normal[keep], jnp.float32)
+    f32 = lambda x: jnp.asarray(x, jnp.float32)     # noqa: E731
+    target, normal, position = f32(samples.target[keep]), f32(samples.normal[keep]), f32(samples.position[keep])
+    view = None if samples.view is None else f32(samples.view[keep])
     vid = jnp.asarray(view_of[keep])
-    k = jnp.asarray(np.broadcast_to(np.asarray(camera_scale, np.float64), (3,)), jnp.float32)
+    k = f32(np.broadcast_to(np.asarray(camera_scale, np.float64), (3,)))
     lo = np.array([0.0] * 6 + [ROUGHNESS_MIN])
     hi = np.ones(7)
     f0, diffuse, roughness = (np.asarray(x, np.float64) for x in material.shading_params())
     z0 = _logit(np.concatenate([f0, diffuse, [roughness]]), lo, hi)
     n_q = n_views - 1 if free_material else n_views
     ch = 3 if rgb else 1
-    consts = (jnp.asarray(d0, jnp.float32), jnp.asarray(e1, jnp.float32), jnp.asarray(e2, jnp.float32),
-              jnp.asarray(p0, jnp.float32), jnp.asarray(z0, jnp.float32), jnp.asarray(lo, jnp.float32),
-              jnp.asarray(hi, jnp.float32))
+    d0j, e1j, e2j, p0j, z0j, loj, hij = (f32(x) for x in (d0, e1, e2, p0, z0, lo, hi))
+    lit = (f32(point)[vid][:, None], f32(axis)[vid][:, None, :], f32(falloff)[vid][:, None])
+    is_point, centre_j, dist_j = jnp.asarray(point)[:, None], f32(centre), f32(dist)[:, None]
 
     n_s = 3 if free_sphere else 0
     c0, r0 = np.asarray(dataset.scene.sphere.center, np.float64), float(dataset.scene.sphere.radius)
-    pixel_xy = jnp.asarray(c0[:2] + r0 * samples.normal[keep][:, :2], jnp.float32)    # where each sample is
+    pixel_xy = f32(c0[:2] + r0 * samples.normal[keep][:, :2])      # where each sample is
 
-    def normals(s):
+    def surface(s):
         if not free_sphere:
-            return normal
-        xy = (pixel_xy - (jnp.asarray(c0[:2], jnp.float32) + s[:2])) / (r0 * jnp.exp(s[2]))
-        return jnp.concatenate([xy, jnp.sqrt(jnp.maximum(1.0 - jnp.sum(xy * xy, -1, keepdims=True), 1e-6))], -1)
+            return normal, position
+        c = jnp.concatenate([f32(c0[:2]) + s[:2], f32(c0[2:])])
+        xy = (pixel_xy - c[:2]) / (r0 * jnp.exp(s[2]))
+        n = jnp.concatenate([xy, jnp.sqrt(jnp.maximum(1.0 - jnp.sum(xy * xy, -1, keepdims=True), 1e-6))], -1)
+        return n, c + r0 * jnp.exp(s[2]) * n
 
     def unpack(y):
-        d0j, e1j, e2j, p0j, z0j, loj, hij = consts
         z = y[:7] if free_material else z0j
         rest = y[7:] if free_material else y
         rest, s = rest[:rest.shape[0] - n_s], rest[rest.shape[0] - n_s:]
@@ -149,19 +180,14 @@ def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camer
 
     def residual(y, _):
         m, direction, power, _, s = unpack(y)
-        normal = normals(s)
-        l = direction[vid]
-        v = jnp.array([0.0, 0.0, 1.0], jnp.float32)
-        h = safe_normalize(v + l)
-        inc = Incidence(n_dot_v=jnp.clip(normal[:, 2:3], 0.0, 1.0),
-                        n_dot_l=jnp.clip(jnp.sum(normal * l, -1, keepdims=True), 0.0, 1.0),
-                        n_dot_h=jnp.clip(jnp.sum(normal * h, -1, keepdims=True), 0.0, 1.0),
-                        h_dot_v=jnp.clip(h[:, 2:3], 0.0, 1.0), radiance=power[vid][:, None, :])
-        pred = outgoing_radiance(inc, m[:3], m[3:6], m[6], geometry)
+        n, x = surface(s)
+        vector = jnp.where(is_point, centre_j + dist_j * direction, direction)
+        lights = LightArrays(vector[vid][:, None, :], power[vid][:, None, :], *lit)
+        pred = outgoing_radiance(incidence(n, x, lights, view), m[:3], m[3:6], m[6], geometry)
         return ((k * pred - target) / scale).reshape(-1)
 
     scale = jnp.maximum(jnp.mean(target), 1e-12)
-    y0 = jnp.concatenate([jnp.asarray(z0, jnp.float32) if free_material else jnp.zeros(0, jnp.float32),
+    y0 = jnp.concatenate([z0j if free_material else jnp.zeros(0, jnp.float32),
                           jnp.zeros(2 * n_views + n_q * ch + n_s, jnp.float32)])
     solver = optx.LevenbergMarquardt(rtol=1e-6, atol=1e-8)
     y = optx.least_squares(residual, solver, y0, max_steps=200, throw=False).value
@@ -189,31 +215,43 @@ def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camer
     out = RefinedLights(tuple(view_ids), direction,
                         np.degrees(np.arccos(np.clip(np.sum(direction * d0, 1), -1.0, 1.0))), factor,
                         np.degrees(np.sqrt(np.maximum(var_a + var_b, 0.0))),
-                        factor * np.sqrt(np.maximum(var_q, 0.0)))
+                        factor * np.sqrt(np.maximum(var_q, 0.0)),
+                        np.where(point[:, None], centre + dist[:, None] * direction, np.nan))
     solved = Material.specular_workflow(tuple(m[:3]), tuple(m[3:6]), float(m[6])) if free_material else material
     sphere = (c0, r0) if not free_sphere else ((c0[0] + sph[0], c0[1] + sph[1], c0[2]), r0 * float(np.exp(sph[2])))
     return out, solved, sphere
 
 
 def with_lights(dataset: Dataset, refined: RefinedLights) -> Dataset:
-    """``dataset`` with the refined images' lights replaced by their refined ones."""
+    """``dataset`` with the refined images' lights replaced by their refined ones (an LED keeps
+    its axis and fall-off)."""
     views = list(dataset.views)
     for i, v in enumerate(refined.views):
         old, f = views[v].lights[0], np.asarray(refined.power[i], np.float64)
         color = tuple(float(c) for c in np.multiply(old.color, f)) if f.ndim else old.color
-        views[v] = dataclasses.replace(views[v], lights=(Light(
-            "directional", color, direction=tuple(float(x) for x in refined.direction[i]),
-            irradiance=float(old.irradiance * (f if not f.ndim else 1.0))),))
+        gain = 1.0 if f.ndim else float(f)
+        if old.type == "point":
+            new = dataclasses.replace(old, color=color, position=tuple(float(x) for x in refined.position[i]),
+                                      intensity=float(old.intensity * gain))
+        else:
+            new = dataclasses.replace(old, color=color, direction=tuple(float(x) for x in refined.direction[i]),
+                                      irradiance=float(old.irradiance * gain))
+        views[v] = dataclasses.replace(views[v], lights=(new,))
     return dataclasses.replace(dataset, views=tuple(views))
 
 
 def light_rows(refined: RefinedLights, names) -> dict[str, dict]:
-    """The result JSON's ``images[i]["light"]`` of each refined image, by file name."""
-    return {names[v]: {"direction": [float(x) for x in refined.direction[i]],
-                       "correction_deg": float(refined.correction_deg[i]), "power": _number(refined.power[i]),
-                       "stderr": {"direction_deg": float(refined.stderr_deg[i]),
-                                  "power": _number(refined.stderr_power[i])}}
-            for i, v in enumerate(refined.views)}
+    """The result JSON's ``images[i]["light"]`` of each refined image, by file name (a point
+    light's refined ``position`` too)."""
+    rows = {}
+    for i, v in enumerate(refined.views):
+        rows[names[v]] = {"direction": [float(x) for x in refined.direction[i]],
+                          "correction_deg": float(refined.correction_deg[i]), "power": _number(refined.power[i]),
+                          "stderr": {"direction_deg": float(refined.stderr_deg[i]),
+                                     "power": _number(refined.stderr_power[i])}}
+        if refined.position is not None and np.isfinite(refined.position[i]).all():
+            rows[names[v]]["position"] = [float(x) for x in refined.position[i]]
+    return rows
 
 
 def _number(x):

@@ -67,12 +67,16 @@ def fit_cone(mask: np.ndarray, focal_px: float, principal_px) -> tuple[np.ndarra
     equal. ``c`` is the least-squares answer, the eigenvector of the rim rays' covariance with
     the smallest eigenvalue (an ellipse in the image, whatever its shape). The rim points are
     the convex hull's vertices of the mask's pixels (bites out of the rim do not move a hull),
-    pushed out by :data:`HULL_OFFSET` from the region's centroid, as :func:`fit_circle` does."""
+    pushed out by :data:`HULL_OFFSET` from the region's centroid, as :func:`fit_circle` does. A
+    mask that touches the image border is refused (its rim is the border's, not the sphere's)."""
     from scipy.spatial import ConvexHull, QhullError
 
     ys, xs = np.nonzero(mask)
     if len(xs) < 20:
         raise InputError("the mask's sphere is too small to find (fewer than 20 pixels)")
+    if mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any():
+        raise InputError("the mask's sphere touches the image border, so its silhouette is cut and the sphere "
+                         "cannot be found from it under perspective; frame the whole sphere, or give it in world units")
     points = np.stack([xs + 0.5, ys + 0.5], 1)
     try:
         hull = ConvexHull(points)
