@@ -168,3 +168,52 @@ def test_two_threads_fitting_at_once_both_finish(tmp_path, images, small_scene):
     one = fit_batch(images, small_scene)
     assert np.allclose(first, second, atol=1e-6)
     assert np.allclose(first, [[*r.f0, r.material.roughness] for r in one], atol=1e-5)
+
+
+_TWO_PROCESSES = """
+import json, sys
+import jax
+jax.config.update("jax_cpu_collectives_implementation", "gloo")
+jax.distributed.initialize(sys.argv[1], num_processes=2, process_id=int(sys.argv[2]))
+from pbrfit import default_scene, fit_batch, read_image
+from pbrfit.fitting import schedule
+spans = set()
+solve = schedule.lm_batch
+def watched(*args, **kwargs):
+    spans.update(len(x.sharding.device_set) for x in jax.tree_util.tree_leaves(args))
+    return solve(*args, **kwargs)
+schedule.lm_batch = watched
+images = [read_image(p).pixels for p in sys.argv[3:]]
+out = fit_batch(images, default_scene(64))
+print(json.dumps({"processes": jax.process_count(), "devices": len(jax.devices()), "spans": sorted(spans),
+                  "fits": [[*r.f0, r.material.roughness] for r in out]}))
+"""
+
+
+def test_two_processes_give_one_process_results(tmp_path, images, small_scene):
+    """The multi-host path, run for real: two processes on this machine joined by
+    ``jax.distributed`` (CPU collectives by gloo), each with one CPU device, run ``fit_batch``
+    on the same images (the multi-controller way). Each solver call is one program over both
+    processes' devices; both print the same fits, one process's to float32 rounding of a
+    different program (1e-5, as for two devices in one process). Skipped, with the reason,
+    where jaxlib has no CPU collectives."""
+    import socket
+    paths = []
+    for i, image in enumerate(images[:3]):
+        paths.append(str(tmp_path / f"m{i}.exr"))
+        write_image(paths[-1], image)
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        address = f"localhost:{s.getsockname()[1]}"
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PBRFIT_CACHE_DIR="off")
+    procs = [subprocess.Popen([sys.executable, "-c", _TWO_PROCESSES, address, str(i), *paths], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    if any(p.returncode for p in procs) and any("gloo" in err.lower() and "not" in err.lower() for _, err in outs):
+        pytest.skip(f"this jaxlib has no CPU collectives: {outs[0][1].strip().splitlines()[-1]}")
+    assert all(p.returncode == 0 for p in procs), [err[-2000:] for _, err in outs]
+    first, second = (json.loads(out.strip().splitlines()[-1]) for out, _ in outs)     # gloo prints its own lines
+    assert first["processes"] == 2 and first["devices"] == 2 and first["spans"] == [2]
+    assert first["fits"] == second["fits"]
+    one = fit_batch(images[:3], small_scene)
+    assert np.allclose(first["fits"], [[*r.f0, r.material.roughness] for r in one], atol=1e-5)
