@@ -306,7 +306,7 @@ def test_refined_leds_come_back_from_five_degrees_off(tmp_path):
     """Near LEDs (4 radii away, cos^2, positions given): each position turned 5 degrees about
     the sphere's centre (random axes). ``--refine-lights`` turns each LED back about the centre
     at its given distance, keeping its axis: the directions to a median of 0.5 degree (the
-    issue's bound for directional lights; measured 0.05) and the material to the bounds the
+    issue's bound for directional lights; measured 0.05, largest 0.11) and the material to the bounds the
     unperturbed near sets meet (test_near_led_photo_sets_are_recovered_as_directional_ones_are)."""
     from pbrfit.photos import fit_refining_lights, load_dataset
     truth_set = simulate_photos(tmp_path, layout="json", n_lights=24, size=64, radius_px=24.0, seed=3, near=4.0)
@@ -334,7 +334,8 @@ def test_refined_leds_come_back_from_five_degrees_off(tmp_path):
 def test_refined_lights_of_a_pinhole_dataset(tmp_path):
     """A dataset seen by a pinhole (fov 40, 4 radii, off the axis; the sphere in world units),
     16 directional lights each given 5 degrees off: refined with the pinhole's view directions
-    to a median of 0.5 degree (measured 0.01, noise-free) and the material to 0.01."""
+    to a median of 0.5 degree (measured 3e-5 degree, noise-free) and the material to 0.01
+    (measured 2e-7)."""
     from pbrfit import write_image
     from pbrfit.photos import fit_refining_lights, load_dataset
     from pbrfit.synthetic import light_directions
