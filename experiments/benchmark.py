@@ -23,10 +23,17 @@ model, batches and the command line, all measured in one run on this machine.
    against this machine's measured peak (a float32 matrix product).
 3. **Batches**: ``pbrfit.fit_batch`` on N = 1024 images of 64x64 (256 with --quick), in a
    fresh process: total time, fits per second, peak resident memory.
+   Then the first-order contender (:func:`contenders.adam_contender`: optax's Adam on the same
+   residual, from the common start, a sweep of learning rates): the time until it is as
+   accurate as pbrfit.fit (and 1e-3, 1e-4); and where one pbrfit.fit spends its time
+   (:func:`contenders.fit_stages`).
+3b. **A dense photograph set**: 96 images, every pixel of the sphere (~1.5 M samples), one
+   directional light each: ``fit_dataset`` against SciPy's ``least_squares`` on the same
+   samples, each in a fresh process, with peak memory (:func:`contenders.dense_dataset`).
 4. **The command line**: ``pbrfit fit IMAGE`` as a new process, with an empty cache folder
    (cold: the fit's programs traced, exported and compiled) and again with the folder it
-   filled (warm: the kept programs loaded, their code from the compilation cache); and
-   ``pbrfit --help``.
+   filled (warm: the kept programs loaded, their code from the compilation cache); against a
+   bare ``python -c "import jax"`` in the same run; peak memory of each; and ``pbrfit --help``.
 
 Writes ``benchmark.json`` and ``cost.png`` under ``experiments/results/benchmark/``.
 """
@@ -51,6 +58,9 @@ sys.path.insert(0, str(REPO))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import contenders  # noqa: E402
 
 import pbrfit  # noqa: E402
 import pbrfit.fitting as F  # noqa: E402
@@ -151,7 +161,7 @@ def profile_start(batch):
 
 # --- 1. one fit -------------------------------------------------------------------------------
 
-def single_fit(repeats):
+def single_fit(repeats, adam_budget):
     scene = pbrfit.default_scene(256)
     image = pbrfit.render(TRUTH, scene)
     idx, inc = samples(scene)
@@ -182,7 +192,11 @@ def single_fit(repeats):
     base = rows[2]["median_s"]
     for r in rows:
         r["baseline_over_this"] = base / r["median_s"]
-    return dict(pixels=int(len(idx)), rows=rows)
+    ours = max(rows[0]["f0_error"], rows[0]["roughness_error"])
+    accuracies = sorted({1e-3, 1e-4, max(ours, 1e-7)}, reverse=True)
+    adam = contenders.adam_contender(batch, errors, accuracies, budget_s=adam_budget)
+    return dict(pixels=int(len(idx)), rows=rows, adam=adam, accuracies=accuracies,
+                stages=contenders.fit_stages(image, scene, repeats))
 
 
 # --- 2. cost model ----------------------------------------------------------------------------
@@ -264,19 +278,18 @@ def batched(n):
 def command_line():
     pbrfit_exe = str(Path(sys.executable).with_name("pbrfit"))
     cmd = [pbrfit_exe] if os.path.exists(pbrfit_exe) else [sys.executable, "-m", "pbrfit.cli"]
-    out = {}
+    out, memory = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         image = os.path.join(tmp, "gold.exr")
         pbrfit.write_image(image, pbrfit.render(TRUTH, pbrfit.default_scene(256)))
         env = dict(os.environ, PBRFIT_CACHE_DIR=os.path.join(tmp, "cache"))
-        for label in ("cold", "warm", "warm again"):
-            t = time.perf_counter()
-            subprocess.run(cmd + ["fit", image], capture_output=True, env=env, check=True)
-            out[label] = time.perf_counter() - t
-        t = time.perf_counter()
-        subprocess.run(cmd + ["--help"], capture_output=True, env=env, check=True)
-        out["--help"] = time.perf_counter() - t
-    return out
+        for label in ("cold", "warm", "warm again", "warm, third"):
+            out[label], memory[label] = contenders.run_measured(cmd + ["fit", image], env)
+        out["--help"], memory["--help"] = contenders.run_measured(cmd + ["--help"], env)
+        bare = contenders.start_up(env)
+    out["import jax"], memory["import jax"] = bare["seconds"], bare["peak_rss_gib"]
+    out["warm / import jax"] = float(np.median([out["warm"], out["warm again"], out["warm, third"]])) / bare["seconds"]
+    return out, memory
 
 
 def plot_cost(path, cost, title="pbrfit.fit: time per fit"):
@@ -321,6 +334,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer sizes, repeats and batch fits")
     parser.add_argument("--out", default=str(REPO / "experiments" / "results" / "benchmark"))
+    parser.add_argument("--no-dense", action="store_true", help="leave out the dense photograph set (3b)")
     args = parser.parse_args()
     repeats = 3 if args.quick else 7
     sizes, lights = ((64, 128, 256), (1, 3, 8)) if args.quick else ((64, 128, 256, 512), (1, 2, 3, 4, 8, 16))
@@ -329,13 +343,24 @@ def main():
     report = {"machine": machine(), "quick": args.quick}
 
     print(f"machine: {report['machine']}\n")
-    report["single"] = single = single_fit(repeats)
+    report["single"] = single = single_fit(repeats, 20.0 if args.quick else 60.0)
     print(f"1. one fit, 256x256, {single['pixels']} sphere pixels, 3 point lights, gold roughness 0.35\n")
     print(f"  {'contender':<36}{'first call s':>13}{'median s':>10}{'iters':>7}{'F0 err':>10}"
           f"{'rough err':>11}{'baseline/this':>15}")
     for r in single["rows"]:
         print(f"  {r['contender']:<36}{r['first_s']:>13.2f}{r['median_s']:>10.3f}{r['iterations']:>7}"
               f"{r['f0_error']:>10.1e}{r['roughness_error']:>11.1e}{r['baseline_over_this']:>15.1f}")
+    ours = single["rows"][0]["median_s"]
+    print(f"\n  Adam (optax, same residual, common start, {contenders.STEPS_PER_CALL} steps per call): seconds "
+          "to each accuracy (F0 and roughness), and that time over pbrfit.fit's")
+    for a in single["adam"]:
+        cells = [f"{acc:g}: " + ("not reached" if a["reached"][str(acc)] is None else
+                                 f"{a['reached'][str(acc)][0]:.2f} s ({a['reached'][str(acc)][0] / ours:.0f}x)")
+                 for acc in single["accuracies"]]
+        print(f"  lr {a['lr']:<6g} {a['steps']:>6} steps in {a['seconds']:5.1f} s, best {a['best_error']:.1e};  "
+              + ";  ".join(cells))
+    print("\n  one pbrfit.fit by stage (median ms): " + ", ".join(
+        f"{k} {v * 1e3:.1f}" for k, v in single["stages"].items()))
 
     print("\n2. cost model (pbrfit.fit, gold 0.35)")
     report["cost"] = cost = cost_model(sizes, lights, max(2, repeats // 2))
@@ -352,9 +377,21 @@ def main():
     print(f"  {b['total_s']:.1f} s in total, {b['fits_per_s']:.1f} fits/s, {b['converged']}/{n} converged, "
           f"worst error {b['worst_error']:.1e}, peak memory {b['peak_rss_gib']:.2f} GiB")
 
+    if not args.no_dense:
+        print("\n3b. a dense photograph set: 96 images, every sphere pixel (fresh processes)")
+        with tempfile.TemporaryDirectory() as tmp:
+            report["dense"] = d = contenders.dense_dataset(Path(tmp) / "dense", Path(__file__).resolve().parent)
+        for mode in ("pbrfit", "scipy"):
+            r = d[mode]
+            print(f"  {mode:<7} {r['samples']:>8} samples  {r['seconds']:7.2f} s  {r['steps']:>4} steps  "
+                  f"F0 err {r['f0_error']:.1e}  rough err {r['roughness_error']:.1e}  "
+                  f"peak {r['peak_rss_gib']:.2f} GiB (reading the set {r['read_s']:.1f} s, not counted)")
+        print(f"  scipy / pbrfit = {d['scipy_over_pbrfit']:.1f} (pbrfit's first call, compilation included: "
+              f"{d['pbrfit']['first_s']:.2f} s, {d['scipy_over_pbrfit_first']:.1f})")
+
     print("\n4. the command line, pbrfit fit IMAGE (256x256) as a new process")
-    report["cli"] = c = command_line()
-    print("  " + ", ".join(f"{k} {v:.2f} s" for k, v in c.items()))
+    report["cli"], report["cli_memory_gib"] = c, mem = command_line()
+    print("  " + ", ".join(f"{k} {v:.2f}" + (f" s ({mem[k]:.2f} GiB)" if k in mem else "") for k, v in c.items()))
     (out_dir / "benchmark.json").write_text(json.dumps(report, indent=1))
     print(f"\nwrote {out_dir / 'benchmark.json'} and {out_dir / 'cost.png'}")
 

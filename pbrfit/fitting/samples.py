@@ -8,6 +8,7 @@ in :func:`check_usable` and :func:`check_lit`, so that the same problem gets the
 
 from __future__ import annotations
 
+import functools
 import warnings
 from typing import NamedTuple
 
@@ -69,6 +70,38 @@ def scene_samples(scene: Scene, dtype: str = "float32", supersample: int = 1, no
     :class:`~pbrfit.normals.NormalMap` or an ``(H, W, 3)`` array) the surface is theirs
     (:func:`~pbrfit.geometry.surface_geometry`, at world z ``depth``), not the sphere."""
     check_scene(scene)
+    if normals is None and scene.camera.width * scene.camera.height * supersample ** 2 <= CACHED_RAYS:
+        try:
+            return _sphere_samples(scene, dtype, supersample)
+        except TypeError:           # a scene holding arrays (a pytree's leaves) is not hashable: no cache
+            pass
+    return _scene_samples(scene, dtype, supersample, normals, depth)
+
+
+#: Scenes of at most this many rays keep their :class:`SceneSamples` (the last
+#: :data:`CACHED_SCENES` of them): a second fit of the same scene skips its geometry (10 ms of a
+#: 50 ms fit at 256x256).
+CACHED_RAYS, CACHED_SCENES = 1 << 20, 4
+
+
+@functools.lru_cache(maxsize=CACHED_SCENES)
+def _sphere_samples(scene: Scene, dtype: str, supersample: int) -> SceneSamples:
+    out = _scene_samples(scene, dtype, supersample, None, None)
+    for x in jax_free_leaves(out):
+        x.flags.writeable = False           # shared between fits: nobody may change them
+    return out
+
+
+def jax_free_leaves(tree):
+    """The NumPy arrays among the leaves of a tuple tree."""
+    if isinstance(tree, np.ndarray):
+        return [tree]
+    if isinstance(tree, tuple):
+        return [x for t in tree for x in jax_free_leaves(t)]
+    return []
+
+
+def _scene_samples(scene: Scene, dtype, supersample, normals, depth) -> SceneSamples:
     if normals is not None:
         if supersample != 1:
             raise InputError(f"supersample={supersample} with a normal map: a normal map gives one normal per "
