@@ -1,19 +1,19 @@
 """Compiled programs kept between runs, so that a new ``pbrfit fit`` starts in about a second.
 
 JAX's persistent compilation cache skips compiling, but a new process still imports the
-solver's libraries and traces its Python before it can look the machine code up. When
-:func:`enable` d (the command line does, through :func:`enable_caches`), each stage of the fit
-wrapped by :func:`kept` is exported with :mod:`jax.export` (StableHLO, serialised) the first
-time it runs on a shape and saved in ``<cache>/programs``; a later process loads the export
-instead of tracing, and the compilation cache serves its code.
+solver's libraries, traces its Python and lowers it before it can look the machine code up.
+When :func:`enable` d (the command line does, through :func:`enable_caches`), each stage of the
+fit wrapped by :func:`kept` is compiled the first time it runs on a shape and its executable
+saved in ``<cache>/programs`` (:mod:`jax.experimental.serialize_executable`); a later process
+loads the executable: no tracing, no lowering, no compiling.
 
 A program is keyed by its stage, its static options, the shapes and dtypes of its arguments,
-JAX's version and platform, and a hash of pbrfit's own source, so that an edited or upgraded
-pbrfit never runs a stale one. A missing, unreadable or damaged file only costs the time to
-export it again.
+JAX's and jaxlib's versions, the device, this machine's CPU features (machine code is the
+CPU's) and a hash of pbrfit's own source, so that an edited or upgraded pbrfit, or a cache
+folder moved to another machine, never runs a stale one. A missing, unreadable or damaged file
+only costs the time to compile it again.
 
-This module imports no other part of pbrfit: the named tuples that travel through kept
-programs register themselves with :func:`serialisable`.
+This module imports no other part of pbrfit.
 """
 
 from __future__ import annotations
@@ -25,35 +25,15 @@ import tempfile
 
 import numpy as np
 
-__all__ = ["cache_dir", "disable", "enable", "enable_caches", "forget_loaded", "kept", "serialisable"]
+__all__ = ["PROGRAM_SUFFIX", "cache_dir", "disable", "enable", "enable_caches", "forget_loaded", "kept"]
 
 _DIR: str | None = None
 _LOADED: dict[str, object] = {}
-_SERIALISABLE: list[type] = []
-
-
-def serialisable(cls: type) -> type:
-    """Class decorator: a :class:`~typing.NamedTuple` that kept programs take or return,
-    registered with :mod:`jax.export` when programs are :func:`enable` d (at once if they are)."""
-    _SERIALISABLE.append(cls)
-    if _DIR is not None:
-        _register(cls)
-    return cls
-
-
-def _register(cls: type) -> None:
-    import jax
-    try:
-        jax.export.register_namedtuple_serialization(cls, serialized_name=f"pbrfit.{cls.__name__}")
-    except ValueError:
-        pass                    # registered by an earlier enable()
 
 
 def enable(path: str) -> None:
     """Keep programs in ``path/programs`` (created if missing)."""
     global _DIR
-    for cls in _SERIALISABLE:
-        _register(cls)
     folder = os.path.join(path, "programs")
     os.makedirs(folder, exist_ok=True)
     if folder != _DIR:
@@ -106,6 +86,26 @@ def enable_caches() -> None:
         pass
 
 
+#: A kept program's file: XLA's compiled executable (machine code for this machine's CPU or GPU).
+PROGRAM_SUFFIX = ".xla"
+
+
+@functools.cache
+def _machine() -> str:
+    """What compiled code depends on beyond JAX: jaxlib, the device and the CPU's features."""
+    import platform
+
+    import jax
+    import jaxlib
+    flags = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line for line in f if line.startswith(("flags", "Features"))), "")
+    except OSError:
+        pass
+    return repr((jaxlib.__version__, jax.devices()[0].device_kind, platform.machine(), platform.processor(), flags))
+
+
 @functools.cache
 def _source_hash() -> str:
     h = hashlib.sha256()
@@ -136,32 +136,37 @@ def kept(jitted, name: str):
             return jitted(*args, **static)      # sharded over devices: traced for them
         signature = [(np.shape(x), np.dtype(getattr(x, "dtype", type(x))).name) for x in leaves]
         key = hashlib.sha256(repr((name, sorted(static.items()), str(tree), signature, jax.__version__,
-                                   jax.default_backend(), jax.config.jax_enable_x64, _source_hash())
+                                   jax.default_backend(), jax.config.jax_enable_x64, _source_hash(), _machine())
                                   ).encode()).hexdigest()[:40]
         fn = _LOADED.get(key)
         if fn is None:
-            fn = _LOADED[key] = jax.jit(_load_or_export(key, jitted, args, static).call)
+            fn = _LOADED[key] = _load_or_compile(key, jitted, args, static)
         return fn(*args)
 
     return call
 
 
-def _load_or_export(key, jitted, args, static):
-    import jax
-    path = os.path.join(_DIR, key + ".jaxexport")
+def _load_or_compile(key, jitted, args, static):
+    """The compiled program of ``key``: read from its file (XLA's executable, serialised), or
+    compiled now and written there."""
+    import pickle
+
+    from jax.experimental import serialize_executable
+    path = os.path.join(_DIR, key + PROGRAM_SUFFIX)
     try:
         with open(path, "rb") as f:
-            return jax.export.deserialize(bytearray(f.read()))
-    except Exception:           # missing or damaged: export it again
+            return serialize_executable.deserialize_and_load(*pickle.load(f))
+    except Exception:           # missing or damaged: compile it again
         pass
-    exported = jax.export.export(jitted)(*args, **static)
+    compiled = jitted.lower(*args, **static).compile()
     tmp = None
     try:
+        blob = pickle.dumps(serialize_executable.serialize(compiled))
         fd, tmp = tempfile.mkstemp(dir=_DIR, suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
-            f.write(exported.serialize())
+            f.write(blob)
         os.replace(tmp, path)   # atomic: a concurrent reader sees all of it or nothing
-    except OSError:             # an unwritable cache only costs time
+    except (OSError, pickle.PicklingError, TypeError, ValueError):     # an unwritable cache only costs time
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
-    return exported
+    return compiled

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .aot import kept, serialisable
+from .aot import kept
 from .normals import normal_geometry_arrays
 from .scene import Scene
 from .tracing import register_pending
@@ -43,7 +43,6 @@ class PixelGeometry(NamedTuple):
     view: np.ndarray | None = None
 
 
-@serialisable
 class LightArrays(NamedTuple):
     """A scene's lights as arrays, so new light values never recompile: ``vector`` is a point
     light's position or a directional light's unit direction (``(L, 3)``), ``power`` is
@@ -163,7 +162,6 @@ def safe_normalize(x):
     return x / jnp.sqrt(jnp.maximum(jnp.sum(x * x, -1, keepdims=True), 1e-24))
 
 
-@serialisable
 class Incidence(NamedTuple):
     """Everything about the light paths that does not depend on the material, per surface
     point and light (shape ``(..., L)``): the clamped cosines ``n_dot_v``, ``n_dot_l``,

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .aot import kept, serialisable
+from .aot import kept
 from .brdf import (
     F82_COS,
     alpha_from_roughness,
@@ -67,7 +67,6 @@ def outgoing_radiance(inc: Incidence, f0, diffuse, roughness, geometry="schlick-
     return jnp.sum(brdf * inc.radiance * inc.n_dot_l[..., None], axis=-2)
 
 
-@serialisable
 class ShadingTerms(NamedTuple):
     """The light loop rearranged for fitting. Because Schlick's ``F = F0 (1 - w) + w`` with
     ``w = (1 - h.v)^5`` is linear in ``F0``, the lecture's sum over lights is, per channel,

@@ -1,5 +1,6 @@
 """Programs kept between runs (pbrfit.aot): a warm ``pbrfit fit`` neither traces the solver
-nor imports its libraries, and gives the answer a traced one gives."""
+nor imports its libraries (it loads XLA's compiled executables), and gives the answer a traced
+one gives."""
 
 import json
 import os
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 
 from pbrfit import Material, fit, render, write_image
+from pbrfit.aot import PROGRAM_SUFFIX
 
 _RUN = """
 import json, sys
@@ -36,12 +38,12 @@ def test_a_warm_process_runs_kept_programs_without_the_solver_libraries(tmp_path
     assert code0 == code1 == 0
     assert "optimistix" in imported0            # the first run traced the solver
     assert imported1 == []                      # the second ran what the first kept
-    assert any(p.suffix == ".jaxexport" for p in (tmp_path / "cache" / "programs").iterdir())
+    assert any(p.suffix == PROGRAM_SUFFIX for p in (tmp_path / "cache" / "programs").iterdir())
     for key in ("albedo", "metallic", "roughness", "f0", "f0_srgb", "stderr", "iterations", "converged"):
         assert first[key] == second[key], key
 
 
-def test_a_damaged_program_is_exported_again(tmp_path, small_scene):
+def test_a_damaged_program_is_compiled_again(tmp_path, small_scene):
     from pbrfit import aot as programs
     image = render(Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.5), small_scene)
     programs.disable()                          # (a command line run in this process enables them)
@@ -49,17 +51,19 @@ def test_a_damaged_program_is_exported_again(tmp_path, small_scene):
     programs.enable(str(tmp_path))
     try:
         kept = fit(image, small_scene)
-        files = sorted((tmp_path / "programs").glob("*.jaxexport"))
-        assert len(files) >= 5                  # incidence, terms, start, solver, evaluation, ...
+        files = sorted((tmp_path / "programs").glob("*" + PROGRAM_SUFFIX))
+        assert len(files) >= 4      # terms, start, solver, evaluation (the scene samples: kept from the traced fit)
         for f in files:
             f.write_bytes(b"not a program")
         programs.forget_loaded()                # as a new process would
         again = fit(image, small_scene)
     finally:
         programs.disable()
-    import jax
+    import pickle
+
+    from jax.experimental import serialize_executable
     for f in files:                             # rewritten whole
-        jax.export.deserialize(bytearray(f.read_bytes()))
+        serialize_executable.deserialize_and_load(*pickle.loads(f.read_bytes()))
     for result in (kept, again):
         assert np.allclose(result.f0, traced.f0, atol=1e-6)
         assert result.material.roughness == pytest.approx(traced.material.roughness, abs=1e-6)
