@@ -86,6 +86,13 @@ def enable_caches() -> None:
         pass
 
 
+def _initialise_lapack() -> None:
+    """Register JAX's LAPACK kernels, as loading a ``jax.export`` module does (it imports SciPy's
+    BLAS: 0.13 s), for a kept executable that calls them; none of the fit's does."""
+    from jax._src.lax import linalg
+    linalg.initialize_lapack()
+
+
 #: A kept program's file: XLA's compiled executable (machine code for this machine's CPU or GPU).
 PROGRAM_SUFFIX = ".xla"
 
@@ -155,13 +162,16 @@ def _load_or_compile(key, jitted, args, static):
     path = os.path.join(_DIR, key + PROGRAM_SUFFIX)
     try:
         with open(path, "rb") as f:
-            return serialize_executable.deserialize_and_load(*pickle.load(f))
+            blob, in_tree, out_tree, lapack = pickle.load(f)
+        if lapack:
+            _initialise_lapack()
+        return serialize_executable.deserialize_and_load(blob, in_tree, out_tree)
     except Exception:           # missing or damaged: compile it again
         pass
     compiled = jitted.lower(*args, **static).compile()
     tmp = None
     try:
-        blob = pickle.dumps(serialize_executable.serialize(compiled))
+        blob = pickle.dumps((*serialize_executable.serialize(compiled), "lapack" in compiled.as_text()))
         fd, tmp = tempfile.mkstemp(dir=_DIR, suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
             f.write(blob)

@@ -63,7 +63,8 @@ def test_a_damaged_program_is_compiled_again(tmp_path, small_scene):
 
     from jax.experimental import serialize_executable
     for f in files:                             # rewritten whole
-        serialize_executable.deserialize_and_load(*pickle.loads(f.read_bytes()))
+        blob, in_tree, out_tree, _ = pickle.loads(f.read_bytes())
+        serialize_executable.deserialize_and_load(blob, in_tree, out_tree)
     for result in (kept, again):
         assert np.allclose(result.f0, traced.f0, atol=1e-6)
         assert result.material.roughness == pytest.approx(traced.material.roughness, abs=1e-6)
