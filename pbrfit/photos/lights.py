@@ -189,7 +189,7 @@ def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camer
 
     def per_sample(z, a, b, q, s):
         """The residuals as a function of each sample's own copies of its view's unknowns
-        (``a``, ``b`` ``(N,)``, ``q`` ``(N, ch)``): a sample depends on 7 + 3 + ch of them."""
+        (``a``, ``b`` ``(N,)``, ``q`` ``(N, ch)``): a sample depends on 7 + 2 + ch of them (and the sphere)."""
         m = _squash(z if free_material else z0j, loj, hij)
         direction = safe_normalize(d0j[vid] + a[:, None] * e1j[vid] + b[:, None] * e2j[vid])
         n, x = surface(s)
