@@ -42,7 +42,7 @@ from .errors import InputError
 from .files import read_lines, write_text
 from .imageio import read_image, read_mask
 from .photos.layouts import numbered_images
-from .photos.sphere import fit_circle, fit_cone
+from .photos.sphere import fit_circle, fit_cone, pixel_rays
 
 __all__ = ["CORE", "CORE_HIGH", "Pinhole", "calibrate_lights", "highlight_direction", "write_directions"]
 
@@ -91,9 +91,7 @@ class Pinhole(NamedTuple):
         """The unit normals ``(N, 3)`` where the rays through pixel positions ``x``, ``y`` first
         meet the sphere (a ray that misses takes its closest approach: the rim), and the unit
         views ``(N, 3)`` back along the rays."""
-        rays = np.stack([(x - self.principal_px[0]) / self.focal_px, -(y - self.principal_px[1]) / self.focal_px,
-                         -np.ones(len(x))], 1)
-        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        rays = pixel_rays(x, y, self.focal_px, self.principal_px)
         along = rays @ self.centre
         t = along - np.sqrt(np.maximum(along * along - (self.centre @ self.centre - 1.0), 0.0))
         normal = t[:, None] * rays - self.centre

@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import InputError
 from ..scene import Scene, is_finite, parse_scene, show_json
 
-__all__ = ["fit_circle", "fit_cone", "lit_region", "pinhole_scene", "place_sphere", "sphere_scene"]
+__all__ = ["fit_circle", "fit_cone", "lit_region", "pinhole_scene", "pixel_rays", "place_sphere", "sphere_scene"]
 
 
 #: What the convex hull of a digitised disc's pixel centres lacks of its radius, in pixels
@@ -56,6 +56,14 @@ def fit_circle(mask: np.ndarray) -> tuple[float, float, float]:
     return float(hx), float(hy), float(hr + HULL_OFFSET)
 
 
+def pixel_rays(x, y, focal_px: float, principal_px) -> np.ndarray:
+    """Unit rays ``(N, 3)`` from a pinhole at the origin (looking along -z, y up) through the
+    image positions ``x``, ``y`` (pixels, x right, y down; a pixel's centre is ``i + 0.5``)."""
+    rays = np.stack([(np.asarray(x) - principal_px[0]) / focal_px, -(np.asarray(y) - principal_px[1]) / focal_px,
+                     -np.ones(len(x))], 1)
+    return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+
+
 def fit_cone(mask: np.ndarray, focal_px: float, principal_px) -> tuple[np.ndarray, float]:
     """The sphere a pinhole camera (``focal_px``, principal point ``principal_px``, pixels x
     right, y down) sees as the disc-like region of ``mask``: the unit direction of its centre
@@ -86,9 +94,7 @@ def fit_cone(mask: np.ndarray, focal_px: float, principal_px) -> tuple[np.ndarra
     mid = points.mean(0)
     out = v - mid
     v = v + HULL_OFFSET * out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)
-    rays = np.stack([(v[:, 0] - principal_px[0]) / focal_px, -(v[:, 1] - principal_px[1]) / focal_px,
-                     -np.ones(len(v))], 1)
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    rays = pixel_rays(v[:, 0], v[:, 1], focal_px, principal_px)
     _, vectors = np.linalg.eigh(np.cov(rays.T))
     c = vectors[:, 0] * np.sign(vectors[:, 0] @ rays.mean(0))
     cos_half = float(np.clip(np.mean(rays @ c), -1.0, 1.0))
