@@ -5,7 +5,7 @@
   each step, ``STEPS_PER_CALL`` steps per compiled call), for each learning rate of a small
   sweep: the time until the F0 and roughness errors are below each accuracy asked.
 * :func:`dense_dataset`: a photograph set (96 images, one directional light each, every pixel of
-  the sphere: about 1.3 M samples) fitted by ``pbrfit.photos.fit_dataset`` (least squares, the
+  the sphere: about 1.5 M samples) fitted by ``pbrfit.photos.fit_dataset`` (least squares, the
   sphere and exposure known: SciPy's problem; the first call, compilation included, and a
   second) and by SciPy's ``least_squares`` on the same samples, each in a fresh process (peak
   memory of each).
@@ -115,7 +115,7 @@ print(json.dumps(out))
 """
 
 
-def dense_dataset(folder, here, size: int = 160, radius_px: float = 70.0, n_lights: int = 96):
+def dense_dataset(folder, here, size: int = 176, radius_px: float = 76.0, n_lights: int = 96):
     """pbrfit and SciPy on every pixel of a simulated 96-image set (written to ``folder``; 16-bit,
     shot noise, known exposure and white balance), each in a fresh process."""
     from pbrfit.synthetic import simulate_photos
