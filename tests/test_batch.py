@@ -104,20 +104,25 @@ def test_mismatched_arguments_are_refused(images, small_scene):
         fit_batch(images[:2], small_scene, threads=0)
 
 
-_TWO_DEVICES = """
-import json, sys
-import numpy as np
-import jax
-from pbrfit import aot, default_scene, fit_batch, read_image
+#: The end of a script's set-up: every solver call's count of devices its arguments span, in ``spans``.
+_WATCH_SPANS = """
 from pbrfit.fitting import schedule
-assert len(jax.devices()) == 2, jax.devices()
-aot.enable(sys.argv[1])            # as the command line does: sharded stages bypass it
 spans = set()
 solve = schedule.lm_batch
 def watched(*args, **kwargs):
     spans.update(len(x.sharding.device_set) for x in jax.tree_util.tree_leaves(args))
     return solve(*args, **kwargs)
 schedule.lm_batch = watched
+"""
+
+_TWO_DEVICES = """
+import json, sys
+import numpy as np
+import jax
+from pbrfit import aot, default_scene, fit_batch, read_image
+assert len(jax.devices()) == 2, jax.devices()
+aot.enable(sys.argv[1])            # as the command line does: sharded stages bypass it
+""" + _WATCH_SPANS + """
 images = [read_image(p).pixels for p in sys.argv[2:]]
 out = fit_batch(images, default_scene(64))
 print(json.dumps({"spans": sorted(spans), "fits": [[*r.f0, r.material.roughness] for r in out]}))
@@ -176,13 +181,7 @@ import jax
 jax.config.update("jax_cpu_collectives_implementation", "gloo")
 jax.distributed.initialize(sys.argv[1], num_processes=2, process_id=int(sys.argv[2]))
 from pbrfit import default_scene, fit_batch, read_image
-from pbrfit.fitting import schedule
-spans = set()
-solve = schedule.lm_batch
-def watched(*args, **kwargs):
-    spans.update(len(x.sharding.device_set) for x in jax.tree_util.tree_leaves(args))
-    return solve(*args, **kwargs)
-schedule.lm_batch = watched
+""" + _WATCH_SPANS + """
 images = [read_image(p).pixels for p in sys.argv[3:]]
 out = fit_batch(images, default_scene(64))
 print(json.dumps({"processes": jax.process_count(), "devices": len(jax.devices()), "spans": sorted(spans),
