@@ -59,11 +59,16 @@ example:
 """
 
 
-def _rgb(text: str) -> tuple[float, float, float]:
+def _floats(text: str) -> list[float]:
+    """Comma-separated numbers; none when any is not a number."""
     try:
-        values = [float(x) for x in text.split(",")]
+        return [float(x) for x in text.split(",")]
     except ValueError:
-        values = []
+        return []
+
+
+def _rgb(text: str) -> tuple[float, float, float]:
+    values = _floats(text)
     if len(values) == 1:
         values = values * 3
     if len(values) != 3:
@@ -71,10 +76,7 @@ def _rgb(text: str) -> tuple[float, float, float]:
     return tuple(values)
 
 def _xy(text: str) -> tuple[float, float]:
-    try:
-        values = [float(x) for x in text.split(",")]
-    except ValueError:
-        values = []
+    values = _floats(text)
     if len(values) != 2:
         raise argparse.ArgumentTypeError(f"expected x,y (two numbers), got {text!r}")
     return tuple(values)
