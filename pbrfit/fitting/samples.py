@@ -12,6 +12,7 @@ import functools
 import warnings
 from typing import NamedTuple
 
+import jax
 import numpy as np
 
 from ..errors import InputError, InputWarning
@@ -87,18 +88,10 @@ CACHED_RAYS, CACHED_SCENES = 1 << 20, 4
 @functools.lru_cache(maxsize=CACHED_SCENES)
 def _sphere_samples(scene: Scene, dtype: str, supersample: int) -> SceneSamples:
     out = _scene_samples(scene, dtype, supersample, None, None)
-    for x in jax_free_leaves(out):
-        x.flags.writeable = False           # shared between fits: nobody may change them
+    for x in jax.tree_util.tree_leaves(out):
+        if isinstance(x, np.ndarray):
+            x.flags.writeable = False       # shared between fits: nobody may change them
     return out
-
-
-def jax_free_leaves(tree):
-    """The NumPy arrays among the leaves of a tuple tree."""
-    if isinstance(tree, np.ndarray):
-        return [tree]
-    if isinstance(tree, tuple):
-        return [x for t in tree for x in jax_free_leaves(t)]
-    return []
 
 
 def _scene_samples(scene: Scene, dtype, supersample, normals, depth) -> SceneSamples:
