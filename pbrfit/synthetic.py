@@ -232,9 +232,10 @@ def simulate_chrome(folder: str | os.PathLike, *, n_lights: int = 24, size: int 
     os.makedirs(folder, exist_ok=True)
     rng = np.random.default_rng(seed)
     center = (size / 2 + 2.4, size / 2 - 1.7)
-    base = sphere_scene(size, size, center, radius_px)
     camera = {}
-    if fov is not None:
+    if fov is None:
+        base = sphere_scene(size, size, center, radius_px)
+    else:
         off = np.array([0.06, -0.04, -1.0])
         base = Scene.from_dict({"camera": {"projection": "perspective", "fov": fov, "position": [0, 0, 0],
                                            "target": [0, 0, -1], "width": size, "height": size},
