@@ -18,7 +18,13 @@ import numpy as np
 
 from .scene import Scene
 
-__all__ = ["grazing_scene", "mitsuba_render"]
+__all__ = ["F82_LIGHTS", "grazing_scene", "mitsuba_render"]
+
+#: Lights for the F82 curve (:func:`grazing_scene`'s ``thetas``): half vectors at 10, 22.5, 35
+#: and 82 degrees, where Hoffman's curve meets a metal's (head-on and at its tint's angle), none
+#: between 47 and 80 where it departs (:data:`pbrfit.fitting.diagnosis.F82_DEPARTS`). The
+#: fourth, behind the sphere, lights a crescent at n.v 0.1-0.28: at least 64 pixels across.
+F82_LIGHTS = (20, 45, 70, 164)
 
 
 def grazing_scene(size: int = 64, thetas=(25, 70, 120, 150)) -> Scene:

@@ -283,13 +283,14 @@ def _records(path: str) -> list[tuple[str, dict]]:
     return records
 
 
-def fits_table(paths: Iterable[str], measured: str | None = None) -> list[FitRow]:
+def fits_table(paths: Iterable[str], measured: str | None = None, colourspace: str = "sRGB") -> list[FitRow]:
     """Rows of F0, roughness and F82 from ``pbrfit fit --json`` files (or the lines of
     ``--jsonl`` files), each beside its truth; with ``measured`` (a material of
-    :func:`f0_table`, e.g. ``"Au"``), beside that material's F82 from measured spectra."""
+    :func:`f0_table`, e.g. ``"Au"``), beside that material's F82 from measured spectra, in
+    ``colourspace`` (the one the fitted images are linear in)."""
     measured_f82 = None
     if measured is not None:
-        row = f0_table([measured])[0]
+        row = f0_table([measured], colourspace=colourspace)[0]
         if row.f82_linear is None:
             raise InputError(f"{measured} is not a metal of the refractive index database: it has no F82 to "
                              "compare; pass a metal such as Au, Ag, Cu, Al, Cr")

@@ -135,15 +135,18 @@ def test_inverse_rendering(tmp_path):
 
 def test_fresnel_modes(tmp_path):
     """Mitsuba 3's measured metals fitted with each Fresnel curve: the exact conductor's F0 is
-    within 0.01 and better than Schlick's, and the study says which curve to fit."""
+    within 0.01 and better than Schlick's in both set-ups, the F82 curve's within 0.01 (and its
+    82-degree reflectance within 0.03) under the lights made for it, and the study says which
+    curve to fit."""
     out = tmp_path / "fresnel_modes"
     stdout = run_quick("fresnel_modes", out)
     data = files(out, "fresnel_modes.png", "fresnel_modes.csv")
     s = data["summary"]
-    for setup in ("grazing", "to 90"):
+    for setup in ("grazing", "to 82"):
         c = s[f"{setup}, conductor"]
         assert c["max_f0_error"] < 0.01 and c["max_alpha_error"] < 0.03, s
         assert c["median_f0_error"] < s[f"{setup}, schlick"]["median_f0_error"]
+    assert s["to 82, f82"]["max_f0_error"] < 0.01 and s["to 82, f82"]["max_f82_error"] < 0.03, s
     assert f"Conclusion: fit metals with --fresnel {data['best']}" in stdout
 
 

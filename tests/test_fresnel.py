@@ -14,16 +14,18 @@ import pytest
 
 from pbrfit import InputError, Material, fit, render, write_image
 from pbrfit.brdf import (
+    F82_COS,
     conductor_from_edge_tint,
     edge_tint_from_conductor,
     f0_from_conductor,
+    fresnel,
     fresnel_conductor,
     fresnel_f82,
     fresnel_schlick,
 )
 from pbrfit.cli import main
 from pbrfit.ior import fresnel_reflectance
-from pbrfit.reference import grazing_scene, mitsuba_render
+from pbrfit.reference import F82_LIGHTS, grazing_scene, mitsuba_render
 
 #: Measured-like indices: aluminium and gold at about 650, 550, 450 nm.
 ALUMINIUM = ((1.66, 0.88, 0.52), (9.22, 6.27, 4.84))
@@ -105,6 +107,9 @@ def test_f82_fits_recover_f0_the_tint_and_roughness(fits):
     assert r.converged and r.material.fresnel == "f82"
     np.testing.assert_allclose(r.f0, truth.f0, atol=2e-3)
     np.testing.assert_allclose(r.material.f82_tint, truth.f82_tint, atol=0.02)
+    # the grazing scene's half vectors at 60 and 75 degrees: exact for Hoffman's own curve, but
+    # where it departs from a measured metal's, and the result says so
+    assert any("half vectors at 60, 75 degrees" in w and "--fresnel conductor" in w for w in r.warnings), r.warnings
     assert r.material.roughness == pytest.approx(0.3, abs=2e-3)
     assert all(e is not None and e >= 0 for e in r.stderr["f82_tint"])
 
@@ -149,12 +154,13 @@ def _mitsuba_metal(metal, alpha):
     return bsdf, eta, k, np.asarray(f0_from_conductor(eta, k))
 
 
-def _inner(scene):
-    """The sphere's pixels with n.v > 0.3: the silhouette's, where a 48-pixel sphere's few
-    pixels see Mitsuba's and pbrfit's rays at angles too grazing to compare, left out."""
+def _inner(scene, n_dot_v: float = 0.3):
+    """The sphere's pixels with n.v above ``n_dot_v``: the silhouette's, where a 48-pixel
+    sphere's few pixels see Mitsuba's and pbrfit's rays at angles too grazing to compare, left
+    out."""
     from pbrfit.geometry import pixel_geometry
     geom = pixel_geometry(scene)
-    return geom.mask & (geom.normal[..., 2] > 0.3)
+    return geom.mask & (geom.normal[..., 2] > n_dot_v)
 
 
 @pytest.mark.parametrize("metal", ["Au", "Al", "Cr", "Cu", "Ni_palik"])
@@ -179,25 +185,68 @@ def test_mitsuba_conductors_are_recovered_by_the_conductor_curve(metal):
         assert np.abs(np.subtract(schlick.f0, f0)).max() > np.abs(np.subtract(exact.f0, f0)).max()
 
 
-def test_mitsuba_metals_are_recovered_by_the_f82_curve_under_lights_to_90_degrees():
-    """The F82 curve on Mitsuba's measured metals at alpha 0.5 under lights 20-90 degrees from
-    the view (half vectors to 45 degrees): F0 within 0.01 and alpha within 3 % for all five
-    (measured: 0.005 at worst, chromium), where Schlick's curve is off by more than 0.01 on
-    chromium and nickel (0.020, 0.014). With lights further round (to 150 degrees) Hoffman's
-    curve itself departs from the exact one by up to 0.06 and its F0 by up to 0.03: fit
-    ``--fresnel conductor`` there (experiments/fresnel_modes.py)."""
-    scene = grazing_scene(48, thetas=(20, 45, 70, 90))
-    inner = _inner(scene)
-    worst = {}
-    for metal in ("Au", "Al", "Cr", "Cu", "Ni_palik"):
-        bsdf, eta, k, f0 = _mitsuba_metal(metal, 0.5)
+def _f82_of(result):
+    """The fitted curve's reflectance at 82 degrees (for ``f82``: tint x Schlick)."""
+    m = result.material
+    return np.asarray(fresnel(F82_COS, np.asarray(m.f0), m.fresnel, m.fresnel_params()))
+
+
+@pytest.mark.parametrize("metal", ["Au", "Al", "Cr", "Cu", "Ni_palik"])
+def test_mitsuba_metals_are_recovered_by_the_f82_curve(metal):
+    """The F82 curve on Mitsuba's measured metals at alpha 0.05, 0.2 and 0.5 under
+    :data:`~pbrfit.reference.F82_LIGHTS` (half vectors at 10, 22.5, 35 and 82 degrees: where
+    Hoffman's curve meets the metal's, none where it departs): F0 within 0.01, alpha within
+    3 % and the fitted reflectance at 82 degrees within 0.03 of the exact one of Mitsuba's
+    eta, k (measured: 0.0035, 0.5 % and 0.017 at worst), with no warning. Schlick's curve,
+    which cannot bend to the 82-degree light, explains the sharp highlights (alpha 0.05) worse:
+    RMS residual 2.1x (gold) to 34x (chromium) the F82 curve's. The fourth light, behind
+    the sphere, lights only a crescent at n.v 0.1-0.28: 64 pixels across and that crescent
+    kept (at 48 pixels it is under a pixel wide and F82 misses by 0.05)."""
+    scene = grazing_scene(64, F82_LIGHTS)
+    inner = _inner(scene, 0.1)
+    for alpha in (0.05, 0.2, 0.5):
+        bsdf, eta, k, f0 = _mitsuba_metal(metal, alpha)
         image = mitsuba_render(bsdf, scene, footprint="area")
         f82 = fit(image, scene, model="specular", geometry="smith-ggx", fresnel="f82", mask=inner, supersample=4)
-        schlick = fit(image, scene, model="specular", geometry="smith-ggx", mask=inner, supersample=4)
-        assert f82.converged and np.abs(np.subtract(f82.f0, f0)).max() < 0.01, (metal, f82.f0, f0)
-        assert f82.alpha == pytest.approx(0.5, rel=0.03)
-        worst[metal] = np.abs(np.subtract(schlick.f0, f0)).max()
-    assert worst["Cr"] > 0.01 and worst["Ni_palik"] > 0.01, worst
+        assert f82.converged and not f82.warnings, (alpha, f82.warnings)
+        assert np.abs(np.subtract(f82.f0, f0)).max() < 0.01, (alpha, f82.f0, f0)
+        assert f82.alpha == pytest.approx(alpha, rel=0.03)
+        exact = np.asarray(fresnel_conductor(np.asarray(F82_COS), eta, k))
+        assert np.abs(_f82_of(f82) - exact).max() < 0.03, (alpha, _f82_of(f82), exact)
+        if alpha == 0.05:
+            schlick = fit(image, scene, model="specular", geometry="smith-ggx", mask=inner, supersample=4)
+            assert schlick.rms > 1.5 * f82.rms, (schlick.rms, f82.rms)
+
+
+def test_f82_fits_of_the_tables_metals_agree_with_its_f82(tmp_path, capsys):
+    """``pbrfit table``'s Au, Al, Cr, Cu and Ni (Rec.2020 linear, where gold's F0 is in gamut;
+    in sRGB its red is 1.04), each made the Mitsuba conductor of the table's F0 and F82
+    (:func:`~pbrfit.brdf.conductor_from_f0_f82`), rendered at alpha 0.5 under
+    :data:`~pbrfit.reference.F82_LIGHTS` and fitted by ``pbrfit fit --fresnel f82``: ``pbrfit
+    table --from-fits --material M --colourspace Rec.2020`` puts the fitted F82 within 0.03 of
+    the table's (measured: 0.016 at worst), and F0 comes back within 0.01 (0.002)."""
+    from pbrfit.brdf import conductor_from_f0_f82
+    from pbrfit.table import f0_table
+    scene = grazing_scene(64, F82_LIGHTS)
+    (tmp_path / "s.json").write_text(json.dumps(scene.to_dict()))
+    write_image(tmp_path / "mask.png", np.repeat(_inner(scene, 0.1)[..., None], 3, -1).astype(np.float32),
+                encoding="linear")
+    for metal in ("Au", "Al", "Cr", "Cu", "Ni"):
+        row = f0_table([metal], colourspace="Rec.2020")[0]
+        eta, k = (np.asarray(x) for x in conductor_from_f0_f82(np.asarray(row.f0_linear), np.asarray(row.f82_linear)))
+        bsdf = {"type": "roughconductor", "alpha": 0.5, "distribution": "ggx",
+                "eta": {"type": "rgb", "value": eta.tolist()}, "k": {"type": "rgb", "value": k.tolist()}}
+        write_image(tmp_path / f"{metal}.exr", mitsuba_render(bsdf, scene, footprint="area"))
+        assert main(["fit", str(tmp_path / f"{metal}.exr"), "--scene", str(tmp_path / "s.json"), "--model", "specular",
+                     "--geometry", "smith-ggx", "--fresnel", "f82", "--supersample", "4",
+                     "--mask", str(tmp_path / "mask.png"), "--json", str(tmp_path / f"{metal}.json")]) == 0
+        capsys.readouterr()
+        assert main(["table", "--from-fits", str(tmp_path / f"{metal}.json"), "--material", metal,
+                     "--colourspace", "Rec.2020", "--format", "json"]) == 0
+        (fitted,) = json.loads(capsys.readouterr().out)
+        np.testing.assert_allclose(fitted["measured_f82"], row.f82_linear)
+        assert fitted["f82_difference"] < 0.03, (metal, fitted)
+        assert np.abs(np.subtract(fitted["f0"], row.f0_linear)).max() < 0.01, (metal, fitted["f0"], row.f0_linear)
 
 
 def test_supersampling_fits_highlights_a_few_pixels_wide():
@@ -307,7 +356,6 @@ def test_materialx_carries_the_f82_tint_as_openpbr(tmp_path, material):
     Fresnel (Hoffman's curve) meets the material's own reflectance at 82 degrees."""
     import MaterialX as mx
 
-    from pbrfit.brdf import F82_COS, fresnel
     from pbrfit.exports import export, validate_materialx
     warnings = export(material, str(tmp_path / "m.mtlx"))
     text = (tmp_path / "m.mtlx").read_text()

@@ -290,7 +290,8 @@ def cmd_table(args) -> int:
         if args.plot or (args.material and len(args.material) > 1):
             raise InputError("--from-fits takes at most one --material (whose measured F82 the fits are compared "
                              "with) and no --plot")
-        rows = T.fits_table(args.from_fits, measured=args.material[0] if args.material else None)
+        rows = T.fits_table(args.from_fits, measured=args.material[0] if args.material else None,
+                            colourspace=args.colourspace)
     else:
         rows = T.f0_table(args.material or None, colourspace=args.colourspace, clip=args.clip)
     text = T.format_rows(rows, args.format, compare=args.compare)

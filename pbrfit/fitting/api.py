@@ -79,7 +79,8 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
     seen = scene_samples(scene, options.dtype, options.supersample, normals, depth)
     samples = image_samples(image, scene, mask, options.dtype, seen)
     sol = solve(samples.target, samples.weight, samples.incidence, coarse(len(samples.target)), options)
-    result = to_result(sol, options, n_clipped=samples.n_clipped, seconds=time.perf_counter() - started)
+    result = to_result(sol, options, n_clipped=samples.n_clipped, seconds=time.perf_counter() - started,
+                       incidence=samples.incidence)
     return diagnosed(result, sol.residual, samples, seen, image, mask)
 
 
@@ -191,5 +192,5 @@ def _result(sol, samples, n_samples: int, options: Options, check):
     sol = sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
                        jac=sol.jac.reshape(3, n_samples, -1)[:, :m].reshape(3 * m, -1))
     seen, image, mask = check
-    return diagnosed(to_result(sol, options, n_clipped=samples.n_clipped, seconds=0.0), sol.residual, samples,
-                     seen, image, mask)
+    result = to_result(sol, options, n_clipped=samples.n_clipped, seconds=0.0, incidence=samples.incidence)
+    return diagnosed(result, sol.residual, samples, seen, image, mask)

@@ -8,18 +8,25 @@ that noise does not explain its images: its result says ``status: "poor fit"`` w
 :func:`likely_cause`'s sentence. The thresholds leave room for honest model error (the
 lecture's model on a real plastic sphere: a few percent) and catch what a wrong input does
 (a wrong light convention, sRGB read as linear, a misplaced sphere: tens of percent).
+
+:func:`f82_caveat` warns before any residual can: Hoffman's F82 curve is exact head-on and
+at 82 degrees, but between 47 and 80 degrees it departs from a measured metal's by up to 0.03
+(chromium, gold), which lights whose half vectors fall there trade into F0.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["NOISE_FACTOR", "POOR_FIT", "image_noise", "likely_cause", "poor_fit"]
+__all__ = ["F82_DEPARTS", "NOISE_FACTOR", "POOR_FIT", "f82_caveat", "image_noise", "likely_cause", "poor_fit"]
 
 #: The relative RMS residual that a fit may always reach without being called poor.
 POOR_FIT = 0.1
 #: ... and the multiple of the images' own relative noise it may reach.
 NOISE_FACTOR = 4.0
+#: Half-vector angles (degrees from the view, ``acos(h.v)``) where Hoffman's F82 curve with a
+#: metal's own tint departs from its exact Fresnel by 0.01-0.03 (Au, Al, Cr, Cu, Ni).
+F82_DEPARTS = (47.0, 80.0)
 
 
 def image_noise(pixels: np.ndarray, usable: np.ndarray) -> float:
@@ -126,3 +133,22 @@ def _flipped_axis(target, residual, weight, normal, images) -> str | None:
                         "flipped; pbrfit's x points right, y up, z towards the camera, and a direction points "
                         "towards the light")
     return None
+
+
+def f82_caveat(incidence, weight) -> str | None:
+    """The warning of an ``f82`` fit whose lights meet the surface at half-vector angles in
+    :data:`F82_DEPARTS` (the median over each light's lit samples), else None. ``incidence``
+    is ``(M, L)`` per sample or ``(M * S^2, L)`` per supersampled ray, ``weight`` ``(M,)``."""
+    h_dot_v, n_dot_l = (np.asarray(x, np.float64) for x in (incidence.h_dot_v, incidence.n_dot_l))
+    used = np.repeat(np.asarray(weight) > 0, len(n_dot_l) // len(weight))[:, None]
+    lit = (n_dot_l > 0) & used & (np.asarray(incidence.radiance).max(-1) > 0)
+    theta = np.degrees(np.arccos(np.clip(h_dot_v, -1.0, 1.0)))
+    angles = [float(np.median(theta[:, j][lit[:, j]])) for j in range(n_dot_l.shape[-1]) if lit[:, j].any()]
+    inside = sorted(a for a in angles if F82_DEPARTS[0] < a < F82_DEPARTS[1])
+    if not inside:
+        return None
+    shown = ", ".join(f"{a:.0f}" for a in inside)
+    return (f"--fresnel f82: {len(inside)} of the lights meet the surface with half vectors at {shown} degrees "
+            f"from the view, where Hoffman's curve departs from measured metals by up to 0.03 and F0 with it; "
+            "fit --fresnel conductor, or light from near the camera and from behind the sphere (half vectors "
+            f"under {F82_DEPARTS[0]:.0f} degrees and at 82)")

@@ -29,6 +29,7 @@ from ..errors import InputError
 from ..geometry import Incidence
 from ..report import warning_text
 from ..result import FitResult, Stop
+from .diagnosis import f82_caveat
 from .options import Options
 from .robust import irls
 from .schedule import Lanes, evaluate_batch, in_lanes, shading_terms_batch, solve_bounded, start_batch
@@ -96,9 +97,11 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
             for i in range(len(p))]
 
 
-def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float, **extra) -> FitResult:
+def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float, incidence=None,
+              **extra) -> FitResult:
     """The :class:`~pbrfit.result.FitResult` of a :class:`Solution`: the material, its standard
-    errors, correlations and warnings, the camera scale and how the solver stopped."""
+    errors, correlations and warnings, the camera scale and how the solver stopped. With the
+    samples' ``incidence``, an ``f82`` fit also warns of lights where its curve is unreliable."""
     p = sol.p
     if not np.all(np.isfinite(p)):     # never passed off as an answer
         raise InputError(NON_FINITE)
@@ -108,6 +111,8 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     stderr, correlations, warnings = standard_errors(options.layout, options.scale, p, sol.k, sol.jac, sol.cost,
                                                      n_res, sol.d_shading)
     exposure, white_balance = options.camera_scale.report(sol.k)
+    caveat = f82_caveat(incidence, sol.weight) if options.fresnel == "f82" and incidence is not None else None
+    caveat = () if caveat is None else (caveat,)
     par = options.parametrisation
     on_bounds = {name: ("lower" if v <= lo else "upper") for name, v, lo, hi in zip(par.names, p, par.lo, par.hi)
                  if v <= lo or v >= hi}
@@ -116,5 +121,6 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
         converged=sol.result == Stop.CONVERGED, message=Stop(sol.result).message,
         iterations=sol.steps, seconds=seconds, n_pixels=int(used.sum()), n_clipped=n_clipped,
         loss=options.loss, exposure=exposure, white_balance=white_balance, correlations=correlations,
-        warnings=tuple(warning_text(code, **details) for code, details in warnings), on_bounds=on_bounds or None,
+        warnings=tuple(warning_text(code, **details) for code, details in warnings) + caveat,
+        on_bounds=on_bounds or None,
         **extra)

@@ -191,7 +191,7 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
         options = Options(model, **{**base, "scale": "none"})
         target = target / fixed_k
     sol = solve(target, train.weight, train.incidence, start, options)
-    fit = to_result(sol, options, n_clipped=int(sum(train.clipped)), seconds=0.0)
+    fit = to_result(sol, options, n_clipped=int(sum(train.clipped)), seconds=0.0, incidence=train.incidence)
     k = sol.k if fixed_k is None else fixed_k
     if fixed_k is not None:
         exposure, wb = Options(model, **base).camera_scale.report(fixed_k)
