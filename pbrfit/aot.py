@@ -18,10 +18,12 @@ This module imports no other part of pbrfit.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import os
 import tempfile
+import threading
 
 import numpy as np
 
@@ -153,6 +155,28 @@ def kept(jitted, name: str):
     return call
 
 
+_COMPILING = threading.Lock()
+
+
+@contextlib.contextmanager
+def _without_persistent_cache():
+    """XLA's own compilation, not JAX's persistent cache: an executable read from that cache
+    and serialised again lacks some of its functions (jaxlib 0.10 on CPU: "Function ... not
+    found" when the kept copy runs), which every new pbrfit (a new key, the cache still full)
+    would meet. Other compilations meanwhile only miss the cache."""
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache
+
+    was = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    compilation_cache.reset_cache()
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_compilation_cache", was)
+        compilation_cache.reset_cache()
+
+
 def _load_or_compile(key, jitted, args, static):
     """The compiled program of ``key``: read from its file (XLA's executable, serialised), or
     compiled now and written there."""
@@ -168,7 +192,8 @@ def _load_or_compile(key, jitted, args, static):
         return serialize_executable.deserialize_and_load(blob, in_tree, out_tree)
     except Exception:           # missing or damaged: compile it again
         pass
-    compiled = jitted.lower(*args, **static).compile()
+    with _COMPILING, _without_persistent_cache():
+        compiled = jitted.lower(*args, **static).compile()
     tmp = None
     try:
         blob = pickle.dumps((*serialize_executable.serialize(compiled), "lapack" in compiled.as_text()))

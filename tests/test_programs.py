@@ -4,6 +4,7 @@ one gives."""
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -27,20 +28,25 @@ def test_a_warm_process_runs_kept_programs_without_the_solver_libraries(tmp_path
     scene.write_text(json.dumps(small_scene.to_dict()))
     env = {**os.environ, "PBRFIT_CACHE_DIR": str(tmp_path / "cache")}
     runs = []
-    for i in range(2):
+    for i in range(4):
+        if i == 2:      # a new pbrfit: its programs' keys are new, JAX's compilation cache is still full
+            shutil.rmtree(tmp_path / "cache" / "programs")
         out = tmp_path / f"r{i}.json"
         proc = subprocess.run([sys.executable, "-c", _RUN, str(image), str(scene), str(out)], env=env,
                               capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr[-3000:]
-        runs.append((json.loads(proc.stdout.splitlines()[-1]), json.loads(out.read_text())))
+        runs.append((json.loads(proc.stdout.splitlines()[-1]), json.loads(out.read_text()) if out.exists() else None))
     (code0, imported0), first = runs[0]
     (code1, imported1), second = runs[1]
     assert code0 == code1 == 0
     assert "optimistix" in imported0            # the first run traced the solver
     assert imported1 == []                      # the second ran what the first kept
     assert any(p.suffix == PROGRAM_SUFFIX for p in (tmp_path / "cache" / "programs").iterdir())
+    # programs compiled again beside a full compilation cache run too (one read from that cache
+    # and kept lacked some of its functions: the next process failed)
+    assert [code for (code, _), _ in runs[2:]] == [0, 0] and runs[3][0][1] == []
     for key in ("albedo", "metallic", "roughness", "f0", "f0_srgb", "stderr", "iterations", "converged"):
-        assert first[key] == second[key], key
+        assert first[key] == second[key] == runs[2][1][key] == runs[3][1][key], key
 
 
 def test_a_damaged_program_is_compiled_again(tmp_path, small_scene):
