@@ -19,6 +19,7 @@ Conventions
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from .choices import ALPHA_MIN, F82_COS, FRESNELS, GEOMETRIES
 
@@ -68,10 +69,12 @@ def alpha_from_roughness(roughness):
 def f0_from_metallic(albedo, metallic):
     """Metallic workflow F0: ``mix(0.04, albedo, metallic)`` (linear RGB).
 
-    Non-metals reflect 4% at normal incidence; metals reflect their albedo colour.
+    Non-metals reflect 4% at normal incidence; metals reflect their albedo colour. NumPy
+    arrays in, a NumPy array out (a material's report, no device dispatch); else JAX's.
     """
-    metallic = jnp.asarray(metallic)[..., None]
-    return DIELECTRIC_F0 * (1.0 - metallic) + jnp.asarray(albedo) * metallic
+    xp = np if isinstance(albedo, np.ndarray) and isinstance(metallic, np.ndarray) else jnp
+    metallic = xp.asarray(metallic)[..., None]
+    return DIELECTRIC_F0 * (1.0 - metallic) + xp.asarray(albedo) * metallic
 
 
 def schlick_weight(cos_theta):
@@ -121,8 +124,9 @@ def fresnel_conductor(cos_theta, eta, k):
 
 
 def f0_from_conductor(eta, k):
-    """Reflectance at normal incidence of index ``eta + i k``: ``((eta-1)^2 + k^2) / ((eta+1)^2 + k^2)``."""
-    return (jnp.square(eta - 1.0) + jnp.square(k)) / (jnp.square(eta + 1.0) + jnp.square(k))
+    """Reflectance at normal incidence of index ``eta + i k``: ``((eta-1)^2 + k^2) / ((eta+1)^2 + k^2)``
+    (arrays of NumPy or JAX, the result of the same)."""
+    return ((eta - 1.0) ** 2 + k ** 2) / ((eta + 1.0) ** 2 + k ** 2)
 
 
 def conductor_from_edge_tint(f0, edge_tint):

@@ -175,13 +175,11 @@ class Material:
     def _derived(self, formula, *args):
         """``formula(*args)``: an array when traced, else a tuple of numbers (even when asked
         inside a trace)."""
-        import jax
         import jax.numpy as jnp
 
         if is_traced(self):
             return formula(*(jnp.asarray(a) for a in args))
-        with jax.ensure_compile_time_eval():
-            return tuple(float(x) for x in np.asarray(formula(*(np.asarray(a, float) for a in args))))
+        return tuple(float(x) for x in np.asarray(formula(*(np.asarray(a, float) for a in args))))
 
     @property
     def diffuse(self) -> tuple[float, float, float]:

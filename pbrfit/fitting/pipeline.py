@@ -22,7 +22,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InputError
@@ -79,7 +78,7 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     model = options.layout
     opts = dict(model=model, geometry=options.geometry, scale=options.scale)
     tol = dict(max_steps=options.max_steps, rtol=np.float32(options.rtol), atol=np.float32(options.atol))
-    p = in_lanes(start_batch, n, lanes, target, valid, terms, whole=(jnp.asarray(coarse),), model=model,
+    p = in_lanes(start_batch, n, lanes, target, valid, terms, whole=(np.asarray(coarse, np.int32),), model=model,
                  geometry=options.geometry, scale=options.scale)
     solved = solve_bounded(p, target, valid, terms, lanes=lanes, **opts, **tol)
     if options.loss == "linear":
