@@ -109,7 +109,8 @@ def test_f82_fits_recover_f0_the_tint_and_roughness(fits):
     np.testing.assert_allclose(r.material.f82_tint, truth.f82_tint, atol=0.02)
     # the grazing scene's half vectors at 60 and 75 degrees: exact for Hoffman's own curve, but
     # where it departs from a measured metal's, and the result says so
-    assert any("half vectors at 60, 75 degrees" in w and "--fresnel conductor" in w for w in r.warnings), r.warnings
+    assert any("of the lit samples see their light with half vectors 47-80 degrees" in w and "--fresnel conductor" in w
+               for w in r.warnings), r.warnings
     assert r.material.roughness == pytest.approx(0.3, abs=2e-3)
     assert all(e is not None and e >= 0 for e in r.stderr["f82_tint"])
 

@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["F82_DEPARTS", "NOISE_FACTOR", "POOR_FIT", "f82_caveat", "image_noise", "likely_cause", "poor_fit"]
+__all__ = ["F82_DEPARTS", "F82_SHARE", "NOISE_FACTOR", "POOR_FIT", "f82_caveat", "image_noise", "likely_cause",
+           "poor_fit"]
 
 #: The relative RMS residual that a fit may always reach without being called poor.
 POOR_FIT = 0.1
@@ -27,6 +28,9 @@ NOISE_FACTOR = 4.0
 #: Half-vector angles (degrees from the view, ``acos(h.v)``) where Hoffman's F82 curve with a
 #: metal's own tint departs from its exact Fresnel by 0.01-0.03 (Au, Al, Cr, Cu, Ni).
 F82_DEPARTS = (47.0, 80.0)
+#: ... and the share of lit samples there above which an ``f82`` fit says so (the grazing scene of
+#: :func:`pbrfit.reference.grazing_scene`: 16 %, its F0 0.029 off).
+F82_SHARE = 0.05
 
 
 def image_noise(pixels: np.ndarray, usable: np.ndarray) -> float:
@@ -136,19 +140,19 @@ def _flipped_axis(target, residual, weight, normal, images) -> str | None:
 
 
 def f82_caveat(incidence, weight) -> str | None:
-    """The warning of an ``f82`` fit whose lights meet the surface at half-vector angles in
-    :data:`F82_DEPARTS` (the median over each light's lit samples), else None. ``incidence``
-    is ``(M, L)`` per sample or ``(M * S^2, L)`` per supersampled ray, ``weight`` ``(M,)``."""
+    """The warning of an ``f82`` fit where more than :data:`F82_SHARE` of the lit samples (each
+    sample with each light that reaches it) see half vectors in :data:`F82_DEPARTS`, else None.
+    ``incidence`` is ``(M, L)`` per sample or ``(M * S^2, L)`` per supersampled ray, ``weight``
+    ``(M,)``."""
     h_dot_v, n_dot_l = (np.asarray(x, np.float64) for x in (incidence.h_dot_v, incidence.n_dot_l))
     used = np.repeat(np.asarray(weight) > 0, len(n_dot_l) // len(weight))[:, None]
     lit = (n_dot_l > 0) & used & (np.asarray(incidence.radiance).max(-1) > 0)
-    theta = np.degrees(np.arccos(np.clip(h_dot_v, -1.0, 1.0)))
-    angles = [float(np.median(theta[:, j][lit[:, j]])) for j in range(n_dot_l.shape[-1]) if lit[:, j].any()]
-    inside = sorted(a for a in angles if F82_DEPARTS[0] < a < F82_DEPARTS[1])
-    if not inside:
+    theta = np.degrees(np.arccos(np.clip(h_dot_v[lit], -1.0, 1.0)))
+    inside = (theta > F82_DEPARTS[0]) & (theta < F82_DEPARTS[1])
+    if theta.size == 0 or inside.mean() <= F82_SHARE:
         return None
-    shown = ", ".join(f"{a:.0f}" for a in inside)
-    return (f"--fresnel f82: {len(inside)} of the lights meet the surface with half vectors at {shown} degrees "
-            f"from the view, where Hoffman's curve departs from measured metals by up to 0.03 and F0 with it; "
-            "fit --fresnel conductor, or light from near the camera and from behind the sphere (half vectors "
-            f"under {F82_DEPARTS[0]:.0f} degrees and at 82)")
+    lo, hi = F82_DEPARTS
+    return (f"--fresnel f82: {100 * inside.mean():.0f} % of the lit samples see their light with half vectors "
+            f"{lo:.0f}-{hi:.0f} degrees from the view (median {np.median(theta[inside]):.0f}), where Hoffman's "
+            "curve departs from measured metals by up to 0.03 and F0 with it; fit --fresnel conductor, or light "
+            f"from near the camera and from behind the sphere (half vectors under {lo:.0f} degrees and at 82)")
