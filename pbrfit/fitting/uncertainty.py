@@ -26,6 +26,17 @@ TRADE_OFF = 0.98
 TRADE_OFF_SE = 0.02
 
 
+def _gram(jac, rows: int = 1 << 16) -> np.ndarray:
+    """``J^T J`` in float64, a block of ``rows`` at a time: no float64 copy of a dense set's
+    Jacobian (millions of rows), and as fast."""
+    jac = np.asarray(jac)
+    out = np.zeros((jac.shape[1], jac.shape[1]))
+    for i in range(0, len(jac), rows):
+        block = jac[i:i + rows].astype(np.float64)
+        out += block.T @ block
+    return out
+
+
 def standard_errors(model, scale, p, k, jac, cost, n_res, d_shading):
     """``(stderr, correlations, warnings)``: the standard errors of the parameters and of F0,
     diffuse, alpha and the camera scale; the correlations above :data:`CORRELATION_SHOWN`; and
@@ -35,8 +46,7 @@ def standard_errors(model, scale, p, k, jac, cost, n_res, d_shading):
     names = list(PARAMETRISATIONS[model].names) + list(CAMERA_SCALES[scale].names)
     n_p = len(p)
     sigma2 = cost / max(n_res - len(names), 1)
-    jac = np.asarray(jac, np.float64)
-    jtj = jac.T @ jac
+    jtj = _gram(jac)
     d = np.sqrt(np.diag(jtj))
     free = d > 1e-9 * d.max()       # a zero Jacobian column: the image says nothing of it
     cov = np.full_like(jtj, np.nan)

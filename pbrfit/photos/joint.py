@@ -29,7 +29,7 @@ import numpy as np
 from ..choices import MODELS, check
 from ..errors import InputError
 from ..fitting import Options, check_finite, check_lit, check_usable, solve, to_result
-from ..fitting.diagnosis import image_noise, likely_cause, poor_fit, relative
+from ..fitting.diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, relative
 from ..fitting.uncertainty import TRADE_OFF_SE
 from ..geometry import Incidence, incidence_kept, light_arrays, pixel_geometry, surface_geometry
 from ..result import FitResult
@@ -158,6 +158,8 @@ def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result) -> str 
         return None
     residual = result.extra["train_residual"]
     rel = relative(residual, train.target, train.weight)
+    if rel <= POOR_FIT:             # below the floor no image's noise makes it poor: skip estimating it
+        return None
     on = pixel_geometry(dataset.scene).mask
     if dataset.mask is not None:
         on = on & dataset.mask
