@@ -300,24 +300,19 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
     view_dir = None if geom.view is None else geom.view.reshape(-1, 3)[idx]     # a pinhole camera's
     n_lights = max(len(dataset.views[v].lights) for v in view_ids)
     per_view = None if max_samples is None else max(1, max_samples // len(view_ids))
-    subsampled = per_view is not None and per_view < len(idx)
-    lights_of = [padded_lights(scene, dataset.views[v].lights, n_lights, dtype) for v in view_ids]
-    shared = None if subsampled else _incidence_of_views(normal, position, view_dir, lights_of)
     targets, weights, incs, rows_of, slices, clipped, names = [], [], [], [], [], [], []
     first = 0
-    for i, v in enumerate(view_ids):
+    for v in view_ids:
         view = dataset.views[v]
-        lights = lights_of[i]
+        lights = padded_lights(scene, view.lights, n_lights, dtype)
         t = view.image.pixels.reshape(-1, 3)[idx]
         check_finite(t, np.ones(len(idx), bool), f"image {view.name}")
         c = view.image.clipped.ravel()[idx]
         w = (~c).astype(np.float32)
         rows = np.arange(len(idx))
-        if subsampled:
+        if per_view is not None and per_view < len(idx):
             rows, w = _subsample(t, w, per_view)
-            inc = incidence_kept(normal[rows], position[rows], lights, None if view_dir is None else view_dir[rows])
-        else:
-            inc = shared(i)
+        inc = incidence_kept(normal[rows], position[rows], lights, None if view_dir is None else view_dir[rows])
         check_lit(inc, np.ones(len(rows)), lights.power,
                   f"{dataset.source}: no light of {view.name} reaches a visible pixel of the sphere (each is "
                   "behind it or has zero power): nothing to fit; fix its lights or leave the image out")
@@ -333,29 +328,6 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
     rows = np.concatenate(rows_of)
     return DatasetSamples(np.concatenate(targets), np.concatenate(weights), inc, normal[rows], tuple(names),
                           tuple(slices), tuple(clipped), position[rows], None if view_dir is None else view_dir[rows])
-
-
-def _incidence_of_views(normal, position, view_dir, lights_of, budget: int = 1 << 22):
-    """``view -> Incidence``: every view's lights at the same surface points, computed for a
-    group of views at once (their lights side by side, about ``budget`` sample-lights a call,
-    the last group padded with dark lights: one program shape) instead of a call per view."""
-    n, n_lights = len(normal), len(lights_of[0].power)
-    if len({tuple(x is None for x in lights) for lights in lights_of}) > 1:     # LEDs in some views only
-        return lambda i: incidence_kept(normal, position, lights_of[i], view_dir)
-    group = max(1, min(len(lights_of), budget // max(n * n_lights, 1)))
-    padded = lights_of + [lights_of[0]._replace(power=np.zeros_like(lights_of[0].power))] * (-len(lights_of) % group)
-    cache = {}
-
-    def of_view(i):
-        g = i // group
-        if g not in cache:
-            cache.clear()
-            lights = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *padded[g * group:(g + 1) * group])
-            cache[g] = jax.tree_util.tree_map(np.asarray, incidence_kept(normal, position, lights, view_dir))
-        cols = slice((i - g * group) * n_lights, (i - g * group + 1) * n_lights)
-        return Incidence(*(x[:, cols] for x in cache[g]))
-
-    return of_view
 
 
 def _subsample(target, weight, count):
