@@ -219,7 +219,7 @@ def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camer
             for c in range(size):
                 t = [jnp.zeros_like(x) for x in local]
                 t[which] = (jnp.ones_like(local[which]) if which in (1, 2) else
-                            local[3].at[:].set(0.0).at[:, c].set(1.0) if which == 3 else
+                            jnp.zeros_like(local[3]).at[:, c].set(1.0) if which == 3 else
                             jnp.zeros_like(local[which]).at[c].set(1.0))
                 basis.append(t)
         stacked = [jnp.stack([t[i] for t in basis]) for i in range(5)]
