@@ -25,7 +25,7 @@ import numpy as np
 from _common import finish, parse_args, print_table, write_csv, write_json
 
 from pbrfit import fit
-from pbrfit.brdf import F82_COS, f0_from_conductor, fresnel_conductor, fresnel_schlick
+from pbrfit.brdf import F82_COS, f0_from_conductor, fresnel, fresnel_conductor
 from pbrfit.geometry import pixel_geometry
 from pbrfit.reference import F82_LIGHTS, grazing_scene, mitsuba_render
 
@@ -114,7 +114,8 @@ def _case(mi, scene, inner, setup, metal, alpha):
                "relative_rms": float(r.rms / np.sqrt(np.mean(np.square(image[inner])))),
                "converged": r.converged}
         if mode == "f82":
-            fitted_82 = np.asarray(r.material.f82_tint) * np.asarray(fresnel_schlick(F82_COS, np.asarray(r.f0)))
+            m = r.material
+            fitted_82 = np.asarray(fresnel(F82_COS, np.asarray(m.f0), m.fresnel, m.fresnel_params()))
             row["f82_error"] = float(np.abs(fitted_82 - f82).max())
         rows.append(row)
     return rows

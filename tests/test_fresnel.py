@@ -186,10 +186,9 @@ def test_mitsuba_conductors_are_recovered_by_the_conductor_curve(metal):
         assert np.abs(np.subtract(schlick.f0, f0)).max() > np.abs(np.subtract(exact.f0, f0)).max()
 
 
-def _f82_of(result):
-    """The fitted curve's reflectance at 82 degrees (for ``f82``: tint x Schlick)."""
-    m = result.material
-    return np.asarray(fresnel(F82_COS, np.asarray(m.f0), m.fresnel, m.fresnel_params()))
+def _f82_of(material):
+    """A material's reflectance at 82 degrees by its own Fresnel curve (``f82``: tint x Schlick)."""
+    return np.asarray(fresnel(F82_COS, np.asarray(material.f0), material.fresnel, material.fresnel_params()))
 
 
 @pytest.mark.parametrize("metal", ["Au", "Al", "Cr", "Cu", "Ni_palik"])
@@ -213,7 +212,7 @@ def test_mitsuba_metals_are_recovered_by_the_f82_curve(metal):
         assert np.abs(np.subtract(f82.f0, f0)).max() < 0.01, (alpha, f82.f0, f0)
         assert f82.alpha == pytest.approx(alpha, rel=0.03)
         exact = np.asarray(fresnel_conductor(np.asarray(F82_COS), eta, k))
-        assert np.abs(_f82_of(f82) - exact).max() < 0.03, (alpha, _f82_of(f82), exact)
+        assert np.abs(_f82_of(f82.material) - exact).max() < 0.03, (alpha, _f82_of(f82.material), exact)
         if alpha == 0.05:
             schlick = fit(image, scene, model="specular", geometry="smith-ggx", mask=inner, supersample=4)
             assert schlick.rms > 1.5 * f82.rms, (schlick.rms, f82.rms)
@@ -368,6 +367,5 @@ def test_materialx_carries_the_f82_tint_as_openpbr(tmp_path, material):
     assert shader.getInputValue("base_metalness") == 1.0
     assert shader.getInputValue("specular_roughness") == pytest.approx(material.roughness, abs=1e-6)
     np.testing.assert_allclose(base, material.f0, atol=1e-6)
-    own_82 = np.asarray(fresnel(F82_COS, np.asarray(material.f0), material.fresnel, material.fresnel_params()))
-    np.testing.assert_allclose(np.asarray(fresnel_f82(F82_COS, base, tint)), own_82, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(fresnel_f82(F82_COS, base, tint)), _f82_of(material), atol=1e-5)
     assert any("eta and k" in w for w in warnings) == (material.fresnel == "conductor")
