@@ -31,8 +31,8 @@ model, batches and the command line, all measured in one run on this machine.
    directional light each: ``fit_dataset`` against SciPy's ``least_squares`` on the same
    samples, each in a fresh process, with peak memory (:func:`contenders.dense_dataset`).
 4. **The command line**: ``pbrfit fit IMAGE`` as a new process, with an empty cache folder
-   (cold: the fit's programs traced, exported and compiled) and again with the folder it
-   filled (warm: the kept programs loaded, their code from the compilation cache); against a
+   (cold: the fit's programs traced, compiled and kept) and again with the folder it filled
+   (warm: the kept executables loaded, nothing traced or compiled); against a
    bare ``python -c "import jax"`` in the same run; peak memory of each; and ``pbrfit --help``.
 
 Writes ``benchmark.json`` and ``cost.png`` under ``experiments/results/benchmark/``.
