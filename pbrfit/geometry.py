@@ -26,7 +26,7 @@ from .tracing import register_pending
 
 register_pending()     # the scene and the material as pytrees, now that JAX is here (pbrfit.tracing)
 
-__all__ = ["Incidence", "LightArrays", "PixelGeometry", "camera_frame", "incidence", "incidence_at",
+__all__ = ["Incidence", "LightArrays", "PixelGeometry", "camera_frame", "dot3", "incidence", "incidence_at",
            "incidence_kept", "led_falloff", "light_arrays", "pixel_geometry", "pixel_mean", "principal_point",
            "safe_normalize", "subpixel_geometry", "surface_geometry", "traced_geometry", "traced_lights"]
 
@@ -157,9 +157,15 @@ def light_arrays(scene: Scene) -> LightArrays:
     return LightArrays(np.asarray(vector, np.float32), power, is_point, axis, falloff)
 
 
+def dot3(a, b):
+    """The dot product of 3-vectors along the last axis, written out: XLA's CPU reduction over
+    a minor axis of length 3 made :func:`incidence` ~8x slower."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
 def safe_normalize(x):
     """``x`` over its length along the last axis (a zero vector stays finite)."""
-    return x / jnp.sqrt(jnp.maximum(jnp.sum(x * x, -1, keepdims=True), 1e-24))
+    return x / jnp.sqrt(jnp.maximum(dot3(x, x), 1e-24))[..., None]
 
 
 class Incidence(NamedTuple):
@@ -186,11 +192,11 @@ def incidence(normal, position, lights: LightArrays, view=None) -> Incidence:
     to_light = jnp.where(lights.is_point[:, None] > 0,
                          lights.vector - position[..., None, :],  # point: towards its position
                          lights.vector)                           # directional: its direction
-    d2 = jnp.sum(to_light * to_light, -1)                        # (..., L)
+    d2 = dot3(to_light, to_light)                        # (..., L)
     l = safe_normalize(to_light)
     spread = jnp.where(lights.is_point > 0, 1.0 / d2, 1.0)
     if lights.falloff is not None:
-        spread = spread * led_falloff(-jnp.sum(l * lights.axis, -1), lights.falloff)
+        spread = spread * led_falloff(-dot3(l, lights.axis), lights.falloff)
     radiance = lights.power * spread[..., None]
     if view is None:
         v = jnp.array([0.0, 0.0, 1.0], dtype=l.dtype)
@@ -199,10 +205,10 @@ def incidence(normal, position, lights: LightArrays, view=None) -> Incidence:
     else:
         v = view[..., None, :]
         h = safe_normalize(v + l)
-        n_dot_v, h_dot_v = jnp.clip(jnp.sum(n * v, -1), 0.0, 1.0), jnp.sum(h * v, -1)
+        n_dot_v, h_dot_v = jnp.clip(dot3(n, v), 0.0, 1.0), dot3(h, v)
     return Incidence(n_dot_v=jnp.broadcast_to(n_dot_v, d2.shape),
-                     n_dot_l=jnp.clip(jnp.sum(n * l, -1), 0.0, 1.0),
-                     n_dot_h=jnp.clip(jnp.sum(n * h, -1), 0.0, 1.0),
+                     n_dot_l=jnp.clip(dot3(n, l), 0.0, 1.0),
+                     n_dot_h=jnp.clip(dot3(n, h), 0.0, 1.0),
                      h_dot_v=jnp.clip(h_dot_v, 0.0, 1.0),
                      radiance=radiance)
 
