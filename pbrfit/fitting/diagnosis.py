@@ -47,9 +47,9 @@ def image_noise(pixels: np.ndarray, usable: np.ndarray) -> float:
 
 
 def relative(residual, target, weight) -> float:
-    w = np.square(np.asarray(weight, np.float64))[:, None]
-    den = float(np.sum(w * np.square(target)))
-    return float(np.sqrt(np.sum(w * np.square(residual)) / den)) if den > 0 else 0.0
+    w = np.square(np.asarray(weight, np.float64))
+    den = float(np.einsum("ni,ni,n->", target, target, w))
+    return float(np.sqrt(np.einsum("ni,ni,n->", residual, residual, w) / den)) if den > 0 else 0.0
 
 
 def poor_fit(rel_rms: float, noise: float, target, weight) -> bool:

@@ -51,10 +51,12 @@ def scaled_residuals(p, target, weight, terms, *, model, geometry, scale):
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
-def evaluate(p, target, weight, terms, *, model, geometry, scale):
+def evaluate(p, target, weight, terms, unit, *, model, geometry, scale):
     """:func:`scaled_residuals`, the Jacobian of the weighted residuals in the physical
     parameters plus ``log k`` (what the covariance needs), and those of F0 and the diffuse
-    colour in the parameters (for their standard errors)."""
+    colour in the parameters (for their standard errors). The residuals, transposed to
+    ``(N, 3)``, and the Jacobian are multiplied by ``unit``: in the image's units when the
+    targets and terms were divided by it."""
     k, r = scaled_residuals(p, target, weight, terms, model=model, geometry=geometry, scale=scale)
     n_k = CAMERA_SCALES[scale].size
 
@@ -65,4 +67,4 @@ def evaluate(p, target, weight, terms, *, model, geometry, scale):
 
     q = jnp.concatenate([p, jnp.log(jnp.maximum(k[:n_k], 1e-30))])
     d_f0, d_diffuse = jax.jacfwd(lambda pp: PARAMETRISATIONS[model].shading(pp)[:2])(p)     # each (3, P)
-    return k, r, jax.jacfwd(explicit)(q), d_f0, d_diffuse
+    return k, r.T * unit, jax.jacfwd(explicit)(q) * unit, d_f0, d_diffuse

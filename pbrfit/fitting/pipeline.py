@@ -67,7 +67,7 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     an :class:`~pbrfit.geometry.Incidence` of ``(B, N, L)``, placed by ``lanes``."""
     dt = np.dtype(options.dtype)
     target, valid = np.asarray(target, dt), np.asarray(valid, dt)
-    unit = np.array([np.mean(t[v > 0]) if np.any(v > 0) else 1.0 for t, v in zip(target, valid)])
+    unit = np.array([np.mean(t, where=(v > 0)[:, None]) if np.any(v > 0) else 1.0 for t, v in zip(target, valid)])
     unit = np.where(np.isfinite(unit) & (unit > 0), unit, 1.0).astype(dt)
     inc = jax.tree_util.tree_map(lambda x: np.asarray(x, dt), inc)
     n = len(target)
@@ -87,11 +87,12 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     else:
         p, cost, result, steps, weight = irls(solved, target, valid, terms, loss=options.loss,
                                               irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol)
-    k, r, jac, d_f0, d_diffuse = in_lanes(evaluate_batch, n, lanes, p.astype(dt), target, weight, terms, **opts)
+    k, r, jac, d_f0, d_diffuse = in_lanes(evaluate_batch, n, lanes, p.astype(dt), target, weight, terms, unit,
+                                          **opts)
     par = options.parametrisation
-    k, r, weight = (np.asarray(x, np.float64) for x in (k, r, weight))
-    return [Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], r[i].T * unit[i],
-                     weight[i], jac[i] * unit[i], float(cost[i]) * float(unit[i]) ** 2,
+    k, weight = (np.asarray(x, np.float64) for x in (k, weight))
+    return [Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], np.asarray(r[i], np.float64),
+                     weight[i], jac[i], float(cost[i]) * float(unit[i]) ** 2,
                      int(result[i]), int(steps[i]), (d_f0[i], d_diffuse[i]))
             for i in range(len(p))]
 
@@ -106,7 +107,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
         raise InputError(NON_FINITE)
     used = sol.weight > 0
     n_res = 3 * int(used.sum())
-    rms = float(np.sqrt(np.sum(np.square(sol.residual[used])) / max(n_res, 1)))
+    rms = float(np.sqrt(np.einsum("ni,ni,n->", sol.residual, sol.residual, used.astype(np.float64)) / max(n_res, 1)))
     stderr, correlations, warnings = standard_errors(options.layout, options.scale, p, sol.k, sol.jac, sol.cost,
                                                      n_res, sol.d_shading)
     exposure, white_balance = options.camera_scale.report(sol.k)

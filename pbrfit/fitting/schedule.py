@@ -176,7 +176,9 @@ def in_lanes(run, n, lanes, *args, whole=(), **kwargs):
     for start in range(0, n, count):
         idx = np.minimum(np.arange(start, start + count), n - 1)
         out = lanes.get(run(*lanes.put(take_rows(idx, *args)), *lanes.put(whole, whole=True), **kwargs))
-        outs.append(jax.tree_util.tree_map(lambda x: x[:n - start], out))
+        outs.append(out if n - start >= count else jax.tree_util.tree_map(lambda x: x[:n - start], out))
+    if len(outs) == 1:          # one group (a single fit): its outputs, not a copy of them
+        return outs[0]
     return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)
 
 
