@@ -168,6 +168,8 @@ def check_usable(target, weight, name: str = "the image") -> None:
 def check_finite(values, keep, name: str = "the image") -> None:
     """Refuse NaN or Inf values ``(N, 3)`` where ``keep`` says they would be fitted (the
     background and masked-out pixels may hold anything)."""
+    if np.isfinite(values).all():
+        return
     bad = ~np.isfinite(values).all(-1) & keep
     if bad.any():
         raise InputError(f"{name} has {int(bad.sum())} NaN or Inf pixels; repair the image (or mask "

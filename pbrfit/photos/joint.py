@@ -203,7 +203,7 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
     train_residual = sol.residual * (1.0 if fixed_k is None else fixed_k)
     used = train.weight > 0
     n_res = 3 * int(used.sum())
-    rss = float(np.sum(np.square(train_residual[used] * train.weight[used, None])))
+    rss = float(np.einsum("ni,ni,n->", train_residual, train_residual, np.square(train.weight, dtype=np.float64)))
     n_par = options.parametrisation.size + Options(model, **base).camera_scale.size
     score = {"bic": n_res * math.log(max(rss, 1e-300) / max(n_res, 1)) + n_par * math.log(max(n_res, 1))}
     extra = {"train_residual": train_residual}
@@ -309,14 +309,15 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
         check_finite(t, np.ones(len(idx), bool), f"image {view.name}")
         c = view.image.clipped.ravel()[idx]
         w = (~c).astype(np.float32)
-        rows = np.arange(len(idx))
+        rows = slice(None)          # every pixel (no copies), or a subsample's
         if per_view is not None and per_view < len(idx):
             rows, w = _subsample(t, w, per_view)
         inc = incidence_kept(normal[rows], position[rows], lights, None if view_dir is None else view_dir[rows])
-        check_lit(inc, np.ones(len(rows)), lights.power,
+        check_lit(inc, np.ones(len(w)), lights.power,
                   f"{dataset.source}: no light of {view.name} reaches a visible pixel of the sphere (each is "
                   "behind it or has zero power): nothing to fit; fix its lights or leave the image out")
-        targets.append(t[rows])
+        rows = np.arange(len(idx)) if isinstance(rows, slice) else rows
+        targets.append(t[rows] if len(rows) < len(idx) else t)
         weights.append(w)
         incs.append(inc)
         rows_of.append(rows)
@@ -354,7 +355,8 @@ def _start_samples(train: DatasetSamples) -> np.ndarray:
     (a shiny sphere's highlights are a few pixels wide: a regular subset alone misses them)."""
     n = len(train.target)
     brightness = np.where(train.weight > 0, train.target.mean(-1), -np.inf)
-    brightest = np.argsort(brightness)[-START_SAMPLES // 4:]
+    count = min(START_SAMPLES // 4, n)
+    brightest = np.argpartition(brightness, n - count)[n - count:]
     grid = np.arange(0, n, max(1, n // (START_SAMPLES - len(brightest))))
     return np.unique(np.concatenate([grid, brightest]))
 
