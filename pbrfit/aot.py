@@ -27,10 +27,28 @@ import threading
 
 import numpy as np
 
-__all__ = ["PROGRAM_SUFFIX", "cache_dir", "disable", "enable", "enable_caches", "forget_loaded", "kept"]
+__all__ = ["PROGRAM_SUFFIX", "cache_dir", "disable", "enable", "enable_caches", "forget_loaded", "kept", "padded_size",
+           "padded_rows"]
 
 _DIR: str | None = None
 _LOADED: dict[str, object] = {}
+
+
+def padded_size(n: int) -> int:
+    """The number of samples a program is compiled for when it runs on ``n``: ``n`` rounded up
+    to one of eight sizes per octave (at most 12.5 % more), at least 256. The host pads its
+    samples to it (with samples that add nothing) and cuts the outputs back, so that another
+    image size, sphere or mask mostly runs programs already compiled (or kept)."""
+    step = 1 << max(0, int(n).bit_length() - 4)
+    return max(256, -(-int(n) // step) * step)
+
+
+def padded_rows(x, size: int):
+    """Host array ``x`` with zero rows appended to ``size`` rows (``x`` itself when it has them)."""
+    x = np.asarray(x)
+    if len(x) == size:
+        return x
+    return np.concatenate([x, np.zeros((size - len(x),) + x.shape[1:], x.dtype)])
 
 
 def enable(path: str) -> None:

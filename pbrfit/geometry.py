@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .aot import kept
+from .aot import kept, padded_rows, padded_size
 from .normals import normal_geometry_arrays
 from .scene import Scene
 from .tracing import register_pending
@@ -27,8 +27,9 @@ from .tracing import register_pending
 register_pending()     # the scene and the material as pytrees, now that JAX is here (pbrfit.tracing)
 
 __all__ = ["Incidence", "LightArrays", "PixelGeometry", "camera_frame", "dot3", "incidence", "incidence_at",
-           "incidence_kept", "led_falloff", "light_arrays", "pixel_geometry", "pixel_mean", "principal_point",
-           "safe_normalize", "subpixel_geometry", "surface_geometry", "traced_geometry", "traced_lights"]
+           "incidence_host", "incidence_kept", "led_falloff", "light_arrays", "pixel_geometry", "pixel_mean",
+           "principal_point", "safe_normalize", "subpixel_geometry", "surface_geometry", "traced_geometry",
+           "traced_lights"]
 
 
 class PixelGeometry(NamedTuple):
@@ -227,10 +228,22 @@ def led_falloff(cos_axis, falloff):
 incidence_kept = kept(incidence, "geometry.incidence")
 
 
-def incidence_at(geom: PixelGeometry, idx, lights: LightArrays, program=incidence_kept) -> Incidence:
+def incidence_host(normal, position, lights: LightArrays, view=None) -> Incidence:
+    """:func:`incidence` of host arrays ``(N, 3)``, as NumPy arrays, from the kept program of
+    :func:`pbrfit.aot.padded_size` ``(N)`` points (the padding, zero vectors, cut off again):
+    another number of pixels mostly reuses a compiled program."""
+    n = len(normal)
+    size = padded_size(n)
+    inc = incidence_kept(padded_rows(normal, size), padded_rows(position, size), lights,
+                         None if view is None else padded_rows(view, size))
+    return Incidence(*(np.asarray(x)[:n] for x in inc))
+
+
+def incidence_at(geom: PixelGeometry, idx, lights: LightArrays, program=incidence_host) -> Incidence:
     """:func:`incidence` at the pixels ``idx`` (flat indices of ``H x W``) of ``geom``, or at
     all their rays for a :func:`subpixel_geometry` (pixel after pixel; a ray that misses the
-    sphere gets zero radiance), through ``program``."""
+    sphere gets zero radiance), through ``program`` (:func:`incidence_host`, or
+    :func:`incidence` itself where the lights are traced)."""
     h, w = geom.mask.shape[:2]
 
     def take(x):

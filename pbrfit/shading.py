@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .aot import kept
+from .aot import kept, padded_rows, padded_size
 from .brdf import (
     F82_COS,
     alpha_from_roughness,
@@ -195,9 +195,12 @@ def radiance_at(inc: Incidence, material: Material, geometry: str = "schlick-ggx
     shape ``(N, L)``: linear radiance ``(N, 3)`` float32, through the same programs as
     :func:`render` (so a prediction at held-out samples is the renderer's, value for value)."""
     check("geometry", geometry)
+    n = len(inc.n_dot_l)
+    size = padded_size(n)           # the programs of a padded count: another N reuses them
+    inc = Incidence(*(padded_rows(x, size) for x in inc))
     return np.asarray(_radiance_from_terms(shading_terms_kept(inc), *material.shading_params(),
                                            material.fresnel_params(), geometry=geometry,
-                                           fresnel_kind=material.fresnel)).T
+                                           fresnel_kind=material.fresnel)).T[:n]
 
 
 def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx", supersample: int = 1,
@@ -292,7 +295,8 @@ def _render_traced(material: Material, scene: Scene, geometry: str):
     if not is_traced(scene):
         geom = pixel_geometry(scene)
         idx = np.flatnonzero(geom.mask)
-        inc = incidence_at(geom, idx, light_arrays(scene), incidence)
+        with jax.ensure_compile_time_eval():    # the concrete render's incidence, value for value
+            inc = incidence_at(geom, idx, light_arrays(scene))
         radiance = radiance_from_terms(shading_terms(inc), f0, diffuse, material.roughness, params,
                                        geometry=geometry, fresnel_kind=material.fresnel).T
         return jnp.zeros((geom.mask.size, 3), radiance.dtype).at[idx].set(radiance).reshape(*geom.mask.shape, 3)

@@ -93,3 +93,40 @@ def test_a_kept_render_is_the_traced_one_for_every_fresnel_curve(tmp_path, small
     finally:
         programs.disable()
     np.testing.assert_allclose(kept, traced, rtol=0, atol=1e-6 * traced.max())
+
+
+def test_another_image_size_runs_the_programs_already_compiled():
+    """A fit's samples are padded to one of eight sizes per octave (pbrfit.aot.padded_size), so
+    an image of another size, whose sphere covers another number of pixels in the same size,
+    compiles nothing (a new size cost a user seconds of compilation per image: 5.5 s at 256x256
+    on a 2-core CPU) and is fitted as well as the first."""
+    import jax
+
+    from pbrfit import default_scene
+    from pbrfit.aot import padded_size
+    from pbrfit.geometry import pixel_geometry
+
+    def bucket(width):
+        n = int(pixel_geometry(default_scene(width)).mask.sum())
+        return n, padded_size(n + 1)
+
+    n64, size = bucket(64)
+    width = next(w for w in range(63, 40, -1) if bucket(w)[1] == size and bucket(w)[0] != n64)
+    truth = Material.from_table("copper", 0.3)
+    images = {w: render(truth, default_scene(w)) for w in (64, width)}
+    compiled = []
+
+    def listen(event, seconds, **kw):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiled.append(seconds)
+    first = fit(images[64], default_scene(64))
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        second = fit(images[width], default_scene(width))
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert second.n_pixels != first.n_pixels
+    assert compiled == []
+    # float32 rounding of a noise-free 64x64 fit: F0 within 1e-4 of the truth for both
+    for r in (first, second):
+        assert r.converged and np.abs(np.asarray(r.material.f0) - truth.f0).max() < 1e-4

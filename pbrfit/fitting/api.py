@@ -10,13 +10,14 @@ from typing import Any
 import jax
 import numpy as np
 
+from ..aot import padded_size
 from ..errors import InputError
 from ..imageio import Image
 from ..result import FitFailure, FitResult
 from ..scene import Scene
 from .diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, relative
 from .options import Options
-from .pipeline import NON_FINITE, solve, solve_batch, to_result
+from .pipeline import NON_FINITE, first_samples, solve, solve_batch, to_result
 from .samples import coarse, image_samples, scene_samples
 from .schedule import Lanes, chunk_size, in_threads, pad_samples
 
@@ -160,7 +161,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
         groups.setdefault(samples.incidence.n_dot_l.shape[-1], []).append((i, samples))
     check = {i: (seen[id(scenes[i])], images[i], masks[i]) for items in groups.values() for i, _ in items}
     for items in groups.values():
-        n_samples = -(-max(len(s.target) for _, s in items) // 256) * 256
+        n_samples = padded_size(max(len(s.target) for _, s in items))
         size = min(chunk_size, _chunk_limit(n_samples, options, memory_budget), len(items))
         for first in range(0, len(items), size):
             chunk = items[first:first + size]
@@ -171,7 +172,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
                 with jax.default_device(devices[0]) if len(devices) == 1 else contextlib.nullcontext():
                     batch = pad_samples([(s.target, s.weight, s.incidence) for _, s in part], n_samples, lane_count)
                     solved = solve_batch(*batch, coarse(n_samples), options, lanes)[:len(part)]
-                return [(i, _result(sol, s, n_samples, options, check[i])) for (i, s), sol in zip(part, solved)]
+                return [(i, _result(sol, s, options, check[i])) for (i, s), sol in zip(part, solved)]
 
             done = in_threads(chunk, workers, run)
             seconds = (time.perf_counter() - t0) / len(chunk)
@@ -184,13 +185,11 @@ def _chunk_limit(n_samples: int, options: Options, budget: float) -> int:
     return chunk_size(n_samples, options.parametrisation.size, budget)
 
 
-def _result(sol, samples, n_samples: int, options: Options, check):
+def _result(sol, samples, options: Options, check):
     """One element of a batch: its solution cut back to its own samples, as a result."""
     if not np.all(np.isfinite(sol.p)):
         return FitFailure(NON_FINITE)
-    m = len(samples.target)
-    sol = sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
-                       jac=sol.jac.reshape(3, n_samples, -1)[:, :m].reshape(3 * m, -1))
+    sol = first_samples(sol, len(samples.target))
     seen, image, mask = check
     result = to_result(sol, options, n_clipped=samples.n_clipped, seconds=0.0, incidence=samples.incidence)
     return diagnosed(result, sol.residual, samples, seen, image, mask)

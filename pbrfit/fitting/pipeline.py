@@ -24,6 +24,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
+from ..aot import padded_size
 from ..errors import InputError
 from ..geometry import Incidence
 from ..report import warning_text
@@ -31,14 +32,14 @@ from ..result import FitResult, Stop
 from .diagnosis import f82_caveat
 from .options import Options
 from .robust import irls
-from .schedule import Lanes, evaluate_batch, in_lanes, shading_terms_batch, solve_bounded, start_batch
+from .schedule import Lanes, evaluate_batch, in_lanes, pad_samples, shading_terms_batch, solve_bounded, start_batch
 from .uncertainty import standard_errors
 
 #: Why a fit can end with non-finite parameters: the image and the lights disagree in scale.
 NON_FINITE = ("the fit produced non-finite parameters: the image and the scene's lights differ in brightness by "
               "more than float32 can fit; check camera.exposure (in stops) and the lights' intensities")
 
-__all__ = ["NON_FINITE", "Solution", "solve", "solve_batch", "to_result"]
+__all__ = ["NON_FINITE", "Solution", "first_samples", "solve", "solve_batch", "to_result"]
 
 
 class Solution(NamedTuple):
@@ -57,9 +58,25 @@ class Solution(NamedTuple):
 
 def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
     """:func:`solve_batch` of one fit: ``target`` ``(N, 3)``, ``weight`` ``(N,)``, ``inc`` of
-    ``(N, L)``, the profile start looking at the samples ``coarse``."""
-    batch = jax.tree_util.tree_map(lambda x: np.asarray(x)[None], (target, weight, inc))
-    return solve_batch(*batch, coarse, options)[0]
+    ``(N, L)``, the profile start looking at the samples ``coarse``. The samples are padded to
+    :func:`~pbrfit.aot.padded_size` (weight 0: they add nothing to any sum), and so are the
+    start's (with a padded sample), so that another image size or mask mostly runs the programs
+    already compiled."""
+    n = len(target)
+    size = padded_size(n + 1)       # at least one padded sample, where the start's padding points
+    batch = pad_samples([(target, weight, inc)], size, 1)
+    coarse = np.asarray(coarse, np.int32)
+    coarse = np.concatenate([coarse, np.full(padded_size(len(coarse)) - len(coarse), n, np.int32)])
+    return first_samples(solve_batch(*batch, coarse, options)[0], n)
+
+
+def first_samples(sol: Solution, m: int) -> Solution:
+    """``sol`` of padded samples cut back to the first ``m``: the fit's own."""
+    n = len(sol.weight)
+    if n == m:
+        return sol
+    return sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
+                        jac=sol.jac.reshape(3, n, -1)[:, :m].reshape(3 * m, -1))
 
 
 def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: Lanes = Lanes()) -> list[Solution]:
@@ -74,7 +91,8 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     terms = in_lanes(shading_terms_batch, n, lanes, inc)
     terms = terms._replace(irradiance=terms.irradiance / unit[:, None, None, None],
                            diffuse_basis=terms.diffuse_basis / unit[:, None, None])
-    target = np.transpose(target, (0, 2, 1)) / unit[:, None, None]
+    # C-contiguous, so that no program call copies it into its layout again
+    target = np.divide(np.transpose(target, (0, 2, 1)), unit[:, None, None], order="C")
     model = options.layout
     opts = dict(model=model, geometry=options.geometry, scale=options.scale)
     tol = dict(max_steps=options.max_steps, rtol=np.float32(options.rtol), atol=np.float32(options.atol))

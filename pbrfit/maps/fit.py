@@ -45,7 +45,7 @@ from scipy import ndimage
 from ..choices import check
 from ..errors import InputError
 from ..fitting.options import PARAMETRISATIONS
-from ..geometry import Incidence, incidence_kept
+from ..geometry import Incidence, incidence_host
 from ..photos import Dataset, fit_dataset
 from ..photos.joint import fitted_pixels, padded_lights, relative_rms
 from ..result import FitResult
@@ -153,7 +153,7 @@ def view_incidence(scene: Scene, normal, position, lights_per_view, dtype: str =
     """The :class:`~pbrfit.geometry.Incidence` ``(B, V, L)`` of each view's lights (padded with
     dark ones to the most any view has) at the surface points ``normal``, ``position`` ``(B, 3)``."""
     n_lights = max(len(lights) for lights in lights_per_view)
-    incs = [jax.tree_util.tree_map(np.asarray, incidence_kept(normal, position, padded_lights(
+    incs = [jax.tree_util.tree_map(np.asarray, incidence_host(normal, position, padded_lights(
         scene, view_lights, n_lights, dtype))) for view_lights in lights_per_view]
     return Incidence(*(np.stack(parts, 1) for parts in zip(*incs)))
 

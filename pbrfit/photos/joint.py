@@ -31,7 +31,7 @@ from ..errors import InputError
 from ..fitting import Options, check_finite, check_lit, check_usable, solve, to_result
 from ..fitting.diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, relative
 from ..fitting.uncertainty import TRADE_OFF_SE
-from ..geometry import Incidence, incidence_kept, light_arrays, pixel_geometry, surface_geometry
+from ..geometry import Incidence, incidence_host, light_arrays, pixel_geometry, surface_geometry
 from ..result import FitResult
 from ..scene import Light, Scene
 from ..shading import radiance_at
@@ -312,7 +312,7 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
         rows = slice(None)          # every pixel (no copies), or a subsample's
         if per_view is not None and per_view < len(idx):
             rows, w = _subsample(t, w, per_view)
-        inc = incidence_kept(normal[rows], position[rows], lights, None if view_dir is None else view_dir[rows])
+        inc = incidence_host(normal[rows], position[rows], lights, None if view_dir is None else view_dir[rows])
         check_lit(inc, np.ones(len(w)), lights.power,
                   f"{dataset.source}: no light of {view.name} reaches a visible pixel of the sphere (each is "
                   "behind it or has zero power): nothing to fit; fix its lights or leave the image out")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import incidence_kept, light_arrays, pixel_geometry
+from ..geometry import incidence_host, light_arrays, pixel_geometry
 from ..scene import Light, Scene
 from ..shading import radiance_at
 from .sphere import sphere_scene
@@ -60,7 +60,7 @@ def refine_sphere(dataset, view_ids, material, camera_scale, geometry: str) -> S
         for view in views:
             lights = light_arrays(Scene(scene.camera, scene.sphere, tuple(view.lights) or (
                 Light("directional", (0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0), irradiance=0.0),)))
-            out.append(radiance_at(incidence_kept(normal, position, lights), material, geometry))
+            out.append(radiance_at(incidence_host(normal, position, lights), material, geometry))
         return ((np.concatenate(out) * scale - target) * valid[:, None]).ravel()
 
     c = start.copy()
