@@ -34,6 +34,7 @@ model, batches and the command line, all measured in one run on this machine.
    (cold: the fit's programs traced, compiled and kept) and again with the folder it filled
    (warm: the kept executables loaded, nothing traced or compiled); against a
    bare ``python -c "import jax"`` in the same run; peak memory of each; and ``pbrfit --help``.
+   Python's bytecode is written and kept, as for an installed package.
 
 Writes ``benchmark.json`` and ``cost.png`` under ``experiments/results/benchmark/``.
 """
@@ -283,6 +284,9 @@ def command_line():
         image = os.path.join(tmp, "gold.exr")
         pbrfit.write_image(image, pbrfit.render(TRUTH, pbrfit.default_scene(256)))
         env = dict(os.environ, PBRFIT_CACHE_DIR=os.path.join(tmp, "cache"))
+        # as installed: Python's bytecode kept (pip writes it at install; an environment that
+        # forbids writing it would have every run compile pbrfit's modules again, ~0.09 s)
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
         for label in ("cold", "warm", "warm again", "warm, third"):
             out[label], memory[label] = contenders.run_measured(cmd + ["fit", image], env)
         out["--help"], memory["--help"] = contenders.run_measured(cmd + ["--help"], env)
