@@ -130,3 +130,14 @@ def test_another_image_size_runs_the_programs_already_compiled():
     # float32 rounding of a noise-free 64x64 fit: F0 within 1e-4 of the truth for both
     for r in (first, second):
         assert r.converged and np.abs(np.asarray(r.material.f0) - truth.f0).max() < 1e-4
+
+
+def test_padded_sizes_cost_at_most_an_eighth_more():
+    """The padding rule: at least n, at most 12.5 % more (or 256), and few sizes (eight per
+    octave: 1,000 to 4 million samples compile at most 97 programs per stage)."""
+    from pbrfit.aot import padded_size
+    ns = np.unique(np.geomspace(1, 4e6, 20000).astype(int))
+    sizes = np.array([padded_size(int(n)) for n in ns])
+    assert np.all(sizes >= ns) and np.all(sizes <= np.maximum(256, np.ceil(ns * 1.125)))
+    assert np.all(np.diff(sizes) >= 0)
+    assert len(np.unique(sizes[ns >= 1000])) <= 97
