@@ -75,26 +75,41 @@ def profile_start(target, weight, terms, model, geometry, scale="none"):
             pred = CAMERA_SCALES[scale].best(pred, target, weight)[:, None] * pred
         return jnp.sum(w2 * jnp.square(pred - target))
 
-    def profile(log_r):
-        # one roughness after another (lax.map), not all at once (vmap): the terms of one
-        # stay in cache (measured about 3x faster on a batch)
-        costs = jax.lax.map(lambda lr: cost(*colours(jnp.exp(lr))), log_r)
-        return jnp.where(jnp.isfinite(costs), costs, jnp.inf)
-
-    # the coarse profile, then a finer one between the best point's neighbours, then a parabola
+    # the coarse profile, then a finer one between the best point's neighbours, then a parabola:
+    # 24 + 9 + 1 evaluations, one roughness after another in one loop (one copy of the lobe in
+    # the program: a third of the compilation of three; not vmapped: the terms of one roughness
+    # stay in cache, measured about 3x faster on a batch)
     log_r = jnp.log(jnp.asarray(PROFILE_ROUGHNESS, dt))
     step = log_r[1] - log_r[0]
-    best = log_r[jnp.argmin(profile(log_r))]
-    fine = best + step * jnp.linspace(-1.0, 1.0, 9, dtype=dt)
-    costs = profile(fine)
-    j = jnp.clip(jnp.argmin(costs), 1, 7)
-    c0, c1, c2 = costs[j - 1], costs[j], costs[j + 1]
-    curv = c0 - 2.0 * c1 + c2
-    ok = (jnp.argmin(costs) == j) & (curv > 0) & jnp.isfinite(curv)
-    shift = jnp.where(ok, jnp.clip(0.5 * (c0 - c2) / jnp.where(ok, curv, 1.0), -1.0, 1.0), 0.0)
-    r = jnp.clip(jnp.exp(fine[jnp.argmin(costs)] + jnp.where(ok, shift, 0.0) * step / 4.0),
-                 ROUGHNESS_MIN, 1.0)
-    f0, diffuse, b, c = colours(r)
+    n_coarse, n_fine = len(PROFILE_ROUGHNESS), 9
+    offsets = step * jnp.linspace(-1.0, 1.0, n_fine, dtype=dt)
+
+    def refined(costs):
+        """The fine grid around the coarse profile's best, and the parabola's roughness."""
+        fine = log_r[jnp.argmin(costs[:n_coarse])] + offsets
+        fine_costs = costs[n_coarse:]
+        j = jnp.clip(jnp.argmin(fine_costs), 1, n_fine - 2)
+        c0, c1, c2 = fine_costs[j - 1], fine_costs[j], fine_costs[j + 1]
+        curv = c0 - 2.0 * c1 + c2
+        ok = (jnp.argmin(fine_costs) == j) & (curv > 0) & jnp.isfinite(curv)
+        shift = jnp.where(ok, jnp.clip(0.5 * (c0 - c2) / jnp.where(ok, curv, 1.0), -1.0, 1.0), 0.0)
+        return fine, jnp.clip(jnp.exp(fine[jnp.argmin(fine_costs)] + shift * step / 4.0), ROUGHNESS_MIN, 1.0)
+
+    def evaluate(i, state):
+        costs, _ = state
+        fine, r_best = refined(costs)
+        r = jnp.where(i < n_coarse, jnp.exp(log_r[jnp.minimum(i, n_coarse - 1)]),
+                      jnp.where(i < n_coarse + n_fine, jnp.exp(fine[jnp.clip(i - n_coarse, 0, n_fine - 1)]), r_best))
+        out = colours(r)
+        value = cost(*out)
+        k = jnp.minimum(i, n_coarse + n_fine - 1)
+        costs = costs.at[k].set(jnp.where(i < n_coarse + n_fine, jnp.where(jnp.isfinite(value), value, jnp.inf),
+                                          costs[k]))
+        return costs, (r, *out)
+
+    n_eval = n_coarse + n_fine
+    zero = (jnp.zeros((), dt), jnp.zeros(3, dt), jnp.zeros(3, dt), jnp.zeros_like(a), jnp.zeros_like(a))
+    _, (r, f0, diffuse, b, c) = jax.lax.fori_loop(0, n_eval + 1, evaluate, (jnp.full(n_eval, jnp.inf, dt), zero))
     if model == "specular":
         return jnp.concatenate([f0, diffuse, r[None]])
     if model == "specular-f82":          # Schlick's curve: a tint of 1
