@@ -41,6 +41,8 @@ def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, mod
         fn, p_start, args, rtol=rtol, atol=atol, floor=LOSS_FLOOR * precision * target.size,
         step_size=step_size, max_steps=max_steps, jac=jac, descent=descent)
     p = jnp.where(fixed, p_start, value)
-    cost_fn = lambda q: 0.5 * jnp.sum(jnp.square(residuals(q, args, model, geometry, scale)))  # noqa: E731
-    cost, grad = jax.value_and_grad(cost_fn)(p)
-    return p, 2.0 * cost, result, hit_limit, steps, grad, size
+    # the cost and its gradient J^T r by forward differentiation: the tangents the solver's own
+    # steps take, rather than a reverse pass (a second, larger copy of the render in the program)
+    res = lambda q: residuals(q, args, model, geometry, scale).ravel()  # noqa: E731
+    r, jt = jax.vmap(lambda e: jax.jvp(res, (p,), (e,)), out_axes=(None, 0))(jnp.eye(p.size, dtype=p.dtype))
+    return p, jnp.sum(jnp.square(r)), result, hit_limit, steps, jt @ r, size
