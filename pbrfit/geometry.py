@@ -193,7 +193,7 @@ def incidence(normal, position, lights: LightArrays, view=None) -> Incidence:
     to_light = jnp.where(lights.is_point[:, None] > 0,
                          lights.vector - position[..., None, :],  # point: towards its position
                          lights.vector)                           # directional: its direction
-    d2 = dot3(to_light, to_light)                        # (..., L)
+    d2 = dot3(to_light, to_light)                                # (..., L)
     l = safe_normalize(to_light)
     spread = jnp.where(lights.is_point > 0, 1.0 / d2, 1.0)
     if lights.falloff is not None:

@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from ..aot import kept
+from ..aot import kept, padded_rows
 from ..result import ACTIVE_SET_ROUNDS, Stop
 from ..shading import shading_terms
 from .active_set import next_round
@@ -205,15 +205,11 @@ def pad_samples(items, n_samples: int, lanes: int):
     batch of fewer fits than ``lanes`` padded with repeats of its last one, so that a short
     last chunk runs the same compiled lanes. Returns stacked ``target``, ``weight``,
     ``incidence`` with the batch axis first."""
-    def pad(x, n=n_samples):
-        x = np.asarray(x)
-        return np.concatenate([x, np.zeros((n - len(x),) + x.shape[1:], x.dtype)])
-
     padded = list(items) + [items[-1]] * (lanes - len(items))
-    target = np.stack([pad(t) for t, _, _ in padded])
-    weight = np.stack([pad(w) for _, w, _ in padded])
+    target = np.stack([padded_rows(t, n_samples) for t, _, _ in padded])
+    weight = np.stack([padded_rows(w, n_samples) for _, w, _ in padded])
     rays = len(padded[0][2].n_dot_l) // len(padded[0][0])      # supersampled: rays per pixel
-    inc = jax.tree_util.tree_map(lambda *a: np.stack([pad(x, n_samples * rays) for x in a]),
+    inc = jax.tree_util.tree_map(lambda *a: np.stack([padded_rows(x, n_samples * rays) for x in a]),
                                  *[i for _, _, i in padded])
     return target, weight, inc
 

@@ -153,8 +153,8 @@ def view_incidence(scene: Scene, normal, position, lights_per_view, dtype: str =
     """The :class:`~pbrfit.geometry.Incidence` ``(B, V, L)`` of each view's lights (padded with
     dark ones to the most any view has) at the surface points ``normal``, ``position`` ``(B, 3)``."""
     n_lights = max(len(lights) for lights in lights_per_view)
-    incs = [jax.tree_util.tree_map(np.asarray, incidence_host(normal, position, padded_lights(
-        scene, view_lights, n_lights, dtype))) for view_lights in lights_per_view]
+    incs = [incidence_host(normal, position, padded_lights(scene, view_lights, n_lights, dtype))
+            for view_lights in lights_per_view]
     return Incidence(*(np.stack(parts, 1) for parts in zip(*incs)))
 
 

@@ -309,15 +309,15 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
         check_finite(t, np.ones(len(idx), bool), f"image {view.name}")
         c = view.image.clipped.ravel()[idx]
         w = (~c).astype(np.float32)
-        rows = slice(None)          # every pixel (no copies), or a subsample's
+        rows, sel = np.arange(len(idx)), slice(None)     # every pixel (views, no copies), or a subsample's
         if per_view is not None and per_view < len(idx):
             rows, w = _subsample(t, w, per_view)
-        inc = incidence_host(normal[rows], position[rows], lights, None if view_dir is None else view_dir[rows])
+            sel = rows
+        inc = incidence_host(normal[sel], position[sel], lights, None if view_dir is None else view_dir[sel])
         check_lit(inc, np.ones(len(w)), lights.power,
                   f"{dataset.source}: no light of {view.name} reaches a visible pixel of the sphere (each is "
                   "behind it or has zero power): nothing to fit; fix its lights or leave the image out")
-        rows = np.arange(len(idx)) if isinstance(rows, slice) else rows
-        targets.append(t[rows] if len(rows) < len(idx) else t)
+        targets.append(t[sel])
         weights.append(w)
         incs.append(inc)
         rows_of.append(rows)
