@@ -111,7 +111,8 @@ class FitResult:
     model_choice: dict[str, Any] | None = None
     #: Where a camera scale that was not fitted with this material came from.
     scale_from: str | None = None
-    #: Set when the fit does not explain its images: the likely cause, in one line.
+    #: Set when the fit does not explain its images: the likely cause, in one line (also for a
+    #: fit that did not converge).
     poor_fit: str | None = None
     #: A dataset's sphere as refined by its images: centre x, y and radius in pixels.
     sphere_px: list[float] | None = None

@@ -189,6 +189,21 @@ def test_a_flipped_light_axis_is_a_poor_fit(small_set, tmp_path, capsys):
     assert code == 3 and "POOR FIT" in text and "light directions' y looks flipped" in text
 
 
+def test_a_fit_that_stops_early_on_flipped_lights_still_names_the_cause(small_set, tmp_path):
+    """The diagnosis does not wait for the solver to converge: wrong lights are where it
+    wanders. Two steps per round stop it early; the result says both."""
+    from pbrfit.photos import fit_dataset
+
+    folder = tmp_path / "flipped"
+    os.makedirs(folder)
+    for name in os.listdir(small_set):
+        os.link(small_set / name, folder / name) if name != "light_directions.txt" else None
+    np.savetxt(folder / "light_directions.txt", np.loadtxt(small_set / "light_directions.txt") * [1, -1, 1])
+    r = fit_dataset(load_dataset(folder), model="metallic", max_steps=2, refine=False)
+    assert not r.converged and r.status == "not converged"
+    assert "light directions' y looks flipped" in r.poor_fit
+
+
 def test_a_subsample_keeps_the_highlights(photo_set):
     """--max-samples: a tenth of the pixels, the brightest kept, the rest a weighted grid."""
     truth, target, _, r = photo_set

@@ -40,9 +40,9 @@ def exit_code(args, result) -> int:
     --strict, is not identifiable)."""
     if not result.converged:
         print(f"pbrfit: warning: the fit did not converge ({result.message})", file=sys.stderr)
-        return EXIT_NOT_CONVERGED
     if result.poor_fit:
         print(f"pbrfit: warning: poor fit: {result.poor_fit}", file=sys.stderr)
+    if not result.converged or result.poor_fit:
         return EXIT_NOT_CONVERGED
     if getattr(args, "strict", False) and not result.identifiable:
         print("pbrfit: warning: --strict: the fit converged but not every parameter is identifiable "

@@ -87,9 +87,8 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
 
 def diagnosed(result: FitResult, residual, samples, seen, image, mask) -> FitResult:
     """``result``, marked as a poor fit (with its likely cause) when its residual is beyond
-    what the image's own noise allows (:mod:`pbrfit.fitting.diagnosis`)."""
-    if not result.converged:
-        return result
+    what the image's own noise allows (:mod:`pbrfit.fitting.diagnosis`), whether or not its
+    solver converged (wrong lights are where a solver wanders)."""
     m = len(samples.target)
     residual = residual[:m]
     rel = relative(residual, samples.target, samples.weight)

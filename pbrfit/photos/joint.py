@@ -153,9 +153,8 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
 
 def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result) -> str | None:
     """The likely cause when the fit does not explain its training images, else None
-    (:mod:`pbrfit.fitting.diagnosis`): the noise of each image from its own pixels."""
-    if not result.fit.converged:
-        return None
+    (:mod:`pbrfit.fitting.diagnosis`): the noise of each image from its own pixels. A fit whose
+    solver did not converge is diagnosed too: wrong lights are where a solver wanders."""
     residual = result.extra["train_residual"]
     rel = relative(residual, train.target, train.weight)
     if rel <= POOR_FIT:             # below the floor no image's noise makes it poor: skip estimating it
