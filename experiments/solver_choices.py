@@ -2,12 +2,16 @@
 against the alternatives it could have taken, each from pbrfit's own profile start, on the same
 samples, with the same tolerances and active set of bounds:
 
-- **QR once per accepted point** (pbrfit): the Jacobian factorised by pbrfit.fitting.solver's
-  Householder QR when a point is accepted, each trial step solved on the small ``R``;
+- **normal equations** (pbrfit): ``J^T J`` and ``J^T r`` summed from the Jacobian's tangents
+  when a point is accepted (never the Jacobian held whole), each trial step a Cholesky solve of
+  a ``P x P`` system, a trial point one pass of the residuals;
+- **QR once per accepted point**: optimistix's Gauss-Newton step (every trial point
+  linearised), the Jacobian materialised and factorised by pbrfit.fitting.solver's Householder
+  QR when a point is accepted, each trial step solved on the small ``R``;
 - **optimistix's damped step**: ``[J; sqrt(lambda) I]`` factorised by lineax's (LAPACK) QR at
   every trial step (what ``optimistix.LevenbergMarquardt`` does by default);
-- **reverse-mode Jacobian** (``jac="bwd"``) instead of forward mode (5 parameters, ~10^5
-  residuals);
+- **reverse-mode Jacobian** (``jac="bwd"``, with the QR step) instead of forward mode (5
+  parameters, ~10^5 residuals);
 - **subsampled, then polished**: the solve on every 4th pixel, then on all of them from there.
 
     python experiments/solver_choices.py [--quick] [--out DIR]
@@ -56,9 +60,10 @@ def subsampled_then_polished(start, batch, every=4):
 #: choice -> (solve, runs after the first: the reverse-mode Jacobian, one backward pass per
 #: residual, takes about a minute per solve at 128x128 and is run once)
 CHOICES = {
-    "QR once per accepted point (pbrfit)": (lambda s, b: solve(s, b), None),
+    "normal equations, Cholesky (pbrfit)": (lambda s, b: solve(s, b), None),
+    "QR once per accepted point": (lambda s, b: solve(s, b, descent="qr-once"), None),
     "optimistix's damped step (lineax QR per trial)": (lambda s, b: solve(s, b, descent="lineax-qr"), None),
-    "reverse-mode Jacobian": (lambda s, b: solve(s, b, jac="bwd"), 0),
+    "reverse-mode Jacobian": (lambda s, b: solve(s, b, jac="bwd", descent="qr-once"), 0),
     "every 4th pixel, then all": (subsampled_then_polished, None),
 }
 

@@ -1,5 +1,6 @@
-"""The solver's linear algebra (pbrfit/solver.py): Householder QR and the damped step, written
-out in JAX, against NumPy's float64 LAPACK."""
+"""The solver's linear algebra (pbrfit/fitting/solver.py, objective.py): the normal equations
+and their damped step, Householder QR and its damped step, written out in JAX, against NumPy's
+float64 LAPACK."""
 
 import numpy as np
 import pytest
@@ -41,3 +42,61 @@ def test_the_damped_step_is_the_regularised_least_squares_solution(lam):
     expected = np.linalg.solve(a.T @ a + lam * np.eye(n), a.T @ b)
     free = [0, 1, 3, 4]
     assert np.allclose(d[free], expected[free], rtol=1e-4, atol=1e-6 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("lam", [1e-6, 1.0, 1e4])
+def test_the_normal_equations_step_is_the_regularised_least_squares_solution(lam):
+    """The default step, (J^T J + lambda I) d = -J^T r by an equilibrated Cholesky
+    factorisation in float32, is the same minimiser, columns of unlike size (1e-2 to 1e3: J^T J
+    spans 10 orders of magnitude) and a held parameter included."""
+    from pbrfit.fitting.solver import NormalDampedNewton, NormalEquations
+
+    a, b = _problem()
+    a[:, 2] = 0.0
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    d, _ = NormalDampedNewton().step(f32(1 / lam), NormalEquations(f32(a.T @ a), f32(-a.T @ b)))
+    expected = np.linalg.solve(a.T @ a + lam * np.eye(a.shape[1]), a.T @ b)
+    assert np.allclose(np.asarray(d), expected, rtol=1e-4, atol=1e-6 * np.abs(expected).max())
+    assert float(d[2]) == 0.0
+
+
+def _fit_inputs(scene, material, supersample=1):
+    """(target, weight, terms) of a fit of ``material`` rendered in ``scene``, in its solver's
+    layout (targets (3, N), sample axis last)."""
+    import jax
+
+    from pbrfit import render
+    from pbrfit.aot import padded_size
+    from pbrfit.fitting.samples import image_samples, scene_samples
+    from pbrfit.fitting.schedule import pad_samples
+    from pbrfit.shading import shading_terms
+
+    seen = scene_samples(scene, "float32", supersample)
+    s = image_samples(render(material, scene) * 1.1, scene, seen=seen)
+    # padded as a fit pads them: a sample count that halves into parts
+    target, weight, inc = jax.tree_util.tree_map(lambda x: x[0], pad_samples(
+        [(s.target, s.weight, s.incidence)], padded_size(len(s.target)), 1))
+    return jnp.asarray(target.T), jnp.asarray(weight), shading_terms(inc)
+
+
+@pytest.mark.parametrize("scale, supersample, chunk", [("none", 1, 1 << 18), ("none", 1, 64), ("none", 2, 64),
+                                                        ("white-balance", 1, 64)])
+def test_normal_equations_are_those_of_the_jacobian(scale, supersample, chunk):
+    """J^T J and J^T r summed part by part (a few samples at a time, never the whole
+    Jacobian; supersampled rays with their pixels; a fitted camera scale, which couples every
+    sample, in one part) equal those of the whole Jacobian in float64, to float32's rounding
+    of ~10^3 samples' sums (1e-5 of the largest entry)."""
+    import jax
+
+    import pbrfit
+    from pbrfit.fitting.objective import normal_equations, residuals
+
+    scene = pbrfit.default_scene(24)
+    args = _fit_inputs(scene, pbrfit.Material.from_table("copper", 0.3), supersample)
+    q = jnp.asarray([0.9, 0.6, 0.4, 0.7, 0.45], jnp.float32)
+    jtj, jtr = normal_equations(q, args, "metallic", "schlick-ggx", scale, chunk=chunk)
+    jac = np.asarray(jax.jacfwd(lambda y: residuals(y, args, "metallic", "schlick-ggx", scale))(q),
+                     np.float64).reshape(-1, 5)
+    r = np.asarray(residuals(q, args, "metallic", "schlick-ggx", scale), np.float64).ravel()
+    assert np.allclose(np.asarray(jtj), jac.T @ jac, rtol=1e-5, atol=1e-5 * np.abs(jac.T @ jac).max())
+    assert np.allclose(np.asarray(jtr), jac.T @ r, rtol=1e-5, atol=1e-5 * np.abs(jac.T @ r).max())

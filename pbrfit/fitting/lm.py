@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .objective import residuals
+from .objective import normal_equations, residuals
 
 __all__ = ["LOSS_FLOOR", "levenberg_marquardt"]
 
@@ -25,7 +25,7 @@ LOSS_FLOOR = 1e-9
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale", "max_steps", "jac", "descent"))
 def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, model, geometry, scale, max_steps,
-                        rtol, atol, jac="fwd", descent="qr-once"):
+                        rtol, atol, jac="fwd", descent="normal"):
     """Levenberg-Marquardt from ``p_start`` and a trust region of ``step_size``, unbounded,
     with the parameters where ``fixed`` is True held at their start. Returns the parameters,
     the cost, the :class:`~pbrfit.result.Stop` code, whether the step limit stopped it, the
@@ -35,12 +35,21 @@ def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, mod
     from . import solver  # optimistix: imported only when this is traced
 
     args = (target, weight, terms)
-    fn = lambda y, a: residuals(jnp.where(fixed, p_start, y), a, model, geometry, scale)  # noqa: E731
+    # the held parameters travel in the solver's arguments: its functions close over no array
+    fn = lambda y, a: residuals(jnp.where(a[1], a[0], y), a[2], model, geometry, scale)  # noqa: E731
+
+    def normal(y, a):       # the normal equations of the free parameters, and the whole gradient
+        jtj, jtr = normal_equations(jnp.where(a[1], a[0], y), a[2], model, geometry, scale)
+        free = ~a[1]
+        return jnp.where(free[:, None] & free[None, :], jtj, 0), jnp.where(free, jtr, 0), jtr
+
     precision = (np.finfo(target.dtype).eps / np.finfo(np.float32).eps) ** 2
-    value, result, hit_limit, steps, size = solver.least_squares(
-        fn, p_start, args, rtol=rtol, atol=atol, floor=LOSS_FLOOR * precision * target.size,
-        step_size=step_size, max_steps=max_steps, jac=jac, descent=descent)
+    value, result, hit_limit, steps, size, final = solver.least_squares(
+        fn, p_start, (p_start, fixed, args), rtol=rtol, atol=atol, floor=LOSS_FLOOR * precision * target.size,
+        step_size=step_size, max_steps=max_steps, jac=jac, descent=descent, normal=normal)
     p = jnp.where(fixed, p_start, value)
+    if final is not None:   # the cost and gradient of the solution, from its normal equations
+        return p, final[0], result, hit_limit, steps, final[1], size
     # the cost and its gradient J^T r by forward differentiation: the tangents the solver's own
     # steps take, rather than a reverse pass (a second, larger copy of the render in the program)
     res = lambda q: residuals(q, args, model, geometry, scale).ravel()  # noqa: E731

@@ -1,5 +1,5 @@
 """The objective of a fit: residuals ``weight * (k * render(p) - image)`` at the samples,
-and their Jacobian.
+their Jacobian and their normal equations (what the solver's steps solve).
 
 The render comes from the samples' :class:`~pbrfit.shading.ShadingTerms` (one pass of the GGX
 lobe per evaluation, two for a Jacobian), and the camera scale ``k`` is solved in closed form
@@ -20,7 +20,11 @@ from ..geometry import pixel_mean
 from ..shading import radiance_from_terms
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
-__all__ = ["evaluate", "predict", "residuals", "scaled_residuals"]
+__all__ = ["GRAM_CHUNK", "evaluate", "normal_equations", "predict", "residuals", "scaled_residuals"]
+
+#: Samples per pass of :func:`normal_equations`: the Jacobian of this many samples stays in the
+#: CPU's caches while it is multiplied out, instead of a whole (P, 3N) array written and read.
+GRAM_CHUNK = 1 << 18
 
 
 def predict(p, terms, model, geometry, n_pixels=None):
@@ -40,6 +44,37 @@ def residuals(p, args, model, geometry, scale="none"):
     target, weight, terms = args
     pred = predict(p, terms, model, geometry, target.shape[-1])
     return weight * (CAMERA_SCALES[scale].best(pred, target, weight)[:, None] * pred - target)
+
+
+def normal_equations(q, args, model, geometry, scale="none", chunk=GRAM_CHUNK):
+    """``J^T J`` and ``J^T r`` of :func:`residuals` at ``q`` (``J`` its Jacobian in ``q``, by
+    forward differentiation: ``P`` tangents in one pass), without the Jacobian ever held whole:
+    the samples are halved until a part holds at most ``chunk`` (or is odd), and each part's
+    ``(P, 3, part)`` Jacobian multiplied out in turn. A fitted camera scale couples all samples
+    (its closed form sums over them): with one, the samples are taken together."""
+    target, weight, terms = args
+    n = target.shape[-1]
+    rays = jax.tree_util.tree_leaves(terms)[0].shape[-1] // n
+    size = n
+    while scale == "none" and size > chunk and size % 2 == 0:
+        size //= 2
+    basis = jnp.eye(q.shape[0], dtype=q.dtype)
+
+    def part_sums(i, acc):
+        def part(x, s=1):
+            return jax.lax.dynamic_slice_in_dim(x, i * size * s, size * s, axis=x.ndim - 1)
+        a = (part(target), part(weight), jax.tree_util.tree_map(lambda x: part(x, rays), terms))
+        r, jt = jax.vmap(lambda e: jax.jvp(lambda y: residuals(y, a, model, geometry, scale), (q,), (e,)),
+                         out_axes=(None, 0))(basis)
+        # products summed column by column: XLA's CPU dot of (P, 3N) by its transpose, or any
+        # reshape of the tangents' (P, 3, N) layout, costs several times the tangents themselves
+        cols = range(q.shape[0])
+        sums = {(i, k): jnp.sum(jt[i] * jt[k]) for i in cols for k in cols if i <= k}
+        jtj = jnp.stack([jnp.stack([sums[min(i, k), max(i, k)] for k in cols]) for i in cols])
+        return acc[0] + jtj, acc[1] + jnp.stack([jnp.sum(jt[i] * r) for i in cols])
+
+    zero = (jnp.zeros((q.shape[0],) * 2, q.dtype), jnp.zeros(q.shape[0], q.dtype))
+    return jax.lax.fori_loop(0, n // size, part_sums, zero) if n // size > 1 else part_sums(0, zero)
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))

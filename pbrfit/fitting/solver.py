@@ -1,4 +1,6 @@
-"""optimistix's Levenberg-Marquardt, adapted to fits whose optimum is float32 rounding.
+"""optimistix's Levenberg-Marquardt, adapted to fits whose optimum is float32 rounding, with
+steps from the normal equations (:class:`NormalLevenbergMarquardt`, the fits' solver) or from a
+QR of the whole Jacobian (:class:`LevenbergMarquardt` with :class:`QRDampedNewton`).
 
 Imported only while a solver is traced (:func:`pbrfit.fitting.lm.levenberg_marquardt`): a
 process that runs the programs kept by :mod:`pbrfit.aot` never imports optimistix or equinox.
@@ -7,11 +9,13 @@ How the solver stops is reported as a :class:`pbrfit.result.Stop` code, not opti
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import lineax as lx
 import optimistix as optx
 
 from ..result import Stop
@@ -132,26 +136,166 @@ class LevenbergMarquardt(optx.LevenbergMarquardt):
         return y_new, eqx.tree_at(lambda s: s.terminate, new_state, new_state.terminate | at_floor), aux
 
 
-#: The damped steps :func:`least_squares` can take: this module's (the default), and
-#: optimistix's own, which factorises ``[J; sqrt(lambda) I]`` with lineax's (LAPACK) QR for
-#: every trial step (kept for ``experiments/solver_choices.py``, which measures both).
-DESCENTS = ("qr-once", "lineax-qr")
+def cholesky_solve(a, b):
+    """``x`` with ``a x = b`` for a small symmetric positive definite ``a`` (``(n, n)``), by a
+    Cholesky factorisation written out (n is the number of parameters: a few; LAPACK's batched
+    kernels are avoided for the reason :func:`householder` gives)."""
+    n = a.shape[0]
+    low = jnp.zeros_like(a)
+    for j in range(n):
+        d = jnp.sqrt(jnp.maximum(a[j, j] - low[j, :j] @ low[j, :j], jnp.finfo(a.dtype).tiny))
+        low = low.at[j, j].set(d)
+        low = low.at[j + 1:, j].set((a[j + 1:, j] - low[j + 1:, :j] @ low[j, :j]) / d)
+    y = jnp.zeros_like(b)
+    for i in range(n):
+        y = y.at[i].set((b[i] - low[i, :i] @ y[:i]) / low[i, i])
+    x = jnp.zeros_like(b)
+    for i in reversed(range(n)):
+        x = x.at[i].set((y[i] - low[i + 1:, i] @ x[i + 1:]) / low[i, i])
+    return x
 
 
-def least_squares(fn, y0, args, *, rtol, atol, floor, step_size, max_steps, jac="fwd", descent="qr-once"):
-    """Minimise ``0.5 * sum(fn(y, args)**2)`` from ``y0`` with a trust region of ``step_size``,
-    the Jacobian by forward (``jac="fwd"``) or reverse (``"bwd"``) differentiation and one of
-    :data:`DESCENTS`. Returns the solution, optimistix's result code, whether the step limit
-    stopped it, the number of steps and the trust region's last size (to continue from)."""
-    solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm)
+class NormalEquations(eqx.Module):
+    """The normal equations of the accepted point: what :class:`NormalDampedNewton` solves."""
+
+    hessian: Any  # (n, n): J^T J
+    grad: Any     # (n,): J^T r
+
+
+class NormalDampedNewton(optx.AbstractDescent):
+    """The damped Newton (Levenberg-Marquardt) step from the normal equations: ``(J^T J +
+    lambda I) d = -J^T r``, ``lambda`` the inverse of the trust region's size, each trial step a
+    Cholesky solve of an ``(n, n)`` system."""
+
+    def init(self, y, f_info_struct):
+        n = y.size
+        return NormalEquations(jnp.zeros((n, n), y.dtype), jnp.zeros(n, y.dtype))
+
+    def query(self, y, f_info, state):
+        return NormalEquations(f_info.hessian.as_matrix(), f_info.grad)
+
+    def step(self, step_size, state):
+        dtype = state.grad.dtype
+        pred = step_size > jnp.finfo(dtype).eps     # a region smaller than eps is no step
+        n = state.grad.shape[0]
+        damping = (1 / jnp.where(pred, step_size, 1)).astype(dtype)   # the region's size may be wider
+        damped = state.hessian + damping * jnp.eye(n, dtype=dtype)
+        # equilibrated (unit diagonal), so that parameters of unlike scale round alike
+        d = jnp.sqrt(jnp.diagonal(damped))
+        step = cholesky_solve(damped / d[:, None] / d[None, :], state.grad / d) / d
+        return jnp.where(pred, -step, 0), optx.RESULTS.successful
+
+
+class _NormalState(eqx.Module):
+    first_step: Any
+    y_eval: Any
+    search_state: Any
+    loss: Any             # 0.5 |r|^2 at the accepted point
+    residual: Any         # r there (for the stopping test)
+    full_grad: Any        # J^T r of every parameter there (what the active set asks)
+    descent_state: Any    # the free parameters' normal equations there
+    terminate: Any
+    result: Any
+
+
+class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
+    """Levenberg-Marquardt whose steps come from the normal equations of each accepted point,
+    ``normal(y, args) -> (J^T J, J^T r, full J^T r)`` (one forward pass of the Jacobian's
+    tangents, never held whole), with optimistix's trust region (:class:`FloorTrustRegion`),
+    stopping test and iteration. A trial point costs one pass of the residuals, an accepted one
+    a pass of the Jacobian's tangents more: optimistix's own Gauss-Newton step linearises every
+    trial point and materialises the Jacobian for its factorisation.
+
+    It stops as :class:`LevenbergMarquardt` does: parameters and residuals both moved by less
+    than the tolerances (optimistix's Cauchy test), or parameters by less than the tolerance
+    and the loss by no more than the rounding floor."""
+
+    rtol: float
+    atol: float
+    normal: Callable = eqx.field(static=True)
+    search: FloorTrustRegion = FloorTrustRegion()
+    descent: NormalDampedNewton = NormalDampedNewton()
+    norm: Callable = optx.rms_norm
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        n = y.size
+        zeros = lambda *shape: jnp.zeros(shape, y.dtype)  # noqa: E731
+        f_info = optx.FunctionInfo.EvalGradHessian(zeros(), zeros(n), lx.MatrixLinearOperator(zeros(n, n)))
+        return _NormalState(jnp.array(True), y, self.search.init(y, f_info), zeros(),
+                            jnp.zeros(f_struct.shape, f_struct.dtype), zeros(n), self.descent.init(y, f_info),
+                            jnp.array(False), optx.RESULTS.successful)
+
+    def step(self, fn, y, args, options, state, tags):
+        r_eval, _ = fn(state.y_eval, args)
+        loss_eval = 0.5 * jnp.sum(jnp.square(r_eval))
+        eqs = state.descent_state
+        f_info = optx.FunctionInfo.EvalGradHessian(state.loss, eqs.grad, lx.MatrixLinearOperator(eqs.hessian))
+        step_size, accept, search_result, search_state = self.search.step(
+            state.first_step, y, state.y_eval, f_info, optx.FunctionInfo.Eval(loss_eval), state.search_state)
+
+        def accepted(_):
+            hessian, grad, full_grad = self.normal(state.y_eval, args)
+            info = optx.FunctionInfo.EvalGradHessian(loss_eval, grad, lx.MatrixLinearOperator(hessian))
+            descent_state = self.descent.query(state.y_eval, info, state.descent_state)
+            # optimistix's Cauchy test (both moved by less than the tolerances), or the rounding floor
+            moved = self.small(state.y_eval - y, state.y_eval)
+            at_floor = ~state.first_step & (jnp.abs(loss_eval - state.loss) <= self.search.floor)
+            stop = moved & (self.small(r_eval - state.residual, r_eval) | at_floor)
+            return state.y_eval, loss_eval, r_eval, full_grad, descent_state, stop
+
+        def rejected(_):
+            return y, state.loss, state.residual, state.full_grad, state.descent_state, jnp.array(False)
+
+        y, loss, residual, full_grad, descent_state, terminate = jax.lax.cond(accept, accepted, rejected, None)
+        y_descent, descent_result = self.descent.step(step_size, descent_state)
+        result = optx.RESULTS.where(search_result == optx.RESULTS.successful, descent_result, search_result)
+        state = _NormalState(jnp.array(False), y + y_descent, search_state, loss, residual, full_grad, descent_state,
+                             terminate, result)
+        return y, state, None
+
+    def small(self, diff, x):
+        """Whether ``diff`` is below ``atol + rtol |x|`` in :attr:`norm`."""
+        return self.norm(jnp.abs(diff) / (self.atol + self.rtol * jnp.abs(x))) < 1
+
+    def terminate(self, fn, y, args, options, state, tags):
+        return state.terminate, state.result
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return y, aux, {}
+
+
+#: The damped steps :func:`least_squares` can take: the normal equations' (the default), the
+#: Householder QR of the whole Jacobian once per accepted point (for problems whose tolerances
+#: float32 normal equations cannot meet: the lights' refinement), and optimistix's own, which
+#: factorises ``[J; sqrt(lambda) I]`` with lineax's (LAPACK) QR for every trial step (kept for
+#: ``experiments/solver_choices.py``, which measures them all).
+DESCENTS = ("normal", "qr-once", "lineax-qr")
+
+
+def least_squares(fn, y0, args, *, rtol, atol, floor, step_size, max_steps, jac="fwd", descent="normal",
+                  normal=None):
+    """Minimise ``0.5 * sum(fn(y, args)**2)`` from ``y0`` with a trust region of ``step_size``
+    and one of :data:`DESCENTS`: ``"normal"`` (:class:`NormalLevenbergMarquardt`, given its
+    ``normal`` equations), else optimistix's Gauss-Newton steps with the Jacobian by forward
+    (``jac="fwd"``) or reverse (``"bwd"``) differentiation. Returns the solution, optimistix's
+    result code, whether the step limit stopped it, the number of steps, the trust region's
+    last size (to continue from) and, for ``"normal"``, the cost and the full gradient at the
+    solution (None otherwise)."""
     search = FloorTrustRegion(floor=floor, step_size0=step_size)
+    if descent == "normal":
+        solver = NormalLevenbergMarquardt(rtol=rtol, atol=atol, normal=normal, search=search)
+        sol = optx.least_squares(fn, solver, y0, args=args, max_steps=max_steps, throw=False)
+        hit_limit = sol.result == optx.RESULTS.nonlinear_max_steps_reached
+        return (sol.value, stop_code(sol.result), hit_limit, sol.stats["num_steps"], sol.state.search_state.step_size,
+                (2 * sol.state.loss, sol.state.full_grad))
+    solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm)
     if descent == "qr-once":
         solver = eqx.tree_at(lambda s: (s.search, s.descent), solver, (search, QRDampedNewton()))
     else:
         solver = eqx.tree_at(lambda s: s.search, solver, search)
     sol = optx.least_squares(fn, solver, y0, args=args, max_steps=max_steps, throw=False, options=dict(jac=jac))
     hit_limit = sol.result == optx.RESULTS.nonlinear_max_steps_reached
-    return sol.value, stop_code(sol.result), hit_limit, sol.stats["num_steps"], sol.state.search_state.step_size
+    return sol.value, stop_code(sol.result), hit_limit, sol.stats["num_steps"], sol.state.search_state.step_size, None
 
 
 def stop_code(result):

@@ -234,8 +234,10 @@ def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camer
                           jnp.zeros(2 * n_views + n_q * ch + n_s, jnp.float32)])
     @jax.jit
     def solve(y0):      # the solve and the Jacobian at its answer, one program
+        # the QR step: dozens of parameters, and tolerances (1e-6) finer than float32 normal
+        # equations resolve (they square the Jacobian's condition)
         y = least_squares(lambda y, _: residual(y), y0, None, rtol=1e-6, atol=1e-8, floor=0.0, step_size=1.0,
-                          max_steps=200)[0]
+                          max_steps=200, descent="qr-once")[0]
         return y, residual(y), jax.jacfwd(residual)(y)
 
     y, r, jac = solve(y0)
