@@ -146,6 +146,8 @@ def warn_negative(values, keep, name: str) -> None:
     """Warn when usable pixels are negative beyond noise (below -5% of the brightest): linear
     radiance is never negative, so a black level was likely subtracted twice or the file holds
     something else; they are fitted as they are."""
+    if values.size and values.min() >= 0:     # the usual case, without copying the pixels
+        return
     v = np.asarray(values, np.float64)[np.asarray(keep, bool)]
     floor = -0.05 * max(v.max(), 0.0) if v.size else 0.0
     if v.size and v.min() < floor:
@@ -160,7 +162,7 @@ def check_usable(target, weight, name: str = "the image") -> None:
     if weight.sum() < MIN_PIXELS:
         raise InputError(f"only {int(weight.sum())} sphere pixels are usable (clipped or masked out); "
                          "use a darker exposure or a larger mask")
-    if not np.any(target[weight > 0] > 0):
+    if not np.any((target.max(-1) > 0) & (weight > 0)):
         raise InputError(f"{name} is black on every usable sphere pixel: nothing to fit; check the exposure "
                          "and the lights")
 
@@ -179,9 +181,10 @@ def check_finite(values, keep, name: str = "the image") -> None:
 def check_lit(inc: Incidence, weight, power, message: str = NOTHING_LIT) -> None:
     """Refuse a fit where no light of ``power`` ``(L, 3)`` reaches any usable sample (every
     parameter would be free)."""
-    lit = (np.asarray(inc.n_dot_l) > 0) & (np.asarray(power).max(-1) > 0)      # (N, L), or (N * S, L)
-    lit = lit.reshape(len(weight), -1, lit.shape[-1]).any(1)                      # a pixel is lit by any ray
-    if not np.any(lit[np.asarray(weight) > 0]):
+    powered = np.asarray(power).max(-1) > 0
+    lit = (np.asarray(inc.n_dot_l)[:, powered] > 0).any(-1)         # (N,), or (N * S,)
+    lit = lit.reshape(len(weight), -1).any(1)                        # a pixel is lit by any ray
+    if not np.any(lit & (np.asarray(weight) > 0)):
         raise InputError(message)
 
 
