@@ -98,8 +98,10 @@ def test_the_python_api_names_its_bad_arguments():
         (lambda: fit(image, None), "fit() needs the Scene the image was taken with"),
         (lambda: fit(image, scene.to_dict()), "got dict"),
         (lambda: fit((image * 255).astype(np.uint8), scene), "fit() got an integer array (uint8)"),
-        (lambda: fit(image, scene, max_steps=1.5), "max_steps must be a whole number >= 1, got 1.5"),
-        (lambda: fit(image, scene, max_steps=0), "max_steps must be a whole number >= 1, got 0"),
+        (lambda: fit(image, scene, max_steps=1.5), "max_steps must be a whole number from 1 to 1,000,000, got 1.5"),
+        (lambda: fit(image, scene, max_steps=0), "max_steps must be a whole number from 1 to 1,000,000, got 0"),
+        # the solver counts steps in int32: 2^31 was an internal error (an overflow) before
+        (lambda: fit(image, scene, max_steps=2 ** 31), "max_steps must be a whole number from 1 to 1,000,000"),
         (lambda: render(Material.from_table("gold", 0.3), None), "render() needs a Scene"),
         (lambda: render((0.5, 0.5, 0.5), scene), "render() takes a Material"),
         (lambda: Material.metallic_workflow([0.2, 0.5], 0.0, 0.5), "albedo must be 3 numbers in [0, 1]"),

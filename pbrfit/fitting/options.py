@@ -19,13 +19,16 @@ from ..choices import ALPHA_MIN, check, check_supersample
 from ..errors import InputError
 from ..material import ETA_MAX, F82_TINT_MAX, K_MAX, Material
 
-__all__ = ["CAMERA_SCALES", "PARAMETRISATIONS", "ROUGHNESS_MIN", "CameraScale", "Options", "Parametrisation",
-           "check_dtype"]
+__all__ = ["CAMERA_SCALES", "MAX_STEPS", "PARAMETRISATIONS", "ROUGHNESS_MIN", "CameraScale", "Options",
+           "Parametrisation", "check_dtype"]
 
 #: The smallest roughness a fit reaches: ``alpha`` at its floor.
 ROUGHNESS_MIN = float(np.sqrt(ALPHA_MIN))
 #: The largest F0 a conductor fit reaches (at F0 = 1 its index is infinite).
 CONDUCTOR_F0_MAX = 0.999
+#: The most steps a fit may be given (per round, and IRLS rounds): the solver counts them in
+#: int32, and a million steps of a 256x256 fit already take about 10 minutes.
+MAX_STEPS = 1_000_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -208,8 +211,8 @@ class Options:
                              "pass model=\"specular\" (--model specular)")
         for name in ("max_steps", "irls_steps"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise InputError(f"{name} must be a whole number >= 1, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= MAX_STEPS:
+                raise InputError(f"{name} must be a whole number from 1 to {MAX_STEPS:,}, got {value!r}")
         object.__setattr__(self, "supersample", check_supersample(self.supersample))
         for name in ("rtol", "atol"):
             value = getattr(self, name)
