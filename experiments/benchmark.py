@@ -148,7 +148,7 @@ def solver_inputs(target, inc):
     one, in units of the image's mean)."""
     unit = float(target.mean())
     terms = shading_terms(inc)
-    terms = terms._replace(irradiance=terms.irradiance / unit, diffuse_basis=terms.diffuse_basis / unit)
+    terms = terms.in_units(unit)
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None],
                                   (target.T / unit, np.ones(len(target), np.float32), terms))
 

@@ -89,6 +89,11 @@ class ShadingTerms(NamedTuple):
     n_dot_h: jax.Array
     diffuse_basis: jax.Array   # A, (3, N)
 
+    def in_units(self, unit) -> ShadingTerms:
+        """The terms of radiance measured in ``unit`` (a fit's: its image's mean): ``E`` and
+        ``A`` divided by it, the rest unchanged (radiance is linear in them)."""
+        return self._replace(irradiance=self.irradiance / unit, diffuse_basis=self.diffuse_basis / unit)
+
 
 def _sum_lights(x):
     """``sum(x, axis=1)`` over the lights of ``(3, L, N)``, unrolled: XLA's CPU reduction over

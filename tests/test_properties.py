@@ -208,7 +208,7 @@ def plastic_problem(small_scene):
     inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], light_arrays(small_scene))
     unit = float(target.mean())
     terms = shading_terms(inc)
-    terms = terms._replace(irradiance=terms.irradiance / unit, diffuse_basis=terms.diffuse_basis / unit)
+    terms = terms.in_units(unit)
     one = (jnp.asarray(target.T / unit), jnp.ones(len(idx), jnp.float32), terms)
     return solve_bounded, truth, jax.tree_util.tree_map(lambda x: jnp.stack([x] * 4), one)
 

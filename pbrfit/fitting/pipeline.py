@@ -32,7 +32,16 @@ from ..result import FitResult, Stop
 from .diagnosis import f82_caveat
 from .options import Options
 from .robust import irls
-from .schedule import Lanes, evaluate_batch, in_lanes, pad_samples, shading_terms_batch, solve_bounded, start_batch
+from .schedule import (
+    Lanes,
+    evaluate_batch,
+    in_lanes,
+    pad_samples,
+    resident,
+    shading_terms_batch,
+    solve_bounded,
+    start_batch,
+)
 from .uncertainty import standard_errors
 
 #: Why a fit can end with non-finite parameters: the image and the lights disagree in scale.
@@ -88,11 +97,11 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     unit = np.where(np.isfinite(unit) & (unit > 0), unit, 1.0).astype(dt)
     inc = jax.tree_util.tree_map(lambda x: np.asarray(x, dt), inc)
     n = len(target)
-    terms = in_lanes(shading_terms_batch, n, lanes, inc)
-    terms = terms._replace(irradiance=terms.irradiance / unit[:, None, None, None],
-                           diffuse_basis=terms.diffuse_basis / unit[:, None, None])
+    terms = in_lanes(shading_terms_batch, n, lanes, inc, unit, host=False)
     # C-contiguous, so that no program call copies it into its layout again
     target = np.divide(np.transpose(target, (0, 2, 1)), unit[:, None, None], order="C")
+    if resident(n, lanes):      # copied into the device once, not into every stage's call
+        target, valid = jax.device_put((target, valid))
     model = options.layout
     opts = dict(model=model, geometry=options.geometry, scale=options.scale)
     tol = dict(max_steps=options.max_steps, rtol=np.float32(options.rtol), atol=np.float32(options.atol))

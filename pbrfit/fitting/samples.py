@@ -162,7 +162,7 @@ def check_usable(target, weight, name: str = "the image") -> None:
     if weight.sum() < MIN_PIXELS:
         raise InputError(f"only {int(weight.sum())} sphere pixels are usable (clipped or masked out); "
                          "use a darker exposure or a larger mask")
-    if not np.any((target.max(-1) > 0) & (weight > 0)):
+    if not np.any((target > 0) & (weight > 0)[:, None]):
         raise InputError(f"{name} is black on every usable sphere pixel: nothing to fit; check the exposure "
                          "and the lights")
 

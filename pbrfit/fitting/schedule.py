@@ -27,7 +27,7 @@ from .options import PARAMETRISATIONS
 from .start import coarse_start
 
 __all__ = ["LANES", "SEGMENT", "Lanes", "batched", "chunk_size", "evaluate_batch", "in_lanes", "in_threads",
-           "lm_batch", "pad_samples", "scaled_residuals_batch", "shading_terms_batch", "solve_bounded",
+           "lm_batch", "pad_samples", "resident", "scaled_residuals_batch", "shading_terms_batch", "solve_bounded",
            "start_batch", "take_rows"]
 
 #: Fits solved side by side (vmapped) in one call of the solver, per device.
@@ -158,6 +158,13 @@ def batched(fn, static_argnames, in_axes=0):
     return run
 
 
+def resident(n: int, lanes: Lanes) -> bool:
+    """Whether a batch of ``n`` fits keeps its samples on the device from stage to stage: a
+    single fit on one device does (a dense photograph set's 75 MB of targets and shading terms
+    cost ~80 ms to copy into each program call on a CPU); a batch's lanes take rows of them."""
+    return n == 1 and lanes.sharding is None
+
+
 def take_rows(idx, *args):
     """Rows ``idx`` of each batch (host) array in ``args`` (the arrays themselves when ``idx``
     is all of them, in order: a single fit is not copied)."""
@@ -166,16 +173,20 @@ def take_rows(idx, *args):
     return [jax.tree_util.tree_map(rows, a) for a in args]
 
 
-def in_lanes(run, n, lanes, *args, whole=(), **kwargs):
+def in_lanes(run, n, lanes, *args, whole=(), host=True, **kwargs):
     """``run`` (a :func:`batched` function) over all ``n`` fits of a batch, placed by the
     :class:`Lanes` ``lanes`` (the last group padded with repeats), its outputs concatenated
     in order. ``args`` are host arrays with the batch axis first (each call gets its rows,
-    cheaper than indexing a big array inside the jit); ``whole`` follow them unbatched."""
+    cheaper than indexing a big array inside the jit); ``whole`` follow them unbatched. With
+    ``host`` False, one group's outputs stay on the device, as JAX arrays (see
+    :func:`resident`)."""
     count = lanes.size(n)
     outs = []
     for start in range(0, n, count):
         idx = np.minimum(np.arange(start, start + count), n - 1)
-        out = lanes.get(run(*lanes.put(take_rows(idx, *args)), *lanes.put(whole, whole=True), **kwargs))
+        out = run(*lanes.put(take_rows(idx, *args)), *lanes.put(whole, whole=True), **kwargs)
+        if host or not resident(n, lanes):
+            out = lanes.get(out)
         outs.append(out if n - start >= count else jax.tree_util.tree_map(lambda x: x[:n - start], out))
     if len(outs) == 1:          # one group (a single fit): its outputs, not a copy of them
         return outs[0]
@@ -189,7 +200,8 @@ lm_batch = kept(batched(levenberg_marquardt, ("model", "geometry", "scale", "max
 start_batch = kept(batched(coarse_start, ("model", "geometry", "scale"), in_axes=(0, 0, 0, None)), "fitting.start")
 scaled_residuals_batch = kept(batched(scaled_residuals, ("model", "geometry", "scale")), "fitting.scaled_residuals")
 evaluate_batch = kept(batched(evaluate, ("model", "geometry", "scale")), "fitting.evaluate")
-shading_terms_batch = kept(jax.jit(jax.vmap(shading_terms)), "fitting.shading_terms")
+shading_terms_batch = kept(jax.jit(jax.vmap(lambda inc, unit: shading_terms(inc).in_units(unit))),
+                           "fitting.shading_terms")
 
 
 def chunk_size(n_samples: int, n_params: int, budget_bytes: float) -> int:

@@ -80,7 +80,7 @@ def _one(target, weight, inc, p0, free, *, model, geometry, start, steps):
     unit = jnp.sum(target * weight) / jnp.maximum(3.0 * jnp.sum(weight), 1.0)
     unit = jnp.where(unit > 0, unit, 1.0)
     terms = shading_terms(inc)
-    terms = terms._replace(irradiance=terms.irradiance / unit, diffuse_basis=terms.diffuse_basis / unit)
+    terms = terms.in_units(unit)
     y = target / unit
     p0 = jnp.clip(p0, lo, hi)
 
