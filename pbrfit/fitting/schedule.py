@@ -176,8 +176,9 @@ def take_rows(idx, *args):
 def in_lanes(run, n, lanes, *args, whole=(), host=True, **kwargs):
     """``run`` (a :func:`batched` function) over all ``n`` fits of a batch, placed by the
     :class:`Lanes` ``lanes`` (the last group padded with repeats), its outputs concatenated
-    in order. ``args`` are host arrays with the batch axis first (each call gets its rows,
-    cheaper than indexing a big array inside the jit); ``whole`` follow them unbatched. With
+    in order. ``args`` are arrays with the batch axis first, on the host (each call gets its
+    rows, cheaper than indexing a big array inside the jit) or, for a :func:`resident` fit, on
+    the device; ``whole`` follow them unbatched. With
     ``host`` False, one group's outputs stay on the device, as JAX arrays (see
     :func:`resident`)."""
     count = lanes.size(n)
