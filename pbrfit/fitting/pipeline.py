@@ -58,7 +58,7 @@ class Solution(NamedTuple):
     k: np.ndarray            # camera scale per channel (1 when not fitted)
     residual: np.ndarray     # (M, 3) unweighted k * render - image
     weight: np.ndarray       # (M,) final weights (0 = left out)
-    jac: np.ndarray          # Jacobian of the weighted residuals in (p, log k)
+    jac: np.ndarray          # Jacobian of the weighted residuals in (p, log k); padded samples' rows (zero) kept
     cost: float              # weighted sum of squares, in the image's units squared
     result: int              # a pbrfit.result.Stop code
     steps: int
@@ -80,12 +80,10 @@ def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
 
 
 def first_samples(sol: Solution, m: int) -> Solution:
-    """``sol`` of padded samples cut back to the first ``m``: the fit's own."""
-    n = len(sol.weight)
-    if n == m:
-        return sol
-    return sol._replace(residual=sol.residual[:m], weight=sol.weight[:m],
-                        jac=sol.jac.reshape(3, n, -1)[:, :m].reshape(3 * m, -1))
+    """``sol`` of padded samples cut back to the first ``m``: the fit's own. The Jacobian keeps
+    the padded samples' rows: their weight is 0, so they are zero and add nothing to ``J^T J``
+    (cutting them copied a dense set's 113 MB Jacobian)."""
+    return sol._replace(residual=sol.residual[:m], weight=sol.weight[:m])
 
 
 def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: Lanes = Lanes()) -> list[Solution]:
