@@ -22,8 +22,9 @@ from .options import CAMERA_SCALES, PARAMETRISATIONS
 
 __all__ = ["GRAM_CHUNK", "evaluate", "normal_equations", "predict", "residuals", "scaled_residuals"]
 
-#: Samples per pass of :func:`normal_equations`: the Jacobian of this many samples stays in the
-#: CPU's caches while it is multiplied out, instead of a whole (P, 3N) array written and read.
+#: At most this many samples per part of :func:`normal_equations`, so that a dense set's
+#: Jacobian is never written and read whole: on 1.57 M samples parts of 2^14, 2^16, 2^18 and
+#: all of them took 80, 63, 41 and 146 ms.
 GRAM_CHUNK = 1 << 18
 
 
@@ -60,9 +61,9 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=GRAM_CHUNK):
         size //= 2
     basis = jnp.eye(q.shape[0], dtype=q.dtype)
 
-    def part_sums(i, acc):
+    def part_sums(c, acc):
         def part(x, s=1):
-            return jax.lax.dynamic_slice_in_dim(x, i * size * s, size * s, axis=x.ndim - 1)
+            return jax.lax.dynamic_slice_in_dim(x, c * size * s, size * s, axis=x.ndim - 1)
         a = (part(target), part(weight), jax.tree_util.tree_map(lambda x: part(x, rays), terms))
         r, jt = jax.vmap(lambda e: jax.jvp(lambda y: residuals(y, a, model, geometry, scale), (q,), (e,)),
                          out_axes=(None, 0))(basis)
