@@ -20,7 +20,7 @@ from ..geometry import pixel_mean
 from ..shading import radiance_from_terms
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
-__all__ = ["GRAM_CHUNK", "evaluate", "normal_equations", "predict", "residuals", "scaled_residuals"]
+__all__ = ["GRAM_CHUNK", "evaluate", "normal_equations", "predict", "residuals", "scaled_residuals", "spd_solve"]
 
 #: At most this many samples per part of :func:`normal_equations`, so that a dense set's
 #: Jacobian is never written and read whole: on 1.57 M samples parts of 2^14, 2^16, 2^18 and
@@ -76,6 +76,28 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=GRAM_CHUNK):
 
     zero = (jnp.zeros((q.shape[0],) * 2, q.dtype), jnp.zeros(q.shape[0], q.dtype))
     return jax.lax.fori_loop(0, n // size, part_sums, zero) if n // size > 1 else part_sums(0, zero)
+
+
+def spd_solve(a, b):
+    """``x`` with ``a x = b`` for a small symmetric positive definite ``a`` (``(n, n)``; ``b``
+    ``(n,)`` or ``(n, k)``), by a Cholesky factorisation written out (n is 5 to 10) rather than
+    LAPACK's: a batched LAPACK call on CPU devices that share a thread pool can hang (see
+    :func:`pbrfit.fitting.solver.householder`); pivots are floored at 1e-30. The fit's damped
+    steps (:class:`pbrfit.fitting.solver.NormalDampedNewton`) and the maps' solve with it."""
+    n = a.shape[0]
+    low = jnp.zeros_like(a)
+    for j in range(n):
+        d = jnp.sqrt(jnp.maximum(a[j, j] - low[j, :j] @ low[j, :j], 1e-30))
+        low = low.at[j, j].set(d)
+        for i in range(j + 1, n):
+            low = low.at[i, j].set((a[i, j] - low[i, :j] @ low[j, :j]) / d)
+    y = jnp.zeros_like(b)
+    for i in range(n):
+        y = y.at[i].set((b[i] - low[i, :i] @ y[:i]) / low[i, i])
+    x = jnp.zeros_like(b)
+    for i in reversed(range(n)):
+        x = x.at[i].set((y[i] - low[i + 1:, i] @ x[i + 1:]) / low[i, i])
+    return x
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))

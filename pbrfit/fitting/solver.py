@@ -19,6 +19,7 @@ import lineax as lx
 import optimistix as optx
 
 from ..result import Stop
+from .objective import spd_solve
 
 
 def householder(at, b):
@@ -136,25 +137,6 @@ class LevenbergMarquardt(optx.LevenbergMarquardt):
         return y_new, eqx.tree_at(lambda s: s.terminate, new_state, new_state.terminate | at_floor), aux
 
 
-def cholesky_solve(a, b):
-    """``x`` with ``a x = b`` for a small symmetric positive definite ``a`` (``(n, n)``), by a
-    Cholesky factorisation written out (n is the number of parameters: a few; LAPACK's batched
-    kernels are avoided for the reason :func:`householder` gives)."""
-    n = a.shape[0]
-    low = jnp.zeros_like(a)
-    for j in range(n):
-        d = jnp.sqrt(jnp.maximum(a[j, j] - low[j, :j] @ low[j, :j], jnp.finfo(a.dtype).tiny))
-        low = low.at[j, j].set(d)
-        low = low.at[j + 1:, j].set((a[j + 1:, j] - low[j + 1:, :j] @ low[j, :j]) / d)
-    y = jnp.zeros_like(b)
-    for i in range(n):
-        y = y.at[i].set((b[i] - low[i, :i] @ y[:i]) / low[i, i])
-    x = jnp.zeros_like(b)
-    for i in reversed(range(n)):
-        x = x.at[i].set((y[i] - low[i + 1:, i] @ x[i + 1:]) / low[i, i])
-    return x
-
-
 class NormalEquations(eqx.Module):
     """The normal equations of the accepted point: what :class:`NormalDampedNewton` solves."""
 
@@ -182,7 +164,7 @@ class NormalDampedNewton(optx.AbstractDescent):
         damped = state.hessian + damping * jnp.eye(n, dtype=dtype)
         # equilibrated (unit diagonal), so that parameters of unlike scale round alike
         d = jnp.sqrt(jnp.diagonal(damped))
-        step = cholesky_solve(damped / d[:, None] / d[None, :], state.grad / d) / d
+        step = spd_solve(damped / d[:, None] / d[None, :], state.grad / d) / d
         return jnp.where(pred, -step, 0), optx.RESULTS.successful
 
 

@@ -21,13 +21,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..fitting.objective import predict
+from ..fitting.objective import predict, spd_solve
 from ..fitting.options import PARAMETRISATIONS
 from ..fitting.schedule import Lanes
 from ..fitting.start import profile_start
 from ..shading import shading_terms
 
-__all__ = ["LM_STEPS", "PixelSolution", "render_pixels", "solve_pixels", "spd_solve"]
+__all__ = ["LM_STEPS", "PixelSolution", "render_pixels", "solve_pixels"]
 
 #: Levenberg-Marquardt steps per pixel and start (each a Jacobian, a P x P solve and a residual): on
 #: the painted height field, 25 give the errors of 40 (medians and 90th percentiles), 15 a larger tail.
@@ -51,27 +51,6 @@ class PixelSolution(NamedTuple):
     cov: np.ndarray
     pred: np.ndarray
     penalty: np.ndarray
-
-
-def spd_solve(a, b):
-    """``x`` with ``a x = b`` for a small symmetric positive definite ``a`` (``(n, n)``; ``b``
-    ``(n,)`` or ``(n, k)``), by a Cholesky factorisation written out (n is 5 to 10) rather than
-    LAPACK's: a batched LAPACK call on CPU devices that share a thread pool can hang (see
-    :func:`pbrfit.fitting.solver.householder`); pivots are floored at 1e-30."""
-    n = a.shape[0]
-    low = jnp.zeros_like(a)
-    for j in range(n):
-        d = jnp.sqrt(jnp.maximum(a[j, j] - low[j, :j] @ low[j, :j], 1e-30))
-        low = low.at[j, j].set(d)
-        for i in range(j + 1, n):
-            low = low.at[i, j].set((a[i, j] - low[i, :j] @ low[j, :j]) / d)
-    y = jnp.zeros_like(b)
-    for i in range(n):
-        y = y.at[i].set((b[i] - low[i, :i] @ y[:i]) / low[i, i])
-    x = jnp.zeros_like(b)
-    for i in reversed(range(n)):
-        x = x.at[i].set((y[i] - low[i + 1:, i] @ x[i + 1:]) / low[i, i])
-    return x
 
 
 def _one(target, weight, inc, p0, free, *, model, geometry, start, steps):
