@@ -119,6 +119,12 @@ class FloorTrustRegion(optx.ClassicalTrustRegion):
                 jax.tree_util.tree_map(lambda a, b: jnp.where(within & ~accept, a, b), state, new_state))
 
 
+def within_tolerance(solver, diff, x):
+    """Whether ``diff`` is below ``atol + rtol |x|`` in the ``solver``'s norm: optimistix's
+    Cauchy test, for the parameters or the residuals."""
+    return solver.norm(jnp.abs(diff) / (solver.atol + solver.rtol * jnp.abs(x))) < 1
+
+
 class LevenbergMarquardt(optx.LevenbergMarquardt):
     """optimistix's Levenberg-Marquardt, which also stops when an accepted step moves the
     parameters by less than the tolerance and the loss by no more than the rounding floor of
@@ -130,7 +136,7 @@ class LevenbergMarquardt(optx.LevenbergMarquardt):
     def step(self, fn, y, args, options, state, tags):
         y_new, new_state, aux = super().step(fn, y, args, options, state, tags)
         accepted = new_state.num_accepted_steps > state.num_accepted_steps
-        moved = self.norm(jnp.abs(y_new - y) / (self.atol + self.rtol * jnp.abs(y_new))) < 1
+        moved = within_tolerance(self, y_new - y, y_new)
         loss_change = 0.5 * jnp.abs(jnp.sum(jnp.square(new_state.f_info.residual))
                                     - jnp.sum(jnp.square(state.f_info.residual)))
         at_floor = accepted & ~state.first_step & moved & (loss_change <= self.search.floor)
@@ -220,9 +226,9 @@ class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
             info = optx.FunctionInfo.EvalGradHessian(loss_eval, grad, lx.MatrixLinearOperator(hessian))
             descent_state = self.descent.query(state.y_eval, info, state.descent_state)
             # optimistix's Cauchy test (both moved by less than the tolerances), or the rounding floor
-            moved = self.small(state.y_eval - y, state.y_eval)
+            moved = within_tolerance(self, state.y_eval - y, state.y_eval)
             at_floor = ~state.first_step & (jnp.abs(loss_eval - state.loss) <= self.search.floor)
-            stop = moved & (self.small(r_eval - state.residual, r_eval) | at_floor)
+            stop = moved & (within_tolerance(self, r_eval - state.residual, r_eval) | at_floor)
             return state.y_eval, loss_eval, r_eval, full_grad, descent_state, stop
 
         def rejected(_):
@@ -234,10 +240,6 @@ class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         state = _NormalState(jnp.array(False), y + y_descent, search_state, loss, residual, full_grad, descent_state,
                              terminate, result)
         return y, state, None
-
-    def small(self, diff, x):
-        """Whether ``diff`` is below ``atol + rtol |x|`` in :attr:`norm`."""
-        return self.norm(jnp.abs(diff) / (self.atol + self.rtol * jnp.abs(x))) < 1
 
     def terminate(self, fn, y, args, options, state, tags):
         return state.terminate, state.result
