@@ -5,7 +5,9 @@ solver's libraries, traces its Python and lowers it before it can look the machi
 When :func:`enable` d (the command line does, through :func:`enable_caches`), each stage of the
 fit wrapped by :func:`kept` is compiled the first time it runs on a shape and its executable
 saved in ``<cache>/programs`` (:mod:`jax.experimental.serialize_executable`); a later process
-loads the executable: no tracing, no lowering, no compiling.
+loads the executable: no tracing, no lowering, no compiling. A command line run also
+:func:`prefetch` es: it loads, in a background thread, the programs the last run of the same
+command ran, while it imports the rest of pbrfit and reads its images.
 
 A program is keyed by its stage, its static options, the shapes and dtypes of its arguments,
 JAX's and jaxlib's versions, the device, this machine's CPU features (machine code is the
@@ -18,6 +20,7 @@ This module imports no other part of pbrfit.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import functools
 import hashlib
@@ -28,10 +31,14 @@ import threading
 import numpy as np
 
 __all__ = ["PROGRAM_SUFFIX", "cache_dir", "disable", "enable", "enable_caches", "forget_loaded", "kept", "padded_size",
-           "padded_rows"]
+           "padded_rows", "prefetch", "remember"]
 
 _DIR: str | None = None
 _LOADED: dict[str, object] = {}
+_AHEAD: dict[str, concurrent.futures.Future] = {}     # programs the prefetch loads, by key
+_RAN: list[str] = []                                # the keys run since the prefetch, in order
+_TAKEN: set[str] = set()                            # ... of which the prefetch had loaded
+_PREFETCH: list = []                                # (tag, keys read, stop event, thread) of a running prefetch
 
 
 def padded_size(n: int) -> int:
@@ -57,7 +64,7 @@ def enable(path: str) -> None:
     folder = os.path.join(path, "programs")
     os.makedirs(folder, exist_ok=True)
     if folder != _DIR:
-        _LOADED.clear()         # another folder: its own programs
+        forget_loaded()         # another folder: its own programs
     _DIR = folder
 
 
@@ -65,13 +72,76 @@ def disable() -> None:
     """Trace and compile as usual: no program is loaded or kept."""
     global _DIR
     _DIR = None
-    _LOADED.clear()
+    forget_loaded()
 
 
 def forget_loaded() -> None:
     """Drop the programs loaded in this process (the next call reads them from disk again, as
-    a new process would)."""
+    a new process would), stopping a :func:`prefetch`."""
+    _stop_prefetch()
     _LOADED.clear()
+
+
+def prefetch(tag: str) -> None:
+    """Load, in a background thread, the programs that the last process :func:`remember` ed
+    under ``tag`` (a command's name) ran, in the order it ran them, so that their loading
+    (XLA's executables: ~0.27 ms per KB, 0.23 s for a fit's five) overlaps what this process
+    does before it needs them. :func:`remember` then writes down which this one ran, for the
+    next. A program prefetched and not asked for (another image size, other options) costs only
+    its loading."""
+    if _DIR is None or _PREFETCH:
+        return
+    try:
+        with open(_order_file(tag)) as f:
+            keys = [k for k in f.read().split()     # a key is 40 hex digits: never a path elsewhere
+                    if len(k) == 40 and set(k) <= set("0123456789abcdef")
+                    and os.path.exists(os.path.join(_DIR, k + PROGRAM_SUFFIX))]
+    except OSError:
+        keys = []
+    ahead = {k: concurrent.futures.Future() for k in keys if k not in _LOADED}
+    stop = threading.Event()
+    import pickle  # noqa: F401  (here, not in the thread: an import there would hold up this one's)
+
+    from jax.experimental import serialize_executable  # noqa: F401
+
+    def load_all():
+        for key, future in ahead.items():
+            future.set_result(None if stop.is_set() else _load(key))
+
+    thread = threading.Thread(target=load_all, name="pbrfit-prefetch", daemon=True)
+    _AHEAD.update(ahead)
+    _RAN.clear()
+    _TAKEN.clear()
+    _PREFETCH.append((tag, keys, stop, thread))
+    thread.start()
+
+
+def remember() -> int:
+    """End a :func:`prefetch`: write down, for the next of the same tag, the programs this
+    process ran since (nothing when they are those it prefetched, or none ran). Returns how
+    many of them the prefetch had loaded."""
+    if not _PREFETCH:
+        return 0
+    tag, keys, _, _ = _PREFETCH[0]
+    ran = list(_RAN)
+    _stop_prefetch()
+    if _DIR is not None and ran and ran != keys:
+        _write_whole(_order_file(tag), lambda: "\n".join(ran).encode() + b"\n")
+    return len(_TAKEN)
+
+
+def _order_file(tag: str) -> str:
+    return os.path.join(_DIR, f"{tag}.order")
+
+
+def _stop_prefetch() -> None:
+    """Stop a running :func:`prefetch` (after the program it is loading: a thread still inside
+    XLA when the interpreter exits could meet a half torn-down runtime)."""
+    if _PREFETCH:
+        _, _, stop, thread = _PREFETCH.pop()
+        stop.set()
+        thread.join()
+    _AHEAD.clear()
 
 
 def cache_dir() -> str | None:
@@ -167,7 +237,16 @@ def kept(jitted, name: str):
                                   ).encode()).hexdigest()[:40]
         fn = _LOADED.get(key)
         if fn is None:
-            fn = _LOADED[key] = _load_or_compile(key, jitted, args, static)
+            ahead = _AHEAD.pop(key, None)
+            fn = ahead.result() if ahead is not None else None
+            if fn is not None:
+                _TAKEN.add(key)
+            else:
+                fn = _load(key)
+            if fn is None:
+                fn = _compile(key, jitted, args, static)
+            _LOADED[key] = fn
+            _RAN.append(key)
         return fn(*args)
 
     return call
@@ -195,31 +274,46 @@ def _without_persistent_cache():
         compilation_cache.reset_cache()
 
 
-def _load_or_compile(key, jitted, args, static):
-    """The compiled program of ``key``: read from its file (XLA's executable, serialised), or
-    compiled now and written there."""
+def _load(key):
+    """The compiled program of ``key`` read from its file (XLA's executable, serialised); None
+    when it is missing or damaged."""
     import pickle
 
     from jax.experimental import serialize_executable
-    path = os.path.join(_DIR, key + PROGRAM_SUFFIX)
     try:
-        with open(path, "rb") as f:
+        with open(os.path.join(_DIR, key + PROGRAM_SUFFIX), "rb") as f:
             blob, in_tree, out_tree, lapack = pickle.load(f)
         if lapack:
             _initialise_lapack()
         return serialize_executable.deserialize_and_load(blob, in_tree, out_tree)
-    except Exception:           # missing or damaged: compile it again
-        pass
+    except Exception:           # missing or damaged: compiled again
+        return None
+
+
+def _compile(key, jitted, args, static):
+    """The program of ``key`` compiled now, and written to its file."""
+    import pickle
+
+    from jax.experimental import serialize_executable
     with _COMPILING, _without_persistent_cache():
         compiled = jitted.lower(*args, **static).compile()
+    _write_whole(os.path.join(_DIR, key + PROGRAM_SUFFIX), lambda: pickle.dumps(
+        (*serialize_executable.serialize(compiled), "lapack" in compiled.as_text())))
+    return compiled
+
+
+def _write_whole(path: str, content) -> None:
+    """The bytes ``content()`` written to ``path`` atomically: a concurrent reader sees all of
+    them or none. An unwritable cache (or a program that cannot be serialised) only costs time."""
+    import pickle
+
     tmp = None
     try:
-        blob = pickle.dumps((*serialize_executable.serialize(compiled), "lapack" in compiled.as_text()))
+        blob = content()
         fd, tmp = tempfile.mkstemp(dir=_DIR, suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
             f.write(blob)
-        os.replace(tmp, path)   # atomic: a concurrent reader sees all of it or nothing
-    except (OSError, pickle.PicklingError, TypeError, ValueError):     # an unwritable cache only costs time
+        os.replace(tmp, path)
+    except (OSError, pickle.PicklingError, TypeError, ValueError):
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
-    return compiled

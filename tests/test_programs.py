@@ -47,6 +47,38 @@ def test_a_warm_process_runs_kept_programs_without_the_solver_libraries(tmp_path
     assert [code for (code, _), _ in runs[2:]] == [0, 0] and runs[3][0][1] == []
     for key in ("albedo", "metallic", "roughness", "f0", "f0_srgb", "stderr", "iterations", "converged"):
         assert first[key] == second[key] == runs[2][1][key] == runs[3][1][key], key
+    # each run wrote down the programs it ran, for the next one's prefetch (see below)
+    order = (tmp_path / "cache" / "programs" / "fit.order").read_text().split()
+    assert order and all((tmp_path / "cache" / "programs" / (k + PROGRAM_SUFFIX)).exists() for k in order)
+
+
+def test_a_new_run_loads_the_programs_the_last_one_ran_ahead_and_gives_its_answer(tmp_path, small_scene):
+    """pbrfit.aot.prefetch loads, in a background thread, the programs the last run of the
+    same command ran (0.23 s of a warm fit's executables, overlapping its imports and image
+    reading). Every program the fit runs comes from it, and the answer is the same; an order
+    file that names other things (a path, a missing program) is passed over."""
+    from pbrfit import aot as programs
+    image = render(Material.from_table("copper", 0.4), small_scene)
+    programs.disable()
+    traced = fit(image, small_scene)
+    programs.enable(str(tmp_path))
+    try:
+        programs.prefetch("test")                # nothing written down yet: nothing loaded ahead
+        first = fit(image, small_scene)
+        assert programs.remember() == 0
+        order = (tmp_path / "programs" / "test.order").read_text().split()
+        assert len(order) >= 4                  # terms, start, solver, evaluation
+        (tmp_path / "programs" / "test.order").write_text("\n".join(["../../elsewhere", "0" * 40, *order]))
+        programs.forget_loaded()                # as a new process would
+        programs.prefetch("test")
+        again = fit(image, small_scene)
+        assert programs.remember() == len(order)
+    finally:
+        programs.disable()
+    for result in (first, again):
+        assert np.allclose(result.f0, traced.f0, atol=1e-6)
+        assert result.material.roughness == pytest.approx(traced.material.roughness, abs=1e-6)
+        assert result.iterations == traced.iterations
 
 
 def test_a_damaged_program_is_compiled_again(tmp_path, small_scene):

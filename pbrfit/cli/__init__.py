@@ -60,11 +60,17 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 def _run(parser, args) -> int:
     try:
-        if args.command in _COMPILING:
-            from ..aot import enable_caches
-            enable_caches()
-        from . import commands
-        return getattr(commands, args.func)(args)
+        if args.command not in _COMPILING:
+            from . import commands
+            return getattr(commands, args.func)(args)
+        from .. import aot
+        aot.enable_caches()
+        aot.prefetch(args.command)      # the programs the last run ran, loaded while this one starts
+        try:
+            from . import commands
+            return getattr(commands, args.func)(args)
+        finally:
+            aot.remember()
     except InputError as e:
         if args.debug:
             raise
