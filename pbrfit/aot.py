@@ -41,13 +41,13 @@ _TAKEN: set[str] = set()                            # ... of which the prefetch 
 _PREFETCH: list = []                                # (tag, keys read, stop event, thread) of a running prefetch
 
 
-def padded_size(n: int) -> int:
+def padded_size(n: int, least: int = 256) -> int:
     """The number of samples a program is compiled for when it runs on ``n``: ``n`` rounded up
-    to one of eight sizes per octave (at most 12.5 % more), at least 256. The host pads its
+    to one of eight sizes per octave (at most 12.5 % more), at least ``least``. The host pads its
     samples to it (with samples that add nothing) and cuts the outputs back, so that another
     image size, sphere or mask mostly runs programs already compiled (or kept)."""
     step = 1 << max(0, int(n).bit_length() - 4)
-    return max(256, -(-int(n) // step) * step)
+    return max(least, -(-int(n) // step) * step)
 
 
 def padded_rows(x, size: int):

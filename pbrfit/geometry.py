@@ -27,9 +27,9 @@ from .tracing import register_pending
 register_pending()     # the scene and the material as pytrees, now that JAX is here (pbrfit.tracing)
 
 __all__ = ["Incidence", "LightArrays", "PixelGeometry", "camera_frame", "dot3", "incidence", "incidence_at",
-           "incidence_host", "incidence_kept", "led_falloff", "light_arrays", "pixel_geometry", "pixel_mean",
-           "principal_point", "safe_normalize", "subpixel_geometry", "surface_geometry", "traced_geometry",
-           "traced_lights"]
+           "incidence_host", "incidence_kept", "incidence_views", "led_falloff", "light_arrays", "pixel_geometry",
+           "pixel_mean", "principal_point", "safe_normalize", "stacked_lights", "subpixel_geometry",
+           "surface_geometry", "traced_geometry", "traced_lights"]
 
 
 class PixelGeometry(NamedTuple):
@@ -237,6 +237,51 @@ def incidence_host(normal, position, lights: LightArrays, view=None) -> Incidenc
     inc = incidence_kept(padded_rows(normal, size), padded_rows(position, size), lights,
                          None if view is None else padded_rows(view, size))
     return Incidence(*(np.asarray(x)[:n] for x in inc))
+
+
+def stacked_lights(per_view) -> LightArrays:
+    """The :class:`LightArrays` of several views (each of the same number of lights) stacked
+    along a first axis; where some views have an LED, the others' lights get its defaults
+    (axis ``(0, 0, -1)``, falloff 0: isotropic)."""
+    if any(la.axis is not None for la in per_view):
+        per_view = [la if la.axis is not None else la._replace(
+            axis=np.tile(np.asarray((0.0, 0.0, -1.0), la.vector.dtype), (len(la.vector), 1)),
+            falloff=np.zeros(len(la.vector), la.vector.dtype)) for la in per_view]
+    return jax.tree_util.tree_map(lambda *a: np.stack(a), *per_view)
+
+
+@jax.jit
+def _incidence_of_rows(normal, position, lights: LightArrays, view, rows) -> Incidence:
+    def take(x):
+        return None if x is None else x[rows]
+    return jax.vmap(incidence)(take(normal), take(position), lights, take(view))
+
+
+#: :func:`incidence_views`' program, kept between runs when the command line asks.
+incidence_rows_kept = kept(_incidence_of_rows, "geometry.incidence_views")
+
+
+def incidence_views(normal, position, lights: LightArrays, view=None, rows=None) -> Incidence:
+    """:func:`incidence` for each of ``V`` views at once, from one kept program: at the surface
+    points ``normal``, ``position`` ``(N, 3)`` (``view``: a pinhole camera's directions), or at
+    each view's ``rows`` of them (a list of ``V`` index arrays), under that view's lights
+    (``lights`` :func:`stacked_lights`, ``(V, L, ...)``). Returns NumPy arrays ``(V, M, L)``,
+    ``M`` being ``N`` or the most rows of any view (a view's rows past its own are padding).
+    A dense dataset's 96 views of 16k points: 39 ms, where a call per view and the
+    concatenation of their outputs took 64 ms. The views are padded (with dark ones) to one of
+    eight counts per octave, so that a held-out split mostly runs the program compiled."""
+    n_views = len(lights.vector)
+    count = len(normal) if rows is None else max(len(r) for r in rows)
+    size, views = padded_size(len(normal)), padded_size(n_views, least=1)
+    index = np.zeros((views, padded_size(count)), np.int32)
+    if rows is None:
+        index[:n_views, :count] = np.arange(count)
+    for v, r in enumerate(rows or ()):
+        index[v, :len(r)] = r
+    lights = jax.tree_util.tree_map(lambda x: padded_rows(x, views), lights)    # dark views: power 0
+    inc = incidence_rows_kept(padded_rows(normal, size), padded_rows(position, size), lights,
+                              None if view is None else padded_rows(view, size), index)
+    return Incidence(*(np.asarray(x)[:n_views, :count] for x in inc))
 
 
 def incidence_at(geom: PixelGeometry, idx, lights: LightArrays, program=incidence_host) -> Incidence:

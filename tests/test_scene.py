@@ -82,3 +82,36 @@ def test_scene_round_trips_through_json(tmp_path):
 
 # Invalid scene files (every field missing, mistyped, out of range, duplicated) and their exact
 # messages: test_catalogue.py.
+
+
+def test_the_incidence_of_many_views_at_once_is_each_views_own():
+    """pbrfit.geometry.incidence_views (one program for a dataset's views) gives what
+    incidence gives view by view: at every point or at each view's own rows, with views whose
+    lights differ in kind (an LED beside plain lights: the others get its isotropic defaults) and
+    a pinhole camera's view directions. Float32 on both sides; 1e-6 of values at most ~1
+    (radiance relative) is rounding."""
+    from pbrfit.geometry import incidence, incidence_views, light_arrays, stacked_lights
+    from pbrfit.scene import Light
+
+    scene = Scene.from_dict({"camera": {"width": 24, "projection": "perspective", "position": [0, 0, 5],
+                                        "fov": 30}, "lights": [{"type": "point", "position": [1, 2, 4], "intensity": 10.0}]})
+    geom = pixel_geometry(scene)
+    idx = np.flatnonzero(geom.mask)
+    normal, position, view = (x.reshape(-1, 3)[idx] for x in (geom.normal, geom.position, geom.view))
+    point = dict(type="point", intensity=12.0)
+    sun = dict(type="directional", irradiance=2.0)
+    per_view = [(Light(position=(1.0, 2.0, 4.0), **point), Light(direction=(0.0, 0.6, 0.8), **sun)),
+                (Light(position=(-2.0, 0.5, 3.0), axis=(0.447, 0.0, -0.894), falloff=2.0, **point),
+                 Light(position=(0.0, -2.0, 3.0), **point)),
+                (Light(direction=(0.6, 0.0, 0.8), **sun), Light(direction=(0.0, 0.0, 1.0), **sun))]
+    lights = [light_arrays(Scene(scene.camera, scene.sphere, ls)) for ls in per_view]
+    rng = np.random.default_rng(1)
+    rows = [np.sort(rng.choice(len(idx), size, replace=False)) for size in (len(idx) // 2, 7, len(idx) // 3)]
+    for chosen in (None, rows):
+        together = incidence_views(normal, position, stacked_lights(lights), view, chosen)
+        for v, la in enumerate(lights):
+            r = np.arange(len(idx)) if chosen is None else chosen[v]
+            alone = incidence(normal[r], position[r], la, view[r])
+            for a, b in zip(together, alone):
+                b = np.asarray(b)
+                np.testing.assert_allclose(a[v, :len(r)], b, rtol=1e-6, atol=1e-6 * max(1.0, np.abs(b).max()))

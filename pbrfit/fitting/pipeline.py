@@ -91,7 +91,9 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     an :class:`~pbrfit.geometry.Incidence` of ``(B, N, L)``, placed by ``lanes``."""
     dt = np.dtype(options.dtype)
     target, valid = np.asarray(target, dt), np.asarray(valid, dt)
-    unit = np.array([np.mean(t, where=(v > 0)[:, None]) if np.any(v > 0) else 1.0 for t, v in zip(target, valid)])
+    used = (valid > 0).astype(dt)       # each image's mean over its samples, by a matrix product (a masked
+    with np.errstate(divide="ignore", invalid="ignore"):           # mean took 32 ms of 1.77 M samples, this 4)
+        unit = np.matmul(used[:, None, :], target).sum((1, 2)) / (3 * used.sum(1))
     unit = np.where(np.isfinite(unit) & (unit > 0), unit, 1.0).astype(dt)
     inc = jax.tree_util.tree_map(lambda x: np.asarray(x, dt), inc)
     n = len(target)

@@ -45,7 +45,7 @@ from scipy import ndimage
 from ..choices import check
 from ..errors import InputError
 from ..fitting.options import PARAMETRISATIONS
-from ..geometry import Incidence, incidence_host
+from ..geometry import Incidence, incidence_views, stacked_lights
 from ..photos import Dataset, fit_dataset
 from ..photos.joint import fitted_pixels, padded_lights, relative_rms
 from ..result import FitResult
@@ -153,9 +153,8 @@ def view_incidence(scene: Scene, normal, position, lights_per_view, dtype: str =
     """The :class:`~pbrfit.geometry.Incidence` ``(B, V, L)`` of each view's lights (padded with
     dark ones to the most any view has) at the surface points ``normal``, ``position`` ``(B, 3)``."""
     n_lights = max(len(lights) for lights in lights_per_view)
-    incs = [incidence_host(normal, position, padded_lights(scene, view_lights, n_lights, dtype))
-            for view_lights in lights_per_view]
-    return Incidence(*(np.stack(parts, 1) for parts in zip(*incs)))
+    lights = stacked_lights([padded_lights(scene, view_lights, n_lights, dtype) for view_lights in lights_per_view])
+    return Incidence(*(np.ascontiguousarray(np.moveaxis(x, 0, 1)) for x in incidence_views(normal, position, lights)))
 
 
 def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schlick-ggx", scale: str = "exposure",

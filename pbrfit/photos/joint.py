@@ -23,7 +23,6 @@ import math
 import time
 from typing import Any, NamedTuple
 
-import jax
 import numpy as np
 
 from ..choices import MODELS, check
@@ -31,7 +30,7 @@ from ..errors import InputError
 from ..fitting import Options, check_finite, check_lit, check_usable, solve, to_result
 from ..fitting.diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, relative
 from ..fitting.uncertainty import TRADE_OFF_SE
-from ..geometry import Incidence, incidence_host, light_arrays, pixel_geometry, surface_geometry
+from ..geometry import Incidence, incidence_views, light_arrays, pixel_geometry, stacked_lights, surface_geometry
 from ..result import FitResult
 from ..scene import Light, Scene
 from ..shading import radiance_at
@@ -292,42 +291,58 @@ def padded_lights(scene: Scene, lights, count: int, dtype: str = "float32"):
 def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples: int | None = None,
                     dtype: str = "float32") -> DatasetSamples:
     """The :class:`DatasetSamples` of the views ``view_ids``: every usable pixel, or with
-    ``max_samples`` a subsample that keeps each image's brightest pixels."""
+    ``max_samples`` a subsample that keeps each image's brightest pixels. The incidence of all
+    views comes from one program call (:func:`~pbrfit.geometry.incidence_views`) and the
+    pixels are copied once, into the arrays returned (a call and copies per view took 0.24 s
+    of a dense fit's 96 images)."""
     scene = dataset.scene
     geom, idx = fitted_pixels(dataset, edge, dtype)
     normal, position = geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx]
     view_dir = None if geom.view is None else geom.view.reshape(-1, 3)[idx]     # a pinhole camera's
-    n_lights = max(len(dataset.views[v].lights) for v in view_ids)
+    views = [dataset.views[v] for v in view_ids]
+    n_lights = max(len(view.lights) for view in views)
     per_view = None if max_samples is None else max(1, max_samples // len(view_ids))
-    targets, weights, incs, rows_of, slices, clipped, names = [], [], [], [], [], [], []
-    first = 0
-    for v in view_ids:
-        view = dataset.views[v]
-        lights = padded_lights(scene, view.lights, n_lights, dtype)
-        t = view.image.pixels.reshape(-1, 3)[idx]
-        check_finite(t, np.ones(len(idx), bool), f"image {view.name}")
+    picks, clipped = [], []         # each view's rows of idx (None: all) and their weights
+    for view in views:
         c = view.image.clipped.ravel()[idx]
         w = (~c).astype(np.float32)
-        rows, sel = np.arange(len(idx)), slice(None)     # every pixel (views, no copies), or a subsample's
+        rows = None
         if per_view is not None and per_view < len(idx):
+            t = np.take(view.image.pixels.reshape(-1, 3), idx, axis=0)
+            check_finite(t, np.ones(len(idx), bool), f"image {view.name}")
             rows, w = _subsample(t, w, per_view)
-            sel = rows
-        inc = incidence_host(normal[sel], position[sel], lights, None if view_dir is None else view_dir[sel])
-        check_lit(inc, np.ones(len(w)), lights.power,
+        picks.append((rows, w))
+        clipped.append(int(c.sum()))
+    counts = [len(idx) if rows is None else len(rows) for rows, _ in picks]
+    ends = np.cumsum(counts)
+    slices = tuple(slice(int(e - n), int(e)) for e, n in zip(ends, counts))
+    target = np.empty((int(ends[-1]), 3), np.result_type(*(view.image.pixels for view in views)))
+    for view, (rows, _), sl in zip(views, picks, slices):
+        np.take(view.image.pixels.reshape(-1, 3), idx if rows is None else idx[rows], axis=0, out=target[sl])
+        if rows is None:
+            check_finite(target[sl], np.ones(len(idx), bool), f"image {view.name}")
+    lights = stacked_lights([padded_lights(scene, view.lights, n_lights, dtype) for view in views])
+    every = all(rows is None for rows, _ in picks)
+    inc = incidence_views(normal, position, lights, view_dir, None if every else [rows for rows, _ in picks])
+    for v, (view, sl) in enumerate(zip(views, slices)):
+        check_lit(Incidence(*(x[v, :counts[v]] for x in inc)), np.ones(counts[v]), lights.power[v],
                   f"{dataset.source}: no light of {view.name} reaches a visible pixel of the sphere (each is "
                   "behind it or has zero power): nothing to fit; fix its lights or leave the image out")
-        targets.append(t[sel])
-        weights.append(w)
-        incs.append(inc)
-        rows_of.append(rows)
-        slices.append(slice(first, first + len(rows)))
-        first += len(rows)
-        clipped.append(int(c.sum()))
-        names.append(view.name)
-    inc = jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(x) for x in a]), *incs)
-    rows = np.concatenate(rows_of)
-    return DatasetSamples(np.concatenate(targets), np.concatenate(weights), inc, normal[rows], tuple(names),
-                          tuple(slices), tuple(clipped), position[rows], None if view_dir is None else view_dir[rows])
+    if every:       # (V, N, L) as the samples' (V N, L)
+        inc = Incidence(*(x.reshape((-1,) + x.shape[2:]) for x in inc))
+
+        def per_sample(x):      # the points' values for every view's samples
+            return None if x is None else np.tile(x, (len(views), 1))
+    else:
+        inc = Incidence(*(np.concatenate([x[v, :n] for v, n in enumerate(counts)]) for x in inc))
+        rows = np.concatenate([rows for rows, _ in picks])
+
+        def per_sample(x):
+            return None if x is None else x[rows]
+    weight = np.concatenate([w for _, w in picks])
+    names = tuple(view.name for view in views)
+    return DatasetSamples(target, weight, inc, per_sample(normal), names, slices, tuple(clipped),
+                          per_sample(position), per_sample(view_dir))
 
 
 def _subsample(target, weight, count):
@@ -335,7 +350,7 @@ def _subsample(target, weight, count):
     specular peaks are; those above the :data:`PEAK_QUANTILE` of brightness, at most half of
     ``count``), and a regular subset of the rest whose weights stand for the pixels between
     them (a weight multiplies a residual, so ``sqrt`` of the pixels each stands for)."""
-    brightness = np.where(weight > 0, target.mean(-1), -np.inf)
+    brightness = _brightness(target, weight)
     n_peak = min(count // 2, int(np.ceil((1 - PEAK_QUANTILE) * np.count_nonzero(weight > 0))))
     ranked = np.argsort(brightness)
     peak = np.zeros(len(target), bool)
@@ -349,11 +364,18 @@ def _subsample(target, weight, count):
     return rows[order], w[order]
 
 
+def _brightness(target, weight):
+    """Each sample's mean over the colour channels, -inf where its weight is 0, in the target's
+    dtype (NumPy's mean over a last axis of 3 took 46 ms of 1.57 M samples; a matrix-vector
+    product takes 4)."""
+    return np.where(weight > 0, target @ np.full(3, 1 / 3, target.dtype), target.dtype.type(-np.inf))
+
+
 def _start_samples(train: DatasetSamples) -> np.ndarray:
     """Where the profile start looks: a regular subset of the samples and the brightest ones
     (a shiny sphere's highlights are a few pixels wide: a regular subset alone misses them)."""
     n = len(train.target)
-    brightness = np.where(train.weight > 0, train.target.mean(-1), -np.inf)
+    brightness = _brightness(train.target, train.weight)
     count = min(START_SAMPLES // 4, n)
     brightest = np.argpartition(brightness, n - count)[n - count:]
     grid = np.arange(0, n, max(1, n // (START_SAMPLES - len(brightest))))
@@ -377,15 +399,26 @@ def relative_rms(pred, target, valid) -> float:
 
 
 def _image_rows(samples: DatasetSamples, residual, role, references=None) -> list[dict[str, Any]]:
+    """One row per image: its pixels, clipped pixels, RMS residual and relative RMS residual
+    (:func:`relative_rms`; and each reference's), as sums over each image's slice of the
+    samples (selecting each image's used pixels took 0.12 s of a dense fit)."""
+    used = (samples.weight > 0).astype(np.float64)
+    w2 = np.square(samples.weight, dtype=np.float64)
+
+    def total(a, weight, sl):   # sum of weight * a^2 over the slice's samples and channels
+        return float(np.einsum("ni,ni,n->", a[sl], a[sl], weight[sl]))
+
     rows = []
     for name, sl, n_clipped in zip(samples.views, samples.slices, samples.clipped):
-        t, w, r = samples.target[sl], samples.weight[sl], residual[sl]
-        used = w > 0
-        row = {"file": name, "role": role, "pixels": int(used.sum()), "clipped": n_clipped,
-               "rms": float(np.sqrt(np.mean(np.square(r[used])))) if used.any() else None,
-               "relative_rms": relative_rms(r + t, t, w)}
-        if references is not None:
-            for key, pred in references.items():
-                row[f"{key}_relative_rms"] = relative_rms(pred[sl], t, w)
+        count = int(np.count_nonzero(used[sl]))
+        den = total(samples.target, w2, sl)
+
+        def relative(diff):
+            return float(np.sqrt(total(diff, w2, sl) / den)) if den > 0 else float("nan")
+        row = {"file": name, "role": role, "pixels": count, "clipped": n_clipped,
+               "rms": float(np.sqrt(total(residual, used, sl) / (3 * count))) if count else None,
+               "relative_rms": relative(residual)}
+        for key, pred in (references or {}).items():
+            row[f"{key}_relative_rms"] = relative(pred - samples.target)
         rows.append(row)
     return rows
