@@ -28,7 +28,7 @@ import numpy as np
 from ..choices import MODELS, check
 from ..errors import InputError
 from ..fitting import Options, check_finite, check_lit, check_usable, solve, to_result
-from ..fitting.diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, relative
+from ..fitting.diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit
 from ..fitting.uncertainty import TRADE_OFF_SE
 from ..geometry import Incidence, incidence_views, light_arrays, pixel_geometry, stacked_lights, surface_geometry
 from ..result import FitResult
@@ -135,11 +135,12 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
         candidates = {model: candidates[model]}
     chosen, why = _choose(candidates, held is not None, model)
     result = candidates[chosen]
-    extra = {"images": tuple(_image_rows(train, result.extra["train_residual"], "fit")), "holdout": None,
+    extra = {"images": tuple(_image_rows(train, result.extra["train_sums"], "fit")), "holdout": None,
              "samples": int(np.count_nonzero(train.weight))}
     if held is not None:
-        extra["images"] += tuple(_image_rows(held, result.extra["held_residual"], "held out",
-                                             result.extra["references"]))
+        refs = {key: _image_sums(held, pred - held.target) for key, pred in result.extra["references"].items()}
+        extra["images"] += tuple(_image_rows(held, _image_sums(held, result.extra["held_residual"]), "held out",
+                                             refs))
         extra["holdout"] = _holdout_report(held, result, holdout, seed)
     if len(candidates) > 1 or model == "auto":
         extra["model_choice"] = {"chosen": chosen, "why": why,
@@ -155,7 +156,9 @@ def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result) -> str 
     (:mod:`pbrfit.fitting.diagnosis`): the noise of each image from its own pixels. A fit whose
     solver did not converge is diagnosed too: wrong lights are where a solver wanders."""
     residual = result.extra["train_residual"]
-    rel = relative(residual, train.target, train.weight)
+    sums = result.extra["train_sums"]
+    den = sums.target.sum()
+    rel = float(np.sqrt(sums.weighted.sum() / den)) if den > 0 else 0.0
     if rel <= POOR_FIT:             # below the floor no image's noise makes it poor: skip estimating it
         return None
     on = pixel_geometry(dataset.scene).mask
@@ -199,12 +202,12 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
                                   stderr={**fit.stderr, "exposure": None},
                                   warnings=fit.warnings + _inherited(metallic.fit))
     train_residual = sol.residual * (1.0 if fixed_k is None else fixed_k)
-    used = train.weight > 0
-    n_res = 3 * int(used.sum())
-    rss = float(np.einsum("ni,ni,n->", train_residual, train_residual, np.square(train.weight, dtype=np.float64)))
+    sums = _image_sums(train, train_residual)
+    n_res = 3 * int(sums.count.sum())
+    rss = float(sums.weighted.sum())
     n_par = options.parametrisation.size + Options(model, **base).camera_scale.size
     score = {"bic": n_res * math.log(max(rss, 1e-300) / max(n_res, 1)) + n_par * math.log(max(n_res, 1))}
-    extra = {"train_residual": train_residual}
+    extra = {"train_residual": train_residual, "train_sums": sums}
     if held is not None:
         pred = radiance_at(held.incidence, fit.material, fit.geometry) * k
         extra["held_residual"] = pred - held.target
@@ -398,27 +401,39 @@ def relative_rms(pred, target, valid) -> float:
     return float(np.sqrt(np.sum(np.square(pred - target) * w) / den)) if den > 0 else float("nan")
 
 
-def _image_rows(samples: DatasetSamples, residual, role, references=None) -> list[dict[str, Any]]:
-    """One row per image: its pixels, clipped pixels, RMS residual and relative RMS residual
-    (:func:`relative_rms`; and each reference's), as sums over each image's slice of the
-    samples (selecting each image's used pixels took 0.12 s of a dense fit)."""
+class _Sums(NamedTuple):
+    """Sums over each image's samples (float64, one entry per image), for its report row."""
+    count: np.ndarray       # used samples (weight > 0)
+    used: np.ndarray        # residual^2 over them
+    weighted: np.ndarray    # weight^2 residual^2
+    target: np.ndarray      # weight^2 target^2
+
+
+def _image_sums(samples: DatasetSamples, residual) -> _Sums:
+    """The :class:`_Sums` of ``residual`` ``(N, 3)`` over each image's slice of ``samples``
+    (selecting each image's used pixels took 0.12 s of a dense fit's report)."""
     used = (samples.weight > 0).astype(np.float64)
     w2 = np.square(samples.weight, dtype=np.float64)
+    same = np.array_equal(used, w2)     # weights of 0 and 1: one sum serves both
 
     def total(a, weight, sl):   # sum of weight * a^2 over the slice's samples and channels
         return float(np.einsum("ni,ni,n->", a[sl], a[sl], weight[sl]))
+    out = []
+    for sl in samples.slices:
+        weighted = total(residual, w2, sl)
+        out.append((np.count_nonzero(used[sl]), weighted if same else total(residual, used, sl), weighted,
+                    total(samples.target, w2, sl)))
+    return _Sums(*(np.array(column, np.float64) for column in zip(*out)))
 
-    rows = []
-    for name, sl, n_clipped in zip(samples.views, samples.slices, samples.clipped):
-        count = int(np.count_nonzero(used[sl]))
-        den = total(samples.target, w2, sl)
 
-        def relative(diff):
-            return float(np.sqrt(total(diff, w2, sl) / den)) if den > 0 else float("nan")
-        row = {"file": name, "role": role, "pixels": count, "clipped": n_clipped,
-               "rms": float(np.sqrt(total(residual, used, sl) / (3 * count))) if count else None,
-               "relative_rms": relative(residual)}
-        for key, pred in (references or {}).items():
-            row[f"{key}_relative_rms"] = relative(pred - samples.target)
-        rows.append(row)
-    return rows
+def _image_rows(samples: DatasetSamples, sums: _Sums, role, references=None) -> list[dict[str, Any]]:
+    """One row per image: its pixels, clipped pixels, RMS residual and relative RMS residual
+    (as :func:`relative_rms`), from its :class:`_Sums` (and each reference's relative RMS)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rms = np.sqrt(sums.used / (3 * sums.count))
+        columns = {"relative_rms": np.where(sums.target > 0, np.sqrt(sums.weighted / sums.target), np.nan)}
+        for key, ref in (references or {}).items():
+            columns[f"{key}_relative_rms"] = np.where(ref.target > 0, np.sqrt(ref.weighted / ref.target), np.nan)
+    return [{"file": name, "role": role, "pixels": int(sums.count[k]), "clipped": n_clipped,
+             "rms": float(rms[k]) if sums.count[k] else None, **{c: float(v[k]) for c, v in columns.items()}}
+            for k, (name, n_clipped) in enumerate(zip(samples.views, samples.clipped))]
