@@ -14,7 +14,8 @@ model, batches and the command line, all measured in one run on this machine.
      NumPy version of the same model, finite-difference Jacobian, ftol = xtol = gtol = 1e-8,
      from the common start, and again from pbrfit's own start (so that the start is shared).
 
-   Printed: median wall time after compilation over repeated runs, the first call's time
+   Printed: median wall time after compilation (and two untimed calls) over repeated runs
+   (pbrfit.fit and the baseline in turn: :func:`interleaved`), the first call's time
    (compilation included), iterations (function evaluations for SciPy), the worst error in F0
    and roughness, and baseline / contender.
 2. **Cost model**: pbrfit.fit's time against image size (64..512) and the number of lights
@@ -29,7 +30,8 @@ model, batches and the command line, all measured in one run on this machine.
    (:func:`contenders.fit_stages`).
 3b. **A dense photograph set**: 96 images, every pixel of the sphere (~1.5 M samples), one
    directional light each: ``fit_dataset`` against SciPy's ``least_squares`` on the same
-   samples, each in a fresh process, with peak memory (:func:`contenders.dense_dataset`).
+   samples, each in a fresh process (pbrfit before and after SciPy), with peak memory
+   (:func:`contenders.dense_dataset`).
 4. **The command line**: ``pbrfit fit IMAGE`` as a new process, with an empty cache folder
    (cold: the fit's programs traced, compiled and kept) and again with the folder it filled
    (warm: the kept executables loaded, nothing traced or compiled); against a
@@ -70,6 +72,9 @@ from pbrfit.scene import Light, Scene  # noqa: E402
 from pbrfit.shading import shading_terms  # noqa: E402
 
 START = np.array([0.5, 0.5, 0.5, 0.5, 0.5])
+#: Timed calls of a contender that takes milliseconds (after WARMUP untimed ones): a median
+#: of many costs nothing next to SciPy's seconds.
+FAST_REPEATS, WARMUP = 15, 2
 TRUTH = pbrfit.Material.from_table("gold", 0.35)
 
 
@@ -103,18 +108,38 @@ def scipy_fit(target, inc, start):
 
 # --- helpers ----------------------------------------------------------------------------------
 
-def timed(fn, repeats):
-    """(first result, first call s, median s of ``repeats`` more calls; with none, the first
-    call's)."""
+def timed(fn, repeats, warmup=0):
+    """(first result, first call s, median s of ``repeats`` more calls after ``warmup`` untimed
+    ones; with none, the first call's). A compiled fit's second and third calls are still
+    slower than the rest (35-38 ms against 24-30 ms for one 256x256 fit here): a median of
+    three calls right after the first measured them rather than the fit."""
     t = time.perf_counter()
     first = fn()
     first_s = time.perf_counter() - t
+    for _ in range(warmup):
+        fn()
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t)
     return first, first_s, float(np.median(times)) if times else first_s
+
+
+def interleaved(fast, slow, rounds, per_round):
+    """Median seconds of ``fast`` (``per_round`` calls a round) and of ``slow`` (one call a
+    round) over ``rounds`` rounds, taken in turn: this machine's speed drifts by a third over
+    minutes, and two medians taken minutes apart measured the drift as much as the fits."""
+    fast_s, slow_s = [], []
+    for _ in range(rounds):
+        for _ in range(per_round):
+            t = time.perf_counter()
+            fast()
+            fast_s.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        slow()
+        slow_s.append(time.perf_counter() - t)
+    return float(np.median(fast_s)), float(np.median(slow_s))
 
 
 def errors(p, material=TRUTH):
@@ -169,7 +194,15 @@ def single_fit(repeats, adam_budget):
     target = image.reshape(-1, 3)[idx]
     rows = []
 
-    res, first_s, median_s = timed(lambda: pbrfit.fit(image, scene), repeats)
+    def ours():
+        return pbrfit.fit(image, scene)
+
+    def baseline():
+        return scipy_fit(target, inc, START)
+    res, first_s, _ = timed(ours, 0, WARMUP)
+    (x, nfev), base_first_s, _ = timed(baseline, 0)
+    rounds = max(2, repeats // 2)           # pbrfit.fit and the baseline measured in turn
+    median_s, base_s = interleaved(ours, baseline, rounds, -(-FAST_REPEATS // rounds))
     p = np.array([*res.material.albedo, res.material.metallic, res.material.roughness])
     rows.append(dict(contender="pbrfit.fit", first_s=first_s, median_s=median_s, iterations=res.iterations,
                      converged=res.converged, **dict(zip(("f0_error", "roughness_error"), errors(p)))))
@@ -180,16 +213,17 @@ def single_fit(repeats, adam_budget):
     def lm():   # the solver alone: Levenberg-Marquardt with the active set of bounds
         return F.solve_bounded(START[None].astype(np.float32), *batch, model="metallic", geometry="schlick-ggx",
                                 scale="none", max_steps=256, rtol=np.float32(1e-4), atol=np.float32(1e-5))
-    out, first_s, median_s = timed(lm, repeats)
+    out, first_s, median_s = timed(lm, FAST_REPEATS, WARMUP)
     rows.append(dict(contender="pbrfit LM, common start", first_s=first_s, median_s=median_s,
                      iterations=int(out[3][0]), converged=int(out[2][0]) == 0,
                      **dict(zip(("f0_error", "roughness_error"), errors(out[0][0])))))
 
+    rows.append(dict(contender="scipy trf, common start (BASELINE)", first_s=base_first_s, median_s=base_s,
+                     iterations=int(nfev), converged=True, **dict(zip(("f0_error", "roughness_error"), errors(x)))))
     own_start = profile_start(batch)
-    for label, start in (("scipy trf, common start (BASELINE)", START), ("scipy trf, pbrfit's start", own_start)):
-        (x, nfev), first_s, median_s = timed(lambda: scipy_fit(target, inc, start), max(1, repeats // 2))
-        rows.append(dict(contender=label, first_s=first_s, median_s=median_s, iterations=int(nfev),
-                         converged=True, **dict(zip(("f0_error", "roughness_error"), errors(x)))))
+    (x, nfev), first_s, median_s = timed(lambda: scipy_fit(target, inc, own_start), max(1, repeats // 2))
+    rows.append(dict(contender="scipy trf, pbrfit's start", first_s=first_s, median_s=median_s, iterations=int(nfev),
+                     converged=True, **dict(zip(("f0_error", "roughness_error"), errors(x)))))
     base = rows[2]["median_s"]
     for r in rows:
         r["baseline_over_this"] = base / r["median_s"]
@@ -197,18 +231,18 @@ def single_fit(repeats, adam_budget):
     accuracies = sorted({1e-3, 1e-4, max(ours, 1e-7)}, reverse=True)
     adam = contenders.adam_contender(batch, errors, accuracies, budget_s=adam_budget)
     return dict(pixels=int(len(idx)), rows=rows, adam=adam, accuracies=accuracies,
-                stages=contenders.fit_stages(image, scene, repeats))
+                stages=contenders.fit_stages(image, scene, FAST_REPEATS))
 
 
 # --- 2. cost model ----------------------------------------------------------------------------
 
-def cost_model(sizes, lights, repeats):
+def cost_model(sizes, lights):
     """pbrfit.fit's median time and iterations per (image size, light count)."""
     out = []
     for size, n_lights in [(s, 3) for s in sizes] + [(sizes[1], n) for n in lights if n != 3]:
         scene = ring_scene(size, n_lights)
         image = pbrfit.render(TRUTH, scene)
-        res, first_s, median_s = timed(lambda: pbrfit.fit(image, scene), repeats)
+        res, first_s, median_s = timed(lambda: pbrfit.fit(image, scene), FAST_REPEATS, WARMUP)
         out.append(dict(size=size, lights=n_lights, pixels=res.n_pixels, work=res.n_pixels * n_lights,
                         iterations=res.iterations, first_s=first_s, median_s=median_s,
                         f0_error=float(np.abs(np.subtract(res.f0, TRUTH.f0)).max())))
@@ -287,12 +321,15 @@ def command_line():
         # as installed: Python's bytecode kept (pip writes it at install; an environment that
         # forbids writing it would have every run compile pbrfit's modules again, ~0.09 s)
         env.pop("PYTHONDONTWRITEBYTECODE", None)
-        for label in ("cold", "warm", "warm again", "warm, third"):
+        out["cold"], memory["cold"] = contenders.run_measured(cmd + ["fit", image], env)
+        bare = []       # a bare import jax after each warm run: the two measured in turn
+        for label in ("warm", "warm again", "warm, third"):
             out[label], memory[label] = contenders.run_measured(cmd + ["fit", image], env)
+            bare.append(contenders.run_measured([sys.executable, "-c", "import jax"], env))
         out["--help"], memory["--help"] = contenders.run_measured(cmd + ["--help"], env)
-        bare = contenders.start_up(env)
-    out["import jax"], memory["import jax"] = bare["seconds"], bare["peak_rss_gib"]
-    out["warm / import jax"] = float(np.median([out["warm"], out["warm again"], out["warm, third"]])) / bare["seconds"]
+    out["import jax"], memory["import jax"] = float(np.median([b[0] for b in bare])), max(b[1] for b in bare)
+    warm = float(np.median([out["warm"], out["warm again"], out["warm, third"]]))
+    out["warm / import jax"] = warm / out["import jax"]
     return out, memory
 
 
@@ -367,7 +404,7 @@ def main():
         f"{k} {v * 1e3:.1f}" for k, v in single["stages"].items()))
 
     print("\n2. cost model (pbrfit.fit, gold 0.35)")
-    report["cost"] = cost = cost_model(sizes, lights, max(2, repeats // 2))
+    report["cost"] = cost = cost_model(sizes, lights)
     report["cost_slope_ns_per_pixel_light_step"] = plot_cost(out_dir / "cost.png", cost) * 1e9
     report["flops"] = fl = flop_rate()
     print(f"  linear model: {report['cost_slope_ns_per_pixel_light_step']:.1f} ns per pixel x light x step")
@@ -390,6 +427,7 @@ def main():
             print(f"  {mode:<7} {r['samples']:>8} samples  {r['seconds']:7.2f} s  {r['steps']:>4} steps  "
                   f"F0 err {r['f0_error']:.1e}  rough err {r['roughness_error']:.1e}  "
                   f"peak {r['peak_rss_gib']:.2f} GiB (reading the set {r['read_s']:.1f} s, not counted)")
+        print("  pbrfit's runs before and after SciPy's: " + ", ".join(f"{x:.2f} s" for x in d["pbrfit"]["runs_s"]))
         print(f"  scipy / pbrfit = {d['scipy_over_pbrfit']:.1f} (pbrfit's first call, compilation included: "
               f"{d['pbrfit']['first_s']:.2f} s, {d['scipy_over_pbrfit_first']:.1f})")
 

@@ -8,11 +8,10 @@
   the sphere: about 1.5 M samples) fitted by ``pbrfit.photos.fit_dataset`` (least squares, the
   sphere and exposure known: SciPy's problem; the first call, compilation included, and a
   second) and by SciPy's ``least_squares`` on the same samples, each in a fresh process (peak
-  memory of each).
+  memory of each; pbrfit before and after SciPy).
 * :func:`fit_stages`: where one ``pbrfit.fit`` spends its time (each stage timed with its device
   work finished).
-* :func:`start_up`: a bare ``python -c "import jax"`` and a warm ``pbrfit fit IMAGE``, peak memory
-  of each.
+* :func:`run_measured`: a command's wall time and peak memory as a new process.
 """
 
 from __future__ import annotations
@@ -117,16 +116,23 @@ print(json.dumps(out))
 
 def dense_dataset(folder, here, size: int = 176, radius_px: float = 76.0, n_lights: int = 96):
     """pbrfit and SciPy on every pixel of a simulated 96-image set (written to ``folder``; 16-bit,
-    shot noise, known exposure and white balance), each in a fresh process."""
+    shot noise, known exposure and white balance), each in a fresh process; pbrfit before and
+    after SciPy (its time the mean of the two), so that the machine's drift over SciPy's half
+    minute weighs on both sides alike."""
     from pbrfit.synthetic import simulate_photos
 
     simulate_photos(folder, n_lights=n_lights, size=size, radius_px=radius_px, exposure=1.0, force=True)
     env = dict(os.environ, PBRFIT_CACHE_DIR="off")
-    out = {}
-    for mode in ("pbrfit", "scipy"):
+    runs = {"pbrfit": [], "scipy": []}
+    for mode in ("pbrfit", "scipy", "pbrfit"):
         proc = subprocess.run([sys.executable, "-c", _DENSE, mode, str(folder), str(here)], capture_output=True,
                               text=True, env=env, check=True)
-        out[mode] = json.loads(proc.stdout.strip().splitlines()[-1])
+        runs[mode].append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    out = {"scipy": runs["scipy"][0], "pbrfit": dict(runs["pbrfit"][0])}
+    ours = out["pbrfit"]
+    ours["runs_s"] = [r["seconds"] for r in runs["pbrfit"]]
+    ours["seconds"] = float(np.mean(ours["runs_s"]))
+    ours["peak_rss_gib"] = max(r["peak_rss_gib"] for r in runs["pbrfit"])
     out["scipy_over_pbrfit"] = out["scipy"]["seconds"] / out["pbrfit"]["seconds"]
     out["scipy_over_pbrfit_first"] = out["scipy"]["seconds"] / out["pbrfit"]["first_s"]
     return out
@@ -188,8 +194,3 @@ def run_measured(cmd, env) -> tuple[float, float]:
     seconds, gib = out.stdout.split()
     return float(seconds), float(gib)
 
-
-def start_up(env, repeats: int = 3) -> dict:
-    """A bare ``python -c "import jax"`` (median of ``repeats``) and its peak memory."""
-    runs = [run_measured([sys.executable, "-c", "import jax"], env) for _ in range(repeats)]
-    return {"seconds": float(np.median([r[0] for r in runs])), "peak_rss_gib": max(r[1] for r in runs)}

@@ -26,14 +26,14 @@ import benchmark  # noqa: E402
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true", help="sizes 64..256 and 1, 3, 8 lights, 2 repeats")
+    parser.add_argument("--quick", action="store_true", help="sizes 64..256 and 1, 3, 8 lights")
     parser.add_argument("--out", default=str(HERE / "results" / "cost"))
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     sizes, lights = ((64, 128, 256), (1, 3, 8)) if args.quick else ((64, 128, 256, 512), (1, 2, 3, 4, 8, 16))
     print("pbrfit.fit, gold roughness 0.35: median time per fit")
-    rows = benchmark.cost_model(sizes, lights, 2 if args.quick else 5)
+    rows = benchmark.cost_model(sizes, lights)
     slope = benchmark.plot_cost(out / "cost.png", rows, "pbrfit.fit: time per fit against the work")
     # how far the measured points are from the linear model (ratio measured / predicted)
     for r in rows:
