@@ -27,6 +27,24 @@ def test_householder_gives_r_and_qtb_of_lapack():
     assert np.allclose(sign * np.asarray(qtb), q0.T @ b, rtol=1e-4, atol=1e-5 * np.abs(q0.T @ b).max())
 
 
+@pytest.mark.parametrize("n", [5, 7, 10])
+def test_the_small_positive_definite_solve_is_numpys(n):
+    """spd_solve (Gauss-Jordan on the diagonal pivots, the damped steps' and the maps' solve)
+    against NumPy's float64 solve, for a vector and a matrix right-hand side (the maps invert
+    with it), on unit-diagonal systems of condition ~1e3 as the damped steps solve them: float32
+    loses ~cond * 1e-7 relative, so 1e-3 of the solution's size is rounding."""
+    from pbrfit.fitting.objective import spd_solve
+    rng = np.random.default_rng(n)
+    q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    a = q @ np.diag(np.geomspace(1.0, 1e-3, n)) @ q.T
+    a /= np.sqrt(np.outer(np.diag(a), np.diag(a)))
+    for b in (rng.normal(size=n), np.eye(n)):
+        x = np.asarray(spd_solve(jnp.asarray(a, jnp.float32), jnp.asarray(b, jnp.float32)))
+        want = np.linalg.solve(a, b)
+        assert x.shape == want.shape
+        assert np.abs(x - want).max() < 1e-3 * np.abs(want).max()
+
+
 @pytest.mark.parametrize("lam", [1e-6, 1.0, 1e4])
 def test_the_damped_step_is_the_regularised_least_squares_solution(lam):
     """[R; sqrt(lambda) I] d = [Q^T b; 0], what the solver's step solves, is the minimiser of

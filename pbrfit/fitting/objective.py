@@ -15,6 +15,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..geometry import pixel_mean
 from ..shading import radiance_from_terms
@@ -80,24 +81,19 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=GRAM_CHUNK):
 
 def spd_solve(a, b):
     """``x`` with ``a x = b`` for a small symmetric positive definite ``a`` (``(n, n)``; ``b``
-    ``(n,)`` or ``(n, k)``), by a Cholesky factorisation written out (n is 5 to 10) rather than
-    LAPACK's: a batched LAPACK call on CPU devices that share a thread pool can hang (see
-    :func:`pbrfit.fitting.solver.householder`); pivots are floored at 1e-30. The fit's damped
-    steps (:class:`pbrfit.fitting.solver.NormalDampedNewton`) and the maps' solve with it."""
+    ``(n,)`` or ``(n, k)``), by Gauss-Jordan elimination on its diagonal pivots (stable without
+    pivoting for such a matrix: each pivot is a diagonal entry of a positive definite Schur
+    complement, floored at 1e-30), written as whole-array steps rather than LAPACK's: a batched
+    LAPACK call on CPU devices that share a thread pool can hang (see
+    :func:`pbrfit.fitting.solver.householder`). A Cholesky written out entry by entry cost the
+    solver's program 22 of its 110 kernels, each compiled on its own. The fit's damped steps
+    (:class:`pbrfit.fitting.solver.NormalDampedNewton`) and the maps' solve with it."""
     n = a.shape[0]
-    low = jnp.zeros_like(a)
+    m = jnp.concatenate([a, b[:, None] if b.ndim == 1 else b], axis=1)
     for j in range(n):
-        d = jnp.sqrt(jnp.maximum(a[j, j] - low[j, :j] @ low[j, :j], 1e-30))
-        low = low.at[j, j].set(d)
-        for i in range(j + 1, n):
-            low = low.at[i, j].set((a[i, j] - low[i, :j] @ low[j, :j]) / d)
-    y = jnp.zeros_like(b)
-    for i in range(n):
-        y = y.at[i].set((b[i] - low[i, :i] @ y[:i]) / low[i, i])
-    x = jnp.zeros_like(b)
-    for i in reversed(range(n)):
-        x = x.at[i].set((y[i] - low[i + 1:, i] @ x[i + 1:]) / low[i, i])
-    return x
+        pivot = m[j] / jnp.maximum(m[j, j], 1e-30)
+        m = jnp.where(np.arange(n)[:, None] == j, pivot[None, :], m - m[:, j:j + 1] * pivot[None, :])
+    return m[:, n] if b.ndim == 1 else m[:, n:]
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
