@@ -30,8 +30,8 @@ import threading
 
 import numpy as np
 
-__all__ = ["PROGRAM_SUFFIX", "cache_dir", "disable", "enable", "enable_caches", "forget_loaded", "kept", "padded_size",
-           "padded_rows", "prefetch", "remember"]
+__all__ = ["PROGRAM_SUFFIX", "cache_dir", "disable", "enable", "enable_caches", "enabled", "forget_loaded", "kept",
+           "padded_size", "padded_rows", "prefetch", "remember"]
 
 _DIR: str | None = None
 _LOADED: dict[str, object] = {}
@@ -66,6 +66,11 @@ def enable(path: str) -> None:
     if folder != _DIR:
         forget_loaded()         # another folder: its own programs
     _DIR = folder
+
+
+def enabled() -> bool:
+    """Whether programs are kept and loaded (:func:`enable`)."""
+    return _DIR is not None
 
 
 def disable() -> None:

@@ -93,8 +93,8 @@ def test_the_incidence_of_many_views_at_once_is_each_views_own():
     from pbrfit.geometry import incidence, incidence_views, light_arrays, stacked_lights
     from pbrfit.scene import Light
 
-    scene = Scene.from_dict({"camera": {"width": 24, "projection": "perspective", "position": [0, 0, 5],
-                                        "fov": 30}, "lights": [{"type": "point", "position": [1, 2, 4], "intensity": 10.0}]})
+    scene = Scene.from_dict({"camera": {"width": 24, "projection": "perspective", "position": [0, 0, 5], "fov": 30},
+                             "lights": [{"type": "point", "position": [1, 2, 4], "intensity": 10.0}]})
     geom = pixel_geometry(scene)
     idx = np.flatnonzero(geom.mask)
     normal, position, view = (x.reshape(-1, 3)[idx] for x in (geom.normal, geom.position, geom.view))

@@ -2,25 +2,50 @@
 the active set runs, and what the scheduler runs in segments.
 
 The solver itself is :mod:`pbrfit.fitting.solver` (optimistix, adapted), imported only when
-this is traced.
+this is traced (:func:`import_solver_ahead` starts that import early).
 """
 
 from __future__ import annotations
 
 import functools
+import sys
+import threading
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import aot
 from .objective import normal_equations, residuals
 
-__all__ = ["LOSS_FLOOR", "levenberg_marquardt"]
+__all__ = ["LOSS_FLOOR", "import_solver_ahead", "levenberg_marquardt"]
 
 #: Rounding noise of the float32 loss, per residual, in units of the image's mean squared: a
 #: highlight 100x the mean carries ~1e-5 of rounding, so two evaluations of the same optimum
 #: can differ by this much.
 LOSS_FLOOR = 1e-9
+
+
+def import_solver_ahead() -> None:
+    """Start importing the solver (optimistix and equinox: ~0.5 s) in a background thread,
+    when no fit has yet, so that the import overlaps the compilation of the stages before the
+    solver's: a process's first fit 2.43-2.56 -> 2.23-2.34 s (five interleaved pairs). Not
+    when programs are kept (:mod:`pbrfit.aot`): a warm command line runs the kept solver and
+    never imports them."""
+    if __package__ + ".solver" in sys.modules or aot.enabled() or _AHEAD:
+        return
+    _AHEAD.append(threading.Thread(target=_import_solver, name="pbrfit-import-solver", daemon=True))
+    _AHEAD[0].start()
+
+
+_AHEAD: list[threading.Thread] = []
+
+
+def _import_solver() -> None:
+    try:
+        from . import solver  # noqa: F401
+    except BaseException:       # (the interpreter exiting meanwhile): the trace imports it again
+        pass
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale", "max_steps", "jac", "descent"))

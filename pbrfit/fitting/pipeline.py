@@ -30,6 +30,7 @@ from ..geometry import Incidence
 from ..report import warning_text
 from ..result import FitResult, Stop
 from .diagnosis import f82_caveat
+from .lm import import_solver_ahead
 from .options import Options
 from .robust import irls
 from .schedule import (
@@ -89,6 +90,7 @@ def first_samples(sol: Solution, m: int) -> Solution:
 def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: Lanes = Lanes()) -> list[Solution]:
     """The solver core over a batch: ``target`` ``(B, N, 3)``, ``valid`` ``(B, N)``, ``inc``
     an :class:`~pbrfit.geometry.Incidence` of ``(B, N, L)``, placed by ``lanes``."""
+    import_solver_ahead()
     dt = np.dtype(options.dtype)
     target, valid = np.asarray(target, dt), np.asarray(valid, dt)
     used = (valid > 0).astype(dt)       # each image's mean over its samples, by a matrix product (a masked
