@@ -162,7 +162,8 @@ def check_usable(target, weight, name: str = "the image") -> None:
     if weight.sum() < MIN_PIXELS:
         raise InputError(f"only {int(weight.sum())} sphere pixels are usable (clipped or masked out); "
                          "use a darker exposure or a larger mask")
-    if not np.any((target > 0) & (weight > 0)[:, None]):
+    positive = (target[:, 0] > 0) | (target[:, 1] > 0) | (target[:, 2] > 0)     # (by column: 2x faster)
+    if not np.any(positive & (weight > 0)):
         raise InputError(f"{name} is black on every usable sphere pixel: nothing to fit; check the exposure "
                          "and the lights")
 

@@ -219,10 +219,13 @@ def pad_samples(items, n_samples: int, lanes: int):
     last chunk runs the same compiled lanes. Returns stacked ``target``, ``weight``,
     ``incidence`` with the batch axis first."""
     padded = list(items) + [items[-1]] * (lanes - len(items))
-    target = np.stack([padded_rows(t, n_samples) for t, _, _ in padded])
-    weight = np.stack([padded_rows(w, n_samples) for _, w, _ in padded])
+
+    def stacked(rows):          # a batch of one: its array with a batch axis, not a copy of it
+        return rows[0][None] if len(rows) == 1 else np.stack(rows)
+    target = stacked([padded_rows(t, n_samples) for t, _, _ in padded])
+    weight = stacked([padded_rows(w, n_samples) for _, w, _ in padded])
     rays = len(padded[0][2].n_dot_l) // len(padded[0][0])      # supersampled: rays per pixel
-    inc = jax.tree_util.tree_map(lambda *a: np.stack([padded_rows(x, n_samples * rays) for x in a]),
+    inc = jax.tree_util.tree_map(lambda *a: stacked([padded_rows(x, n_samples * rays) for x in a]),
                                  *[i for _, _, i in padded])
     return target, weight, inc
 
