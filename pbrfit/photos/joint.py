@@ -201,7 +201,7 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
         fit = dataclasses.replace(fit, exposure=exposure, white_balance=wb, scale_from="metallic fit",
                                   stderr={**fit.stderr, "exposure": None},
                                   warnings=fit.warnings + _inherited(metallic.fit))
-    train_residual = sol.residual * (1.0 if fixed_k is None else fixed_k)
+    train_residual = sol.residual if fixed_k is None else sol.residual * fixed_k
     sums = _image_sums(train, train_residual)
     n_res = 3 * int(sums.count.sum())
     rss = float(sums.weighted.sum())
