@@ -38,7 +38,7 @@ _LOADED: dict[str, object] = {}
 _AHEAD: dict[str, concurrent.futures.Future] = {}     # programs the prefetch loads, by key
 _RAN: list[str] = []                                # the keys run since the prefetch, in order
 _TAKEN: set[str] = set()                            # ... of which the prefetch had loaded
-_PREFETCH: list = []                                # (tag, keys read, stop event, thread) of a running prefetch
+_PREFETCH: list = []                                # (tag, keys read, stop event, threads) of a running prefetch
 
 
 def padded_size(n: int, least: int = 256) -> int:
@@ -88,7 +88,7 @@ def forget_loaded() -> None:
 
 
 def prefetch(tag: str) -> None:
-    """Load, in a background thread, the programs that the last process :func:`remember` ed
+    """Load, in background threads, the programs that the last process :func:`remember` ed
     under ``tag`` (a command's name) ran, in the order it ran them, so that their loading
     (XLA's executables: ~0.27 ms per KB, 0.23 s for a fit's five) overlaps what this process
     does before it needs them. :func:`remember` then writes down which this one ran, for the
@@ -109,16 +109,22 @@ def prefetch(tag: str) -> None:
 
     from jax.experimental import serialize_executable  # noqa: F401
 
-    def load_all():
-        for key, future in ahead.items():
-            future.set_result(None if stop.is_set() else _load(key))
+    def load_all(part):
+        for key in part:
+            ahead[key].set_result(None if stop.is_set() else _load(key))
 
-    thread = threading.Thread(target=load_all, name="pbrfit-prefetch", daemon=True)
+    # the largest (the solver's, half of the bytes) in a thread of its own, the rest in order in
+    # another: a warm fit's main() 0.248 -> 0.231 s (medians of eight interleaved pairs)
+    order = list(ahead)
+    largest = max(order, key=_file_size, default=None)
+    parts = [part for part in ([largest], [k for k in order if k != largest]) if part and part != [None]]
+    threads = [threading.Thread(target=load_all, args=(part,), name="pbrfit-prefetch", daemon=True) for part in parts]
     _AHEAD.update(ahead)
     _RAN.clear()
     _TAKEN.clear()
-    _PREFETCH.append((tag, keys, stop, thread))
-    thread.start()
+    _PREFETCH.append((tag, keys, stop, threads))
+    for thread in threads:
+        thread.start()
 
 
 def remember() -> int:
@@ -135,6 +141,13 @@ def remember() -> int:
     return len(_TAKEN)
 
 
+def _file_size(key: str) -> int:
+    try:
+        return os.path.getsize(os.path.join(_DIR, key + PROGRAM_SUFFIX))
+    except OSError:             # gone meanwhile: its load finds out
+        return 0
+
+
 def _order_file(tag: str) -> str:
     return os.path.join(_DIR, f"{tag}.order")
 
@@ -143,9 +156,10 @@ def _stop_prefetch() -> None:
     """Stop a running :func:`prefetch` (after the program it is loading: a thread still inside
     XLA when the interpreter exits could meet a half torn-down runtime)."""
     if _PREFETCH:
-        _, _, stop, thread = _PREFETCH.pop()
+        _, _, stop, threads = _PREFETCH.pop()
         stop.set()
-        thread.join()
+        for thread in threads:
+            thread.join()
     _AHEAD.clear()
 
 
