@@ -3,8 +3,8 @@ against the alternatives it could have taken, each from pbrfit's own profile sta
 samples, with the same tolerances and active set of bounds:
 
 - **normal equations** (pbrfit): ``J^T J`` and ``J^T r`` summed from the Jacobian's tangents
-  when a point is accepted (never the Jacobian held whole), each trial step a Cholesky solve of
-  a ``P x P`` system, a trial point one pass of the residuals;
+  when a point is accepted (never the Jacobian held whole), each trial step a small solve of
+  a ``P x P`` system (Gauss-Jordan elimination), a trial point one pass of the residuals;
 - **QR once per accepted point**: optimistix's Gauss-Newton step (every trial point
   linearised), the Jacobian materialised and factorised by pbrfit.fitting.solver's Householder
   QR when a point is accepted, each trial step solved on the small ``R``;
@@ -60,7 +60,7 @@ def subsampled_then_polished(start, batch, every=4):
 #: choice -> (solve, runs after the first: the reverse-mode Jacobian, one backward pass per
 #: residual, takes about a minute per solve at 128x128 and is run once)
 CHOICES = {
-    "normal equations, Cholesky (pbrfit)": (lambda s, b: solve(s, b), None),
+    "normal equations (pbrfit)": (lambda s, b: solve(s, b), None),
     "QR once per accepted point": (lambda s, b: solve(s, b, descent="qr-once"), None),
     "optimistix's damped step (lineax QR per trial)": (lambda s, b: solve(s, b, descent="lineax-qr"), None),
     "reverse-mode Jacobian": (lambda s, b: solve(s, b, jac="bwd", descent="qr-once"), 0),

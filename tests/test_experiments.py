@@ -114,7 +114,7 @@ def test_solver_choices(tmp_path):
     run_quick("solver_choices", out)
     data = files(out)
     choices = {r["choice"] for r in data["rows"]}
-    assert len(choices) == 5 and "normal equations, Cholesky (pbrfit)" in choices
+    assert len(choices) == 5 and "normal equations (pbrfit)" in choices
     # every choice is compared at equal accuracy: each converges to the truth of its material
     for r in data["rows"]:
         assert r["converged"] and r["f0_error"] < 1e-4 and r["roughness_error"] < 1e-4, r

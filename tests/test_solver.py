@@ -64,8 +64,8 @@ def test_the_damped_step_is_the_regularised_least_squares_solution(lam):
 
 @pytest.mark.parametrize("lam", [1e-6, 1.0, 1e4])
 def test_the_normal_equations_step_is_the_regularised_least_squares_solution(lam):
-    """The default step, (J^T J + lambda I) d = -J^T r by an equilibrated Cholesky
-    factorisation in float32, is the same minimiser, columns of unlike size (1e-2 to 1e3: J^T J
+    """The default step, (J^T J + lambda I) d = -J^T r by equilibrated Gauss-Jordan
+    elimination in float32, is the same minimiser, columns of unlike size (1e-2 to 1e3: J^T J
     spans 10 orders of magnitude) and a held parameter included."""
     from pbrfit.fitting.solver import NormalDampedNewton, NormalEquations
 

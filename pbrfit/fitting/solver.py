@@ -153,7 +153,7 @@ class NormalEquations(eqx.Module):
 class NormalDampedNewton(optx.AbstractDescent):
     """The damped Newton (Levenberg-Marquardt) step from the normal equations: ``(J^T J +
     lambda I) d = -J^T r``, ``lambda`` the inverse of the trust region's size, each trial step a
-    Cholesky solve of an ``(n, n)`` system."""
+    solve of the equilibrated ``(n, n)`` system (:func:`~pbrfit.fitting.objective.spd_solve`)."""
 
     def init(self, y, f_info_struct):
         n = y.size
