@@ -327,7 +327,7 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
     lights = stacked_lights([padded_lights(scene, view.lights, n_lights, dtype) for view in views])
     every = all(rows is None for rows, _ in picks)
     inc = incidence_views(normal, position, lights, view_dir, None if every else [rows for rows, _ in picks])
-    for v, (view, sl) in enumerate(zip(views, slices)):
+    for v, view in enumerate(views):
         check_lit(Incidence(*(x[v, :counts[v]] for x in inc)), np.ones(counts[v]), lights.power[v],
                   f"{dataset.source}: no light of {view.name} reaches a visible pixel of the sphere (each is "
                   "behind it or has zero power): nothing to fit; fix its lights or leave the image out")
