@@ -95,6 +95,27 @@ def test_console_script_exit_code_and_debug(tmp_path):
     assert proc.returncode != 0 and "Traceback" in proc.stderr and "InputError" in proc.stderr
 
 
+def test_the_command_ends_at_once_with_its_output_whole(tmp_path, scene_file):
+    """The command's process ends by os._exit right after main (pbrfit.cli.entry: JAX's
+    teardown took 0.13-0.15 s of a warm fit): its exit code, every line it printed (a pipe, so
+    block-buffered) and each file it wrote must all be there, whole."""
+    exr, result, plot = tmp_path / "gold.exr", tmp_path / "gold.json", tmp_path / "fit.png"
+
+    def command(*argv):
+        return subprocess.run([sys.executable, "-m", "pbrfit.cli", *map(str, argv)], capture_output=True, text=True,
+                              timeout=600)
+    proc = command("render", "--material", "gold", "--roughness", "0.35", "--scene", scene_file, "-o", exr)
+    assert proc.returncode == 0, proc.stderr
+    assert np.array_equal(read_image(exr).pixels, render(Material.from_table("gold", 0.35), default_scene(64)))
+    proc = command("fit", exr, "--scene", scene_file, "--json", result, "--plot", plot)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.rstrip().endswith("converged") and "f0 (sRGB)" in proc.stdout
+    assert json.loads(result.read_text())["converged"] is True
+    assert read_image(plot).pixels.shape[0] > 100         # the PNG decodes: written to its end
+    proc = command("table", "--format", "nope")
+    assert proc.returncode == 2 and "usage" in proc.stderr
+
+
 def test_truncated_png_gives_exactly_one_line(tmp_path):
     # libpng prints its own complaint to the process's stderr; pbrfit's line is the only one.
     good = tmp_path / "g.png"

@@ -20,10 +20,33 @@ from ..errors import InputError, InputWarning
 from .common import EXIT_INPUT, EXIT_INTERNAL, EXIT_NOT_CONVERGED, EXIT_OK
 from .parser import build_parser
 
-__all__ = ["EXIT_INPUT", "EXIT_INTERNAL", "EXIT_NOT_CONVERGED", "EXIT_OK", "build_parser", "main"]
+__all__ = ["EXIT_INPUT", "EXIT_INTERNAL", "EXIT_NOT_CONVERGED", "EXIT_OK", "build_parser", "entry", "main"]
 
 #: The commands that compile programs, and so switch JAX's caches on first.
 _COMPILING = ("fit", "demo", "render", "calibrate-lights")
+
+
+def entry() -> None:
+    """The ``pbrfit`` command (and ``python -m pbrfit.cli``): :func:`main`, then, its output
+    flushed, the process ends at once (``os._exit``): tearing down JAX's runtime and Python's
+    modules took 0.13-0.15 s of a warm ``pbrfit fit`` (0.9 s in all), and the command has nothing
+    left to do by then: every file it writes is closed, and renamed into place, before
+    :func:`main` returns, and its background threads are joined."""
+    import os
+    try:
+        code = main()
+    except SystemExit as e:         # argparse's --help and usage errors
+        code = e.code
+    if not isinstance(code, int):
+        if code is not None:
+            print(code, file=sys.stderr)
+        code = 0 if code is None else 1
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):   # a reader gone (pbrfit table | head), or a stream closed
+            pass
+    os._exit(code)
 
 
 def main(argv=None) -> int:

@@ -1,7 +1,5 @@
 """``python -m pbrfit.cli``: the ``pbrfit`` command."""
 
-import sys
+from . import entry
 
-from . import main
-
-sys.exit(main())
+entry()
