@@ -115,9 +115,8 @@ def prefetch(tag: str) -> None:
 
     # the largest (the solver's, half of the bytes) in a thread of its own, the rest in order in
     # another: a warm fit's main() 0.248 -> 0.231 s (medians of eight interleaved pairs)
-    order = list(ahead)
-    largest = max(order, key=_file_size, default=None)
-    parts = [part for part in ([largest], [k for k in order if k != largest]) if part and part != [None]]
+    largest = max(ahead, key=_file_size, default=None)
+    parts = [part for part in ([largest] if ahead else [], [k for k in ahead if k != largest]) if part]
     threads = [threading.Thread(target=load_all, args=(part,), name="pbrfit-prefetch", daemon=True) for part in parts]
     _AHEAD.update(ahead)
     _RAN.clear()

@@ -26,9 +26,9 @@ from .tracing import register_pending
 
 register_pending()     # the scene and the material as pytrees, now that JAX is here (pbrfit.tracing)
 
-__all__ = ["Incidence", "LightArrays", "PixelGeometry", "camera_frame", "dot3", "incidence", "incidence_at",
-           "incidence_host", "incidence_kept", "incidence_views", "led_falloff", "light_arrays", "pixel_geometry",
-           "pixel_mean", "principal_point", "safe_normalize", "stacked_lights", "subpixel_geometry",
+__all__ = ["ISOTROPIC_AXIS", "Incidence", "LightArrays", "PixelGeometry", "camera_frame", "dot3", "incidence",
+           "incidence_at", "incidence_host", "incidence_kept", "incidence_views", "led_falloff", "light_arrays",
+           "pixel_geometry", "pixel_mean", "principal_point", "safe_normalize", "stacked_lights", "subpixel_geometry",
            "surface_geometry", "traced_geometry", "traced_lights"]
 
 
@@ -142,6 +142,10 @@ def pixel_mean(values, n_pixels: int):
     return jnp.mean(values.reshape(*values.shape[:-1], n_pixels, rays), -1)
 
 
+#: The axis a plain light gets beside an LED in :class:`LightArrays` (with falloff 0 it is unused).
+ISOTROPIC_AXIS = (0.0, 0.0, -1.0)
+
+
 def light_arrays(scene: Scene) -> LightArrays:
     """The scene's lights packed as :class:`LightArrays` (float32). The camera's exposure is
     folded into ``power`` (the image records ``2**exposure`` times the radiance, and radiance
@@ -153,7 +157,7 @@ def light_arrays(scene: Scene) -> LightArrays:
     is_point = np.asarray([l.type == "point" for l in scene.lights], np.float32)
     if all(l.axis is None for l in scene.lights):
         return LightArrays(np.asarray(vector, np.float32), power, is_point)
-    axis = np.asarray([(0.0, 0.0, -1.0) if l.axis is None else l.axis for l in scene.lights], np.float32)
+    axis = np.asarray([ISOTROPIC_AXIS if l.axis is None else l.axis for l in scene.lights], np.float32)
     falloff = np.asarray([0.0 if l.axis is None else l.falloff for l in scene.lights], np.float32)
     return LightArrays(np.asarray(vector, np.float32), power, is_point, axis, falloff)
 
@@ -241,11 +245,11 @@ def incidence_host(normal, position, lights: LightArrays, view=None) -> Incidenc
 
 def stacked_lights(per_view) -> LightArrays:
     """The :class:`LightArrays` of several views (each of the same number of lights) stacked
-    along a first axis; where some views have an LED, the others' lights get its defaults
-    (axis ``(0, 0, -1)``, falloff 0: isotropic)."""
+    along a first axis; where some views have an LED, the others' lights get the defaults
+    :func:`light_arrays` gives a plain light (:data:`ISOTROPIC_AXIS`, falloff 0)."""
     if any(la.axis is not None for la in per_view):
         per_view = [la if la.axis is not None else la._replace(
-            axis=np.tile(np.asarray((0.0, 0.0, -1.0), la.vector.dtype), (len(la.vector), 1)),
+            axis=np.tile(np.asarray(ISOTROPIC_AXIS, la.vector.dtype), (len(la.vector), 1)),
             falloff=np.zeros(len(la.vector), la.vector.dtype)) for la in per_view]
     return jax.tree_util.tree_map(lambda *a: np.stack(a), *per_view)
 
@@ -357,6 +361,6 @@ def traced_lights(scene: Scene) -> LightArrays:
     is_point = np.asarray([l.type == "point" for l in scene.lights], np.float32)
     if all(l.axis is None for l in scene.lights):
         return LightArrays(vector, power * gain, is_point)
-    axis = jnp.stack([jnp.asarray((0.0, 0.0, -1.0) if l.axis is None else l.axis) for l in scene.lights])
+    axis = jnp.stack([jnp.asarray(ISOTROPIC_AXIS if l.axis is None else l.axis) for l in scene.lights])
     falloff = jnp.stack([jnp.asarray(0.0 if l.axis is None else l.falloff) for l in scene.lights])
     return LightArrays(vector, power * gain, is_point, safe_normalize(axis), falloff)

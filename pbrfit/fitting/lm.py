@@ -32,13 +32,13 @@ def import_solver_ahead() -> None:
     solver's: a process's first fit 2.43-2.56 -> 2.23-2.34 s (five interleaved pairs). Not
     when programs are kept (:mod:`pbrfit.aot`): a warm command line runs the kept solver and
     never imports them."""
-    if __package__ + ".solver" in sys.modules or aot.enabled() or _AHEAD:
+    if __package__ + ".solver" in sys.modules or aot.enabled() or _IMPORTING:
         return
-    _AHEAD.append(threading.Thread(target=_import_solver, name="pbrfit-import-solver", daemon=True))
-    _AHEAD[0].start()
+    _IMPORTING.append(threading.Thread(target=_import_solver, name="pbrfit-import-solver", daemon=True))
+    _IMPORTING[0].start()
 
 
-_AHEAD: list[threading.Thread] = []
+_IMPORTING: list[threading.Thread] = []     # the one import thread, once started
 
 
 def _import_solver() -> None:

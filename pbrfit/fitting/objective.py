@@ -25,7 +25,8 @@ __all__ = ["GRAM_CHUNK", "evaluate", "normal_equations", "predict", "residuals",
 
 #: At most this many samples per part of :func:`normal_equations`, so that a dense set's
 #: Jacobian is never written and read whole: on 1.57 M samples parts of 2^14, 2^16, 2^18 and
-#: all of them took 80, 63, 41 and 146 ms.
+#: all of them took 80, 63, 41 and 146 ms when this was chosen (with today's products 29, 24,
+#: 23 ms for the parts; 2^17, 21 ms, is within noise).
 GRAM_CHUNK = 1 << 18
 
 
@@ -68,8 +69,9 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=GRAM_CHUNK):
         a = (part(target), part(weight), jax.tree_util.tree_map(lambda x: part(x, rays), terms))
         r, jt = jax.vmap(lambda e: jax.jvp(lambda y: residuals(y, a, model, geometry, scale), (q,), (e,)),
                          out_axes=(None, 0))(basis)
-        # products summed column by column: XLA's CPU dot of (P, 3N) by its transpose, or any
-        # reshape of the tangents' (P, 3, N) layout, costs several times the tangents themselves
+        # products summed column by column: XLA's CPU dot of the (P + 1, 3N) tangents and
+        # residual by their transpose compiles 0.23 s faster but runs 10-20 % slower on a single
+        # fit's samples and 50 % slower on a dense set's parts (22 -> 37 ms)
         cols = range(q.shape[0])
         sums = {(i, k): jnp.sum(jt[i] * jt[k]) for i in cols for k in cols if i <= k}
         jtj = jnp.stack([jnp.stack([sums[min(i, k), max(i, k)] for k in cols]) for i in cols])

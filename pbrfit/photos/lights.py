@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InputError
-from ..geometry import LightArrays, incidence, safe_normalize
+from ..geometry import ISOTROPIC_AXIS, LightArrays, incidence, safe_normalize
 from ..material import Material
 from ..scene import Scene, Sphere
 from ..shading import outgoing_radiance
@@ -119,7 +119,7 @@ def _given(lights, centre):
     dist = np.where(point, np.linalg.norm(to, axis=1), 0.0)
     if np.any(point & (dist < 1e-9)):
         raise InputError("--refine-lights: a point light sits at the object's centre; fix its position")
-    axis = np.array([l.axis if l.axis is not None else (0.0, 0.0, -1.0) for l in lights], np.float64)
+    axis = np.array([l.axis if l.axis is not None else ISOTROPIC_AXIS for l in lights], np.float64)
     falloff = np.array([l.falloff if l.axis is not None else 0.0 for l in lights], np.float64)
     return (to / np.linalg.norm(to, axis=1, keepdims=True), dist, np.array([l.power for l in lights], np.float64),
             point, axis, falloff)
