@@ -118,3 +118,54 @@ def test_normal_equations_are_those_of_the_jacobian(scale, supersample, chunk):
     r = np.asarray(residuals(q, args, "metallic", "schlick-ggx", scale), np.float64).ravel()
     assert np.allclose(np.asarray(jtj), jac.T @ jac, rtol=1e-5, atol=1e-5 * np.abs(jac.T @ jac).max())
     assert np.allclose(np.asarray(jtr), jac.T @ r, rtol=1e-5, atol=1e-5 * np.abs(jac.T @ r).max())
+
+
+@pytest.mark.parametrize("scale", ["none", "white-balance"])
+def test_the_gram_in_parts_is_that_of_the_jacobian(scale):
+    """A dense set's J^T J, summed from float32 parts of GRAM_PART samples (never the whole
+    Jacobian, and scaled by the image's unit squared), equals the float64 product of the
+    Jacobian's columns that a small set takes, to float32's rounding of a part's ~10^4 terms
+    (each entry scaled by its columns' norms: 3e-7 and 8e-7 measured, sqrt(10^4) x 6e-8 a
+    random walk's; a part left out or counted twice is off by ~0.1)."""
+    import pbrfit
+    from pbrfit.fitting.objective import GRAM_PART, evaluate, evaluate_gram
+    from pbrfit.fitting.uncertainty import gram, summed_gram
+
+    args = _fit_inputs(pbrfit.default_scene(128), pbrfit.Material.from_table("copper", 0.3))
+    assert args[0].shape[-1] >= 2 * GRAM_PART      # at least two parts
+    p, unit = jnp.asarray([0.9, 0.6, 0.4, 0.7, 0.45], jnp.float32), jnp.float32(2.5)
+    opts = dict(model="metallic", geometry="schlick-ggx", scale=scale)
+    parts = np.asarray(evaluate_gram(p, *args, unit, **opts)[2])
+    want = gram(evaluate(p, *args, unit, **opts)[2])
+    got = summed_gram(parts)
+    assert len(parts) >= args[0].shape[-1] // GRAM_PART and got.shape == (5 + 3 * (scale != "none"),) * 2
+    d = np.sqrt(np.diag(want))
+    assert np.abs((got - want) / np.outer(d, d)).max() < 1e-5
+
+
+@pytest.mark.parametrize("material, scale", [(("gold", 0.35), "none"), (("copper", 0.4), "white-balance")])
+def test_a_dense_fits_standard_errors_are_those_of_float64_products(material, scale, monkeypatch):
+    """A fit of more than GRAM_WHOLE samples takes J^T J from float32 parts: its standard errors
+    are within 1e-3 of those from the float64 products of its Jacobian (what a smaller fit
+    takes) where J^T J is well conditioned (gold, lights known: condition ~130), and equal
+    where it is not (copper under an unknown white balance, condition ~4e7: float32 parts there
+    were 100 % off, and the fit takes its Jacobian instead)."""
+    import pbrfit
+    from pbrfit.fitting import pipeline
+    from pbrfit.fitting.options import Options
+    from pbrfit.fitting.samples import coarse, image_samples
+
+    scene = pbrfit.default_scene(320)
+    s = image_samples(pbrfit.render(pbrfit.Material.from_table(*material), scene), scene)
+    assert len(s.target) > pipeline.GRAM_WHOLE
+    options = Options("metallic", scale=scale)
+
+    def errors():
+        sol = pipeline.solve(s.target, s.weight, s.incidence, coarse(len(s.target)), options)
+        se = pipeline.to_result(sol, options, n_clipped=0, seconds=0.0).stderr
+        return np.array([se["roughness"], *se["f0"], *se["albedo"], se["metallic"]], np.float64)
+    parts = errors()
+    monkeypatch.setattr(pipeline, "GRAM_WHOLE", len(s.target))
+    products = errors()
+    assert np.all(np.isfinite(parts)) and np.all(parts > 0)
+    assert np.allclose(parts, products, rtol=1e-3 if scale == "none" else 1e-9)

@@ -21,13 +21,17 @@ from ..geometry import pixel_mean
 from ..shading import radiance_from_terms
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
-__all__ = ["GRAM_CHUNK", "evaluate", "normal_equations", "predict", "residuals", "scaled_residuals", "spd_solve"]
+__all__ = ["GRAM_CHUNK", "GRAM_PART", "evaluate", "evaluate_gram", "normal_equations", "predict", "residuals",
+           "scaled_residuals", "spd_solve"]
 
 #: At most this many samples per part of :func:`normal_equations`, so that a dense set's
 #: Jacobian is never written and read whole: on 1.57 M samples parts of 2^14, 2^16, 2^18 and
 #: all of them took 80, 63, 41 and 146 ms when this was chosen (with today's products 29, 24,
 #: 23 ms for the parts; 2^17, 21 ms, is within noise).
 GRAM_CHUNK = 1 << 18
+#: Samples per part of :func:`evaluate_gram` (a part's float32 Jacobian, 7 x 3 x 4096, is 0.3 MB;
+#: a dense set's evaluation took 37-44 ms in parts of 2^12, 46-53 in parts of 2^16).
+GRAM_PART = 1 << 12
 
 
 def predict(p, terms, model, geometry, n_pixels=None):
@@ -106,21 +110,63 @@ def scaled_residuals(p, target, weight, terms, *, model, geometry, scale):
     return k, k[:, None] * pred - target
 
 
+def _explicit(p, logk, target, weight, terms, model, geometry):
+    """The weighted residuals ``(3, N)`` with the camera scale an explicit parameter ``log k``
+    (no closed form: what the covariance differentiates; ``logk`` empty when none is fitted)."""
+    kk = jnp.ones(3, p.dtype) if logk.shape[0] == 0 else jnp.broadcast_to(jnp.exp(logk), (3,))
+    return weight * (kk[:, None] * predict(p, terms, model, geometry, target.shape[-1]) - target)
+
+
+def _at_solution(p, target, weight, terms, model, geometry, scale):
+    """:func:`scaled_residuals`, ``q = (p, log k)`` (where the covariance is taken) and the
+    Jacobians of F0 and the diffuse colour in the parameters (each ``(3, P)``)."""
+    k, r = scaled_residuals(p, target, weight, terms, model=model, geometry=geometry, scale=scale)
+    q = jnp.concatenate([p, jnp.log(jnp.maximum(k[:CAMERA_SCALES[scale].size], 1e-30))])
+    d_f0, d_diffuse = jax.jacfwd(lambda pp: PARAMETRISATIONS[model].shading(pp)[:2])(p)
+    return k, r, q, d_f0, d_diffuse
+
+
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
 def evaluate(p, target, weight, terms, unit, *, model, geometry, scale):
     """:func:`scaled_residuals`, the Jacobian of the weighted residuals in the physical
-    parameters plus ``log k`` (what the covariance needs), and those of F0 and the diffuse
-    colour in the parameters (for their standard errors). The residuals, transposed to
-    ``(N, 3)``, and the Jacobian are multiplied by ``unit``: in the image's units when the
-    targets and terms were divided by it."""
-    k, r = scaled_residuals(p, target, weight, terms, model=model, geometry=geometry, scale=scale)
-    n_k = CAMERA_SCALES[scale].size
+    parameters plus ``log k`` (what the covariance needs; ``(3 N, Q)``, for the host to multiply
+    out in float64), and those of F0 and the diffuse colour in the parameters (for their standard
+    errors). The residuals, transposed to ``(N, 3)``, and the Jacobian are multiplied by
+    ``unit``: in the image's units when the targets and terms were divided by it."""
+    k, r, q, d_f0, d_diffuse = _at_solution(p, target, weight, terms, model, geometry, scale)
+    n_p = p.shape[0]
+    jac = jax.jacfwd(lambda y: _explicit(y[:n_p], y[n_p:], target, weight, terms, model, geometry).reshape(-1))(q)
+    return k, r.T * unit, jac * unit, d_f0, d_diffuse
 
-    def explicit(q):
-        pp, logk = q[:p.shape[0]], q[p.shape[0]:]
-        kk = jnp.ones(3) if n_k == 0 else jnp.broadcast_to(jnp.exp(logk), (3,))
-        return (weight * (kk[:, None] * predict(pp, terms, model, geometry, target.shape[-1]) - target)).reshape(-1)
 
-    q = jnp.concatenate([p, jnp.log(jnp.maximum(k[:n_k], 1e-30))])
-    d_f0, d_diffuse = jax.jacfwd(lambda pp: PARAMETRISATIONS[model].shading(pp)[:2])(p)     # each (3, P)
-    return k, r.T * unit, jax.jacfwd(explicit)(q) * unit, d_f0, d_diffuse
+@functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
+def evaluate_gram(p, target, weight, terms, unit, *, model, geometry, scale):
+    """:func:`evaluate` with ``J^T J`` in parts instead of the Jacobian, for sets of many
+    samples: ``(C, Q, Q)``, one float32 ``J^T J`` for each part of :data:`GRAM_PART` samples
+    (each part's ``(Q, 3 part)`` Jacobian formed and multiplied out while it is in the cache),
+    times ``unit^2``, for the host to sum in float64
+    (:func:`pbrfit.fitting.uncertainty.summed_gram`). A dense set's whole Jacobian (113 MB) was
+    written, copied and multiplied out on the host: 0.1 s of its 0.5 s fit. Float32 products
+    are enough where ``J^T J`` is well conditioned; where it is not, the host asks
+    :func:`evaluate` instead (:func:`pbrfit.fitting.uncertainty.float32_enough`). A single
+    image takes :func:`evaluate`: its Jacobian and the host's product cost less (1.7 + 1.5 ms
+    against 4.7 ms for one product of 160 k rows on the device), and the loop over parts costs
+    0.15 s more compilation."""
+    k, r, q, d_f0, d_diffuse = _at_solution(p, target, weight, terms, model, geometry, scale)
+    n_p, n = p.shape[0], target.shape[-1]
+    rays = jax.tree_util.tree_leaves(terms)[0].shape[-1] // n
+    size = n
+    while size > GRAM_PART and size % 2 == 0:
+        size //= 2
+    basis = jnp.eye(q.shape[0], dtype=q.dtype)
+
+    def part_gram(c):
+        def part(x, s=1):
+            return jax.lax.dynamic_slice_in_dim(x, c * size * s, size * s, axis=x.ndim - 1)
+        a = (part(target), part(weight), jax.tree_util.tree_map(lambda x: part(x, rays), terms))
+        jt = jax.vmap(lambda e: jax.jvp(lambda y: _explicit(y[:n_p], y[n_p:], *a, model, geometry), (q,), (e,))[1]
+                      )(basis).reshape(q.shape[0], -1)
+        return jt @ jt.T
+
+    gram = jax.lax.map(part_gram, jnp.arange(n // size)) * jnp.square(unit)
+    return k, r.T * unit, gram, d_f0, d_diffuse

@@ -36,20 +36,27 @@ from .robust import irls
 from .schedule import (
     Lanes,
     evaluate_batch,
+    evaluate_gram_batch,
     in_lanes,
     pad_samples,
     resident,
     shading_terms_batch,
     solve_bounded,
     start_batch,
+    take_rows,
 )
-from .uncertainty import standard_errors
+from .uncertainty import float32_enough, gram, standard_errors, summed_gram
+
+#: Fits of at most this many samples (a 256x256 image's sphere has 53 k) take the standard errors'
+#: ``J^T J`` from their Jacobian (:func:`~pbrfit.fitting.objective.evaluate`); of more (a dense
+#: photograph set), from float32 parts (:func:`~pbrfit.fitting.objective.evaluate_gram`).
+GRAM_WHOLE = 1 << 16
 
 #: Why a fit can end with non-finite parameters: the image and the lights disagree in scale.
 NON_FINITE = ("the fit produced non-finite parameters: the image and the scene's lights differ in brightness by "
               "more than float32 can fit; check camera.exposure (in stops) and the lights' intensities")
 
-__all__ = ["NON_FINITE", "Solution", "first_samples", "solve", "solve_batch", "to_result"]
+__all__ = ["GRAM_WHOLE", "NON_FINITE", "Solution", "first_samples", "solve", "solve_batch", "to_result"]
 
 
 class Solution(NamedTuple):
@@ -59,7 +66,7 @@ class Solution(NamedTuple):
     k: np.ndarray            # camera scale per channel (1 when not fitted)
     residual: np.ndarray     # (M, 3) unweighted k * render - image
     weight: np.ndarray       # (M,) final weights (0 = left out)
-    jac: np.ndarray          # Jacobian of the weighted residuals in (p, log k); padded samples' rows (zero) kept
+    jtj: np.ndarray          # float64 J^T J of the weighted residuals in (p, log k)
     cost: float              # weighted sum of squares, in the image's units squared
     result: int              # a pbrfit.result.Stop code
     steps: int
@@ -81,9 +88,7 @@ def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
 
 
 def first_samples(sol: Solution, m: int) -> Solution:
-    """``sol`` of padded samples cut back to the first ``m``: the fit's own. The Jacobian keeps
-    the padded samples' rows: their weight is 0, so they are zero and add nothing to ``J^T J``
-    (cutting them copied a dense set's 113 MB Jacobian)."""
+    """``sol`` of padded samples cut back to the first ``m``: the fit's own."""
     return sol._replace(residual=sol.residual[:m], weight=sol.weight[:m])
 
 
@@ -116,12 +121,22 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     else:
         p, cost, result, steps, weight = irls(solved, target, valid, terms, loss=options.loss,
                                               irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol)
-    k, r, jac, d_f0, d_diffuse = in_lanes(evaluate_batch, n, lanes, p.astype(dt), target, weight, terms, unit,
-                                          **opts)
+    args = (p.astype(dt), target, weight, terms, unit)
+    if target.shape[-1] <= GRAM_WHOLE:      # the Jacobian, multiplied out in float64 on the host
+        k, r, jac, d_f0, d_diffuse = in_lanes(evaluate_batch, n, lanes, *args, **opts)
+        jtj = [gram(j) for j in jac]
+    else:               # J^T J in float32 parts, summed in float64; in float64 where they are not enough
+        k, r, parts, d_f0, d_diffuse = in_lanes(evaluate_gram_batch, n, lanes, *args, **opts)
+        jtj = [summed_gram(g) for g in parts]
+        loose = np.array([i for i, g in enumerate(jtj) if not float32_enough(g)], int)
+        if len(loose):
+            jac = in_lanes(evaluate_batch, len(loose), lanes, *take_rows(loose, *args), **opts)[2]
+            for i, j in zip(loose, jac):
+                jtj[i] = gram(j)
     par = options.parametrisation
     k, weight = (np.asarray(x, np.float64) for x in (k, weight))
     return [Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], np.asarray(r[i], np.float64),
-                     weight[i], jac[i], float(cost[i]) * float(unit[i]) ** 2,
+                     weight[i], jtj[i], float(cost[i]) * float(unit[i]) ** 2,
                      int(result[i]), int(steps[i]), (d_f0[i], d_diffuse[i]))
             for i in range(len(p))]
 
@@ -137,7 +152,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     used = sol.weight > 0
     n_res = 3 * int(used.sum())
     rms = float(np.sqrt(np.einsum("ni,ni,n->", sol.residual, sol.residual, used.astype(np.float64)) / max(n_res, 1)))
-    stderr, correlations, warnings = standard_errors(options.layout, options.scale, p, sol.k, sol.jac, sol.cost,
+    stderr, correlations, warnings = standard_errors(options.layout, options.scale, p, sol.k, sol.jtj, sol.cost,
                                                      n_res, sol.d_shading)
     exposure, white_balance = options.camera_scale.report(sol.k)
     caveat = f82_caveat(incidence, sol.weight) if options.fresnel == "f82" and incidence is not None else None

@@ -22,13 +22,13 @@ from ..result import ACTIVE_SET_ROUNDS, Stop
 from ..shading import shading_terms
 from .active_set import next_round
 from .lm import levenberg_marquardt
-from .objective import evaluate, scaled_residuals
+from .objective import evaluate, evaluate_gram, scaled_residuals
 from .options import PARAMETRISATIONS
 from .start import coarse_start
 
-__all__ = ["LANES", "SEGMENT", "Lanes", "batched", "chunk_size", "evaluate_batch", "in_lanes", "in_threads",
-           "lm_batch", "pad_samples", "resident", "scaled_residuals_batch", "shading_terms_batch", "solve_bounded",
-           "start_batch", "take_rows"]
+__all__ = ["LANES", "SEGMENT", "Lanes", "batched", "chunk_size", "evaluate_batch", "evaluate_gram_batch", "in_lanes",
+           "in_threads", "lm_batch", "pad_samples", "resident", "scaled_residuals_batch", "shading_terms_batch",
+           "solve_bounded", "start_batch", "take_rows"]
 
 #: Fits solved side by side (vmapped) in one call of the solver, per device.
 LANES = 8
@@ -201,6 +201,7 @@ lm_batch = kept(batched(levenberg_marquardt, ("model", "geometry", "scale", "max
 start_batch = kept(batched(coarse_start, ("model", "geometry", "scale"), in_axes=(0, 0, 0, None)), "fitting.start")
 scaled_residuals_batch = kept(batched(scaled_residuals, ("model", "geometry", "scale")), "fitting.scaled_residuals")
 evaluate_batch = kept(batched(evaluate, ("model", "geometry", "scale")), "fitting.evaluate")
+evaluate_gram_batch = kept(batched(evaluate_gram, ("model", "geometry", "scale")), "fitting.evaluate_gram")
 shading_terms_batch = kept(jax.jit(jax.vmap(lambda inc, unit: shading_terms(inc).in_units(unit))),
                            "fitting.shading_terms")
 

@@ -14,7 +14,8 @@ import numpy as np
 from ..report import label
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
-__all__ = ["CORRELATION_SHOWN", "TRADE_OFF", "TRADE_OFF_SE", "standard_errors"]
+__all__ = ["CORRELATION_SHOWN", "FLOAT32_CONDITION", "TRADE_OFF", "TRADE_OFF_SE", "float32_enough", "gram",
+           "standard_errors", "summed_gram"]
 
 #: Correlations reported in a result.
 CORRELATION_SHOWN = 0.9
@@ -24,12 +25,15 @@ CORRELATION_SHOWN = 0.9
 #: standard error ~0) is no trade-off.
 TRADE_OFF = 0.98
 TRADE_OFF_SE = 0.02
+#: The largest scaled condition number of a float32 ``J^T J`` that is inverted as it is (see
+#: :func:`float32_enough`).
+FLOAT32_CONDITION = 1e4
 
 
-def _gram(jac, rows: int = 1 << 14) -> np.ndarray:
-    """``J^T J`` in float64, a block of ``rows`` at a time: no float64 copy of a dense set's
-    Jacobian (millions of rows), and as fast (blocks of 2^14 rows, 0.4 MB in float64, stay in
-    the cache: 4.7 M rows 51 ms, where blocks of 2^16 took 72)."""
+def gram(jac, rows: int = 1 << 14) -> np.ndarray:
+    """``J^T J`` in float64 of a Jacobian ``(M, Q)``, a block of ``rows`` at a time: no float64
+    copy of a dense set's Jacobian (millions of rows), and as fast (blocks of 2^14 rows, 0.4 MB
+    in float64, stay in the cache: 4.7 M rows 51 ms, where blocks of 2^16 took 72)."""
     jac = np.asarray(jac)
     out = np.zeros((jac.shape[1], jac.shape[1]))
     for i in range(0, len(jac), rows):
@@ -38,21 +42,44 @@ def _gram(jac, rows: int = 1 << 14) -> np.ndarray:
     return out
 
 
-def standard_errors(model, scale, p, k, jac, cost, n_res, d_shading):
+def summed_gram(parts) -> np.ndarray:
+    """``J^T J`` from its parts' float32 Grams ``(C, Q, Q)`` (:func:`pbrfit.fitting.evaluate`),
+    summed in float64 and made symmetric."""
+    total = np.asarray(parts, np.float64).sum(0)
+    return (total + total.T) / 2
+
+
+def _scaled(jtj):
+    """The columns ``J`` constrains (a nonzero column), their norms and their ``J^T J`` scaled
+    to a unit diagonal."""
+    d = np.sqrt(np.maximum(np.diag(jtj), 0.0))
+    free = d > 1e-9 * d.max() if d.size and d.max() > 0 else np.zeros(len(d), bool)
+    return free, d, jtj[np.ix_(free, free)] / np.outer(d[free], d[free])
+
+
+def float32_enough(jtj) -> bool:
+    """Whether a ``J^T J`` of float32 products is accurate enough to invert: its scaled
+    condition number below :data:`FLOAT32_CONDITION`. Each part's float32 sum is off by ~1e-6
+    of its terms, and an inverse's relative error is about the condition number times that:
+    1 % at most below the bound. Above it (strongly correlated parameters, a singular ``J^T J``)
+    the standard errors need float64 products of the Jacobian's columns."""
+    free, _, sub = _scaled(jtj)
+    return not free.any() or bool(np.linalg.cond(sub) < FLOAT32_CONDITION)
+
+
+def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading):
     """``(stderr, correlations, warnings)``: the standard errors of the parameters and of F0,
     diffuse, alpha and the camera scale; the correlations above :data:`CORRELATION_SHOWN`; and
-    warnings ``(code, details)`` about what the images do not determine. A standard error is
+    warnings ``(code, details)`` about what the images do not determine, from ``jtj``, the
+    float64 ``J^T J`` of the weighted residuals in the parameters and ``log k``. A standard error is
     None for a parameter the images do not constrain (its Jacobian column is zero), and for
     all of them when the rest of ``J^T J`` is singular."""
     names = list(PARAMETRISATIONS[model].names) + list(CAMERA_SCALES[scale].names)
     n_p = len(p)
     sigma2 = cost / max(n_res - len(names), 1)
-    jtj = _gram(jac)
-    d = np.sqrt(np.diag(jtj))
-    free = d > 1e-9 * d.max()       # a zero Jacobian column: the image says nothing of it
+    free, d, sub = _scaled(jtj)     # a zero Jacobian column: the image says nothing of it
     cov = np.full_like(jtj, np.nan)
     corr = None
-    sub = jtj[np.ix_(free, free)] / np.outer(d[free], d[free])
     warnings = [("unconstrained", {"name": n}) for n, f in zip(names, free) if not f]
     if free.any() and np.linalg.cond(sub) < 1e12:
         inv = np.linalg.inv(sub)
