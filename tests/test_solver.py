@@ -100,10 +100,11 @@ def _fit_inputs(scene, material, supersample=1):
 @pytest.mark.parametrize("scale, supersample, chunk", [("none", 1, 1 << 18), ("none", 1, 64), ("none", 2, 64),
                                                         ("white-balance", 1, 64)])
 def test_normal_equations_are_those_of_the_jacobian(scale, supersample, chunk):
-    """J^T J and J^T r summed part by part (a few samples at a time, never the whole
-    Jacobian; supersampled rays with their pixels; a fitted camera scale, which couples every
-    sample, in one part) equal those of the whole Jacobian in float64, to float32's rounding
-    of ~10^3 samples' sums (1e-5 of the largest entry)."""
+    """J^T J and J^T r summed part by part, and the residuals put together from the parts (a
+    few samples at a time, never the whole Jacobian; supersampled rays with their pixels; a
+    fitted camera scale, which couples every sample, in one part) equal those of the whole
+    Jacobian in float64, to float32's rounding of ~10^3 samples' sums (1e-5 of the largest
+    entry; the residuals to 1e-6)."""
     import jax
 
     import pbrfit
@@ -112,12 +113,13 @@ def test_normal_equations_are_those_of_the_jacobian(scale, supersample, chunk):
     scene = pbrfit.default_scene(24)
     args = _fit_inputs(scene, pbrfit.Material.from_table("copper", 0.3), supersample)
     q = jnp.asarray([0.9, 0.6, 0.4, 0.7, 0.45], jnp.float32)
-    jtj, jtr = normal_equations(q, args, "metallic", "schlick-ggx", scale, chunk=chunk)
+    jtj, jtr, res = normal_equations(q, args, "metallic", "schlick-ggx", scale, chunk=chunk)
     jac = np.asarray(jax.jacfwd(lambda y: residuals(y, args, "metallic", "schlick-ggx", scale))(q),
                      np.float64).reshape(-1, 5)
     r = np.asarray(residuals(q, args, "metallic", "schlick-ggx", scale), np.float64).ravel()
     assert np.allclose(np.asarray(jtj), jac.T @ jac, rtol=1e-5, atol=1e-5 * np.abs(jac.T @ jac).max())
     assert np.allclose(np.asarray(jtr), jac.T @ r, rtol=1e-5, atol=1e-5 * np.abs(jac.T @ r).max())
+    assert np.allclose(np.asarray(res, np.float64).ravel(), r, rtol=1e-6, atol=1e-6 * np.abs(r).max())
 
 
 @pytest.mark.parametrize("scale", ["none", "white-balance"])

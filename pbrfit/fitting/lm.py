@@ -63,10 +63,10 @@ def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, mod
     # the held parameters travel in the solver's arguments: its functions close over no array
     fn = lambda y, a: residuals(jnp.where(a[1], a[0], y), a[2], model, geometry, scale)  # noqa: E731
 
-    def normal(y, a):       # the normal equations of the free parameters, and the whole gradient
-        jtj, jtr = normal_equations(jnp.where(a[1], a[0], y), a[2], model, geometry, scale)
+    def normal(y, a):       # the normal equations of the free parameters, the whole gradient, the residuals
+        jtj, jtr, r = normal_equations(jnp.where(a[1], a[0], y), a[2], model, geometry, scale)
         free = ~a[1]
-        return jnp.where(free[:, None] & free[None, :], jtj, 0), jnp.where(free, jtr, 0), jtr
+        return jnp.where(free[:, None] & free[None, :], jtj, 0), jnp.where(free, jtr, 0), jtr, r
 
     precision = (np.finfo(target.dtype).eps / np.finfo(np.float32).eps) ** 2
     value, result, hit_limit, steps, size, final = solver.least_squares(

@@ -54,11 +54,12 @@ def residuals(p, args, model, geometry, scale="none"):
 
 
 def normal_equations(q, args, model, geometry, scale="none", chunk=GRAM_CHUNK):
-    """``J^T J`` and ``J^T r`` of :func:`residuals` at ``q`` (``J`` its Jacobian in ``q``, by
-    forward differentiation: ``P`` tangents in one pass), without the Jacobian ever held whole:
-    the samples are halved until a part holds at most ``chunk`` (or is odd), and each part's
-    ``(P, 3, part)`` Jacobian multiplied out in turn. A fitted camera scale couples all samples
-    (its closed form sums over them): with one, the samples are taken together."""
+    """``J^T J``, ``J^T r`` and ``r`` of :func:`residuals` at ``q`` (``J`` its Jacobian in
+    ``q``, by forward differentiation: ``P`` tangents in one pass, whose primal is ``r``),
+    without the Jacobian ever held whole: the samples are halved until a part holds at most
+    ``chunk`` (or is odd), and each part's ``(P, 3, part)`` Jacobian multiplied out in turn. A
+    fitted camera scale couples all samples (its closed form sums over them): with one, the
+    samples are taken together."""
     target, weight, terms = args
     n = target.shape[-1]
     rays = jax.tree_util.tree_leaves(terms)[0].shape[-1] // n
@@ -79,9 +80,10 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=GRAM_CHUNK):
         cols = range(q.shape[0])
         sums = {(i, k): jnp.sum(jt[i] * jt[k]) for i in cols for k in cols if i <= k}
         jtj = jnp.stack([jnp.stack([sums[min(i, k), max(i, k)] for k in cols]) for i in cols])
-        return acc[0] + jtj, acc[1] + jnp.stack([jnp.sum(jt[i] * r) for i in cols])
+        return (acc[0] + jtj, acc[1] + jnp.stack([jnp.sum(jt[i] * r) for i in cols]),
+                jax.lax.dynamic_update_slice_in_dim(acc[2], r, c * size, axis=1))
 
-    zero = (jnp.zeros((q.shape[0],) * 2, q.dtype), jnp.zeros(q.shape[0], q.dtype))
+    zero = (jnp.zeros((q.shape[0],) * 2, q.dtype), jnp.zeros(q.shape[0], q.dtype), jnp.zeros_like(target))
     return jax.lax.fori_loop(0, n // size, part_sums, zero) if n // size > 1 else part_sums(0, zero)
 
 

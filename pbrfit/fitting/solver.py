@@ -188,11 +188,12 @@ class _NormalState(eqx.Module):
 
 class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     """Levenberg-Marquardt whose steps come from the normal equations of each accepted point,
-    ``normal(y, args) -> (J^T J, J^T r, full J^T r)`` (one forward pass of the Jacobian's
-    tangents, never held whole), with optimistix's trust region (:class:`FloorTrustRegion`),
-    stopping test and iteration. A trial point costs one pass of the residuals, an accepted one
-    a pass of the Jacobian's tangents more: optimistix's own Gauss-Newton step linearises every
-    trial point and materialises the Jacobian for its factorisation.
+    ``normal(y, args) -> (J^T J, J^T r, full J^T r, r)`` (one forward pass of the Jacobian's
+    tangents, never held whole, whose primal is the residuals), with optimistix's trust region
+    (:class:`FloorTrustRegion`), stopping test and iteration. A trial point costs that one pass
+    (its loss from its residuals, its normal equations kept if it is accepted): optimistix's
+    own Gauss-Newton step linearises every trial point and materialises the Jacobian for its
+    factorisation.
 
     It stops as :class:`LevenbergMarquardt` does: parameters and residuals both moved by less
     than the tolerances (optimistix's Cauchy test), or parameters by less than the tolerance
@@ -214,27 +215,24 @@ class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
                             jnp.array(False), optx.RESULTS.successful)
 
     def step(self, fn, y, args, options, state, tags):
-        r_eval, _ = fn(state.y_eval, args)
+        # one pass of the tangents at the trial point: its residuals, and the normal equations
+        # it keeps if accepted (a pass of the residuals first, then one of the tangents when
+        # accepted, read the samples twice for most steps)
+        hessian, grad, full_grad, r_eval = self.normal(state.y_eval, args)
         loss_eval = 0.5 * jnp.sum(jnp.square(r_eval))
         eqs = state.descent_state
         f_info = optx.FunctionInfo.EvalGradHessian(state.loss, eqs.grad, lx.MatrixLinearOperator(eqs.hessian))
         step_size, accept, search_result, search_state = self.search.step(
             state.first_step, y, state.y_eval, f_info, optx.FunctionInfo.Eval(loss_eval), state.search_state)
-
-        def accepted(_):
-            hessian, grad, full_grad = self.normal(state.y_eval, args)
-            info = optx.FunctionInfo.EvalGradHessian(loss_eval, grad, lx.MatrixLinearOperator(hessian))
-            descent_state = self.descent.query(state.y_eval, info, state.descent_state)
-            # optimistix's Cauchy test (both moved by less than the tolerances), or the rounding floor
-            moved = within_tolerance(self, state.y_eval - y, state.y_eval)
-            at_floor = ~state.first_step & (jnp.abs(loss_eval - state.loss) <= self.search.floor)
-            stop = moved & (within_tolerance(self, r_eval - state.residual, r_eval) | at_floor)
-            return state.y_eval, loss_eval, r_eval, full_grad, descent_state, stop
-
-        def rejected(_):
-            return y, state.loss, state.residual, state.full_grad, state.descent_state, jnp.array(False)
-
-        y, loss, residual, full_grad, descent_state, terminate = jax.lax.cond(accept, accepted, rejected, None)
+        info = optx.FunctionInfo.EvalGradHessian(loss_eval, grad, lx.MatrixLinearOperator(hessian))
+        descent_eval = self.descent.query(state.y_eval, info, state.descent_state)
+        # optimistix's Cauchy test (both moved by less than the tolerances), or the rounding floor
+        moved = within_tolerance(self, state.y_eval - y, state.y_eval)
+        at_floor = ~state.first_step & (jnp.abs(loss_eval - state.loss) <= self.search.floor)
+        stop = moved & (within_tolerance(self, r_eval - state.residual, r_eval) | at_floor)
+        y, loss, residual, full_grad, descent_state, terminate = jax.lax.cond(
+            accept, lambda _: (state.y_eval, loss_eval, r_eval, full_grad, descent_eval, stop),
+            lambda _: (y, state.loss, state.residual, state.full_grad, state.descent_state, jnp.array(False)), None)
         y_descent, descent_result = self.descent.step(step_size, descent_state)
         result = optx.RESULTS.where(search_result == optx.RESULTS.successful, descent_result, search_result)
         state = _NormalState(jnp.array(False), y + y_descent, search_state, loss, residual, full_grad, descent_state,
