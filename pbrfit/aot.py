@@ -30,8 +30,9 @@ import threading
 
 import numpy as np
 
-__all__ = ["PROGRAM_SUFFIX", "cache_dir", "disable", "enable", "enable_caches", "enabled", "forget_loaded", "kept",
-           "padded_size", "padded_rows", "prefetch", "remember"]
+__all__ = ["PROGRAM_SUFFIX", "QUICK_COMPILE", "cache_dir", "disable", "enable", "enable_caches",
+           "enabled", "forget_loaded", "jit", "kept", "padded_size", "padded_rows", "prefetch", "quick_options",
+           "remember"]
 
 _DIR: str | None = None
 _LOADED: dict[str, object] = {}
@@ -39,6 +40,67 @@ _AHEAD: dict[str, concurrent.futures.Future] = {}     # programs the prefetch lo
 _RAN: list[str] = []                                # the keys run since the prefetch, in order
 _TAKEN: set[str] = set()                            # ... of which the prefetch had loaded
 _PREFETCH: list = []                                # (tag, keys read, stop event, threads) of a running prefetch
+
+
+#: XLA's options for the programs :func:`jit` compiles ``quick``: on a CPU, its elemental
+#: emitters rather than its fusion emitters. They compile a program of many small kernels in
+#: about half the time and run it up to a tenth slower (jaxlib 0.10, 2-core CPU: the start's
+#: program 0.61-0.64 -> 0.41-0.47 s to compile, 2.6 -> 2.9 ms to run; the solver's compiles in
+#: half the time too but runs 45 % slower, and stays as it is).
+QUICK_COMPILE = {"xla_cpu_use_fusion_emitters": False}
+
+
+def quick_options() -> dict | None:
+    """:data:`QUICK_COMPILE`, or None once an XLA has refused them ("No such compile option":
+    an XLA before or after the option; its programs then compile as any other's)."""
+    return dict(QUICK_COMPILE) if _QUICK_KNOWN else None
+
+
+_QUICK_KNOWN = [True]
+
+
+def _refused_options(error: Exception) -> bool:
+    """Whether ``error`` is XLA refusing :data:`QUICK_COMPILE` (then they are dropped for good)."""
+    if "No such compile option" not in str(error) or not _QUICK_KNOWN:
+        return False
+    _QUICK_KNOWN.clear()
+    return True
+
+
+def jit(fn, *, quick: bool = False, **kwargs):
+    """``jax.jit(fn, **kwargs)``; with ``quick``, compiled with :func:`quick_options` (for a
+    program whose compilation costs more than its runs save: one that runs once per fit on a
+    few thousand samples). The options reach XLA when the program compiles (a GPU's ignores
+    the CPU's); an XLA that does not know them compiles it without."""
+    import jax
+    return _QuickJit(fn, kwargs) if quick else jax.jit(fn, **kwargs)
+
+
+class _QuickJit:
+    """A :func:`jax.jit` function compiled with :func:`quick_options`, made again without them
+    if XLA refuses them."""
+
+    def __init__(self, fn, kwargs):
+        self._fn, self._kwargs, self._jitted, self._options = fn, kwargs, None, None
+        functools.update_wrapper(self, fn)
+
+    def _get(self):
+        if self._jitted is None or self._options != quick_options():
+            import jax
+            self._options = quick_options()
+            self._jitted = jax.jit(self._fn, compiler_options=self._options, **self._kwargs)
+        return self._jitted
+
+    def __call__(self, *args, **kwargs):
+        try:
+            return self._get()(*args, **kwargs)
+        except Exception as e:
+            if not _refused_options(e):
+                raise
+            return self._get()(*args, **kwargs)
+
+    def lower(self, *args, **kwargs):
+        return self._get().lower(*args, **kwargs)
 
 
 def padded_size(n: int, least: int = 256) -> int:
@@ -314,7 +376,12 @@ def _compile(key, jitted, args, static):
 
     from jax.experimental import serialize_executable
     with _COMPILING, _without_persistent_cache():
-        compiled = jitted.lower(*args, **static).compile()
+        try:
+            compiled = jitted.lower(*args, **static).compile()
+        except Exception as e:
+            if not _refused_options(e):
+                raise
+            compiled = jitted.lower(*args, **static).compile()
     _write_whole(os.path.join(_DIR, key + PROGRAM_SUFFIX), lambda: pickle.dumps(
         (*serialize_executable.serialize(compiled), "lapack" in compiled.as_text())))
     return compiled

@@ -173,3 +173,35 @@ def test_padded_sizes_cost_at_most_an_eighth_more():
     assert np.all(sizes >= ns) and np.all(sizes <= np.maximum(256, np.ceil(ns * 1.125)))
     assert np.all(np.diff(sizes) >= 0)
     assert len(np.unique(sizes[ns >= 1000])) <= 97
+
+
+@pytest.mark.parametrize("kept_dir", [False, True])
+def test_a_quick_program_compiles_without_options_an_xla_refuses(tmp_path, monkeypatch, kept_dir):
+    """A program compiled quick (pbrfit.aot.jit) gives the plain program's values; an XLA that
+    knows no such option (before or after jaxlib's) compiles it without them, traced or kept,
+    and the options are dropped for the rest of the process."""
+    import jax.numpy as jnp
+
+    from pbrfit import aot
+
+    def f(x, *, power):
+        return jnp.cumsum(jnp.sin(x) ** power)
+    x = np.linspace(0.0, 3.0, 97, dtype=np.float32)
+    want = np.asarray(aot.jit(f, static_argnames=("power",))(x, power=3))
+    assert np.allclose(np.asarray(aot.jit(f, quick=True, static_argnames=("power",))(x, power=3)), want,
+                       rtol=1e-6, atol=1e-6)
+    monkeypatch.setattr(aot, "QUICK_COMPILE", {"xla_cpu_no_such_option_anywhere": False})
+    monkeypatch.setattr(aot, "_QUICK_KNOWN", [True])
+    if kept_dir:
+        monkeypatch.setattr(aot, "_DIR", None)
+        aot.enable(str(tmp_path))
+    try:
+        program = aot.kept(aot.jit(f, quick=True, static_argnames=("power",)), "test.quick")
+        assert aot.quick_options() is not None
+        assert np.allclose(np.asarray(program(x, power=3)), want, rtol=1e-6, atol=1e-6)
+        assert aot.quick_options() is None
+        if kept_dir:        # compiled and kept without them
+            assert any(p.suffix == PROGRAM_SUFFIX for p in (tmp_path / "programs").iterdir())
+    finally:
+        if kept_dir:
+            aot.disable()

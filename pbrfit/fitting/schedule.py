@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from ..aot import kept, padded_rows
+from ..aot import jit, kept, padded_rows
 from ..result import ACTIVE_SET_ROUNDS, Stop
 from ..shading import shading_terms
 from .active_set import next_round
@@ -141,11 +141,11 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
     return np.clip(p, lo, hi), cost, result, steps
 
 
-def batched(fn, static_argnames, in_axes=0):
+def batched(fn, static_argnames, in_axes=0, quick=False):
     """``fn`` vmapped over the leading (batch) axis of its arguments and jitted as a whole,
     once per shape: what the pipeline calls, a :class:`Lanes` group at a time (a batch of one:
-    ``fn`` itself, unvmapped)."""
-    @functools.partial(jax.jit, static_argnames=static_argnames)
+    ``fn`` itself, unvmapped); ``quick``: compiled as :func:`pbrfit.aot.jit` says."""
+    @functools.partial(jit, static_argnames=static_argnames, quick=quick)
     def run(*args, **kwargs):
         f = functools.partial(fn, **kwargs)
         axes = in_axes if isinstance(in_axes, tuple) else (in_axes,) * len(args)
@@ -198,7 +198,11 @@ def in_lanes(run, n, lanes, *args, whole=(), host=True, **kwargs):
 # command line asks (pbrfit.aot).
 lm_batch = kept(batched(levenberg_marquardt, ("model", "geometry", "scale", "max_steps", "rtol", "atol", "jac",
                                               "descent")), "fitting.lm")
-start_batch = kept(batched(coarse_start, ("model", "geometry", "scale"), in_axes=(0, 0, 0, None)), "fitting.start")
+# the start runs once per fit, on a few thousand samples however many the fit has: compiled
+# quick (0.2 s less of a first fit's 2.2 s, each fit 0.3-0.5 ms longer; the shading terms, whose
+# time grows with the samples, would save 0.07 s of compilation and take 0.45 ms longer on 53 k)
+start_batch = kept(batched(coarse_start, ("model", "geometry", "scale"), in_axes=(0, 0, 0, None), quick=True),
+                   "fitting.start")
 scaled_residuals_batch = kept(batched(scaled_residuals, ("model", "geometry", "scale")), "fitting.scaled_residuals")
 evaluate_batch = kept(batched(evaluate, ("model", "geometry", "scale")), "fitting.evaluate")
 evaluate_gram_batch = kept(batched(evaluate_gram, ("model", "geometry", "scale")), "fitting.evaluate_gram")
