@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["F82_DEPARTS", "F82_SHARE", "NOISE_FACTOR", "POOR_FIT", "f82_caveat", "image_noise", "likely_cause",
-           "poor_fit"]
+           "poor_fit", "relative", "weighted_squares"]
 
 #: The relative RMS residual that a fit may always reach without being called poor.
 POOR_FIT = 0.1
@@ -46,10 +46,23 @@ def image_noise(pixels: np.ndarray, usable: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(6.0))
 
 
+def weighted_squares(x, weight, slices=None):
+    """``sum_n weight_n sum_i x_ni^2`` of samples ``x`` ``(N, C)`` (per slice of ``slices``,
+    as an array, when given), summed in float64: each sample's few squares in ``x``'s dtype
+    by a matrix product, then weighted in float64 (float64 copies and einsum took 24 ms of
+    1.57 M samples, this 6)."""
+    rows = np.square(x) @ np.ones(np.shape(x)[1], np.asarray(x).dtype)
+    w = np.asarray(weight, np.float64)
+    if slices is None:
+        return float(rows.astype(np.float64) @ w)
+    return np.array([rows[sl].astype(np.float64) @ w[sl] for sl in slices], np.float64)
+
+
 def relative(residual, target, weight) -> float:
+    """The relative RMS residual ``sqrt(sum w^2 r^2 / sum w^2 t^2)``."""
     w = np.square(np.asarray(weight, np.float64))
-    den = float(np.einsum("ni,ni,n->", target, target, w))
-    return float(np.sqrt(np.einsum("ni,ni,n->", residual, residual, w) / den)) if den > 0 else 0.0
+    den = weighted_squares(target, w)
+    return float(np.sqrt(weighted_squares(residual, w) / den)) if den > 0 else 0.0
 
 
 def poor_fit(rel_rms: float, noise: float, target, weight) -> bool:

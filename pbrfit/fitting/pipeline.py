@@ -29,7 +29,7 @@ from ..errors import InputError
 from ..geometry import Incidence
 from ..report import warning_text
 from ..result import FitResult, Stop
-from .diagnosis import f82_caveat
+from .diagnosis import f82_caveat, weighted_squares
 from .lm import import_solver_ahead
 from .options import Options
 from .robust import irls
@@ -64,7 +64,7 @@ class Solution(NamedTuple):
 
     p: np.ndarray            # physical parameters, in the box
     k: np.ndarray            # camera scale per channel (1 when not fitted)
-    residual: np.ndarray     # (M, 3) unweighted k * render - image
+    residual: np.ndarray     # (M, 3) unweighted k * render - image, in the fit's dtype
     weight: np.ndarray       # (M,) final weights (0 = left out)
     jtj: np.ndarray          # float64 J^T J of the weighted residuals in (p, log k)
     cost: float              # weighted sum of squares, in the image's units squared
@@ -135,7 +135,7 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
                 jtj[i] = gram(j)
     par = options.parametrisation
     k, weight = (np.asarray(x, np.float64) for x in (k, weight))
-    return [Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], np.asarray(r[i], np.float64),
+    return [Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], np.asarray(r[i]),
                      weight[i], jtj[i], float(cost[i]) * float(unit[i]) ** 2,
                      int(result[i]), int(steps[i]), (d_f0[i], d_diffuse[i]))
             for i in range(len(p))]
@@ -151,7 +151,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
         raise InputError(NON_FINITE)
     used = sol.weight > 0
     n_res = 3 * int(used.sum())
-    rms = float(np.sqrt(np.einsum("ni,ni,n->", sol.residual, sol.residual, used.astype(np.float64)) / max(n_res, 1)))
+    rms = float(np.sqrt(weighted_squares(sol.residual, used) / max(n_res, 1)))
     stderr, correlations, warnings = standard_errors(options.layout, options.scale, p, sol.k, sol.jtj, sol.cost,
                                                      n_res, sol.d_shading)
     exposure, white_balance = options.camera_scale.report(sol.k)

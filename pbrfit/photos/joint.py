@@ -28,7 +28,7 @@ import numpy as np
 from ..choices import MODELS, check
 from ..errors import InputError
 from ..fitting import Options, check_finite, check_lit, check_usable, solve, to_result
-from ..fitting.diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit
+from ..fitting.diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, weighted_squares
 from ..fitting.uncertainty import TRADE_OFF_SE
 from ..geometry import Incidence, incidence_views, light_arrays, pixel_geometry, stacked_lights, surface_geometry
 from ..result import FitResult
@@ -411,19 +411,15 @@ class _Sums(NamedTuple):
 
 def _image_sums(samples: DatasetSamples, residual) -> _Sums:
     """The :class:`_Sums` of ``residual`` ``(N, 3)`` over each image's slice of ``samples``
-    (selecting each image's used pixels took 0.12 s of a dense fit's report)."""
+    (:func:`~pbrfit.fitting.diagnosis.weighted_squares`; each image's einsum over float64
+    copies took 30-46 ms of a dense fit's report)."""
     used = (samples.weight > 0).astype(np.float64)
     w2 = np.square(samples.weight, dtype=np.float64)
+    weighted = weighted_squares(residual, w2, samples.slices)
     same = np.array_equal(used, w2)     # weights of 0 and 1: one sum serves both
-
-    def total(a, weight, sl):   # sum of weight * a^2 over the slice's samples and channels
-        return float(np.einsum("ni,ni,n->", a[sl], a[sl], weight[sl]))
-    out = []
-    for sl in samples.slices:
-        weighted = total(residual, w2, sl)
-        out.append((np.count_nonzero(used[sl]), weighted if same else total(residual, used, sl), weighted,
-                    total(samples.target, w2, sl)))
-    return _Sums(*(np.array(column, np.float64) for column in zip(*out)))
+    count = np.array([np.count_nonzero(used[sl]) for sl in samples.slices], np.float64)
+    return _Sums(count, weighted if same else weighted_squares(residual, used, samples.slices), weighted,
+                 weighted_squares(samples.target, w2, samples.slices))
 
 
 def _image_rows(samples: DatasetSamples, sums: _Sums, role, references=None) -> list[dict[str, Any]]:
