@@ -261,8 +261,16 @@ def _incidence_of_rows(normal, position, lights: LightArrays, view, rows) -> Inc
     return jax.vmap(incidence)(take(normal), take(position), lights, take(view))
 
 
-#: :func:`incidence_views`' program, kept between runs when the command line asks.
+@jax.jit
+def _incidence_of_all(normal, position, lights: LightArrays, view) -> Incidence:
+    return jax.vmap(incidence, in_axes=(None, None, 0, None))(normal, position, lights, view)
+
+
+#: :func:`incidence_views`' programs, kept between runs when the command line asks: each view's
+#: rows of the points, or all of them for every view (a gather of 96 views' 16 k points took
+#: 31-45 ms, the points broadcast 14).
 incidence_rows_kept = kept(_incidence_of_rows, "geometry.incidence_views")
+incidence_all_kept = kept(_incidence_of_all, "geometry.incidence_all_views")
 
 
 def incidence_views(normal, position, lights: LightArrays, view=None, rows=None) -> Incidence:
@@ -271,20 +279,23 @@ def incidence_views(normal, position, lights: LightArrays, view=None, rows=None)
     each view's ``rows`` of them (a list of ``V`` index arrays), under that view's lights
     (``lights`` :func:`stacked_lights`, ``(V, L, ...)``). Returns NumPy arrays ``(V, M, L)``,
     ``M`` being ``N`` or the most rows of any view (a view's rows past its own are padding).
-    A dense dataset's 96 views of 16k points: 39 ms, where a call per view and the
-    concatenation of their outputs took 64 ms. The views are padded (with dark ones) to one of
+    A dense dataset's 96 views of 16k points: 14 ms with every point in every view (broadcast;
+    gathered by rows, 31-45 ms), where a call per view and the concatenation of their outputs
+    took 64 ms. The views are padded (with dark ones) to one of
     eight counts per octave, so that a held-out split mostly runs the program compiled."""
     n_views = len(lights.vector)
     count = len(normal) if rows is None else max(len(r) for r in rows)
     size, views = padded_size(len(normal)), padded_size(n_views, least=1)
-    index = np.zeros((views, padded_size(count)), np.int32)
-    if rows is None:
-        index[:n_views, :count] = np.arange(count)
-    for v, r in enumerate(rows or ()):
-        index[v, :len(r)] = r
     lights = jax.tree_util.tree_map(lambda x: padded_rows(x, views), lights)    # dark views: power 0
-    inc = incidence_rows_kept(padded_rows(normal, size), padded_rows(position, size), lights,
-                              None if view is None else padded_rows(view, size), index)
+    points = (padded_rows(normal, size), padded_rows(position, size), lights,
+              None if view is None else padded_rows(view, size))
+    if rows is None:
+        inc = incidence_all_kept(*points)
+    else:
+        index = np.zeros((views, padded_size(count)), np.int32)
+        for v, r in enumerate(rows):
+            index[v, :len(r)] = r
+        inc = incidence_rows_kept(*points, index)
     return Incidence(*(np.asarray(x)[:n_views, :count] for x in inc))
 
 
