@@ -26,9 +26,11 @@ __all__ = ["GRAM_CHUNK", "GRAM_PART", "evaluate", "evaluate_gram", "normal_equat
 
 #: At most this many samples per part of :func:`normal_equations`, so that a dense set's
 #: Jacobian is never written and read whole: on 1.57 M samples parts of 2^14, 2^16, 2^18 and
-#: all of them took 80, 63, 41 and 146 ms when this was chosen (with today's products 29, 24,
-#: 23 ms for the parts; 2^17, 21 ms, is within noise).
-GRAM_CHUNK = 1 << 18
+#: all of them took 80, 63, 41 and 146 ms when this was first chosen; with today's products
+#: and the residuals returned, a pass over 1.57 M samples takes 29-32 ms in parts of at most
+#: 2^16 (49 k: their 5 x 3 x 49 k tangents, 2.9 MB, stay in the cache while the Gram's 20
+#: products read them) and 28-48 ms (median 33) in parts of 2^18 (four interleaved pairs).
+GRAM_CHUNK = 1 << 16
 #: Samples per part of :func:`evaluate_gram` (a part's float32 Jacobian, 7 x 3 x 4096, is 0.3 MB;
 #: a dense set's evaluation took 37-44 ms in parts of 2^12, 46-53 in parts of 2^16).
 GRAM_PART = 1 << 12
