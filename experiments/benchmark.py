@@ -34,8 +34,9 @@ model, batches and the command line, all measured in one run on this machine.
    (:func:`contenders.dense_dataset`).
 4. **The command line**: ``pbrfit fit IMAGE`` as a new process, with an empty cache folder
    (cold: the fit's programs traced, compiled and kept) and again with the folder it filled
-   (warm: the kept executables loaded, nothing traced or compiled); against a
-   bare ``python -c "import jax"`` in the same run; peak memory of each; and ``pbrfit --help``.
+   (warm: the kept executables loaded, nothing traced or compiled), seven times, each beside a
+   bare ``python -c "import jax"`` (the medians' ratio, and each pair's); peak memory of each;
+   and ``pbrfit --help``.
    Python's bytecode is written and kept, as for an installed package.
 
 Writes ``benchmark.json`` and ``cost.png`` under ``experiments/results/benchmark/``.
@@ -310,6 +311,10 @@ def batched(n):
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+#: Warm command lines measured, each beside a bare ``import jax`` (medians of each reported).
+WARM_RUNS = 7
+
+
 def command_line():
     pbrfit_exe = str(Path(sys.executable).with_name("pbrfit"))
     cmd = [pbrfit_exe] if os.path.exists(pbrfit_exe) else [sys.executable, "-m", "pbrfit.cli"]
@@ -322,14 +327,18 @@ def command_line():
         # forbids writing it would have every run compile pbrfit's modules again, ~0.09 s)
         env.pop("PYTHONDONTWRITEBYTECODE", None)
         out["cold"], memory["cold"] = contenders.run_measured(cmd + ["fit", image], env)
-        bare = []       # a bare import jax after each warm run: the two measured in turn
-        for label in ("warm", "warm again", "warm, third"):
-            out[label], memory[label] = contenders.run_measured(cmd + ["fit", image], env)
+        # a bare import jax after each warm run, the two measured in turn, seven times: on this
+        # machine one warm run took 0.95-1.34 s within a minute, and three had left the ratio
+        # to the drift
+        warm, bare = [], []
+        for _ in range(WARM_RUNS):
+            warm.append(contenders.run_measured(cmd + ["fit", image], env))
             bare.append(contenders.run_measured([sys.executable, "-c", "import jax"], env))
         out["--help"], memory["--help"] = contenders.run_measured(cmd + ["--help"], env)
+    out["warm"], memory["warm"] = float(np.median([w[0] for w in warm])), max(w[1] for w in warm)
     out["import jax"], memory["import jax"] = float(np.median([b[0] for b in bare])), max(b[1] for b in bare)
-    warm = float(np.median([out["warm"], out["warm again"], out["warm, third"]]))
-    out["warm / import jax"] = warm / out["import jax"]
+    out["warm / import jax"] = out["warm"] / out["import jax"]
+    out["warm / import jax, each pair"] = [w[0] / b[0] for w, b in zip(warm, bare)]
     return out, memory
 
 
@@ -433,7 +442,10 @@ def main():
 
     print("\n4. the command line, pbrfit fit IMAGE (256x256) as a new process")
     report["cli"], report["cli_memory_gib"] = c, mem = command_line()
-    print("  " + ", ".join(f"{k} {v:.2f}" + (f" s ({mem[k]:.2f} GiB)" if k in mem else "") for k, v in c.items()))
+    print("  " + ", ".join(f"{k} {v:.2f}" + (f" s ({mem[k]:.2f} GiB)" if k in mem else "") for k, v in c.items()
+                           if not isinstance(v, list)))
+    pairs = c["warm / import jax, each pair"]
+    print(f"  warm / import jax, each of {WARM_RUNS} pairs: " + ", ".join(f"{r:.2f}" for r in pairs))
     (out_dir / "benchmark.json").write_text(json.dumps(report, indent=1))
     print(f"\nwrote {out_dir / 'benchmark.json'} and {out_dir / 'cost.png'}")
 
