@@ -43,10 +43,10 @@ _PREFETCH: list = []                                # (tag, keys read, stop even
 
 
 #: XLA's options for the programs :func:`jit` compiles ``quick``: on a CPU, its elemental
-#: emitters rather than its fusion emitters. They compile a program of many small kernels in
-#: about half the time and run it up to a tenth slower (jaxlib 0.10, 2-core CPU: the start's
-#: program 0.61-0.64 -> 0.41-0.47 s to compile, 2.6 -> 2.9 ms to run; the solver's compiles in
-#: half the time too but runs 45 % slower, and stays as it is).
+#: emitters rather than its fusion emitters, which compile a program of many small kernels
+#: faster and run it slower (jaxlib 0.10, 2-core CPU: the start's 53 kernels 0.61-0.64 -> 0.41-0.47 s
+#: to compile, 2.6 -> 2.9 ms to run; the solver's compile in half the time but run 45 % slower,
+#: the shading terms' run 30 % slower: both stay as they are).
 QUICK_COMPILE = {"xla_cpu_use_fusion_emitters": False}
 
 

@@ -43,8 +43,8 @@ def gram(jac, rows: int = 1 << 14) -> np.ndarray:
 
 
 def summed_gram(parts) -> np.ndarray:
-    """``J^T J`` from its parts' float32 Grams ``(C, Q, Q)`` (:func:`pbrfit.fitting.evaluate`),
-    summed in float64 and made symmetric."""
+    """``J^T J`` from its parts' float32 Grams ``(C, Q, Q)``
+    (:func:`pbrfit.fitting.objective.evaluate_gram`), summed in float64 and made symmetric."""
     total = np.asarray(parts, np.float64).sum(0)
     return (total + total.T) / 2
 
