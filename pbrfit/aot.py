@@ -59,12 +59,16 @@ def quick_options() -> dict | None:
 _QUICK_KNOWN = [True]
 
 
-def _refused_options(error: Exception) -> bool:
-    """Whether ``error`` is XLA refusing :data:`QUICK_COMPILE` (then they are dropped for good)."""
-    if "No such compile option" not in str(error) or not _QUICK_KNOWN:
-        return False
-    _QUICK_KNOWN.clear()
-    return True
+def _without_refused_options(compile_or_call):
+    """``compile_or_call()``, once more after XLA refused :data:`QUICK_COMPILE` ("No such compile
+    option": then they are dropped for good, and :func:`quick_options` gives None)."""
+    try:
+        return compile_or_call()
+    except Exception as e:
+        if "No such compile option" not in str(e) or not _QUICK_KNOWN:
+            raise
+        _QUICK_KNOWN.clear()
+    return compile_or_call()
 
 
 def jit(fn, *, quick: bool = False, **kwargs):
@@ -92,12 +96,7 @@ class _QuickJit:
         return self._jitted
 
     def __call__(self, *args, **kwargs):
-        try:
-            return self._get()(*args, **kwargs)
-        except Exception as e:
-            if not _refused_options(e):
-                raise
-            return self._get()(*args, **kwargs)
+        return _without_refused_options(lambda: self._get()(*args, **kwargs))
 
     def lower(self, *args, **kwargs):
         return self._get().lower(*args, **kwargs)
@@ -376,12 +375,7 @@ def _compile(key, jitted, args, static):
 
     from jax.experimental import serialize_executable
     with _COMPILING, _without_persistent_cache():
-        try:
-            compiled = jitted.lower(*args, **static).compile()
-        except Exception as e:
-            if not _refused_options(e):
-                raise
-            compiled = jitted.lower(*args, **static).compile()
+        compiled = _without_refused_options(lambda: jitted.lower(*args, **static).compile())
     _write_whole(os.path.join(_DIR, key + PROGRAM_SUFFIX), lambda: pickle.dumps(
         (*serialize_executable.serialize(compiled), "lapack" in compiled.as_text())))
     return compiled

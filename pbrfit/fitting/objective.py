@@ -62,18 +62,11 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=GRAM_CHUNK):
     ``chunk`` (or is odd), and each part's ``(P, 3, part)`` Jacobian multiplied out in turn. A
     fitted camera scale couples all samples (its closed form sums over them): with one, the
     samples are taken together."""
-    target, weight, terms = args
-    n = target.shape[-1]
-    rays = jax.tree_util.tree_leaves(terms)[0].shape[-1] // n
-    size = n
-    while scale == "none" and size > chunk and size % 2 == 0:
-        size //= 2
+    count, size, part = _parts(args, chunk if scale == "none" else args[0].shape[-1])
     basis = jnp.eye(q.shape[0], dtype=q.dtype)
 
     def part_sums(c, acc):
-        def part(x, s=1):
-            return jax.lax.dynamic_slice_in_dim(x, c * size * s, size * s, axis=x.ndim - 1)
-        a = (part(target), part(weight), jax.tree_util.tree_map(lambda x: part(x, rays), terms))
+        a = part(c)
         r, jt = jax.vmap(lambda e: jax.jvp(lambda y: residuals(y, a, model, geometry, scale), (q,), (e,)),
                          out_axes=(None, 0))(basis)
         # products summed column by column: XLA's CPU dot of the (P + 1, 3N) tangents and
@@ -85,8 +78,27 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=GRAM_CHUNK):
         return (acc[0] + jtj, acc[1] + jnp.stack([jnp.sum(jt[i] * r) for i in cols]),
                 jax.lax.dynamic_update_slice_in_dim(acc[2], r, c * size, axis=1))
 
-    zero = (jnp.zeros((q.shape[0],) * 2, q.dtype), jnp.zeros(q.shape[0], q.dtype), jnp.zeros_like(target))
-    return jax.lax.fori_loop(0, n // size, part_sums, zero) if n // size > 1 else part_sums(0, zero)
+    zero = (jnp.zeros((q.shape[0],) * 2, q.dtype), jnp.zeros(q.shape[0], q.dtype), jnp.zeros_like(args[0]))
+    return jax.lax.fori_loop(0, count, part_sums, zero) if count > 1 else part_sums(0, zero)
+
+
+def _parts(args, chunk):
+    """``(count, size, part)``: the samples of ``args`` (``target``, ``weight``, ``terms``)
+    halved until a part holds at most ``chunk`` (or is odd), and ``part(c)`` the ``c``-th part's
+    ``args`` (a supersampled pixel's rays with it), for :func:`normal_equations` and
+    :func:`evaluate_gram` to multiply out a part of the Jacobian at a time."""
+    target, weight, terms = args
+    n = target.shape[-1]
+    rays = jax.tree_util.tree_leaves(terms)[0].shape[-1] // n
+    size = n
+    while size > chunk and size % 2 == 0:
+        size //= 2
+
+    def part(c):
+        def cut(x, s=1):
+            return jax.lax.dynamic_slice_in_dim(x, c * size * s, size * s, axis=x.ndim - 1)
+        return cut(target), cut(weight), jax.tree_util.tree_map(lambda x: cut(x, rays), terms)
+    return n // size, size, part
 
 
 def spd_solve(a, b):
@@ -157,20 +169,15 @@ def evaluate_gram(p, target, weight, terms, unit, *, model, geometry, scale):
     against 4.7 ms for one product of 160 k rows on the device), and the loop over parts costs
     0.15 s more compilation."""
     k, r, q, d_f0, d_diffuse = _at_solution(p, target, weight, terms, model, geometry, scale)
-    n_p, n = p.shape[0], target.shape[-1]
-    rays = jax.tree_util.tree_leaves(terms)[0].shape[-1] // n
-    size = n
-    while size > GRAM_PART and size % 2 == 0:
-        size //= 2
+    n_p = p.shape[0]
+    count, _, part = _parts((target, weight, terms), GRAM_PART)
     basis = jnp.eye(q.shape[0], dtype=q.dtype)
 
     def part_gram(c):
-        def part(x, s=1):
-            return jax.lax.dynamic_slice_in_dim(x, c * size * s, size * s, axis=x.ndim - 1)
-        a = (part(target), part(weight), jax.tree_util.tree_map(lambda x: part(x, rays), terms))
+        a = part(c)
         jt = jax.vmap(lambda e: jax.jvp(lambda y: _explicit(y[:n_p], y[n_p:], *a, model, geometry), (q,), (e,))[1]
                       )(basis).reshape(q.shape[0], -1)
         return jt @ jt.T
 
-    gram = jax.lax.map(part_gram, jnp.arange(n // size)) * jnp.square(unit)
+    gram = jax.lax.map(part_gram, jnp.arange(count)) * jnp.square(unit)
     return k, r.T * unit, gram, d_f0, d_diffuse
