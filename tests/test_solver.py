@@ -97,14 +97,21 @@ def _fit_inputs(scene, material, supersample=1):
     return jnp.asarray(target.T), jnp.asarray(weight), shading_terms(inc)
 
 
-@pytest.mark.parametrize("scale, supersample, chunk", [("none", 1, 1 << 18), ("none", 1, 64), ("none", 2, 64),
-                                                        ("white-balance", 1, 64)])
-def test_normal_equations_are_those_of_the_jacobian(scale, supersample, chunk):
+#: A point of each model where the normal equations are compared (the colours off their bounds).
+_POINTS = {"metallic": [0.9, 0.6, 0.4, 0.7, 0.45], "specular-f82": [0.8, 0.5, 0.3, 0.7, 0.8, 0.9, 0.1, 0.2, 0.3, 0.45],
+           "specular-conductor": [0.8, 0.5, 0.3, 0.7, 0.8, 0.9, 0.1, 0.2, 0.3, 0.45]}
+
+
+@pytest.mark.parametrize("scale, supersample, chunk, model", [
+    ("none", 1, 1 << 18, "metallic"), ("none", 1, 64, "metallic"), ("none", 2, 64, "metallic"),
+    ("white-balance", 1, 64, "metallic"), ("none", 2, 64, "specular-f82"), ("none", 1, 64, "specular-conductor")])
+def test_normal_equations_are_those_of_the_jacobian(scale, supersample, chunk, model):
     """J^T J and J^T r summed part by part, and the residuals put together from the parts (a
     few samples at a time, never the whole Jacobian; supersampled rays with their pixels; a
-    fitted camera scale, which couples every sample, in one part) equal those of the whole
-    Jacobian in float64, to float32's rounding of ~10^3 samples' sums (1e-5 of the largest
-    entry; the residuals to 1e-6)."""
+    fitted camera scale, which couples every sample, in one part; the F82 and conductor
+    models, whose Fresnel parameters come first) equal those of the whole Jacobian in float64, to
+    float32's rounding of ~10^3 samples' sums (1e-5 of the largest entry; the residuals to
+    1e-6)."""
     import jax
 
     import pbrfit
@@ -112,11 +119,11 @@ def test_normal_equations_are_those_of_the_jacobian(scale, supersample, chunk):
 
     scene = pbrfit.default_scene(24)
     args = _fit_inputs(scene, pbrfit.Material.from_table("copper", 0.3), supersample)
-    q = jnp.asarray([0.9, 0.6, 0.4, 0.7, 0.45], jnp.float32)
-    jtj, jtr, res = normal_equations(q, args, "metallic", "schlick-ggx", scale, chunk=chunk)
-    jac = np.asarray(jax.jacfwd(lambda y: residuals(y, args, "metallic", "schlick-ggx", scale))(q),
-                     np.float64).reshape(-1, 5)
-    r = np.asarray(residuals(q, args, "metallic", "schlick-ggx", scale), np.float64).ravel()
+    q = jnp.asarray(_POINTS[model], jnp.float32)
+    jtj, jtr, res = normal_equations(q, args, model, "schlick-ggx", scale, chunk=chunk)
+    jac = np.asarray(jax.jacfwd(lambda y: residuals(y, args, model, "schlick-ggx", scale))(q),
+                     np.float64).reshape(-1, len(q))
+    r = np.asarray(residuals(q, args, model, "schlick-ggx", scale), np.float64).ravel()
     assert np.allclose(np.asarray(jtj), jac.T @ jac, rtol=1e-5, atol=1e-5 * np.abs(jac.T @ jac).max())
     assert np.allclose(np.asarray(jtr), jac.T @ r, rtol=1e-5, atol=1e-5 * np.abs(jac.T @ r).max())
     assert np.allclose(np.asarray(res, np.float64).ravel(), r, rtol=1e-6, atol=1e-6 * np.abs(r).max())
