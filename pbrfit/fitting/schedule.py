@@ -203,9 +203,11 @@ lm_batch = kept(batched(levenberg_marquardt, ("model", "geometry", "scale", "max
 # time grows with the samples, would save 0.07 s of compilation and take 0.45 ms longer on 53 k)
 start_batch = kept(batched(coarse_start, ("model", "geometry", "scale"), in_axes=(0, 0, 0, None), quick=True),
                    "fitting.start")
-scaled_residuals_batch = kept(batched(scaled_residuals, ("model", "geometry", "scale")), "fitting.scaled_residuals")
 # the Jacobian at the solution runs faster compiled quick, in the same compilation time (one 256x256 fit's
-# 3.2 -> 2.1 ms, a batch's lanes 5.8 -> 3.0 ms per call; a dense set's Gram in parts, 37 -> 42 ms, stays)
+# 3.2 -> 2.1 ms, a batch's lanes 5.8 -> 3.0 ms per call; a dense set's Gram in parts, 37 -> 42 ms, stays);
+# a robust fit's residuals as fast (0.35 ms), compiled in 0.09 s against 0.12
+scaled_residuals_batch = kept(batched(scaled_residuals, ("model", "geometry", "scale"), quick=True),
+                              "fitting.scaled_residuals")
 evaluate_batch = kept(batched(evaluate, ("model", "geometry", "scale"), quick=True), "fitting.evaluate")
 evaluate_gram_batch = kept(batched(evaluate_gram, ("model", "geometry", "scale")), "fitting.evaluate_gram")
 shading_terms_batch = kept(jax.jit(jax.vmap(lambda inc, unit: shading_terms(inc).in_units(unit))),
