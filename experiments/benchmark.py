@@ -182,8 +182,9 @@ def solver_inputs(target, inc):
 def profile_start(batch):
     """pbrfit's start (the roughness profile) of the :func:`solver_inputs` ``batch``."""
     n = batch[0].shape[-1]
-    return np.asarray(F.start_batch(*batch, jnp.asarray(F.coarse(n)), model="metallic",
-                                     geometry="schlick-ggx"))[0]
+    unit = jnp.ones(1, batch[0].dtype)         # the batch's terms are in the image's units already
+    p, _ = F.start_batch(*batch, unit, jnp.asarray(F.coarse(n)), model="metallic", geometry="schlick-ggx")
+    return np.asarray(p)[0]
 
 
 # --- 1. one fit -------------------------------------------------------------------------------

@@ -147,7 +147,7 @@ def fit_stages(image, scene, repeats: int = 5):
     from pbrfit.fitting import api, pipeline
 
     stages = {"scene samples": (api, "scene_samples"), "image samples": (api, "image_samples"),
-              "shading terms": (pipeline, "shading_terms_batch"), "start": (pipeline, "start_batch"),
+              "shading terms (kept per scene)": (pipeline, "scene_terms"), "start": (pipeline, "start_batch"),
               "LM + active set": (pipeline, "solve_bounded"), "residual + Jacobian": (pipeline, "evaluate_batch"),
               "standard errors, result": (api, "to_result"), "diagnosis": (api, "diagnosed")}
     times = {name: [] for name in stages}

@@ -127,6 +127,22 @@ def test_fit_does_not_depend_on_exposure(small_scene):
     assert result.rms < 1e-6 * image.max()
 
 
+def test_images_of_one_scene_fit_each_in_its_own_units(small_scene):
+    # a scene's shading terms are made once and kept for its next fits (unit-free; each image's
+    # start puts them in its own units): a dark and a bright material, a masked image between them
+    gold, dark = Material.from_table("gold", 0.35), Material.metallic_workflow((0.05, 0.04, 0.03), 0.0, 0.6)
+    first = fit(render(gold, small_scene), small_scene)
+    mask = np.ones(small_scene.shape, bool)
+    mask[:, :20] = False
+    masked = fit(render(dark, small_scene), small_scene, mask=mask)
+    again = fit(render(gold, small_scene), small_scene)
+    for result, truth in ((first, gold), (masked, dark), (again, gold)):
+        assert np.allclose(result.f0, truth.f0, atol=2e-3)
+        assert result.material.roughness == pytest.approx(truth.roughness, abs=2e-3)
+    # the same answer whether the terms were made for the fit or kept (float32 round-off)
+    assert np.allclose(again.f0, first.f0, atol=1e-6)
+
+
 @pytest.mark.parametrize("make, message", [
     (lambda img: img[:32], "is 64x32 pixels but the scene's camera is 64x64"),
     (lambda img: np.where(np.arange(64)[:, None, None] == 30, np.nan, img), "has 64 NaN or Inf pixels"),

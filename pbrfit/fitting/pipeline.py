@@ -39,6 +39,7 @@ from .schedule import (
     evaluate_gram_batch,
     in_lanes,
     pad_samples,
+    padded_incidence,
     resident,
     shading_terms_batch,
     solve_bounded,
@@ -56,7 +57,8 @@ GRAM_WHOLE = 1 << 16
 NON_FINITE = ("the fit produced non-finite parameters: the image and the scene's lights differ in brightness by "
               "more than float32 can fit; check camera.exposure (in stops) and the lights' intensities")
 
-__all__ = ["GRAM_WHOLE", "NON_FINITE", "Solution", "first_samples", "solve", "solve_batch", "to_result"]
+__all__ = ["GRAM_WHOLE", "KEPT_TERMS", "KEPT_TERMS_ROWS", "NON_FINITE", "Solution", "first_samples", "scene_terms",
+           "solve", "solve_batch", "to_result"]
 
 
 class Solution(NamedTuple):
@@ -81,10 +83,37 @@ def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
     already compiled."""
     n = len(target)
     size = padded_size(n + 1)       # at least one padded sample, where the start's padding points
-    batch = pad_samples([(target, weight, inc)], size, 1)
+    terms = scene_terms(inc, n, size, options.dtype)
+    batch = pad_samples([(target, weight, inc if terms is None else None)], size, 1)
     coarse = np.asarray(coarse, np.int32)
     coarse = np.concatenate([coarse, np.full(padded_size(len(coarse)) - len(coarse), n, np.int32)])
-    return first_samples(solve_batch(*batch, coarse, options)[0], n)
+    return first_samples(solve_batch(*batch, coarse, options, terms=terms)[0], n)
+
+
+#: The shading terms of the last few scenes' samples (:func:`scene_terms`), of at most
+#: :data:`KEPT_TERMS_ROWS` padded samples: ``(incidence, padded size, dtype, terms)``.
+_KEPT_TERMS: list = []
+KEPT_TERMS, KEPT_TERMS_ROWS = 4, 1 << 18
+
+
+def scene_terms(inc: Incidence, n: int, size: int, dtype):
+    """The shading terms of one fit's ``n`` samples padded to ``size``, on the device, with a
+    batch axis, made once for a scene's own incidence and kept for its next fits (a read-only
+    incidence is a scene's, shared by all its fits: :func:`~pbrfit.fitting.samples.scene_samples`;
+    the terms depend on the scene alone: an image's mask and clipping are its weights). None for
+    any other incidence: the fit makes its terms itself."""
+    leaves = jax.tree_util.tree_leaves(inc)
+    if size * len(leaves[0]) // n > KEPT_TERMS_ROWS or any(
+            not isinstance(x, np.ndarray) or x.flags.writeable for x in leaves):
+        return None
+    for kept_inc, kept_size, kept_dtype, terms in _KEPT_TERMS:
+        if kept_inc is inc and kept_size == size and kept_dtype == dtype:
+            return terms
+    padded = padded_incidence([jax.tree_util.tree_map(lambda x: np.asarray(x, dtype), inc)], n, size)
+    terms = shading_terms_batch(padded)
+    _KEPT_TERMS.insert(0, (inc, size, dtype, terms))
+    del _KEPT_TERMS[KEPT_TERMS:]
+    return terms
 
 
 def first_samples(sol: Solution, m: int) -> Solution:
@@ -92,9 +121,11 @@ def first_samples(sol: Solution, m: int) -> Solution:
     return sol._replace(residual=sol.residual[:m], weight=sol.weight[:m])
 
 
-def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: Lanes = Lanes()) -> list[Solution]:
+def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: Lanes = Lanes(),
+                terms=None) -> list[Solution]:
     """The solver core over a batch: ``target`` ``(B, N, 3)``, ``valid`` ``(B, N)``, ``inc``
-    an :class:`~pbrfit.geometry.Incidence` of ``(B, N, L)``, placed by ``lanes``."""
+    an :class:`~pbrfit.geometry.Incidence` of ``(B, N, L)``, placed by ``lanes``; or, instead
+    of ``inc``, its shading ``terms`` when already made (:func:`scene_terms`)."""
     import_solver_ahead()
     dt = np.dtype(options.dtype)
     target, valid = np.asarray(target, dt), np.asarray(valid, dt)
@@ -102,9 +133,10 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     with np.errstate(divide="ignore", invalid="ignore"):           # mean took 32 ms of 1.77 M samples, this 4)
         unit = np.matmul(used[:, None, :], target).sum((1, 2)) / (3 * used.sum(1))
     unit = np.where(np.isfinite(unit) & (unit > 0), unit, 1.0).astype(dt)
-    inc = jax.tree_util.tree_map(lambda x: np.asarray(x, dt), inc)
     n = len(target)
-    terms = in_lanes(shading_terms_batch, n, lanes, inc, unit, host=False)
+    if terms is None:
+        inc = jax.tree_util.tree_map(lambda x: np.asarray(x, dt), inc)
+        terms = in_lanes(shading_terms_batch, n, lanes, inc, host=False)
     # C-contiguous, so that no program call copies it into its layout again
     target = np.divide(np.transpose(target, (0, 2, 1)), unit[:, None, None], order="C")
     if resident(n, lanes):      # copied into the device once, not into every stage's call
@@ -112,8 +144,9 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     model = options.layout
     opts = dict(model=model, geometry=options.geometry, scale=options.scale)
     tol = dict(max_steps=options.max_steps, rtol=np.float32(options.rtol), atol=np.float32(options.atol))
-    p = in_lanes(start_batch, n, lanes, target, valid, terms, whole=(np.asarray(coarse, np.int32),), model=model,
-                 geometry=options.geometry, scale=options.scale)
+    # the start puts the terms in the image's units (a scene's terms serve all its images)
+    p, terms = in_lanes(start_batch, n, lanes, target, valid, terms, unit, whole=(np.asarray(coarse, np.int32),),
+                        host=False, model=model, geometry=options.geometry, scale=options.scale)
     solved = solve_bounded(p, target, valid, terms, lanes=lanes, **opts, **tol)
     if options.loss == "linear":
         p, cost, result, steps = solved

@@ -27,8 +27,8 @@ from .options import PARAMETRISATIONS
 from .start import coarse_start
 
 __all__ = ["LANES", "SEGMENT", "Lanes", "batched", "chunk_size", "evaluate_batch", "evaluate_gram_batch", "in_lanes",
-           "in_threads", "lm_batch", "pad_samples", "resident", "scaled_residuals_batch", "shading_terms_batch",
-           "solve_bounded", "start_batch", "take_rows"]
+           "in_threads", "lm_batch", "pad_samples", "padded_incidence", "resident", "scaled_residuals_batch",
+           "shading_terms_batch", "solve_bounded", "start_batch", "take_rows"]
 
 #: Fits solved side by side (vmapped) in one call of the solver, per device.
 LANES = 8
@@ -201,8 +201,9 @@ lm_batch = kept(batched(levenberg_marquardt, ("model", "geometry", "scale", "max
 # the start runs once per fit, on a few thousand samples however many the fit has: compiled
 # quick (0.2 s less of a first fit's 2.2 s, each fit 0.3-0.5 ms longer; the shading terms, whose
 # time grows with the samples, would save 0.07 s of compilation and take 0.45 ms longer on 53 k)
-start_batch = kept(batched(coarse_start, ("model", "geometry", "scale"), in_axes=(0, 0, 0, None), quick=True),
-                   "fitting.start")
+start_batch = kept(batched(lambda target, weight, terms, unit, coarse, **kw: (
+    coarse_start(target, weight, terms.in_units(unit), coarse, **kw), terms.in_units(unit)),
+    ("model", "geometry", "scale"), in_axes=(0, 0, 0, 0, None), quick=True), "fitting.start")
 # the Jacobian at the solution runs faster compiled quick, in the same compilation time (one 256x256 fit's
 # 3.2 -> 2.1 ms, a batch's lanes 5.8 -> 3.0 ms per call; a dense set's Gram in parts, 37 -> 42 ms, stays);
 # a robust fit's residuals as fast (0.35 ms), compiled in 0.09 s against 0.12
@@ -210,8 +211,7 @@ scaled_residuals_batch = kept(batched(scaled_residuals, ("model", "geometry", "s
                               "fitting.scaled_residuals")
 evaluate_batch = kept(batched(evaluate, ("model", "geometry", "scale"), quick=True), "fitting.evaluate")
 evaluate_gram_batch = kept(batched(evaluate_gram, ("model", "geometry", "scale")), "fitting.evaluate_gram")
-shading_terms_batch = kept(jax.jit(jax.vmap(lambda inc, unit: shading_terms(inc).in_units(unit))),
-                           "fitting.shading_terms")
+shading_terms_batch = kept(jax.jit(jax.vmap(shading_terms)), "fitting.shading_terms")
 
 
 def chunk_size(n_samples: int, n_params: int, budget_bytes: float) -> int:
@@ -228,15 +228,23 @@ def pad_samples(items, n_samples: int, lanes: int):
     last chunk runs the same compiled lanes. Returns stacked ``target``, ``weight``,
     ``incidence`` with the batch axis first."""
     padded = list(items) + [items[-1]] * (lanes - len(items))
+    target = _stacked([padded_rows(t, n_samples) for t, _, _ in padded])
+    weight = _stacked([padded_rows(w, n_samples) for _, w, _ in padded])
+    if padded[0][2] is None:
+        return target, weight, None
+    return target, weight, padded_incidence([i for _, _, i in padded], len(padded[0][0]), n_samples)
 
-    def stacked(rows):          # a batch of one: its array with a batch axis, not a copy of it
-        return rows[0][None] if len(rows) == 1 else np.stack(rows)
-    target = stacked([padded_rows(t, n_samples) for t, _, _ in padded])
-    weight = stacked([padded_rows(w, n_samples) for _, w, _ in padded])
-    rays = len(padded[0][2].n_dot_l) // len(padded[0][0])      # supersampled: rays per pixel
-    inc = jax.tree_util.tree_map(lambda *a: stacked([padded_rows(x, n_samples * rays) for x in a]),
-                                 *[i for _, _, i in padded])
-    return target, weight, inc
+
+def padded_incidence(incs, n: int, n_samples: int):
+    """Incidences of ``n`` samples each (a supersampled one: its rays per sample) padded to
+    ``n_samples`` with zeros (:func:`pad_samples`' rule) and stacked along a new batch axis."""
+    rays = len(incs[0].n_dot_l) // n
+    return jax.tree_util.tree_map(lambda *a: _stacked([padded_rows(x, n_samples * rays) for x in a]), *incs)
+
+
+def _stacked(rows):
+    """Arrays stacked along a new batch axis (a batch of one: its array with one, not a copy)."""
+    return rows[0][None] if len(rows) == 1 else np.stack(rows)
 
 
 def in_threads(items, workers: int, solve) -> list:
