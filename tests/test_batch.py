@@ -216,3 +216,41 @@ def test_two_processes_give_one_process_results(tmp_path, images, small_scene):
     assert first["fits"] == second["fits"]
     one = fit_batch(images[:3], small_scene)
     assert np.allclose(first["fits"], [[*r.f0, r.material.roughness] for r in one], atol=1e-5)
+
+
+def test_fits_hold_numpy_blas_to_one_thread_and_give_the_users_setting_back(images, small_scene, monkeypatch):
+    """A fit's host BLAS runs in its own thread (OpenBLAS's spinning workers took a core from
+    XLA); the user's thread count returns after fits, fits in two threads at once, and a fit
+    that fails on bad input. (Inside fits started from other threads the limit is OpenBLAS's to
+    take: 0.3.31 ignores a thread's count from a thread other than the one that set it last.)"""
+    import concurrent.futures
+    import threading
+
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from pbrfit import InputError
+    from pbrfit.fitting import api
+
+    def blas_threads():
+        return sorted({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+    inside, to_result = [], api.to_result
+
+    def watched(*args, **kwargs):
+        if threading.current_thread() is threading.main_thread():
+            inside.append(blas_threads())
+        return to_result(*args, **kwargs)
+    monkeypatch.setattr(api, "to_result", watched)
+    if not blas_threads():
+        pytest.skip("NumPy here has no BLAS that threadpoolctl can see")
+    with threadpool_limits(limits=2, user_api="blas"):
+        fit(images[0], small_scene)
+        assert blas_threads() == [2]
+        with concurrent.futures.ThreadPoolExecutor(2) as pool:
+            results = list(pool.map(lambda image: fit(image, small_scene), images[:2]))
+        assert blas_threads() == [2]
+        with pytest.raises(InputError):
+            fit(images[0][:10], small_scene)
+        assert blas_threads() == [2]
+    assert len(inside) == 1 and inside[0] == [1]        # the fit in this thread (the bad input fails before)
+    assert np.allclose(results[0].f0, MATERIALS[0].f0, atol=2e-3) and np.allclose(results[1].f0, MATERIALS[1].f0,
+                                                                                 atol=2e-3)

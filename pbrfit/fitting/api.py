@@ -19,11 +19,12 @@ from .diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, relative
 from .options import Options
 from .pipeline import NON_FINITE, first_samples, solve, solve_batch, to_result
 from .samples import coarse, image_samples, scene_samples
-from .schedule import Lanes, chunk_size, in_threads, pad_samples
+from .schedule import Lanes, chunk_size, in_threads, pad_samples, serial_blas
 
 __all__ = ["diagnosed", "fit", "fit_batch"]
 
 
+@serial_blas
 def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlick-ggx",
         mask=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
         rtol: float = 1e-4, atol: float = 1e-5, dtype: str = "float32", fresnel: str = "schlick",
@@ -111,6 +112,7 @@ def diagnosed(result: FitResult, residual, samples, seen, image, mask) -> FitRes
     return dataclasses.replace(result, poor_fit=f"relative RMS residual {rel:.3f}: {cause}")
 
 
+@serial_blas
 def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schlick-ggx",
               masks=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
               rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 256,

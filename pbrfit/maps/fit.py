@@ -45,6 +45,7 @@ from scipy import ndimage
 from ..choices import check
 from ..errors import InputError
 from ..fitting.options import PARAMETRISATIONS
+from ..fitting.schedule import serial_blas
 from ..geometry import Incidence, incidence_views, stacked_lights
 from ..photos import Dataset, fit_dataset
 from ..photos.joint import fitted_pixels, padded_lights, relative_rms
@@ -157,6 +158,7 @@ def view_incidence(scene: Scene, normal, position, lights_per_view, dtype: str =
     return Incidence(*(np.ascontiguousarray(np.moveaxis(x, 0, 1)) for x in incidence_views(normal, position, lights)))
 
 
+@serial_blas
 def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schlick-ggx", scale: str = "exposure",
              fill: str = "spatial", edge: float = 0.95, dtype: str = "float32", uniform: FitResult | None = None,
              chunk: int = 2048, devices=None, holdout: float = 0.0, seed: int = 0, occam: bool = True) -> Maps:

@@ -29,6 +29,7 @@ from ..choices import MODELS, check
 from ..errors import InputError
 from ..fitting import Options, check_finite, check_lit, check_usable, solve, to_result
 from ..fitting.diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, weighted_squares
+from ..fitting.schedule import serial_blas
 from ..fitting.uncertainty import TRADE_OFF_SE
 from ..geometry import Incidence, incidence_views, light_arrays, pixel_geometry, stacked_lights, surface_geometry
 from ..result import FitResult
@@ -68,6 +69,7 @@ class DatasetSamples(NamedTuple):
     view: np.ndarray | None = None
 
 
+@serial_blas
 def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schlick-ggx",
                 scale: str = "exposure", loss: str = "huber", holdout: float = 0.0, seed: int = 0,
                 edge: float = 0.95, max_samples: int | None = None, max_steps: int = 256, rtol: float = 1e-4,

@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InputError
+from ..fitting.schedule import serial_blas
 from ..geometry import ISOTROPIC_AXIS, LightArrays, incidence, safe_normalize
 from ..material import Material
 from ..scene import Scene, Sphere
@@ -309,6 +310,7 @@ def _number(x):
     return float(x) if x.ndim == 0 else [float(v) for v in x]
 
 
+@serial_blas
 def fit_refining_lights(dataset: Dataset, **options):
     """:func:`~pbrfit.photos.joint.fit_dataset` with every image's light refined: a first fit
     under the given lights (its sphere refined as usual), the training images' lights solved
