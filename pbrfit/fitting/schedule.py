@@ -195,6 +195,13 @@ def in_lanes(run, n, lanes, *args, whole=(), host=True, **kwargs):
     return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)
 
 
+def _start_in_units(target, weight, terms, unit, coarse, **kw):
+    """The start of one fit, and a scene's unit-free ``terms`` put in its image's ``unit`` for
+    the stages after it (a scene's terms serve all its images)."""
+    terms = terms.in_units(unit)
+    return coarse_start(target, weight, terms, coarse, **kw), terms
+
+
 # The stages as the host calls them, a batch at a time, from programs kept between runs when the
 # command line asks (pbrfit.aot).
 lm_batch = kept(batched(levenberg_marquardt, ("model", "geometry", "scale", "max_steps", "rtol", "atol", "jac",
@@ -202,9 +209,8 @@ lm_batch = kept(batched(levenberg_marquardt, ("model", "geometry", "scale", "max
 # the start runs once per fit, on a few thousand samples however many the fit has: compiled
 # quick (0.2 s less of a first fit's 2.2 s, each fit 0.3-0.5 ms longer; the shading terms, whose
 # time grows with the samples, would save 0.07 s of compilation and take 0.45 ms longer on 53 k)
-start_batch = kept(batched(lambda target, weight, terms, unit, coarse, **kw: (
-    coarse_start(target, weight, terms.in_units(unit), coarse, **kw), terms.in_units(unit)),
-    ("model", "geometry", "scale"), in_axes=(0, 0, 0, 0, None), quick=True), "fitting.start")
+start_batch = kept(batched(_start_in_units, ("model", "geometry", "scale"), in_axes=(0, 0, 0, 0, None), quick=True),
+                   "fitting.start")
 # the Jacobian at the solution runs faster compiled quick, in the same compilation time (one 256x256 fit's
 # 3.2 -> 2.1 ms, a batch's lanes 5.8 -> 3.0 ms per call; a dense set's Gram in parts, 37 -> 42 ms, stays);
 # a robust fit's residuals as fast (0.35 ms), compiled in 0.09 s against 0.12
