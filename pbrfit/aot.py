@@ -30,9 +30,9 @@ import threading
 
 import numpy as np
 
-__all__ = ["PROGRAM_SUFFIX", "QUICK_COMPILE", "cache_dir", "disable", "enable", "enable_caches",
-           "enabled", "forget_loaded", "jit", "kept", "padded_size", "padded_rows", "prefetch", "quick_options",
-           "remember"]
+__all__ = ["HOST_ALIGNMENT", "PROGRAM_SUFFIX", "QUICK_COMPILE", "cache_dir", "disable", "enable", "enable_caches",
+           "enabled", "forget_loaded", "host_empty", "jit", "kept", "padded_size", "padded_rows", "prefetch",
+           "quick_options", "remember"]
 
 _DIR: str | None = None
 _LOADED: dict[str, object] = {}
@@ -111,12 +111,33 @@ def padded_size(n: int, least: int = 256) -> int:
     return max(least, -(-int(n) // step) * step)
 
 
+#: The alignment at which XLA's CPU client reads a NumPy array where it lies instead of copying
+#: it into a buffer of its own (its minimum alignment, 64 bytes; NumPy's large arrays start 16
+#: bytes past a page). A dense set's 19 MB of targets took 20-39 ms to copy, 0.3-0.7 ms in place.
+HOST_ALIGNMENT = 64
+
+
+def host_empty(shape, dtype) -> np.ndarray:
+    """An uninitialised C-contiguous host array aligned to :data:`HOST_ALIGNMENT`: what the host
+    builds a program's large inputs in, so that the call does not copy them. (The program then
+    reads this memory: it is never written again once passed.)"""
+    dtype, shape = np.dtype(dtype), tuple(int(d) for d in shape)
+    nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    raw = np.empty(nbytes + HOST_ALIGNMENT, np.uint8)
+    start = -raw.ctypes.data % HOST_ALIGNMENT
+    return raw[start:start + nbytes].view(dtype).reshape(shape)
+
+
 def padded_rows(x, size: int):
-    """Host array ``x`` with zero rows appended to ``size`` rows (``x`` itself when it has them)."""
+    """Host array ``x`` with zero rows appended to ``size`` rows (``x`` itself when it has them),
+    in a :func:`host_empty` array."""
     x = np.asarray(x)
     if len(x) == size:
         return x
-    return np.concatenate([x, np.zeros((size - len(x),) + x.shape[1:], x.dtype)])
+    out = host_empty((size,) + x.shape[1:], x.dtype)
+    out[:len(x)] = x
+    out[len(x):] = 0
+    return out
 
 
 def enable(path: str) -> None:

@@ -205,3 +205,27 @@ def test_a_quick_program_compiles_without_options_an_xla_refuses(tmp_path, monke
     finally:
         if kept_dir:
             aot.disable()
+
+
+def test_a_fits_padded_samples_reach_its_programs_in_place():
+    """The host builds a fit's inputs (padded samples, a batch's stacked ones) aligned as XLA's
+    CPU client needs to read them where they lie: a dense set's 19 MB of targets were copied in
+    20-39 ms. The values are the samples' and the padding zeros, whatever the input's alignment."""
+    import jax
+
+    from pbrfit.aot import HOST_ALIGNMENT
+    from pbrfit.fitting.schedule import pad_samples
+
+    rng = np.random.default_rng(3)
+    raw = rng.uniform(size=(1001 * 3 + 1,)).astype(np.float32)
+    target = raw[1:].reshape(1001, 3)           # 4 bytes past NumPy's own alignment
+    weight = np.ones(1001, np.float32)
+    for lanes in (1, 3):
+        t, w, _ = pad_samples([(target, weight, None)] * lanes, 1024, lanes)
+        assert t.shape == (lanes, 1024, 3) and w.shape == (lanes, 1024)
+        assert np.array_equal(t[:, :1001], np.broadcast_to(target, (lanes, 1001, 3))) and not t[:, 1001:].any()
+        assert np.array_equal(w[:, :1001], np.ones((lanes, 1001))) and not w[:, 1001:].any()
+        for x in (t, w):
+            assert x.ctypes.data % HOST_ALIGNMENT == 0 and x.flags.c_contiguous
+            if jax.default_backend() == "cpu":
+                assert jax.device_put(x).unsafe_buffer_pointer() == x.ctypes.data

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from ..aot import padded_size
+from ..aot import host_empty, padded_size
 from ..errors import InputError
 from ..geometry import Incidence
 from ..report import warning_text
@@ -137,8 +137,9 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     if terms is None:
         inc = jax.tree_util.tree_map(lambda x: np.asarray(x, dt), inc)
         terms = in_lanes(shading_terms_batch, n, lanes, inc, host=False)
-    # C-contiguous, so that no program call copies it into its layout again
-    target = np.divide(np.transpose(target, (0, 2, 1)), unit[:, None, None], order="C")
+    # C-contiguous and aligned, so that no program call copies it (pbrfit.aot.host_empty)
+    target = np.divide(np.transpose(target, (0, 2, 1)), unit[:, None, None],
+                       out=host_empty((n, target.shape[2], target.shape[1]), dt))
     if resident(n, lanes):      # copied into the device once, not into every stage's call
         target, valid = jax.device_put((target, valid))
     model = options.layout

@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from ..aot import jit, kept, padded_rows
+from ..aot import host_empty, jit, kept, padded_rows
 from ..result import ACTIVE_SET_ROUNDS, Stop
 from ..shading import shading_terms
 from .active_set import next_round
@@ -250,8 +250,11 @@ def padded_incidence(incs, n: int, n_samples: int):
 
 
 def _stacked(rows):
-    """Arrays stacked along a new batch axis (a batch of one: its array with one, not a copy)."""
-    return rows[0][None] if len(rows) == 1 else np.stack(rows)
+    """Arrays stacked along a new batch axis (a batch of one: its array with one, not a copy),
+    in a :func:`~pbrfit.aot.host_empty` array."""
+    if len(rows) == 1:
+        return rows[0][None]
+    return np.stack(rows, out=host_empty((len(rows),) + rows[0].shape, np.result_type(*rows)))
 
 
 def in_threads(items, workers: int, solve) -> list:
