@@ -32,7 +32,9 @@ __all__ = ["GRAM_CHUNK", "GRAM_PART", "evaluate", "evaluate_gram", "normal_equat
 #: products read them) and 28-48 ms (median 33) in parts of 2^18 (four interleaved pairs).
 GRAM_CHUNK = 1 << 16
 #: Samples per part of :func:`evaluate_gram` (a part's float32 Jacobian, 7 x 3 x 4096, is 0.3 MB;
-#: a dense set's evaluation took 37-44 ms in parts of 2^12, 46-53 in parts of 2^16).
+#: a dense set's evaluation took 37-44 ms in parts of 2^12, 46-53 in parts of 2^16, each part's
+#: product by XLA's dot; with the products column by column (:func:`_gram`), 172 -> 84-87 ms on
+#: an Intel Xeon, 76-97 ms in parts of 2^16).
 GRAM_PART = 1 << 12
 
 
@@ -69,17 +71,20 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=GRAM_CHUNK):
         a = part(c)
         r, jt = jax.vmap(lambda e: jax.jvp(lambda y: residuals(y, a, model, geometry, scale), (q,), (e,)),
                          out_axes=(None, 0))(basis)
-        # products summed column by column: XLA's CPU dot of the (P + 1, 3N) tangents and
-        # residual by their transpose compiles 0.23 s faster but runs 10-20 % slower on a single
-        # fit's samples and 50 % slower on a dense set's parts (22 -> 37 ms)
-        cols = range(q.shape[0])
-        sums = {(i, k): jnp.sum(jt[i] * jt[k]) for i in cols for k in cols if i <= k}
-        jtj = jnp.stack([jnp.stack([sums[min(i, k), max(i, k)] for k in cols]) for i in cols])
-        return (acc[0] + jtj, acc[1] + jnp.stack([jnp.sum(jt[i] * r) for i in cols]),
+        return (acc[0] + _gram(jt), acc[1] + jnp.stack([jnp.sum(jt[i] * r) for i in range(len(jt))]),
                 jax.lax.dynamic_update_slice_in_dim(acc[2], r, c * size, axis=1))
 
     zero = (jnp.zeros((q.shape[0],) * 2, q.dtype), jnp.zeros(q.shape[0], q.dtype), jnp.zeros_like(args[0]))
     return jax.lax.fori_loop(0, count, part_sums, zero) if count > 1 else part_sums(0, zero)
+
+
+def _gram(jt):
+    """``J^T J`` of the tangents ``jt`` (``(P, ...)``: one per parameter), summed column by
+    column: XLA's CPU dot of the tangents by their transpose compiles 0.23 s faster but runs
+    10-20 % slower on a single fit's samples and 50 % slower on a dense set's parts (22 -> 37 ms)."""
+    cols = range(len(jt))
+    sums = {(i, k): jnp.sum(jt[i] * jt[k]) for i in cols for k in cols if i <= k}
+    return jnp.stack([jnp.stack([sums[min(i, k), max(i, k)] for k in cols]) for i in cols])
 
 
 def _parts(args, chunk):
@@ -175,9 +180,8 @@ def evaluate_gram(p, target, weight, terms, unit, *, model, geometry, scale):
 
     def part_gram(c):
         a = part(c)
-        jt = jax.vmap(lambda e: jax.jvp(lambda y: _explicit(y[:n_p], y[n_p:], *a, model, geometry), (q,), (e,))[1]
-                      )(basis).reshape(q.shape[0], -1)
-        return jt @ jt.T
+        return _gram(jax.vmap(lambda e: jax.jvp(lambda y: _explicit(y[:n_p], y[n_p:], *a, model, geometry),
+                                                (q,), (e,))[1])(basis))
 
     gram = jax.lax.map(part_gram, jnp.arange(count)) * jnp.square(unit)
     return k, r.T * unit, gram, d_f0, d_diffuse
