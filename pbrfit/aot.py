@@ -121,7 +121,9 @@ def host_empty(shape, dtype) -> np.ndarray:
     """An uninitialised C-contiguous host array aligned to :data:`HOST_ALIGNMENT`: what the host
     builds a program's large inputs in, so that the call does not copy them. (The program then
     reads this memory: it is never written again once passed.)"""
-    dtype, shape = np.dtype(dtype), tuple(int(d) for d in shape)
+    dtype, shape = np.dtype(dtype), tuple(int(d) for d in np.atleast_1d(shape))
+    if any(d < 0 for d in shape):
+        raise ValueError(f"negative dimensions are not allowed: {shape}")
     nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
     raw = np.empty(nbytes + HOST_ALIGNMENT, np.uint8)
     start = -raw.ctypes.data % HOST_ALIGNMENT

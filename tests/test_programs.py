@@ -207,25 +207,35 @@ def test_a_quick_program_compiles_without_options_an_xla_refuses(tmp_path, monke
             aot.disable()
 
 
-def test_a_fits_padded_samples_reach_its_programs_in_place():
+def test_a_fits_padded_samples_reach_its_programs_in_place(monkeypatch):
     """The host builds a fit's inputs (padded samples, a batch's stacked ones) aligned as XLA's
     CPU client needs to read them where they lie: a dense set's 19 MB of targets were copied in
-    20-39 ms. The values are the samples' and the padding zeros, whatever the input's alignment."""
+    20-39 ms. The values are the samples' and the padding zeros (in memory that held garbage),
+    whatever the input's alignment."""
     import jax
 
-    from pbrfit.aot import HOST_ALIGNMENT
-    from pbrfit.fitting.schedule import pad_samples
+    from pbrfit import aot
+    from pbrfit.fitting import schedule
 
+    def garbage(shape, dtype):          # uninitialised memory need not be zeros: make it NaN
+        out = host_empty(shape, dtype)
+        out.fill(np.nan)
+        return out
+    host_empty = aot.host_empty
+    monkeypatch.setattr(aot, "host_empty", garbage)
+    monkeypatch.setattr(schedule, "host_empty", garbage)
     rng = np.random.default_rng(3)
     raw = rng.uniform(size=(1001 * 3 + 1,)).astype(np.float32)
     target = raw[1:].reshape(1001, 3)           # 4 bytes past NumPy's own alignment
     weight = np.ones(1001, np.float32)
     for lanes in (1, 3):
-        t, w, _ = pad_samples([(target, weight, None)] * lanes, 1024, lanes)
+        t, w, _ = schedule.pad_samples([(target, weight, None)] * lanes, 1024, lanes)
         assert t.shape == (lanes, 1024, 3) and w.shape == (lanes, 1024)
-        assert np.array_equal(t[:, :1001], np.broadcast_to(target, (lanes, 1001, 3))) and not t[:, 1001:].any()
-        assert np.array_equal(w[:, :1001], np.ones((lanes, 1001))) and not w[:, 1001:].any()
+        assert np.array_equal(t[:, :1001], np.broadcast_to(target, (lanes, 1001, 3)))
+        assert np.array_equal(w[:, :1001], np.ones((lanes, 1001)))
+        assert np.array_equal(t[:, 1001:], np.zeros((lanes, 23, 3)))
+        assert np.array_equal(w[:, 1001:], np.zeros((lanes, 23)))
         for x in (t, w):
-            assert x.ctypes.data % HOST_ALIGNMENT == 0 and x.flags.c_contiguous
-            if jax.default_backend() == "cpu":
+            assert x.ctypes.data % aot.HOST_ALIGNMENT == 0 and x.flags.c_contiguous
+            if jax.default_backend() == "cpu":      # (another device copies to its own memory)
                 assert jax.device_put(x).unsafe_buffer_pointer() == x.ctypes.data

@@ -31,10 +31,10 @@ __all__ = ["GRAM_CHUNK", "GRAM_PART", "evaluate", "evaluate_gram", "normal_equat
 #: 2^16 (49 k: their 5 x 3 x 49 k tangents, 2.9 MB, stay in the cache while the Gram's 20
 #: products read them) and 28-48 ms (median 33) in parts of 2^18 (four interleaved pairs).
 GRAM_CHUNK = 1 << 16
-#: Samples per part of :func:`evaluate_gram` (a part's float32 Jacobian, 7 x 3 x 4096, is 0.3 MB;
-#: a dense set's evaluation took 37-44 ms in parts of 2^12, 46-53 in parts of 2^16, each part's
-#: product by XLA's dot; with the products column by column (:func:`_gram`), 172 -> 84-87 ms on
-#: an Intel Xeon, 76-97 ms in parts of 2^16).
+#: Samples per part of :func:`evaluate_gram` (a part's float32 Jacobian, 7 x 3 x 4096, is 0.3 MB).
+#: With each part's product by XLA's dot, a dense set's evaluation took 37-44 ms in parts of 2^12
+#: and 46-53 in parts of 2^16 on an AMD EPYC, 172 ms on an Intel Xeon; with the products column by
+#: column (:func:`_gram`) 84-87 ms on the Intel Xeon (76-97 ms in parts of 2^16).
 GRAM_PART = 1 << 12
 
 
@@ -164,7 +164,7 @@ def evaluate(p, target, weight, terms, unit, *, model, geometry, scale):
 def evaluate_gram(p, target, weight, terms, unit, *, model, geometry, scale):
     """:func:`evaluate` with ``J^T J`` in parts instead of the Jacobian, for sets of many
     samples: ``(C, Q, Q)``, one float32 ``J^T J`` for each part of :data:`GRAM_PART` samples
-    (each part's ``(Q, 3 part)`` Jacobian formed and multiplied out while it is in the cache),
+    (each part's tangents summed column by column by :func:`_gram` as they are made),
     times ``unit^2``, for the host to sum in float64
     (:func:`pbrfit.fitting.uncertainty.summed_gram`). A dense set's whole Jacobian (113 MB) was
     written, copied and multiplied out on the host: 0.1 s of its 0.5 s fit. Float32 products
