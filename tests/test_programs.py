@@ -217,11 +217,12 @@ def test_a_fits_padded_samples_reach_its_programs_in_place(monkeypatch):
     from pbrfit import aot
     from pbrfit.fitting import schedule
 
+    host_empty = aot.host_empty
+
     def garbage(shape, dtype):          # uninitialised memory need not be zeros: make it NaN
         out = host_empty(shape, dtype)
         out.fill(np.nan)
         return out
-    host_empty = aot.host_empty
     monkeypatch.setattr(aot, "host_empty", garbage)
     monkeypatch.setattr(schedule, "host_empty", garbage)
     rng = np.random.default_rng(3)
