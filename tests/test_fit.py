@@ -182,6 +182,31 @@ def test_unconstrained_parameter_has_no_standard_error(small_scene):
     assert np.allclose(result.material.albedo[:2], truth.albedo[:2], atol=0.02)
 
 
+@pytest.mark.parametrize("truth", [Material.from_table("gold", 0.35), Material.metallic_workflow((0.7, 0.2, 0.1), 0.0, 0.2)],
+                         ids=["gold", "red plastic"])
+def test_a_single_fits_errors_come_from_its_solver_and_agree_with_its_jacobian(small_scene, monkeypatch, truth):
+    """A single least-squares fit takes its standard errors' J^T J (float32 sums) and its
+    residuals from the solver's last call, and runs no program after it; they agree with the
+    float64 products of the Jacobian at the solution (what a fit runs when they will not do:
+    here forced), to 1e-3 of each standard error (float32 sums of a fit's samples are off by
+    about 1e-5 of J^T J's diagonal; the errors themselves are estimates good to a few percent)."""
+    from pbrfit.fitting import pipeline
+    image = add_noise(render(truth, small_scene), 0.01, 4)
+    evaluations = []
+    evaluate = pipeline.evaluate_batch
+    monkeypatch.setattr(pipeline, "evaluate_batch", lambda *a, **k: evaluations.append(1) or evaluate(*a, **k))
+    ours = fit(image, small_scene)
+    assert evaluations == []
+    monkeypatch.setattr(pipeline, "_from_solver", lambda *a: None)
+    jacobian = fit(image, small_scene)
+    assert evaluations == [1]
+    assert ours.material == jacobian.material and ours.iterations == jacobian.iterations
+    for name, se in jacobian.stderr.items():
+        assert np.allclose(ours.stderr[name], se, rtol=1e-3, atol=0), name
+    assert ours.rms == pytest.approx(jacobian.rms, rel=1e-5)
+    assert ours.warnings == jacobian.warnings and ours.poor_fit == jacobian.poor_fit
+
+
 def test_float64_needs_jax_64_bit_mode_and_then_fits(tmp_path, small_scene):
     """float64 is refused with the fix named when JAX is in 32-bit mode; in 64-bit mode the
     whole fit runs in float64 and recovers the truth."""

@@ -67,7 +67,7 @@ def test_a_new_run_loads_the_programs_the_last_one_ran_ahead_and_gives_its_answe
         first = fit(image, small_scene)
         assert programs.remember() == 0
         order = (tmp_path / "programs" / "test.order").read_text().split()
-        assert len(order) >= 3                  # start, solver, evaluation (the traced fit made the scene's terms)
+        assert len(order) >= 2                  # start, solver (the traced fit made the scene's terms)
         (tmp_path / "programs" / "test.order").write_text("\n".join(["../../elsewhere", "0" * 40, *order]))
         programs.forget_loaded()                # as a new process would
         programs.prefetch("test")
@@ -90,7 +90,7 @@ def test_a_damaged_program_is_compiled_again(tmp_path, small_scene):
     try:
         kept = fit(image, small_scene)
         files = sorted((tmp_path / "programs").glob("*" + PROGRAM_SUFFIX))
-        assert len(files) >= 3      # start, solver, evaluation (the scene samples and terms: kept from the traced fit)
+        assert len(files) >= 2      # start, solver (the scene samples and terms: kept from the traced fit)
         for f in files:
             f.write_bytes(b"not a program")
         programs.forget_loaded()                # as a new process would

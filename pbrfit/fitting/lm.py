@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import aot
-from .objective import normal_equations, residuals
+from .objective import normal_equations, residuals, shading_jacobians
 
 __all__ = ["LOSS_FLOOR", "import_solver_ahead", "levenberg_marquardt"]
 
@@ -48,35 +48,42 @@ def _import_solver() -> None:
         pass
 
 
-@functools.partial(jax.jit, static_argnames=("model", "geometry", "scale", "max_steps", "jac", "descent"))
+@functools.partial(jax.jit, static_argnames=("model", "geometry", "scale", "max_steps", "jac", "descent", "solution"))
 def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, model, geometry, scale, max_steps,
-                        rtol, atol, jac="fwd", descent="normal"):
+                        rtol, atol, jac="fwd", descent="normal", solution=False):
     """Levenberg-Marquardt from ``p_start`` and a trust region of ``step_size``, unbounded,
     with the parameters where ``fixed`` is True held at their start. Returns the parameters,
     the cost, the :class:`~pbrfit.result.Stop` code, whether the step limit stopped it, the
     number of steps, the gradient of the cost (for the active set) and the trust region's last
-    size (for a fit that continues). ``jac`` and ``descent`` are the choices
-    ``experiments/solver_choices.py`` measures (:func:`pbrfit.fitting.solver.least_squares`)."""
+    size (for a fit that continues). With ``solution``, also what the standard errors need at the
+    solution: ``J^T J`` of every parameter (float32), the weighted residuals ``(3, N)`` and
+    :func:`~pbrfit.fitting.objective.shading_jacobians` (so that a fit needs no program after the
+    solver's). ``jac`` and ``descent`` are the choices ``experiments/solver_choices.py`` measures
+    (:func:`pbrfit.fitting.solver.least_squares`)."""
     from . import solver  # optimistix: imported only when this is traced
 
     args = (target, weight, terms)
     # the held parameters travel in the solver's arguments: its functions close over no array
     fn = lambda y, a: residuals(jnp.where(a[1], a[0], y), a[2], model, geometry, scale)  # noqa: E731
 
-    def normal(y, a):       # the normal equations of the free parameters, the whole gradient, the residuals
+    def normal(y, a):       # the normal equations of the free parameters, of all of them, the residuals
         jtj, jtr, r = normal_equations(jnp.where(a[1], a[0], y), a[2], model, geometry, scale)
         free = ~a[1]
-        return jnp.where(free[:, None] & free[None, :], jtj, 0), jnp.where(free, jtr, 0), jtr, r
+        return jnp.where(free[:, None] & free[None, :], jtj, 0), jnp.where(free, jtr, 0), jtj, jtr, r
 
     precision = (np.finfo(target.dtype).eps / np.finfo(np.float32).eps) ** 2
     value, result, hit_limit, steps, size, final = solver.least_squares(
         fn, p_start, (p_start, fixed, args), rtol=rtol, atol=atol, floor=LOSS_FLOOR * precision * target.size,
         step_size=step_size, max_steps=max_steps, jac=jac, descent=descent, normal=normal)
     p = jnp.where(fixed, p_start, value)
-    if final is not None:   # the cost and gradient of the solution, from its normal equations
-        return p, final[0], result, hit_limit, steps, final[1], size
-    # the cost and its gradient J^T r by forward differentiation: the tangents the solver's own
-    # steps take, rather than a reverse pass (a second, larger copy of the render in the program)
-    res = lambda q: residuals(q, args, model, geometry, scale).ravel()  # noqa: E731
-    r, jt = jax.vmap(lambda e: jax.jvp(res, (p,), (e,)), out_axes=(None, 0))(jnp.eye(p.size, dtype=p.dtype))
-    return p, jnp.sum(jnp.square(r)), result, hit_limit, steps, jt @ r, size
+    if final is not None:   # the cost, gradient, J^T J and residuals of the solution, from its normal equations
+        cost, grad, jtj, r = final
+    else:
+        # the cost and its gradient J^T r by forward differentiation: the tangents the solver's own
+        # steps take, rather than a reverse pass (a second, larger copy of the render in the program)
+        res = lambda q: residuals(q, args, model, geometry, scale)  # noqa: E731
+        r, jt = jax.vmap(lambda e: jax.jvp(res, (p,), (e,)), out_axes=(None, 0))(jnp.eye(p.size, dtype=p.dtype))
+        jt = jt.reshape(p.size, -1)
+        cost, grad, jtj = jnp.sum(jnp.square(r)), jt @ r.ravel(), jt @ jt.T
+    out = (p, cost, result, hit_limit, steps, grad, size)
+    return out + (jtj, r, *shading_jacobians(p, model)) if solution else out

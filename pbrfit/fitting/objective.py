@@ -22,7 +22,7 @@ from ..shading import radiance_from_terms
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
 __all__ = ["GRAM_CHUNK", "GRAM_PART", "evaluate", "evaluate_gram", "normal_equations", "predict", "residuals",
-           "scaled_residuals", "spd_solve"]
+           "scaled_residuals", "shading_jacobians", "spd_solve"]
 
 #: At most this many samples per part of :func:`normal_equations`, so that a dense set's
 #: Jacobian is never written and read whole: on 1.57 M samples parts of 2^14, 2^16, 2^18 and
@@ -138,13 +138,18 @@ def _explicit(p, logk, target, weight, terms, model, geometry):
     return weight * (kk[:, None] * predict(p, terms, model, geometry, target.shape[-1]) - target)
 
 
+def shading_jacobians(p, model):
+    """The Jacobians ``(3, P)`` of F0 and of the diffuse colour in the parameters ``p`` (what
+    their standard errors are made from)."""
+    return jax.jacfwd(lambda pp: PARAMETRISATIONS[model].shading(pp)[:2])(p)
+
+
 def _at_solution(p, target, weight, terms, model, geometry, scale):
     """:func:`scaled_residuals`, ``q = (p, log k)`` (where the covariance is taken) and the
     Jacobians of F0 and the diffuse colour in the parameters (each ``(3, P)``)."""
     k, r = scaled_residuals(p, target, weight, terms, model=model, geometry=geometry, scale=scale)
     q = jnp.concatenate([p, jnp.log(jnp.maximum(k[:CAMERA_SCALES[scale].size], 1e-30))])
-    d_f0, d_diffuse = jax.jacfwd(lambda pp: PARAMETRISATIONS[model].shading(pp)[:2])(p)
-    return k, r, q, d_f0, d_diffuse
+    return k, r, q, *shading_jacobians(p, model)
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))

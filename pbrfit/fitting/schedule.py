@@ -21,15 +21,15 @@ import numpy as np
 from ..aot import host_empty, jit, kept, padded_rows
 from ..result import ACTIVE_SET_ROUNDS, Stop
 from ..shading import shading_terms
-from .active_set import next_round
+from .active_set import BOUND_TOL, next_round
 from .lm import levenberg_marquardt
 from .objective import evaluate, evaluate_gram, scaled_residuals
 from .options import PARAMETRISATIONS
 from .start import coarse_start
 
-__all__ = ["LANES", "SEGMENT", "Lanes", "batched", "chunk_size", "evaluate_batch", "evaluate_gram_batch", "in_lanes",
-           "in_threads", "lm_batch", "pad_samples", "padded_incidence", "resident", "scaled_residuals_batch",
-           "serial_blas", "shading_terms_batch", "solve_bounded", "start_batch", "take_rows"]
+__all__ = ["LANES", "SEGMENT", "AtSolution", "Lanes", "batched", "chunk_size", "evaluate_batch", "evaluate_gram_batch",
+           "in_lanes", "in_threads", "lm_batch", "pad_samples", "padded_incidence", "resident",
+           "scaled_residuals_batch", "serial_blas", "shading_terms_batch", "solve_bounded", "start_batch", "take_rows"]
 
 #: Fits solved side by side (vmapped) in one call of the solver, per device.
 LANES = 8
@@ -82,8 +82,18 @@ class Lanes(NamedTuple):
 #: to the next waiting fit, so that a slow fit holds up one lane, not a whole batch.
 SEGMENT = 4
 
+class AtSolution(NamedTuple):
+    """What a single fit's solver knew at its solution (:func:`solve_bounded`'s ``at_solution``),
+    in the image's units divided by its mean: ``J^T J`` of every parameter (float32 sums),
+    the weighted residuals ``(3, N)`` and the Jacobians of F0 and of the diffuse colour."""
+    jtj: np.ndarray
+    residual: np.ndarray
+    d_f0: np.ndarray
+    d_diffuse: np.ndarray
+
+
 def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_SET_ROUNDS, lanes=Lanes(),
-                   segment=SEGMENT, **opts):
+                  segment=SEGMENT, at_solution=False, **opts):
     """:func:`~pbrfit.fitting.lm.levenberg_marquardt` inside the box, by the active set of
     :func:`~pbrfit.fitting.active_set.next_round`: solve, fix or release parameters on their
     bounds, solve again, until the set stops changing (at most ``rounds`` times; a set still
@@ -96,7 +106,12 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
     segments of ``segment`` steps (a divisor of ``max_steps``) and a lane whose fit is done
     (or whose round is over) takes the next one: in a batch most fits take a few steps and
     some (rough metals) ten times as many, and solving them all together for the slowest
-    one's steps would hold every lane that long."""
+    one's steps would hold every lane that long.
+
+    With ``at_solution`` (a single fit), also an :class:`AtSolution` of its returned
+    parameters, from the solver's last call (at the parameters before they were clipped into
+    the box: within :data:`~pbrfit.fitting.active_set.BOUND_TOL` of them, which the active set
+    counts as the same point); None when the clip moved them further (a set still changing)."""
     par = PARAMETRISATIONS[model]
     lo, hi = np.asarray(par.lo), np.asarray(par.hi)
     p = np.array(p)
@@ -111,13 +126,18 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
     result = np.zeros(n, np.int64)
     waiting = list(range(n - 1, -1, -1))     # popped from the end: in order
     running: list[int] = []
+    at = None
+    if at_solution and n != 1:
+        raise ValueError("at_solution is for a single fit")
     while waiting or running:
         while len(running) < count and waiting:
             running.append(waiting.pop())
         idx = np.array(running + running[:1] * (count - len(running)))
         args = lanes.put(take_rows(idx, p.astype(target.dtype), fixed, step_size, target, weight, terms))
-        out = lanes.get(lm_batch(*args, model=model, max_steps=seg, **opts))
-        q, c, res, limited, more, grad, size = (x[:len(running)] for x in out)
+        out = lanes.get(lm_batch(*args, model=model, max_steps=seg, solution=at_solution, **opts))
+        q, c, res, limited, more, grad, size = (x[:len(running)] for x in out[:7])
+        if at_solution:
+            at = AtSolution(*(x[0] for x in out[7:]))
         still = []
         for k, j in enumerate(running):
             p[j], cost[j], result[j] = q[k], c[k], res[k]
@@ -139,7 +159,10 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
         running = still
     # an unstable active set is reported, not hidden: it counts as not converged
     result = np.where(stable, result, int(Stop.UNSTABLE_BOUNDS))
-    return np.clip(p, lo, hi), cost, result, steps
+    clipped = np.clip(p, lo, hi)
+    if at_solution:
+        return clipped, cost, result, steps, at if np.all(np.abs(clipped - p) <= BOUND_TOL) else None
+    return clipped, cost, result, steps
 
 
 def batched(fn, static_argnames, in_axes=0, quick=False):
@@ -205,7 +228,7 @@ def _start_in_units(target, weight, terms, unit, coarse, **kw):
 # The stages as the host calls them, a batch at a time, from programs kept between runs when the
 # command line asks (pbrfit.aot).
 lm_batch = kept(batched(levenberg_marquardt, ("model", "geometry", "scale", "max_steps", "rtol", "atol", "jac",
-                                              "descent")), "fitting.lm")
+                                              "descent", "solution")), "fitting.lm")
 # the start runs once per fit, on a few thousand samples however many the fit has: compiled
 # quick (0.2 s less of a first fit's 2.2 s, each fit 0.3-0.5 ms longer; the shading terms, whose
 # time grows with the samples, would save 0.07 s of compilation and take 0.45 ms longer on 53 k)

@@ -180,6 +180,7 @@ class _NormalState(eqx.Module):
     search_state: Any
     loss: Any             # 0.5 |r|^2 at the accepted point
     residual: Any         # r there (for the stopping test)
+    full_hessian: Any     # J^T J of every parameter there (what the standard errors ask)
     full_grad: Any        # J^T r of every parameter there (what the active set asks)
     descent_state: Any    # the free parameters' normal equations there
     terminate: Any
@@ -188,7 +189,8 @@ class _NormalState(eqx.Module):
 
 class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     """Levenberg-Marquardt whose steps come from the normal equations of each accepted point,
-    ``normal(y, args) -> (J^T J, J^T r, full J^T r, r)`` (one forward pass of the Jacobian's
+    ``normal(y, args) -> (J^T J, J^T r, full J^T J, full J^T r, r)`` (the free parameters', then
+    every parameter's; one forward pass of the Jacobian's
     tangents, never held whole, whose primal is the residuals), with optimistix's trust region
     (:class:`FloorTrustRegion`), stopping test and iteration. A trial point costs that one pass
     (its loss from its residuals, its normal equations kept if it is accepted): optimistix's
@@ -211,14 +213,14 @@ class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         zeros = lambda *shape: jnp.zeros(shape, y.dtype)  # noqa: E731
         f_info = optx.FunctionInfo.EvalGradHessian(zeros(), zeros(n), lx.MatrixLinearOperator(zeros(n, n)))
         return _NormalState(jnp.array(True), y, self.search.init(y, f_info), zeros(),
-                            jnp.zeros(f_struct.shape, f_struct.dtype), zeros(n), self.descent.init(y, f_info),
-                            jnp.array(False), optx.RESULTS.successful)
+                            jnp.zeros(f_struct.shape, f_struct.dtype), zeros(n, n), zeros(n),
+                            self.descent.init(y, f_info), jnp.array(False), optx.RESULTS.successful)
 
     def step(self, fn, y, args, options, state, tags):
         # one pass of the tangents at the trial point: its residuals, and the normal equations
         # it keeps if accepted (a pass of the residuals first, then one of the tangents when
         # accepted, read the samples twice for most steps)
-        hessian, grad, full_grad, r_eval = self.normal(state.y_eval, args)
+        hessian, grad, full_hessian, full_grad, r_eval = self.normal(state.y_eval, args)
         loss_eval = 0.5 * jnp.sum(jnp.square(r_eval))
         eqs = state.descent_state
         f_info = optx.FunctionInfo.EvalGradHessian(state.loss, eqs.grad, lx.MatrixLinearOperator(eqs.hessian))
@@ -230,13 +232,14 @@ class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         moved = within_tolerance(self, state.y_eval - y, state.y_eval)
         at_floor = ~state.first_step & (jnp.abs(loss_eval - state.loss) <= self.search.floor)
         stop = moved & (within_tolerance(self, r_eval - state.residual, r_eval) | at_floor)
-        y, loss, residual, full_grad, descent_state, terminate = jax.lax.cond(
-            accept, lambda _: (state.y_eval, loss_eval, r_eval, full_grad, descent_eval, stop),
-            lambda _: (y, state.loss, state.residual, state.full_grad, state.descent_state, jnp.array(False)), None)
+        y, loss, residual, full_hessian, full_grad, descent_state, terminate = jax.lax.cond(
+            accept, lambda _: (state.y_eval, loss_eval, r_eval, full_hessian, full_grad, descent_eval, stop),
+            lambda _: (y, state.loss, state.residual, state.full_hessian, state.full_grad, state.descent_state,
+                       jnp.array(False)), None)
         y_descent, descent_result = self.descent.step(step_size, descent_state)
         result = optx.RESULTS.where(search_result == optx.RESULTS.successful, descent_result, search_result)
-        state = _NormalState(jnp.array(False), y + y_descent, search_state, loss, residual, full_grad, descent_state,
-                             terminate, result)
+        state = _NormalState(jnp.array(False), y + y_descent, search_state, loss, residual, full_hessian, full_grad,
+                             descent_state, terminate, result)
         return y, state, None
 
     def terminate(self, fn, y, args, options, state, tags):
@@ -261,15 +264,15 @@ def least_squares(fn, y0, args, *, rtol, atol, floor, step_size, max_steps, jac=
     ``normal`` equations), else optimistix's Gauss-Newton steps with the Jacobian by forward
     (``jac="fwd"``) or reverse (``"bwd"``) differentiation. Returns the solution, optimistix's
     result code, whether the step limit stopped it, the number of steps, the trust region's
-    last size (to continue from) and, for ``"normal"``, the cost and the full gradient at the
-    solution (None otherwise)."""
+    last size (to continue from) and, for ``"normal"``, the cost, the full gradient, the full
+    ``J^T J`` and the residuals at the solution (None otherwise)."""
     search = FloorTrustRegion(floor=floor, step_size0=step_size)
     if descent == "normal":
         solver = NormalLevenbergMarquardt(rtol=rtol, atol=atol, normal=normal, search=search)
         sol = optx.least_squares(fn, solver, y0, args=args, max_steps=max_steps, throw=False)
         hit_limit = sol.result == optx.RESULTS.nonlinear_max_steps_reached
         return (sol.value, stop_code(sol.result), hit_limit, sol.stats["num_steps"], sol.state.search_state.step_size,
-                (2 * sol.state.loss, sol.state.full_grad))
+                (2 * sol.state.loss, sol.state.full_grad, sol.state.full_hessian, sol.state.residual))
     solver = LevenbergMarquardt(rtol=rtol, atol=atol, norm=optx.rms_norm)
     if descent == "qr-once":
         solver = eqx.tree_at(lambda s: (s.search, s.descent), solver, (search, QRDampedNewton()))
