@@ -182,8 +182,8 @@ def test_unconstrained_parameter_has_no_standard_error(small_scene):
     assert np.allclose(result.material.albedo[:2], truth.albedo[:2], atol=0.02)
 
 
-@pytest.mark.parametrize("truth", [Material.from_table("gold", 0.35), Material.metallic_workflow((0.7, 0.2, 0.1), 0.0, 0.2)],
-                         ids=["gold", "red plastic"])
+@pytest.mark.parametrize("truth", [Material.from_table("gold", 0.35),
+                                   Material.metallic_workflow((0.7, 0.2, 0.1), 0.0, 0.2)], ids=["gold", "red plastic"])
 def test_a_single_fits_errors_come_from_its_solver_and_agree_with_its_jacobian(small_scene, monkeypatch, truth):
     """A single least-squares fit takes its standard errors' J^T J (float32 sums) and its
     residuals from the solver's last call, and runs no program after it; they agree with the

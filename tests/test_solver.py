@@ -98,18 +98,21 @@ def _fit_inputs(scene, material, supersample=1):
 
 
 #: A point of each model where the normal equations are compared (the colours off their bounds).
-_POINTS = {"metallic": [0.9, 0.6, 0.4, 0.7, 0.45], "specular-f82": [0.8, 0.5, 0.3, 0.7, 0.8, 0.9, 0.1, 0.2, 0.3, 0.45],
+_POINTS = {"metallic": [0.9, 0.6, 0.4, 0.7, 0.45], "specular": [0.8, 0.5, 0.3, 0.1, 0.2, 0.3, 0.45],
+           "specular-f82": [0.8, 0.5, 0.3, 0.7, 0.8, 0.9, 0.1, 0.2, 0.3, 0.45],
            "specular-conductor": [0.8, 0.5, 0.3, 0.7, 0.8, 0.9, 0.1, 0.2, 0.3, 0.45]}
 
 
 @pytest.mark.parametrize("scale, supersample, chunk, model", [
     ("none", 1, 1 << 18, "metallic"), ("none", 1, 64, "metallic"), ("none", 2, 64, "metallic"),
-    ("white-balance", 1, 64, "metallic"), ("none", 2, 64, "specular-f82"), ("none", 1, 64, "specular-conductor")])
+    ("none", 2, 64, "specular"), ("white-balance", 1, 64, "metallic"), ("none", 2, 64, "specular-f82"),
+    ("none", 1, 64, "specular-conductor")])
 def test_normal_equations_are_those_of_the_jacobian(scale, supersample, chunk, model):
     """J^T J and J^T r summed part by part, and the residuals put together from the parts (a
     few samples at a time, never the whole Jacobian; supersampled rays with their pixels; a
     fitted camera scale, which couples every sample, in one part; the F82 and conductor
-    models, whose Fresnel parameters come first) equal those of the whole Jacobian in float64, to
+    models, whose Fresnel parameters come first; under Schlick's curve and no camera scale,
+    from the render's bases rather than from tangents) equal those of the whole Jacobian in float64, to
     float32's rounding of ~10^3 samples' sums (1e-5 of the largest entry; the residuals to
     1e-6)."""
     import jax
