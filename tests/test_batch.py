@@ -218,6 +218,37 @@ def test_two_processes_give_one_process_results(tmp_path, images, small_scene):
     assert np.allclose(first["fits"], [[*r.f0, r.material.roughness] for r in one], atol=1e-5)
 
 
+_BLAS_IMPORTED_LATER = """
+import sys
+assert "scipy.linalg" not in sys.modules
+import numpy as np
+import threadpoolctl
+import pbrfit
+from pbrfit.fitting import api
+scene = pbrfit.default_scene(32)
+image = pbrfit.render(pbrfit.Material.from_table("gold", 0.35), scene)
+pbrfit.fit(image, scene)                  # the limit finds the BLAS libraries loaded so far
+import scipy.linalg                       # noqa: F401  (SciPy's own BLAS, loaded after)
+inside, to_result = [], api.to_result
+def watched(*args, **kwargs):
+    inside.append(sorted({i["num_threads"] for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"}))
+    return to_result(*args, **kwargs)
+api.to_result = watched
+with threadpoolctl.threadpool_limits(limits=2, user_api="blas"):
+    pbrfit.fit(image, scene)
+print(inside[0])
+"""
+
+
+def test_a_blas_imported_after_the_first_fit_is_held_to_one_thread_too():
+    """SciPy's BLAS, loaded by an import after a process's first fit, is found and held to one
+    thread in the next fit, as NumPy's is (a new process: nothing imported SciPy before)."""
+    proc = subprocess.run([sys.executable, "-c", _BLAS_IMPORTED_LATER], capture_output=True, text=True,
+                          env={**os.environ, "PBRFIT_CACHE_DIR": "off"})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split()[-1] == "[1]", proc.stdout
+
+
 def test_fits_hold_numpy_blas_to_one_thread_and_give_the_users_setting_back(images, small_scene, monkeypatch):
     """A fit's host BLAS runs in its own thread (OpenBLAS's spinning workers took a core from
     XLA); the user's thread count returns after fits, fits in two threads at once, and a fit

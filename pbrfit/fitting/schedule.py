@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import functools
+import sys
 import threading
 from typing import Any, NamedTuple
 
@@ -291,17 +292,20 @@ def in_threads(items, workers: int, solve) -> list:
 class _SerialBlas:
     """The scope of :func:`serial_blas`: NumPy's BLAS held to the calling thread while any fit
     runs (a count, so that fits in several threads restore the user's setting once, at the end).
-    The BLAS libraries are found once, at the first fit (a search takes 1.2 ms, a limit 0.07)."""
+    The BLAS libraries are found at the first fit, and again at a fit after the process imported
+    more modules (a search takes 1.2 ms, a limit 0.07): SciPy, imported after a first fit, brings
+    a BLAS of its own, which a limit found before would leave spinning."""
 
     def __init__(self):
-        self.lock, self.depth, self.limit, self.controller = threading.Lock(), 0, None, None
+        self.lock, self.depth, self.limit, self.controller, self.modules = threading.Lock(), 0, None, None, 0
 
     def __enter__(self):
         with self.lock:
             if self.depth == 0:
-                if self.controller is None:
+                if self.controller is None or len(sys.modules) != self.modules:
                     from threadpoolctl import ThreadpoolController
                     self.controller = ThreadpoolController()
+                    self.modules = len(sys.modules)
                 self.limit = self.controller.limit(limits=1, user_api="blas")
             self.depth += 1
 
