@@ -197,7 +197,7 @@ def test_a_single_fits_errors_come_from_its_solver_and_agree_with_its_jacobian(s
     monkeypatch.setattr(pipeline, "evaluate_batch", lambda *a, **k: evaluations.append(1) or evaluate(*a, **k))
     ours = fit(image, small_scene)
     assert evaluations == []
-    monkeypatch.setattr(pipeline, "_from_solver", lambda *a: None)
+    monkeypatch.setattr(pipeline, "from_solver", lambda *a: None)
     jacobian = fit(image, small_scene)
     assert evaluations == [1]
     assert ours.material == jacobian.material and ours.iterations == jacobian.iterations

@@ -12,9 +12,10 @@
 4. ... **inside the bounds by an active set** (:mod:`pbrfit.fitting.active_set`), scheduled over
    lanes and devices (:mod:`pbrfit.fitting.schedule`); for a robust loss, reweighted
    (:mod:`pbrfit.fitting.robust`).
-5. **Residuals and Jacobian at the solution**, in the image's units: what
-   :func:`to_result` turns into standard errors (:mod:`pbrfit.fitting.uncertainty`) and a
-   :class:`~pbrfit.result.FitResult`.
+5. **Residuals and J^T J at the solution**, in the image's units: from the solver's last call
+   for a least-squares fit without a camera scale (:func:`from_solver`), else from the
+   Jacobian there (:func:`evaluated`); what :func:`to_result` turns into standard errors
+   (:mod:`pbrfit.fitting.uncertainty`) and a :class:`~pbrfit.result.FitResult`.
 """
 
 from __future__ import annotations
@@ -58,8 +59,8 @@ GRAM_WHOLE = 1 << 16
 NON_FINITE = ("the fit produced non-finite parameters: the image and the scene's lights differ in brightness by "
               "more than float32 can fit; check camera.exposure (in stops) and the lights' intensities")
 
-__all__ = ["GRAM_WHOLE", "KEPT_TERMS", "KEPT_TERMS_ROWS", "NON_FINITE", "Solution", "first_samples", "scene_terms",
-           "solve", "solve_batch", "to_result"]
+__all__ = ["GRAM_WHOLE", "KEPT_TERMS", "KEPT_TERMS_ROWS", "NON_FINITE", "Solution", "evaluated", "first_samples",
+           "from_solver", "scene_terms", "solve", "solve_batch", "to_result"]
 
 
 class Solution(NamedTuple):
@@ -149,26 +150,41 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     # the start puts the terms in the image's units (a scene's terms serve all its images)
     p, terms = in_lanes(start_batch, n, lanes, target, valid, terms, unit, whole=(np.asarray(coarse, np.int32),),
                         host=False, model=model, geometry=options.geometry, scale=options.scale)
-    # a single least-squares fit takes what the standard errors need from its solver's last call
-    at_solution = resident(n, lanes) and options.loss == "linear" and options.scale == "none"
+    # a least-squares fit takes what the standard errors need from its solver's last call on it
+    at_solution = options.loss == "linear" and options.scale == "none"
     solved = solve_bounded(p, target, valid, terms, lanes=lanes, at_solution=at_solution, **opts, **tol)
+    sols: list[Solution | None] = [None] * n
     if at_solution:
-        p, cost, result, steps, at = solved
-        sol = _from_solver(at, p, cost, result, steps, valid, unit, options)
-        if sol is not None:
-            return [sol]
-        solved = p, cost, result, steps
+        p, cost, result, steps, ats = solved
+        sols = [from_solver(at, p[i], cost[i], result[i], steps[i], valid[i], unit[i], options)
+                for i, at in enumerate(ats)]
     if options.loss == "linear":
-        p, cost, result, steps = solved
+        p, cost, result, steps = solved[:4]
         weight = valid
     else:
         p, cost, result, steps, weight = irls(solved, target, valid, terms, loss=options.loss,
                                               irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol)
-    args = (p.astype(dt), target, weight, terms, unit)
-    if target.shape[-1] <= GRAM_WHOLE:      # the Jacobian, multiplied out in float64 on the host
+    rest = np.array([i for i, sol in enumerate(sols) if sol is None], int)
+    if len(rest):               # the Jacobian at their solutions, on the host in float64 or in float32 parts
+        # in whole groups of the batch's lanes (repeats of the last), so that no new program is compiled
+        rest = np.concatenate([rest, np.full(-len(rest) % lanes.size(n), rest[-1])])
+        args = take_rows(rest, p.astype(dt), target, weight, terms, unit)
+        for i, sol in zip(rest, evaluated(*args, cost[rest], result[rest], steps[rest], options, lanes)):
+            sols[i] = sol
+    return sols
+
+
+def evaluated(p, target, weight, terms, unit, cost, result, steps, options: Options, lanes: Lanes) -> list[Solution]:
+    """The :class:`Solution` s of fits solved at ``p`` from the Jacobian of their weighted
+    residuals there: multiplied out on the host in float64 (at most :data:`GRAM_WHOLE` samples),
+    or summed in float32 parts on the device (float64 where they are not enough)."""
+    n = len(p)
+    opts = dict(model=options.layout, geometry=options.geometry, scale=options.scale)
+    args = (p, target, weight, terms, unit)
+    if target.shape[-1] <= GRAM_WHOLE:
         k, r, jac, d_f0, d_diffuse = in_lanes(evaluate_batch, n, lanes, *args, **opts)
         jtj = [gram(j) for j in jac]
-    else:               # J^T J in float32 parts, summed in float64; in float64 where they are not enough
+    else:
         k, r, parts, d_f0, d_diffuse = in_lanes(evaluate_gram_batch, n, lanes, *args, **opts)
         jtj = [summed_gram(g) for g in parts]
         loose = np.array([i for i, g in enumerate(jtj) if not float32_enough(g)], int)
@@ -181,13 +197,13 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     return [Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], np.asarray(r[i]),
                      weight[i], jtj[i], float(cost[i]) * float(unit[i]) ** 2,
                      int(result[i]), int(steps[i]), (d_f0[i], d_diffuse[i]))
-            for i in range(len(p))]
+            for i in range(n)]
 
 
-def _from_solver(at: AtSolution | None, p, cost, result, steps, weight, unit, options: Options) -> Solution | None:
-    """The :class:`Solution` of a single least-squares fit (no camera scale) from its
-    solver's :class:`~pbrfit.fitting.schedule.AtSolution`: its float32 ``J^T J`` (sums of 53 k
-    samples' products agree with the host's float64 ones to 1e-5 of the diagonal) and its residuals
+def from_solver(at: AtSolution | None, p, cost, result, steps, weight, unit, options: Options) -> Solution | None:
+    """The :class:`Solution` of a least-squares fit (no camera scale) from its solver's
+    :class:`~pbrfit.fitting.schedule.AtSolution`: its float32 ``J^T J`` (sums of 53 k samples'
+    products agree with the host's float64 ones to 1e-5 of the diagonal) and its residuals
     divided by their weights (a sample of weight 0 gets 0), so that no program runs after the
     solver's (one 256x256 fit 4-5 ms less). None where they will not do: the box clipped the
     solution, or ``J^T J`` is too ill-conditioned for float32 sums (:func:`float32_enough`)."""
@@ -196,12 +212,12 @@ def _from_solver(at: AtSolution | None, p, cost, result, steps, weight, unit, op
     jtj = np.asarray(at.jtj, np.float64)
     if not float32_enough(jtj):
         return None
-    w, u = np.asarray(weight)[0], float(unit[0])
+    w, u = np.asarray(weight), float(unit)
     with np.errstate(divide="ignore", invalid="ignore"):
         residual = np.where(w > 0, at.residual / w, 0).T * u
     par = options.parametrisation
-    return Solution(np.clip(np.asarray(p[0], np.float64), par.lo, par.hi), np.ones(3), residual.astype(w.dtype),
-                    np.asarray(w, np.float64), jtj * u ** 2, float(cost[0]) * u ** 2, int(result[0]), int(steps[0]),
+    return Solution(np.clip(np.asarray(p, np.float64), par.lo, par.hi), np.ones(3), residual.astype(w.dtype),
+                    np.asarray(w, np.float64), jtj * u ** 2, float(cost) * u ** 2, int(result), int(steps),
                     (at.d_f0, at.d_diffuse))
 
 

@@ -109,10 +109,11 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
     some (rough metals) ten times as many, and solving them all together for the slowest
     one's steps would hold every lane that long.
 
-    With ``at_solution`` (a single fit), also an :class:`AtSolution` of its returned
-    parameters, from the solver's last call (at the parameters before they were clipped into
-    the box: within :data:`~pbrfit.fitting.active_set.BOUND_TOL` of them, which the active set
-    counts as the same point); None when the clip moved them further (a set still changing)."""
+    With ``at_solution``, also a list of each fit's :class:`AtSolution` of its returned
+    parameters, from the solver's last call on it (at the parameters before they were clipped
+    into the box: within :data:`~pbrfit.fitting.active_set.BOUND_TOL` of them, which the active
+    set counts as the same point); None for a fit that the clip moved further (a set still
+    changing)."""
     par = PARAMETRISATIONS[model]
     lo, hi = np.asarray(par.lo), np.asarray(par.hi)
     p = np.array(p)
@@ -127,9 +128,7 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
     result = np.zeros(n, np.int64)
     waiting = list(range(n - 1, -1, -1))     # popped from the end: in order
     running: list[int] = []
-    at = None
-    if at_solution and n != 1:
-        raise ValueError("at_solution is for a single fit")
+    ats: list[AtSolution | None] = [None] * n
     while waiting or running:
         while len(running) < count and waiting:
             running.append(waiting.pop())
@@ -137,8 +136,6 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
         args = lanes.put(take_rows(idx, p.astype(target.dtype), fixed, step_size, target, weight, terms))
         out = lanes.get(lm_batch(*args, model=model, max_steps=seg, solution=at_solution, **opts))
         q, c, res, limited, more, grad, size = (x[:len(running)] for x in out[:7])
-        if at_solution:
-            at = AtSolution(*(x[0] for x in out[7:]))
         still = []
         for k, j in enumerate(running):
             p[j], cost[j], result[j] = q[k], c[k], res[k]
@@ -157,12 +154,15 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
                 round_steps[j] = 0
                 step_size[j] = 1.0
                 still.append(j)
+            elif at_solution:               # done: the solver's last call on it was at its solution
+                ats[j] = AtSolution(*(x[k] for x in out[7:]))
         running = still
     # an unstable active set is reported, not hidden: it counts as not converged
     result = np.where(stable, result, int(Stop.UNSTABLE_BOUNDS))
     clipped = np.clip(p, lo, hi)
     if at_solution:
-        return clipped, cost, result, steps, at if np.all(np.abs(clipped - p) <= BOUND_TOL) else None
+        near = np.all(np.abs(clipped - p) <= BOUND_TOL, axis=1)
+        return clipped, cost, result, steps, [at if ok else None for at, ok in zip(ats, near)]
     return clipped, cost, result, steps
 
 
