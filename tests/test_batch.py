@@ -89,25 +89,35 @@ def test_a_slow_fit_holds_up_one_lane_and_every_fit_still_matches_fit(small_scen
         assert abs(result.material.roughness - single.material.roughness) < 1e-4
 
 
-def test_a_batch_takes_each_fits_errors_from_its_solver_or_its_jacobian_as_fit_does(small_scene, monkeypatch):
-    """Each fit of a batch takes its standard errors' J^T J from its solver's last call, or, where
-    float32 sums will not do (here 2 of 12 noisy fits), from its Jacobian, evaluated for those
-    fits only (in whole groups of lanes); the errors equal fit()'s to 1e-3 of each (batched
-    and single float32 sums differ by ~3e-4 at most)."""
+def test_a_batch_takes_each_fits_errors_from_its_solver_or_else_its_jacobian(small_scene, monkeypatch):
+    """Each fit of a batch takes its standard errors' J^T J from its solver's last call or,
+    where float32 sums will not do (here 2 of 12 noisy fits), from its Jacobian, made for those
+    fits only; either way the errors equal those of the Jacobian's float64 products (every fit
+    sent that way) to 1e-3 of each (over 143 such fits they differ by 7e-5 at most), and equal
+    fit()'s (batched and single float32 sums differ by ~3e-4 at most)."""
     from pbrfit.fitting import pipeline
     from pbrfit.synthetic import add_noise
     rng = np.random.default_rng(0)
     materials = [Material.metallic_workflow(rng.uniform(0.05, 1, 3), float(rng.choice([0.0, 1.0])), rng.uniform(0.1, 1))
                  for _ in range(12)]
     images = [add_noise(render(m, small_scene), 0.01, i) for i, m in enumerate(materials)]
-    evaluated, evaluate = [], pipeline.evaluated
-    monkeypatch.setattr(pipeline, "evaluated", lambda p, *a: evaluated.append(len(p)) or evaluate(p, *a))
+    refused, from_solver = [], pipeline.from_solver
+
+    def watched(*args):
+        sol = from_solver(*args)
+        refused.append(sol is None)
+        return sol
+    monkeypatch.setattr(pipeline, "from_solver", watched)
     out = fit_batch(images, small_scene, threads=1)
-    assert evaluated and evaluated[0] < len(images)         # some fits took the Jacobian, not all
-    for result, image in zip(out, images):
+    assert len(refused) == len(images) and 0 < sum(refused) < len(images)     # both ways in one batch
+    monkeypatch.setattr(pipeline, "from_solver", lambda *args: None)
+    jacobian = fit_batch(images, small_scene, threads=1)
+    monkeypatch.setattr(pipeline, "from_solver", from_solver)
+    for result, ref, image in zip(out, jacobian, images):
         single = fit(image, small_scene)
-        for key, se in single.stderr.items():
+        for key, se in ref.stderr.items():
             assert np.allclose(result.stderr[key], se, rtol=1e-3, atol=0), key
+            assert np.allclose(single.stderr[key], se, rtol=1e-3, atol=0), key
 
 
 def test_scenes_with_other_light_counts_are_grouped(images, small_scene):

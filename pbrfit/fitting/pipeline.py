@@ -68,7 +68,8 @@ class Solution(NamedTuple):
 
     p: np.ndarray            # physical parameters, in the box
     k: np.ndarray            # camera scale per channel (1 when not fitted)
-    residual: np.ndarray     # (M, 3) unweighted k * render - image, in the fit's dtype
+    residual: np.ndarray     # (M, 3) unweighted k * render - image, in the fit's dtype (0 at samples of weight 0
+                             # when it comes from the solver: from_solver)
     weight: np.ndarray       # (M,) final weights (0 = left out)
     jtj: np.ndarray          # float64 J^T J of the weighted residuals in (p, log k)
     cost: float              # weighted sum of squares, in the image's units squared
@@ -166,8 +167,8 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
                                               irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol)
     rest = np.array([i for i, sol in enumerate(sols) if sol is None], int)
     if len(rest):               # the Jacobian at their solutions, on the host in float64 or in float32 parts
-        # in whole groups of the batch's lanes (repeats of the last), so that no new program is compiled
-        rest = np.concatenate([rest, np.full(-len(rest) % lanes.size(n), rest[-1])])
+        # at least a whole group of the batch's lanes (repeats of the last), so that no new program is compiled
+        rest = np.concatenate([rest, np.full(max(0, lanes.size(n) - len(rest)), rest[-1])])
         args = take_rows(rest, p.astype(dt), target, weight, terms, unit)
         for i, sol in zip(rest, evaluated(*args, cost[rest], result[rest], steps[rest], options, lanes)):
             sols[i] = sol
@@ -203,13 +204,16 @@ def evaluated(p, target, weight, terms, unit, cost, result, steps, options: Opti
 def from_solver(at: AtSolution | None, p, cost, result, steps, weight, unit, options: Options) -> Solution | None:
     """The :class:`Solution` of a least-squares fit (no camera scale) from its solver's
     :class:`~pbrfit.fitting.schedule.AtSolution`: its float32 ``J^T J`` (sums of 53 k samples'
-    products agree with the host's float64 ones to 1e-5 of the diagonal) and its residuals
-    divided by their weights (a sample of weight 0 gets 0), so that no program runs after the
-    solver's (one 256x256 fit 4-5 ms less). None where they will not do: the box clipped the
-    solution, or ``J^T J`` is too ill-conditioned for float32 sums (:func:`float32_enough`)."""
+    products agree with the host's float64 ones to 1e-5 of the diagonal; over 143 noisy 64x64
+    fits the standard errors from it differ from the Jacobian's float64 products' by at most
+    7e-5 of each under :func:`float32_enough`'s bound, 7e-4 above it) and its residuals divided
+    by their weights (a sample of weight 0 gets 0), so that no program runs after the solver's
+    (one 256x256 fit 4-5 ms less). None where they will not do: the box clipped the solution,
+    or ``J^T J`` is too ill-conditioned for float32 sums (:func:`float32_enough`)."""
     if at is None:
         return None
     jtj = np.asarray(at.jtj, np.float64)
+    jtj = (jtj + jtj.T) / 2             # its float32 products need not be exactly symmetric
     if not float32_enough(jtj):
         return None
     w, u = np.asarray(weight), float(unit)

@@ -84,7 +84,7 @@ class Lanes(NamedTuple):
 SEGMENT = 4
 
 class AtSolution(NamedTuple):
-    """What a single fit's solver knew at its solution (:func:`solve_bounded`'s ``at_solution``),
+    """What a fit's solver knew at its solution (:func:`solve_bounded`'s ``at_solution``),
     in the image's units divided by its mean: ``J^T J`` of every parameter (float32 sums),
     the weighted residuals ``(3, N)`` and the Jacobians of F0 and of the diffuse colour."""
     jtj: np.ndarray
@@ -155,7 +155,7 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
                 step_size[j] = 1.0
                 still.append(j)
             elif at_solution:               # done: the solver's last call on it was at its solution
-                ats[j] = AtSolution(*(x[k] for x in out[7:]))
+                ats[j] = AtSolution(*(np.array(x[k]) for x in out[7:]))    # copies: not the call's whole arrays
         running = still
     # an unstable active set is reported, not hidden: it counts as not converged
     result = np.where(stable, result, int(Stop.UNSTABLE_BOUNDS))
