@@ -154,17 +154,15 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     # a least-squares fit takes what the standard errors need from its solver's last call on it
     at_solution = options.loss == "linear" and options.scale == "none"
     solved = solve_bounded(p, target, valid, terms, lanes=lanes, at_solution=at_solution, **opts, **tol)
-    sols: list[Solution | None] = [None] * n
-    if at_solution:
-        p, cost, result, steps, ats = solved
-        sols = [from_solver(at, p[i], cost[i], result[i], steps[i], valid[i], unit[i], options)
-                for i, at in enumerate(ats)]
     if options.loss == "linear":
         p, cost, result, steps = solved[:4]
         weight = valid
     else:
         p, cost, result, steps, weight = irls(solved, target, valid, terms, loss=options.loss,
                                               irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol)
+    ats = solved[4] if at_solution else [None] * n
+    sols = [from_solver(at, p[i], cost[i], result[i], steps[i], weight[i], unit[i], options)
+            for i, at in enumerate(ats)]
     rest = np.array([i for i, sol in enumerate(sols) if sol is None], int)
     if len(rest):               # the Jacobian at their solutions, on the host in float64 or in float32 parts
         # at least a whole group of the batch's lanes (repeats of the last), so that no new program is compiled
