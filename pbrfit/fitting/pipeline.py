@@ -143,6 +143,7 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     # C-contiguous and aligned, so that no program call copies it (pbrfit.aot.host_empty)
     target = np.divide(np.transpose(target, (0, 2, 1)), unit[:, None, None],
                        out=host_empty((n, target.shape[2], target.shape[1]), dt))
+    weights = valid             # on the host: each fit's weights taken from them (no device op per fit)
     if resident(n, lanes):      # copied into the device once, not into every stage's call
         target, valid = jax.device_put((target, valid))
     model = options.layout
@@ -156,7 +157,7 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     solved = solve_bounded(p, target, valid, terms, lanes=lanes, at_solution=at_solution, **opts, **tol)
     if options.loss == "linear":
         p, cost, result, steps = solved[:4]
-        weight = valid
+        weight = weights
     else:
         p, cost, result, steps, weight = irls(solved, target, valid, terms, loss=options.loss,
                                               irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol)

@@ -237,7 +237,9 @@ class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
             lambda _: (y, state.loss, state.residual, state.full_hessian, state.full_grad, state.descent_state,
                        jnp.array(False)), None)
         y_descent, descent_result = self.descent.step(step_size, descent_state)
-        result = optx.RESULTS.where(search_result == optx.RESULTS.successful, descent_result, search_result)
+        # (the trust region's result is a constant, not traced: compared eagerly, a program of its own)
+        result = descent_result if search_result is optx.RESULTS.successful else optx.RESULTS.where(
+            search_result == optx.RESULTS.successful, descent_result, search_result)
         state = _NormalState(jnp.array(False), y + y_descent, search_state, loss, residual, full_hessian, full_grad,
                              descent_state, terminate, result)
         return y, state, None
