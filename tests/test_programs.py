@@ -240,3 +240,31 @@ def test_a_fits_padded_samples_reach_its_programs_in_place(monkeypatch):
             assert x.ctypes.data % aot.HOST_ALIGNMENT == 0 and x.flags.c_contiguous
             if jax.default_backend() == "cpu":      # (another device copies to its own memory)
                 assert jax.device_put(x).unsafe_buffer_pointer() == x.ctypes.data
+
+
+_FIRST_FIT = """
+import json, jax, numpy as np
+from pbrfit import Material, default_scene, fit, render
+scene = default_scene(48)
+image = np.asarray(render(Material.from_table("gold", 0.35), scene))
+compiled = []
+jax.monitoring.register_event_duration_secs_listener(
+    lambda event, s, **kw: compiled.append(kw.get("fun_name")) if event.endswith("backend_compile_duration") else None)
+first = fit(image, scene)
+n_first = len(compiled)
+fit(image, scene)
+print(json.dumps([compiled, n_first, first.converged]))
+"""
+
+
+def test_a_processs_first_fit_compiles_three_programs_and_its_second_none():
+    """What a first fit waits for is mostly compilation, program by program (the README's
+    Speed): a new process's first fit compiles the shading terms, the start and the solver, and
+    nothing else (an eager operation, such as indexing a device array on the host or comparing
+    a constant while tracing, is a program of its own: 20-50 ms of a first call each, and a
+    dispatch in every later fit); its second fit compiles nothing."""
+    out = subprocess.run([sys.executable, "-c", _FIRST_FIT], capture_output=True, text=True, check=True)
+    compiled, n_first, converged = json.loads(out.stdout.strip().splitlines()[-1])
+    assert converged
+    assert n_first == 3, compiled
+    assert compiled == ["jit(shading_terms)", "jit(run)", "jit(run)"]
