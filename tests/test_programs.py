@@ -263,7 +263,10 @@ def test_a_processs_first_fit_compiles_three_programs_and_its_second_none():
     nothing else (an eager operation, such as indexing a device array on the host or comparing
     a constant while tracing, is a program of its own: 20-50 ms of a first call each, and a
     dispatch in every later fit); its second fit compiles nothing."""
-    out = subprocess.run([sys.executable, "-c", _FIRST_FIT], capture_output=True, text=True, check=True)
+    # (JAX's own persistent cache, if the environment turns it on, would load instead of compiling)
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env["JAX_ENABLE_COMPILATION_CACHE"] = "false"
+    out = subprocess.run([sys.executable, "-c", _FIRST_FIT], capture_output=True, text=True, check=True, env=env)
     compiled, n_first, converged = json.loads(out.stdout.strip().splitlines()[-1])
     assert converged
     assert n_first == 3, compiled
