@@ -192,12 +192,17 @@ def evaluated(p, target, weight, terms, unit, cost, result, steps, options: Opti
             jac = in_lanes(evaluate_batch, len(loose), lanes, *take_rows(loose, *args), **opts)[2]
             for i, j in zip(loose, jac):
                 jtj[i] = gram(j)
+    k = np.asarray(k, np.float64)
+    return [_solution(p[i], k[i], np.asarray(r[i]), weight[i], jtj[i], cost[i], unit[i], result[i], steps[i],
+                      (d_f0[i], d_diffuse[i]), options) for i in range(n)]
+
+
+def _solution(p, k, residual, weight, jtj, cost, unit, result, steps, d_shading, options: Options) -> Solution:
+    """A :class:`Solution` of a fit's solver outputs: ``p`` clipped into the box, the cost (in
+    units of the image's mean) in the image's units squared, in float64 and Python numbers."""
     par = options.parametrisation
-    k, weight = (np.asarray(x, np.float64) for x in (k, weight))
-    return [Solution(np.clip(np.asarray(p[i], np.float64), par.lo, par.hi), k[i], np.asarray(r[i]),
-                     weight[i], jtj[i], float(cost[i]) * float(unit[i]) ** 2,
-                     int(result[i]), int(steps[i]), (d_f0[i], d_diffuse[i]))
-            for i in range(n)]
+    return Solution(np.clip(np.asarray(p, np.float64), par.lo, par.hi), k, residual, np.asarray(weight, np.float64),
+                    jtj, float(cost) * float(unit) ** 2, int(result), int(steps), d_shading)
 
 
 def from_solver(at: AtSolution | None, p, cost, result, steps, weight, unit, options: Options) -> Solution | None:
@@ -218,10 +223,8 @@ def from_solver(at: AtSolution | None, p, cost, result, steps, weight, unit, opt
     w, u = np.asarray(weight), float(unit)
     with np.errstate(divide="ignore", invalid="ignore"):
         residual = np.where(w > 0, at.residual / w, 0).T * u
-    par = options.parametrisation
-    return Solution(np.clip(np.asarray(p, np.float64), par.lo, par.hi), np.ones(3), residual.astype(w.dtype),
-                    np.asarray(w, np.float64), jtj * u ** 2, float(cost) * u ** 2, int(result), int(steps),
-                    (at.d_f0, at.d_diffuse))
+    return _solution(p, np.ones(3), residual.astype(w.dtype), w, jtj * u ** 2, cost, u, result, steps,
+                     (at.d_f0, at.d_diffuse), options)
 
 
 def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float, incidence=None,
