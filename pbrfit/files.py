@@ -13,7 +13,7 @@ import tempfile
 
 from .errors import InputError
 
-__all__ = ["atomic_output", "missing", "read_lines", "write_text"]
+__all__ = ["atomic_output", "missing", "numbered_lines", "read_lines", "write_text"]
 
 
 class atomic_output:
@@ -86,9 +86,16 @@ def missing(path: str, what: str, fix: str = "check the path") -> InputError:
 def read_lines(path: str, what: str) -> list[str]:
     """The non-empty lines of a small text file, lines starting with ``#`` (comments) left
     out, or an :class:`InputError` saying why not."""
+    return [line for _, line in numbered_lines(path, what)]
+
+
+def numbered_lines(path: str, what: str) -> list[tuple[int, str]]:
+    """:func:`read_lines` with each line's number in the file (from 1, blank and comment lines
+    counted), for errors that name the line a user must fix."""
     try:
         with open(path, encoding="utf-8-sig") as f:
-            return [line.strip() for line in f if line.strip() and not line.lstrip().startswith("#")]
+            return [(i, line.strip()) for i, line in enumerate(f, 1)
+                    if line.strip() and not line.lstrip().startswith("#")]
     except FileNotFoundError:
         raise missing(path, what, "add it") from None
     except (OSError, UnicodeDecodeError) as e:

@@ -140,6 +140,9 @@ def photos(tmp_path_factory):
      "light_intensities.txt, line 1: expected three finite numbers r g b > 0, got 'inf 1 1'"),
     ("1 1 1\n" * 3 + "nan 1 1\n" + "1 1 1\n" * 4, "line 4: expected three finite numbers r g b > 0, got 'nan 1 1'"),
     ("1 1 1 1 1 1\n" * 4, "line 1: expected three finite numbers r g b > 0, got '1 1 1 1 1 1'"),
+    # the line's number in the file, its comment and blank lines counted
+    ("# r g b\n\n" + "1 1 1\n" * 2 + "nan 1 1\n" + "1 1 1\n" * 5,
+     "line 5: expected three finite numbers r g b > 0, got 'nan 1 1'"),
     ("1 1 1\n" * 7, "light_intensities.txt: 7 lines for 8 images"),
 ])
 def test_bad_light_intensities_are_named_by_line(tmp_path, photos, capsys, text, message):
@@ -148,6 +151,18 @@ def test_bad_light_intensities_are_named_by_line(tmp_path, photos, capsys, text,
     shutil.copytree(photos, folder)
     (folder / "light_intensities.txt").write_text(text)
     _fails(capsys, ["fit", folder, "--json", tmp_path / "r.json"], message, tmp_path / "r.json")
+
+
+def test_a_bad_light_direction_is_named_by_its_line_in_the_file(tmp_path, photos, capsys):
+    """A CSE 455 light file starts with the count of its lights: the line a user must fix is
+    counted from the top of the file, that line included."""
+    import shutil
+    folder = tmp_path / "ball"
+    shutil.copytree(photos, folder)
+    (folder / "light_directions.txt").write_text("8\n" + "0 0 1\n" * 2 + "0 0 x\n" + "0 0 1\n" * 5)
+    _fails(capsys, ["fit", folder, "--json", tmp_path / "r.json"],
+           "light_directions.txt, line 4: expected three numbers x y z of a non-zero direction, got '0 0 x'",
+           tmp_path / "r.json")
 
 
 def test_an_exposure_beyond_float32_is_refused_and_a_wrong_one_is_named(tmp_path, capsys):

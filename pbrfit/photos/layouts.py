@@ -46,7 +46,7 @@ import re
 import numpy as np
 
 from ..errors import InputError
-from ..files import missing, read_lines
+from ..files import missing, numbered_lines, read_lines
 from ..imageio import Image, read_image, read_mask
 from ..normals import NORMAL_FILES, NormalMap, read_depth, read_normals
 from ..scene import Light, Scene, load_json, parse_scene, show_json
@@ -126,11 +126,11 @@ class Dataset:
 def read_directions(path: str) -> np.ndarray:
     """Unit light directions, one ``x y z`` per line (a first line holding only the count, as
     in the CSE 455 sets, is skipped). Raises :class:`InputError` naming the bad line."""
-    lines = [l.split() for l in read_lines(path, "light file")]
-    if lines and len(lines[0]) == 1:
+    lines = [(i, line.split()) for i, line in numbered_lines(path, "light file")]
+    if lines and len(lines[0][1]) == 1:
         lines = lines[1:]
     rows = []
-    for i, parts in enumerate(lines, 1):
+    for i, parts in lines:
         try:
             v = [float(x) for x in parts]
         except ValueError:
@@ -147,7 +147,7 @@ def read_rows(path: str, what: str, widths=(3,), check=math.isfinite) -> list[li
     """Rows of numbers, one per line, of one of ``widths`` numbers each passing ``check``;
     an :class:`InputError` names the first bad line and what it should hold."""
     rows = []
-    for i, line in enumerate(read_lines(path, "light file"), 1):
+    for i, line in numbered_lines(path, "light file"):
         try:
             v = [float(x) for x in line.split()]
         except ValueError:
