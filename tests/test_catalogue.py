@@ -584,6 +584,18 @@ def maps_of_one_image(tmp, good):
     return fit_image(tmp, good, good / "gold.exr", "--maps", tmp / "maps")
 
 
+# the command line's own arguments (argparse's refusals, in pbrfit's one line)
+
+@case("argument --albedo: expected r,g,b (three numbers), got '0.8,0.2'; see pbrfit render --help")
+def albedo_of_two_numbers(tmp, good):
+    return ["render", "--albedo", "0.8,0.2", "-o", tmp / "out.png"]
+
+
+@case("the following arguments are required: -o/--output; see pbrfit render --help")
+def render_without_output(tmp, good):
+    return ["render", "--material", "gold"]
+
+
 def _params():
     for name, (fn, message, xfail) in CASES.items():
         marks = [pytest.mark.xfail(strict=True, reason=xfail)] if xfail else []

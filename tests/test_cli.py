@@ -112,8 +112,10 @@ def test_the_command_ends_at_once_with_its_output_whole(tmp_path, scene_file):
     assert proc.stdout.rstrip().endswith("converged") and "f0 (sRGB)" in proc.stdout
     assert json.loads(result.read_text())["converged"] is True
     assert read_image(plot).pixels.shape[0] > 100         # the PNG decodes: written to its end
-    proc = command("table", "--format", "nope")
-    assert proc.returncode == 2 and "usage" in proc.stderr
+    proc = command("table", "--format", "nope")      # a usage error: one line as any other, naming the help
+    assert proc.returncode == 2 and proc.stderr.splitlines() == [
+        "pbrfit: error: argument --format: invalid choice: 'nope' (choose from 'md', 'csv', 'json'); "
+        "see pbrfit table --help"]
 
 
 def test_truncated_png_gives_exactly_one_line(tmp_path):

@@ -170,15 +170,14 @@ def test_every_number_flag_gives_a_result_or_one_line(tmp_path, small, capsys, c
              "fit": ["--scene", str(small / "s.json")], "convert": []}[head[0]]
     try:
         code = main(argv)
-    except SystemExit as e:            # argparse: its own usage line and one error line
+    except SystemExit as e:            # argparse's usage errors
         code = e.code
     captured = capsys.readouterr()
     assert "Traceback" not in captured.err and "internal error" not in captured.err, (argv, captured.err)
     assert code in (0, 2, 3), (argv, code, captured.err)
-    if code == 2:
-        last = captured.err.strip().splitlines()[-1]
-        assert last.startswith(("pbrfit: error: ", "pbrfit render: error:", "pbrfit fit: error:",
-                                "pbrfit convert: error:")), (argv, captured.err)
+    if code == 2:               # one line, whether pbrfit or argparse refused the value
+        lines = captured.err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("pbrfit: error: "), (argv, captured.err)
     if code == 0 and head[0] == "render":
         assert np.isfinite(read_image(out).pixels).all()
 

@@ -82,8 +82,17 @@ def _xy(text: str) -> tuple[float, float]:
     return tuple(values)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, whose usage errors are one line as pbrfit's others are (``pbrfit:
+    error: WHAT; HOW TO FIX``) rather than the usage block and then the error; exit code 2.
+    The commands' parsers are of this class too (argparse makes them of their parent's)."""
+
+    def error(self, message):
+        self.exit(2, f"pbrfit: error: {message}; see {self.prog} --help\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="pbrfit",
         description="Recover PBR material parameters (F0, albedo, metallic, roughness) from images "
                     "of a sphere under known lights.",
