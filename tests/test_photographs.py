@@ -103,11 +103,26 @@ def test_the_specular_workflow_under_an_unknown_exposure_is_no_mirror(photo_set)
     workflow takes its exposure from the metallic fit and finds the plastic."""
     _, target, _, _ = photo_set
     from pbrfit.photos import fit_dataset
-    r = fit_dataset(load_dataset(target), model="specular")
+    r = fit_dataset(load_dataset(target), model="specular", refine=False)    # the sphere as the dataset places it
     assert r.converged and r.iterations < 100
     assert np.allclose(r.f0, SHINY_PLASTIC.f0, atol=0.005)
     assert abs(r.material.roughness - SHINY_PLASTIC.roughness) < 0.01
     assert r.scale_from == "metallic fit"
+    # its rms is the images' own, the render times the exposure it took against every pixel fitted
+    # (it was the rms of the images divided by that exposure); 1% for the float32 residuals
+    dataset = load_dataset(target)
+    geom = pixel_geometry(dataset.scene)
+    usable = geom.mask & (np.hypot(geom.normal[..., 0], geom.normal[..., 1]) <= 0.95)
+    if dataset.mask is not None:
+        usable &= dataset.mask
+    squares = count = 0.0
+    for view in dataset.views:
+        on = usable & ~view.image.clipped
+        pred = render(r.material, Scene(dataset.scene.camera, dataset.scene.sphere, view.lights))[on] * r.exposure
+        squares += float(np.sum(np.square(pred - view.image.pixels[on])))
+        count += 3 * int(on.sum())
+    assert r.exposure > 1.5 or r.exposure < 0.67
+    assert abs(r.rms / np.sqrt(squares / count) - 1) < 0.01, (r.rms, np.sqrt(squares / count))
 
 
 # --- inputs that are wrong: a poor fit, exit 3, and a likely cause --------------------------

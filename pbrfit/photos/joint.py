@@ -198,12 +198,14 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
     sol = solve(target, train.weight, train.incidence, start, options)
     fit = to_result(sol, options, n_clipped=int(sum(train.clipped)), seconds=0.0, incidence=train.incidence)
     k = sol.k if fixed_k is None else fixed_k
+    train_residual = sol.residual if fixed_k is None else sol.residual * fixed_k
     if fixed_k is not None:
         exposure, wb = Options(model, **base).camera_scale.report(fixed_k)
+        used = sol.weight > 0       # the images' rms, not that of the images divided by the scale it took
+        rms = math.sqrt(weighted_squares(train_residual, used) / max(3 * int(used.sum()), 1))
         fit = dataclasses.replace(fit, exposure=exposure, white_balance=wb, scale_from="metallic fit",
-                                  stderr={**fit.stderr, "exposure": None},
+                                  stderr={**fit.stderr, "exposure": None}, rms=rms,
                                   warnings=fit.warnings + _inherited(metallic.fit))
-    train_residual = sol.residual if fixed_k is None else sol.residual * fixed_k
     sums = _image_sums(train, train_residual)
     n_res = 3 * int(sums.count.sum())
     rss = float(sums.weighted.sum())
