@@ -333,6 +333,19 @@ def test_resume_tries_failed_inputs_again_unless_skip_failed(tmp_path, capsys, s
     assert all(r["status"] == "converged" for r in lines)
 
 
+def test_resume_without_a_failed_input_keeps_its_line(tmp_path, capsys, files, cache):
+    """A failed input left off the resumed command is not tried again: its line stays, and the
+    run does not say it is retried."""
+    bad = tmp_path / "bad.exr"
+    bad.write_bytes(b"not an image")
+    out = tmp_path / "r.jsonl"
+    code, _, _ = run(capsys, "fit", files["six"][0], bad, "--scene", files["scene"], "--jsonl", out)
+    assert code == 2
+    code, _, err = run(capsys, "fit", files["six"][0], "--scene", files["scene"], "--jsonl", out, "--resume")
+    assert code == 0 and "1 inputs already fitted, 0 to go\n" in err and "tried again" not in err
+    assert {r["input"]: r["status"] for r in records(out)} == {files["six"][0]: "converged", str(bad): "failed"}
+
+
 def test_stress_two_processes_200_inputs_interrupted_and_resumed(tmp_path, capsys, monkeypatch):
     """200 inputs: a second process on the same --jsonl is refused while the first writes, the
     first is interrupted (a real SIGINT) and resumed: every input appears exactly once, every

@@ -24,9 +24,11 @@ from .common import EXIT_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, fit_one_dataset, fi
 __all__ = ["Progress", "ResultLog", "fit_many", "read_jsonl"]
 
 
-def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False) -> tuple[list[str], set[str], int]:
+def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
+               inputs=None) -> tuple[list[str], set[str], int]:
     """The complete lines of a --jsonl file, the inputs they finished, and how many failed
-    inputs are dropped to be fitted again (none with ``keep_failed``); a torn last line (the
+    inputs are dropped to be fitted again: those among ``inputs`` (all when None; none with
+    ``keep_failed``; a failed input not asked for again keeps its line). A torn last line (the
     run was killed while writing it) is dropped."""
     if text is None:
         with open(path, encoding="utf-8") as f:
@@ -44,7 +46,7 @@ def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False)
                 break
             raise InputError(f"{path} line {i + 1} is not a pbrfit result line; pass another --jsonl file "
                              "or --force to start it again") from None
-        if record.get("status") == Status.FAILED and not keep_failed:
+        if record.get("status") == Status.FAILED and not keep_failed and (inputs is None or name in inputs):
             retried += 1
             continue
         done.add(name)
@@ -63,7 +65,7 @@ class ResultLog:
     the first rewrites on ``--resume``. A resumed file is rewritten in place (under the lock)
     without its torn last line and its failed inputs."""
 
-    def __init__(self, path: str | None, *, resume: bool, force: bool, skip_failed: bool = False):
+    def __init__(self, path: str | None, *, resume: bool, force: bool, skip_failed: bool = False, inputs=None):
         import fcntl
 
         from ..files import atomic_output
@@ -88,7 +90,7 @@ class ResultLog:
         kept = []
         if resume:
             f.seek(0)
-            kept, self.done, self.retried = read_jsonl(path, f.read(), keep_failed=skip_failed)
+            kept, self.done, self.retried = read_jsonl(path, f.read(), keep_failed=skip_failed, inputs=inputs)
         f.seek(0)
         f.truncate()
         f.write("".join(line + "\n" for line in kept))
@@ -145,7 +147,8 @@ def fit_many(args, inputs) -> int:
         from ..fitting import Options
         load_scene(args.scene)
         Options(**fit_options(args, dataset=False))
-    log = ResultLog(args.jsonl, resume=args.resume, force=args.force, skip_failed=args.skip_failed)
+    log = ResultLog(args.jsonl, resume=args.resume, force=args.force, skip_failed=args.skip_failed,
+                    inputs=set(inputs))
     todo = [p for p in inputs if p not in log.done]
     if args.resume:
         again = f" ({log.retried} that had failed are tried again)" if log.retried else ""
