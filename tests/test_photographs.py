@@ -166,6 +166,32 @@ def test_srgb_read_as_linear_is_a_poor_fit_that_names_the_encoding(three_light_p
     assert code == 3 and "pass --encoding srgb" in text
 
 
+def test_srgb_gold_read_as_linear_names_the_encoding(tmp_path):
+    """A metal's fit bends its lobe towards the encoded image (image ~ render^0.81, not 0.45):
+    still the encoding, by how closely the power law holds."""
+    from pbrfit import fit
+    scene = default_scene(64)
+    write_image(tmp_path / "gold.png", render(Material.from_table("gold", 0.35), scene), bits=8)   # sRGB-encoded
+    r = fit(read_image(tmp_path / "gold.png", encoding="linear"), scene)
+    assert r.poor_fit is not None and r.poor_fit.endswith("pass --encoding srgb")
+
+
+def test_a_mirror_like_ball_reflecting_its_room_is_not_called_srgb(tmp_path):
+    """A shiny metal ball also shows its surroundings where no light's highlight falls (the
+    CSE 455 chrome ball): the image is brighter than any render in the shadows, as an sRGB image
+    read as linear is, but only loosely like a power of the render. The cause named is light
+    from elsewhere, not the encoding (decoding these as sRGB makes the fit worse)."""
+    from pbrfit import fit
+    scene = default_scene(64)
+    image = render(Material.metallic_workflow((0.95, 0.95, 0.95), 1.0, 0.25), scene)
+    geom = pixel_geometry(scene)
+    nx, ny = geom.normal[..., 0], geom.normal[..., 1]
+    room = 0.05 * image.max() * (0.6 + 0.4 * np.sin(6 * nx + 1) * np.cos(5 * ny)) * (
+        0.5 + 0.5 * np.random.default_rng(0).random(scene.shape))
+    r = fit((image + (room * geom.mask)[..., None]).astype(np.float32), scene)
+    assert r.poor_fit is not None and "light from elsewhere" in r.poor_fit and "encoding" not in r.poor_fit
+
+
 def test_an_off_centre_sphere_fitted_without_its_scene_is_a_poor_fit(three_light_png, capsys):
     folder, _ = three_light_png
     moved = {**default_scene(64).to_dict(), "sphere": {"center": [0.25, -0.2, 0.0], "radius": 0.7}}

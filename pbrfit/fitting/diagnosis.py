@@ -18,13 +18,18 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["F82_DEPARTS", "F82_SHARE", "NOISE_FACTOR", "POOR_FIT", "f82_caveat", "image_noise", "likely_cause",
-           "poor_fit", "relative", "weighted_squares"]
+__all__ = ["F82_DEPARTS", "F82_SHARE", "NOISE_FACTOR", "POOR_FIT", "POWER_LAW_CORRELATION", "f82_caveat", "image_noise",
+           "likely_cause", "poor_fit", "relative", "weighted_squares"]
 
 #: The relative RMS residual that a fit may always reach without being called poor.
 POOR_FIT = 0.1
 #: ... and the multiple of the images' own relative noise it may reach.
 NOISE_FACTOR = 4.0
+#: How closely ``log image`` must follow ``gamma log render`` (their correlation) for a poor
+#: fit to be put down to the image's encoding: 0.993-0.999 for sRGB images read as linear
+#: (plastics and gold, 8 and 16 bits, noise 0-2%), 0.79-0.81 for a mirror-like ball that
+#: reflects its room (the CSE 455 chrome ball, simulated ones).
+POWER_LAW_CORRELATION = 0.95
 #: Half-vector angles (degrees from the view, ``acos(h.v)``) where Hoffman's F82 curve with a
 #: metal's own tint departs from its exact Fresnel by 0.01-0.03 (Au, Al, Cr, Cu, Ni).
 F82_DEPARTS = (47.0, 80.0)
@@ -105,15 +110,24 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
         if abs(c) > 0.5:
             return (f"the error is lopsided {name} (correlation {c:+.2f} with the normal): check the lights' "
                     f"directions and positions (pbrfit's {hint}, and a direction points towards the light)")
-    # image ~ render^gamma: sRGB read as linear gives gamma ~ 0.45, linear decoded as sRGB ~ 2.2
+    # image ~ render^gamma: sRGB read as linear gives gamma ~ 0.45-0.8 (0.52 for a plastic, 0.81
+    # for gold, whose fit bends its lobe towards it), linear decoded as sRGB ~ 2.2; either
+    # follows the power law closely (log-log correlation 0.99 and more). Light the lights do not
+    # explain (a mirror-like ball's reflection of the room: 0.81 on the CSE 455 chrome ball and
+    # on simulated ones) also brightens the shadows, but loosely.
     lit = (t.mean(-1) > 1e-3 * t.max()) & (pred.mean(-1) > 1e-3 * pred.max())
     if lit.sum() > 50:
         x, y = np.log(pred[lit].mean(-1)), np.log(t[lit].mean(-1))
         gamma = float(np.cov(x, y)[0, 1] / max(np.var(x, ddof=1), 1e-30))
-        if 0.3 < gamma < 0.75 and encoding != "srgb":
+        close = np.std(x) > 0 and np.std(y) > 0 and float(np.corrcoef(x, y)[0, 1]) > POWER_LAW_CORRELATION
+        if 0.3 < gamma < 0.85 and not close:
+            return (f"the image is brighter where the render is dark than these lights explain (image ~ "
+                    f"render^{gamma:.2f}, loosely): light from elsewhere (a shiny sphere's reflection of the room, "
+                    "ambient light, a light missing from the scene); mask it out or add the light")
+        if 0.3 < gamma < 0.85 and encoding != "srgb":
             return (f"the image is brighter in the shadows than any render (image ~ render^{gamma:.2f}): it looks "
                     "sRGB-encoded but was read as linear; pass --encoding srgb")
-        if 1.35 < gamma < 3.5 and encoding != "linear":
+        if 1.35 < gamma < 3.5 and close and encoding != "linear":
             return (f"the image is darker in the shadows than any render (image ~ render^{gamma:.2f}): it looks "
                     "linear but was decoded as sRGB; pass --encoding linear")
     radial = np.hypot(n[:, 0], n[:, 1])
