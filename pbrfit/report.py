@@ -101,6 +101,8 @@ def fit_summary(result) -> str:
     lines.append("  converged" if result.converged else f"  NOT CONVERGED: {result.message}")
     if result.poor_fit:
         lines.append(f"  POOR FIT: {result.poor_fit}")
+        lines.append("  (the ± above are those of a model that explains its images: this one does not, so its errors "
+                     "are larger)")
     lines += [f"  warning: {w}" for w in result.warnings]
     return "\n".join(lines)
 

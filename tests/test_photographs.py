@@ -157,6 +157,8 @@ def test_the_wrong_scene_is_a_poor_fit(three_light_png, capsys):
     (folder / "one.json").write_text(json.dumps(one))
     code, text = _fit_cli(["fit", str(path), "--scene", str(folder / "one.json")], capsys)
     assert code == 3 and "POOR FIT" in text and "poor fit" in text
+    # its error bars are a well-fitting model's: the report says they do not hold for it
+    assert "(the ± above are those of a model that explains its images: this one does not" in text
 
 
 def test_srgb_read_as_linear_is_a_poor_fit_that_names_the_encoding(three_light_png, capsys):
