@@ -205,6 +205,9 @@ class FitRow:
     #: The fitted curve's reflectance at 82 degrees (cos = 1/7), and a measured one to compare.
     f82: tuple[float, float, float] | None = None
     measured_f82: tuple[float, float, float] | None = None
+    #: The result's status: "converged", "not converged" or "poor fit" (converged, but it does
+    #: not explain its images).
+    status: str = ""
 
     @property
     def f82_difference(self) -> float | None:
@@ -308,7 +311,8 @@ def fits_table(paths: Iterable[str], measured: str | None = None, colourspace: s
                                f0, roughness, bool(d.get("converged")),
                                None if truth is None else truth.f0,
                                None if truth is None else truth.roughness,
-                               _fitted_f82(d), measured_f82))
+                               _fitted_f82(d), measured_f82,
+                               str(d.get("status") or ("converged" if d.get("converged") else "not converged"))))
     return rows
 
 
@@ -332,12 +336,12 @@ def format_rows(rows: list, fmt: str = "md", *, compare: bool = False) -> str:
     fits = bool(rows) and isinstance(rows[0], FitRow)
     if fits:
         header = ["result", "model", "F0 (fit)", "roughness (fit)", "F0 (truth)", "roughness (truth)",
-                  "max F0 error", "roughness error", "F82 (fit)", "converged"]
+                  "max F0 error", "roughness error", "F82 (fit)", "status"]
         body = [[r.result, r.model, _fmt(r.f0, 4), f"{r.roughness:.4f}", _fmt(r.truth_f0, 4),
                  "—" if r.truth_roughness is None else f"{r.truth_roughness:.4f}",
                  "—" if r.f0_error is None else f"{r.f0_error:.2e}",
                  "—" if r.roughness_error is None else f"{r.roughness_error:.2e}",
-                 _fmt(r.f82, 4), "yes" if r.converged else "NO"] for r in rows]
+                 _fmt(r.f82, 4), r.status if r.status == "converged" else r.status.upper()] for r in rows]
         if any(r.measured_f82 is not None for r in rows):
             header[-1:-1] = ["F82 (measured)", "max F82 difference"]
             for r, cells in zip(rows, body):
@@ -363,11 +367,11 @@ def format_rows(rows: list, fmt: str = "md", *, compare: bool = False) -> str:
         if fits:
             writer.writerow(["result", "model", "geometry", "f0_r", "f0_g", "f0_b", "roughness",
                              "truth_f0_r", "truth_f0_g", "truth_f0_b", "truth_roughness",
-                             "f0_error", "roughness_error", "converged"])
+                             "f0_error", "roughness_error", "converged", "status"])
             for r in rows:
                 t = r.truth_f0 or (None,) * 3
                 writer.writerow([r.result, r.model, r.geometry, *r.f0, r.roughness, *t,
-                                 r.truth_roughness, r.f0_error, r.roughness_error, r.converged])
+                                 r.truth_roughness, r.f0_error, r.roughness_error, r.converged, r.status])
         else:
             writer.writerow(["material", "name", "kind", "source", "colourspace", "f0_r", "f0_g", "f0_b",
                              "f0_srgb_r", "f0_srgb_g", "f0_srgb_b", "f82_r", "f82_g", "f82_b",

@@ -145,3 +145,25 @@ def test_table_from_fits_closes_the_loop(synthetic_fits, capsys):
             assert r["f0_error"] < 2e-3 and r["roughness_error"] < 2e-3, r
         else:
             assert r["f0_error"] < 0.02 and r["roughness_error"] < 0.03, r
+
+
+def test_table_from_fits_tells_a_poor_fit_from_a_converged_one(tmp_path, capsys):
+    """A fit that converged but does not explain its image (an sRGB PNG read as linear) is
+    listed as a poor fit, not as converged."""
+    from pbrfit import Material, default_scene, render, write_image
+    scene = default_scene(48)
+    (tmp_path / "s.json").write_text(json.dumps(scene.to_dict()))
+    write_image(tmp_path / "p.png", render(Material.metallic_workflow((0.7, 0.3, 0.2), 0.0, 0.3), scene), bits=16)
+    write_image(tmp_path / "p.exr", render(Material.metallic_workflow((0.7, 0.3, 0.2), 0.0, 0.3), scene))
+    assert main(["fit", str(tmp_path / "p.png"), "--scene", str(tmp_path / "s.json"), "--encoding", "linear",
+                 "--json", str(tmp_path / "poor.json")]) == 3
+    assert main(["fit", str(tmp_path / "p.exr"), "--scene", str(tmp_path / "s.json"),
+                 "--json", str(tmp_path / "good.json")]) == 0
+    capsys.readouterr()
+    fits = [str(tmp_path / "poor.json"), str(tmp_path / "good.json")]
+    assert main(["table", "--from-fits", *fits]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].rstrip(" |").endswith("status")
+    assert lines[2].rstrip(" |").endswith("POOR FIT") and lines[3].rstrip(" |").endswith("converged")
+    assert main(["table", "--from-fits", *fits, "--format", "json"]) == 0
+    assert [r["status"] for r in json.loads(capsys.readouterr().out)] == ["poor fit", "converged"]
