@@ -150,3 +150,18 @@ def test_outputs_get_the_usual_file_mode(tmp_path, capsys, scene_file):
     finally:
         os.umask(old)
     assert code == 0 and (os.stat(tmp_path / "m.png").st_mode & 0o777) == 0o644
+
+
+def test_a_render_clipped_by_an_integer_file_says_so(tmp_path, scene_file, capsys):
+    """Gold's highlights exceed 1.0 in the default scene: a PNG clips them (and a fit of it
+    leaves them out), which the command says, with their count; an EXR keeps them silently."""
+    argv = ["render", "--material", "gold", "--roughness", "0.35", "--scene", scene_file]
+    image = render(Material.from_table("gold", 0.35), default_scene(64))
+    over = int(np.any(image > 1.0, axis=-1).sum())
+    assert over > 0
+    code, _, err = run(capsys, *argv, "-o", tmp_path / "g.png")
+    assert code == 0 and err == (f"pbrfit: warning: {over} pixels are brighter than 1.0 and clipped in "
+                                 f"{tmp_path / 'g.png'} (its integers hold [0, 1]; a fit leaves them out); write "
+                                 ".exr to keep them, or lower the scene's camera.exposure\n")
+    code, _, err = run(capsys, *argv, "-o", tmp_path / "g.exr")
+    assert code == 0 and err == ""
