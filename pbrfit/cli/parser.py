@@ -97,15 +97,6 @@ def build_parser() -> argparse.ArgumentParser:
         description="Recover PBR material parameters (F0, albedo, metallic, roughness) from images "
                     "of a sphere under known lights.",
         epilog=textwrap.dedent("""\
-            commands:
-              render            render a material on the scene's sphere to an image file
-              fit               fit material parameters to an image, or to a dataset of photographs
-              demo              render gold in the default scene, fit it, print truth beside the fit
-              table             F0 tables from measured refractive indices, or from fit results
-              calibrate-lights  light directions from images of a chrome sphere
-              export            write a fitted material as glTF, MaterialX, Mitsuba 3 or JSON
-              convert           roughness <-> alpha <-> k, sRGB <-> linear, F0 <-> IOR
-
             exit codes: 0 ok, 2 bad input, 3 fit did not converge (or, with --strict, is not
             identifiable), 1 internal error"""),
         formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -142,7 +133,8 @@ def _geometry(p):
 
 
 def _render(sub):
-    r = _command(sub, "render", "cmd_render", "render a material to an image file", _EPILOG_RENDER,
+    r = _command(sub, "render", "cmd_render", "render a material on the scene's sphere to an image file",
+                _EPILOG_RENDER,
                 "Render the scene's sphere. Colours are linear RGB in [0, 1].")
     r.add_argument("--material", help=f"a material of the lecture's F0 table: {', '.join(F0_TABLE)}")
     r.add_argument("--roughness", type=float, default=0.5,
@@ -165,7 +157,8 @@ def _render(sub):
 
 
 def _fit(sub):
-    f = _command(sub, "fit", "cmd_fit", "fit material parameters to an image or a dataset", _EPILOG_FIT,
+    f = _command(sub, "fit", "cmd_fit", "fit material parameters to an image, or to a dataset of photographs",
+                _EPILOG_FIT,
                 "Fit the lecture's model to an image of the scene's sphere, or to a dataset of "
                 "photographs, in linear radiance; clipped pixels of integer images are left out.")
     f.add_argument("image", nargs="+",
@@ -234,7 +227,8 @@ def _fit(sub):
 
 
 def _demo(sub):
-    d = _command(sub, "demo", "cmd_demo", "render gold, fit it, print truth beside the fit", _EPILOG_DEMO,
+    d = _command(sub, "demo", "cmd_demo", "render gold in the default scene, fit it, print truth beside the fit",
+                _EPILOG_DEMO,
                 "No arguments needed: renders gold at roughness 0.35 in the default scene with "
                 "1% noise and fits it.")
     d.add_argument("--json", help="write the result as JSON")
@@ -255,7 +249,7 @@ def _export(sub):
 
 
 def _convert(sub):
-    v = _command(sub, "convert", "cmd_convert", "convert between roughness, alpha, k, sRGB, linear, F0 and IOR",
+    v = _command(sub, "convert", "cmd_convert", "roughness <-> alpha <-> k, sRGB <-> linear, F0 <-> IOR",
                 _EPILOG_CONVERT, "Conversions between the conventions renderers use (see the README's table).")
     v.add_argument("--roughness", type=float, help="perceptual roughness -> alpha, k_direct, k_IBL")
     v.add_argument("--alpha", type=float, help="GGX alpha -> roughness, k_direct, k_IBL")
@@ -269,7 +263,7 @@ def _convert(sub):
                    help="a conductor's reflectance at 82 degrees (with --metal-f0)")
     v.add_argument("--eta", type=_rgb, metavar="R,G,B", help="a conductor's eta (with --k) -> F0, F82, edge tint")
     v.add_argument("--k", type=_rgb, metavar="R,G,B", help="a conductor's k (with --eta)")
-    _common(v)
+    v.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks of errors")
 
 
 def _calibrate(sub):
@@ -287,7 +281,7 @@ def _calibrate(sub):
 
 
 def _table(sub):
-    t = _command(sub, "table", "cmd_table", "F0 tables from measured refractive indices or from fits",
+    t = _command(sub, "table", "cmd_table", "F0 tables from measured refractive indices, or from fit results",
                 _EPILOG_TABLE, "F0 (and F82 for metals) from the refractiveindex.info database, "
                 "integrated against the CIE 1931 2 degree observer under D65.")
     t.add_argument("--material", action="append",
