@@ -162,6 +162,17 @@ def test_grey_sphere_fit_beats_the_lambertian_baseline(photos, tmp_path):
     assert result.exposure is not None and result.exposure > 0
 
 
+def test_the_photographs_poor_fits_name_their_causes(photos):
+    """The chrome ball mirrors its room (light no point light explains: not the encoding, which
+    decoding as sRGB would make worse); the grey sphere decoded as sRGB is the encoding, although
+    its error is lopsided too (its lights come from one side). A fifth of the pixels each, the
+    brightest kept (--max-samples), as their causes do not depend on it."""
+    chrome = fit_dataset(load_dataset(photos / "chrome"), max_samples=20000)
+    assert "light from elsewhere" in chrome.poor_fit and "encoding" not in chrome.poor_fit
+    grey = fit_dataset(load_dataset(photos / "gray", encoding="srgb"), max_samples=20000)
+    assert grey.poor_fit.endswith("it looks linear but was decoded as sRGB; pass --encoding linear")
+
+
 # --- bad input --------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("case, message", [

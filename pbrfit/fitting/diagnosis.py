@@ -27,9 +27,10 @@ POOR_FIT = 0.1
 NOISE_FACTOR = 4.0
 #: How closely ``log image`` must follow ``gamma log render`` (their correlation) for a poor
 #: fit to be put down to the image's encoding: 0.993-0.999 for sRGB images read as linear
-#: (plastics and gold, 8 and 16 bits, noise 0-2%), 0.79-0.81 for a mirror-like ball that
-#: reflects its room (the CSE 455 chrome ball, simulated ones).
-POWER_LAW_CORRELATION = 0.95
+#: (plastics and gold, 8 and 16 bits, noise 0-2%), 0.951 for the CSE 455 grey sphere decoded as
+#: sRGB; 0.79-0.81 for a mirror-like ball that reflects its room (the CSE 455 chrome ball,
+#: simulated ones), which is light from elsewhere.
+POWER_LAW_CORRELATION = 0.9
 #: Half-vector angles (degrees from the view, ``acos(h.v)``) where Hoffman's F82 curve with a
 #: metal's own tint departs from its exact Fresnel by 0.01-0.03 (Au, Al, Cr, Cu, Ni).
 F82_DEPARTS = (47.0, 80.0)
@@ -104,32 +105,29 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
         flipped = _flipped_axis(target, residual, weight, normal, images)
         if flipped:
             return flipped
+    # image ~ render^gamma, closely (log-log correlation above POWER_LAW_CORRELATION): the
+    # encoding, ahead of the lopsided check (the CSE 455 grey sphere decoded as sRGB is lopsided
+    # too, -0.55 left to right, as its lights come from one side). Loosely, and brighter in the
+    # shadows: light the lights do not explain, once the lopsided check has not named the lights.
+    power = _power_law(t, pred)
+    if power is not None:
+        gamma, correlation = power
+        if correlation > POWER_LAW_CORRELATION and 0.3 < gamma < 0.85 and encoding != "srgb":
+            return (f"the image is brighter in the shadows than any render (image ~ render^{gamma:.2f}): it looks "
+                    "sRGB-encoded but was read as linear; pass --encoding srgb")
+        if correlation > POWER_LAW_CORRELATION and 1.25 < gamma < 3.5 and encoding != "linear":
+            return (f"the image is darker in the shadows than any render (image ~ render^{gamma:.2f}): it looks "
+                    "linear but was decoded as sRGB; pass --encoding linear")
     signed = r.sum(-1)
     for axis, name, hint in ((1, "top to bottom", "y points up"), (0, "left to right", "x points right")):
         c = np.corrcoef(signed, n[:, axis])[0, 1] if np.std(n[:, axis]) > 0 and np.std(signed) > 0 else 0.0
         if abs(c) > 0.5:
             return (f"the error is lopsided {name} (correlation {c:+.2f} with the normal): check the lights' "
                     f"directions and positions (pbrfit's {hint}, and a direction points towards the light)")
-    # image ~ render^gamma: sRGB read as linear gives gamma ~ 0.45-0.8 (0.52 for a plastic, 0.81
-    # for gold, whose fit bends its lobe towards it), linear decoded as sRGB ~ 2.2; either
-    # follows the power law closely (log-log correlation 0.99 and more). Light the lights do not
-    # explain (a mirror-like ball's reflection of the room: 0.81 on the CSE 455 chrome ball and
-    # on simulated ones) also brightens the shadows, but loosely.
-    lit = (t.mean(-1) > 1e-3 * t.max()) & (pred.mean(-1) > 1e-3 * pred.max())
-    if lit.sum() > 50:
-        x, y = np.log(pred[lit].mean(-1)), np.log(t[lit].mean(-1))
-        gamma = float(np.cov(x, y)[0, 1] / max(np.var(x, ddof=1), 1e-30))
-        close = np.std(x) > 0 and np.std(y) > 0 and float(np.corrcoef(x, y)[0, 1]) > POWER_LAW_CORRELATION
-        if 0.3 < gamma < 0.85 and not close:
-            return (f"the image is brighter where the render is dark than these lights explain (image ~ "
-                    f"render^{gamma:.2f}, loosely): light from elsewhere (a shiny sphere's reflection of the room, "
-                    "ambient light, a light missing from the scene); mask it out or add the light")
-        if 0.3 < gamma < 0.85 and encoding != "srgb":
-            return (f"the image is brighter in the shadows than any render (image ~ render^{gamma:.2f}): it looks "
-                    "sRGB-encoded but was read as linear; pass --encoding srgb")
-        if 1.35 < gamma < 3.5 and close and encoding != "linear":
-            return (f"the image is darker in the shadows than any render (image ~ render^{gamma:.2f}): it looks "
-                    "linear but was decoded as sRGB; pass --encoding linear")
+    if power is not None and power[1] <= POWER_LAW_CORRELATION and 0.3 < power[0] < 0.85:
+        return (f"the image is brighter where the render is dark than these lights explain (image ~ "
+                f"render^{power[0]:.2f}, loosely): light from elsewhere (a shiny sphere's reflection of the room, "
+                "ambient light, a light missing from the scene); mask it out or add the light")
     radial = np.hypot(n[:, 0], n[:, 1])
     rim, core = radial > 0.85, radial < 0.7
     if rim.sum() > 20 and core.sum() > 20 and relative(r[rim], t[rim], np.ones(rim.sum())) > \
@@ -138,6 +136,21 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
                 "check them")
     return ("the fit does not explain the images: check the scene's lights (count, positions, directions), "
             "the encoding (--encoding) and the sphere's position")
+
+
+def _power_law(t, pred):
+    """``(gamma, correlation)`` of ``log image = gamma log render + c`` over the samples that
+    both light (each channel's mean; ``t`` and ``pred`` ``(N, 3)``), or None with too few of them.
+    sRGB read as linear gives gamma 0.45-0.8 (0.52 for a plastic, 0.81 for gold, whose fit bends
+    its lobe towards the image), linear decoded as sRGB 1.37-2.2 (1.37-1.49 for the CSE 455 grey
+    sphere, 1.47 for a simulated plastic)."""
+    lit = (t.mean(-1) > 1e-3 * t.max()) & (pred.mean(-1) > 1e-3 * pred.max())
+    if lit.sum() <= 50:
+        return None
+    x, y = np.log(pred[lit].mean(-1)), np.log(t[lit].mean(-1))
+    if not (np.std(x) > 0 and np.std(y) > 0):
+        return None
+    return float(np.cov(x, y)[0, 1] / np.var(x, ddof=1)), float(np.corrcoef(x, y)[0, 1])
 
 
 def _flipped_axis(target, residual, weight, normal, images) -> str | None:
