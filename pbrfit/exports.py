@@ -14,7 +14,9 @@
   exact F(82 deg) over Schlick's there), ``specular_roughness`` = roughness.
 * **Mitsuba 3** (``.xml`` whose root is one ``<bsdf version="3.0.0">``, and
   :func:`mitsuba_dict`): ``principled`` (``roughness``; Mitsuba's alpha = roughness^2), or
-  ``roughconductor`` / ``roughplastic`` with ``alpha = roughness^2`` written out.
+  ``roughconductor`` / ``roughplastic`` with ``alpha = roughness^2`` written out; a fit with the
+  conductor curve, or the F82 curve (the conductor of the same reflectance head-on and at 82
+  degrees), is a ``roughconductor`` with its ``eta`` and ``k``.
 * **JSON**: pbrfit's own result (``pbrfit fit --json``).
 
 Nothing is clamped silently: where a format cannot hold a value, the export says what was lost.
@@ -235,17 +237,21 @@ def mitsuba_dict(material: Material, bsdf: str = "principled", warnings: list[st
     ``bsdf="principled"`` (default) keeps the metallic workflow; ``"rough"`` chooses
     ``roughconductor`` for a metal (metallic >= 0.5) and ``roughplastic`` otherwise, with
     ``alpha = roughness^2``. A material of the exact conductor curve is always a
-    ``roughconductor`` with its ``eta`` and ``k``.
+    ``roughconductor`` with its ``eta`` and ``k``, and one of the F82 curve with those of the
+    conductor that reflects as it does head-on and at 82 degrees.
     """
     warnings = [] if warnings is None else warnings
     rgb = lambda v: {"type": "rgb", "value": [float(x) for x in v]}
     alpha = float(material.roughness) ** 2
-    if material.fresnel == "conductor":        # its own curve: Mitsuba's exact conductor, whatever bsdf says
+    if material.fresnel in ("conductor", "f82"):    # a metal's curve: Mitsuba's exact conductor, whatever bsdf says
         if max(material.albedo) > 0:
             warnings.append(f"roughconductor has no diffuse lobe: the fitted diffuse "
                             f"{np.round(material.albedo, 4).tolist()} is left out")
-        return {"type": "roughconductor", "distribution": "ggx", "alpha": alpha,
-                "eta": rgb(material.eta), "k": rgb(material.k)}
+        if material.fresnel == "conductor":
+            eta, k = material.eta, material.k
+        else:
+            eta, k = _conductor_of_f82(material, warnings)
+        return {"type": "roughconductor", "distribution": "ggx", "alpha": alpha, "eta": rgb(eta), "k": rgb(k)}
     if bsdf == "principled":
         d = {"type": "principled", "base_color": rgb(material.albedo), "roughness": float(material.roughness)}
         if material.model == "metallic":
@@ -272,6 +278,22 @@ def mitsuba_dict(material: Material, bsdf: str = "principled", warnings: list[st
                         f"{np.round(material.f0, 4).tolist()} is lost (exported as its mean {mean:.4f})")
     return {"type": "roughplastic", "distribution": "ggx", "alpha": alpha, "int_ior": ior,
             "diffuse_reflectance": rgb(material.diffuse)}
+
+
+def _conductor_of_f82(material: Material, warnings: list[str]):
+    """The conductor ``(eta, k)`` whose exact curve has an F82 fit's reflectance head-on (F0)
+    and at 82 degrees (its tint times Schlick's there): Mitsuba's ``roughconductor`` keeps both,
+    where its ``principled`` BSDF would keep one index of refraction and lose F0's tint."""
+    from .brdf import conductor_from_f0_f82, fresnel_conductor, fresnel_f82
+
+    f0, tint = np.asarray(material.f0, np.float64), np.asarray(material.f82_tint, np.float64)
+    f82 = np.asarray(fresnel_f82(F82_COS, f0, tint), np.float64).reshape(3)
+    eta, k = (np.asarray(x, np.float64) for x in conductor_from_f0_f82(np.clip(f0, 0.0, 0.9999), f82))
+    reached = np.asarray(fresnel_conductor(F82_COS, eta, k), np.float64).reshape(3)
+    if np.abs(reached - f82).max() > 1e-3:
+        warnings.append(f"no conductor of F0 {_rgb_text(f0)} reaches the fit's reflectance at 82 degrees "
+                        f"{_rgb_text(f82)}: written with the nearest, {_rgb_text(reached)}")
+    return eta, k
 
 
 def mitsuba_xml(material: Material, bsdf: str = "principled", warnings: list[str] | None = None) -> str:
@@ -321,8 +343,7 @@ def export(material: Material, path: str, fmt: str | None = None, *, result: dic
     warnings about what the format could not hold. The file is written atomically."""
     fmt = format_of(path, fmt)
     warnings: list[str] = []
-    if (material.fresnel == "f82" and fmt in ("gltf", "mitsuba")) or (material.fresnel == "conductor"
-                                                                       and fmt == "gltf"):
+    if material.fresnel in ("f82", "conductor") and fmt == "gltf":
         what = "F82 tint" if material.fresnel == "f82" else "complex index (eta, k)"
         warnings.append(f"the {fmt} export does not carry the fitted {what}: written with the material's F0 "
                         "under Schlick's curve (MaterialX's OpenPBR carries it: --to materialx)")

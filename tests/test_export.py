@@ -170,3 +170,24 @@ def test_cli_convert(capsys):
     assert "alpha 0.25" in out and "k_direct 0.28125" in out and "k_IBL 0.125" in out
     assert "IOR 1.5 (dielectric)" in out and "0.710566" in out
     assert main(["convert"]) == 2
+
+
+def test_an_f82_metal_exports_to_mitsuba_as_the_conductor_of_its_curve(tmp_path):
+    """An F82 fit (gold's F0 and tint) is a roughconductor whose exact Fresnel meets the fitted
+    curve head-on and at 82 degrees (to float32 rounding: 1e-5), where it was a grey dielectric
+    of the mean F0 (index 11.2); Mitsuba loads it."""
+    import mitsuba as mi
+
+    from pbrfit.brdf import F82_COS, fresnel_conductor, fresnel_f82
+    mi.set_variant("scalar_rgb")
+    metal = Material.specular_workflow((0.965, 0.801, 0.334), (0.0, 0.0, 0.0), 0.3, f82_tint=(0.93, 0.96, 0.99))
+    warnings = export(metal, str(tmp_path / "m.xml"))
+    assert not any("does not carry" in w for w in warnings), warnings
+    d = mitsuba_dict(metal)
+    assert d["type"] == "roughconductor" and d["alpha"] == pytest.approx(0.09)
+    eta, k = np.asarray(d["eta"]["value"]), np.asarray(d["k"]["value"])
+    for cos in (1.0, F82_COS):
+        assert np.allclose(np.asarray(fresnel_conductor(cos, eta, k)).ravel(),
+                           np.asarray(fresnel_f82(cos, np.asarray(metal.f0), np.asarray(metal.f82_tint))).ravel(),
+                           atol=1e-5)
+    assert mi.load_file(str(tmp_path / "m.xml")) is not None
