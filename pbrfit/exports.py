@@ -209,12 +209,30 @@ def materialx_document(material: Material, name: str = "pbrfit_material", warnin
         shader.setInputValue("metalness", float(material.metallic))
         shader.setInputValue("specular_IOR", 1.5)   # the metallic workflow's F0 = 0.04
     else:
-        ior, tint, _ = _dielectric_f0(material, warnings)
+        ior, tint = _standard_surface_f0(material, warnings)
         shader.setInputValue("metalness", 0.0)
         shader.setInputValue("specular_IOR", ior)
         shader.setInputValue("specular_color", mx.Color3(*map(float, tint)))
     doc.addMaterialNode(name, shader)
     return doc
+
+
+def _standard_surface_f0(material: Material, warnings: list[str]):
+    """``specular_IOR`` and ``specular_color`` of a specular-workflow F0: the index of its
+    largest channel and the tint F0 / that channel, so that the tint is a colour in [0, 1] as
+    ``standard_surface`` declares it (``uimax`` 1) and F0 is exact head-on. The tint scales the
+    dielectric's reflection at every angle (it is ``dielectric_bsdf``'s ``tint``), so that a
+    coloured F0 also tints the grazing reflection, which the export says."""
+    f0 = np.asarray(material.f0, float)
+    top = float(np.clip(f0.max(), 1e-6, 0.999))
+    if f0.max() >= 0.999:
+        warnings.append(f"F0 {f0.round(4).tolist()} has no dielectric index of refraction; exported as F0 0.999")
+    tint = np.clip(f0 / top, 0.0, 1.0)
+    if np.ptp(tint) > 1e-3:
+        warnings.append(f"standard_surface's specular_color tints the reflection at every angle: F0 "
+                        f"{_rgb_text(f0)} is exact head-on, but the grazing reflection is {_rgb_text(tint)} "
+                        "where the fit's is 1 (glTF's KHR_materials_specular keeps it)")
+    return float(f0_to_ior(top)), tint
 
 
 def validate_materialx(text: str) -> tuple[bool, str]:

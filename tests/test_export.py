@@ -191,3 +191,22 @@ def test_an_f82_metal_exports_to_mitsuba_as_the_conductor_of_its_curve(tmp_path)
                            np.asarray(fresnel_f82(cos, np.asarray(metal.f0), np.asarray(metal.f82_tint))).ravel(),
                            atol=1e-5)
     assert mi.load_file(str(tmp_path / "m.xml")) is not None
+
+
+def test_a_specular_fit_exports_to_materialx_with_its_f0_exact_and_its_tint_a_colour(tmp_path):
+    """standard_surface's specular_color is a tint in [0, 1]: the index of F0's largest
+    channel and F0 / that channel give F0 head-on exactly (it was the mean's index with a tint
+    of 1.44 in blue), and the export says the tint also colours the grazing reflection."""
+    import MaterialX as mx
+
+    from pbrfit.conventions import ior_to_f0
+    f0 = np.array([0.05, 0.08, 0.12])
+    warnings = export(Material.specular_workflow(f0, (0.1, 0.4, 0.7), 0.3), str(tmp_path / "s.mtlx"))
+    doc = mx.createDocument()
+    mx.readFromXmlString(doc, (tmp_path / "s.mtlx").read_text())
+    shader = next(n for n in doc.getChildren() if n.getCategory() == "standard_surface")
+    tint = np.array(list(shader.getInputValue("specular_color")))
+    assert tint.max() == pytest.approx(1.0) and tint.min() >= 0.0
+    assert np.allclose(ior_to_f0(shader.getInputValue("specular_IOR")) * tint, f0, atol=1e-5)
+    assert any("tints the reflection at every angle" in w for w in warnings), warnings
+    assert validate_materialx((tmp_path / "s.mtlx").read_text())[0]
