@@ -136,6 +136,16 @@ def test_fit_dir_maps_writes_the_textures_json_and_gltf(object_folder, tmp_path)
     assert (out / "maps.json").read_bytes() == before
 
 
+def test_specular_maps_say_they_have_no_gltf(object_folder, tmp_path, capsys):
+    """glTF's core material is metallic-roughness: the specular workflow's maps come without
+    material.gltf, and the command says so rather than leaving it out silently."""
+    out = tmp_path / "maps"
+    assert main(["fit", str(object_folder), "--model", "specular", "--scale", "none", "--maps", str(out)]) in (0, 3)
+    assert "material.gltf" not in os.listdir(out) and "f0.exr" in os.listdir(out)
+    assert ("pbrfit: warning: no material.gltf for the specular workflow's maps (glTF's core material is "
+            "metallic-roughness)") in capsys.readouterr().err
+
+
 @pytest.mark.skipif(shutil.which("node") is None or not (NODE_MODULES / "gltf-validator").is_dir(),
                     reason="Khronos glTF-Validator not installed (npm install --prefix .ci/node gltf-validator)")
 def test_the_maps_gltf_passes_the_khronos_validator(object_folder, tmp_path):

@@ -145,6 +145,9 @@ def _fit_dataset(args, image_path) -> int:
         print(f"wrote {args.maps}: {int(maps.mask.sum())} pixels, relative RMS residual {maps.relative_rms:.4f} "
               f"(median pixel {float(np.nanmedian(maps.residual)):.4f}), roughness filled at "
               f"{int(maps.filled[..., roughness].sum())} ({args.fill}), {maps.seconds:.1f} s")
+        if maps.model != "metallic":
+            print("pbrfit: warning: no material.gltf for the specular workflow's maps (glTF's core material is "
+                  "metallic-roughness); its maps are written; fit with --model metallic for one", file=sys.stderr)
         if maps.holdout:
             print(f"held out ({len(maps.holdout['test_images'])} images): relative RMS of the maps "
                   f"{maps.holdout['relative_rms']:.4f}, of the uniform fit {maps.holdout['uniform_relative_rms']:.4f}")

@@ -191,7 +191,8 @@ def _fit(sub):
                    help="with --normals: world z of each pixel (float EXR/TIFF), for point lights (default z = 0)")
     f.add_argument("--maps", metavar="OUT_DIR",
                    help="datasets: fit every pixel (albedo/metallic/roughness or F0/diffuse/roughness) and write "
-                        "the maps, their standard errors, maps.json and material.gltf into this new folder")
+                        "the maps, their standard errors, maps.json and (metallic workflow) material.gltf into "
+                        "this new folder")
     f.add_argument("--fill", choices=("spatial", "uniform", "none"), default="spatial",
                    help="with --maps: where a pixel's images cannot tell its roughness, take it from sure "
                         "neighbours (spatial, default), the uniform fit, or keep the pixel's own (none)")
