@@ -188,7 +188,9 @@ def _open_pbr(doc, material: Material, name: str, warnings: list[str]):
 
 
 def _rgb_text(values) -> str:
-    return "(" + ", ".join(f"{v:.3g}" for v in values) + ")"
+    """Three values to four significant digits: enough to show what a warning is about (an F82
+    tint of 1.003 is past 1, which three digits round to 1)."""
+    return "(" + ", ".join(f"{v:.4g}" for v in values) + ")"
 
 
 def materialx_document(material: Material, name: str = "pbrfit_material", warnings: list[str] | None = None):

@@ -210,3 +210,12 @@ def test_a_specular_fit_exports_to_materialx_with_its_f0_exact_and_its_tint_a_co
     assert np.allclose(ior_to_f0(shader.getInputValue("specular_IOR")) * tint, f0, atol=1e-5)
     assert any("tints the reflection at every angle" in w for w in warnings), warnings
     assert validate_materialx((tmp_path / "s.mtlx").read_text())[0]
+
+
+def test_a_warning_shows_the_value_past_its_range():
+    """Gold's conductor has an F82 tint of 1.003 in blue, past OpenPBR's [0, 1]: the warning
+    shows it so (three digits read 1)."""
+    from pbrfit.exports import materialx_document
+    warnings = []
+    materialx_document(Material.conductor((0.143, 0.375, 1.442), (3.983, 2.386, 1.603), 0.3), warnings=warnings)
+    assert any("the F82 tint (0.9841, 0.9984, 1.003) is written as it is" in w for w in warnings), warnings
