@@ -101,3 +101,23 @@ def test_a_diligent_folder_with_normal_gt_is_fitted_on_its_normals(tmp_path):
     assert result.converged
     assert np.allclose(result.material.albedo, PLASTIC.albedo, atol=0.01)
     assert result.material.roughness == pytest.approx(0.35, abs=0.01)
+
+
+def test_fit_batch_takes_known_surfaces_as_fit_does():
+    """fit_batch's results are fit's image by image, known normals included: one normal map
+    for all images, or one per image (None: that image's sphere)."""
+    from pbrfit import fit_batch
+    scene = default_scene(32)
+    nm = bumps(32)
+    other = Material.metallic_workflow((0.2, 0.5, 0.7), 0.0, 0.5)
+    images = [render(PLASTIC, scene, normals=nm), render(other, scene, normals=nm)]
+    singles = [fit(image, scene, normals=nm) for image in images]
+    for batch in (fit_batch(images, scene, normals=nm),
+                  fit_batch(images + [render(PLASTIC, scene)], scene, normals=[nm, nm, None])):
+        for got, single, truth in zip(batch, singles + [fit(render(PLASTIC, scene), scene)], (PLASTIC, other, PLASTIC)):
+            assert got.converged and np.allclose(got.material.albedo, truth.albedo, atol=2e-3)
+            assert np.allclose(got.material.albedo, single.material.albedo, atol=1e-4)
+            assert got.material.roughness == pytest.approx(single.material.roughness, abs=1e-4)
+            assert got.n_pixels == single.n_pixels
+    with pytest.raises(InputError, match="fit_batch got 2 images but 3 normals; pass one normals map for all images or one per image"):
+        fit_batch(images, scene, normals=[nm, nm, nm])

@@ -117,7 +117,8 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
               masks=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
               rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 256,
               memory_budget: float = 512e6, devices=None, dtype: str = "float32",
-              threads: int | None = None, fresnel: str = "schlick", supersample: int = 1) -> list:
+              threads: int | None = None, fresnel: str = "schlick", supersample: int = 1, normals=None,
+              depth=None) -> list:
     """:func:`fit` over many images at once: vmapped, sharded over ``devices`` (all of JAX's
     devices by default, every host's in a multi-host run) with :mod:`jax.sharding`, in chunks
     so that memory stays bounded for any number of images.
@@ -133,6 +134,8 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     ``memory_budget`` (bytes) lowers it for large images. Each chunk is solved in the lanes of
     :mod:`pbrfit.fitting.schedule`, split between ``threads`` lane schedulers (2 by default;
     1 in a multi-host run, whose processes must issue their programs in the same order).
+    ``normals`` and ``depth`` are :func:`fit`'s known surface: None (the sphere), one for all
+    images, or a list of one per image (None in it: that image's sphere).
     """
     options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype, fresnel=fresnel,
                       supersample=supersample)
@@ -143,6 +146,13 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     if len(scenes) != n or len(masks) != n:
         raise InputError(f"fit_batch got {n} images but {len(scenes)} scenes and {len(masks)} masks; "
                          "pass one scene (or one per image) and one mask per image")
+    surfaces = []
+    for name, given in (("normals", normals), ("depth", depth)):
+        each = list(given) if type(given) in (list, tuple) else [given] * n     # (a NormalMap is a tuple too)
+        if len(each) != n:
+            raise InputError(f"fit_batch got {n} images but {len(each)} {name}; pass one {name} map for all "
+                             "images or one per image")
+        surfaces.append(each)
     devices = list(jax.devices() if devices is None else devices)
     lanes = Lanes.over(devices)
     workers = (1 if jax.process_count() > 1 else 2) if threads is None else int(threads)
@@ -150,17 +160,19 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
         raise InputError(f"fit_batch got threads={threads}; pass 1 or more (or None for the default)")
     out: list = [None] * n
     groups: dict[int, list] = {}
-    seen: dict[int, Any] = {}      # one scene for many images: its samples computed once
+    seen: dict[tuple, Any] = {}    # one scene (and surface) for many images: its samples computed once
+    key = [(id(scenes[i]), id(surfaces[0][i]), id(surfaces[1][i])) for i in range(n)]
     for i in range(n):
         try:
-            if id(scenes[i]) not in seen:
-                seen[id(scenes[i])] = scene_samples(scenes[i], options.dtype, options.supersample)
-            samples = image_samples(images[i], scenes[i], masks[i], options.dtype, seen[id(scenes[i])])
+            if key[i] not in seen:
+                seen[key[i]] = scene_samples(scenes[i], options.dtype, options.supersample, surfaces[0][i],
+                                             surfaces[1][i])
+            samples = image_samples(images[i], scenes[i], masks[i], options.dtype, seen[key[i]])
         except InputError as e:
             out[i] = FitFailure(str(e))
             continue
         groups.setdefault(samples.incidence.n_dot_l.shape[-1], []).append((i, samples))
-    check = {i: (seen[id(scenes[i])], images[i], masks[i]) for items in groups.values() for i, _ in items}
+    check = {i: (seen[key[i]], images[i], masks[i]) for items in groups.values() for i, _ in items}
     for items in groups.values():
         n_samples = padded_size(max(len(s.target) for _, s in items))
         size = min(chunk_size, _chunk_limit(n_samples, options, memory_budget), len(items))
