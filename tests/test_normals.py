@@ -119,5 +119,6 @@ def test_fit_batch_takes_known_surfaces_as_fit_does():
             assert np.allclose(got.material.albedo, single.material.albedo, atol=1e-4)
             assert got.material.roughness == pytest.approx(single.material.roughness, abs=1e-4)
             assert got.n_pixels == single.n_pixels
-    with pytest.raises(InputError, match="fit_batch got 2 images but 3 normals; pass one normals map for all images or one per image"):
+    with pytest.raises(InputError, match="fit_batch got 2 images but 3 normals; pass one normals map for all "
+                                         "images or one per image"):
         fit_batch(images, scene, normals=[nm, nm, nm])
