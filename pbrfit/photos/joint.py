@@ -196,22 +196,21 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
         options = Options(model, **{**base, "scale": "none"})
         target = target / fixed_k
     sol = solve(target, train.weight, train.incidence, start, options)
+    if fixed_k is not None:         # the residuals of the images, not of the images divided by the scale taken
+        sol = sol._replace(residual=sol.residual * fixed_k)
     fit = to_result(sol, options, n_clipped=int(sum(train.clipped)), seconds=0.0, incidence=train.incidence)
     k = sol.k if fixed_k is None else fixed_k
-    train_residual = sol.residual if fixed_k is None else sol.residual * fixed_k
     if fixed_k is not None:
         exposure, wb = Options(model, **base).camera_scale.report(fixed_k)
-        used = sol.weight > 0       # the images' rms, not that of the images divided by the scale it took
-        rms = math.sqrt(weighted_squares(train_residual, used) / max(3 * int(used.sum()), 1))
         fit = dataclasses.replace(fit, exposure=exposure, white_balance=wb, scale_from="metallic fit",
-                                  stderr={**fit.stderr, "exposure": None}, rms=rms,
+                                  stderr={**fit.stderr, "exposure": None},
                                   warnings=fit.warnings + _inherited(metallic.fit))
-    sums = _image_sums(train, train_residual)
+    sums = _image_sums(train, sol.residual)
     n_res = 3 * int(sums.count.sum())
     rss = float(sums.weighted.sum())
     n_par = options.parametrisation.size + Options(model, **base).camera_scale.size
     score = {"bic": n_res * math.log(max(rss, 1e-300) / max(n_res, 1)) + n_par * math.log(max(n_res, 1))}
-    extra = {"train_residual": train_residual, "train_sums": sums}
+    extra = {"train_residual": sol.residual, "train_sums": sums}
     if held is not None:
         pred = radiance_at(held.incidence, fit.material, fit.geometry) * k
         extra["held_residual"] = pred - held.target
