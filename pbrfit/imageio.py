@@ -218,8 +218,9 @@ def read_mask(path: str | os.PathLike, shape=None) -> np.ndarray:
 
 
 def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
-                bits: int | None = None, force: bool = False) -> None:
-    """Write linear radiance ``(H, W, 3)`` (or ``(H, W)``) to ``path``.
+                bits: int | None = None, force: bool = False) -> int:
+    """Write linear radiance ``(H, W, 3)`` (or ``(H, W)``) to ``path``; returns how many
+    pixels the file clipped (brighter than 1.0 in a channel: 0 in a float file).
 
     The format follows the extension: ``.exr``/``.hdr`` store float linear radiance;
     ``.png``/``.tif`` store 16-bit (or ``bits=8``) integers, sRGB-encoded unless
@@ -241,6 +242,7 @@ def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
     float_out = ext in _FLOAT_EXTS or (ext in {".tif", ".tiff"} and bits == 32)
     if ext in _FLOAT_EXTS and (encoding not in (None, "linear") or bits not in (None, 32)):
         raise InputError(f"{ext} stores 32-bit float linear radiance; drop --bits/--encoding, or write .png/.tif")
+    clipped = 0
     if float_out:
         fmt, data = oiio.FLOAT, pixels
     else:
@@ -251,6 +253,7 @@ def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
         if bad:
             raise InputError(f"cannot write {path}: the pixels hold {bad} NaN or Inf values, which an integer "
                              f"{ext} cannot; repair them, or write .exr")
+        clipped = int(np.any(pixels > 1.0, axis=-1).sum())
         values = np.clip(pixels.astype(np.float64), 0.0, 1.0)
         if (encoding or "srgb") == "srgb":
             from .conventions import linear_to_srgb
@@ -269,3 +272,4 @@ def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
         out.close()
         if not ok:
             raise InputError(f"cannot write {path} ({out.geterror()})")
+    return clipped

@@ -51,9 +51,8 @@ def cmd_render(args) -> int:
               "(each is behind it or has zero power)", file=sys.stderr)
     if args.noise > 0:
         image = add_noise(image, args.noise, args.seed)
-    write_image(args.output, image, encoding=args.encoding, bits=args.bits, force=args.force)
-    over = int(np.any(image > 1.0, axis=-1).sum())
-    if over and not (args.output.lower().endswith((".exr", ".hdr")) or args.bits == 32):
+    over = write_image(args.output, image, encoding=args.encoding, bits=args.bits, force=args.force)
+    if over:
         print(f"pbrfit: warning: {over} pixels are brighter than 1.0 and clipped in {args.output} (its integers "
               "hold [0, 1]; a fit leaves them out); write .exr to keep them, or lower the scene's camera.exposure",
               file=sys.stderr)
