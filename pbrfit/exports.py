@@ -87,13 +87,14 @@ def load_result(path: str, warnings: list[str] | None = None) -> tuple[Material,
         raise InputError(f"{path} is not a pbrfit fit result: {e}; pass the JSON of pbrfit fit --json") from None
 
 
-def _dielectric_f0(material: Material, warnings: list[str]):
-    """Scalar IOR and RGB tint that reproduce a specular-workflow F0."""
+def _dielectric_f0(material: Material, warnings: list[str], reference=np.mean):
+    """Scalar IOR and RGB tint that reproduce a specular-workflow F0: the index of its
+    ``reference`` (its mean, or its largest channel for a tint within [0, 1]) and F0 over it."""
     f0 = np.asarray(material.f0, float)
-    mean = float(np.clip(f0.mean(), 1e-6, 0.999))
-    if f0.mean() >= 0.999:
+    ref = float(np.clip(reference(f0), 1e-6, 0.999))
+    if reference(f0) >= 0.999:
         warnings.append(f"F0 {f0.round(4).tolist()} has no dielectric index of refraction; exported as F0 0.999")
-    return float(f0_to_ior(mean)), f0 / mean, mean
+    return float(f0_to_ior(ref)), f0 / ref, ref
 
 
 # --- glTF -----------------------------------------------------------------------------------
@@ -225,16 +226,13 @@ def _standard_surface_f0(material: Material, warnings: list[str]):
     ``standard_surface`` declares it (``uimax`` 1) and F0 is exact head-on. The tint scales the
     dielectric's reflection at every angle (it is ``dielectric_bsdf``'s ``tint``), so that a
     coloured F0 also tints the grazing reflection, which the export says."""
-    f0 = np.asarray(material.f0, float)
-    top = float(np.clip(f0.max(), 1e-6, 0.999))
-    if f0.max() >= 0.999:
-        warnings.append(f"F0 {f0.round(4).tolist()} has no dielectric index of refraction; exported as F0 0.999")
-    tint = np.clip(f0 / top, 0.0, 1.0)
+    ior, tint, _ = _dielectric_f0(material, warnings, np.max)
+    tint = np.clip(tint, 0.0, 1.0)
     if np.ptp(tint) > 1e-3:
         warnings.append(f"standard_surface's specular_color tints the reflection at every angle: F0 "
-                        f"{_rgb_text(f0)} is exact head-on, but the grazing reflection is {_rgb_text(tint)} "
+                        f"{_rgb_text(material.f0)} is exact head-on, but the grazing reflection is {_rgb_text(tint)} "
                         "where the fit's is 1 (glTF's KHR_materials_specular keeps it)")
-    return float(f0_to_ior(top)), tint
+    return ior, tint
 
 
 def validate_materialx(text: str) -> tuple[bool, str]:
