@@ -21,8 +21,8 @@ from ..geometry import pixel_mean
 from ..shading import radiance_from_terms, specular_bases
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
-__all__ = ["GRAM_CHUNK", "GRAM_PART", "evaluate", "evaluate_gram", "normal_equations", "predict", "residuals",
-           "scaled_residuals", "shading_jacobians", "spd_solve"]
+__all__ = ["GRAM_CHUNK", "GRAM_PART", "SUMS_CHUNK", "evaluate", "evaluate_gram", "normal_equations", "predict",
+           "residuals", "scaled_residuals", "shading_jacobians", "spd_solve"]
 
 #: At most this many samples per part of :func:`normal_equations`, so that a dense set's
 #: Jacobian is never written and read whole: on 1.57 M samples parts of 2^14, 2^16, 2^18 and
@@ -31,6 +31,13 @@ __all__ = ["GRAM_CHUNK", "GRAM_PART", "evaluate", "evaluate_gram", "normal_equat
 #: 2^16 (49 k: their 5 x 3 x 49 k tangents, 2.9 MB, stay in the cache while the Gram's 20
 #: products read them) and 28-48 ms (median 33) in parts of 2^18 (four interleaved pairs).
 GRAM_CHUNK = 1 << 16
+#: At most this many samples per part of :func:`normal_equations` from the render's structure
+#: (:func:`_sums_of_bases`), which holds no Jacobian: each part is one trip of a loop whose
+#: residuals and sums it carries, and fewer, larger parts pay (the solver of a 512x512
+#: three-light fit, 205 k samples, 76-85 ms in four parts of 2^16, 32-34 ms in one; of a
+#: 1024x1024 one-light fit, 823 k samples, 109-130 ms in parts of 2^16, 78-97 ms in four, 124-137
+#: ms in one; a dense set's fit within noise; AMD EPYC, 2 cores, interleaved runs).
+SUMS_CHUNK = 1 << 18
 #: Samples per part of :func:`evaluate_gram` (a part's float32 Jacobian, 7 x 3 x 4096, is 0.3 MB).
 #: With each part's product by XLA's dot, a dense set's evaluation took 37-44 ms in parts of 2^12
 #: and 46-53 in parts of 2^16 on an AMD EPYC, 172 ms on an Intel Xeon; with the products column by
@@ -57,17 +64,20 @@ def residuals(p, args, model, geometry, scale="none"):
     return weight * (CAMERA_SCALES[scale].best(pred, target, weight)[:, None] * pred - target)
 
 
-def normal_equations(q, args, model, geometry, scale="none", chunk=GRAM_CHUNK):
+def normal_equations(q, args, model, geometry, scale="none", chunk=None):
     """``J^T J``, ``J^T r`` and ``r`` of :func:`residuals` at ``q`` (``J`` its Jacobian in
     ``q``, by forward differentiation: ``P`` tangents in one pass, whose primal is ``r``),
     without the Jacobian ever held whole: the samples are halved until a part holds at most
-    ``chunk`` (or is odd), and each part's ``(P, 3, part)`` Jacobian multiplied out in turn. A
-    fitted camera scale couples all samples (its closed form sums over them): with one, the
-    samples are taken together. Under Schlick's Fresnel and no camera scale, the sums come
-    from the render's own structure instead (:func:`_sums_of_bases`)."""
+    ``chunk`` (or is odd; :data:`GRAM_CHUNK` unless given), and each part's ``(P, 3, part)``
+    Jacobian multiplied out in turn. A fitted camera scale couples all samples (its closed form
+    sums over them): with one, the samples are taken together. Under Schlick's Fresnel and no
+    camera scale, the sums come from the render's own structure instead (:func:`_sums_of_bases`,
+    in parts of :data:`SUMS_CHUNK` unless given)."""
+    structured = scale == "none" and PARAMETRISATIONS[model].fresnel == "schlick"
+    if chunk is None:
+        chunk = SUMS_CHUNK if structured else GRAM_CHUNK
     count, size, part = _parts(args, chunk if scale == "none" else args[0].shape[-1])
     basis = jnp.eye(q.shape[0], dtype=q.dtype)
-    structured = scale == "none" and PARAMETRISATIONS[model].fresnel == "schlick"
 
     def part_sums(c, acc):
         a = part(c)
