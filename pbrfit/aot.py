@@ -71,35 +71,43 @@ def _without_refused_options(compile_or_call):
     return compile_or_call()
 
 
-def jit(fn, *, quick: bool = False, **kwargs):
+def jit(fn, *, quick=False, **kwargs):
     """``jax.jit(fn, **kwargs)``; with ``quick``, compiled with :func:`quick_options` (for a
     program whose compilation costs more than its runs save: one that runs once per fit on a
-    few thousand samples). The options reach XLA when the program compiles (a GPU's ignores
-    the CPU's); an XLA that does not know them compiles it without."""
+    few thousand samples). ``quick`` may also be a function of a call's arguments (those
+    of the call, static ones by keyword) that says whether that call's program is compiled
+    quick: a function of their shapes and static values, as the program itself is. The options
+    reach XLA when the program compiles (a GPU's ignores the CPU's); an XLA that does not know
+    them compiles it without."""
     import jax
-    return _QuickJit(fn, kwargs) if quick else jax.jit(fn, **kwargs)
+    return _QuickJit(fn, quick, kwargs) if quick else jax.jit(fn, **kwargs)
 
 
 class _QuickJit:
-    """A :func:`jax.jit` function compiled with :func:`quick_options`, made again without them
-    if XLA refuses them."""
+    """A :func:`jax.jit` function compiled with :func:`quick_options` (where its ``quick`` says
+    so), made again without them if XLA refuses them."""
 
-    def __init__(self, fn, kwargs):
-        self._fn, self._kwargs, self._jitted, self._options = fn, kwargs, None, None
+    def __init__(self, fn, quick, kwargs):
+        self._fn, self._quick, self._kwargs = fn, quick, kwargs
+        self._jitted, self._options, self._plain = None, None, None
         functools.update_wrapper(self, fn)
 
-    def _get(self):
+    def _get(self, args, kwargs):
+        import jax
+        if callable(self._quick) and not self._quick(*args, **kwargs):
+            if self._plain is None:
+                self._plain = jax.jit(self._fn, **self._kwargs)
+            return self._plain
         if self._jitted is None or self._options != quick_options():
-            import jax
             self._options = quick_options()
             self._jitted = jax.jit(self._fn, compiler_options=self._options, **self._kwargs)
         return self._jitted
 
     def __call__(self, *args, **kwargs):
-        return _without_refused_options(lambda: self._get()(*args, **kwargs))
+        return _without_refused_options(lambda: self._get(args, kwargs)(*args, **kwargs))
 
     def lower(self, *args, **kwargs):
-        return self._get().lower(*args, **kwargs)
+        return self._get(args, kwargs).lower(*args, **kwargs)
 
 
 def padded_size(n: int, least: int = 256) -> int:

@@ -271,3 +271,23 @@ def test_a_processs_first_fit_compiles_three_programs_and_its_second_none():
     assert converged
     assert n_first == 3, compiled
     assert compiled == ["jit(shading_terms)", "jit(run)", "jit(run)"]
+
+
+def test_a_small_fits_quick_solver_gives_the_answer_of_the_one_compiled_for_speed(small_scene, monkeypatch):
+    """A single fit of a few samples, its programs not kept, compiles its solver quick (XLA's
+    elemental emitters: a first fit 0.3-0.5 s shorter); with the rule off it compiles for speed.
+    The two programs round differently, and that is all: the same material to 1e-5 (the
+    solver's tolerances are 1e-4 of the cost; a noise-free fit lands on the truth either way)
+    and the same standard errors to 1e-3 of each, as many steps."""
+    from pbrfit.fitting import schedule
+
+    noisy = render(Material.from_table("copper", 0.3), small_scene)
+    noisy = noisy + np.random.default_rng(3).normal(0, 0.01, noisy.shape).astype(noisy.dtype)
+    quick = fit(noisy, small_scene)
+    monkeypatch.setattr(schedule, "QUICK_SOLVER_SAMPLES", 0)
+    full = fit(noisy, small_scene)
+    for name in ("albedo", "metallic", "roughness"):
+        assert np.allclose(getattr(quick.material, name), getattr(full.material, name), atol=1e-5), name
+    assert quick.iterations == full.iterations
+    for name, err in quick.stderr.items():
+        assert np.allclose(err, full.stderr[name], rtol=1e-3, atol=1e-9), name

@@ -19,7 +19,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from ..aot import host_empty, jit, kept, padded_rows
+from ..aot import enabled, host_empty, jit, kept, padded_rows
 from ..result import ACTIVE_SET_ROUNDS, Stop
 from ..shading import shading_terms
 from .active_set import BOUND_TOL, next_round
@@ -28,9 +28,10 @@ from .objective import evaluate, evaluate_gram, scaled_residuals
 from .options import PARAMETRISATIONS
 from .start import coarse_start
 
-__all__ = ["LANES", "SEGMENT", "AtSolution", "Lanes", "batched", "chunk_size", "evaluate_batch", "evaluate_gram_batch",
-           "in_lanes", "in_threads", "lm_batch", "pad_samples", "padded_incidence", "resident",
-           "scaled_residuals_batch", "serial_blas", "shading_terms_batch", "solve_bounded", "start_batch", "take_rows"]
+__all__ = ["LANES", "QUICK_SOLVER_SAMPLES", "SEGMENT", "AtSolution", "Lanes", "batched", "chunk_size", "evaluate_batch",
+           "evaluate_gram_batch", "in_lanes", "in_threads", "lm_batch", "pad_samples", "padded_incidence", "resident",
+           "scaled_residuals_batch", "serial_blas", "shading_terms_batch", "solve_bounded", "start_batch",
+           "take_rows"]
 
 #: Fits solved side by side (vmapped) in one call of the solver, per device.
 LANES = 8
@@ -226,10 +227,24 @@ def _start_in_units(target, weight, terms, unit, coarse, **kw):
     return coarse_start(target, weight, terms, coarse, **kw), terms
 
 
+#: A single fit of at most this many samples (a 256x256 image's sphere: 51 k) compiles its solver
+#: quick (:func:`pbrfit.aot.jit`) unless its program is kept (:func:`pbrfit.aot.enabled`): a
+#: process's first fit 0.3 s shorter (2.2 -> 1.9 s, four interleaved pairs), each 256x256 fit
+#: ~2 ms longer (its solver's seven steps from a common start 6.9-7.3 -> 10.0-11.1 ms): the
+#: compilation saved pays for ~150 fits. A kept program is compiled once for every later process,
+#: a batch's lanes and larger fits run often or long: they compile for speed (a 512x512 fit's
+#: solver 32 ms, quick 44-46; a dense set's fit 0.25-0.32 s, quick 0.34-0.40).
+QUICK_SOLVER_SAMPLES = 1 << 16
+
+
+def _quick_solver(p_start, fixed, step_size, target, *args, **static) -> bool:
+    return p_start.shape[0] == 1 and target.shape[-1] <= QUICK_SOLVER_SAMPLES and not enabled()
+
+
 # The stages as the host calls them, a batch at a time, from programs kept between runs when the
 # command line asks (pbrfit.aot).
 lm_batch = kept(batched(levenberg_marquardt, ("model", "geometry", "scale", "max_steps", "rtol", "atol", "jac",
-                                              "descent", "solution")), "fitting.lm")
+                                              "descent", "solution"), quick=_quick_solver), "fitting.lm")
 # the start runs once per fit, on a few thousand samples however many the fit has: compiled
 # quick (0.2 s less of a first fit's 2.2 s, each fit 0.3-0.5 ms longer; the shading terms, whose
 # time grows with the samples, would save 0.07 s of compilation and take 0.45 ms longer on 53 k)
