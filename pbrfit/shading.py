@@ -52,7 +52,7 @@ from .scene import Scene
 from .tracing import is_traced
 
 __all__ = ["ShadingTerms", "outgoing_radiance", "radiance_at", "radiance_from_terms", "render", "shade",
-           "shading_terms", "shading_terms_kept", "specular_bases"]
+           "shading_terms", "shading_terms_kept", "shading_terms_samples_last", "specular_bases"]
 
 
 def outgoing_radiance(inc: Incidence, f0, diffuse, roughness, geometry="schlick-ggx", fresnel_kind="schlick",
@@ -105,10 +105,19 @@ def _sum_lights(x):
 def shading_terms(inc: Incidence) -> ShadingTerms:
     """The material-independent :class:`ShadingTerms` of an :class:`Incidence` of shape
     ``(N, L)``."""
-    e = jnp.transpose(inc.radiance * inc.n_dot_l[..., None], (2, 1, 0))
-    w = schlick_weight(inc.h_dot_v).T
-    return ShadingTerms(e, w, inc.n_dot_v.T, inc.n_dot_l.T, inc.n_dot_h.T,
-                        _sum_lights(e * (1.0 - w)))
+    return shading_terms_samples_last(Incidence(inc.n_dot_v.T, inc.n_dot_l.T, inc.n_dot_h.T, inc.h_dot_v.T,
+                                                jnp.transpose(inc.radiance, (2, 1, 0))))
+
+
+def shading_terms_samples_last(inc: Incidence) -> ShadingTerms:
+    """:func:`shading_terms` of an :class:`Incidence` laid out as the terms are, the sample axis
+    last: cosines ``(L, N)``, radiance ``(3, L, N)``. What a fit's host hands its program
+    (:func:`pbrfit.fitting.schedule.padded_incidence` pads and lays out in one copy): a program
+    that transposes compiles each transpose as a kernel of its own (53 k samples, 3 lights:
+    compiled in 0.21-0.25 s, run in 4.5-5.3 ms; samples last 0.10-0.14 s and 1.1-1.5 ms)."""
+    e = inc.radiance * inc.n_dot_l[None]
+    w = schlick_weight(inc.h_dot_v)
+    return ShadingTerms(e, w, inc.n_dot_v, inc.n_dot_l, inc.n_dot_h, _sum_lights(e * (1.0 - w)))
 
 
 def _lobe(roughness, terms: ShadingTerms, geometry):

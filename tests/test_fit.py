@@ -259,3 +259,28 @@ def test_a_noise_free_fit_stops_at_its_optimum(small_scene):
     assert result.converged and result.iterations <= 30
     assert np.abs(np.subtract(result.f0, truth.f0)).max() < 1e-4
     assert abs(result.material.roughness - truth.roughness) < 1e-4
+
+
+def test_the_fits_shading_terms_from_its_padded_incidence_are_the_renders():
+    """A fit's host pads its samples and lays them out with the sample axis last in one copy
+    (pbrfit.fitting.schedule.padded_incidence), so that the shading terms' program transposes
+    nothing: its terms are those of the incidence as pbrfit.render takes it ((N, L)), and its
+    padded samples carry no light (they add nothing to any sum of the fit). Exact: the same
+    products."""
+    import jax
+
+    from pbrfit import default_scene
+    from pbrfit.fitting.samples import scene_samples
+    from pbrfit.fitting.schedule import padded_incidence, shading_terms_batch
+    from pbrfit.shading import shading_terms
+
+    inc = scene_samples(default_scene(24), "float32", 2).incidence      # supersampled: 4 rays per pixel
+    n = len(inc.n_dot_l) // 4
+    padded = shading_terms_batch(padded_incidence([inc, inc], n, n + 3))
+    want = shading_terms(inc)
+    for got, ref in zip(jax.tree_util.tree_leaves(padded), jax.tree_util.tree_leaves(want)):
+        got = np.asarray(got)
+        assert got.shape[0] == 2 and got.shape[-1] == 4 * (n + 3)
+        np.testing.assert_array_equal(got[:, ..., :4 * n], np.broadcast_to(np.asarray(ref), got[:, ..., :4 * n].shape))
+    assert not np.any(np.asarray(padded.irradiance)[..., 4 * n:]) and not np.any(
+        np.asarray(padded.diffuse_basis)[..., 4 * n:])

@@ -87,14 +87,14 @@ def _fit_inputs(scene, material, supersample=1):
     from pbrfit.aot import padded_size
     from pbrfit.fitting.samples import image_samples, scene_samples
     from pbrfit.fitting.schedule import pad_samples
-    from pbrfit.shading import shading_terms
+    from pbrfit.shading import shading_terms_samples_last
 
     seen = scene_samples(scene, "float32", supersample)
     s = image_samples(render(material, scene) * 1.1, scene, seen=seen)
     # padded as a fit pads them: a sample count that halves into parts
     target, weight, inc = jax.tree_util.tree_map(lambda x: x[0], pad_samples(
         [(s.target, s.weight, s.incidence)], padded_size(len(s.target)), 1))
-    return jnp.asarray(target.T), jnp.asarray(weight), shading_terms(inc)
+    return jnp.asarray(target.T), jnp.asarray(weight), shading_terms_samples_last(inc)
 
 
 #: A point of each model where the normal equations are compared (the colours off their bounds).

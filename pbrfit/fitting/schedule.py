@@ -21,7 +21,7 @@ import numpy as np
 
 from ..aot import enabled, host_empty, jit, kept, padded_rows
 from ..result import ACTIVE_SET_ROUNDS, Stop
-from ..shading import shading_terms
+from ..shading import shading_terms_samples_last
 from .active_set import BOUND_TOL, next_round
 from .lm import levenberg_marquardt
 from .objective import evaluate, evaluate_gram, scaled_residuals
@@ -257,7 +257,7 @@ scaled_residuals_batch = kept(batched(scaled_residuals, ("model", "geometry", "s
                               "fitting.scaled_residuals")
 evaluate_batch = kept(batched(evaluate, ("model", "geometry", "scale"), quick=True), "fitting.evaluate")
 evaluate_gram_batch = kept(batched(evaluate_gram, ("model", "geometry", "scale")), "fitting.evaluate_gram")
-shading_terms_batch = kept(jax.jit(jax.vmap(shading_terms)), "fitting.shading_terms")
+shading_terms_batch = kept(jax.jit(jax.vmap(shading_terms_samples_last)), "fitting.shading_terms")
 
 
 def chunk_size(n_samples: int, n_params: int, budget_bytes: float) -> int:
@@ -272,7 +272,7 @@ def pad_samples(items, n_samples: int, lanes: int):
     supersampled incidence to as many times its rays per pixel), and a
     batch of fewer fits than ``lanes`` padded with repeats of its last one, so that a short
     last chunk runs the same compiled lanes. Returns stacked ``target``, ``weight``,
-    ``incidence`` with the batch axis first."""
+    ``incidence`` with the batch axis first (the incidence laid out by :func:`padded_incidence`)."""
     padded = list(items) + [items[-1]] * (lanes - len(items))
     target = _stacked([padded_rows(t, n_samples) for t, _, _ in padded])
     weight = _stacked([padded_rows(w, n_samples) for _, w, _ in padded])
@@ -282,10 +282,21 @@ def pad_samples(items, n_samples: int, lanes: int):
 
 
 def padded_incidence(incs, n: int, n_samples: int):
-    """Incidences of ``n`` samples each (a supersampled one: its rays per sample) padded to
-    ``n_samples`` with zeros (:func:`pad_samples`' rule) and stacked along a new batch axis."""
+    """Incidences of ``n`` samples each (``(N, L)``; a supersampled one: its rays per sample)
+    padded to ``n_samples`` with zeros (:func:`pad_samples`' rule), stacked along a new batch
+    axis and laid out with the sample axis last, as :func:`~pbrfit.shading.shading_terms_samples_last`
+    takes them: cosines ``(B, L, N)``, radiance ``(B, 3, L, N)``, in one copy."""
     rays = len(incs[0].n_dot_l) // n
-    return jax.tree_util.tree_map(lambda *a: _stacked([padded_rows(x, n_samples * rays) for x in a]), *incs)
+    size = n_samples * rays
+
+    def stacked(*arrays):
+        first = arrays[0]
+        out = host_empty((len(arrays),) + first.shape[1:][::-1] + (size,), np.result_type(*arrays))
+        for row, x in zip(out, arrays):
+            row[..., :len(x)] = x.T
+            row[..., len(x):] = 0
+        return out
+    return jax.tree_util.tree_map(stacked, *incs)
 
 
 def _stacked(rows):
