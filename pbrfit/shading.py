@@ -105,17 +105,19 @@ def _sum_lights(x):
 def shading_terms(inc: Incidence) -> ShadingTerms:
     """The material-independent :class:`ShadingTerms` of an :class:`Incidence` of shape
     ``(N, L)``."""
-    return shading_terms_samples_last(Incidence(inc.n_dot_v.T, inc.n_dot_l.T, inc.n_dot_h.T, inc.h_dot_v.T,
-                                                jnp.transpose(inc.radiance, (2, 1, 0))))
+    return shading_terms_samples_last(inc._replace(n_dot_v=inc.n_dot_v.T, n_dot_l=inc.n_dot_l.T,
+                                                   n_dot_h=inc.n_dot_h.T, h_dot_v=inc.h_dot_v.T))
 
 
 def shading_terms_samples_last(inc: Incidence) -> ShadingTerms:
-    """:func:`shading_terms` of an :class:`Incidence` laid out as the terms are, the sample axis
-    last: cosines ``(L, N)``, radiance ``(3, L, N)``. What a fit's host hands its program
-    (:func:`pbrfit.fitting.schedule.padded_incidence` pads and lays out in one copy): a program
-    that transposes compiles each transpose as a kernel of its own (53 k samples, 3 lights:
-    compiled in 0.21-0.25 s, run in 4.5-5.3 ms; samples last 0.10-0.14 s and 1.1-1.5 ms)."""
-    e = inc.radiance * inc.n_dot_l[None]
+    """:func:`shading_terms` of an :class:`Incidence` whose cosines are laid out as the terms'
+    are, the sample axis last (``(L, N)``; its radiance ``(N, L, 3)`` as in any incidence).
+    What a fit's host hands its program (:func:`pbrfit.fitting.schedule.padded_incidence`
+    pads and lays out in one copy): a program compiles each transpose as a kernel of its own
+    (53 k samples, 3 lights: compiled in 0.17-0.27 s and run in 4.3-4.7 ms with every input
+    ``(N, L)``; 0.09 s and 1.4-2.2 ms so). The radiance stays: transposed on the host, its copy
+    took 16 ms against 3.6 ms at 823 k samples, in the program it costs one fusion."""
+    e = jnp.transpose(inc.radiance, (2, 1, 0)) * inc.n_dot_l[None]
     w = schlick_weight(inc.h_dot_v)
     return ShadingTerms(e, w, inc.n_dot_v, inc.n_dot_l, inc.n_dot_h, _sum_lights(e * (1.0 - w)))
 

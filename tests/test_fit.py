@@ -262,9 +262,9 @@ def test_a_noise_free_fit_stops_at_its_optimum(small_scene):
 
 
 def test_the_fits_shading_terms_from_its_padded_incidence_are_the_renders():
-    """A fit's host pads its samples and lays them out with the sample axis last in one copy
-    (pbrfit.fitting.schedule.padded_incidence), so that the shading terms' program transposes
-    nothing: its terms are those of the incidence as pbrfit.render takes it ((N, L)), and its
+    """A fit's host pads its samples and lays their cosines out with the sample axis last in one
+    copy (pbrfit.fitting.schedule.padded_incidence), so that the shading terms' program does not
+    transpose them: its terms are those of the incidence as pbrfit.render takes it ((N, L)), and its
     padded samples carry no light (they add nothing to any sum of the fit). Exact: the same
     products."""
     import jax

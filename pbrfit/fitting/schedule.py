@@ -20,6 +20,7 @@ import jax
 import numpy as np
 
 from ..aot import enabled, host_empty, jit, kept, padded_rows
+from ..geometry import Incidence
 from ..result import ACTIVE_SET_ROUNDS, Stop
 from ..shading import shading_terms_samples_last
 from .active_set import BOUND_TOL, next_round
@@ -283,20 +284,21 @@ def pad_samples(items, n_samples: int, lanes: int):
 
 def padded_incidence(incs, n: int, n_samples: int):
     """Incidences of ``n`` samples each (``(N, L)``; a supersampled one: its rays per sample)
-    padded to ``n_samples`` with zeros (:func:`pad_samples`' rule), stacked along a new batch
-    axis and laid out with the sample axis last, as :func:`~pbrfit.shading.shading_terms_samples_last`
-    takes them: cosines ``(B, L, N)``, radiance ``(B, 3, L, N)``, in one copy."""
+    padded to ``n_samples`` with zeros (:func:`pad_samples`' rule) and stacked along a new batch
+    axis, the cosines laid out with the sample axis last in the same copy, as
+    :func:`~pbrfit.shading.shading_terms_samples_last` takes them: ``(B, L, N)``; the radiance
+    ``(B, N, L, 3)``."""
     rays = len(incs[0].n_dot_l) // n
     size = n_samples * rays
 
-    def stacked(*arrays):
-        first = arrays[0]
-        out = host_empty((len(arrays),) + first.shape[1:][::-1] + (size,), np.result_type(*arrays))
+    def samples_last(*arrays):
+        out = host_empty((len(arrays), arrays[0].shape[1], size), np.result_type(*arrays))
         for row, x in zip(out, arrays):
-            row[..., :len(x)] = x.T
-            row[..., len(x):] = 0
+            row[:, :len(x)] = x.T
+            row[:, len(x):] = 0
         return out
-    return jax.tree_util.tree_map(stacked, *incs)
+    cosines = [samples_last(*(inc[k] for inc in incs)) for k in range(4)]
+    return Incidence(*cosines, _stacked([padded_rows(inc.radiance, size) for inc in incs]))
 
 
 def _stacked(rows):
