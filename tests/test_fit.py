@@ -284,3 +284,38 @@ def test_the_fits_shading_terms_from_its_padded_incidence_are_the_renders():
         np.testing.assert_array_equal(got[:, ..., :4 * n], np.broadcast_to(np.asarray(ref), got[:, ..., :4 * n].shape))
     assert not np.any(np.asarray(padded.irradiance)[..., 4 * n:]) and not np.any(
         np.asarray(padded.diffuse_basis)[..., 4 * n:])
+
+
+def test_a_scenes_shading_terms_are_kept_within_their_memory_budget(monkeypatch):
+    """A scene's shading terms are made once and kept for its next fits while they fit in
+    KEPT_TERMS_BYTES (with the other scenes' kept, the oldest given up first); terms larger
+    than that are made for each fit. (A 1024x1024 sphere's were never kept: 88 MB, over the
+    old limit in samples; made again, a fit took 256-282 ms against 200-240 kept.)"""
+    import jax
+
+    from pbrfit import default_scene
+    from pbrfit.aot import padded_size
+    from pbrfit.fitting import pipeline
+    from pbrfit.fitting.samples import scene_samples
+
+    def scene_like(inc):            # another scene's samples of the same size (read-only, as a scene's are)
+        arrays = [np.array(x) for x in inc]
+        for x in arrays:
+            x.flags.writeable = False
+        return type(inc)(*arrays)
+
+    base = scene_samples(default_scene(24), "float32", 1).incidence
+    incs = [scene_like(base) for _ in range(4)]
+    n = len(base.n_dot_l)
+
+    def terms(inc):
+        return pipeline.scene_terms(inc, n, padded_size(n + 1), np.float32)
+
+    one = sum(x.nbytes for x in jax.tree_util.tree_leaves(terms(incs[3])))
+    monkeypatch.setattr(pipeline, "KEPT_TERMS_BYTES", one // 2)          # too large to keep
+    assert terms(incs[0]) is not terms(incs[0])
+    monkeypatch.setattr(pipeline, "KEPT_TERMS_BYTES", 2 * one + one // 2)     # room for two
+    a, b = terms(incs[0]), terms(incs[1])
+    assert terms(incs[0]) is a and terms(incs[1]) is b
+    terms(incs[2])                                                      # the oldest, incs[0]'s, given up
+    assert terms(incs[1]) is b and terms(incs[0]) is not a

@@ -59,7 +59,7 @@ GRAM_WHOLE = 1 << 16
 NON_FINITE = ("the fit produced non-finite parameters: the image and the scene's lights differ in brightness by "
               "more than float32 can fit; check camera.exposure (in stops) and the lights' intensities")
 
-__all__ = ["GRAM_WHOLE", "KEPT_TERMS", "KEPT_TERMS_ROWS", "NON_FINITE", "Solution", "evaluated", "first_samples",
+__all__ = ["GRAM_WHOLE", "KEPT_TERMS", "KEPT_TERMS_BYTES", "NON_FINITE", "Solution", "evaluated", "first_samples",
            "from_solver", "scene_terms", "solve", "solve_batch", "to_result"]
 
 
@@ -93,10 +93,12 @@ def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
     return first_samples(solve_batch(*batch, coarse, options, terms=terms)[0], n)
 
 
-#: The shading terms of the last few scenes' samples (:func:`scene_terms`), of at most
-#: :data:`KEPT_TERMS_ROWS` padded samples: ``(incidence, padded size, dtype, terms)``.
+#: The shading terms of the last few scenes' samples (:func:`scene_terms`), newest first:
+#: ``(incidence, padded size, dtype, terms, bytes)``, at most :data:`KEPT_TERMS` scenes' and
+#: :data:`KEPT_TERMS_BYTES` in all (a 1024x1024 sphere's under three lights: 88 MB, which a fit
+#: of it made again each time: 200-240 ms a fit kept, 256-282 made, interleaved runs).
 _KEPT_TERMS: list = []
-KEPT_TERMS, KEPT_TERMS_ROWS = 4, 1 << 18
+KEPT_TERMS, KEPT_TERMS_BYTES = 4, 1 << 28
 
 
 def scene_terms(inc: Incidence, n: int, size: int, dtype):
@@ -105,17 +107,18 @@ def scene_terms(inc: Incidence, n: int, size: int, dtype):
     incidence is a scene's, shared by all its fits: :func:`~pbrfit.fitting.samples.scene_samples`;
     the terms depend on the scene alone: an image's mask and clipping are its weights). None for
     any other incidence: the fit makes its terms itself."""
-    leaves = jax.tree_util.tree_leaves(inc)
-    if size * len(leaves[0]) // n > KEPT_TERMS_ROWS or any(
-            not isinstance(x, np.ndarray) or x.flags.writeable for x in leaves):
+    if any(not isinstance(x, np.ndarray) or x.flags.writeable for x in jax.tree_util.tree_leaves(inc)):
         return None
-    for kept_inc, kept_size, kept_dtype, terms in _KEPT_TERMS:
+    for kept_inc, kept_size, kept_dtype, terms, _ in _KEPT_TERMS:
         if kept_inc is inc and kept_size == size and kept_dtype == dtype:
             return terms
     padded = padded_incidence([jax.tree_util.tree_map(lambda x: np.asarray(x, dtype), inc)], n, size)
     terms = shading_terms_batch(padded)
-    _KEPT_TERMS.insert(0, (inc, size, dtype, terms))
-    del _KEPT_TERMS[KEPT_TERMS:]
+    nbytes = sum(x.nbytes for x in jax.tree_util.tree_leaves(terms))
+    if nbytes <= KEPT_TERMS_BYTES:
+        _KEPT_TERMS.insert(0, (inc, size, dtype, terms, nbytes))
+        while len(_KEPT_TERMS) > KEPT_TERMS or sum(kept[-1] for kept in _KEPT_TERMS) > KEPT_TERMS_BYTES:
+            _KEPT_TERMS.pop()
     return terms
 
 
