@@ -157,7 +157,9 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
                 step_size[j] = 1.0
                 still.append(j)
             elif at_solution:               # done: the solver's last call on it was at its solution
-                ats[j] = AtSolution(*(np.array(x[k]) for x in out[7:]))    # copies: not the call's whole arrays
+                # a lane's rows copied, so that they do not hold the call's whole arrays (a call of one
+                # lane: its own arrays, whose copy took 20 ms of a 1024x1024 fit's 194)
+                ats[j] = AtSolution(*(x[k] if count == 1 else np.array(x[k]) for x in out[7:]))
         running = still
     # an unstable active set is reported, not hidden: it counts as not converged
     result = np.where(stable, result, int(Stop.UNSTABLE_BOUNDS))
