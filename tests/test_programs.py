@@ -273,19 +273,40 @@ def test_a_processs_first_fit_compiles_three_programs_and_its_second_none():
     assert compiled == ["jit(shading_terms)", "jit(run)", "jit(run)"]
 
 
-def test_a_small_fits_quick_solver_gives_the_answer_of_the_one_compiled_for_speed(small_scene, monkeypatch):
+def test_a_small_fits_quick_solver_is_compiled_for_speed_once_it_has_run_often(small_scene, monkeypatch):
     """A single fit of a few samples, its programs not kept, compiles its solver quick (XLA's
-    elemental emitters: a first fit 0.3-0.5 s shorter); with the rule off it compiles for speed.
-    The two programs round differently, and that is all: the same material to 1e-5 (the
-    solver's tolerances are 1e-4 of the cost; a noise-free fit lands on the truth either way)
-    and the same standard errors to 1e-3 of each, as many steps."""
+    elemental emitters: a first fit 0.3-0.5 s shorter, each 2-4 ms longer); after
+    QUICK_SOLVER_CALLS calls the process compiles it for speed, once (that one program, at the
+    next fit). The two programs round differently, and that is all: the same material to 1e-5
+    (the solver's tolerances are 1e-4 of the cost), the same standard errors to 1e-3 of each,
+    as many steps. (A step limit of its own, so that no other test has compiled these programs.)"""
+    import jax
+
     from pbrfit.fitting import schedule
 
     noisy = render(Material.from_table("copper", 0.3), small_scene)
     noisy = noisy + np.random.default_rng(3).normal(0, 0.01, noisy.shape).astype(noisy.dtype)
-    quick = fit(noisy, small_scene)
-    monkeypatch.setattr(schedule, "QUICK_SOLVER_SAMPLES", 0)
-    full = fit(noisy, small_scene)
+    monkeypatch.setattr(schedule, "QUICK_SOLVER_CALLS", 10 ** 9)     # whatever ran in this process before
+
+    def fitted():
+        return fit(noisy, small_scene, max_steps=97)
+    quick = fitted()
+    compiled = []
+
+    def listen(event, seconds, **kw):
+        if event.endswith("backend_compile_duration"):
+            compiled.append(kw.get("fun_name"))
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        fitted()
+        assert compiled == []                           # the quick program, run again
+        monkeypatch.setattr(schedule, "QUICK_SOLVER_CALLS", 0)         # it has run often enough
+        full = fitted()
+        assert compiled == ["jit(run)"]                 # the solver, compiled for speed
+        fitted()
+        assert compiled == ["jit(run)"]
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
     for name in ("albedo", "metallic", "roughness"):
         assert np.allclose(getattr(quick.material, name), getattr(full.material, name), atol=1e-5), name
     assert quick.iterations == full.iterations

@@ -29,10 +29,10 @@ from .objective import evaluate, evaluate_gram, scaled_residuals
 from .options import PARAMETRISATIONS
 from .start import coarse_start
 
-__all__ = ["LANES", "QUICK_SOLVER_SAMPLES", "SEGMENT", "AtSolution", "Lanes", "batched", "chunk_size", "evaluate_batch",
-           "evaluate_gram_batch", "in_lanes", "in_threads", "lm_batch", "pad_samples", "padded_incidence", "resident",
-           "scaled_residuals_batch", "serial_blas", "shading_terms_batch", "solve_bounded", "start_batch",
-           "take_rows"]
+__all__ = ["LANES", "QUICK_SOLVER_CALLS", "QUICK_SOLVER_SAMPLES", "SEGMENT", "AtSolution", "Lanes", "batched",
+           "chunk_size", "evaluate_batch", "evaluate_gram_batch", "in_lanes", "in_threads", "lm_batch", "pad_samples",
+           "padded_incidence", "resident", "scaled_residuals_batch", "serial_blas", "shading_terms_batch",
+           "solve_bounded", "start_batch", "take_rows"]
 
 #: Fits solved side by side (vmapped) in one call of the solver, per device.
 LANES = 8
@@ -231,17 +231,26 @@ def _start_in_units(target, weight, terms, unit, coarse, **kw):
 
 
 #: A single fit of at most this many samples (a 256x256 image's sphere: 51 k) compiles its solver
-#: quick (:func:`pbrfit.aot.jit`) unless its program is kept (:func:`pbrfit.aot.enabled`): a
-#: process's first fit 0.3 s shorter (2.2 -> 1.9 s, four interleaved pairs), each 256x256 fit
-#: ~2 ms longer (its solver's seven steps from a common start 6.9-7.3 -> 10.0-11.1 ms): the
-#: compilation saved pays for ~150 fits. A kept program is compiled once for every later process,
-#: a batch's lanes and larger fits run often or long: they compile for speed (a 512x512 fit's
-#: solver 32 ms, quick 44-46; a dense set's fit 0.25-0.32 s, quick 0.34-0.40).
+#: quick (:func:`pbrfit.aot.jit`) unless its program is kept (:func:`pbrfit.aot.enabled`), for its
+#: first :data:`QUICK_SOLVER_CALLS` calls in a process: a process's first fit 0.3-0.5 s shorter
+#: (2.74 -> 2.21 s, medians of ten interleaved runs), each 256x256 fit 2.2-4.0 ms longer (13.4-14.7
+#: -> 16.9-17.3 ms, alternating in one process). A kept program is compiled once for every later
+#: process, a batch's lanes and larger fits run often or long: they compile for speed (a 512x512
+#: fit's solver 32 ms, quick 44-46; a dense set's fit 0.25-0.32 s, quick 0.34-0.40).
 QUICK_SOLVER_SAMPLES = 1 << 16
+#: Calls of the quick solver after which a process compiles it for speed (the next call waits
+#: for that compilation, 0.6-1.1 s): about where the milliseconds lost add up to the
+#: compilation saved (a ski rental: at most twice the cost of the better choice made knowing how
+#: many fits would come).
+QUICK_SOLVER_CALLS = 256
+_QUICK_CALLS = [0]
 
 
 def _quick_solver(p_start, fixed, step_size, target, *args, **static) -> bool:
-    return p_start.shape[0] == 1 and target.shape[-1] <= QUICK_SOLVER_SAMPLES and not enabled()
+    if p_start.shape[0] != 1 or target.shape[-1] > QUICK_SOLVER_SAMPLES or enabled():
+        return False
+    _QUICK_CALLS[0] += 1
+    return _QUICK_CALLS[0] <= QUICK_SOLVER_CALLS
 
 
 # The stages as the host calls them, a batch at a time, from programs kept between runs when the
