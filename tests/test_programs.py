@@ -270,7 +270,7 @@ def test_a_processs_first_fit_compiles_three_programs_and_its_second_none():
     compiled, n_first, converged = json.loads(out.stdout.strip().splitlines()[-1])
     assert converged
     assert n_first == 3, compiled
-    assert compiled == ["jit(shading_terms)", "jit(run)", "jit(run)"]
+    assert compiled == ["jit(shading_terms_samples_last)", "jit(run)", "jit(run)"]
 
 
 def test_a_small_fits_quick_solver_is_compiled_for_speed_once_it_has_run_often(small_scene, monkeypatch):
