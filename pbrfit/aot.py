@@ -75,8 +75,8 @@ def jit(fn, *, quick=False, **kwargs):
     """``jax.jit(fn, **kwargs)``; with ``quick``, compiled with :func:`quick_options` (for a
     program whose compilation costs more than its runs save: one that runs once per fit on a
     few thousand samples). ``quick`` may also be a function of a call's arguments (those
-    of the call, static ones by keyword) that says whether that call's program is compiled
-    quick: a function of their shapes and static values, as the program itself is. The options
+    of the call, static ones by keyword; it is asked at each call and lowering) that says
+    whether that call's program is compiled quick. The options
     reach XLA when the program compiles (a GPU's ignores the CPU's); an XLA that does not know
     them compiles it without."""
     import jax
@@ -90,18 +90,20 @@ class _QuickJit:
     def __init__(self, fn, quick, kwargs):
         self._fn, self._quick, self._kwargs = fn, quick, kwargs
         self._jitted, self._options, self._plain = None, None, None
+        self._making = threading.Lock()
         functools.update_wrapper(self, fn)
 
     def _get(self, args, kwargs):
         import jax
-        if callable(self._quick) and not self._quick(*args, **kwargs):
-            if self._plain is None:
-                self._plain = jax.jit(self._fn, **self._kwargs)
-            return self._plain
-        if self._jitted is None or self._options != quick_options():
-            self._options = quick_options()
-            self._jitted = jax.jit(self._fn, compiler_options=self._options, **self._kwargs)
-        return self._jitted
+        with self._making:      # (two threads would each make, and compile, a jit of their own)
+            if callable(self._quick) and not self._quick(*args, **kwargs):
+                if self._plain is None:
+                    self._plain = jax.jit(self._fn, **self._kwargs)
+                return self._plain
+            if self._jitted is None or self._options != quick_options():
+                self._options = quick_options()
+                self._jitted = jax.jit(self._fn, compiler_options=self._options, **self._kwargs)
+            return self._jitted
 
     def __call__(self, *args, **kwargs):
         return _without_refused_options(lambda: self._get(args, kwargs)(*args, **kwargs))

@@ -289,7 +289,7 @@ def test_the_fits_shading_terms_from_its_padded_incidence_are_the_renders():
 def test_a_scenes_shading_terms_are_kept_within_their_memory_budget(monkeypatch):
     """A scene's shading terms are made once and kept for its next fits while they fit in
     KEPT_TERMS_BYTES (with the other scenes' kept, the oldest given up first); terms larger
-    than that are made for each fit. (A 1024x1024 sphere's were never kept: 88 MB, over the
+    than that are made for each fit. (A 1024x1024 sphere's were never kept: 82 MB, over the
     old limit in samples; made again, a fit took 256-282 ms against 200-240 kept.)"""
     import jax
 
@@ -319,3 +319,21 @@ def test_a_scenes_shading_terms_are_kept_within_their_memory_budget(monkeypatch)
     assert terms(incs[0]) is a and terms(incs[1]) is b
     terms(incs[2])                                                      # the oldest, incs[0]'s, given up
     assert terms(incs[1]) is b and terms(incs[0]) is not a
+
+
+def test_solve_batch_names_the_incidence_layout_it_takes():
+    """solve_batch (the fitting seam) takes its incidence as pad_samples lays it out, the
+    cosines samples last; one laid out as pbrfit.render takes it ((B, N, L)) is refused with
+    the layout named, where it would have broadcast (one light: an (N, N) array) or, with as
+    many samples as lights, fitted wrong numbers."""
+    from pbrfit import default_scene
+    from pbrfit.fitting import Options
+    from pbrfit.fitting.pipeline import solve_batch
+    from pbrfit.fitting.samples import scene_samples
+
+    inc = scene_samples(default_scene(24), "float32", 1).incidence
+    n = len(inc.n_dot_l)
+    raw = type(inc)(*(np.asarray(x)[None] for x in inc))
+    with pytest.raises(ValueError, match=r"as pad_samples lays it out \(cosines \(B, L, N\)"):
+        solve_batch(np.ones((1, n, 3), np.float32), np.ones((1, n), np.float32), raw, np.arange(n),
+                    Options("metallic", "schlick-ggx", "none", "linear", 64, 1e-4, 1e-5, "float32"))

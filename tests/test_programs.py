@@ -282,10 +282,12 @@ def test_a_small_fits_quick_solver_is_compiled_for_speed_once_it_has_run_often(s
     as many steps. (A step limit of its own, so that no other test has compiled these programs.)"""
     import jax
 
+    from pbrfit import aot
     from pbrfit.fitting import schedule
 
     noisy = render(Material.from_table("copper", 0.3), small_scene)
     noisy = noisy + np.random.default_rng(3).normal(0, 0.01, noisy.shape).astype(noisy.dtype)
+    aot.disable()                   # (a command line run in this process keeps programs: never quick)
     monkeypatch.setattr(schedule, "QUICK_SOLVER_CALLS", 10 ** 9)     # whatever ran in this process before
 
     def fitted():

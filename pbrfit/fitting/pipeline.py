@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import threading
 from typing import NamedTuple
 
 import jax
@@ -95,9 +96,10 @@ def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
 
 #: The shading terms of the last few scenes' samples (:func:`scene_terms`), newest first:
 #: ``(incidence, padded size, dtype, terms, bytes)``, at most :data:`KEPT_TERMS` scenes' and
-#: :data:`KEPT_TERMS_BYTES` in all (a 1024x1024 sphere's under three lights: 88 MB, which a fit
+#: :data:`KEPT_TERMS_BYTES` in all (a 1024x1024 sphere's under three lights: 82 MB, which a fit
 #: of it made again each time: 200-240 ms a fit kept, 256-282 made, interleaved runs).
 _KEPT_TERMS: list = []
+_KEEPING = threading.Lock()         # fits in several threads keep and give up terms one at a time
 KEPT_TERMS, KEPT_TERMS_BYTES = 4, 1 << 28
 
 
@@ -116,9 +118,10 @@ def scene_terms(inc: Incidence, n: int, size: int, dtype):
     terms = shading_terms_batch(padded)
     nbytes = sum(x.nbytes for x in jax.tree_util.tree_leaves(terms))
     if nbytes <= KEPT_TERMS_BYTES:
-        _KEPT_TERMS.insert(0, (inc, size, dtype, terms, nbytes))
-        while len(_KEPT_TERMS) > KEPT_TERMS or sum(kept[-1] for kept in _KEPT_TERMS) > KEPT_TERMS_BYTES:
-            _KEPT_TERMS.pop()
+        with _KEEPING:
+            _KEPT_TERMS.insert(0, (inc, size, dtype, terms, nbytes))
+            while len(_KEPT_TERMS) > KEPT_TERMS or sum(kept[-1] for kept in _KEPT_TERMS) > KEPT_TERMS_BYTES:
+                _KEPT_TERMS.pop()
     return terms
 
 
@@ -130,8 +133,12 @@ def first_samples(sol: Solution, m: int) -> Solution:
 def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: Lanes = Lanes(),
                 terms=None) -> list[Solution]:
     """The solver core over a batch: ``target`` ``(B, N, 3)``, ``valid`` ``(B, N)``, ``inc``
-    an :class:`~pbrfit.geometry.Incidence` of ``(B, N, L)``, placed by ``lanes``; or, instead
-    of ``inc``, its shading ``terms`` when already made (:func:`scene_terms`)."""
+    an :class:`~pbrfit.geometry.Incidence` as :func:`~pbrfit.fitting.schedule.pad_samples`
+    lays it out (cosines ``(B, L, N)``, radiance ``(B, N, L, 3)``), placed by ``lanes``; or,
+    instead of ``inc``, its shading ``terms`` when already made (:func:`scene_terms`)."""
+    if terms is None and np.shape(inc.n_dot_l)[1:] != np.shape(inc.radiance)[2:0:-1]:
+        raise ValueError(f"solve_batch takes the incidence as pad_samples lays it out (cosines (B, L, N), radiance "
+                         f"(B, N, L, 3)); got cosines {np.shape(inc.n_dot_l)} and radiance {np.shape(inc.radiance)}")
     import_solver_ahead()
     dt = np.dtype(options.dtype)
     target, valid = np.asarray(target, dt), np.asarray(valid, dt)

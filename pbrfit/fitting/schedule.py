@@ -19,7 +19,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from ..aot import enabled, host_empty, jit, kept, padded_rows
+from ..aot import enabled, host_empty, jit, kept, padded_rows, quick_options
 from ..geometry import Incidence
 from ..result import ACTIVE_SET_ROUNDS, Stop
 from ..shading import shading_terms_samples_last
@@ -230,25 +230,28 @@ def _start_in_units(target, weight, terms, unit, coarse, **kw):
     return coarse_start(target, weight, terms, coarse, **kw), terms
 
 
-#: A single fit of at most this many samples (a 256x256 image's sphere: 51 k) compiles its solver
-#: quick (:func:`pbrfit.aot.jit`) unless its program is kept (:func:`pbrfit.aot.enabled`), for its
-#: first :data:`QUICK_SOLVER_CALLS` calls in a process: a process's first fit 0.3-0.5 s shorter
-#: (2.74 -> 2.21 s, medians of ten interleaved runs), each 256x256 fit 2.2-4.0 ms longer (13.4-14.7
-#: -> 16.9-17.3 ms, alternating in one process). A kept program is compiled once for every later
-#: process, a batch's lanes and larger fits run often or long: they compile for speed (a 512x512
-#: fit's solver 32 ms, quick 44-46; a dense set's fit 0.25-0.32 s, quick 0.34-0.40).
+#: A single fit (one lane) of at most this many samples (rays, when supersampled; a 256x256
+#: image's sphere has 51 k) compiles its solver quick (:func:`pbrfit.aot.jit`) on a CPU, unless
+#: its program is kept (:func:`pbrfit.aot.enabled`), for the process's first
+#: :data:`QUICK_SOLVER_CALLS` calls of it: a process's first fit 0.3-0.5 s shorter (2.74 -> 2.21 s,
+#: medians of ten interleaved runs), each 256x256 fit 2.2-4.0 ms longer (13.4-14.7 -> 16.9-17.3 ms,
+#: alternating in one process). A kept program is compiled once for every later process, a
+#: batch's lanes and larger fits run often or long: they compile for speed (a 512x512 fit's
+#: solver 32 ms, quick 44-46; a dense set's fit 0.25-0.32 s, quick 0.34-0.40).
 QUICK_SOLVER_SAMPLES = 1 << 16
-#: Calls of the quick solver after which a process compiles it for speed (the next call waits
-#: for that compilation, 0.6-1.1 s): about where the milliseconds lost add up to the
-#: compilation saved (a ski rental: at most twice the cost of the better choice made knowing how
-#: many fits would come).
+#: Calls of the quick solver (in a process, of any shape: one per active-set round of a fit,
+#: more for a robust loss) after which it is compiled for speed (the next call waits for that
+#: compilation, 0.6-1.1 s): about where the milliseconds lost add up to the compilation saved,
+#: so that a process that goes on fitting pays at most about twice what the better choice would
+#: have cost (a ski rental). The count is approximate under threads (unlocked).
 QUICK_SOLVER_CALLS = 256
 _QUICK_CALLS = [0]
 
 
-def _quick_solver(p_start, fixed, step_size, target, *args, **static) -> bool:
-    if p_start.shape[0] != 1 or target.shape[-1] > QUICK_SOLVER_SAMPLES or enabled():
-        return False
+def _quick_solver(p_start, fixed, step_size, target, weight, terms, **static) -> bool:
+    if (p_start.shape[0] != 1 or terms.n_dot_l.shape[-1] > QUICK_SOLVER_SAMPLES or enabled()
+            or quick_options() is None or jax.default_backend() != "cpu"):
+        return False        # (on another device the options change nothing: one program, not two)
     _QUICK_CALLS[0] += 1
     return _QUICK_CALLS[0] <= QUICK_SOLVER_CALLS
 
@@ -308,8 +311,9 @@ def padded_incidence(incs, n: int, n_samples: int):
             row[:, :len(x)] = x.T
             row[:, len(x):] = 0
         return out
-    cosines = [samples_last(*(inc[k] for inc in incs)) for k in range(4)]
-    return Incidence(*cosines, _stacked([padded_rows(inc.radiance, size) for inc in incs]))
+    cosines = {name: samples_last(*(getattr(inc, name) for inc in incs)) for name in Incidence._fields
+               if name != "radiance"}
+    return Incidence(**cosines, radiance=_stacked([padded_rows(inc.radiance, size) for inc in incs]))
 
 
 def _stacked(rows):
