@@ -265,8 +265,9 @@ def test_the_fits_shading_terms_from_its_padded_incidence_are_the_renders():
     """A fit's host pads its samples and lays their cosines out with the sample axis last in one
     copy (pbrfit.fitting.schedule.padded_incidence), so that the shading terms' program does not
     transpose them: its terms are those of the incidence as pbrfit.render takes it ((N, L)), and its
-    padded samples carry no light (they add nothing to any sum of the fit). Exact: the same
-    products."""
+    padded samples carry no light (they add nothing to any sum of the fit). The same products by
+    two programs: to 1e-6 of each (a few float32 roundings, which another CPU's fusions, with or
+    without fused multiply-adds, may place differently; a wrong layout is off by O(1))."""
     import jax
 
     from pbrfit import default_scene
@@ -281,7 +282,8 @@ def test_the_fits_shading_terms_from_its_padded_incidence_are_the_renders():
     for got, ref in zip(jax.tree_util.tree_leaves(padded), jax.tree_util.tree_leaves(want)):
         got = np.asarray(got)
         assert got.shape[0] == 2 and got.shape[-1] == 4 * (n + 3)
-        np.testing.assert_array_equal(got[:, ..., :4 * n], np.broadcast_to(np.asarray(ref), got[:, ..., :4 * n].shape))
+        np.testing.assert_allclose(got[:, ..., :4 * n], np.broadcast_to(np.asarray(ref), got[:, ..., :4 * n].shape),
+                                   rtol=1e-6, atol=0)
     assert not np.any(np.asarray(padded.irradiance)[..., 4 * n:]) and not np.any(
         np.asarray(padded.diffuse_basis)[..., 4 * n:])
 
