@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from pbrfit import Material, fit, render, write_image
+from pbrfit import Material, default_scene, fit, render, write_image
 from pbrfit.aot import PROGRAM_SUFFIX
 from pbrfit.geometry import Incidence
 
@@ -324,3 +324,38 @@ def test_a_small_fits_quick_solver_is_compiled_for_speed_once_it_has_run_often(s
     assert quick.iterations == full.iterations
     for name, err in quick.stderr.items():
         assert np.allclose(err, full.stderr[name], rtol=1e-3, atol=1e-9), name
+
+
+def test_each_quick_solver_program_counts_its_own_calls(monkeypatch):
+    """The tier-up of the quick solver is counted for each program (each image size, model,
+    ...), not for the process: an image size first fitted after many fits of another is compiled
+    quick at its first fit and for speed once it has run often, as the first size was (before,
+    the first size's calls used up the second's, which compiled slowly at once). (Step limits of
+    their own, so that no other test has compiled these programs.)"""
+    import jax
+
+    from pbrfit import aot
+    from pbrfit.fitting import schedule
+
+    aot.disable()                   # (a command line run in this process keeps programs: never quick)
+    monkeypatch.setattr(schedule, "QUICK_SOLVER_CALLS", 10 ** 9)
+    material = Material.from_table("copper", 0.3)
+    small, other = default_scene(40), default_scene(56)
+    fit(render(material, small), small, max_steps=95)       # the first size, quick (its solver called)
+    image = render(material, other)
+    compiled = []
+
+    def listen(event, seconds, **kw):
+        if event.endswith("backend_compile_duration"):
+            compiled.append(kw.get("fun_name"))
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        monkeypatch.setattr(schedule, "QUICK_SOLVER_CALLS", 1)      # the first size has run as often as this
+        for _ in range(5):
+            fit(image, other, max_steps=95)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    # the second size's start, its quick solver and (its own calls past the limit) its solver
+    # compiled for speed, once each, whichever of its fits (active-set rounds) each came in
+    assert compiled.count("jit(shading_terms_samples_last)") == 1
+    assert compiled.count("jit(run)") == 3, compiled

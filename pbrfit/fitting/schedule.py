@@ -239,21 +239,27 @@ def _start_in_units(target, weight, terms, unit, coarse, **kw):
 #: batch's lanes and larger fits run often or long: they compile for speed (a 512x512 fit's
 #: solver 32 ms, quick 44-46; a dense set's fit 0.25-0.32 s, quick 0.34-0.40).
 QUICK_SOLVER_SAMPLES = 1 << 16
-#: Calls of the quick solver (in a process, of any shape: one per active-set round of a fit,
-#: more for a robust loss) after which it is compiled for speed (the next call waits for that
-#: compilation, 0.6-1.1 s): about where the milliseconds lost add up to the compilation saved,
-#: so that a process that goes on fitting pays at most about twice what the better choice would
-#: have cost (a ski rental). The count is approximate under threads (unlocked).
+#: Calls of a quick solver program (in a process, counted for each program, that is for each
+#: shape of samples and lights and each choice of model, tolerances, ...: one call per
+#: active-set round of a fit, more for a robust loss) after which that program is compiled for
+#: speed (the next call waits for that compilation, 0.6-1.1 s): about where the milliseconds
+#: lost add up to the compilation saved, so that a process that goes on fitting pays at most
+#: about twice what the better choice would have cost (a ski rental). The counts are
+#: approximate under threads (unlocked).
 QUICK_SOLVER_CALLS = 256
-_QUICK_CALLS = [0]
+_QUICK_CALLS: dict[tuple, int] = {}
 
 
 def _quick_solver(p_start, fixed, step_size, target, weight, terms, **static) -> bool:
     if (p_start.shape[0] != 1 or terms.n_dot_l.shape[-1] > QUICK_SOLVER_SAMPLES or enabled()
             or quick_options() is None or jax.default_backend() != "cpu"):
         return False        # (on another device the options change nothing: one program, not two)
-    _QUICK_CALLS[0] += 1
-    return _QUICK_CALLS[0] <= QUICK_SOLVER_CALLS
+    # each program its own count: a new image size met after many fits of another is compiled
+    # quick, rather than paying the slow compilation at once and the quick one never
+    key = (tuple(np.shape(x) for x in jax.tree_util.tree_leaves((p_start, target, terms))),
+           tuple(sorted((k, str(v)) for k, v in static.items())))
+    _QUICK_CALLS[key] = calls = _QUICK_CALLS.get(key, 0) + 1
+    return calls <= QUICK_SOLVER_CALLS
 
 
 # The stages as the host calls them, a batch at a time, from programs kept between runs when the
