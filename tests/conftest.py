@@ -12,8 +12,19 @@ SHARED_DATA = REPO.parent / "shared" / "data"
 
 @pytest.fixture(scope="session", autouse=True)
 def _compilation_cache(tmp_path_factory):
-    """The CLI's compilation cache in a temporary folder, not the user's ~/.cache."""
-    os.environ.setdefault("PBRFIT_CACHE_DIR", str(tmp_path_factory.mktemp("jax_cache")))
+    """The CLI's compilation cache in a temporary folder, not the user's ~/.cache (nor the
+    folder a user's own PBRFIT_CACHE_DIR names)."""
+    os.environ["PBRFIT_CACHE_DIR"] = str(tmp_path_factory.mktemp("jax_cache"))
+
+
+@pytest.fixture(autouse=True)
+def _one_solver_program(monkeypatch):
+    """Each test's small fits run the quick solver program, whatever ran before it in the same
+    worker: a program's 256th call in a process would compile it for speed (a ski rental,
+    pbrfit.fitting.schedule.QUICK_SOLVER_CALLS), and the two round differently. The tests of
+    that switch set the count themselves."""
+    from pbrfit.fitting import schedule
+    monkeypatch.setattr(schedule, "QUICK_SOLVER_CALLS", 10 ** 9)
 
 
 @pytest.fixture(scope="session")

@@ -211,6 +211,8 @@ import json, sys
 import jax
 jax.config.update("jax_cpu_collectives_implementation", "gloo")
 jax.distributed.initialize(sys.argv[1], num_processes=2, process_id=int(sys.argv[2]))
+jax.devices()                           # the CPU client, and its gloo collectives, made here
+print("collectives made", flush=True)
 from pbrfit import default_scene, fit_batch, read_image
 """ + _WATCH_SPANS + """
 images = [read_image(p).pixels for p in sys.argv[3:]]
@@ -239,7 +241,9 @@ def test_two_processes_give_one_process_results(tmp_path, images, small_scene):
     procs = [subprocess.Popen([sys.executable, "-c", _TWO_PROCESSES, address, str(i), *paths], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]
     outs = [p.communicate(timeout=600) for p in procs]
-    if any(p.returncode for p in procs) and any("gloo" in err.lower() and "not" in err.lower() for _, err in outs):
+    # skipped only where the collectives could not be made (a failure of the fit itself fails)
+    if any(p.returncode for p in procs) and not all("collectives made" in out for out, _ in outs) \
+            and any("gloo" in err.lower() for _, err in outs):
         pytest.skip(f"this jaxlib has no CPU collectives: {outs[0][1].strip().splitlines()[-1]}")
     assert all(p.returncode == 0 for p in procs), [err[-2000:] for _, err in outs]
     first, second = (json.loads(out.strip().splitlines()[-1]) for out, _ in outs)     # gloo prints its own lines

@@ -196,7 +196,8 @@ def test_exact_smith_keeps_a_smooth_white_furnace_at_one():
 def test_lecture_kd_is_not_energy_conserving_at_grazing_views():
     # kD = 1 - F(h.v) weights the diffuse term by the Fresnel of each light direction, not by
     # what the specular lobe took: seen at grazing angles, a white diffuse base plus a smooth
-    # coat returns more than it receives (documented in the README, "The model").
+    # coat returns more than it receives (documented in the README, "The model", as directional
+    # albedos 1.10 and 1.30: those figures, each to 0.05, far beyond the quadrature's 3e-3).
     total = directional_albedo(0.2, [0.02] * 3, [1.0] * 3, 0.1, "schlick-ggx")[0]
     assert 1.05 < total < 1.15
     total = directional_albedo(0.2, [0.02] * 3, [1.0] * 3, 0.1, "smith-ggx")[0]

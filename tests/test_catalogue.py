@@ -647,7 +647,7 @@ def test_catalogue_through_a_real_process(name, tmp_path, good):
 @pytest.mark.parametrize("channels", [1, 2, 4])
 def test_channels_are_accepted(tmp_path, good, capsys, channels):
     """Grey is broadcast to RGB; grey + alpha and RGBA ignore alpha, which marks nothing clipped
-    even when it is opaque (the maximum code value); the fit runs on them."""
+    even when it is opaque (the maximum code value); the fit of each finds the render's roughness."""
     rgb = read_image(good / "gold.png", encoding="linear").pixels       # dim: nothing clipped
     codes = np.round(rgb * 65535).astype(np.uint16)
     opaque = np.full(codes.shape[:2] + (1,), 65535, np.uint16)
@@ -661,9 +661,11 @@ def test_channels_are_accepted(tmp_path, good, capsys, channels):
     else:
         assert np.array_equal(image.pixels, expected)
     assert not image.clipped.any()
-    assert main(["fit", str(path), "--scene", str(good / "scene.json")]) in (0, 3)
+    assert main(["fit", str(path), "--scene", str(good / "scene.json")]) == 0
     out, err = capsys.readouterr()
     assert "pixels fitted (0 clipped left out)" in out and "error" not in err
+    # the render's roughness, from every channel count (noise-free 16-bit codes: to 1e-3)
+    assert abs(float(re.search(r"roughness +([0-9.]+)", out).group(1)) - GOLD.roughness) < 1e-3, out
 
 
 def test_light_at_the_camera(good):

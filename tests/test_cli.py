@@ -36,13 +36,20 @@ def test_help_lists_every_command():
         assert "example" in sub and f"pbrfit {command}" in sub
 
 
+
+def _same_render(written, rendered) -> bool:
+    """The render a command wrote (a float32 EXR: written and read exactly) is the API's, to 1e-6
+    of its brightest pixel: the command may run a kept program, the API a traced one, which
+    another CPU may round differently."""
+    return np.allclose(written, rendered, rtol=0, atol=1e-6 * float(np.max(rendered)))
+
 def test_render_then_fit_round_trip(tmp_path, capsys, scene_file):
     exr, png, result = tmp_path / "gold.exr", tmp_path / "gold.png", tmp_path / "gold.json"
     code, out, _ = run(capsys, "render", "--material", "gold", "--roughness", "0.35",
                        "--scene", scene_file, "-o", exr)
     assert code == 0 and exr.exists()
     truth = render(Material.from_table("gold", 0.35), default_scene(64))
-    assert np.array_equal(read_image(exr).pixels, truth)
+    assert _same_render(read_image(exr).pixels, truth)
 
     code, out, _ = run(capsys, "fit", exr, "--scene", scene_file, "--json", result,
                        "--plot", tmp_path / "fit.png")
@@ -70,7 +77,7 @@ def test_render_workflow_options(tmp_path, capsys, scene_file):
                      "--roughness", "0.3", "--scene", scene_file, "-o", tmp_path / "s.exr")
     assert code == 0
     expected = render(Material.specular_workflow((0.05,) * 3, (0.1, 0.4, 0.7), 0.3), default_scene(64))
-    assert np.array_equal(read_image(tmp_path / "s.exr").pixels, expected)
+    assert _same_render(read_image(tmp_path / "s.exr").pixels, expected)
     code, _, _ = run(capsys, "fit", tmp_path / "s.exr", "--scene", scene_file, "--model", "specular",
                      "--json", tmp_path / "s.json")
     d = json.loads((tmp_path / "s.json").read_text())
@@ -106,7 +113,7 @@ def test_the_command_ends_at_once_with_its_output_whole(tmp_path, scene_file):
                               timeout=600)
     proc = command("render", "--material", "gold", "--roughness", "0.35", "--scene", scene_file, "-o", exr)
     assert proc.returncode == 0, proc.stderr
-    assert np.array_equal(read_image(exr).pixels, render(Material.from_table("gold", 0.35), default_scene(64)))
+    assert _same_render(read_image(exr).pixels, render(Material.from_table("gold", 0.35), default_scene(64)))
     proc = command("fit", exr, "--scene", scene_file, "--json", result, "--plot", plot)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.rstrip().endswith("converged") and "f0 (sRGB)" in proc.stdout

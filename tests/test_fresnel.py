@@ -135,7 +135,7 @@ def test_fresnel_from_the_command_line(tmp_path, capsys):
     assert "fresnel conductor" in out and "edge tint" in out and "(the complex index per channel)" in out
     data = json.loads((tmp_path / "r.json").read_text())
     assert data["fresnel"] == "conductor" and data["model"] == "specular"
-    np.testing.assert_allclose(data["eta"], ALUMINIUM[0], rtol=0.05)
+    np.testing.assert_allclose(data["eta"], ALUMINIUM[0], rtol=2e-3)      # (3e-5 on one machine)
     np.testing.assert_allclose(data["f0"], np.asarray(f0_from_conductor(*map(np.array, ALUMINIUM))), atol=2e-3)
     # the result reads back as the same material
     assert Material.from_dict(data).fresnel == "conductor"

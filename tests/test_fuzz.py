@@ -5,6 +5,7 @@ The budget is small for CI; raise it with PBRFIT_FUZZ_EXAMPLES=2000 for a longer
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -124,9 +125,9 @@ text_lines = st.lists(st.lists(tokens, max_size=7).map(" ".join), max_size=8).ma
 @given(st.sampled_from(["filenames.txt", "light_directions.txt", "light_intensities.txt"]), text_lines)
 def test_diligent_text_files_never_crash(tmp_path, diligent, name, text):
     import shutil
-    folder = tmp_path / "ball"
-    if not folder.exists():
-        shutil.copytree(diligent, folder)
+    import tempfile
+    # a fresh copy for each example (tmp_path is shared by all of them): one text file changed
+    folder = shutil.copytree(diligent, Path(tempfile.mkdtemp(dir=tmp_path)) / "ball")
     (folder / name).write_text(text)
     dataset = _only_input_errors(load_dataset, folder)
     if dataset is not None:   # what it accepts: unit directions, finite images

@@ -89,7 +89,8 @@ def test_grey_and_alpha_channels(tmp_path):
     _write_raw(tmp_path / "g.png", grey)
     img = read_image(tmp_path / "g.png", encoding="linear")
     assert img.pixels.shape == (3, 4, 3)
-    assert np.allclose(img.pixels[..., 0], img.pixels[..., 2])
+    # each channel the grey code over 255 (read as linear), to float32 rounding
+    assert np.allclose(img.pixels, np.repeat(grey / 255.0, 3, -1), rtol=0, atol=1e-6)
     rgba = np.concatenate([_ramp(), np.zeros((8, 12, 1), np.float32)], -1)
     _write_raw(tmp_path / "a.exr", rgba)
     assert np.array_equal(read_image(tmp_path / "a.exr").pixels, _ramp())  # alpha ignored

@@ -155,7 +155,7 @@ def test_modules_are_short_and_not_named_like_what_they_export():
 
 
 def test_ruff_is_clean():
-    out = subprocess.run([sys.executable, "-m", "ruff", "check", "pbrfit", "tests", "experiments"],
+    out = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache", "pbrfit", "tests", "experiments"],
                          capture_output=True, text=True, cwd=REPO, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
 

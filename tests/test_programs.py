@@ -298,7 +298,6 @@ def test_a_small_fits_quick_solver_is_compiled_for_speed_once_it_has_run_often(s
     noisy = render(Material.from_table("copper", 0.3), small_scene)
     noisy = noisy + np.random.default_rng(3).normal(0, 0.01, noisy.shape).astype(noisy.dtype)
     aot.disable()                   # (a command line run in this process keeps programs: never quick)
-    monkeypatch.setattr(schedule, "QUICK_SOLVER_CALLS", 10 ** 9)     # whatever ran in this process before
 
     def fitted():
         return fit(noisy, small_scene, max_steps=97)
@@ -338,7 +337,6 @@ def test_each_quick_solver_program_counts_its_own_calls(monkeypatch):
     from pbrfit.fitting import schedule
 
     aot.disable()                   # (a command line run in this process keeps programs: never quick)
-    monkeypatch.setattr(schedule, "QUICK_SOLVER_CALLS", 10 ** 9)
     material = Material.from_table("copper", 0.3)
     small, other = default_scene(40), default_scene(56)
     fit(render(material, small), small, max_steps=95)       # the first size, quick (its solver called)

@@ -228,4 +228,4 @@ def test_random_starts_reach_the_truth_or_a_worse_cost(plastic_problem, starts):
     for p_i, c_i in zip(p[1:], cost[1:]):
         if c_i <= floor:                  # as good a fit as the truth: then it is the truth
             assert np.abs(p_i - want).max() < 1e-3, (p_i, c_i, cost[0])
-    assert np.abs(p[np.argmin(cost)] - want).max() < 1e-3
+    assert np.abs(p[0] - want).max() < 1e-3       # and from the truth itself, the solver stays there

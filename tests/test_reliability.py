@@ -37,9 +37,14 @@ def test_a_direction_whose_norm_underflows_still_renders(tmp_path, capsys):
     code, err, out = _render(tmp_path, capsys, [{"type": "directional", "direction": [1e-200, 1e-200, 1e-200],
                                                  "irradiance": 3.0}])
     assert code == 0 and out.exists()
-    from pbrfit import read_image
-    pixels = read_image(out).pixels
-    assert np.isfinite(pixels).all() and pixels.max() > 0
+    # the direction (1, 1, 1) itself: the same light, rendered by the same programs (float32
+    # rounding of its normalised direction: 1e-6 of the brightest pixel)
+    same = tmp_path / "same"
+    same.mkdir()
+    code, _, want = _render(same, capsys, [{"type": "directional", "direction": [1, 1, 1], "irradiance": 3.0}])
+    pixels, expected = read_image(out).pixels, read_image(want).pixels
+    assert code == 0 and expected.max() > 0
+    assert np.allclose(pixels, expected, rtol=0, atol=1e-6 * expected.max())
 
 
 def test_a_render_no_light_reaches_warns(tmp_path, capsys):
