@@ -133,8 +133,9 @@ def _first_line(geterror, default: str) -> str:
 def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image:
     """Read an image file as linear radiance.
 
-    ``encoding`` applies to integer formats: ``"srgb"`` (default) or ``"linear"``. Float
-    formats are always linear.
+    ``encoding`` applies to integer formats (PNG, TIFF, JPEG): ``"srgb"`` or ``"linear"``;
+    None (the default) reads them as sRGB. Float formats (EXR, HDR, float TIFF) are always
+    linear: ``"srgb"`` for one is refused (its values were never encoded).
     """
     _check_encoding(encoding)
     path = os.fspath(path)
@@ -173,7 +174,7 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
     if is_float:
         if encoding == "srgb":
             raise InputError(f"{path} holds float linear radiance, which is never sRGB-encoded; drop "
-                             "--encoding srgb (it applies to PNG and TIFF images)")
+                             "--encoding srgb (encoding='srgb' from Python: it applies to PNG and TIFF images)")
         pixels = data.astype(np.float32)
         return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path)
     maxcode = np.iinfo(data.dtype).max

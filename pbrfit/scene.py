@@ -144,6 +144,9 @@ class Light:
                 raise InputError(f"a {self.type} light needs {name}=...; pass it by keyword")
         if len(self.color) != 3 or len(getattr(self, need[0])) != 3:
             raise InputError(f"a light's color and {need[0]} are 3 numbers each; pass them by keyword")
+        for name in ("direction", "axis"):      # (as Scene.from_dict refuses them)
+            if getattr(self, name) is not None and not any(getattr(self, name)):
+                raise InputError(f"a light's {name} must not be the zero vector; pass the way it points")
         if self.axis is not None and self.falloff is None:
             object.__setattr__(self, "falloff", 1.0)        # an LED's default: cos^1
 

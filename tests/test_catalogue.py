@@ -179,7 +179,7 @@ def git_lfs_pointer(tmp, good):
 
 
 @case("{good}/gold.exr holds float linear radiance, which is never sRGB-encoded; drop --encoding "
-      "srgb (it applies to PNG and TIFF images)")
+      "srgb (encoding='srgb' from Python: it applies to PNG and TIFF images)")
 def srgb_encoding_for_exr(tmp, good):
     return fit_image(tmp, good, good / "gold.exr", "--encoding", "srgb")
 
@@ -219,6 +219,13 @@ def camera_width_missing_defaults_to_256(tmp, good):
 def all_black(tmp, good):
     write_image(tmp / "black.exr", np.zeros((64, 64, 3)))
     return fit_image(tmp, good, tmp / "black.exr")
+
+
+@case("{tmp}/negated.exr is negative or zero on every usable sphere pixel: linear radiance is never negative; "
+      "check the black level and the image's sign")
+def all_negative(tmp, good):
+    write_image(tmp / "negated.exr", -read_image(good / "gold.exr").pixels)
+    return fit_image(tmp, good, tmp / "negated.exr")
 
 
 @case("only 0 sphere pixels are usable (clipped or masked out); use a darker exposure or a larger mask")

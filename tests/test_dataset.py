@@ -170,7 +170,8 @@ def test_the_photographs_poor_fits_name_their_causes(photos):
     chrome = fit_dataset(load_dataset(photos / "chrome"), max_samples=20000)
     assert "light from elsewhere" in chrome.poor_fit and "encoding" not in chrome.poor_fit
     grey = fit_dataset(load_dataset(photos / "gray", encoding="srgb"), max_samples=20000)
-    assert grey.poor_fit.endswith("it looks linear but was decoded as sRGB; pass --encoding linear")
+    assert grey.poor_fit.endswith("it looks linear but was decoded as sRGB; pass --encoding linear "
+                                  "(encoding='linear' from Python)")
 
 
 # --- bad input --------------------------------------------------------------------------------

@@ -175,7 +175,7 @@ def test_srgb_gold_read_as_linear_names_the_encoding(tmp_path):
     scene = default_scene(64)
     write_image(tmp_path / "gold.png", render(Material.from_table("gold", 0.35), scene), bits=8)   # sRGB-encoded
     r = fit(read_image(tmp_path / "gold.png", encoding="linear"), scene)
-    assert r.poor_fit is not None and r.poor_fit.endswith("pass --encoding srgb")
+    assert r.poor_fit is not None and r.poor_fit.endswith("pass --encoding srgb (encoding='srgb' from Python)")
 
 
 def test_a_mirror_like_ball_reflecting_its_room_is_not_called_srgb(tmp_path):

@@ -47,6 +47,19 @@ def test_a_direction_whose_norm_underflows_still_renders(tmp_path, capsys):
     assert np.allclose(pixels, expected, rtol=0, atol=1e-6 * expected.max())
 
 
+
+@pytest.mark.parametrize("light", [dict(type="directional", direction=(0, 0, 0), irradiance=1.0),
+                                   dict(type="point", position=(2, 2, 4), intensity=1.0, axis=(0.0, 0.0, 0.0))],
+                         ids=["direction", "led axis"])
+def test_a_zero_direction_is_refused_from_python_as_from_a_scene_file(tmp_path, capsys, light):
+    """A light's zero direction (or an LED's zero axis) points nowhere: Light refuses it, as
+    Scene.from_dict does, instead of a render that is silently black."""
+    name = "direction" if "direction" in light else "axis"
+    with pytest.raises(InputError, match=f"a light's {name} must not be the zero vector"):
+        Light(**light)
+    code, err, out = _render(tmp_path, capsys, [{k: list(v) if isinstance(v, tuple) else v for k, v in light.items()}])
+    assert code == 2 and f"lights[0].{name} must not be the zero vector" in err and not out.exists()
+
 def test_a_render_no_light_reaches_warns(tmp_path, capsys):
     code, err, out = _render(tmp_path, capsys, [{"type": "directional", "direction": [0, 0, -1], "irradiance": 3}])
     assert code == 0 and "the render is black on the sphere" in err

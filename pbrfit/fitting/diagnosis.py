@@ -100,7 +100,7 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
             "brighter"
         return (f"the image is {how} than the best render of any material under these lights: check "
                 "camera.exposure (in stops, 2**exposure) and the lights' intensities, or fit the exposure "
-                "(--scale exposure)")
+                "(--scale exposure; scale='exposure' from Python)")
     if len(images) >= 4:
         flipped = _flipped_axis(target, residual, weight, normal, images)
         if flipped:
@@ -114,10 +114,10 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
         gamma, correlation = power
         if correlation > POWER_LAW_CORRELATION and 0.3 < gamma < 0.85 and encoding != "srgb":
             return (f"the image is brighter in the shadows than any render (image ~ render^{gamma:.2f}): it looks "
-                    "sRGB-encoded but was read as linear; pass --encoding srgb")
+                    "sRGB-encoded but was read as linear; pass --encoding srgb (encoding='srgb' from Python)")
         if correlation > POWER_LAW_CORRELATION and 1.25 < gamma < 3.5 and encoding != "linear":
             return (f"the image is darker in the shadows than any render (image ~ render^{gamma:.2f}): it looks "
-                    "linear but was decoded as sRGB; pass --encoding linear")
+                    "linear but was decoded as sRGB; pass --encoding linear (encoding='linear' from Python)")
     signed = r.sum(-1)
     for axis, name, hint in ((1, "top to bottom", "y points up"), (0, "left to right", "x points right")):
         c = np.corrcoef(signed, n[:, axis])[0, 1] if np.std(n[:, axis]) > 0 and np.std(signed) > 0 else 0.0

@@ -149,8 +149,10 @@ def warn_negative(values, keep, name: str) -> None:
     if values.size and values.min() >= 0:     # the usual case, without copying the pixels
         return
     v = np.asarray(values, np.float64)[np.asarray(keep, bool)]
-    floor = -0.05 * max(v.max(), 0.0) if v.size else 0.0
-    if v.size and v.min() < floor:
+    if not v.size or v.max() <= 0:
+        return              # nothing lit at all: check_usable refuses it, saying why
+    floor = -0.05 * v.max()
+    if v.min() < floor:
         n = int((v.min(-1) < floor).sum())
         warnings.warn(f"{name} has {n} sphere pixels below -5% of its brightest (down to {v.min():.3g}): linear "
                       "radiance is never negative; check the black level (subtracted twice?) or the file",
@@ -164,6 +166,9 @@ def check_usable(target, weight, name: str = "the image") -> None:
                          "use a darker exposure or a larger mask")
     positive = (target[:, 0] > 0) | (target[:, 1] > 0) | (target[:, 2] > 0)     # (by column: 2x faster)
     if not np.any(positive & (weight > 0)):
+        if np.min(target[weight > 0]) < 0:         # a black level subtracted twice, an image negated
+            raise InputError(f"{name} is negative or zero on every usable sphere pixel: linear radiance is never "
+                             "negative; check the black level and the image's sign")
         raise InputError(f"{name} is black on every usable sphere pixel: nothing to fit; check the exposure "
                          "and the lights")
 
