@@ -521,6 +521,31 @@ def existing_render(tmp, good):
     return ["render", "--material", "gold", "--scene", good / "scene.json", "-o", tmp / "out.exr"]
 
 
+@case("--json {tmp}/gold.exr is an input of this command; write the output to another file")
+def json_onto_its_image_even_with_force(tmp, good):
+    (tmp / "gold.exr").write_bytes((good / "gold.exr").read_bytes())
+    return ["fit", tmp / "gold.exr", "--scene", good / "scene.json", "--json", tmp / "gold.exr", "--force"]
+
+
+@case("--output {tmp}/scene.json is an input of this command; write the output to another file")
+def render_onto_its_scene_even_with_force(tmp, good):
+    (tmp / "scene.json").write_bytes((good / "scene.json").read_bytes())
+    return ["render", "--material", "gold", "--scene", tmp / "scene.json", "-o", tmp / "scene.json", "--force"]
+
+
+@case("--jsonl {tmp}/b.exr is an input of this command; write the output to another file")
+def jsonl_onto_an_image_even_with_force(tmp, good):
+    for name in ("a.exr", "b.exr"):
+        (tmp / name).write_bytes((good / "gold.exr").read_bytes())
+    return ["fit", tmp / "a.exr", tmp / "b.exr", "--scene", good / "scene.json", "--jsonl", tmp / "b.exr", "--force"]
+
+
+@case("--maps {tmp} holds an input of this command ({tmp}/ds.json); replacing it would delete it: write the maps "
+      "to another folder")
+def maps_onto_the_datasets_folder_even_with_force(tmp, good):
+    return [*_dataset(tmp, good)[:2], "--maps", tmp, "--force"]
+
+
 @case("cannot write {tmp}/no/out.json: folder {tmp}/no does not exist; create it first")
 def output_folder_missing(tmp, good):
     return ["fit", good / "gold.exr", "--scene", good / "scene.json", "--json", tmp / "no" / "out.json"]

@@ -161,6 +161,17 @@ def test_resume_after_a_torn_line(tmp_path, capsys, files, cache):
     assert all(r["status"] == "converged" for r in got)
 
 
+
+def test_resume_refuses_a_file_that_is_not_pbrfits(tmp_path, capsys, files):
+    """A complete line (its newline written) that is not a result is not a torn one: the file is
+    not a --jsonl of pbrfit, and --resume leaves it as it is (it had emptied a one-line file)."""
+    out = tmp_path / "notes.jsonl"
+    out.write_text("garbage\n")
+    code, _, err = run(capsys, "fit", *files["six"][:2], "--scene", files["scene"], "--jsonl", out, "--resume")
+    assert code == 2 and err == (f"pbrfit: error: {out} line 1 is not a pbrfit result line; pass another --jsonl "
+                                 "file or --force to start it again\n")
+    assert out.read_text() == "garbage\n"
+
 # Run as ``python -m pbrfit.cli`` does (runpy, as __main__), each fitted batch slowed by 0.5 s:
 # unslowed, the four fits left after the second line take ~0.1 s and would race the Ctrl-C.
 _SLOW_CLI = textwrap.dedent("""\

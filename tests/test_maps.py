@@ -134,6 +134,12 @@ def test_fit_dir_maps_writes_the_textures_json_and_gltf(object_folder, tmp_path)
     with pytest.raises(InputError, match="already exists"):
         write_maps(None, str(out))
     assert (out / "maps.json").read_bytes() == before
+    # nor, even with force, the folder of the images they were fitted to (it would be deleted)
+    from pbrfit.photos import load_dataset
+    files = sorted(os.listdir(object_folder))
+    with pytest.raises(InputError, match="holds the images the maps were fitted to"):
+        write_maps(None, str(object_folder), dataset=load_dataset(str(object_folder)), force=True)
+    assert sorted(os.listdir(object_folder)) == files
 
 
 def test_specular_maps_say_they_have_no_gltf(object_folder, tmp_path, capsys):

@@ -130,6 +130,12 @@ def _fit_dataset(args, image_path) -> int:
         raise InputError("--maps fits Schlick's Fresnel with the dataset's lights; drop --fresnel and --refine-lights")
     if args.maps and os.path.exists(args.maps) and not args.force:
         raise InputError(f"{args.maps} already exists; pass --force to replace it")
+    if args.maps:
+        from ..maps.files import holds
+        for source in (args.image, args.scene, args.normals, args.depth):
+            if source and holds(args.maps, source):
+                raise InputError(f"--maps {args.maps} holds an input of this command ({source}); replacing it "
+                                 "would delete it: write the maps to another folder")
     dataset, result = fit_one_dataset(args, args.image)
     print(f"{args.image} ({len(dataset.views)} images): {result.summary()}")
     print(dataset_lines(result))

@@ -8,8 +8,8 @@ import sys
 
 from ..errors import InputError
 
-__all__ = ["EXIT_INPUT", "EXIT_INTERNAL", "EXIT_NOT_CONVERGED", "EXIT_OK", "PLOT_EXTS", "check_outputs",
-           "exit_code", "expand_inputs", "fit_one_dataset", "fit_options", "is_dataset"]
+__all__ = ["EXIT_INPUT", "EXIT_INTERNAL", "EXIT_NOT_CONVERGED", "EXIT_OK", "INPUT_ARGS", "PLOT_EXTS", "check_outputs",
+           "exit_code", "expand_inputs", "fit_one_dataset", "fit_options", "is_dataset", "refuse_inputs"]
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
 
@@ -17,14 +17,39 @@ EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
 PLOT_EXTS = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
 
 
+#: The arguments that name files a command reads (an output may never replace one, --force or not).
+INPUT_ARGS = ("image", "scene", "mask", "normals", "depth", "result", "from_fits")
+
+
+def _same_file(a: str, b: str) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:             # either missing: the same only by name
+        return os.path.abspath(a) == os.path.abspath(b)
+
+
+def refuse_inputs(args, name: str, path: str, inputs=()) -> None:
+    """Refuse the output ``--name path`` where it is one of the files the command reads (its
+    :data:`INPUT_ARGS`, and ``inputs``): --force would replace the input with the output."""
+    sources = list(inputs)
+    for attr in INPUT_ARGS:
+        value = getattr(args, attr, None)
+        sources += [value] if isinstance(value, str) else list(value or ())
+    if any(_same_file(path, source) for source in sources):
+        raise InputError(f"--{name.replace('_', '-')} {path} is an input of this command; write the output to "
+                         "another file")
+
+
 def check_outputs(args, *names: str) -> None:
     """Fail before any work is done if an output cannot be written: an existing file without
-    --force, a missing folder, a figure format matplotlib cannot write, two outputs on one path."""
+    --force, a missing folder, a figure format matplotlib cannot write, two outputs on one path,
+    an output on one of the command's own inputs (which --force would have destroyed)."""
     from ..files import atomic_output
 
     paths = [(name, getattr(args, name)) for name in names if getattr(args, name, None)]
     seen = {}
     for name, path in paths:
+        refuse_inputs(args, name, path)
         atomic_output(path, force=args.force)   # checks existence and folder; writes nothing
         if name in ("plot", "lights_plot") and os.path.splitext(path)[1].lower() not in PLOT_EXTS:
             raise InputError(f"cannot write the figure {path}: use one of {', '.join(PLOT_EXTS)}")

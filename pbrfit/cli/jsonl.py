@@ -19,7 +19,7 @@ import time
 from ..errors import InputError
 from ..result import FitFailure, Status
 from ..scene import load_scene
-from .common import EXIT_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, fit_one_dataset, fit_options, is_dataset
+from .common import EXIT_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, fit_one_dataset, fit_options, is_dataset, refuse_inputs
 
 __all__ = ["Progress", "ResultLog", "fit_many", "read_jsonl"]
 
@@ -29,7 +29,8 @@ def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
     """The complete lines of a --jsonl file, the inputs they finished, and how many failed
     inputs are dropped to be fitted again: those among ``inputs`` (all when None; none with
     ``keep_failed``; a failed input not asked for again keeps its line). A torn last line (the
-    run was killed while writing it) is dropped."""
+    run was killed while writing it: no newline after it) is dropped; any other line that is
+    not a result is refused (the file is not pbrfit's)."""
     if text is None:
         with open(path, encoding="utf-8") as f:
             text = f.read()
@@ -42,7 +43,7 @@ def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
             record = json.loads(line)
             name = record["input"]
         except (ValueError, KeyError, TypeError):
-            if i >= len(lines) - 2:          # the last line, cut short: fitted again
+            if i == len(lines) - 1:          # the last line, cut short before its newline: fitted again
                 break
             raise InputError(f"{path} line {i + 1} is not a pbrfit result line; pass another --jsonl file "
                              "or --force to start it again") from None
@@ -147,6 +148,8 @@ def fit_many(args, inputs) -> int:
         from ..fitting import Options
         load_scene(args.scene)
         Options(**fit_options(args, dataset=False))
+    if args.jsonl:
+        refuse_inputs(args, "jsonl", args.jsonl, inputs)
     log = ResultLog(args.jsonl, resume=args.resume, force=args.force, skip_failed=args.skip_failed,
                     inputs=set(inputs))
     todo = [p for p in inputs if p not in log.done]

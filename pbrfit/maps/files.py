@@ -33,9 +33,15 @@ from ..errors import InputError
 from ..imageio import write_image
 from .fit import Maps
 
-__all__ = ["write_maps"]
+__all__ = ["holds", "write_maps"]
 
 _LINEAR_PNG = ("metallic", "roughness")
+
+
+def holds(folder: str, path: str) -> bool:
+    """Whether ``path`` is ``folder`` or lies inside it (links followed)."""
+    folder, path = os.path.realpath(folder), os.path.realpath(path)
+    return os.path.commonpath([folder, path]) == folder
 
 
 def _zeros(x):
@@ -49,6 +55,10 @@ def write_maps(maps: Maps, folder: str | os.PathLike, *, normals=None, dataset=N
     folder = os.fspath(folder)
     if os.path.exists(folder) and not (force and os.path.isdir(folder)):
         raise InputError(f"{folder} already exists; pass --force to replace it (force=True from Python)")
+    for view in dataset.views if dataset is not None and os.path.isdir(folder) else ():
+        if view.image.path and holds(folder, view.image.path):
+            raise InputError(f"{folder} holds the images the maps were fitted to ({view.image.path}); replacing it "
+                             "would delete them: write the maps to another folder")
     parent = os.path.dirname(os.path.abspath(folder))
     if not os.path.isdir(parent):
         raise InputError(f"cannot write {folder}: its parent folder {parent} does not exist; create it first")
