@@ -35,8 +35,11 @@ def warning_text(code: str, **details) -> str:
         pairs = details["pairs"]
         shown = ", ".join(f"{pair} ({c:+.3f})" for pair, c in pairs[:3])
         more = f" and {len(pairs) - 3} more pairs" if len(pairs) > 3 else ""
+        # a camera scale among them: knowing it is the fix; else one of the material's, or more lights
+        camera = any(word in str(pair) for pair, _ in pairs for word in ("exposure", " scale"))
+        fix = "fix one of them (e.g. a known exposure: --scale none)" if camera else "fix one of them"
         return (f"parameters trade off against each other: {shown}{more}; the images can hardly "
-                "tell them apart: fix one of them (e.g. a known exposure) or add lights")
+                f"tell them apart: {fix} or add lights")
     if code == "rough-roughness":
         return (f"roughness is poorly constrained (± {details['stderr']:.2f}): the images show no clear "
                 "highlight")

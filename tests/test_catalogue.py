@@ -481,7 +481,8 @@ def dataset_empty_folder(tmp, good):
 
 # workflow, geometry, material
 
-@case("unknown model 'foo'; choose one of metallic, specular")
+@case("unknown model 'foo'; choose one of metallic, specular or auto (datasets: the better of both on "
+      "held-out images)")
 def unknown_model(tmp, good):
     return fit_image(tmp, good, good / "gold.exr", "--model", "foo")
 
@@ -519,6 +520,28 @@ def existing_json(tmp, good):
 def existing_render(tmp, good):
     (tmp / "out.exr").write_bytes((good / "gold.exr").read_bytes()[::-1])
     return ["render", "--material", "gold", "--scene", good / "scene.json", "-o", tmp / "out.exr"]
+
+
+# numbers that only a dataset or several inputs read: refused on one image too, not ignored
+
+@case("--edge must be in (0, 1] (a fraction of the sphere's radius), got nan")
+def edge_nan_on_one_image(tmp, good):
+    return fit_image(tmp, good, good / "gold.exr", "--edge", "nan")
+
+
+@case("--max-samples must be at least 1000, got -3")
+def max_samples_negative_on_one_image(tmp, good):
+    return fit_image(tmp, good, good / "gold.exr", "--max-samples", "-3")
+
+
+@case("--batch must be at least 1, got 0")
+def batch_zero_on_one_image(tmp, good):
+    return fit_image(tmp, good, good / "gold.exr", "--batch", "0")
+
+
+@case("--seed must be a whole number >= 0, got -1")
+def fit_seed_negative(tmp, good):
+    return fit_image(tmp, good, good / "gold.exr", "--seed", "-1")
 
 
 @case("--json {tmp}/gold.exr is an input of this command; write the output to another file")

@@ -49,6 +49,15 @@ def test_every_clean_synthetic_fit_is_converged_identifiable_and_no_poor_fit(syn
         assert result["warnings"] == [] and "poor_fit" not in result, name
 
 
+def test_a_trade_off_warning_names_the_fix_that_applies():
+    """A known exposure is offered as the fix only where a camera scale is among the pairs that
+    trade off (a fit without one already knows it)."""
+    from pbrfit.report import warning_text
+    material = warning_text("trade-off", pairs=[("albedo (red) / metallic", 0.991)])
+    camera = warning_text("trade-off", pairs=[("exposure / albedo (red)", -0.995)])
+    assert material.endswith("the images can hardly tell them apart: fix one of them or add lights")
+    assert camera.endswith("fix one of them (e.g. a known exposure: --scale none) or add lights")
+
 def test_result_dict_has_the_documented_keys(small_scene):
     truth = Material.from_table("copper", 0.4)
     result = fit(add_noise(render(truth, small_scene), 0.01, 3), small_scene)

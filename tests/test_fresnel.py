@@ -302,7 +302,9 @@ def test_convert_between_f0_f82_and_the_complex_index(capsys):
     np.testing.assert_allclose([float(x) for x in back.group(1).split(",")], eta, rtol=1e-3)
     np.testing.assert_allclose([float(x) for x in back.group(2).split(",")], k, rtol=1e-3)
     assert main(["convert", "--metal-f0", "0.9", "--f82", "0.2"]) == 0
-    assert "no conductor of that F0 reaches F82 (0.2, 0.2, 0.2)" in capsys.readouterr().err
+    out, err = capsys.readouterr()
+    assert "no conductor of that F0 reaches F82 (0.2, 0.2, 0.2)" in err
+    assert "-> the nearest conductor: eta (" in out          # not claimed to reach it
     assert main(["convert", "--eta", "1"]) == 2
     assert "--eta and --k go together; pass both" in capsys.readouterr().err
 

@@ -138,7 +138,8 @@ def test_refusals_before_any_work(tmp_path, capsys, files, cache):
     assert not out.exists()
     code, _, err = run(capsys, "fit", *two, "--scene", files["scene"], "--model", "foo", "--jsonl", out)
     assert code == 2
-    assert err == "pbrfit: error: unknown model 'foo'; choose one of metallic, specular\n"
+    assert err == ("pbrfit: error: unknown model 'foo'; choose one of metallic, specular or auto (datasets: the "
+                   "better of both on held-out images)\n")
     assert not out.exists()
 
 

@@ -119,6 +119,14 @@ def test_cli_table_markdown_compare_and_sources(capsys, tmp_path):
                  "--material", "Cu", "--material", "water"]) == 0
     assert (tmp_path / "t.csv").read_text().splitlines()[0].startswith("material,name,kind,source")
     assert (tmp_path / "s.png").stat().st_size > 5000
+    # without --format, the file's extension says which; a name that says another is refused
+    assert main(["table", "--material", "Cu", "-o", str(tmp_path / "t.json")]) == 0
+    assert json.loads((tmp_path / "t.json").read_text())[0]["material"] == "Cu"
+    capsys.readouterr()
+    assert main(["table", "--format", "csv", "-o", str(tmp_path / "u.json")]) == 2
+    assert capsys.readouterr().err == (f"pbrfit: error: {tmp_path / 'u.json'} is named as a json file but --format "
+                                       "csv was asked for; name it .csv or drop --format\n")
+    assert not (tmp_path / "u.json").exists()
 
 
 @pytest.mark.parametrize("argv, message", [

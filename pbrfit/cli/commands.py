@@ -80,10 +80,26 @@ def _finish_fit(args, image, result, scene, truth=None, image_path=None, known=N
     return exit_code(args, result)
 
 
+def _check_fit_numbers(args) -> None:
+    """The numbers of ``fit`` checked whatever the inputs: a value that only a dataset (or several
+    inputs) reads is still refused when out of range, not ignored on one image."""
+    if not 0.0 < args.edge <= 1.0:                  # (NaN fails too)
+        raise InputError(f"--edge must be in (0, 1] (a fraction of the sphere's radius), got {args.edge:g}")
+    if args.max_samples is not None and args.max_samples < 1000:
+        raise InputError(f"--max-samples must be at least 1000, got {args.max_samples}")
+    if args.batch < 1:
+        raise InputError(f"--batch must be at least 1, got {args.batch}")
+    if args.seed < 0:
+        raise InputError(f"--seed must be a whole number >= 0, got {args.seed}")
+    if args.holdout is not None and not 0.0 <= args.holdout < 1.0:
+        raise InputError(f"--holdout must be in [0, 1), got {args.holdout:g}")
+
+
 def cmd_fit(args) -> int:
     from ..fitting import fit
     from ..imageio import read_image
 
+    _check_fit_numbers(args)
     inputs = expand_inputs(args.image)
     if len(inputs) > 1 or args.jsonl:
         from .jsonl import fit_many
@@ -240,10 +256,13 @@ def _convert_conductor(args, fmt) -> None:
             raise InputError("--metal-f0 must be in [0, 1) and --f82 in [0, 1]")
         eta, k = (np.asarray(x) for x in brdf.conductor_from_f0_f82(f0, f82))
         reached = np.asarray(brdf.fresnel_conductor(brdf.F82_COS, eta, k))
-        print(f"F0 ({fmt(f0)}), F82 ({fmt(f82)}) -> eta ({fmt(eta)}), k ({fmt(k)})")
-        if np.abs(reached - f82).max() > 1e-3:
+        if np.abs(reached - f82).max() > 1e-3:      # the nearest conductor, said to be no more than that
+            print(f"F0 ({fmt(f0)}), F82 ({fmt(f82)}) -> the nearest conductor: eta ({fmt(eta)}), k ({fmt(k)}), "
+                  f"whose F82 is ({fmt(reached)})")
             print(f"pbrfit: warning: no conductor of that F0 reaches F82 ({fmt(f82)}); the nearest reaches "
                   f"({fmt(reached)})", file=sys.stderr)
+        else:
+            print(f"F0 ({fmt(f0)}), F82 ({fmt(f82)}) -> eta ({fmt(eta)}), k ({fmt(k)})")
     if args.eta is not None:
         eta, k = np.asarray(args.eta), np.asarray(args.k)
         if eta.min() <= 0 or k.min() < 0:
@@ -288,6 +307,20 @@ def cmd_demo(args) -> int:
     return _finish_fit(args, image, result, scene, truth)
 
 
+#: The table formats by the output file's extension.
+TABLE_FORMATS = {".md": "md", ".csv": "csv", ".json": "json"}
+
+
+def _table_format(args) -> str:
+    """``--format``, else the output's extension, else Markdown; a file named as another
+    format than the one asked for is refused (as ``export`` refuses one)."""
+    named = TABLE_FORMATS.get(os.path.splitext(args.output or "")[1].lower())
+    if args.format and named and named != args.format:
+        raise InputError(f"{args.output} is named as a {named} file but --format {args.format} was asked for; "
+                         f"name it .{args.format} or drop --format")
+    return args.format or named or "md"
+
+
 def cmd_table(args) -> int:
     from .. import table as T
     from ..files import write_text
@@ -307,7 +340,7 @@ def cmd_table(args) -> int:
                             colourspace=args.colourspace)
     else:
         rows = T.f0_table(args.material or None, colourspace=args.colourspace, clip=args.clip)
-    text = T.format_rows(rows, args.format, compare=args.compare)
+    text = T.format_rows(rows, _table_format(args), compare=args.compare)
     if args.output:
         write_text(args.output, text, force=args.force)
         print(f"wrote {args.output} ({len(rows)} rows)")

@@ -98,6 +98,10 @@ def expand_inputs(paths) -> list[str]:
 def fit_options(args, dataset: bool = True) -> dict:
     """The fit options the command line was given; the rest keep the API's defaults (which
     differ between single images and datasets)."""
+    from ..choices import MODELS
+    if args.model is not None and args.model not in (*MODELS, "auto"):
+        raise InputError(f"unknown model {args.model!r}; choose one of {', '.join(MODELS)} or auto (datasets: the "
+                         "better of both on held-out images)")
     if not dataset and args.model == "auto":
         raise InputError("--model auto chooses between the workflows by held-out images: it needs a dataset; "
                          "pass --model metallic or specular for one image")

@@ -140,8 +140,6 @@ def fit_many(args, inputs) -> int:
     for name in ("json", "plot", "export"):
         if getattr(args, name):
             raise InputError(f"--{name} writes one input's result; with several inputs use --jsonl FILE")
-    if args.batch < 1:
-        raise InputError(f"--batch must be at least 1, got {args.batch}")
     if args.resume and not args.jsonl:
         raise InputError("--resume continues a --jsonl file of several inputs; pass --jsonl FILE")
     if any(not is_dataset(p) for p in inputs):   # a bad --scene/--model fails before --jsonl is created

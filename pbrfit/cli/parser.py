@@ -293,7 +293,8 @@ def _table(sub):
                    choices=("sRGB", "ACEScg", "Display P3", "Rec.2020"), help="linear RGB space (default sRGB)")
     t.add_argument("--clip", action="store_true", help="clip out-of-gamut values to [0, 1] (flagged either way)")
     t.add_argument("--compare", action="store_true", help="add the lecture's F0 and the difference")
-    t.add_argument("--format", choices=("md", "csv", "json"), default="md", help="output format (default md)")
+    t.add_argument("--format", choices=("md", "csv", "json"),
+                   help="output format (default: by the -o file's extension, .md .csv .json; else md)")
     t.add_argument("-o", "--output", help="write the table to a file instead of printing it")
     t.add_argument("--plot", help="write a chart of swatches rendered by pbrfit (.png/.pdf)")
     t.add_argument("--list-sources", metavar="ELEMENT", help="list the measurements of ELEMENT and exit")
