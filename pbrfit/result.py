@@ -41,6 +41,7 @@ class Stop(enum.IntEnum):
     DIVERGED = 3
     NON_FINITE = 4
     LINEAR_SOLVE = 5
+    SHORT_OF_OPTIMUM = 6
 
     @property
     def message(self) -> str:
@@ -58,6 +59,10 @@ _STOP_MESSAGES = {
     Stop.DIVERGED: "the solver diverged; check the image and the scene",
     Stop.NON_FINITE: "non-finite values appeared during the solve; check the image and the scene",
     Stop.LINEAR_SOLVE: "a linear solve inside the solver failed; check the image and the scene",
+    Stop.SHORT_OF_OPTIMUM: "the solver stopped short of the optimum, along a direction the images barely determine "
+                           "(its own Gauss-Newton step from there is many standard errors): the parameters and their "
+                           "errors are not the optimum's; fix one of the parameters that trade (e.g. a known "
+                           "exposure) or add lights",
 }
 
 

@@ -49,6 +49,56 @@ def test_every_clean_synthetic_fit_is_converged_identifiable_and_no_poor_fit(syn
         assert result["warnings"] == [] and "poor_fit" not in result, name
 
 
+@pytest.mark.parametrize("factor", [0.5, 2.0])
+def test_a_metal_under_an_unknown_exposure_reaches_its_optimum(small_scene, factor):
+    """A metal's F0 and the exposure trade almost exactly (only Schlick's grazing term tells
+    them apart): the solver crept along that valley and its tolerances stopped it, "converged"
+    with copper's F0 at 0.47 for 0.95 under half the light, 198 standard errors off. The fit is
+    asked whether it reached its optimum and solved again from its Gauss-Newton step: noise-free,
+    F0 to 0.01 and the exposure to 2 % (float32 fits of a valley this flat), within 5 of its own
+    standard errors."""
+    truth = Material.from_table("copper", 0.4)
+    r = fit(render(truth, small_scene) * factor, small_scene, scale="exposure")
+    assert r.converged, r.message
+    assert np.abs(np.subtract(r.f0, truth.f0)).max() < 0.01, r.f0
+    assert r.exposure == pytest.approx(factor, rel=0.02)
+    z = np.abs(np.subtract(r.f0, truth.f0)) / np.asarray(r.stderr["f0"])
+    assert z.max() < 5, z
+
+
+def test_a_fit_left_short_of_its_optimum_is_not_converged(small_scene, monkeypatch):
+    """Where solving again is not allowed (or does not get there), a fit short of its optimum is
+    reported as not converged, saying why, never as converged with errors that are not its
+    optimum's."""
+    from pbrfit.fitting import pipeline
+    from pbrfit.result import Stop
+    monkeypatch.setattr(pipeline, "RESTARTS", 0)
+    r = fit(render(Material.from_table("copper", 0.4), small_scene) * 0.5, small_scene, scale="exposure")
+    assert not r.converged and r.status == "not converged" and r.message == Stop.SHORT_OF_OPTIMUM.message
+
+
+def test_the_distance_to_the_optimum_is_the_newton_decrement_in_noise_units():
+    """On a linear least-squares problem, where Gauss-Newton is exact: at the optimum the distance
+    and the step are 0; displaced by d, the step is -d and the distance sqrt(d^T J^T J d / sigma^2)
+    (sigma^2 the residual variance at the point given), to float64 rounding."""
+    from pbrfit.fitting.uncertainty import from_optimum
+    rng = np.random.default_rng(0)
+    jac = rng.normal(size=(400, 3))
+    y = jac @ [0.3, 0.5, 0.7] + rng.normal(0, 0.1, 400)
+    best = np.linalg.lstsq(jac, y, rcond=None)[0]
+    r = jac @ best - y
+    dist, step = from_optimum(jac.T @ jac, jac.T @ r, np.zeros(3, bool), float(r @ r), 400)
+    assert dist < 1e-6 and np.abs(step).max() < 1e-12
+    d = np.array([0.01, -0.02, 0.005])
+    r = jac @ (best + d) - y
+    dist, step = from_optimum(jac.T @ jac, jac.T @ r, np.zeros(3, bool), float(r @ r), 400)
+    np.testing.assert_allclose(step, -d, rtol=1e-9)
+    assert dist == pytest.approx(np.sqrt(d @ jac.T @ jac @ d / (float(r @ r) / (400 - 3))), rel=1e-9)
+    assert dist > 2         # (standard errors of about 0.005: 400 residuals of noise 0.1; d is 1-4 of them)
+    # a parameter held (on its bound) takes no step, and its gradient counts for nothing
+    dist, step = from_optimum(jac.T @ jac, jac.T @ r, np.array([False, False, True]), float(r @ r), 400)
+    assert step[2] == 0 and dist > 0
+
 def test_a_trade_off_warning_names_the_fix_that_applies():
     """A known exposure is offered as the fix only where a camera scale is among the pairs that
     trade off (a fit without one already knows it)."""

@@ -11,7 +11,8 @@
 3. **Levenberg-Marquardt** (:mod:`pbrfit.fitting.lm`, :mod:`pbrfit.fitting.solver`) ...
 4. ... **inside the bounds by an active set** (:mod:`pbrfit.fitting.active_set`), scheduled over
    lanes and devices (:mod:`pbrfit.fitting.schedule`); for a robust loss, reweighted
-   (:mod:`pbrfit.fitting.robust`).
+   (:mod:`pbrfit.fitting.robust`); a least-squares fit that stopped short of its optimum solved
+   again from its Gauss-Newton step (:data:`SHORT_DISTANCE`).
 5. **Residuals and J^T J at the solution**, in the image's units: from the solver's last call
    for a least-squares fit without a camera scale (:func:`from_solver`), else from the
    Jacobian there (:func:`evaluated`); what :func:`to_result` turns into standard errors
@@ -49,7 +50,7 @@ from .schedule import (
     start_batch,
     take_rows,
 )
-from .uncertainty import float32_enough, gram, standard_errors, summed_gram
+from .uncertainty import float32_enough, from_optimum, gram, standard_errors, summed_gram
 
 #: Fits of at most this many samples (a 256x256 image's sphere has 53 k) take the standard errors'
 #: ``J^T J`` from their Jacobian (:func:`~pbrfit.fitting.objective.evaluate`); of more (a dense
@@ -60,8 +61,8 @@ GRAM_WHOLE = 1 << 16
 NON_FINITE = ("the fit produced non-finite parameters: the image and the scene's lights differ in brightness by "
               "more than float32 can fit; check camera.exposure (in stops) and the lights' intensities")
 
-__all__ = ["GRAM_WHOLE", "KEPT_TERMS", "KEPT_TERMS_BYTES", "NON_FINITE", "Solution", "evaluated", "first_samples",
-           "from_solver", "scene_terms", "solve", "solve_batch", "to_result"]
+__all__ = ["GRAM_WHOLE", "KEPT_TERMS", "KEPT_TERMS_BYTES", "NON_FINITE", "RESTARTS", "SHORT_DISTANCE", "SHORT_STEP",
+           "Solution", "evaluated", "first_samples", "from_solver", "scene_terms", "solve", "solve_batch", "to_result"]
 
 
 class Solution(NamedTuple):
@@ -164,24 +165,94 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
                         host=False, model=model, geometry=options.geometry, scale=options.scale)
     # a least-squares fit takes what the standard errors need from its solver's last call on it
     at_solution = options.loss == "linear" and options.scale == "none"
-    solved = solve_bounded(p, target, valid, terms, lanes=lanes, at_solution=at_solution, **opts, **tol)
+    solved = solve_bounded(p, target, valid, terms, lanes=lanes, at_solution=at_solution, gradients=True, **opts,
+                           **tol)
+    grad, held = solved[-2:]
     if options.loss == "linear":
         p, cost, result, steps = solved[:4]
         weight = weights
     else:
-        p, cost, result, steps, weight = irls(solved, target, valid, terms, loss=options.loss,
+        p, cost, result, steps, weight = irls(solved[:4], target, valid, terms, loss=options.loss,
                                               irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol)
     ats = solved[4] if at_solution else [None] * n
+    sols = _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options, lanes)
+    if options.loss == "linear":
+        _to_optimum(sols, grad, held, target, valid, terms, unit, options, lanes, at_solution)
+    return sols
+
+
+def _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options: Options, lanes: Lanes):
+    """The :class:`Solution` s of solved fits: from their solver's last call where it will do
+    (:func:`from_solver`), else from the Jacobian at their solutions (:func:`evaluated`)."""
+    dt = target.dtype
     sols = [from_solver(at, p[i], cost[i], result[i], steps[i], weight[i], unit[i], options)
             for i, at in enumerate(ats)]
     rest = np.array([i for i, sol in enumerate(sols) if sol is None], int)
     if len(rest):               # the Jacobian at their solutions, on the host in float64 or in float32 parts
         # at least a whole group of the batch's lanes (repeats of the last), so that no new program is compiled
-        rest = np.concatenate([rest, np.full(max(0, lanes.size(n) - len(rest)), rest[-1])])
+        rest = np.concatenate([rest, np.full(max(0, lanes.size(len(p)) - len(rest)), rest[-1])])
         args = take_rows(rest, p.astype(dt), target, weight, terms, unit)
         for i, sol in zip(rest, evaluated(*args, cost[rest], result[rest], steps[rest], options, lanes)):
             sols[i] = sol
     return sols
+
+
+#: A least-squares fit whose own Gauss-Newton model puts its optimum more than
+#: :data:`SHORT_DISTANCE` noise units away (:func:`~pbrfit.fitting.uncertainty.from_optimum`) and
+#: a step of more than :data:`SHORT_STEP` in some parameter away stopped short of it: the solver
+#: crept along a direction the images barely determine (a metal under an unknown exposure, whose
+#: F0 and exposure trade almost exactly: F0 0.47 for copper's 0.95, 198 standard errors off)
+#: and its tolerances stopped it. It is solved again from that step, at most :data:`RESTARTS`
+#: times, and reported as not converged if still short. (Rounding alone puts noise-free fits'
+#: distance near sqrt(number of residuals), but their steps below 1e-4; noisy fits' distances
+#: reach 2-30 with steps of 1e-4 to 3e-3: the step's bound keeps those as they are.)
+SHORT_DISTANCE, SHORT_STEP, RESTARTS = 5.0, 2e-3, 6
+
+
+def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, lanes: Lanes, at_solution):
+    """Solve again, from its Gauss-Newton step, each least-squares fit of ``sols`` that stopped
+    short of its optimum (see :data:`SHORT_DISTANCE`), in place; one still short after
+    :data:`RESTARTS` is marked :attr:`~pbrfit.result.Stop.SHORT_OF_OPTIMUM`."""
+    par = options.parametrisation
+    opts = dict(model=options.layout, geometry=options.geometry, scale=options.scale)
+    tol = dict(max_steps=options.max_steps, rtol=np.float32(options.rtol), atol=np.float32(options.atol))
+    settled = np.zeros(len(sols), bool)       # the model's promise failed there: as close as the solver gets
+    for restart in range(RESTARTS + 1):
+        short, starts, promised = [], [], []
+        for i, sol in enumerate(sols):
+            if sol.result != Stop.CONVERGED or settled[i]:
+                continue
+            n_res = 3 * int((sol.weight > 0).sum())
+            dist, step = from_optimum(sol.jtj, grad[i] * float(unit[i]) ** 2, held[i], sol.cost, n_res)
+            if dist is not None and dist > SHORT_DISTANCE and np.abs(step).max() > SHORT_STEP:
+                short.append(i)
+                starts.append(np.clip(sol.p + step, par.lo, par.hi))
+                promised.append(dist ** 2 * sol.cost / max(n_res - len(sol.jtj), 1))     # g^T (J^T J)^-1 g
+        if not short:
+            return
+        if restart == RESTARTS:
+            for i in short:
+                sols[i] = sols[i]._replace(result=int(Stop.SHORT_OF_OPTIMUM))
+            return
+        # at least a whole group of the batch's lanes (repeats of the last): no new program is compiled
+        rows = np.array(short + [short[-1]] * max(0, lanes.size(len(sols)) - len(short)), int)
+        starts = np.array(starts + [starts[-1]] * (len(rows) - len(short)))
+        args = take_rows(rows, target, valid, terms)
+        solved = solve_bounded(starts.astype(target.dtype), *args, lanes=lanes, at_solution=at_solution,
+                               gradients=True, **opts, **tol)
+        q, cost, result, more = solved[:4]
+        ats = solved[4] if at_solution else [None] * len(rows)
+        weight = take_rows(rows, valid)[0]
+        again = _solutions(q, cost, result, more, np.asarray(weight), ats, unit[rows], args[0], args[2], options,
+                           lanes)
+        for k, i in enumerate(short):
+            # kept where it lowered the cost by a tenth of what the model promised (half of the decrease
+            # g^T (J^T J)^-1 g); else the model was wrong there and the first solution stands
+            if again[k].cost < sols[i].cost - 0.05 * promised[k]:
+                sols[i] = again[k]._replace(steps=sols[i].steps + again[k].steps)
+                grad[i], held[i] = solved[-2][k], solved[-1][k]
+            else:
+                settled[i] = True
 
 
 def evaluated(p, target, weight, terms, unit, cost, result, steps, options: Options, lanes: Lanes) -> list[Solution]:

@@ -96,7 +96,7 @@ class AtSolution(NamedTuple):
 
 
 def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_SET_ROUNDS, lanes=Lanes(),
-                  segment=SEGMENT, at_solution=False, **opts):
+                  segment=SEGMENT, at_solution=False, gradients=False, **opts):
     """:func:`~pbrfit.fitting.lm.levenberg_marquardt` inside the box, by the active set of
     :func:`~pbrfit.fitting.active_set.next_round`: solve, fix or release parameters on their
     bounds, solve again, until the set stops changing (at most ``rounds`` times; a set still
@@ -115,7 +115,9 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
     parameters, from the solver's last call on it (at the parameters before they were clipped
     into the box: within :data:`~pbrfit.fitting.active_set.BOUND_TOL` of them, which the active
     set counts as the same point); None for a fit that the clip moved further (a set still
-    changing)."""
+    changing). With ``gradients``, also each fit's cost gradient at its last solve ``(B, P)``
+    (``J^T r`` in the solver's units: the image's divided by its mean) and the parameters held
+    on their bounds there ``(B, P)``, after the rest."""
     par = PARAMETRISATIONS[model]
     lo, hi = np.asarray(par.lo), np.asarray(par.hi)
     p = np.array(p)
@@ -127,6 +129,7 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
     stable = np.zeros(n, bool)
     step_size = np.ones(n, target.dtype)
     cost = np.zeros(n)
+    final_grad = np.zeros(p.shape)
     result = np.zeros(n, np.int64)
     waiting = list(range(n - 1, -1, -1))     # popped from the end: in order
     running: list[int] = []
@@ -140,7 +143,7 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
         q, c, res, limited, more, grad, size = (x[:len(running)] for x in out[:7])
         still = []
         for k, j in enumerate(running):
-            p[j], cost[j], result[j] = q[k], c[k], res[k]
+            p[j], cost[j], result[j], final_grad[j] = q[k], c[k], res[k], grad[k]
             steps[j] += more[k]
             round_steps[j] += more[k]
             if limited[k] and round_steps[j] < max_steps:
@@ -164,10 +167,11 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
     # an unstable active set is reported, not hidden: it counts as not converged
     result = np.where(stable, result, int(Stop.UNSTABLE_BOUNDS))
     clipped = np.clip(p, lo, hi)
+    out = (clipped, cost, result, steps)
     if at_solution:
         near = np.all(np.abs(clipped - p) <= BOUND_TOL, axis=1)
-        return clipped, cost, result, steps, [at if ok else None for at, ok in zip(ats, near)]
-    return clipped, cost, result, steps
+        out += ([at if ok else None for at, ok in zip(ats, near)],)
+    return out + (final_grad, fixed) if gradients else out
 
 
 def batched(fn, static_argnames, in_axes=0, quick=False):

@@ -14,8 +14,8 @@ import numpy as np
 from ..report import label
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
-__all__ = ["CORRELATION_SHOWN", "FLOAT32_CONDITION", "TRADE_OFF", "TRADE_OFF_SE", "float32_enough", "gram",
-           "standard_errors", "summed_gram"]
+__all__ = ["CORRELATION_SHOWN", "FLOAT32_CONDITION", "TRADE_OFF", "TRADE_OFF_SE", "float32_enough", "from_optimum",
+           "gram", "standard_errors", "summed_gram"]
 
 #: Correlations reported in a result.
 CORRELATION_SHOWN = 0.9
@@ -55,6 +55,30 @@ def _scaled(jtj):
     d = np.sqrt(np.maximum(np.diag(jtj), 0.0))
     free = d > 1e-9 * d.max() if d.size and d.max() > 0 else np.zeros(len(d), bool)
     return free, d, jtj[np.ix_(free, free)] / np.outer(d[free], d[free])
+
+
+def from_optimum(jtj, grad, held, cost: float, n_res: int):
+    """``(distance, step)``: how far a fit's parameters lie from the optimum of its own
+    Gauss-Newton model, ``sqrt(g^T (J^T J)^-1 g / sigma^2)`` (the Newton decrement in units of
+    the noise: at the optimum 0, up to rounding; 1 is about one standard error), and that
+    model's step to it in the parameters (0 where ``held``). ``jtj`` is the fit's ``J^T J`` in
+    its parameters and ``log k`` (:func:`standard_errors`' units), ``grad`` its cost gradient
+    ``J^T r`` in the parameters in the same units (``log k``'s is 0: the scale is solved in
+    closed form), ``held`` the parameters held on their bounds. ``(None, None)`` where
+    ``J^T J`` cannot be inverted."""
+    n_p = len(grad)
+    g = np.concatenate([np.where(held, 0.0, grad), np.zeros(len(jtj) - n_p)])
+    keep = np.concatenate([~np.asarray(held, bool), np.ones(len(jtj) - n_p, bool)])
+    free, d, sub = _scaled(jtj)
+    free &= keep
+    sub = jtj[np.ix_(free, free)] / np.outer(d[free], d[free])
+    sigma2 = cost / max(n_res - len(jtj), 1)
+    if not free.any() or not np.linalg.cond(sub) < 1e12 or not sigma2 > 0:
+        return None, None
+    x = np.linalg.solve(sub, g[free] / d[free]) / d[free]           # (J^T J)^-1 g on the free ones
+    step = np.zeros(len(jtj))
+    step[free] = -x
+    return float(np.sqrt(max(g[free] @ x, 0.0) / sigma2)), step[:n_p]
 
 
 def float32_enough(jtj) -> bool:
