@@ -177,6 +177,30 @@ def test_clipped_pixels_are_left_out_and_counted(tmp_path, small_scene):
     assert np.allclose(result.f0, truth.f0, atol=0.02)
 
 
+def test_an_array_clipped_at_its_maximum_has_its_plateau_left_out(small_scene):
+    """An array (not a file read by read_image, whose clipped codes are known) clipped at 1.0:
+    its pixels piled up at exactly the maximum are taken as clipped, left out and counted, with a
+    warning; the highlight then no longer pulls the fit (before: a poor fit, gold's F0 0.59 and
+    roughness 0.41 at 96x96, blamed on the sphere's rim). A quantised image (codes up to 200 of
+    255, nothing clipped) has fewer pixels at its top code than below it: nothing is left out."""
+    from pbrfit import InputWarning
+    truth = Material.from_table("gold", 0.5)
+    bright = render(truth, small_scene)
+    clipped = np.minimum(bright, 1.0)
+    at_max = int((clipped[_sphere(small_scene)] == 1.0).any(-1).sum())
+    assert at_max > 20
+    with pytest.warns(InputWarning, match=f"has {at_max} sphere pixels at exactly its maximum in a channel"):
+        result = fit(clipped, small_scene)
+    assert result.converged and result.n_clipped == at_max
+    # noise-free, the rest of the sphere: the material to float32 fits' rounding (1e-3)
+    assert np.abs(np.subtract(result.f0, truth.f0)).max() < 1e-3 and abs(result.material.roughness - 0.5) < 1e-3
+    dim = render(Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.4), small_scene)
+    codes = np.round(dim / dim.max() * 200) / 255
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InputWarning)
+        assert fit(codes.astype(np.float32), small_scene, scale="exposure").n_clipped == 0
+
 def test_fit_does_not_depend_on_exposure(small_scene):
     truth = Material.from_table("diamond", 0.3)
     image = render(truth, small_scene)

@@ -30,8 +30,8 @@ from ..imageio import Image
 from ..normals import NormalMap
 from ..scene import Scene
 
-__all__ = ["MIN_PIXELS", "NOTHING_LIT", "Samples", "SceneSamples", "check_finite", "check_lit", "check_usable",
-           "coarse", "image_samples", "scene_samples"]
+__all__ = ["MIN_PIXELS", "NOTHING_LIT", "PLATEAU_MIN", "Samples", "SceneSamples", "check_finite", "check_lit",
+           "check_usable", "clipped_plateau", "coarse", "image_samples", "scene_samples"]
 
 #: The fewest usable sphere pixels a fit accepts.
 MIN_PIXELS = 10
@@ -194,6 +194,30 @@ def check_lit(inc: Incidence, weight, power, message: str = NOTHING_LIT) -> None
         raise InputError(message)
 
 
+#: The fewest pixels at a channel's maximum that make a clipped plateau (:func:`clipped_plateau`).
+PLATEAU_MIN = 8
+
+
+def clipped_plateau(values, keep) -> np.ndarray:
+    """Where an array of linear radiance ``(N, 3)`` looks clipped: the ``keep`` samples whose
+    value in some channel is exactly that channel's maximum, where at least :data:`PLATEAU_MIN`
+    of them share it and more than twice as many as share the next value below (clipping piles
+    every brighter value onto one; a render or a noisy photograph has no ties at its maximum, and
+    an image quantised to codes fewer at its top code than at the one below)."""
+    out = np.zeros(len(values), bool)
+    for c in range(values.shape[1]):
+        v = values[keep, c]
+        top = v.max() if v.size else 0.0
+        if not top > 0:
+            continue
+        at = keep & (values[:, c] == top)
+        below = v[v < top]
+        n_next = int((below == below.max()).sum()) if below.size else 0
+        if at.sum() >= PLATEAU_MIN and at.sum() > 2 * n_next:
+            out |= at
+    return out
+
+
 def coarse(n: int, target: int = 4096) -> np.ndarray:
     """Every k-th of ``n`` samples, about ``target`` of them: where the profile start looks."""
     return np.arange(0, n, max(1, n // target))
@@ -233,10 +257,16 @@ def _pixels_to_fit(image, scene: Scene, mask, geom):
         raise InputError(f"the sphere covers only {n_sphere} pixel{'s' * (n_sphere != 1)} of the {w}x{h} image, "
                          f"fewer than the {MIN_PIXELS} a fit needs; use a larger image")
     n_clipped = 0
-    if clipped is not None:
+    if clipped is None:         # an array: clipped where a channel piles up at its maximum
+        on_sphere = clipped_plateau(values, keep)
+        if on_sphere.any():
+            warnings.warn(f"{name} has {int(on_sphere.sum())} sphere pixels at exactly its maximum in a channel, "
+                          "as a clipped image has: left out as clipped (pass read_image's Image, whose clipped "
+                          "pixels are known, to decide yourself)", InputWarning, stacklevel=3)
+    else:
         on_sphere = clipped.ravel()[idx]
-        n_clipped = int((keep & on_sphere).sum())
-        keep &= ~on_sphere
+    n_clipped = int((keep & on_sphere).sum())
+    keep &= ~on_sphere
     if n_sphere == 0:
         raise InputError("the sphere covers no pixel of the image; check the scene's sphere and camera")
     weight = keep.astype(np.float32)
