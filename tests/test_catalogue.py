@@ -479,6 +479,17 @@ def dataset_empty_folder(tmp, good):
     return ["fit", tmp / "empty"]
 
 
+
+@case("{tmp}/ball has numbered images (gray.0.exr, ...) but no gray.mask.exr beside them (the CSE 455 layout); "
+      "add the sphere's mask as gray.mask.exr (white on the sphere), or list the images in filenames.txt "
+      "(DiLiGenT), or pass a dataset JSON")
+def cse455_folder_without_its_mask(tmp, good):
+    (tmp / "ball").mkdir()
+    for i in range(2):
+        (tmp / "ball" / f"gray.{i}.exr").write_bytes((good / "gold.exr").read_bytes())
+    (tmp / "ball" / "lights.txt").write_text("2\n0 0 1\n0.5 0.5 0.7\n")
+    return ["fit", tmp / "ball"]
+
 # workflow, geometry, material
 
 @case("unknown model 'foo'; choose one of metallic, specular or auto (datasets: the better of both on "

@@ -202,6 +202,12 @@ def _check_views(views, where):
 def _load_diligent(folder: str, encoding) -> Dataset:
     names_path = os.path.join(folder, "filenames.txt")
     if not os.path.exists(names_path):
+        numbered = sorted(n for n in os.listdir(folder) if re.fullmatch(r"[^.]+\.\d+\.[A-Za-z0-9]+", n))
+        if numbered:            # the CSE 455 layout, its mask missing
+            stem, _, ext = numbered[0].split(".")
+            raise InputError(f"{folder} has numbered images ({numbered[0]}, ...) but no {stem}.mask.{ext} beside "
+                             f"them (the CSE 455 layout); add the sphere's mask as {stem}.mask.{ext} (white on the "
+                             "sphere), or list the images in filenames.txt (DiLiGenT), or pass a dataset JSON")
         raise InputError(f"{folder} has no filenames.txt: not a DiLiGenT folder; add filenames.txt "
                          "(one image per line) or pass a dataset JSON")
     names = read_lines(names_path, "image list")
