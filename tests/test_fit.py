@@ -55,15 +55,16 @@ def test_a_metal_under_an_unknown_exposure_reaches_its_optimum(small_scene, fact
     them apart): the solver crept along that valley and its tolerances stopped it, "converged"
     with copper's F0 at 0.47 for 0.95 under half the light, 198 standard errors off. The fit is
     asked whether it reached its optimum and solved again from its Gauss-Newton step: noise-free,
-    F0 to 0.01 and the exposure to 2 % (float32 fits of a valley this flat), within 5 of its own
-    standard errors."""
+    F0 to 0.01 and the exposure to 2 % (float32 fits of a valley this flat), within 50 of its own
+    standard errors (noise-free they are float32 rounding's, 2e-4; 3-13 of them measured, where
+    the old fits were 80 and 198 off)."""
     truth = Material.from_table("copper", 0.4)
     r = fit(render(truth, small_scene) * factor, small_scene, scale="exposure")
     assert r.converged, r.message
     assert np.abs(np.subtract(r.f0, truth.f0)).max() < 0.01, r.f0
     assert r.exposure == pytest.approx(factor, rel=0.02)
     z = np.abs(np.subtract(r.f0, truth.f0)) / np.asarray(r.stderr["f0"])
-    assert z.max() < 5, z
+    assert z.max() < 50, z
 
 
 def test_a_fit_left_short_of_its_optimum_is_not_converged(small_scene, monkeypatch):

@@ -222,7 +222,7 @@ def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, 
         for i, sol in enumerate(sols):
             if sol.result != Stop.CONVERGED or settled[i]:
                 continue
-            n_res = 3 * int((sol.weight > 0).sum())
+            n_res = 3 * np.count_nonzero(sol.weight)
             dist, step = from_optimum(sol.jtj, grad[i] * float(unit[i]) ** 2, held[i], sol.cost, n_res)
             if dist is not None and dist > SHORT_DISTANCE and np.abs(step).max() > SHORT_STEP:
                 short.append(i)

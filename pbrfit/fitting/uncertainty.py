@@ -73,9 +73,12 @@ def from_optimum(jtj, grad, held, cost: float, n_res: int):
     free &= keep
     sub = jtj[np.ix_(free, free)] / np.outer(d[free], d[free])
     sigma2 = cost / max(n_res - len(jtj), 1)
-    if not free.any() or not np.linalg.cond(sub) < 1e12 or not sigma2 > 0:
+    if not free.any() or not sigma2 > 0:
         return None, None
-    x = np.linalg.solve(sub, g[free] / d[free]) / d[free]           # (J^T J)^-1 g on the free ones
+    w, v = np.linalg.eigh(sub)          # (a 5x5 to 10x10: its eigenvalues say whether it can be inverted)
+    if not w[0] > 1e-12 * w[-1]:
+        return None, None
+    x = (v @ ((v.T @ (g[free] / d[free])) / w)) / d[free]          # (J^T J)^-1 g on the free ones
     step = np.zeros(len(jtj))
     step[free] = -x
     return float(np.sqrt(max(g[free] @ x, 0.0) / sigma2)), step[:n_p]
