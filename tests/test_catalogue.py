@@ -574,6 +574,11 @@ def jsonl_onto_an_image_even_with_force(tmp, good):
     return ["fit", tmp / "a.exr", tmp / "b.exr", "--scene", good / "scene.json", "--jsonl", tmp / "b.exr", "--force"]
 
 
+@case("--json {tmp}/a.exr is an input of this command; write the output to another file")
+def json_onto_a_datasets_image_even_with_force(tmp, good):
+    return [*_dataset(tmp, good)[:2], "--json", tmp / "a.exr", "--force"]
+
+
 @case("--maps {tmp} holds an input of this command ({tmp}/ds.json); replacing it would delete it: write the maps "
       "to another folder")
 def maps_onto_the_datasets_folder_even_with_force(tmp, good):

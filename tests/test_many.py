@@ -163,15 +163,18 @@ def test_resume_after_a_torn_line(tmp_path, capsys, files, cache):
 
 
 
-def test_resume_refuses_a_file_that_is_not_pbrfits(tmp_path, capsys, files):
-    """A complete line (its newline written) that is not a result is not a torn one: the file is
-    not a --jsonl of pbrfit, and --resume leaves it as it is (it had emptied a one-line file)."""
+@pytest.mark.parametrize("text", ["garbage\n", "garbage", '{"results": [1, 2, 3]}'],
+                         ids=["a complete line", "no newline", "JSON, not a result"])
+def test_resume_refuses_a_file_that_is_not_pbrfits(tmp_path, capsys, files, text):
+    """Only the start of a result line, cut short before its newline, is a torn line: any other
+    line that is not a result (a complete one, or JSON of another kind) means the file is not a
+    --jsonl of pbrfit, and --resume leaves it as it is (it had emptied one-line files)."""
     out = tmp_path / "notes.jsonl"
-    out.write_text("garbage\n")
+    out.write_text(text)
     code, _, err = run(capsys, "fit", *files["six"][:2], "--scene", files["scene"], "--jsonl", out, "--resume")
     assert code == 2 and err == (f"pbrfit: error: {out} line 1 is not a pbrfit result line; pass another --jsonl "
                                  "file or --force to start it again\n")
-    assert out.read_text() == "garbage\n"
+    assert out.read_text() == text
 
 # Run as ``python -m pbrfit.cli`` does (runpy, as __main__), each fitted batch slowed by 0.5 s:
 # unslowed, the four fits left after the second line take ~0.1 s and would race the Ctrl-C.

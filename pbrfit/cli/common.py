@@ -8,7 +8,8 @@ import sys
 
 from ..errors import InputError
 
-__all__ = ["EXIT_INPUT", "EXIT_INTERNAL", "EXIT_NOT_CONVERGED", "EXIT_OK", "INPUT_ARGS", "PLOT_EXTS", "check_outputs",
+__all__ = ["DATASET_FILES", "EXIT_INPUT", "EXIT_INTERNAL", "EXIT_NOT_CONVERGED", "EXIT_OK", "INPUT_ARGS", "PLOT_EXTS",
+           "check_outputs",
            "exit_code", "expand_inputs", "fit_one_dataset", "fit_options", "is_dataset", "refuse_inputs"]
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
@@ -17,8 +18,25 @@ EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
 PLOT_EXTS = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
 
 
-#: The arguments that name files a command reads (an output may never replace one, --force or not).
-INPUT_ARGS = ("image", "scene", "mask", "normals", "depth", "result", "from_fits")
+#: The arguments that name files a command reads (an output may never replace one, --force or not),
+#: or a folder of them (a dataset, calibrate-lights' chrome ball).
+INPUT_ARGS = ("image", "scene", "mask", "normals", "depth", "result", "from_fits", "folder")
+#: What a dataset's folder holds that its loaders read: images, text files of lights, masks.
+DATASET_FILES = (".exr", ".hdr", ".png", ".tif", ".tiff", ".tga", ".jpg", ".jpeg", ".txt")
+
+
+def _read_by(source: str, kinds=DATASET_FILES) -> list[str]:
+    """``source`` and, for a dataset (a folder, or a dataset JSON: the folder it lies in), the
+    files of ``kinds`` beside it."""
+    folder = source if os.path.isdir(source) else os.path.dirname(source) if source.lower().endswith(".json") \
+        else None
+    if folder is None:
+        return [source]
+    try:
+        names = os.listdir(folder or ".")
+    except OSError:
+        return [source]
+    return [source] + [os.path.join(folder, n) for n in names if os.path.splitext(n)[1].lower() in kinds]
 
 
 def _same_file(a: str, b: str) -> bool:
@@ -30,12 +48,15 @@ def _same_file(a: str, b: str) -> bool:
 
 def refuse_inputs(args, name: str, path: str, inputs=()) -> None:
     """Refuse the output ``--name path`` where it is one of the files the command reads (its
-    :data:`INPUT_ARGS`, and ``inputs``): --force would replace the input with the output."""
-    sources = list(inputs)
-    for attr in INPUT_ARGS:
-        value = getattr(args, attr, None)
-        sources += [value] if isinstance(value, str) else list(value or ())
-    if any(_same_file(path, source) for source in sources):
+    :data:`INPUT_ARGS`, and ``inputs``; for a dataset, the images and text files of its folder):
+    --force would replace the input with the output."""
+    files = []
+    for attr, values in [(attr, getattr(args, attr, None)) for attr in INPUT_ARGS] + [("image", inputs)]:
+        for source in [values] if isinstance(values, str) else list(values or ()):
+            # a dataset's folder's files too (fit's inputs); calibrate-lights reads its folder's images
+            files += (_read_by(source) if attr == "image" else _read_by(source, DATASET_FILES[:-1]) if attr == "folder"
+                      else [source])
+    if any(_same_file(path, f) for f in files):
         raise InputError(f"--{name.replace('_', '-')} {path} is an input of this command; write the output to "
                          "another file")
 

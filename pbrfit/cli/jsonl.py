@@ -21,7 +21,7 @@ from ..result import FitFailure, Status
 from ..scene import load_scene
 from .common import EXIT_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, fit_one_dataset, fit_options, is_dataset, refuse_inputs
 
-__all__ = ["Progress", "ResultLog", "fit_many", "read_jsonl"]
+__all__ = ["LINE_START", "Progress", "ResultLog", "fit_many", "read_jsonl"]
 
 
 def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
@@ -43,7 +43,9 @@ def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
             record = json.loads(line)
             name = record["input"]
         except (ValueError, KeyError, TypeError):
-            if i == len(lines) - 1:          # the last line, cut short before its newline: fitted again
+            # the last line, cut short before its newline (the start of a result line that does not
+            # parse): fitted again; anything else is not pbrfit's
+            if i == len(lines) - 1 and _torn(line):
                 break
             raise InputError(f"{path} line {i + 1} is not a pbrfit result line; pass another --jsonl file "
                              "or --force to start it again") from None
@@ -53,6 +55,21 @@ def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
         done.add(name)
         kept.append(line)
     return kept, done, retried
+
+
+#: How every result line starts (:meth:`ResultLog.write`).
+LINE_START = '{"input": '
+
+
+def _torn(line: str) -> bool:
+    """Whether ``line`` is a result line cut short: its start is a line's start, and it does not parse."""
+    if not (line.startswith(LINE_START) or LINE_START.startswith(line)):
+        return False
+    try:
+        json.loads(line)
+    except ValueError:
+        return True
+    return False
 
 
 class ResultLog:

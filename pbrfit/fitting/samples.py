@@ -194,16 +194,19 @@ def check_lit(inc: Incidence, weight, power, message: str = NOTHING_LIT) -> None
         raise InputError(message)
 
 
-#: The fewest pixels at a channel's maximum that make a clipped plateau (:func:`clipped_plateau`).
-PLATEAU_MIN = 8
+#: The fewest pixels at a channel's maximum that make a clipped plateau (:func:`clipped_plateau`):
+#: more than a render's ties (the sphere's pixels have the grid's eight-fold symmetry, so a render
+#: under symmetric lights has its maximum at 8 pixels, each at exactly the same value).
+PLATEAU_MIN = 20
 
 
 def clipped_plateau(values, keep) -> np.ndarray:
     """Where an array of linear radiance ``(N, 3)`` looks clipped: the ``keep`` samples whose
     value in some channel is exactly that channel's maximum, where at least :data:`PLATEAU_MIN`
     of them share it and more than twice as many as share the next value below (clipping piles
-    every brighter value onto one; a render or a noisy photograph has no ties at its maximum, and
-    an image quantised to codes fewer at its top code than at the one below)."""
+    every brighter value onto one; a render has at most its symmetry's ties there, a noisy
+    photograph none, and an image quantised to codes fewer at its top code than at the one
+    below)."""
     out = np.zeros(len(values), bool)
     for c in range(values.shape[1]):
         v = values[keep, c]
