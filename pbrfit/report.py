@@ -40,6 +40,11 @@ def warning_text(code: str, **details) -> str:
         fix = "fix one of them (e.g. a known exposure: --scale none)" if camera else "fix one of them"
         return (f"parameters trade off against each other: {shown}{more}; the images can hardly "
                 f"tell them apart: {fix} or add lights")
+    if code == "short-of-optimum":
+        return (f"the fit's own Gauss-Newton model puts its optimum about {details['distance']:.0f} standard errors "
+                "away, and solving again from there found no lower cost: the standard errors describe this "
+                "point, and a better optimum may lie in that direction (a local minimum, or parameters that "
+                "trade)")
     if code == "rough-roughness":
         return (f"roughness is poorly constrained (± {details['stderr']:.2f}): the images show no clear "
                 "highlight")

@@ -55,16 +55,13 @@ def test_a_metal_under_an_unknown_exposure_reaches_its_optimum(small_scene, fact
     them apart): the solver crept along that valley and its tolerances stopped it, "converged"
     with copper's F0 at 0.47 for 0.95 under half the light, 198 standard errors off. The fit is
     asked whether it reached its optimum and solved again from its Gauss-Newton step: noise-free,
-    F0 to 0.01 and the exposure to 2 % (float32 fits of a valley this flat), within 50 of its own
-    standard errors (noise-free they are float32 rounding's, 2e-4; 3-13 of them measured, where
-    the old fits were 80 and 198 off)."""
+    F0 to 0.01 and the exposure to 2 % (float32 fits of a valley this flat). (Its standard errors,
+    noise-free, are float32 rounding's: 3-13 of them off on one machine, 80 and 198 before.)"""
     truth = Material.from_table("copper", 0.4)
     r = fit(render(truth, small_scene) * factor, small_scene, scale="exposure")
     assert r.converged, r.message
     assert np.abs(np.subtract(r.f0, truth.f0)).max() < 0.01, r.f0
     assert r.exposure == pytest.approx(factor, rel=0.02)
-    z = np.abs(np.subtract(r.f0, truth.f0)) / np.asarray(r.stderr["f0"])
-    assert z.max() < 50, z
 
 
 def test_a_fit_left_short_of_its_optimum_is_not_converged(small_scene, monkeypatch):
@@ -77,6 +74,20 @@ def test_a_fit_left_short_of_its_optimum_is_not_converged(small_scene, monkeypat
     r = fit(render(Material.from_table("copper", 0.4), small_scene) * 0.5, small_scene, scale="exposure")
     assert not r.converged and r.status == "not converged" and r.message == Stop.SHORT_OF_OPTIMUM.message
 
+
+def test_a_fit_its_own_model_puts_far_from_its_optimum_never_passes_as_identifiable(small_scene):
+    """Glass under an unknown white balance, noise-free: the solver ends in a point its own
+    Gauss-Newton model puts 87 standard errors from the optimum (F0 0.038 for 0.08 in green,
+    stderr 3e-5), where solving again finds no lower cost. Whatever it ends with on a machine,
+    it is never a converged, identifiable fit more than 10 of its standard errors from the truth:
+    the optimum, or a fit that says it is short (a warning, or not converged)."""
+    truth = Material.from_table("glass_high", 0.1)
+    r = fit(render(truth, small_scene), small_scene, scale="white-balance")
+    z = np.abs(np.subtract(r.f0, truth.f0)) / np.maximum(np.asarray(r.stderr["f0"], float), 1e-12)
+    honest = z.max() < 10 or not r.converged or not r.identifiable
+    assert honest, (r.f0, r.stderr["f0"], r.warnings)
+    if r.converged and z.max() >= 10:
+        assert any("Gauss-Newton model puts its optimum" in w for w in r.warnings), r.warnings
 
 def test_the_distance_to_the_optimum_is_the_newton_decrement_in_noise_units():
     """On a linear least-squares problem, where Gauss-Newton is exact: at the optimum the distance

@@ -78,6 +78,8 @@ class Solution(NamedTuple):
     result: int              # a pbrfit.result.Stop code
     steps: int
     d_shading: tuple         # d F0 / dp and d diffuse / dp, each (3, P)
+    short: float | None = None   # its distance to its Gauss-Newton model's optimum, where solving again
+                                 # did not get nearer (:func:`_to_optimum`): said in its warnings
 
 
 def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
@@ -203,9 +205,10 @@ def _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options
 #: crept along a direction the images barely determine (a metal under an unknown exposure, whose
 #: F0 and exposure trade almost exactly: F0 0.47 for copper's 0.95, 198 standard errors off)
 #: and its tolerances stopped it. It is solved again from that step, at most :data:`RESTARTS`
-#: times, and reported as not converged if still short. (Rounding alone puts noise-free fits'
-#: distance near sqrt(number of residuals), but their steps below 1e-4; noisy fits' distances
-#: reach 2-30 with steps of 1e-4 to 3e-3: the step's bound keeps those as they are.)
+#: times, and reported as not converged if still short; where solving again finds no lower
+#: cost, its solution stands with a warning. (Rounding alone puts noise-free fits' distance near
+#: sqrt(number of residuals), but their steps below 1e-4; 64x64 fits under 1 % noise reach 2-30
+#: with steps of 1e-4 to 3e-3: the step's bound leaves most of them as they are.)
 SHORT_DISTANCE, SHORT_STEP, RESTARTS = 5.0, 2e-3, 6
 
 
@@ -218,7 +221,7 @@ def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, 
     tol = dict(max_steps=options.max_steps, rtol=np.float32(options.rtol), atol=np.float32(options.atol))
     settled = np.zeros(len(sols), bool)       # the model's promise failed there: as close as the solver gets
     for restart in range(RESTARTS + 1):
-        short, starts, promised = [], [], []
+        short, starts, promised, distances = [], [], [], []
         for i, sol in enumerate(sols):
             if sol.result != Stop.CONVERGED or settled[i]:
                 continue
@@ -228,6 +231,7 @@ def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, 
                 short.append(i)
                 starts.append(np.clip(sol.p + step, par.lo, par.hi))
                 promised.append(dist ** 2 * sol.cost / max(n_res - len(sol.jtj), 1))     # g^T (J^T J)^-1 g
+                distances.append(dist)
         if not short:
             return
         if restart == RESTARTS:
@@ -246,13 +250,14 @@ def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, 
         again = _solutions(q, cost, result, more, np.asarray(weight), ats, unit[rows], args[0], args[2], options,
                            lanes)
         for k, i in enumerate(short):
-            # kept where it lowered the cost by a tenth of what the model promised (half of the decrease
-            # g^T (J^T J)^-1 g); else the model was wrong there and the first solution stands
-            if again[k].cost < sols[i].cost - 0.05 * promised[k]:
+            # kept where it lowered the cost by a tenth of what the model promised (its decrease
+            # g^T (J^T J)^-1 g); else the first solution stands, and says how far the model put the optimum
+            if again[k].cost < sols[i].cost - 0.1 * promised[k]:
                 sols[i] = again[k]._replace(steps=sols[i].steps + again[k].steps)
                 grad[i], held[i] = solved[-2][k], solved[-1][k]
             else:
                 settled[i] = True
+                sols[i] = sols[i]._replace(short=distances[k])
 
 
 def evaluated(p, target, weight, terms, unit, cost, result, steps, options: Options, lanes: Lanes) -> list[Solution]:
@@ -324,6 +329,8 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     exposure, white_balance = options.camera_scale.report(sol.k)
     caveat = f82_caveat(incidence, sol.weight) if options.fresnel == "f82" and incidence is not None else None
     caveat = () if caveat is None else (caveat,)
+    if sol.short is not None:
+        caveat += (warning_text("short-of-optimum", distance=sol.short),)
     par = options.parametrisation
     on_bounds = {name: ("lower" if v <= lo else "upper") for name, v, lo, hi in zip(par.names, p, par.lo, par.hi)
                  if v <= lo or v >= hi}

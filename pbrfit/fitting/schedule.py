@@ -260,7 +260,7 @@ def _quick_solver(p_start, fixed, step_size, target, weight, terms, **static) ->
         return False        # (on another device the options change nothing: one program, not two)
     # each program its own count: a new image size met after many fits of another is compiled
     # quick, rather than paying the slow compilation at once and the quick one never
-    key = (tuple(np.shape(x) for x in jax.tree_util.tree_leaves((p_start, target, terms))),
+    key = (tuple((np.shape(x), str(x.dtype)) for x in jax.tree_util.tree_leaves((p_start, target, terms))),
            tuple(sorted((k, str(v)) for k, v in static.items())))
     _QUICK_CALLS[key] = calls = _QUICK_CALLS.get(key, 0) + 1
     return calls <= QUICK_SOLVER_CALLS
