@@ -208,15 +208,18 @@ def clipped_plateau(values, keep) -> np.ndarray:
     photograph none, and an image quantised to codes fewer at its top code than at the one
     below)."""
     out = np.zeros(len(values), bool)
+    every = keep.all()
     for c in range(values.shape[1]):
-        v = values[keep, c]
-        top = v.max() if v.size else 0.0
-        if not top > 0:
+        # channel by channel (NumPy's reductions over the first axis of (N, 3) took 20x longer):
+        # two passes over a channel without a plateau, 0.15 ms of a 256x256 fit's three
+        col = values[:, c] if every else values[keep, c]
+        top = col.max() if col.size else 0.0
+        if not top > 0 or np.count_nonzero(col == top) < PLATEAU_MIN:
             continue
+        below = col[col < top]
+        n_next = int(np.count_nonzero(below == below.max())) if below.size else 0
         at = keep & (values[:, c] == top)
-        below = v[v < top]
-        n_next = int((below == below.max()).sum()) if below.size else 0
-        if at.sum() >= PLATEAU_MIN and at.sum() > 2 * n_next:
+        if at.sum() > 2 * n_next:
             out |= at
     return out
 
