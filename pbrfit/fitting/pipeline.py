@@ -215,7 +215,8 @@ SHORT_DISTANCE, SHORT_STEP, RESTARTS = 5.0, 2e-3, 6
 def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, lanes: Lanes, at_solution):
     """Solve again, from its Gauss-Newton step, each least-squares fit of ``sols`` that stopped
     short of its optimum (see :data:`SHORT_DISTANCE`), in place; one still short after
-    :data:`RESTARTS` is marked :attr:`~pbrfit.result.Stop.SHORT_OF_OPTIMUM`."""
+    :data:`RESTARTS` is marked :attr:`~pbrfit.result.Stop.SHORT_OF_OPTIMUM`, one where solving
+    again found no lower cost keeps its solution with its distance in :attr:`Solution.short`."""
     par = options.parametrisation
     opts = dict(model=options.layout, geometry=options.geometry, scale=options.scale)
     tol = dict(max_steps=options.max_steps, rtol=np.float32(options.rtol), atol=np.float32(options.atol))
