@@ -64,6 +64,24 @@ def test_a_metal_under_an_unknown_exposure_reaches_its_optimum(small_scene, fact
     assert r.exposure == pytest.approx(factor, rel=0.02)
 
 
+def test_a_batch_solves_again_only_the_fits_short_of_their_optimum(small_scene):
+    """In fit_batch the fits short of their optimum (metals under an unknown exposure) are solved
+    again in the batch's own lanes, beside fits that were not: each comes back as its single fit
+    does (to 2e-3: the lanes are another program than a single fit's, rounded differently, and
+    where the valley is this flat rounding moves where along it a solver stops: 7.5e-4 for the
+    copper here, 0.48 when it was not solved again) and F0 to 0.01 of the truth."""
+    from pbrfit import fit_batch
+    materials = [Material.from_table("copper", 0.4), Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.4),
+                 Material.from_table("gold", 0.3)]
+    images = [render(m, small_scene) * f for m, f in zip(materials, (0.5, 1.0, 2.0))]
+    batch = fit_batch(images, small_scene, scale="exposure")
+    for m, image, b in zip(materials, images, batch):
+        one = fit(image, small_scene, scale="exposure")
+        assert b.converged and one.converged
+        np.testing.assert_allclose(b.f0, one.f0, atol=2e-3)
+        assert b.exposure == pytest.approx(one.exposure, rel=5e-3)
+        assert np.abs(np.subtract(b.f0, m.f0)).max() < 0.01, (b.f0, m.f0)
+
 def test_a_fit_left_short_of_its_optimum_is_not_converged(small_scene, monkeypatch):
     """Where solving again is not allowed (or does not get there), a fit short of its optimum is
     reported as not converged, saying why, never as converged with errors that are not its
