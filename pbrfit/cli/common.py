@@ -9,8 +9,8 @@ import sys
 from ..errors import InputError
 
 __all__ = ["DATASET_FILES", "EXIT_INPUT", "EXIT_INTERNAL", "EXIT_NOT_CONVERGED", "EXIT_OK", "INPUT_ARGS", "PLOT_EXTS",
-           "check_outputs",
-           "exit_code", "expand_inputs", "fit_one_dataset", "fit_options", "is_dataset", "refuse_inputs"]
+           "check_outputs", "exit_code", "expand_inputs", "fit_one_dataset", "fit_options", "is_dataset",
+           "refuse_inputs"]
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
 
