@@ -176,28 +176,32 @@ def test_resume_refuses_a_file_that_is_not_pbrfits(tmp_path, capsys, files, text
                                  "file or --force to start it again\n")
     assert out.read_text() == text
 
-# Run as ``python -m pbrfit.cli`` does (runpy, as __main__), each fitted batch slowed by 0.5 s:
-# unslowed, the four fits left after the second line take ~0.1 s and would race the Ctrl-C.
-_SLOW_CLI = textwrap.dedent("""\
+# Run as ``python -m pbrfit.cli`` does (runpy, as __main__), held after its first batches until the
+# Ctrl-C comes: unheld, the four fits left after the second line take ~0.1 s and would race it (a
+# sleep after each batch, as before, raced it on a slow machine instead).
+_HELD_CLI = textwrap.dedent("""\
     import importlib, runpy, signal, sys, time
     # Ctrl-C raises KeyboardInterrupt even when the tests run as a background job (a shell
     # starts those with SIGINT ignored, and children inherit that)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     import pbrfit.fitting as fit
-    real = fit.fit_batch
-    def slow(*args, **kwargs):
+    real, done, hold = fit.fit_batch, [0], int(sys.argv[1])
+    def held(*args, **kwargs):
         results = real(*args, **kwargs)
-        time.sleep(0.5)
+        done[0] += 1
+        while done[0] > hold:       # its lines written, it waits for the Ctrl-C: no race with a clock
+            time.sleep(0.01)
         return results
-    fit.fit_batch = slow
-    sys.argv = ["pbrfit", *sys.argv[1:]]
+    fit.fit_batch = held
+    sys.argv = ["pbrfit", *sys.argv[2:]]
     runpy.run_module("pbrfit.cli", run_name="__main__", alter_sys=True)
 """)
 
 
-def _slow_run(argv, env, batch):
-    """``pbrfit`` in its own process, slowed after each batch so that it can be interrupted."""
-    return subprocess.Popen([sys.executable, "-c", _SLOW_CLI, *argv, "--batch", str(batch)], env=env,
+def _held_run(argv, env, batch, hold):
+    """``pbrfit`` in its own process, held after its first ``hold`` batches (their lines written,
+    before it returns the next batch's) until it is interrupted."""
+    return subprocess.Popen([sys.executable, "-c", _HELD_CLI, str(hold), *argv, "--batch", str(batch)], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -214,7 +218,7 @@ def test_ctrl_c_keeps_finished_lines_and_resume_completes(tmp_path, capsys, file
     six, out = files["six"], tmp_path / "results.jsonl"
     env = {**os.environ, "PBRFIT_CACHE_DIR": str(tmp_path / "jax-cache")}
     argv = ["fit", *six, "--scene", files["scene"], "--jsonl", str(out)]
-    proc = _slow_run(argv, env, batch=1)
+    proc = _held_run(argv, env, batch=1, hold=2)
     try:
         _wait_for_lines(proc, out, 2)
         proc.send_signal(signal.SIGINT)
@@ -372,7 +376,7 @@ def test_stress_two_processes_200_inputs_interrupted_and_resumed(tmp_path, capsy
     out = tmp_path / "results.jsonl"
     env = {**os.environ, "PBRFIT_CACHE_DIR": str(tmp_path / "jax-cache")}
     argv = ["fit", *truth, "--scene", str(tmp_path / "scene.json"), "--jsonl", str(out)]
-    first = _slow_run(argv, env, batch=8)
+    first = _held_run(argv, env, batch=8, hold=2)
     try:
         _wait_for_lines(first, out, 16)
         second = subprocess.run([sys.executable, "-m", "pbrfit.cli", *argv, "--resume"], env=env,
