@@ -179,7 +179,7 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     ats = solved[4] if at_solution else [None] * n
     sols = _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options, lanes)
     if options.loss == "linear":
-        _to_optimum(sols, grad, held, target, valid, terms, unit, options, lanes, at_solution)
+        _to_optimum(sols, grad, held, target, valid, terms, unit, options, lanes, at_solution, opts, tol)
     return sols
 
 
@@ -212,14 +212,14 @@ def _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options
 SHORT_DISTANCE, SHORT_STEP, RESTARTS = 5.0, 2e-3, 6
 
 
-def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, lanes: Lanes, at_solution):
+def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, lanes: Lanes, at_solution, opts,
+                tol):
     """Solve again, from its Gauss-Newton step, each least-squares fit of ``sols`` that stopped
     short of its optimum (see :data:`SHORT_DISTANCE`), in place; one still short after
     :data:`RESTARTS` is marked :attr:`~pbrfit.result.Stop.SHORT_OF_OPTIMUM`, one where solving
-    again found no lower cost keeps its solution with its distance in :attr:`Solution.short`."""
+    again found no lower cost keeps its solution with its distance in :attr:`Solution.short`
+    (``opts`` and ``tol``: the solver's options, as :func:`solve_batch` gave them)."""
     par = options.parametrisation
-    opts = dict(model=options.layout, geometry=options.geometry, scale=options.scale)
-    tol = dict(max_steps=options.max_steps, rtol=np.float32(options.rtol), atol=np.float32(options.atol))
     settled = np.zeros(len(sols), bool)       # the model's promise failed there: as close as the solver gets
     for restart in range(RESTARTS + 1):
         short, starts, promised, distances = [], [], [], []
@@ -247,8 +247,7 @@ def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, 
                                gradients=True, **opts, **tol)
         q, cost, result, more = solved[:4]
         ats = solved[4] if at_solution else [None] * len(rows)
-        weight = take_rows(rows, valid)[0]
-        again = _solutions(q, cost, result, more, np.asarray(weight), ats, unit[rows], args[0], args[2], options,
+        again = _solutions(q, cost, result, more, np.asarray(args[1]), ats, unit[rows], args[0], args[2], options,
                            lanes)
         for k, i in enumerate(short):
             # kept where it lowered the cost by a tenth of what the model promised (its decrease
