@@ -42,10 +42,10 @@ def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
         try:
             record = json.loads(line)
             name = record["input"]
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError) as e:
             # the last line, cut short before its newline (the start of a result line that does not
             # parse): fitted again; anything else is not pbrfit's
-            if i == len(lines) - 1 and _torn(line):
+            if i == len(lines) - 1 and isinstance(e, ValueError) and _starts_a_result(line):
                 break
             raise InputError(f"{path} line {i + 1} is not a pbrfit result line; pass another --jsonl file "
                              "or --force to start it again") from None
@@ -61,15 +61,9 @@ def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
 LINE_START = '{"input": '
 
 
-def _torn(line: str) -> bool:
-    """Whether ``line`` is a result line cut short: its start is a line's start, and it does not parse."""
-    if not (line.startswith(LINE_START) or LINE_START.startswith(line)):
-        return False
-    try:
-        json.loads(line)
-    except ValueError:
-        return True
-    return False
+def _starts_a_result(line: str) -> bool:
+    """Whether ``line`` starts as every result line does (or is a shorter start of one)."""
+    return line.startswith(LINE_START) or LINE_START.startswith(line)
 
 
 class ResultLog:
