@@ -2,6 +2,7 @@
 nor imports its libraries (it loads XLA's compiled executables), and gives the answer a traced
 one gives."""
 
+import contextlib
 import json
 import os
 import shutil
@@ -283,6 +284,22 @@ def test_a_processs_first_fit_compiles_three_programs_and_its_second_none():
     assert compiled == ["jit(shading_terms_samples_last)", "jit(run)", "jit(run)"]
 
 
+
+@contextlib.contextmanager
+def compiled_programs():
+    """The names of the programs XLA compiles in the ``with`` block, in order (JAX's monitoring)."""
+    import jax
+    names = []
+
+    def listen(event, seconds, **kw):
+        if event.endswith("backend_compile_duration"):
+            names.append(kw.get("fun_name"))
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        yield names
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+
 def test_a_small_fits_quick_solver_is_compiled_for_speed_once_it_has_run_often(small_scene, monkeypatch):
     """A single fit of a few samples, its programs not kept, compiles its solver quick (XLA's
     elemental emitters: a first fit 0.3-0.5 s shorter, each 2-4 ms longer); after
@@ -290,8 +307,6 @@ def test_a_small_fits_quick_solver_is_compiled_for_speed_once_it_has_run_often(s
     next fit). The two programs round differently, and that is all: the same material to 1e-5
     (the solver's tolerances are 1e-4 of the cost), the same standard errors to 1e-3 of each,
     as many steps. (A step limit of its own, so that no other test has compiled these programs.)"""
-    import jax
-
     from pbrfit import aot
     from pbrfit.fitting import schedule
 
@@ -302,13 +317,7 @@ def test_a_small_fits_quick_solver_is_compiled_for_speed_once_it_has_run_often(s
     def fitted():
         return fit(noisy, small_scene, max_steps=97)
     quick = fitted()
-    compiled = []
-
-    def listen(event, seconds, **kw):
-        if event.endswith("backend_compile_duration"):
-            compiled.append(kw.get("fun_name"))
-    jax.monitoring.register_event_duration_secs_listener(listen)
-    try:
+    with compiled_programs() as compiled:
         fitted()
         assert compiled == []                           # the quick program, run again
         monkeypatch.setattr(schedule, "QUICK_SOLVER_CALLS", 0)         # it has run often enough
@@ -316,8 +325,6 @@ def test_a_small_fits_quick_solver_is_compiled_for_speed_once_it_has_run_often(s
         assert compiled == ["jit(run)"]                 # the solver, compiled for speed
         fitted()
         assert compiled == ["jit(run)"]
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listen)
     for name in ("albedo", "metallic", "roughness"):
         assert np.allclose(getattr(quick.material, name), getattr(full.material, name), atol=1e-5), name
     assert quick.iterations == full.iterations
@@ -331,8 +338,6 @@ def test_each_quick_solver_program_counts_its_own_calls(monkeypatch):
     quick at its first fit and for speed once it has run often, as the first size was (before,
     the first size's calls used up the second's, which compiled slowly at once). (Step limits of
     their own, so that no other test has compiled these programs.)"""
-    import jax
-
     from pbrfit import aot
     from pbrfit.fitting import schedule
 
@@ -341,18 +346,10 @@ def test_each_quick_solver_program_counts_its_own_calls(monkeypatch):
     small, other = default_scene(40), default_scene(56)
     fit(render(material, small), small, max_steps=95)       # the first size, quick (its solver called)
     image = render(material, other)
-    compiled = []
-
-    def listen(event, seconds, **kw):
-        if event.endswith("backend_compile_duration"):
-            compiled.append(kw.get("fun_name"))
-    jax.monitoring.register_event_duration_secs_listener(listen)
-    try:
+    with compiled_programs() as compiled:
         monkeypatch.setattr(schedule, "QUICK_SOLVER_CALLS", 1)      # the first size has run as often as this
         for _ in range(5):
             fit(image, other, max_steps=95)
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listen)
     # the second size's start, its quick solver and (its own calls past the limit) its solver
     # compiled for speed, once each, whichever of its fits (active-set rounds) each came in
     assert compiled.count("jit(shading_terms_samples_last)") == 1
