@@ -27,6 +27,19 @@ def _one_solver_program(monkeypatch):
     monkeypatch.setattr(schedule, "QUICK_SOLVER_CALLS", 10 ** 9)
 
 
+@pytest.fixture(autouse=True)
+def _programs_kept_as_found():
+    """A command line run in a test keeps its programs (pbrfit.aot.enable) for the rest of the
+    process: after such a test they are given up again, so that the next test traces and compiles
+    as an API user's process does (a fit of a new image size had compiled a program after
+    test_many's runs, and only then)."""
+    from pbrfit import aot
+    was = aot.enabled()
+    yield
+    if aot.enabled() and not was:
+        aot.disable()
+
+
 @pytest.fixture(scope="session")
 def shared_data():
     if not SHARED_DATA.is_dir():
