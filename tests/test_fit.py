@@ -82,6 +82,17 @@ def test_a_batch_solves_again_only_the_fits_short_of_their_optimum(small_scene):
         assert b.exposure == pytest.approx(one.exposure, rel=5e-3)
         assert np.abs(np.subtract(b.f0, m.f0)).max() < 0.01, (b.f0, m.f0)
 
+def test_a_noisy_fit_stops_at_its_optimum_without_shrinking_its_region_on_rounding(small_scene):
+    """Gold under 1 % noise, ten seeds. At the optimum a trial step's loss differs from the
+    point's by the float32 render's rounding alone, which grows with the residuals (up to ~7 eps
+    |r| max|render| was measured); counted as rounding (lm.LOSS_ROUNDING), every fit stops within
+    12 steps. With only the floor of a noise-free image, three took 14-22 steps: trials rejected
+    on rounding shrank the trust region until its step was 0, at the same point."""
+    clean = render(Material.from_table("gold", 0.35), small_scene)
+    steps = [fit(add_noise(clean, 0.01, seed), small_scene).iterations for seed in range(10)]
+    assert max(steps) <= 12, steps
+
+
 def test_a_fit_left_short_of_its_optimum_is_not_converged(small_scene, monkeypatch):
     """Where solving again is not allowed (or does not get there), a fit short of its optimum is
     reported as not converged, saying why, never as converged with errors that are not its

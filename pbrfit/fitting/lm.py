@@ -24,6 +24,13 @@ __all__ = ["LOSS_FLOOR", "import_solver_ahead", "levenberg_marquardt"]
 #: highlight 100x the mean carries ~1e-5 of rounding, so two evaluations of the same optimum
 #: can differ by this much.
 LOSS_FLOOR = 1e-9
+#: The rest of the loss's rounding, which grows with the residuals: each float32 render is off
+#: by some eps of its value, and the loss ``0.5 |r|^2`` by their sum with the residuals, of order
+#: ``eps |r| max|render|``. At the optimum of gold under 1 % noise, moving the parameters by one
+#: float32 step moved the loss by up to 1.7 (256x256) and 7.3 (128x128) of those; the floor
+#: takes LOSS_ROUNDING of them. Below it, the trust region shrank 13 times at the optimum, each
+#: trial rejected by rounding alone, before it stopped at the same point (23 steps where 10 do).
+LOSS_ROUNDING = 16.0
 
 
 def import_solver_ahead() -> None:
@@ -74,7 +81,8 @@ def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, mod
     precision = (np.finfo(target.dtype).eps / np.finfo(np.float32).eps) ** 2
     value, result, hit_limit, steps, size, final = solver.least_squares(
         fn, p_start, (p_start, fixed, args), rtol=rtol, atol=atol, floor=LOSS_FLOOR * precision * target.size,
-        step_size=step_size, max_steps=max_steps, jac=jac, descent=descent, normal=normal)
+        step_size=step_size, max_steps=max_steps, jac=jac, descent=descent, normal=normal,
+        rounding=LOSS_ROUNDING * np.finfo(target.dtype).eps * jnp.max(jnp.abs(weight * target)))
     p = jnp.where(fixed, p_start, value)
     if final is not None:   # the cost, gradient, J^T J and residuals of the solution, from its normal equations
         cost, grad, jtj, r = final

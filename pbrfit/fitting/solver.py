@@ -104,8 +104,15 @@ class FloorTrustRegion(optx.ClassicalTrustRegion):
     shrinks the region many times before a step is small enough to pass."""
 
     floor: float = 0.0
+    #: The rounding of the loss ``0.5 |r|^2`` that grows with the residuals, per unit of ``|r|``
+    #: (:meth:`rounding_of`): a noisy image's.
+    rounding: Any = 0.0
     #: The region's starting size: 1 for a new fit, the last one when a fit continues.
     step_size0: Any = 1.0
+
+    def rounding_of(self, loss):
+        """The rounding noise of a loss ``0.5 |r|^2``: ``floor + rounding |r|``."""
+        return self.floor + self.rounding * jnp.sqrt(2 * jnp.maximum(loss, 0))
 
     def init(self, y, f_info_struct):
         state = super().init(y, f_info_struct)
@@ -114,7 +121,7 @@ class FloorTrustRegion(optx.ClassicalTrustRegion):
     def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
         step_size, accept, result, new_state = super().step(first_step, y, y_eval, f_info,
                                                             f_eval_info, state)
-        within = f_eval_info.as_min() - f_info.as_min() <= self.floor
+        within = f_eval_info.as_min() - f_info.as_min() <= self.rounding_of(f_info.as_min())
         return (jnp.where(within & ~accept, state.step_size, step_size), accept | within, result,
                 jax.tree_util.tree_map(lambda a, b: jnp.where(within & ~accept, a, b), state, new_state))
 
@@ -137,9 +144,9 @@ class LevenbergMarquardt(optx.LevenbergMarquardt):
         y_new, new_state, aux = super().step(fn, y, args, options, state, tags)
         accepted = new_state.num_accepted_steps > state.num_accepted_steps
         moved = within_tolerance(self, y_new - y, y_new)
-        loss_change = 0.5 * jnp.abs(jnp.sum(jnp.square(new_state.f_info.residual))
-                                    - jnp.sum(jnp.square(state.f_info.residual)))
-        at_floor = accepted & ~state.first_step & moved & (loss_change <= self.search.floor)
+        loss = 0.5 * jnp.sum(jnp.square(new_state.f_info.residual))
+        loss_change = jnp.abs(loss - 0.5 * jnp.sum(jnp.square(state.f_info.residual)))
+        at_floor = accepted & ~state.first_step & moved & (loss_change <= self.search.rounding_of(loss))
         return y_new, eqx.tree_at(lambda s: s.terminate, new_state, new_state.terminate | at_floor), aux
 
 
@@ -230,7 +237,7 @@ class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         descent_eval = self.descent.query(state.y_eval, info, state.descent_state)
         # optimistix's Cauchy test (both moved by less than the tolerances), or the rounding floor
         moved = within_tolerance(self, state.y_eval - y, state.y_eval)
-        at_floor = ~state.first_step & (jnp.abs(loss_eval - state.loss) <= self.search.floor)
+        at_floor = ~state.first_step & (jnp.abs(loss_eval - state.loss) <= self.search.rounding_of(state.loss))
         stop = moved & (within_tolerance(self, r_eval - state.residual, r_eval) | at_floor)
         y, loss, residual, full_hessian, full_grad, descent_state, terminate = jax.lax.cond(
             accept, lambda _: (state.y_eval, loss_eval, r_eval, full_hessian, full_grad, descent_eval, stop),
@@ -260,7 +267,7 @@ DESCENTS = ("normal", "qr-once", "lineax-qr")
 
 
 def least_squares(fn, y0, args, *, rtol, atol, floor, step_size, max_steps, jac="fwd", descent="normal",
-                  normal=None):
+                  normal=None, rounding=0.0):
     """Minimise ``0.5 * sum(fn(y, args)**2)`` from ``y0`` with a trust region of ``step_size``
     and one of :data:`DESCENTS`: ``"normal"`` (:class:`NormalLevenbergMarquardt`, given its
     ``normal`` equations), else optimistix's Gauss-Newton steps with the Jacobian by forward
@@ -268,7 +275,7 @@ def least_squares(fn, y0, args, *, rtol, atol, floor, step_size, max_steps, jac=
     result code, whether the step limit stopped it, the number of steps, the trust region's
     last size (to continue from) and, for ``"normal"``, the cost, the full gradient, the full
     ``J^T J`` and the residuals at the solution (None otherwise)."""
-    search = FloorTrustRegion(floor=floor, step_size0=step_size)
+    search = FloorTrustRegion(floor=floor, rounding=rounding, step_size0=step_size)
     if descent == "normal":
         solver = NormalLevenbergMarquardt(rtol=rtol, atol=atol, normal=normal, search=search)
         sol = optx.least_squares(fn, solver, y0, args=args, max_steps=max_steps, throw=False)
