@@ -49,8 +49,9 @@ def test_identifiability(tmp_path):
     data = files(out, "landscape.png", "errorbars.png", "lights.png", "errorbars.csv", "lights.csv")
     ratio = data["errorbar_ratio"]
     assert all(math.isfinite(v) for v in ratio.values())
-    # with the noise the Gauss-Newton covariance assumes, the error bars tell the truth
-    assert 0.3 < ratio["additive"] < 3, ratio
+    # the error bars tell the truth with noise of one size everywhere, and with noise that grows
+    # with the signal (the sandwich covariance; the Gauss-Newton one's ratio was about 4 there)
+    assert 0.3 < ratio["additive"] < 3 and 0.3 < ratio["relative"] < 3, ratio
     # with relative noise the linearised (sandwich) spread still does, parameter by parameter
     for row in data["errorbars"]:
         if not row["at_bound"]:

@@ -166,9 +166,13 @@ def test_a_dense_fits_standard_errors_are_those_of_float64_products(material, sc
     from pbrfit.fitting import pipeline
     from pbrfit.fitting.options import Options
     from pbrfit.fitting.samples import coarse, image_samples
+    from pbrfit.synthetic import add_noise
 
     scene = pbrfit.default_scene(320)
-    s = image_samples(pbrfit.render(pbrfit.Material.from_table(*material), scene), scene)
+    # noisy: the sandwich weighs each sample by its squared residual, which must be the noise's
+    # (the same in both programs), not float32 rounding (which two programs may round differently)
+    s = image_samples(add_noise(np.asarray(pbrfit.render(pbrfit.Material.from_table(*material), scene)), 0.01, 0),
+                      scene)
     assert len(s.target) > pipeline.GRAM_WHOLE
     options = Options("metallic", scale=scale)
 

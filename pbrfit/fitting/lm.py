@@ -16,9 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import aot
-from .objective import normal_equations, residuals, shading_jacobians
+from .objective import normal_equations, residuals, shading_jacobians, small_inverse
 
-__all__ = ["LOSS_FLOOR", "import_solver_ahead", "levenberg_marquardt"]
+__all__ = ["LOSS_FLOOR", "LOSS_ROUNDING", "import_solver_ahead", "levenberg_marquardt"]
 
 #: Rounding noise of the float32 loss, per residual, in units of the image's mean squared: a
 #: highlight 100x the mean carries ~1e-5 of rounding, so two evaluations of the same optimum
@@ -63,7 +63,8 @@ def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, mod
     the cost, the :class:`~pbrfit.result.Stop` code, whether the step limit stopped it, the
     number of steps, the gradient of the cost (for the active set) and the trust region's last
     size (for a fit that continues). With ``solution``, also what the standard errors need at the
-    solution: ``J^T J`` of every parameter (float32), the weighted residuals ``(3, N)`` and
+    solution: ``J^T J`` of every parameter (float32), the weighted residuals ``(3, N)``, the
+    sandwich covariance's middle sum (float32; :func:`~pbrfit.fitting.objective.sandwich_weights`) and
     :func:`~pbrfit.fitting.objective.shading_jacobians` (so that a fit needs no program after the
     solver's). ``jac`` and ``descent`` are the choices ``experiments/solver_choices.py`` measures
     (:func:`pbrfit.fitting.solver.least_squares`)."""
@@ -94,4 +95,10 @@ def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, mod
         jt = jt.reshape(p.size, -1)
         cost, grad, jtj = jnp.sum(jnp.square(r)), jt @ r.ravel(), jt @ jt.T
     out = (p, cost, result, hit_limit, steps, grad, size)
-    return out + (jtj, r, *shading_jacobians(p, model)) if solution else out
+    if not solution:
+        return out
+    # the sandwich's middle sum needs each residual's leverage, which needs (J^T J)^-1 first: one
+    # more pass over the samples, after the solver's
+    meat = normal_equations(p, args, model, geometry, scale, inverse=small_inverse(jtj))[3]
+    return out + (jtj, r, meat, *shading_jacobians(p, model))
+

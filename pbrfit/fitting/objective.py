@@ -22,7 +22,8 @@ from ..shading import radiance_from_terms, specular_bases
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
 __all__ = ["GRAM_CHUNK", "GRAM_PART", "SUMS_CHUNK", "evaluate", "evaluate_gram", "normal_equations", "predict",
-           "residuals", "scaled_residuals", "shading_jacobians", "spd_solve"]
+           "residuals", "sandwich_weights", "scaled_residuals", "shading_jacobians", "small_inverse",
+           "spd_solve"]
 
 #: At most this many samples per part of :func:`normal_equations`, so that a dense set's
 #: Jacobian is never written and read whole: on 1.57 M samples parts of 2^14, 2^16, 2^18 and
@@ -64,7 +65,7 @@ def residuals(p, args, model, geometry, scale="none"):
     return weight * (CAMERA_SCALES[scale].best(pred, target, weight)[:, None] * pred - target)
 
 
-def normal_equations(q, args, model, geometry, scale="none", chunk=None):
+def normal_equations(q, args, model, geometry, scale="none", chunk=None, inverse=None):
     """``J^T J``, ``J^T r`` and ``r`` of :func:`residuals` at ``q`` (``J`` its Jacobian in
     ``q``, by forward differentiation: ``P`` tangents in one pass, whose primal is ``r``),
     without the Jacobian ever held whole: the samples are halved until a part holds at most
@@ -72,7 +73,10 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=None):
     Jacobian multiplied out in turn. A fitted camera scale couples all samples (its closed form
     sums over them): with one, the samples are taken together. Under Schlick's Fresnel and no
     camera scale, the sums come from the render's own structure instead (:func:`_sums_of_bases`,
-    in parts of :data:`SUMS_CHUNK` unless given)."""
+    in parts of :data:`SUMS_CHUNK` unless given). Given ``inverse``, ``(J^T J)^-1`` at ``q``,
+    also the middle of the sandwich covariance (:func:`pbrfit.fitting.uncertainty.standard_errors`)
+    from the same pass: ``sum_i w_i J_i^T J_i`` over the residuals ``i``, ``w_i`` from
+    :func:`sandwich_weights`."""
     structured = scale == "none" and PARAMETRISATIONS[model].fresnel == "schlick"
     if chunk is None:
         chunk = SUMS_CHUNK if structured else GRAM_CHUNK
@@ -82,18 +86,32 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=None):
     def part_sums(c, acc):
         a = part(c)
         if structured:
-            jtj, jtr, r = _sums_of_bases(q, a, model, geometry)
+            jtj, jtr, r, *more = _sums_of_bases(q, a, model, geometry, inverse)
         else:
             r, jt = jax.vmap(lambda e: jax.jvp(lambda y: residuals(y, a, model, geometry, scale), (q,), (e,)),
                              out_axes=(None, 0))(basis)
             jtj, jtr = _gram(jt), jnp.stack([jnp.sum(jt[i] * r) for i in range(len(jt))])
-        return acc[0] + jtj, acc[1] + jtr, jax.lax.dynamic_update_slice_in_dim(acc[2], r, c * size, axis=1)
+            more = [] if inverse is None else [
+                _gram(jt * jnp.sqrt(sandwich_weights(r, jnp.einsum("p...,pq,q...->...", jt, inverse, jt))))]
+        return (acc[0] + jtj, acc[1] + jtr, jax.lax.dynamic_update_slice_in_dim(acc[2], r, c * size, axis=1),
+                *(x + m for x, m in zip(acc[3:], more)))
 
-    zero = (jnp.zeros((q.shape[0],) * 2, q.dtype), jnp.zeros(q.shape[0], q.dtype), jnp.zeros_like(args[0]))
+    square = jnp.zeros((q.shape[0],) * 2, q.dtype)
+    zero = (square, jnp.zeros(q.shape[0], q.dtype), jnp.zeros_like(args[0])) + (() if inverse is None else (square,))
     return jax.lax.fori_loop(0, count, part_sums, zero) if count > 1 else part_sums(0, zero)
 
 
-def _sums_of_bases(q, args, model, geometry):
+def sandwich_weights(r, leverage):
+    """The weights of the sandwich's middle sum (HC3): each residual's square divided by ``(1 -
+    h)^2``, ``h`` its leverage ``J_i (J^T J)^-1 J_i^T`` (clipped to [0, 0.99]). A sample that
+    alone decides a parameter (a pixel of a sharp highlight) leaves a small residual by deciding
+    it: over 40 renders of gold at roughness 0.05-0.2 (64x64, noise 3 % of each pixel) the rms
+    of roughness error / standard error was 1.65-2.9 by the squares alone, 0.95-1.22 so weighted
+    (and 1.06 -> 1.00 at roughness 0.35, where no pixel decides much)."""
+    return (r / (1.0 - leverage.clip(0.0, 0.99))) ** 2          # (NumPy or JAX arrays: the host's and the device's)
+
+
+def _sums_of_bases(q, args, model, geometry, inverse=None):
     """``J^T J``, ``J^T r`` and ``r`` of :func:`residuals` (no camera scale, Schlick's Fresnel)
     from the structure of the render ``u A + F0 B(roughness) + C(roughness)`` per channel
     (:class:`~pbrfit.shading.ShadingTerms`, ``u = diffuse (1 - F0) / pi``): each channel's row
@@ -102,7 +120,9 @@ def _sums_of_bases(q, args, model, geometry):
     samples per channel (the products of the three vectors and the residuals) put together on
     the small side, not one tangent per parameter and twenty products of them. A 256x256 fit's
     solver 20 -> 12 ms (its four steps, interleaved runs); the same sums as the tangents' to
-    float32 rounding."""
+    float32 rounding. Given ``inverse`` (``(J^T J)^-1``), also the sandwich's middle sum: the
+    same nine sums per channel, each sample's products weighted by :func:`sandwich_weights` (its
+    leverage a quadratic form of the three vectors, ``coef (J^T J)^-1 coef^T`` per channel)."""
     target, weight, terms = args
     n = target.shape[-1]
     par = PARAMETRISATIONS[model]
@@ -116,12 +136,21 @@ def _sums_of_bases(q, args, model, geometry):
     rows = (weight * a, weight * b, weight * (f0[:, None] * db + dc))    # each (3, N)
     coef = jnp.stack(((d_diffuse * (1.0 - f0)[:, None] - diffuse[:, None] * d_f0) / jnp.pi, d_f0,
                       jnp.broadcast_to(d_roughness, d_f0.shape)))       # (3 vectors, 3 channels, P)
-    sums = {(i, k): jnp.sum(rows[i] * rows[k], -1) for i in range(3) for k in range(i, 3)}
-    s = jnp.stack([jnp.stack([sums[min(i, k), max(i, k)] for k in range(3)]) for i in range(3)])   # (3, 3, 3)
+
+    def gram(by=None):      # the sum over the samples of J_i^T J_i, each sample's products times ``by``
+        w = rows if by is None else [x * by for x in rows]
+        sums = {(i, k): jnp.sum(w[i] * rows[k], -1) for i in range(3) for k in range(i, 3)}
+        s = jnp.stack([jnp.stack([sums[min(i, k), max(i, k)] for k in range(3)]) for i in range(3)])   # (3, 3, 3)
+        # the small side as broadcast products (a dot of such small arrays is a kernel of its own)
+        return jnp.sum(s[:, :, :, None, None] * coef[:, None, :, :, None] * coef[None, :, :, None, :], (0, 1, 2))
+
     sr = jnp.stack([jnp.sum(x * r, -1) for x in rows])                                           # (3, 3)
-    # the small side as broadcast products (a dot of such small arrays is a kernel of its own)
-    jtj = jnp.sum(s[:, :, :, None, None] * coef[:, None, :, :, None] * coef[None, :, :, None, :], (0, 1, 2))
-    return jtj, jnp.sum(sr[:, :, None] * coef, (0, 1)), r
+    out = (gram(), jnp.sum(sr[:, :, None] * coef, (0, 1)), r)
+    if inverse is None:
+        return out
+    g = jnp.sum(coef[:, None, :, :, None] * inverse[None, None, None] * coef[None, :, :, None, :], (3, 4))  # (3, 3, 3)
+    leverage = sum(g[v, w][:, None] * rows[v] * rows[w] for v in range(3) for w in range(3))
+    return out + (gram(sandwich_weights(r, leverage)),)
 
 
 def _gram(jt):
@@ -167,6 +196,17 @@ def spd_solve(a, b):
         pivot = m[j] / jnp.maximum(m[j, j], 1e-30)
         m = jnp.where(np.arange(n)[:, None] == j, pivot[None, :], m - m[:, j:j + 1] * pivot[None, :])
     return m[:, n] if b.ndim == 1 else m[:, n:]
+
+
+def small_inverse(jtj):
+    """``(J^T J)^-1`` of a small ``J^T J`` (float32 sums will do: it weighs the leverages of
+    :func:`sandwich_weights`), equilibrated and regularised by 1e-6 of its unit diagonal, by
+    :func:`spd_solve`; a column of zeros (a parameter the images do not see) gets zeros."""
+    seen = jnp.diagonal(jtj) > 0
+    d = jnp.sqrt(jnp.maximum(jnp.diagonal(jtj), 1e-30))
+    eye = jnp.eye(jtj.shape[0], dtype=jtj.dtype)
+    inv = spd_solve(jtj / d[:, None] / d[None, :] + 1e-6 * eye, eye) / d[:, None] / d[None, :]
+    return jnp.where(seen[:, None] & seen[None, :], inv, 0)
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
@@ -216,7 +256,8 @@ def evaluate_gram(p, target, weight, terms, unit, *, model, geometry, scale):
     """:func:`evaluate` with ``J^T J`` in parts instead of the Jacobian, for sets of many
     samples: ``(C, Q, Q)``, one float32 ``J^T J`` for each part of :data:`GRAM_PART` samples
     (each part's tangents summed column by column by :func:`_gram` as they are made),
-    times ``unit^2``, for the host to sum in float64
+    times ``unit^2``, and as many of the sandwich's middle sum (times ``unit^4``; its leverages
+    from the inverse of their float32 sum, in a second pass), for the host to sum in float64
     (:func:`pbrfit.fitting.uncertainty.summed_gram`). A dense set's whole Jacobian (113 MB) was
     written, copied and multiplied out on the host: 0.1 s of its 0.5 s fit. Float32 products
     are enough where ``J^T J`` is well conditioned; where it is not, the host asks
@@ -229,10 +270,17 @@ def evaluate_gram(p, target, weight, terms, unit, *, model, geometry, scale):
     count, _, part = _parts((target, weight, terms), GRAM_PART)
     basis = jnp.eye(q.shape[0], dtype=q.dtype)
 
-    def part_gram(c):
+    def tangents(c):
         a = part(c)
-        return _gram(jax.vmap(lambda e: jax.jvp(lambda y: _explicit(y[:n_p], y[n_p:], *a, model, geometry),
-                                                (q,), (e,))[1])(basis))
+        return jax.vmap(lambda e: jax.jvp(lambda y: _explicit(y[:n_p], y[n_p:], *a, model, geometry), (q,), (e,)),
+                        out_axes=(None, 0))(basis)
 
-    gram = jax.lax.map(part_gram, jnp.arange(count)) * jnp.square(unit)
-    return k, r.T * unit, gram, d_f0, d_diffuse
+    gram = jax.lax.map(lambda c: _gram(tangents(c)[1]), jnp.arange(count))
+    inverse = small_inverse(jnp.sum(gram, 0))
+
+    def part_meat(c):       # the leverages need the whole J^T J's inverse: a second pass over the parts
+        res, jt = tangents(c)
+        return _gram(jt * jnp.sqrt(sandwich_weights(res, jnp.einsum("p...,pq,q...->...", jt, inverse, jt))))
+
+    meat = jax.lax.map(part_meat, jnp.arange(count))
+    return k, r.T * unit, gram * jnp.square(unit), meat * jnp.square(jnp.square(unit)), d_f0, d_diffuse

@@ -34,6 +34,7 @@ from ..report import warning_text
 from ..result import FitResult, Stop
 from .diagnosis import f82_caveat, weighted_squares
 from .lm import import_solver_ahead
+from .objective import sandwich_weights
 from .options import Options
 from .robust import irls
 from .schedule import (
@@ -50,7 +51,7 @@ from .schedule import (
     start_batch,
     take_rows,
 )
-from .uncertainty import float32_enough, from_optimum, gram, standard_errors, summed_gram
+from .uncertainty import float32_enough, from_optimum, gram, leverages, standard_errors, summed_gram
 
 #: Fits of at most this many samples (a 256x256 image's sphere has 53 k) take the standard errors'
 #: ``J^T J`` from their Jacobian (:func:`~pbrfit.fitting.objective.evaluate`); of more (a dense
@@ -80,6 +81,7 @@ class Solution(NamedTuple):
     d_shading: tuple         # d F0 / dp and d diffuse / dp, each (3, P)
     short: float | None = None   # its distance to its Gauss-Newton model's optimum, where solving again
                                  # did not get nearer (:func:`_to_optimum`): said in its warnings
+    meat: np.ndarray | None = None   # float64 sum of r_i^2 J_i^T J_i (the sandwich covariance's middle), as jtj
 
 
 def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
@@ -269,26 +271,39 @@ def evaluated(p, target, weight, terms, unit, cost, result, steps, options: Opti
     args = (p, target, weight, terms, unit)
     if target.shape[-1] <= GRAM_WHOLE:
         k, r, jac, d_f0, d_diffuse = in_lanes(evaluate_batch, n, lanes, *args, **opts)
-        jtj = [gram(j) for j in jac]
+        jtj, meat = zip(*[_grams(j, r[i], weight[i]) for i, j in enumerate(jac)])
     else:
-        k, r, parts, d_f0, d_diffuse = in_lanes(evaluate_gram_batch, n, lanes, *args, **opts)
+        k, r, parts, meat_parts, d_f0, d_diffuse = in_lanes(evaluate_gram_batch, n, lanes, *args, **opts)
         jtj = [summed_gram(g) for g in parts]
+        meat = [summed_gram(g) for g in meat_parts]
         loose = np.array([i for i, g in enumerate(jtj) if not float32_enough(g)], int)
         if len(loose):
             jac = in_lanes(evaluate_batch, len(loose), lanes, *take_rows(loose, *args), **opts)[2]
             for i, j in zip(loose, jac):
-                jtj[i] = gram(j)
+                jtj[i], meat[i] = _grams(j, r[i], weight[i])
     k = np.asarray(k, np.float64)
     return [_solution(p[i], k[i], np.asarray(r[i]), weight[i], jtj[i], cost[i], unit[i], result[i], steps[i],
-                      (d_f0[i], d_diffuse[i]), options) for i in range(n)]
+                      (d_f0[i], d_diffuse[i]), options, meat=meat[i]) for i in range(n)]
 
 
-def _solution(p, k, residual, weight, jtj, cost, unit, result, steps, d_shading, options: Options) -> Solution:
+def _grams(jac, residual, weight):
+    """``J^T J`` and the sandwich's middle sum ``sum_i w_i J_i^T J_i`` in float64 of a fit's
+    Jacobian ``(3 N, Q)`` (rows channel by channel) and its unweighted residuals ``(N, 3)``
+    (:func:`~pbrfit.fitting.objective.sandwich_weights`: the leverages from the pseudo-inverse
+    of ``J^T J``)."""
+    r = (np.asarray(residual, np.float64) * np.asarray(weight, np.float64)[:, None]).T.reshape(-1)
+    jtj = gram(jac)
+    leverage = leverages(jac, np.linalg.pinv(jtj, hermitian=True))
+    return jtj, gram(jac, by=np.sqrt(sandwich_weights(r, leverage)))
+
+
+def _solution(p, k, residual, weight, jtj, cost, unit, result, steps, d_shading, options: Options, *,
+              meat=None) -> Solution:
     """A :class:`Solution` of a fit's solver outputs: ``p`` clipped into the box, the cost (in
     units of the image's mean) in the image's units squared, in float64 and Python numbers."""
     par = options.parametrisation
     return Solution(np.clip(np.asarray(p, np.float64), par.lo, par.hi), k, residual, np.asarray(weight, np.float64),
-                    jtj, float(cost) * float(unit) ** 2, int(result), int(steps), d_shading)
+                    jtj, float(cost) * float(unit) ** 2, int(result), int(steps), d_shading, meat=meat)
 
 
 def from_solver(at: AtSolution | None, p, cost, result, steps, weight, unit, options: Options) -> Solution | None:
@@ -309,8 +324,9 @@ def from_solver(at: AtSolution | None, p, cost, result, steps, weight, unit, opt
     w, u = np.asarray(weight), float(unit)
     with np.errstate(divide="ignore", invalid="ignore"):
         residual = np.where(w > 0, at.residual / w, 0).T * u
+    meat = np.asarray(at.meat, np.float64)
     return _solution(p, np.ones(3), residual.astype(w.dtype), w, jtj * u ** 2, cost, u, result, steps,
-                     (at.d_f0, at.d_diffuse), options)
+                     (at.d_f0, at.d_diffuse), options, meat=(meat + meat.T) / 2 * u ** 4)
 
 
 def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float, incidence=None,
@@ -325,7 +341,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     n_res = 3 * int(used.sum())
     rms = float(np.sqrt(weighted_squares(sol.residual, used) / max(n_res, 1)))
     stderr, correlations, warnings = standard_errors(options.layout, options.scale, p, sol.k, sol.jtj, sol.cost,
-                                                     n_res, sol.d_shading)
+                                                     n_res, sol.d_shading, meat=sol.meat)
     exposure, white_balance = options.camera_scale.report(sol.k)
     caveat = f82_caveat(incidence, sol.weight) if options.fresnel == "f82" and incidence is not None else None
     caveat = () if caveat is None else (caveat,)

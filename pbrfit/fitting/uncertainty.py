@@ -1,12 +1,19 @@
 """Standard errors, correlations and what the images leave undetermined.
 
-The Gauss-Newton covariance ``sigma^2 (J^T J)^-1`` in the physical parameters and ``log k``
-(the camera scale), with ``sigma^2`` the residual variance, propagated to F0, the diffuse
-colour, alpha, the exposure and the white balance. The covariance assumes the same noise on
-every pixel. Warnings are returned as codes with their details; :func:`pbrfit.report.warning_text`
-says them in words.
+The sandwich covariance ``(J^T J)^-1 (sum_i w_i J_i^T J_i) (J^T J)^-1 n / (n - P)`` in the
+physical parameters and ``log k`` (the camera scale), over the ``n`` residuals ``r_i`` with
+Jacobian rows ``J_i``, propagated to F0, the diffuse colour, alpha, the exposure and the white
+balance. Each residual weighs by its own square, ``w_i = (r_i / (1 - h_i))^2`` with ``h_i`` its
+leverage (HC3, :func:`~pbrfit.fitting.objective.sandwich_weights`), not by the pooled variance of
+the Gauss-Newton covariance ``sigma^2 (J^T J)^-1``: a camera's noise grows with the signal, the
+highlight that decides the roughness is the brightest and noisiest part of the image, and a
+sharp highlight's few pixels decide it alone. Under noise proportional to the signal the
+Gauss-Newton standard error of gold's roughness was 8 times too small at roughness 0.35 and 98
+times at 0.1 (``tests/test_uncertainty.py``); under the same noise everywhere the two agree.
+The correlations are the Gauss-Newton covariance's: how the images tie the parameters,
+whatever the noise. Warnings are returned as codes with their details;
+:func:`pbrfit.report.warning_text` says them in words.
 """
-
 from __future__ import annotations
 
 import numpy as np
@@ -15,7 +22,7 @@ from ..report import label
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
 __all__ = ["CORRELATION_SHOWN", "FLOAT32_CONDITION", "TRADE_OFF", "TRADE_OFF_SE", "float32_enough", "from_optimum",
-           "gram", "standard_errors", "summed_gram"]
+           "gram", "leverages", "standard_errors", "summed_gram"]
 
 #: Correlations reported in a result.
 CORRELATION_SHOWN = 0.9
@@ -30,15 +37,29 @@ TRADE_OFF_SE = 0.02
 FLOAT32_CONDITION = 1e4
 
 
-def gram(jac, rows: int = 1 << 14) -> np.ndarray:
+def gram(jac, rows: int = 1 << 14, by=None) -> np.ndarray:
     """``J^T J`` in float64 of a Jacobian ``(M, Q)``, a block of ``rows`` at a time: no float64
     copy of a dense set's Jacobian (millions of rows), and as fast (blocks of 2^14 rows, 0.4 MB
-    in float64, stay in the cache: 4.7 M rows 51 ms, where blocks of 2^16 took 72)."""
+    in float64, stay in the cache: 4.7 M rows 51 ms, where blocks of 2^16 took 72). With ``by``
+    ``(M,)``, ``sum_i by_i^2 J_i^T J_i`` instead (the sandwich's middle sum)."""
     jac = np.asarray(jac)
     out = np.zeros((jac.shape[1], jac.shape[1]))
     for i in range(0, len(jac), rows):
         block = jac[i:i + rows].astype(np.float64)
+        if by is not None:
+            block *= by[i:i + rows, None]
         out += block.T @ block
+    return out
+
+
+def leverages(jac, inverse, rows: int = 1 << 14) -> np.ndarray:
+    """Each row's leverage ``J_i (J^T J)^-1 J_i^T`` (float64) of a Jacobian ``(M, Q)``, given
+    ``(J^T J)^-1``, a block of ``rows`` at a time (as :func:`gram`)."""
+    jac = np.asarray(jac)
+    out = np.empty(len(jac))
+    for i in range(0, len(jac), rows):
+        block = jac[i:i + rows].astype(np.float64)
+        out[i:i + rows] = np.einsum("ip,ip->i", block @ inverse, block)
     return out
 
 
@@ -94,23 +115,28 @@ def float32_enough(jtj) -> bool:
     return not free.any() or bool(np.linalg.cond(sub) < FLOAT32_CONDITION)
 
 
-def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading):
+def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None):
     """``(stderr, correlations, warnings)``: the standard errors of the parameters and of F0,
     diffuse, alpha and the camera scale; the correlations above :data:`CORRELATION_SHOWN`; and
     warnings ``(code, details)`` about what the images do not determine, from ``jtj``, the
-    float64 ``J^T J`` of the weighted residuals in the parameters and ``log k``. A standard error is
-    None for a parameter the images do not constrain (its Jacobian column is zero), and for
-    all of them when the rest of ``J^T J`` is singular."""
+    float64 ``J^T J`` of the weighted residuals in the parameters and ``log k``, and ``meat``,
+    their ``sum_i w_i J_i^T J_i`` (the sandwich covariance; without it, the Gauss-Newton one
+    from the ``cost``). A standard error is None for a parameter the images do not constrain (its
+    Jacobian column is zero), and for all of them when the rest of ``J^T J`` is singular."""
     names = list(PARAMETRISATIONS[model].names) + list(CAMERA_SCALES[scale].names)
     n_p = len(p)
-    sigma2 = cost / max(n_res - len(names), 1)
+    dof = max(n_res - len(names), 1)
     free, d, sub = _scaled(jtj)     # a zero Jacobian column: the image says nothing of it
     cov = np.full_like(jtj, np.nan)
     corr = None
     warnings = [("unconstrained", {"name": n}) for n, f in zip(names, free) if not f]
     if free.any() and np.linalg.cond(sub) < 1e12:
         inv = np.linalg.inv(sub)
-        cov[np.ix_(free, free)] = sigma2 * inv / np.outer(d[free], d[free])
+        if meat is None:
+            scaled_cov = cost / dof * inv
+        else:
+            scaled_cov = inv @ (meat[np.ix_(free, free)] / np.outer(d[free], d[free])) @ inv * (n_res / dof)
+        cov[np.ix_(free, free)] = scaled_cov / np.outer(d[free], d[free])
         dd = np.sqrt(np.diag(inv))
         corr = np.full_like(jtj, np.nan)
         corr[np.ix_(free, free)] = inv / np.outer(dd, dd)

@@ -1,0 +1,72 @@
+"""Standard errors: the sandwich covariance's formula, and what its errors cover over repeated
+noisy renders."""
+
+import numpy as np
+import pytest
+
+from pbrfit import Material, fit_batch, render
+from pbrfit.fitting.uncertainty import standard_errors
+
+#: Noisy renders per Monte Carlo case. The rms of 40 standard normal z's lies within
+#: [0.67, 1.35] with probability 0.999 (chi-squared with 40 degrees of freedom); the tests allow
+#: [0.6, 1.5]. The noise is NumPy's seeded PCG64, the same on every machine, and a fit's
+#: float32 rounding moves a z by ~1e-4: the check does not depend on the machine.
+REPEATS = 40
+
+
+def _noisy(clean, kind, seed):
+    """``clean`` plus Gaussian noise: ``"proportional"`` 3 % of each pixel (a camera's shot noise
+    grows with the signal; the highlight is the noisiest), ``"even"`` 1 % of the image's mean on
+    every pixel."""
+    rng = np.random.default_rng(seed)
+    sd = 0.03 * clean if kind == "proportional" else 0.01 * clean.mean()
+    return (clean + sd * rng.standard_normal(clean.shape)).astype(np.float32)
+
+
+@pytest.mark.parametrize("roughness, kind, scale", [(0.35, "proportional", "none"), (0.35, "proportional", "exposure"),
+                                                    (0.35, "even", "none"), (0.1, "proportional", "none")])
+def test_the_roughness_error_of_a_metal_is_covered_by_its_standard_error(small_scene, roughness, kind, scale):
+    """Gold's roughness over 40 noisy renders: its errors divided by their standard errors have
+    an rms near 1 (measured 1.00, 0.89, 0.90 and 1.07 for the four cases), whether the noise grows
+    with the signal or is the same everywhere, with the exposure fitted (whose errors come from the
+    Jacobian on the host, not from the solver), and for a sharp highlight (roughness 0.1), where a
+    few pixels decide the roughness. Under proportional noise the Gauss-Newton errors (one pooled
+    variance) gave an rms of 8.1 (lights known), 7.7 (exposure fitted) and 98 (roughness 0.1):
+    the highlight that decides the roughness is the noisiest part of the image, and the pooled
+    variance is mostly the dim diffuse pixels'. The sandwich weighted by the squared residuals
+    alone gave 2.9 at roughness 0.1: a pixel that decides a parameter leaves a small residual by
+    deciding it (its leverage, up to 0.96 there)."""
+    truth = Material.from_table("gold", roughness)
+    clean = np.asarray(render(truth, small_scene))
+    results = fit_batch([_noisy(clean, kind, seed) for seed in range(REPEATS)], small_scene, scale=scale)
+    # (under an unknown exposure a metal's albedo and the exposure are one product: 3-5 of the 40
+    # fits end with the albedo's bounds still changing, and are reported as not converged)
+    converged = [r for r in results if r.converged]
+    assert len(converged) >= (30 if scale == "exposure" else REPEATS)
+    z = np.array([(r.material.roughness - truth.roughness) / r.stderr["roughness"] for r in converged])
+    rms = float(np.sqrt(np.mean(z ** 2)))
+    assert 0.6 < rms < 1.5, (rms, z)
+    assert 0.45 < np.mean(np.abs(z) < 1) < 0.9, z     # 68 % expected; 0.45-0.9 is 3 sd of 40 draws
+
+
+def test_the_standard_errors_are_the_sandwich_of_the_jacobian_and_the_residuals():
+    """On a made-up Jacobian and residuals, each standard error is the square root of the
+    diagonal of ``(J^T J)^-1 (sum r_i^2 J_i^T J_i) (J^T J)^-1 n / (n - P)`` (to float64
+    rounding); without the residuals' sum, of the Gauss-Newton ``sigma^2 (J^T J)^-1``."""
+    rng = np.random.default_rng(1)
+    n, names = 600, 5           # the metallic workflow: albedo (3), metallic, roughness
+    jac = rng.normal(size=(n, names)) * [1.0, 2.0, 0.5, 3.0, 10.0]
+    r = rng.normal(size=n) * np.linspace(0.1, 3.0, n)       # noise growing along the samples
+    jtj, meat = jac.T @ jac, (jac * r[:, None]).T @ (jac * r[:, None])
+    p = np.array([0.5, 0.4, 0.3, 0.2, 0.6])
+    shading = (np.zeros((3, names)), np.zeros((3, names)))
+    inv = np.linalg.inv(jtj)
+    sandwich = inv @ meat @ inv * n / (n - names)
+    gauss_newton = float(r @ r) / (n - names) * inv
+    for meat_given, cov in ((meat, sandwich), (None, gauss_newton)):
+        se, _, _ = standard_errors("metallic", "none", p, np.ones(3), jtj, float(r @ r), n, shading, meat=meat_given)
+        got = [*se["albedo"], se["metallic"], se["roughness"]]
+        np.testing.assert_allclose(got, np.sqrt(np.diag(cov)), rtol=1e-10)
+        assert se["alpha"] == pytest.approx(2 * p[-1] * np.sqrt(cov[-1, -1]), rel=1e-10)
+    # the noise grows along the samples: the two differ, so the test tells them apart
+    assert np.abs(np.sqrt(np.diag(sandwich) / np.diag(gauss_newton)) - 1).max() > 0.05
