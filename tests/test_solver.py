@@ -114,22 +114,32 @@ def test_normal_equations_are_those_of_the_jacobian(scale, supersample, chunk, m
     models, whose Fresnel parameters come first; under Schlick's curve and no camera scale,
     from the render's bases rather than from tangents) equal those of the whole Jacobian in float64, to
     float32's rounding of ~10^3 samples' sums (1e-5 of the largest entry; the residuals to
-    1e-6)."""
+    1e-6). So does the sandwich's middle sum, its leverages from float32's (J^T J)^-1, in parts
+    as in one (1e-4 of its largest entry; 3e-2 for the conductor, whose blue k at this point is
+    seen 1e-4 as strongly as the rest: its tangents' float32 rounding, 3e-6 of the largest,
+    weighs 1e8 in (J^T J)^-1, and a part's leverages moved 9e-4). With a camera scale, a fit
+    takes that from its Jacobian in float64 (J^T J's condition number 1e9 here)."""
     import jax
 
     import pbrfit
-    from pbrfit.fitting.objective import normal_equations, residuals
+    from pbrfit.fitting.objective import normal_equations, residuals, sandwich_weights
 
     scene = pbrfit.default_scene(24)
     args = _fit_inputs(scene, pbrfit.Material.from_table("copper", 0.3), supersample)
     q = jnp.asarray(_POINTS[model], jnp.float32)
-    jtj, jtr, res = normal_equations(q, args, model, "schlick-ggx", scale, chunk=chunk)
+    jtj, jtr, res, meat = normal_equations(q, args, model, "schlick-ggx", scale, chunk=chunk, meat=True)
     jac = np.asarray(jax.jacfwd(lambda y: residuals(y, args, model, "schlick-ggx", scale))(q),
                      np.float64).reshape(-1, len(q))
     r = np.asarray(residuals(q, args, model, "schlick-ggx", scale), np.float64).ravel()
     assert np.allclose(np.asarray(jtj), jac.T @ jac, rtol=1e-5, atol=1e-5 * np.abs(jac.T @ jac).max())
     assert np.allclose(np.asarray(jtr), jac.T @ r, rtol=1e-5, atol=1e-5 * np.abs(jac.T @ r).max())
     assert np.allclose(np.asarray(res, np.float64).ravel(), r, rtol=1e-6, atol=1e-6 * np.abs(r).max())
+    leverage = np.einsum("ip,pq,iq->i", jac, np.linalg.inv(jac.T @ jac), jac)
+    want = (jac * sandwich_weights(r, leverage)[:, None]).T @ jac
+    assert leverage.max() > 0.05        # (a 24x24 image: some samples weigh in)
+    if scale == "none":
+        tol = 3e-2 if model == "specular-conductor" else 1e-4
+        assert np.allclose(np.asarray(meat), want, rtol=tol, atol=tol * np.abs(want).max())
 
 
 @pytest.mark.parametrize("scale", ["none", "white-balance"])
@@ -138,21 +148,31 @@ def test_the_gram_in_parts_is_that_of_the_jacobian(scale):
     Jacobian, and scaled by the image's unit squared), equals the float64 product of the
     Jacobian's columns that a small set takes, to float32's rounding of a part's ~10^4 terms
     (each entry scaled by its columns' norms: 3e-7 and 8e-7 measured, sqrt(10^4) x 6e-8 a
-    random walk's; a part left out or counted twice is off by ~0.1)."""
+    random walk's; a part left out or counted twice is off by ~0.1). So is the sandwich's middle
+    sum, to 1e-5 of its diagonal, where J^T J's float32 inverse is good enough for its leverages
+    (no camera scale: scaled condition number 20; 1e8 with the white balance, whose dense fit
+    multiplies its Jacobian out on the host instead)."""
     import pbrfit
-    from pbrfit.fitting.objective import GRAM_PART, evaluate, evaluate_gram
+    from pbrfit.fitting.objective import GRAM_PART, evaluate, evaluate_gram, sandwich_weights
     from pbrfit.fitting.uncertainty import gram, summed_gram
 
     args = _fit_inputs(pbrfit.default_scene(128), pbrfit.Material.from_table("copper", 0.3))
     assert args[0].shape[-1] >= 2 * GRAM_PART      # at least two parts
     p, unit = jnp.asarray([0.9, 0.6, 0.4, 0.7, 0.45], jnp.float32), jnp.float32(2.5)
     opts = dict(model="metallic", geometry="schlick-ggx", scale=scale)
-    parts = np.asarray(evaluate_gram(p, *args, unit, **opts)[2])
-    want = gram(evaluate(p, *args, unit, **opts)[2])
+    _, _, parts, meat_parts, *_ = (np.asarray(x) for x in evaluate_gram(p, *args, unit, **opts))
+    _, r, jac, *_ = (np.asarray(x, np.float64) for x in evaluate(p, *args, unit, **opts))
+    want = gram(jac)
     got = summed_gram(parts)
     assert len(parts) >= args[0].shape[-1] // GRAM_PART and got.shape == (5 + 3 * (scale != "none"),) * 2
     d = np.sqrt(np.diag(want))
     assert np.abs((got - want) / np.outer(d, d)).max() < 1e-5
+    if scale == "none":
+        res = (r.T * np.asarray(args[1])).ravel()           # the weighted residuals, as the Jacobian's rows
+        leverage = np.einsum("ip,pq,iq->i", jac, np.linalg.inv(want), jac)
+        meat = (jac * sandwich_weights(res, leverage)[:, None]).T @ jac
+        m = np.sqrt(np.diag(meat))
+        assert np.abs((summed_gram(meat_parts) - meat) / np.outer(m, m)).max() < 1e-5
 
 
 @pytest.mark.parametrize("material, scale", [(("gold", 0.35), "none"), (("copper", 0.4), "white-balance")])

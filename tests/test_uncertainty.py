@@ -70,3 +70,33 @@ def test_the_standard_errors_are_the_sandwich_of_the_jacobian_and_the_residuals(
         assert se["alpha"] == pytest.approx(2 * p[-1] * np.sqrt(cov[-1, -1]), rel=1e-10)
     # the noise grows along the samples: the two differ, so the test tells them apart
     assert np.abs(np.sqrt(np.diag(sandwich) / np.diag(gauss_newton)) - 1).max() > 0.05
+
+
+def test_a_fit_in_parts_has_the_standard_errors_of_a_fit_in_one(monkeypatch):
+    """A fit of more samples than a part holds (a large image, a dense set: more than
+    SUMS_CHUNK) takes the sandwich's middle sum from one pass over its parts after the solver's,
+    not from each step's: its standard errors are those of the same fit in one part, to float32's
+    rounding of the sums (1e-3), and so is the material (1e-4)."""
+    import jax
+
+    import pbrfit
+    from pbrfit.fitting import lm, objective
+
+    scene = pbrfit.default_scene(40)        # (a size no other test fits: its programs are its own)
+    image = _noisy(np.asarray(render(Material.from_table("gold", 0.3), scene)), "proportional", 0)
+    whole = pbrfit.fit(image, scene)
+    in_one = []
+    monkeypatch.setattr(objective, "SUMS_CHUNK", 256)
+    monkeypatch.setattr(lm, "meat_in_one_pass", lambda *a: in_one.append(objective.meat_in_one_pass(*a)) or in_one[-1])
+    jax.clear_caches()                      # (the programs traced again, in parts)
+    try:
+        parts = pbrfit.fit(image, scene)
+    finally:
+        monkeypatch.undo()
+        jax.clear_caches()
+    assert in_one and not any(in_one)       # (traced in parts)
+    assert whole.converged and parts.converged
+    for name, se in whole.stderr.items():
+        se, got = np.asarray(se), np.asarray(parts.stderr[name])
+        assert np.all(np.abs(got - se) <= 1e-3 * se), (name, got, se)
+    assert abs(parts.material.roughness - whole.material.roughness) < 1e-4

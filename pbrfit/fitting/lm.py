@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import aot
-from .objective import normal_equations, residuals, shading_jacobians, small_inverse
+from .objective import meat_in_one_pass, normal_equations, residuals, shading_jacobians, small_inverse
 
 __all__ = ["LOSS_FLOOR", "LOSS_ROUNDING", "import_solver_ahead", "levenberg_marquardt"]
 
@@ -73,20 +73,32 @@ def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, mod
     args = (target, weight, terms)
     # the held parameters travel in the solver's arguments: its functions close over no array
     fn = lambda y, a: residuals(jnp.where(a[1], a[0], y), a[2], model, geometry, scale)  # noqa: E731
+    # the sandwich covariance's middle sum in each step's pass, kept at the solution with its J^T J,
+    # where the samples are one part: a pass after the solver's, its own copy of the render, made
+    # the kept solver program 541 KB where this is 396 (331 without the sandwich) and compiled in
+    # 0.82-0.90 s where this takes 0.63-0.72 (0.47-0.57); a 256x256 fit 15.2-17.3 -> 15.9-16.1 ms
+    # (13.9-15.3). Else (parts: a dense set, a large image) one pass over them after the solver's
+    in_loop = solution and meat_in_one_pass(args, model, scale)
 
     def normal(y, a):       # the normal equations of the free parameters, of all of them, the residuals
-        jtj, jtr, r = normal_equations(jnp.where(a[1], a[0], y), a[2], model, geometry, scale)
+        jtj, jtr, r, *meat = normal_equations(jnp.where(a[1], a[0], y), a[2], model, geometry, scale, meat=in_loop)
         free = ~a[1]
-        return jnp.where(free[:, None] & free[None, :], jtj, 0), jnp.where(free, jtr, 0), jtj, jtr, r
+        full = jnp.stack([jtj, *meat]) if in_loop else jtj
+        return jnp.where(free[:, None] & free[None, :], jtj, 0), jnp.where(free, jtr, 0), full, jtr, r
 
     precision = (np.finfo(target.dtype).eps / np.finfo(np.float32).eps) ** 2
     value, result, hit_limit, steps, size, final = solver.least_squares(
         fn, p_start, (p_start, fixed, args), rtol=rtol, atol=atol, floor=LOSS_FLOOR * precision * target.size,
         step_size=step_size, max_steps=max_steps, jac=jac, descent=descent, normal=normal,
+        full_hessians=2 if in_loop else 1,
         rounding=LOSS_ROUNDING * np.finfo(target.dtype).eps * jnp.max(jnp.abs(weight * target)))
     p = jnp.where(fixed, p_start, value)
     if final is not None:   # the cost, gradient, J^T J and residuals of the solution, from its normal equations
         cost, grad, jtj, r = final
+        if in_loop:
+            jtj, meat = jtj
+        elif solution:
+            meat = normal_equations(p, args, model, geometry, scale, meat=small_inverse(jtj))[3]
     else:
         # the cost and its gradient J^T r by forward differentiation: the tangents the solver's own
         # steps take, rather than a reverse pass (a second, larger copy of the render in the program)
@@ -94,11 +106,8 @@ def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, mod
         r, jt = jax.vmap(lambda e: jax.jvp(res, (p,), (e,)), out_axes=(None, 0))(jnp.eye(p.size, dtype=p.dtype))
         jt = jt.reshape(p.size, -1)
         cost, grad, jtj = jnp.sum(jnp.square(r)), jt @ r.ravel(), jt @ jt.T
+        if solution:
+            meat = normal_equations(p, args, model, geometry, scale, meat=True)[3]
     out = (p, cost, result, hit_limit, steps, grad, size)
-    if not solution:
-        return out
-    # the sandwich's middle sum needs each residual's leverage, which needs (J^T J)^-1 first: one
-    # more pass over the samples, after the solver's
-    meat = normal_equations(p, args, model, geometry, scale, inverse=small_inverse(jtj))[3]
-    return out + (jtj, r, meat, *shading_jacobians(p, model))
+    return out + (jtj, r, meat, *shading_jacobians(p, model)) if solution else out
 

@@ -15,13 +15,13 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ..geometry import pixel_mean
 from ..shading import radiance_from_terms, specular_bases
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
-__all__ = ["GRAM_CHUNK", "GRAM_PART", "SUMS_CHUNK", "evaluate", "evaluate_gram", "normal_equations", "predict",
+__all__ = ["GRAM_CHUNK", "GRAM_PART", "SUMS_CHUNK", "evaluate", "evaluate_gram", "meat_in_one_pass", "normal_equations",
+           "predict",
            "residuals", "sandwich_weights", "scaled_residuals", "shading_jacobians", "small_inverse",
            "spd_solve"]
 
@@ -65,7 +65,7 @@ def residuals(p, args, model, geometry, scale="none"):
     return weight * (CAMERA_SCALES[scale].best(pred, target, weight)[:, None] * pred - target)
 
 
-def normal_equations(q, args, model, geometry, scale="none", chunk=None, inverse=None):
+def normal_equations(q, args, model, geometry, scale="none", chunk=None, meat=False):
     """``J^T J``, ``J^T r`` and ``r`` of :func:`residuals` at ``q`` (``J`` its Jacobian in
     ``q``, by forward differentiation: ``P`` tangents in one pass, whose primal is ``r``),
     without the Jacobian ever held whole: the samples are halved until a part holds at most
@@ -73,14 +73,17 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=None, inverse
     Jacobian multiplied out in turn. A fitted camera scale couples all samples (its closed form
     sums over them): with one, the samples are taken together. Under Schlick's Fresnel and no
     camera scale, the sums come from the render's own structure instead (:func:`_sums_of_bases`,
-    in parts of :data:`SUMS_CHUNK` unless given). Given ``inverse``, ``(J^T J)^-1`` at ``q``,
-    also the middle of the sandwich covariance (:func:`pbrfit.fitting.uncertainty.standard_errors`)
-    from the same pass: ``sum_i w_i J_i^T J_i`` over the residuals ``i``, ``w_i`` from
-    :func:`sandwich_weights`."""
-    structured = scale == "none" and PARAMETRISATIONS[model].fresnel == "schlick"
-    if chunk is None:
-        chunk = SUMS_CHUNK if structured else GRAM_CHUNK
-    count, size, part = _parts(args, chunk if scale == "none" else args[0].shape[-1])
+    in parts of :data:`SUMS_CHUNK` unless given). With ``meat``, also the middle of the sandwich
+    covariance (:func:`pbrfit.fitting.uncertainty.standard_errors`): ``sum_i w_i J_i^T J_i`` over
+    the residuals ``i``, ``w_i`` from :func:`sandwich_weights`, whose leverages need ``(J^T J)^-1``
+    at ``q``: given (an array), or ``True``: from the same pass where the samples are one part
+    (:func:`meat_in_one_pass`; the render's terms made once, the sums taken twice), else from a
+    second pass over the parts."""
+    structured, count, size, part = _layout(args, model, scale, chunk)
+    if meat is True and count > 1:
+        jtj, jtr, r = normal_equations(q, args, model, geometry, scale, chunk)
+        return jtj, jtr, r, normal_equations(q, args, model, geometry, scale, chunk, meat=small_inverse(jtj))[3]
+    inverse = "own" if meat is True else (None if meat is False else meat)
     basis = jnp.eye(q.shape[0], dtype=q.dtype)
 
     def part_sums(c, acc):
@@ -91,14 +94,31 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=None, inverse
             r, jt = jax.vmap(lambda e: jax.jvp(lambda y: residuals(y, a, model, geometry, scale), (q,), (e,)),
                              out_axes=(None, 0))(basis)
             jtj, jtr = _gram(jt), jnp.stack([jnp.sum(jt[i] * r) for i in range(len(jt))])
-            more = [] if inverse is None else [
-                _gram(jt * jnp.sqrt(sandwich_weights(r, jnp.einsum("p...,pq,q...->...", jt, inverse, jt))))]
+            if inverse is None:
+                more = []
+            else:
+                inv = small_inverse(jtj) if isinstance(inverse, str) else inverse
+                more = [_gram(jt * jnp.sqrt(sandwich_weights(r, jnp.einsum("p...,pq,q...->...", jt, inv, jt))))]
         return (acc[0] + jtj, acc[1] + jtr, jax.lax.dynamic_update_slice_in_dim(acc[2], r, c * size, axis=1),
                 *(x + m for x, m in zip(acc[3:], more)))
 
     square = jnp.zeros((q.shape[0],) * 2, q.dtype)
     zero = (square, jnp.zeros(q.shape[0], q.dtype), jnp.zeros_like(args[0])) + (() if inverse is None else (square,))
     return jax.lax.fori_loop(0, count, part_sums, zero) if count > 1 else part_sums(0, zero)
+
+
+def _layout(args, model, scale, chunk=None):
+    """Whether :func:`normal_equations` sums the render's bases, and its :func:`_parts`."""
+    structured = scale == "none" and PARAMETRISATIONS[model].fresnel == "schlick"
+    if chunk is None:
+        chunk = SUMS_CHUNK if structured else GRAM_CHUNK
+    return (structured, *_parts(args, chunk if scale == "none" else args[0].shape[-1]))
+
+
+def meat_in_one_pass(args, model, scale="none") -> bool:
+    """Whether :func:`normal_equations` with ``meat=True`` takes the sandwich's middle sum from
+    its one pass over the samples of ``args`` (they are one part), not from a second."""
+    return _layout(args, model, scale)[1] == 1
 
 
 def sandwich_weights(r, leverage):
@@ -120,9 +140,10 @@ def _sums_of_bases(q, args, model, geometry, inverse=None):
     samples per channel (the products of the three vectors and the residuals) put together on
     the small side, not one tangent per parameter and twenty products of them. A 256x256 fit's
     solver 20 -> 12 ms (its four steps, interleaved runs); the same sums as the tangents' to
-    float32 rounding. Given ``inverse`` (``(J^T J)^-1``), also the sandwich's middle sum: the
-    same nine sums per channel, each sample's products weighted by :func:`sandwich_weights` (its
-    leverage a quadratic form of the three vectors, ``coef (J^T J)^-1 coef^T`` per channel)."""
+    float32 rounding. Given ``inverse`` (``(J^T J)^-1``, or ``"own"``: that of these sums), also
+    the sandwich's middle sum: the same nine sums per channel, each sample's products weighted by
+    :func:`sandwich_weights` (its leverage a quadratic form of the three vectors, ``coef (J^T
+    J)^-1 coef^T`` per channel)."""
     target, weight, terms = args
     n = target.shape[-1]
     par = PARAMETRISATIONS[model]
@@ -148,6 +169,7 @@ def _sums_of_bases(q, args, model, geometry, inverse=None):
     out = (gram(), jnp.sum(sr[:, :, None] * coef, (0, 1)), r)
     if inverse is None:
         return out
+    inverse = small_inverse(out[0]) if isinstance(inverse, str) else inverse
     g = jnp.sum(coef[:, None, :, :, None] * inverse[None, None, None] * coef[None, :, :, None, :], (3, 4))  # (3, 3, 3)
     leverage = sum(g[v, w][:, None] * rows[v] * rows[w] for v in range(3) for w in range(3))
     return out + (gram(sandwich_weights(r, leverage)),)
@@ -188,13 +210,19 @@ def spd_solve(a, b):
     complement, floored at 1e-30), written as whole-array steps rather than LAPACK's: a batched
     LAPACK call on CPU devices that share a thread pool can hang (see
     :func:`pbrfit.fitting.solver.householder`). A Cholesky written out entry by entry cost the
-    solver's program 22 of its 110 kernels, each compiled on its own. The fit's damped steps
-    (:class:`pbrfit.fitting.solver.NormalDampedNewton`) and the maps' solve with it."""
+    solver's program 22 of its 110 kernels, each compiled on its own; the elimination's ``n``
+    steps are one loop's body, compiled once (unrolled, they were 0.1 s of the solver program's
+    0.5 s compilation, 0.2 s of 0.9 s with the sandwich's inverse too). The fit's damped steps
+    (:class:`pbrfit.fitting.solver.NormalDampedNewton`), the maps' and :func:`small_inverse` solve with it."""
     n = a.shape[0]
     m = jnp.concatenate([a, b[:, None] if b.ndim == 1 else b], axis=1)
-    for j in range(n):
-        pivot = m[j] / jnp.maximum(m[j, j], 1e-30)
-        m = jnp.where(np.arange(n)[:, None] == j, pivot[None, :], m - m[:, j:j + 1] * pivot[None, :])
+    def eliminate(j, m):    # column j: its pivot row divided out, the row's multiples taken from the others
+        row = jax.lax.dynamic_index_in_dim(m, j, 0, keepdims=False)
+        pivot = row / jnp.maximum(jax.lax.dynamic_index_in_dim(row, j, 0, keepdims=False), 1e-30)
+        col = jax.lax.dynamic_index_in_dim(m, j, 1, keepdims=True)
+        return jnp.where(jnp.arange(n)[:, None] == j, pivot[None, :], m - col * pivot[None, :])
+
+    m = jax.lax.fori_loop(0, n, eliminate, m)
     return m[:, n] if b.ndim == 1 else m[:, n:]
 
 

@@ -81,7 +81,7 @@ class Solution(NamedTuple):
     d_shading: tuple         # d F0 / dp and d diffuse / dp, each (3, P)
     short: float | None = None   # its distance to its Gauss-Newton model's optimum, where solving again
                                  # did not get nearer (:func:`_to_optimum`): said in its warnings
-    meat: np.ndarray | None = None   # float64 sum of r_i^2 J_i^T J_i (the sandwich covariance's middle), as jtj
+    meat: np.ndarray | None = None   # float64 sum of w_i J_i^T J_i (the sandwich covariance's middle), as jtj
 
 
 def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:

@@ -88,8 +88,9 @@ SEGMENT = 4
 class AtSolution(NamedTuple):
     """What a fit's solver knew at its solution (:func:`solve_bounded`'s ``at_solution``),
     in the image's units divided by its mean: ``J^T J`` of every parameter (float32 sums),
-    the weighted residuals ``(3, N)``, ``sum_i r_i^2 J_i^T J_i`` (float32 sums: the sandwich
-    covariance's middle) and the Jacobians of F0 and of the diffuse colour."""
+    the weighted residuals ``(3, N)``, ``sum_i w_i J_i^T J_i`` (float32 sums: the sandwich
+    covariance's middle, ``w_i`` from :func:`~pbrfit.fitting.objective.sandwich_weights`) and the
+    Jacobians of F0 and of the diffuse colour."""
     jtj: np.ndarray
     residual: np.ndarray
     meat: np.ndarray

@@ -187,7 +187,8 @@ class _NormalState(eqx.Module):
     search_state: Any
     loss: Any             # 0.5 |r|^2 at the accepted point
     residual: Any         # r there (for the stopping test)
-    full_hessian: Any     # J^T J of every parameter there (what the standard errors ask)
+    full_hessian: Any     # J^T J of every parameter there (what the standard errors ask), or a stack of
+                          # full_hessians (n, n) matrices
     full_grad: Any        # J^T r of every parameter there (what the active set asks)
     descent_state: Any    # the free parameters' normal equations there
     terminate: Any
@@ -197,7 +198,8 @@ class _NormalState(eqx.Module):
 class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     """Levenberg-Marquardt whose steps come from the normal equations of each accepted point,
     ``normal(y, args) -> (J^T J, J^T r, full J^T J, full J^T r, r)`` (the free parameters', then
-    every parameter's; one forward pass of the Jacobian's
+    every parameter's, whose ``J^T J`` may be a stack of ``full_hessians`` matrices that the
+    solver only keeps: the standard errors' sums; one forward pass of the Jacobian's
     tangents, never held whole, whose primal is the residuals), with optimistix's trust region
     (:class:`FloorTrustRegion`), stopping test and iteration. A trial point costs that one pass
     (its loss from its residuals, its normal equations kept if it is accepted): optimistix's
@@ -211,6 +213,7 @@ class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     rtol: float
     atol: float
     normal: Callable = eqx.field(static=True)
+    full_hessians: int = eqx.field(static=True, default=1)
     search: FloorTrustRegion = FloorTrustRegion()
     descent: NormalDampedNewton = NormalDampedNewton()
     norm: Callable = optx.rms_norm
@@ -220,7 +223,8 @@ class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         zeros = lambda *shape: jnp.zeros(shape, y.dtype)  # noqa: E731
         f_info = optx.FunctionInfo.EvalGradHessian(zeros(), zeros(n), lx.MatrixLinearOperator(zeros(n, n)))
         return _NormalState(jnp.array(True), y, self.search.init(y, f_info), zeros(),
-                            jnp.zeros(f_struct.shape, f_struct.dtype), zeros(n, n), zeros(n),
+                            jnp.zeros(f_struct.shape, f_struct.dtype),
+                            zeros(n, n) if self.full_hessians == 1 else zeros(self.full_hessians, n, n), zeros(n),
                             self.descent.init(y, f_info), jnp.array(False), optx.RESULTS.successful)
 
     def step(self, fn, y, args, options, state, tags):
@@ -267,17 +271,19 @@ DESCENTS = ("normal", "qr-once", "lineax-qr")
 
 
 def least_squares(fn, y0, args, *, rtol, atol, floor, step_size, max_steps, jac="fwd", descent="normal",
-                  normal=None, rounding=0.0):
+                  normal=None, full_hessians=1, rounding=0.0):
     """Minimise ``0.5 * sum(fn(y, args)**2)`` from ``y0`` with a trust region of ``step_size``
     and one of :data:`DESCENTS`: ``"normal"`` (:class:`NormalLevenbergMarquardt`, given its
     ``normal`` equations), else optimistix's Gauss-Newton steps with the Jacobian by forward
     (``jac="fwd"``) or reverse (``"bwd"``) differentiation. Returns the solution, optimistix's
     result code, whether the step limit stopped it, the number of steps, the trust region's
     last size (to continue from) and, for ``"normal"``, the cost, the full gradient, the full
-    ``J^T J`` and the residuals at the solution (None otherwise)."""
+    ``J^T J`` (as ``normal`` gives it: ``full_hessians`` of them) and the residuals at the solution
+    (None otherwise)."""
     search = FloorTrustRegion(floor=floor, rounding=rounding, step_size0=step_size)
     if descent == "normal":
-        solver = NormalLevenbergMarquardt(rtol=rtol, atol=atol, normal=normal, search=search)
+        solver = NormalLevenbergMarquardt(rtol=rtol, atol=atol, normal=normal, full_hessians=full_hessians,
+                                          search=search)
         sol = optx.least_squares(fn, solver, y0, args=args, max_steps=max_steps, throw=False)
         hit_limit = sol.result == optx.RESULTS.nonlinear_max_steps_reached
         return (sol.value, stop_code(sol.result), hit_limit, sol.stats["num_steps"], sol.state.search_state.step_size,
