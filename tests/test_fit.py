@@ -93,6 +93,23 @@ def test_a_noisy_fit_stops_at_its_optimum_without_shrinking_its_region_on_roundi
     assert max(steps) <= 12, steps
 
 
+def test_a_noisy_sharp_fit_stops_where_its_steps_alternate_within_rounding():
+    """Gold at roughness 0.1 under 1 % noise, 128x128 (seeds 0 and 2): the Gauss-Newton steps
+    alternate between two points whose losses differ by less than their rounding, each step
+    accepted as within it and the region never shrinking; two such steps in a row stop the fit
+    (36 and 26 steps; the step limit, 288 and 278, without; 58 and 38 with a region that shrank
+    on them), where a float64 fit stops to 0.02 of the roughness's standard error (measured); the
+    test holds it to the truth within 4 standard errors of the noise."""
+    from pbrfit import default_scene
+
+    scene = default_scene(128)
+    clean = render(Material.from_table("gold", 0.1), scene)
+    for seed in (0, 2):
+        r = fit(add_noise(clean, 0.01, seed), scene)
+        assert r.converged and r.iterations <= 60, (seed, r.iterations)
+        assert abs(r.material.roughness - 0.1) < 4 * r.stderr["roughness"], (seed, r.material.roughness)
+
+
 def test_a_fit_left_short_of_its_optimum_is_not_converged(small_scene, monkeypatch):
     """Where solving again is not allowed (or does not get there), a fit short of its optimum is
     reported as not converged, saying why, never as converged with errors that are not its

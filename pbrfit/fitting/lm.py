@@ -30,6 +30,9 @@ LOSS_FLOOR = 1e-9
 #: float32 step moved the loss by up to 1.7 (256x256) and 7.3 (128x128) of those; the floor
 #: takes LOSS_ROUNDING of them. Below it, the trust region shrank 13 times at the optimum, each
 #: trial rejected by rounding alone, before it stopped at the same point (23 steps where 10 do).
+#: (Wider than most fits' rounding, 0.1-6 of those units at one or two float32 steps from 45
+#: noisy optima: a step the loss cannot tell from rounding is accepted, and two in a row stop
+#: the fit, :class:`~pbrfit.fitting.solver.NormalLevenbergMarquardt`.)
 LOSS_ROUNDING = 16.0
 
 
