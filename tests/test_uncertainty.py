@@ -80,8 +80,11 @@ def test_a_fit_in_parts_has_the_standard_errors_of_a_fit_in_one(monkeypatch):
     import jax
 
     import pbrfit
+    from pbrfit import aot
     from pbrfit.fitting import lm, objective
 
+    if aot.enabled():       # (kept programs are loaded, not traced: they would not see the parts)
+        aot.disable()
     scene = pbrfit.default_scene(40)        # (a size no other test fits: its programs are its own)
     image = _noisy(np.asarray(render(Material.from_table("gold", 0.3), scene)), "proportional", 0)
     whole = pbrfit.fit(image, scene)
