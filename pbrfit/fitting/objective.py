@@ -21,8 +21,7 @@ from ..shading import radiance_from_terms, specular_bases
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
 __all__ = ["GRAM_CHUNK", "GRAM_PART", "SUMS_CHUNK", "evaluate", "evaluate_gram", "meat_in_one_pass", "normal_equations",
-           "predict",
-           "residuals", "sandwich_weights", "scaled_residuals", "shading_jacobians", "small_inverse",
+           "predict", "residuals", "sandwich_weights", "scaled_residuals", "shading_jacobians", "small_inverse",
            "spd_solve"]
 
 #: At most this many samples per part of :func:`normal_equations`, so that a dense set's
