@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import aot
-from .objective import meat_in_one_pass, normal_equations, residuals, shading_jacobians, small_inverse
+from .objective import meat_in_one_pass, middle_sum, normal_equations, residuals, shading_jacobians, small_inverse
 
 __all__ = ["LOSS_FLOOR", "LOSS_ROUNDING", "import_solver_ahead", "levenberg_marquardt"]
 
@@ -110,7 +110,7 @@ def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, mod
         jt = jt.reshape(p.size, -1)
         cost, grad, jtj = jnp.sum(jnp.square(r)), jt @ r.ravel(), jt @ jt.T
         if solution:
-            meat = normal_equations(p, args, model, geometry, scale, meat=True)[3]
+            meat = middle_sum(r.ravel(), jt, small_inverse(jtj))
     out = (p, cost, result, hit_limit, steps, grad, size)
     return out + (jtj, r, meat, *shading_jacobians(p, model)) if solution else out
 

@@ -20,9 +20,9 @@ from ..geometry import pixel_mean
 from ..shading import radiance_from_terms, specular_bases
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
-__all__ = ["GRAM_CHUNK", "GRAM_PART", "SUMS_CHUNK", "evaluate", "evaluate_gram", "meat_in_one_pass", "normal_equations",
-           "predict", "residuals", "sandwich_weights", "scaled_residuals", "shading_jacobians", "small_inverse",
-           "spd_solve"]
+__all__ = ["GRAM_CHUNK", "GRAM_PART", "SUMS_CHUNK", "evaluate", "evaluate_gram", "meat_in_one_pass", "middle_sum",
+           "normal_equations", "predict", "residuals", "sandwich_weights", "scaled_residuals", "shading_jacobians",
+           "small_inverse", "spd_solve"]
 
 #: At most this many samples per part of :func:`normal_equations`, so that a dense set's
 #: Jacobian is never written and read whole: on 1.57 M samples parts of 2^14, 2^16, 2^18 and
@@ -82,7 +82,7 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=None, meat=Fa
     if meat is True and count > 1:
         jtj, jtr, r = normal_equations(q, args, model, geometry, scale, chunk)
         return jtj, jtr, r, normal_equations(q, args, model, geometry, scale, chunk, meat=small_inverse(jtj))[3]
-    inverse = "own" if meat is True else (None if meat is False else meat)
+    inverse = None if meat is False else meat       # True: each part's own J^T J's inverse
     basis = jnp.eye(q.shape[0], dtype=q.dtype)
 
     def part_sums(c, acc):
@@ -93,11 +93,7 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=None, meat=Fa
             r, jt = jax.vmap(lambda e: jax.jvp(lambda y: residuals(y, a, model, geometry, scale), (q,), (e,)),
                              out_axes=(None, 0))(basis)
             jtj, jtr = _gram(jt), jnp.stack([jnp.sum(jt[i] * r) for i in range(len(jt))])
-            if inverse is None:
-                more = []
-            else:
-                inv = small_inverse(jtj) if isinstance(inverse, str) else inverse
-                more = [_gram(jt * jnp.sqrt(sandwich_weights(r, jnp.einsum("p...,pq,q...->...", jt, inv, jt))))]
+            more = [] if inverse is None else [middle_sum(r, jt, small_inverse(jtj) if inverse is True else inverse)]
         return (acc[0] + jtj, acc[1] + jtr, jax.lax.dynamic_update_slice_in_dim(acc[2], r, c * size, axis=1),
                 *(x + m for x, m in zip(acc[3:], more)))
 
@@ -130,6 +126,14 @@ def sandwich_weights(r, leverage):
     return (r / (1.0 - leverage.clip(0.0, 0.99))) ** 2          # (NumPy or JAX arrays: the host's and the device's)
 
 
+def middle_sum(r, jt, inverse):
+    """The sandwich's middle sum ``sum_i w_i J_i^T J_i`` of the residuals ``r`` and their
+    tangents ``jt`` (``(P, ...)``, one per parameter: a ``jvp``'s primal and tangents, in that
+    order), each residual's leverage ``J_i (J^T J)^-1 J_i^T`` from ``inverse``
+    (:func:`sandwich_weights`), summed as :func:`_gram` sums."""
+    return _gram(jt * jnp.sqrt(sandwich_weights(r, jnp.einsum("p...,pq,q...->...", jt, inverse, jt))))
+
+
 def _sums_of_bases(q, args, model, geometry, inverse=None):
     """``J^T J``, ``J^T r`` and ``r`` of :func:`residuals` (no camera scale, Schlick's Fresnel)
     from the structure of the render ``u A + F0 B(roughness) + C(roughness)`` per channel
@@ -139,7 +143,7 @@ def _sums_of_bases(q, args, model, geometry, inverse=None):
     samples per channel (the products of the three vectors and the residuals) put together on
     the small side, not one tangent per parameter and twenty products of them. A 256x256 fit's
     solver 20 -> 12 ms (its four steps, interleaved runs); the same sums as the tangents' to
-    float32 rounding. Given ``inverse`` (``(J^T J)^-1``, or ``"own"``: that of these sums), also
+    float32 rounding. Given ``inverse`` (``(J^T J)^-1``, or True: that of these sums), also
     the sandwich's middle sum: the same nine sums per channel, each sample's products weighted by
     :func:`sandwich_weights` (its leverage a quadratic form of the three vectors, ``coef (J^T
     J)^-1 coef^T`` per channel)."""
@@ -168,7 +172,7 @@ def _sums_of_bases(q, args, model, geometry, inverse=None):
     out = (gram(), jnp.sum(sr[:, :, None] * coef, (0, 1)), r)
     if inverse is None:
         return out
-    inverse = small_inverse(out[0]) if isinstance(inverse, str) else inverse
+    inverse = small_inverse(out[0]) if inverse is True else inverse
     g = jnp.sum(coef[:, None, :, :, None] * inverse[None, None, None] * coef[None, :, :, None, :], (3, 4))  # (3, 3, 3)
     leverage = sum(g[v, w][:, None] * rows[v] * rows[w] for v in range(3) for w in range(3))
     return out + (gram(sandwich_weights(r, leverage)),)
@@ -305,9 +309,6 @@ def evaluate_gram(p, target, weight, terms, unit, *, model, geometry, scale):
     gram = jax.lax.map(lambda c: _gram(tangents(c)[1]), jnp.arange(count))
     inverse = small_inverse(jnp.sum(gram, 0))
 
-    def part_meat(c):       # the leverages need the whole J^T J's inverse: a second pass over the parts
-        res, jt = tangents(c)
-        return _gram(jt * jnp.sqrt(sandwich_weights(res, jnp.einsum("p...,pq,q...->...", jt, inverse, jt))))
-
-    meat = jax.lax.map(part_meat, jnp.arange(count))
+    # the leverages need the whole J^T J's inverse: a second pass over the parts
+    meat = jax.lax.map(lambda c: middle_sum(*tangents(c), inverse), jnp.arange(count))
     return k, r.T * unit, gram * jnp.square(unit), meat * jnp.square(jnp.square(unit)), d_f0, d_diffuse

@@ -14,6 +14,7 @@ The correlations are the Gauss-Newton covariance's: how the images tie the param
 whatever the noise. Warnings are returned as codes with their details;
 :func:`pbrfit.report.warning_text` says them in words.
 """
+
 from __future__ import annotations
 
 import numpy as np
