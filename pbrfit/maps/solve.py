@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..fitting.objective import predict, spd_solve
+from ..fitting.objective import predict, sandwich_weights, small_inverse, spd_solve
 from ..fitting.options import PARAMETRISATIONS
 from ..fitting.schedule import Lanes
 from ..fitting.start import profile_start
@@ -101,15 +101,11 @@ def _one(target, weight, inc, p0, free, *, model, geometry, start, steps):
     r = res(p)
     jac = jax.jacfwd(res)(p) * free
     n_res = 3.0 * jnp.sum(weight)
-    h = jac.T @ jac
-    scale = jnp.sqrt(jnp.maximum(jnp.diag(h), 1e-30))
-    eye = jnp.eye(len(p), dtype=h.dtype)
-    inv = spd_solve(h / scale[:, None] / scale[None, :] + 1e-6 * eye, eye) / scale[:, None] / scale[None, :]
+    inv = small_inverse(jac.T @ jac)
     # the sandwich (HC3): noise whose variance changes from sample to sample (a camera's grows
     # with the signal, a highlight's is the largest) is weighted as it is, not pooled, and a
     # sample that alone decides a parameter (the one highlight of a sharp lobe) by its leverage
-    leverage = jnp.clip(jnp.einsum("ip,pq,iq->i", jac, inv, jac), 0.0, 0.99)
-    meat = jac.T @ ((jnp.square(r) / jnp.square(1.0 - leverage))[:, None] * jac)
+    meat = jac.T @ (sandwich_weights(r, jnp.einsum("ip,pq,iq->i", jac, inv, jac))[:, None] * jac)
     cov = (inv @ meat @ inv + jnp.diag(jnp.square(p - other) / 4.0)) * free[:, None] * free[None, :]
     # Takeuchi's penalty tr(H^-1 M): what a fit's own parameters take off its cost on average
     # (P noise variances for equal noise; more where the noisiest samples decide the fit), at
