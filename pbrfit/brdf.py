@@ -185,13 +185,22 @@ def fresnel(cos_theta, f0, kind="schlick", params=None):
     raise ValueError(f"unknown fresnel {kind!r}; choose one of {', '.join(FRESNELS)}")
 
 
-def ndf_ggx(n_dot_h, alpha):
+def ndf_ggx(n_dot_h, alpha, sin2_h=None):
     """GGX / Trowbridge-Reitz normal distribution.
 
     ``D = alpha^2 / (pi ((n.h)^2 (alpha^2 - 1) + 1)^2)`` with ``alpha = roughness^2``.
+
+    Given ``sin2_h = 1 - (n.h)^2`` (:class:`pbrfit.geometry.Incidence` computes it without
+    cancellation; ``n_dot_h`` is then unused) the same denominator is summed as
+    ``sin2_h + (1 - sin2_h) alpha^2``: the lecture's form subtracts two numbers near 1 where a
+    sharp peak is, and float32's rounding of ``n.h`` there (6e-8) is the size of the peak's
+    ``alpha^2`` (6e-6 at roughness 0.05) -- a few percent of ``D`` at the highlight.
     """
     a2 = jnp.square(alpha)
-    denom = jnp.square(n_dot_h) * (a2 - 1.0) + 1.0
+    if sin2_h is None:
+        denom = jnp.square(n_dot_h) * (a2 - 1.0) + 1.0
+    else:
+        denom = sin2_h + (1.0 - sin2_h) * a2
     return a2 / (jnp.pi * jnp.square(denom))
 
 
@@ -258,18 +267,18 @@ def lambert(albedo):
 
 
 def f_r(n_dot_v, n_dot_l, n_dot_h, h_dot_v, f0, diffuse, roughness, geometry="schlick-ggx",
-        fresnel_kind="schlick", fresnel_params=None):
+        fresnel_kind="schlick", fresnel_params=None, sin2_h=None):
     """The lecture's full BRDF ``f_r = kD f_lambert + f_cook-torrance``, in linear RGB.
 
     ``kS = F`` (Schlick, at ``h.v``; or another curve of :func:`fresnel`) and ``kD = 1 - kS``.
     ``diffuse`` is the effective diffuse colour: ``albedo (1 - metallic)`` in the metallic
     workflow, which makes the lecture's ``kD = (1 - kS)(1 - metallic)``; the free diffuse albedo
     in the specular workflow. The specular term already contains ``F``, so ``kS`` is not
-    applied twice.
+    applied twice. ``sin2_h``: as :func:`ndf_ggx`.
     """
     alpha = alpha_from_roughness(roughness)
     f = fresnel(h_dot_v, f0, fresnel_kind, fresnel_params)
-    d = ndf_ggx(n_dot_h, alpha)
+    d = ndf_ggx(n_dot_h, alpha, sin2_h)
     g = geometry_smith(n_dot_v, n_dot_l, roughness, geometry)
     k_d = 1.0 - f
     return k_d * lambert(diffuse) + cook_torrance(d, f, g, n_dot_v, n_dot_l)

@@ -176,12 +176,21 @@ def safe_normalize(x):
 class Incidence(NamedTuple):
     """Everything about the light paths that does not depend on the material, per surface
     point and light (shape ``(..., L)``): the clamped cosines ``n_dot_v``, ``n_dot_l``,
-    ``n_dot_h``, ``h_dot_v`` and the incoming ``radiance`` (``(..., L, 3)``)."""
+    ``n_dot_h``, ``h_dot_v``, the half vector's ``sin2_h = 1 - (n.h)^2`` and the incoming
+    ``radiance`` (``(..., L, 3)``).
+
+    ``sin2_h`` is ``|n x h|^2``, from the cross product, where ``1 - (n.h)^2`` would cancel:
+    at a sharp highlight's peak float32 rounds ``n.h`` by 6e-8, the size of GGX's ``alpha^2``
+    there (:func:`pbrfit.brdf.ndf_ggx`); the cross product keeps it to about 1e-10. It is 1
+    where ``n.h <= 0``, as the clamped ``n.h = 0`` is. A fit's padded incidence
+    (:func:`pbrfit.fitting.schedule.padded_incidence`) carries no ``n_dot_h`` (``None``): its
+    shading terms take ``sin2_h`` only."""
 
     n_dot_v: jax.Array
     n_dot_l: jax.Array
-    n_dot_h: jax.Array
+    n_dot_h: jax.Array | None
     h_dot_v: jax.Array
+    sin2_h: jax.Array
     radiance: jax.Array
 
 
@@ -211,10 +220,12 @@ def incidence(normal, position, lights: LightArrays, view=None) -> Incidence:
         v = view[..., None, :]
         h = safe_normalize(v + l)
         n_dot_v, h_dot_v = jnp.clip(dot3(n, v), 0.0, 1.0), dot3(h, v)
+    n_dot_h, n_cross_h = dot3(n, h), jnp.cross(n, h)
     return Incidence(n_dot_v=jnp.broadcast_to(n_dot_v, d2.shape),
                      n_dot_l=jnp.clip(dot3(n, l), 0.0, 1.0),
-                     n_dot_h=jnp.clip(dot3(n, h), 0.0, 1.0),
+                     n_dot_h=jnp.clip(n_dot_h, 0.0, 1.0),
                      h_dot_v=jnp.clip(h_dot_v, 0.0, 1.0),
+                     sin2_h=jnp.where(n_dot_h > 0, jnp.clip(dot3(n_cross_h, n_cross_h), 0.0, 1.0), 1.0),
                      radiance=radiance)
 
 

@@ -63,7 +63,7 @@ def outgoing_radiance(inc: Incidence, f0, diffuse, roughness, geometry="schlick-
     and ``fresnel_params`` as :func:`pbrfit.brdf.fresnel`. Returns ``(..., 3)``.
     """
     brdf = f_r(inc.n_dot_v, inc.n_dot_l, inc.n_dot_h, inc.h_dot_v, f0, diffuse, roughness, geometry,
-               fresnel_kind, fresnel_params)
+               fresnel_kind, fresnel_params, inc.sin2_h)
     return jnp.sum(brdf * inc.radiance * inc.n_dot_l[..., None], axis=-2)
 
 
@@ -86,7 +86,7 @@ class ShadingTerms(NamedTuple):
     schlick: jax.Array         # w, (L, N)
     n_dot_v: jax.Array
     n_dot_l: jax.Array
-    n_dot_h: jax.Array
+    sin2_h: jax.Array          # 1 - (n.h)^2, without cancellation (Incidence)
     diffuse_basis: jax.Array   # A, (3, N)
 
     def in_units(self, unit) -> ShadingTerms:
@@ -105,8 +105,8 @@ def _sum_lights(x):
 def shading_terms(inc: Incidence) -> ShadingTerms:
     """The material-independent :class:`ShadingTerms` of an :class:`Incidence` of shape
     ``(N, L)``."""
-    return shading_terms_samples_last(inc._replace(n_dot_v=inc.n_dot_v.T, n_dot_l=inc.n_dot_l.T,
-                                                   n_dot_h=inc.n_dot_h.T, h_dot_v=inc.h_dot_v.T))
+    return shading_terms_samples_last(inc._replace(n_dot_v=inc.n_dot_v.T, n_dot_l=inc.n_dot_l.T, n_dot_h=None,
+                                                   h_dot_v=inc.h_dot_v.T, sin2_h=inc.sin2_h.T))
 
 
 def shading_terms_samples_last(inc: Incidence) -> ShadingTerms:
@@ -119,12 +119,12 @@ def shading_terms_samples_last(inc: Incidence) -> ShadingTerms:
     took 16 ms against 3.6 ms at 823 k samples, in the program it costs one fusion."""
     e = jnp.transpose(inc.radiance, (2, 1, 0)) * inc.n_dot_l[None]
     w = schlick_weight(inc.h_dot_v)
-    return ShadingTerms(e, w, inc.n_dot_v, inc.n_dot_l, inc.n_dot_h, _sum_lights(e * (1.0 - w)))
+    return ShadingTerms(e, w, inc.n_dot_v, inc.n_dot_l, inc.sin2_h, _sum_lights(e * (1.0 - w)))
 
 
 def _lobe(roughness, terms: ShadingTerms, geometry):
     """``D G / (4 (n.v)(n.l))`` per light and sample ``(L, N)``."""
-    return cook_torrance_lobe(ndf_ggx(terms.n_dot_h, alpha_from_roughness(roughness)),
+    return cook_torrance_lobe(ndf_ggx(None, alpha_from_roughness(roughness), terms.sin2_h),
                               geometry_smith(terms.n_dot_v, terms.n_dot_l, roughness, geometry),
                               terms.n_dot_v, terms.n_dot_l)
 

@@ -122,18 +122,21 @@ def test_a_fit_left_short_of_its_optimum_is_not_converged(small_scene, monkeypat
 
 
 def test_a_fit_its_own_model_puts_far_from_its_optimum_never_passes_as_identifiable(small_scene):
-    """Glass under an unknown white balance, noise-free: the solver ends in a point its own
-    Gauss-Newton model puts 87 standard errors from the optimum (F0 0.038 for 0.08 in green,
-    stderr 3e-5), where solving again finds no lower cost. Whatever it ends with on a machine,
-    it is never a converged, identifiable fit more than 10 of its standard errors from the truth:
-    the optimum, or a fit that says it is short (a warning, or not converged)."""
+    """Glass under an unknown white balance, noise-free: the diffuse colour, metallic and the
+    channels' scales trade almost exactly (correlations of 1.000), and the solver ends somewhere
+    along that valley: once where its own Gauss-Newton model put the optimum 87 standard errors
+    away (F0 0.038 for 0.08 in green, stderr 3e-5) and solving again found no lower cost; with
+    GGX's peak summed from sin^2 (pbrfit.brdf.ndf_ggx), F0 0.045 / 0.039 / 0.040 at an rms of 1e-5
+    of the image. Whatever it ends with on a machine, it is never a converged, identifiable fit
+    more than 10 of its standard errors from the truth: the optimum, or a fit that says what
+    stops it (the model's distance, or the parameters that trade; or not converged)."""
     truth = Material.from_table("glass_high", 0.1)
     r = fit(render(truth, small_scene), small_scene, scale="white-balance")
     z = np.abs(np.subtract(r.f0, truth.f0)) / np.maximum(np.asarray(r.stderr["f0"], float), 1e-12)
     honest = z.max() < 10 or not r.converged or not r.identifiable
     assert honest, (r.f0, r.stderr["f0"], r.warnings)
     if r.converged and z.max() >= 10:
-        assert any("Gauss-Newton model puts its optimum" in w for w in r.warnings), r.warnings
+        assert any("Gauss-Newton model puts its optimum" in w or "trade off" in w for w in r.warnings), r.warnings
 
 def test_the_distance_to_the_optimum_is_the_newton_decrement_in_noise_units():
     """On a linear least-squares problem, where Gauss-Newton is exact: at the optimum the distance
@@ -400,6 +403,55 @@ def test_a_noise_free_fit_stops_at_its_optimum(small_scene):
     assert result.converged and result.iterations <= 30
     assert np.abs(np.subtract(result.f0, truth.f0)).max() < 1e-4
     assert abs(result.material.roughness - truth.roughness) < 1e-4
+
+
+def _lecture_image(material, scene):
+    """The lecture's light loop in float64 NumPy at the pixel centres of an orthographic scene
+    of point lights (no LED falloff), the way the lecture writes it: ``1 - (n.h)^2`` from float64
+    vectors holds every digit float32 needs."""
+    from pbrfit.geometry import light_arrays, pixel_geometry
+
+    geom, lights = pixel_geometry(scene, np.float64), light_arrays(scene)
+    assert scene.camera.projection == "orthographic" and np.all(lights.is_point > 0) and lights.axis is None
+    idx = np.flatnonzero(geom.mask)
+    n, p = geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx]
+    f0, diffuse, r = (np.asarray(x, np.float64) for x in material.shading_params())
+    a2, k = r ** 4, (r + 1) ** 2 / 8
+    out = np.zeros((len(idx), 3))
+    for position, power in zip(np.asarray(lights.vector, np.float64), np.asarray(lights.power, np.float64)):
+        to = position - p
+        d2 = np.sum(to * to, -1)
+        l = to / np.sqrt(d2)[:, None]
+        h = l + [0.0, 0.0, 1.0]
+        h /= np.linalg.norm(h, axis=-1)[:, None]
+        nv, nl = n[:, 2].clip(0, 1), np.sum(n * l, -1).clip(0, 1)
+        nh, hv = np.sum(n * h, -1).clip(0, 1), h[:, 2].clip(0, 1)
+        d = a2 / (np.pi * (nh ** 2 * (a2 - 1) + 1) ** 2)
+        g = nv / (nv * (1 - k) + k) * nl / (nl * (1 - k) + k)
+        f = f0 + (1 - f0) * (1 - hv[:, None]) ** 5
+        specular = (d * g / np.maximum(4 * nv * nl, 1e-7))[:, None] * f
+        out += ((1 - f) * diffuse / np.pi + specular) * (power / d2[:, None]) * nl[:, None]
+    image = np.zeros((geom.mask.size, 3))
+    image[idx] = out
+    return image.reshape(*geom.mask.shape, 3)
+
+
+def test_a_float32_render_and_fit_of_a_sharp_highlight_are_the_float64_lectures():
+    """Gold at roughness 0.05 (alpha^2 = 6.25e-6), 96x96, against the lecture's loop in float64.
+    GGX's peak from float32's n.h (rounded by 6e-8 near 1) was off by 7.5e-3 of the peak's
+    radiance at a pixel, and a fit of the float64 image by 4.7e-3 in F0 and 8e-5 in roughness
+    (its standard error: 9e-5); summed from the incidence's sin^2 (pbrfit.geometry.Incidence),
+    7e-6, 9e-6 and 1.4e-7. The bounds leave 10x for another CPU's float32 roundings."""
+    from pbrfit import default_scene
+
+    scene = default_scene(96)
+    truth = Material.from_table("gold", 0.05)
+    want = _lecture_image(truth, scene)
+    assert np.abs(render(truth, scene) - want).max() < 1e-4 * want.max()
+    result = fit(want.astype(np.float32), scene)
+    assert result.converged
+    assert np.abs(np.subtract(result.f0, truth.f0)).max() < 1e-4
+    assert abs(result.material.roughness - truth.roughness) < 2e-6
 
 
 def test_the_fits_shading_terms_from_its_padded_incidence_are_the_renders():

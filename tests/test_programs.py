@@ -231,8 +231,9 @@ def test_a_fits_padded_samples_reach_its_programs_in_place(monkeypatch):
     raw = rng.uniform(size=(1001 * 3 + 1,)).astype(np.float32)
     target = raw[1:].reshape(1001, 3)           # 4 bytes past NumPy's own alignment
     weight = np.ones(1001, np.float32)
-    cosines = [rng.uniform(size=(1001, 2)).astype(np.float32) for _ in range(4)]       # (N, L), two lights
+    cosines = [rng.uniform(size=(1001, 2)).astype(np.float32) for _ in range(5)]       # (N, L), two lights
     inc = Incidence(*cosines, radiance=rng.uniform(size=(1001, 2, 3)).astype(np.float32))
+    carried = ("n_dot_v", "n_dot_l", "h_dot_v", "sin2_h")     # the terms take no n.h (Incidence)
     for lanes in (1, 3):
         t, w, padded = schedule.pad_samples([(target, weight, inc)] * lanes, 1024, lanes)
         assert t.shape == (lanes, 1024, 3) and w.shape == (lanes, 1024)
@@ -240,14 +241,16 @@ def test_a_fits_padded_samples_reach_its_programs_in_place(monkeypatch):
         assert np.array_equal(w[:, :1001], np.ones((lanes, 1001)))
         assert np.array_equal(t[:, 1001:], np.zeros((lanes, 23, 3)))
         assert np.array_equal(w[:, 1001:], np.zeros((lanes, 23)))
-        for got, x in zip(padded[:4], cosines):         # laid out samples last, in the same copy
+        assert padded.n_dot_h is None
+        for name in carried:                            # laid out samples last, in the same copy
+            got, x = getattr(padded, name), getattr(inc, name)
             assert got.shape == (lanes, 2, 1024)
             assert np.array_equal(got[:, :, :1001], np.broadcast_to(x.T, (lanes, 2, 1001)))
             assert np.array_equal(got[:, :, 1001:], np.zeros((lanes, 2, 23)))
         assert padded.radiance.shape == (lanes, 1024, 2, 3)
         assert np.array_equal(padded.radiance[:, :1001], np.broadcast_to(inc.radiance, (lanes, 1001, 2, 3)))
         assert np.array_equal(padded.radiance[:, 1001:], np.zeros((lanes, 23, 2, 3)))
-        for x in (t, w, *padded):
+        for x in (t, w, *(getattr(padded, name) for name in carried), padded.radiance):
             assert x.ctypes.data % aot.HOST_ALIGNMENT == 0 and x.flags.c_contiguous
             if jax.default_backend() == "cpu":      # (another device copies to its own memory)
                 assert jax.device_put(x).unsafe_buffer_pointer() == x.ctypes.data

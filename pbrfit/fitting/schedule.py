@@ -325,8 +325,8 @@ def padded_incidence(incs, n: int, n_samples: int):
             row[:, len(x):] = 0
         return out
     cosines = {name: samples_last(*(getattr(inc, name) for inc in incs))
-               for name in ("n_dot_v", "n_dot_l", "n_dot_h", "h_dot_v")}
-    return Incidence(**cosines, radiance=_stacked([padded_rows(inc.radiance, size) for inc in incs]))
+               for name in ("n_dot_v", "n_dot_l", "h_dot_v", "sin2_h")}
+    return Incidence(**cosines, n_dot_h=None, radiance=_stacked([padded_rows(inc.radiance, size) for inc in incs]))
 
 
 def _stacked(rows):
