@@ -190,18 +190,17 @@ def ndf_ggx(n_dot_h, alpha, sin2_h=None):
 
     ``D = alpha^2 / (pi ((n.h)^2 (alpha^2 - 1) + 1)^2)`` with ``alpha = roughness^2``.
 
-    Given ``sin2_h = 1 - (n.h)^2`` (:class:`pbrfit.geometry.Incidence` computes it without
-    cancellation; ``n_dot_h`` is then unused) the same denominator is summed as
-    ``sin2_h + (1 - sin2_h) alpha^2``: the lecture's form subtracts two numbers near 1 where a
-    sharp peak is, and float32's rounding of ``n.h`` there (6e-8) is the size of the peak's
-    ``alpha^2`` (6e-6 at roughness 0.05) -- a few percent of ``D`` at the highlight.
+    The denominator is summed as ``sin^2 + cos^2 alpha^2`` of the half vector's angle from the
+    normal, the same value: the lecture's form subtracts numbers near 1 where a sharp peak is,
+    and float32 rounds ``n.h`` and ``alpha^2 - 1`` there by 6e-8, the size of the peak's
+    ``alpha^2`` itself (6e-6 at roughness 0.05) -- a few percent of ``D``; this sum holds
+    ``alpha^2`` as a factor. ``sin2_h = 1 - (n.h)^2`` as :class:`pbrfit.geometry.Incidence`
+    computes it, without cancellation (``n_dot_h`` is then unused); without it, ``(1 - n.h)(1 + n.h)``.
     """
     a2 = jnp.square(alpha)
     if sin2_h is None:
-        denom = jnp.square(n_dot_h) * (a2 - 1.0) + 1.0
-    else:
-        denom = sin2_h + (1.0 - sin2_h) * a2
-    return a2 / (jnp.pi * jnp.square(denom))
+        sin2_h = (1.0 - n_dot_h) * (1.0 + n_dot_h)
+    return a2 / (jnp.pi * jnp.square(sin2_h + (1.0 - sin2_h) * a2))
 
 
 def k_direct(roughness):
