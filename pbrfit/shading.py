@@ -262,9 +262,8 @@ def render(material: Material, scene: Scene, *, geometry: str = "schlick-ggx", s
 def _render_at(material: Material, geom, lights, geometry: str) -> np.ndarray:
     """:func:`render` at the pixels of a :class:`~pbrfit.geometry.PixelGeometry`."""
     idx = np.flatnonzero(geom.mask)
-    # The same incidence as the fit computes (pbrfit.fitting), value for value: at roughness 0.05
-    # one float32 rounding step of n.h changes the GGX peak by a few percent, so a render and a
-    # fit that rounded n.h differently would disagree at the highlight.
+    # The same incidence as the fit computes (pbrfit.fitting), value for value: a render and a fit
+    # that rounded their cosines differently would disagree by a few float32 roundings.
     inc = incidence_at(geom, idx, lights)
     out = np.zeros((geom.mask.size, 3), np.float32)
     out[idx] = radiance_at(inc, material, geometry)

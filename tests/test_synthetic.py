@@ -34,8 +34,8 @@ def test_set_has_ten_materials_at_four_roughnesses():
 
 
 #: How far a regenerated file may be from the committed one. XLA's float32 kernels differ between
-#: CPUs (an Intel Xeon and an AMD EPYC disagree by up to 5e-4 relative at sharp highlights, where
-#: one rounding step of n.h moves the GGX peak), so regeneration is exact only on the machine
+#: CPUs (an Intel Xeon and an AMD EPYC disagreed by up to 5e-4 relative at sharp highlights while
+#: GGX's peak came from n.h, where one rounding step moved it), so regeneration is exact only on the machine
 #: that made the set. 2e-3 relative is below every round-trip tolerance the set is used with
 #: (F0 and roughness within 2e-3 from the EXR files), and 16 codes of 65535 (2.4e-4 of white)
 #: covers the PNG files, whose 1% noise is ~100 times larger.

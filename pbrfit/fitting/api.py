@@ -59,8 +59,9 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
         residuals in units of the image's mean).
     dtype
         ``"float32"`` (default) or ``"float64"``, which needs JAX's 64-bit mode
-        (``JAX_ENABLE_X64=1``): rounding then no longer limits noise-free fits of very sharp
-        highlights, where one float32 step of ``n.h`` moves the GGX peak by a few percent.
+        (``JAX_ENABLE_X64=1``). Float32 is enough for the sharpest highlights of the fit's
+        roughness range (GGX's peak is summed from ``sin^2`` of the half vector:
+        :func:`pbrfit.brdf.ndf_ggx`): the two agree to 1e-6 in roughness at 0.05 under noise.
     fresnel
         ``"schlick"`` (the lecture's, default), ``"f82"`` (F0 and Hoffman's F82 tint, RGB each)
         or ``"conductor"`` (the exact Fresnel of a complex index ``eta + i k`` per channel; the
