@@ -179,9 +179,10 @@ class Incidence(NamedTuple):
     ``n_dot_h``, ``h_dot_v``, the half vector's ``sin2_h = 1 - (n.h)^2`` and the incoming
     ``radiance`` (``(..., L, 3)``).
 
-    ``sin2_h`` is ``|n x h|^2``, from the cross product, where ``1 - (n.h)^2`` would cancel:
-    at a sharp highlight's peak float32 rounds ``n.h`` by 6e-8, the size of GGX's ``alpha^2``
-    there (:func:`pbrfit.brdf.ndf_ggx`); the cross product keeps it to about 1e-10. It is 1
+    ``sin2_h`` is ``|n x h|^2 / (|n x h|^2 + (n.h)^2)``, from the cross product, where
+    ``1 - (n.h)^2`` would cancel: at a sharp highlight's peak float32 rounds ``n.h`` by 6e-8, the
+    size of GGX's ``alpha^2`` there (:func:`pbrfit.brdf.ndf_ggx`); the cross product keeps it to
+    about 1e-10 (and the quotient is the sine's square for vectors of any length). It is 1
     where ``n.h <= 0``, as the clamped ``n.h = 0`` is. A fit's padded incidence
     (:func:`pbrfit.fitting.schedule.padded_incidence`) carries no ``n_dot_h`` (``None``): its
     shading terms take ``sin2_h`` only."""
@@ -221,11 +222,12 @@ def incidence(normal, position, lights: LightArrays, view=None) -> Incidence:
         h = safe_normalize(v + l)
         n_dot_v, h_dot_v = jnp.clip(dot3(n, v), 0.0, 1.0), dot3(h, v)
     n_dot_h, n_cross_h = dot3(n, h), jnp.cross(n, h)
+    cross2, facing = dot3(n_cross_h, n_cross_h), n_dot_h > 0
     return Incidence(n_dot_v=jnp.broadcast_to(n_dot_v, d2.shape),
                      n_dot_l=jnp.clip(dot3(n, l), 0.0, 1.0),
                      n_dot_h=jnp.clip(n_dot_h, 0.0, 1.0),
                      h_dot_v=jnp.clip(h_dot_v, 0.0, 1.0),
-                     sin2_h=jnp.where(n_dot_h > 0, jnp.clip(dot3(n_cross_h, n_cross_h), 0.0, 1.0), 1.0),
+                     sin2_h=jnp.where(facing, cross2 / jnp.where(facing, cross2 + jnp.square(n_dot_h), 1.0), 1.0),
                      radiance=radiance)
 
 

@@ -246,7 +246,7 @@ def test_a_fits_padded_samples_reach_its_programs_in_place(monkeypatch):
             got, x = getattr(padded, name), getattr(inc, name)
             assert got.shape == (lanes, 2, 1024)
             assert np.array_equal(got[:, :, :1001], np.broadcast_to(x.T, (lanes, 2, 1001)))
-            assert np.array_equal(got[:, :, 1001:], np.zeros((lanes, 2, 23)))
+            assert np.array_equal(got[:, :, 1001:], np.full((lanes, 2, 23), 1.0 if name == "sin2_h" else 0.0))
         assert padded.radiance.shape == (lanes, 1024, 2, 3)
         assert np.array_equal(padded.radiance[:, :1001], np.broadcast_to(inc.radiance, (lanes, 1001, 2, 3)))
         assert np.array_equal(padded.radiance[:, 1001:], np.zeros((lanes, 23, 2, 3)))

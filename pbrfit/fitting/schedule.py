@@ -314,17 +314,19 @@ def padded_incidence(incs, n: int, n_samples: int):
     padded to ``n_samples`` with zeros (:func:`pad_samples`' rule) and stacked along a new batch
     axis, the cosines laid out with the sample axis last in the same copy, as
     :func:`~pbrfit.shading.shading_terms_samples_last` takes them: ``(B, L, N)``; the radiance
-    ``(B, N, L, 3)``."""
+    ``(B, N, L, 3)``. The padding's ``sin2_h`` is 1 (GGX's value of ``n.h = 0``, not its peak);
+    its ``n_dot_h`` is None (the terms take ``sin2_h``)."""
     rays = len(incs[0].n_dot_l) // n
     size = n_samples * rays
 
-    def samples_last(*arrays):
+    def samples_last(name, fill):
+        arrays = [getattr(inc, name) for inc in incs]
         out = host_empty((len(arrays), arrays[0].shape[1], size), np.result_type(*arrays))
         for row, x in zip(out, arrays):
             row[:, :len(x)] = x.T
-            row[:, len(x):] = 0
+            row[:, len(x):] = fill
         return out
-    cosines = {name: samples_last(*(getattr(inc, name) for inc in incs))
+    cosines = {name: samples_last(name, 1.0 if name == "sin2_h" else 0.0)
                for name in ("n_dot_v", "n_dot_l", "h_dot_v", "sin2_h")}
     return Incidence(**cosines, n_dot_h=None, radiance=_stacked([padded_rows(inc.radiance, size) for inc in incs]))
 

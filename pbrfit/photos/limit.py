@@ -27,7 +27,7 @@ D_BINS = 32
 
 def _bins(inc) -> np.ndarray:
     """The flat bin index of every (sample, light), ``(N, L)``."""
-    theta_h = np.arccos(np.clip(np.asarray(inc.n_dot_h, np.float64), 0.0, 1.0))
+    theta_h = np.arcsin(np.sqrt(np.clip(np.asarray(inc.sin2_h, np.float64), 0.0, 1.0)))     # not float32's n.h
     theta_d = np.arccos(np.clip(np.asarray(inc.h_dot_v, np.float64), 0.0, 1.0))
     ih = np.minimum((np.sqrt(theta_h / (np.pi / 2)) * H_BINS).astype(int), H_BINS - 1)
     jd = np.minimum((theta_d / (np.pi / 2) * D_BINS).astype(int), D_BINS - 1)
