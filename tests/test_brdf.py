@@ -38,22 +38,24 @@ def test_ndf_ggx_hand_values():
 
 
 def test_ndf_ggx_from_the_sine_keeps_a_sharp_peak_in_float32():
-    """GGX's D at roughness 0.05 (alpha^2 = 6.25e-6) across its peak, against float64. The
-    lecture's denominator ``(n.h)^2 (alpha^2 - 1) + 1`` subtracts numbers near 1, and float32's
-    rounding of ``n.h`` there (6e-8, IEEE's on every machine) is a few percent of ``alpha^2``: 2e-2
-    off. Summed from ``sin2_h = 1 - (n.h)^2`` (as pbrfit's Incidence carries it) it keeps
-    float32's precision (2e-7 measured; 1e-5 leaves room for another CPU's roundings)."""
+    """GGX's D at roughness 0.05 (alpha^2 = 6.25e-6) across its peak, against float64. From
+    ``sin2_h = 1 - (n.h)^2`` (as pbrfit's Incidence carries it, from the cross product) float32
+    keeps its precision: 2e-7 measured, 1e-5 leaves room for another CPU's roundings. From a
+    float32 ``n.h`` it cannot: near 1 float32 rounds ``n.h`` by 6e-8 (IEEE's on every machine),
+    a few percent of ``alpha^2`` -- 2e-2 off, which is why the incidence carries the sine."""
     alpha = 0.05 ** 2
     theta = np.linspace(0.0, 3 * alpha, 61)
     want = alpha ** 2 / (math.pi * (np.sin(theta) ** 2 + np.cos(theta) ** 2 * alpha ** 2) ** 2)
-    sine = np.asarray(B.ndf_ggx(None, np.float32(alpha), (np.sin(theta) ** 2).astype(np.float32)))
-    lecture = np.asarray(B.ndf_ggx(np.cos(theta).astype(np.float32), np.float32(alpha)))
-    np.testing.assert_allclose(sine, want, rtol=1e-5)
-    assert np.abs(lecture / want - 1).max() > 5e-3
-    # the same value as the lecture's where float32 holds both
-    c = np.linspace(0.0, 1.0, 11, dtype=np.float32)
+    from_sine = np.asarray(B.ndf_ggx(None, np.float32(alpha), (np.sin(theta) ** 2).astype(np.float32)))
+    from_cosine = np.asarray(B.ndf_ggx(np.cos(theta).astype(np.float32), np.float32(alpha)))
+    np.testing.assert_allclose(from_sine, want, rtol=1e-5)
+    assert np.abs(from_cosine / want - 1).max() > 5e-3
+    # either way it is the lecture's formula, in float64, where float32 holds the cosine
+    c = np.linspace(0.0, 1.0, 11)
     for a in (0.1, 0.5, 1.0):
-        np.testing.assert_allclose(B.ndf_ggx(None, a, 1 - c ** 2), B.ndf_ggx(c, a), rtol=1e-5)
+        lecture = a ** 2 / (math.pi * (c ** 2 * (a ** 2 - 1) + 1) ** 2)
+        np.testing.assert_allclose(B.ndf_ggx(c.astype(np.float32), a), lecture, rtol=1e-5)
+        np.testing.assert_allclose(B.ndf_ggx(None, a, (1 - c ** 2).astype(np.float32)), lecture, rtol=1e-5)
 
 
 def test_roughness_maps_to_alpha_squared():

@@ -147,17 +147,17 @@ def test_jacobian_of_the_image_in_a_light_position(x64):
 def test_the_traced_render_is_the_concrete_one():
     """render under jit against render: with the material traced, the same image to 1e-6 of
     its peak (the same geometry; the sum over lights in another order). With the scene traced
-    too its geometry is computed in float32 rather than in float64 and rounded: at gold's
-    highlight (roughness 0.35) one rounding step of n.h moves the GGX peak by 2e-5 relative,
-    so 1e-4 there."""
-    for name, roughness in (("gold", 0.35), ("plastic_high", 0.2)):
+    too its geometry is computed in float32 rather than in float64 and rounded: 2.7e-6 relative
+    at most, at gold's sharp highlight too (roughness 0.05; GGX's peak summed from the sine,
+    pbrfit.brdf.ndf_ggx: from n.h it was 6.5e-5, 2.9e-5 on plastic at 0.2), so 2e-5."""
+    for name, roughness in (("gold", 0.35), ("plastic_high", 0.2), ("gold", 0.05)):
         material, scene = Material.from_table(name, roughness), default_scene(48)
         concrete = render(material, scene)
         traced_material = jax.jit(lambda m: render(m, scene))(material)
         traced_all = jax.jit(render)(material, scene)
         assert isinstance(concrete, np.ndarray) and isinstance(traced_all, jax.Array)
         np.testing.assert_allclose(np.asarray(traced_material), concrete, rtol=0, atol=1e-6 * concrete.max())
-        np.testing.assert_allclose(np.asarray(traced_all), concrete, rtol=1e-4, atol=1e-6 * concrete.max())
+        np.testing.assert_allclose(np.asarray(traced_all), concrete, rtol=2e-5, atol=1e-6 * concrete.max())
 
 
 def test_materials_and_scenes_are_pytrees_with_static_shapes():

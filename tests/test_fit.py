@@ -138,6 +138,29 @@ def test_a_fit_its_own_model_puts_far_from_its_optimum_never_passes_as_identifia
     if r.converged and z.max() >= 10:
         assert any("Gauss-Newton model puts its optimum" in w or "trade off" in w for w in r.warnings), r.warnings
 
+
+def test_a_fit_that_solving_again_cannot_improve_keeps_its_answer_and_says_how_far(small_scene):
+    """Aluminium at roughness 0.3 under an unknown exposure, noise-free: F0 and the exposure
+    trade almost exactly, and the solver stops where its own Gauss-Newton model puts the optimum
+    41-45 of its (rounding-sized) standard errors away; solving again from there finds no lower
+    cost. The fit keeps that answer (F0 0.907 for 0.91), converged, and says in a warning how far
+    the model put the optimum, which makes it not identifiable. Another machine's rounding may
+    stop it at the optimum instead: then it is within 10 standard errors, with no warning."""
+    import re
+
+    from pbrfit.fitting.pipeline import SHORT_DISTANCE
+
+    truth = Material.from_table("aluminium", 0.3)
+    r = fit(render(truth, small_scene), small_scene, scale="exposure")
+    assert r.converged and np.abs(np.subtract(r.f0, truth.f0)).max() < 5e-3
+    short = [w for w in r.warnings if "Gauss-Newton model puts its optimum" in w]
+    if short:
+        assert not r.identifiable
+        assert float(re.search(r"about (\d+) standard errors", short[0]).group(1)) > SHORT_DISTANCE
+    else:
+        z = np.abs(np.subtract(r.f0, truth.f0)) / np.asarray(r.stderr["f0"], float)
+        assert z.max() < 10, (r.f0, r.stderr["f0"])
+
 def test_the_distance_to_the_optimum_is_the_newton_decrement_in_noise_units():
     """On a linear least-squares problem, where Gauss-Newton is exact: at the optimum the distance
     and the step are 0; displaced by d, the step is -d and the distance sqrt(d^T J^T J d / sigma^2)
