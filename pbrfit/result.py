@@ -87,7 +87,7 @@ class FitResult:
 
     ``material`` holds the fitted parameters; ``stderr`` maps each parameter (and the derived
     ``f0``, ``diffuse`` and ``alpha``) to its standard error from the sandwich covariance
-    ``(J^T J)^-1 (sum_i w_i J_i^T J_i) (J^T J)^-1 n / (n - P)``, ``w_i = (r_i / (1 - h_i))^2`` of
+    ``(J^T J)^-1 (sum_i w_i J_i^T J_i) (J^T J)^-1``, ``w_i = (r_i / (1 - h_i))^2`` of
     the residuals ``r_i`` and their leverages ``h_i`` (0 for a noise-free image; each pixel's own
     noise counts, as a camera's grows with the signal: see
     :mod:`pbrfit.fitting.uncertainty`), or None where the images do not constrain it. Colours

@@ -51,7 +51,8 @@ def test_the_roughness_error_of_a_metal_is_covered_by_its_standard_error(small_s
 
 def test_the_standard_errors_are_the_sandwich_of_the_jacobian_and_the_residuals():
     """On a made-up Jacobian and residuals, each standard error is the square root of the
-    diagonal of ``(J^T J)^-1 (sum r_i^2 J_i^T J_i) (J^T J)^-1 n / (n - P)`` (to float64
+    diagonal of ``(J^T J)^-1 (sum w_i J_i^T J_i) (J^T J)^-1`` (HC3 as MacKinnon and White define
+    it, no ``n / (n - P)``; the weights are the caller's) (to float64
     rounding); without the residuals' sum, of the Gauss-Newton ``sigma^2 (J^T J)^-1``."""
     rng = np.random.default_rng(1)
     n, names = 600, 5           # the metallic workflow: albedo (3), metallic, roughness
@@ -61,7 +62,7 @@ def test_the_standard_errors_are_the_sandwich_of_the_jacobian_and_the_residuals(
     p = np.array([0.5, 0.4, 0.3, 0.2, 0.6])
     shading = (np.zeros((3, names)), np.zeros((3, names)))
     inv = np.linalg.inv(jtj)
-    sandwich = inv @ meat @ inv * n / (n - names)
+    sandwich = inv @ meat @ inv
     gauss_newton = float(r @ r) / (n - names) * inv
     for meat_given, cov in ((meat, sandwich), (None, gauss_newton)):
         se, _, _ = standard_errors("metallic", "none", p, np.ones(3), jtj, float(r @ r), n, shading, meat=meat_given)

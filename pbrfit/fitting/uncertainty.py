@@ -1,10 +1,11 @@
 """Standard errors, correlations and what the images leave undetermined.
 
-The sandwich covariance ``(J^T J)^-1 (sum_i w_i J_i^T J_i) (J^T J)^-1 n / (n - P)`` in the
+The sandwich covariance ``(J^T J)^-1 (sum_i w_i J_i^T J_i) (J^T J)^-1`` in the
 physical parameters and ``log k`` (the camera scale), over the ``n`` residuals ``r_i`` with
 Jacobian rows ``J_i``, propagated to F0, the diffuse colour, alpha, the exposure and the white
 balance. Each residual weighs by its own square, ``w_i = (r_i / (1 - h_i))^2`` with ``h_i`` its
-leverage (HC3, :func:`~pbrfit.fitting.objective.sandwich_weights`), not by the pooled variance of
+leverage (HC3, :func:`~pbrfit.fitting.objective.sandwich_weights`; the leverage undoes the fit's
+shrinking of the residuals, so no ``n / (n - P)`` on top, as in the per-pixel maps), not by the pooled variance of
 the Gauss-Newton covariance ``sigma^2 (J^T J)^-1``: a camera's noise grows with the signal, the
 highlight that decides the roughness is the brightest and noisiest part of the image, and a
 sharp highlight's few pixels decide it alone. Under noise proportional to the signal the
@@ -136,7 +137,7 @@ def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None):
         if meat is None:
             scaled_cov = cost / dof * inv
         else:
-            scaled_cov = inv @ (meat[np.ix_(free, free)] / np.outer(d[free], d[free])) @ inv * (n_res / dof)
+            scaled_cov = inv @ (meat[np.ix_(free, free)] / np.outer(d[free], d[free])) @ inv
         cov[np.ix_(free, free)] = scaled_cov / np.outer(d[free], d[free])
         dd = np.sqrt(np.diag(inv))
         corr = np.full_like(jtj, np.nan)
