@@ -51,9 +51,9 @@ def test_the_roughness_error_of_a_metal_is_covered_by_its_standard_error(small_s
 
 def test_the_standard_errors_are_the_sandwich_of_the_jacobian_and_the_residuals():
     """On a made-up Jacobian and residuals, each standard error is the square root of the
-    diagonal of ``(J^T J)^-1 (sum w_i J_i^T J_i) (J^T J)^-1`` (HC3 as MacKinnon and White define
-    it, no ``n / (n - P)``; the weights are the caller's) (to float64
-    rounding); without the residuals' sum, of the Gauss-Newton ``sigma^2 (J^T J)^-1``."""
+    diagonal of ``(J^T J)^-1 (sum w_i J_i^T J_i) (J^T J)^-1``, to float64 rounding (HC3 as
+    MacKinnon and White define it, no ``n / (n - P)``; the weights ``w_i`` are the caller's);
+    without the middle sum, of the Gauss-Newton ``sigma^2 (J^T J)^-1``."""
     rng = np.random.default_rng(1)
     n, names = 600, 5           # the metallic workflow: albedo (3), metallic, roughness
     jac = rng.normal(size=(n, names)) * [1.0, 2.0, 0.5, 3.0, 10.0]

@@ -1,18 +1,18 @@
 """Standard errors, correlations and what the images leave undetermined.
 
-The sandwich covariance ``(J^T J)^-1 (sum_i w_i J_i^T J_i) (J^T J)^-1`` in the
-physical parameters and ``log k`` (the camera scale), over the ``n`` residuals ``r_i`` with
-Jacobian rows ``J_i``, propagated to F0, the diffuse colour, alpha, the exposure and the white
-balance. Each residual weighs by its own square, ``w_i = (r_i / (1 - h_i))^2`` with ``h_i`` its
-leverage (HC3, :func:`~pbrfit.fitting.objective.sandwich_weights`; the leverage undoes the fit's
-shrinking of the residuals, so no ``n / (n - P)`` on top, as in the per-pixel maps), not by the pooled variance of
-the Gauss-Newton covariance ``sigma^2 (J^T J)^-1``: a camera's noise grows with the signal, the
-highlight that decides the roughness is the brightest and noisiest part of the image, and a
-sharp highlight's few pixels decide it alone. Under noise proportional to the signal the
-Gauss-Newton standard error of gold's roughness was 8 times too small at roughness 0.35 and 98
-times at 0.1 (``tests/test_uncertainty.py``); under the same noise everywhere the two agree.
-The correlations are the Gauss-Newton covariance's: how the images tie the parameters,
-whatever the noise. Warnings are returned as codes with their details;
+The sandwich covariance ``(J^T J)^-1 (sum_i w_i J_i^T J_i) (J^T J)^-1`` in the physical
+parameters and ``log k`` (the camera scale), over the ``n`` residuals ``r_i`` with Jacobian rows
+``J_i``, propagated to F0, the diffuse colour, alpha, the exposure and the white balance. Each
+residual weighs by its own square, ``w_i = (r_i / (1 - h_i))^2`` with ``h_i`` its leverage (HC3,
+:func:`~pbrfit.fitting.objective.sandwich_weights`; the leverage undoes the fit's shrinking of
+the residuals, so no ``n / (n - P)`` on top, as in the per-pixel maps), not by the pooled
+variance of the Gauss-Newton covariance ``sigma^2 (J^T J)^-1``: a camera's noise grows with the
+signal, the highlight that decides the roughness is the brightest and noisiest part of the
+image, and a sharp highlight's few pixels decide it alone. Under noise proportional to the
+signal the Gauss-Newton standard error of gold's roughness was 8 times too small at roughness
+0.35 and 98 times at 0.1 (``tests/test_uncertainty.py``); under the same noise everywhere the
+two agree. The correlations are the Gauss-Newton covariance's: how the images tie the
+parameters, whatever the noise. Warnings are returned as codes with their details;
 :func:`pbrfit.report.warning_text` says them in words.
 """
 
