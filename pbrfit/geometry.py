@@ -21,7 +21,7 @@ import numpy as np
 
 from .aot import kept, padded_rows, padded_size
 from .normals import normal_geometry_arrays
-from .scene import Scene
+from .scene import Light, Scene
 from .tracing import register_pending
 
 register_pending()     # the scene and the material as pytrees, now that JAX is here (pbrfit.tracing)
@@ -29,7 +29,7 @@ register_pending()     # the scene and the material as pytrees, now that JAX is 
 __all__ = ["ISOTROPIC_AXIS", "Incidence", "LightArrays", "PixelGeometry", "camera_frame", "dot3", "incidence",
            "incidence_at", "incidence_host", "incidence_kept", "incidence_views", "led_falloff", "light_arrays",
            "pixel_geometry", "pixel_mean", "principal_point", "safe_normalize", "stacked_lights", "subpixel_geometry",
-           "surface_geometry", "traced_geometry", "traced_lights"]
+           "surface_geometry", "traced_geometry", "traced_lights", "views_lights"]
 
 
 class PixelGeometry(NamedTuple):
@@ -265,6 +265,22 @@ def stacked_lights(per_view) -> LightArrays:
             axis=np.tile(np.asarray(ISOTROPIC_AXIS, la.vector.dtype), (len(la.vector), 1)),
             falloff=np.zeros(len(la.vector), la.vector.dtype)) for la in per_view]
     return jax.tree_util.tree_map(lambda *a: np.stack(a), *per_view)
+
+
+# what a view without lights gets, and what pads a view with fewer lights than others
+_DARK = Light("directional", (0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0), irradiance=0.0)
+
+
+def views_lights(scene: Scene, lights_per_view, dtype: str = "float32") -> LightArrays:
+    """:func:`stacked_lights` of several views' lights in ``scene`` (each view a sequence of
+    :class:`~pbrfit.scene.Light`), each padded with dark lights to the most any view has, in
+    ``dtype``: ``(V, L, ...)``, what :func:`incidence_views` takes."""
+    count = max(1, max(len(lights) for lights in lights_per_view))
+
+    def padded(lights):
+        arrays = light_arrays(Scene(scene.camera, scene.sphere, tuple(lights) + (_DARK,) * (count - len(lights))))
+        return arrays._replace(**{k: np.asarray(x, dtype) for k, x in arrays._asdict().items() if x is not None})
+    return stacked_lights([padded(lights) for lights in lights_per_view])
 
 
 @jax.jit

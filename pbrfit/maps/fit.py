@@ -46,9 +46,9 @@ from ..choices import check
 from ..errors import InputError
 from ..fitting.options import PARAMETRISATIONS
 from ..fitting.schedule import serial_blas
-from ..geometry import Incidence, incidence_views, stacked_lights
+from ..geometry import Incidence, incidence_views, views_lights
 from ..photos import Dataset, fit_dataset
-from ..photos.joint import fitted_pixels, padded_lights, relative_rms
+from ..photos.joint import fitted_pixels, relative_rms
 from ..result import FitResult
 from ..scene import Scene
 from .solve import render_pixels, solve_pixels
@@ -153,8 +153,7 @@ def map_samples(dataset: Dataset, k=(1.0, 1.0, 1.0), edge: float = 0.95, dtype: 
 def view_incidence(scene: Scene, normal, position, lights_per_view, dtype: str = "float32") -> Incidence:
     """The :class:`~pbrfit.geometry.Incidence` ``(B, V, L)`` of each view's lights (padded with
     dark ones to the most any view has) at the surface points ``normal``, ``position`` ``(B, 3)``."""
-    n_lights = max(len(lights) for lights in lights_per_view)
-    lights = stacked_lights([padded_lights(scene, view_lights, n_lights, dtype) for view_lights in lights_per_view])
+    lights = views_lights(scene, lights_per_view, dtype)
     return Incidence(*(np.ascontiguousarray(np.moveaxis(x, 0, 1)) for x in incidence_views(normal, position, lights)))
 
 

@@ -31,15 +31,14 @@ from ..fitting import Options, check_finite, check_lit, check_usable, solve, to_
 from ..fitting.diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, weighted_squares
 from ..fitting.schedule import serial_blas
 from ..fitting.uncertainty import TRADE_OFF_SE
-from ..geometry import Incidence, incidence_views, light_arrays, pixel_geometry, stacked_lights, surface_geometry
+from ..geometry import Incidence, incidence_views, pixel_geometry, surface_geometry, views_lights
 from ..result import FitResult
-from ..scene import Light, Scene
 from ..shading import radiance_at
 from .layouts import Dataset
 from .limit import fit_binned
 from .refine import refine_sphere, sphere_in_pixels
 
-__all__ = ["DatasetSamples", "dataset_samples", "fit_dataset", "fitted_pixels", "lambertian", "padded_lights",
+__all__ = ["DatasetSamples", "dataset_samples", "fit_dataset", "fitted_pixels", "lambertian",
            "relative_rms", "split_views"]
 
 #: Samples brighter than this quantile of their image are all kept by ``max_samples``.
@@ -286,14 +285,6 @@ def split_views(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]
     return [i for i in range(n) if i not in test], test
 
 
-def padded_lights(scene: Scene, lights, count: int, dtype: str = "float32"):
-    """The light arrays of ``lights`` in ``scene``, padded with dark lights to ``count`` (so that
-    every view of a dataset has the same shape), in ``dtype``."""
-    dark = Light("directional", (0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0), irradiance=0.0)
-    arrays = light_arrays(Scene(scene.camera, scene.sphere, tuple(lights) + (dark,) * (count - len(lights))))
-    return arrays._replace(**{k: np.asarray(x, dtype) for k, x in arrays._asdict().items() if x is not None})
-
-
 def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples: int | None = None,
                     dtype: str = "float32") -> DatasetSamples:
     """The :class:`DatasetSamples` of the views ``view_ids``: every usable pixel, or with
@@ -306,7 +297,6 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
     normal, position = geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx]
     view_dir = None if geom.view is None else geom.view.reshape(-1, 3)[idx]     # a pinhole camera's
     views = [dataset.views[v] for v in view_ids]
-    n_lights = max(len(view.lights) for view in views)
     per_view = None if max_samples is None else max(1, max_samples // len(view_ids))
     picks, clipped = [], []         # each view's rows of idx (None: all) and their weights
     for view in views:
@@ -327,7 +317,7 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
         np.take(view.image.pixels.reshape(-1, 3), idx if rows is None else idx[rows], axis=0, out=target[sl])
         if rows is None:
             check_finite(target[sl], np.ones(len(idx), bool), f"image {view.name}")
-    lights = stacked_lights([padded_lights(scene, view.lights, n_lights, dtype) for view in views])
+    lights = views_lights(scene, [view.lights for view in views], dtype)
     every = all(rows is None for rows, _ in picks)
     inc = incidence_views(normal, position, lights, view_dir, None if every else [rows for rows, _ in picks])
     for v, view in enumerate(views):

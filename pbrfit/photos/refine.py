@@ -13,11 +13,17 @@ real CSE 455 grey sphere such a move of 6 px worsened the held-out error from 0.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from ..geometry import incidence_host, light_arrays, pixel_geometry
-from ..scene import Light, Scene
-from ..shading import radiance_at
+from ..aot import kept, padded_rows, padded_size
+from ..geometry import incidence, pixel_geometry, traced_geometry, views_lights
+from ..scene import Scene
+from ..shading import outgoing_radiance
 from .sphere import sphere_scene
 
 __all__ = ["STEPS", "refine_sphere", "sphere_in_pixels"]
@@ -37,6 +43,44 @@ def sphere_in_pixels(scene: Scene) -> tuple[float, float, float]:
     return cam.width / 2 + sph.center[0] * r / sph.radius, cam.height / 2 - sph.center[1] * r / sph.radius, r
 
 
+@functools.partial(jax.jit, static_argnames=("geometry", "fresnel_kind"))
+def _sphere_sums(c, scene, idx, lights, target, valid, scale, f0, diffuse, roughness, fresnel_params, *, geometry,
+                 fresnel_kind):
+    """At the sphere ``c = (cx, cy, radius)`` in pixels: each view's sum of squared residuals
+    ``(V,)`` and ``J^T J``, ``J^T r`` ``(3, 3)``, ``(3,)`` of the residuals in ``c`` (by central
+    differences of :data:`DELTA`), the residuals being ``(render * scale - target) * valid`` at
+    the pixels ``idx`` of every view (``target`` ``(V, N, 3)`` already times ``valid`` ``(V, N,
+    1)``), each view's render the lecture's light loop under its ``lights``
+    (:func:`~pbrfit.geometry.views_lights`). ``scene`` is :func:`sphere_scene`'s at any sphere:
+    its camera and sphere follow ``c`` here. The seven evaluations are one loop's body (unrolled,
+    they compiled 0.3 s slower and ran as fast; forward differentiation of the loop ran 0.47 s
+    where the seven take 0.1 s, 96 views of 15 k pixels), and each sum is taken channel by
+    channel (XLA's CPU reduction over a minor axis of 3 is not vectorised: 0.28 s)."""
+    w, h = scene.camera.width, scene.camera.height
+
+    def channels(c):        # the residuals (V, N) of each channel
+        camera = dataclasses.replace(scene.camera, extent=min(w, h) / (2.0 * c[2]))
+        sphere = dataclasses.replace(scene.sphere, center=jnp.stack([(c[0] - w / 2) / c[2], (h / 2 - c[1]) / c[2],
+                                                                     jnp.zeros_like(c[0])]))
+        g = traced_geometry(dataclasses.replace(scene, camera=camera, sphere=sphere))
+        normal, position = g.normal.reshape(-1, 3)[idx], g.position.reshape(-1, 3)[idx]
+        inc = jax.vmap(incidence, in_axes=(None, None, 0))(normal, position, lights)               # (V, N, L)
+        r = outgoing_radiance(inc, f0, diffuse, roughness, geometry, fresnel_kind, fresnel_params) * scale * valid
+        return [r[..., i] - target[..., i] for i in range(3)]
+
+    eye = DELTA * jnp.eye(3, dtype=c.dtype)
+    each = jax.lax.map(channels, jnp.concatenate([c[None], c + eye, c - eye]))     # [channel] (7, V, N)
+    r = [x[0] for x in each]
+    jac = [[(x[1 + i] - x[4 + i]) / (2 * DELTA) for x in each] for i in range(3)]   # [axis][channel]
+    jtj = jnp.stack([jnp.stack([sum(jnp.sum(a * b) for a, b in zip(jac[i], jac[k])) for k in range(3)])
+                     for i in range(3)])
+    jtr = jnp.stack([sum(jnp.sum(a * b) for a, b in zip(jac[i], r)) for i in range(3)])
+    return sum(jnp.sum(jnp.square(x), axis=1) for x in r), jtj, jtr
+
+
+_sphere_sums_kept = kept(_sphere_sums, "photos.refine_sphere")
+
+
 def refine_sphere(dataset, view_ids, material, camera_scale, geometry: str) -> Scene | None:
     """The dataset's scene with the sphere that best explains the views ``view_ids`` rendered
     with ``material`` times ``camera_scale``; None when the first sphere stays."""
@@ -48,31 +92,33 @@ def refine_sphere(dataset, view_ids, material, camera_scale, geometry: str) -> S
         keep &= dataset.mask
     idx = np.flatnonzero(keep)
     views = [dataset.views[v] for v in view_ids]
-    target = np.concatenate([v.image.pixels.reshape(-1, 3)[idx] for v in views]).astype(np.float64)
-    valid = np.concatenate([~v.image.clipped.ravel()[idx] for v in views])
-    scale = np.asarray(camera_scale, np.float64)
+    # one program per step: the render of every view, its central differences and their sums on
+    # the device (the pixels and the views padded to counts a program is compiled for), where the
+    # residuals of each sphere, 3.8 M numbers for 96 images of 16 k pixels, and their differences
+    # came to the host: 4.4 s of a dense set's fit
+    size, count = padded_size(len(idx)), padded_size(len(views), least=1)
+    valid = np.zeros((count, size, 1), np.float32)
+    target = np.zeros((count, size, 3), np.float32)
+    for v, view in enumerate(views):
+        valid[v, :len(idx), 0] = ~view.image.clipped.ravel()[idx]
+        target[v, :len(idx)] = view.image.pixels.reshape(-1, 3)[idx] * valid[v, :len(idx)]
+    scene = sphere_scene(cam.width, cam.height, tuple(start[:2]), start[2])
+    lights = jax.tree_util.tree_map(lambda x: padded_rows(x, count), views_lights(scene, [v.lights for v in views]))
+    fixed = (scene, padded_rows(idx, size), lights, target, valid, np.asarray(camera_scale, np.float32),
+             *material.shading_params(), material.fresnel_params())
 
-    def residual(c):
-        scene = sphere_scene(cam.width, cam.height, (c[0], c[1]), c[2])
-        g = pixel_geometry(scene)
-        normal, position = g.normal.reshape(-1, 3)[idx], g.position.reshape(-1, 3)[idx]
-        out = []
-        for view in views:
-            lights = light_arrays(Scene(scene.camera, scene.sphere, tuple(view.lights) or (
-                Light("directional", (0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0), irradiance=0.0),)))
-            out.append(radiance_at(incidence_host(normal, position, lights), material, geometry))
-        return ((np.concatenate(out) * scale - target) * valid[:, None]).ravel()
+    def sums(c):
+        cost, jtj, jtr = _sphere_sums_kept(c.astype(np.float32), *fixed, geometry=geometry,
+                                           fresnel_kind=material.fresnel)
+        return float(np.sum(np.asarray(cost, np.float64))), np.asarray(jtj, np.float64), np.asarray(jtr, np.float64)
 
     c = start.copy()
-    r0 = residual(c)
-    best, best_cost = c.copy(), float(r0 @ r0)
+    best, (best_cost, jtj, jtr) = c.copy(), sums(c)
     for _ in range(STEPS):
-        jac = np.stack([(residual(c + DELTA * e) - residual(c - DELTA * e)) / (2 * DELTA) for e in np.eye(3)], 1)
-        step, *_ = np.linalg.lstsq(jac, -r0, rcond=None)
+        step, *_ = np.linalg.lstsq(jtj, -jtr, rcond=None)
         step *= min(1.0, MAX_MOVE / max(np.abs(step).max(), 1e-12))
         c = c + step
-        r0 = residual(c)
-        cost = float(r0 @ r0)
+        cost, jtj, jtr = sums(c)
         if cost >= best_cost:
             break
         best, best_cost = c.copy(), cost
