@@ -34,6 +34,7 @@ __all__ = [
     "f0_from_metallic",
     "F82_COS",
     "FRESNELS",
+    "K2_FLOOR",
     "conductor_from_edge_tint",
     "conductor_from_f0_f82",
     "edge_tint_from_conductor",
@@ -58,6 +59,9 @@ DIELECTRIC_F0 = 0.04
 
 #: Denominator guard of the Cook-Torrance term, where ``4 (n.v)(n.l) -> 0``.
 _EPS_DENOM = 1e-7
+#: Added to ``k^2`` under :func:`conductor_from_edge_tint`'s root, so that its derivative is finite
+#: where ``k = 0``; it moves a reflectance by about this much (float32 keeps 1e-7 of it).
+K2_FLOOR = 1e-12
 
 
 
@@ -134,12 +138,20 @@ def conductor_from_edge_tint(f0, edge_tint):
     ``(eta, k)`` whose head-on reflectance is ``f0`` (< 1) and whose curve towards grazing is
     set by ``edge_tint`` in [0, 1] (0: the largest ``eta`` that ``f0`` allows, 1: the
     smallest). Every conductor (``k >= 0``) has one ``(f0, edge_tint)``, so a fit can solve in
-    these two well-scaled unknowns instead of ``eta`` and ``k``."""
+    these two well-scaled unknowns instead of ``eta`` and ``k``.
+
+    ``k^2 = (r (eta + 1)^2 - (eta - 1)^2) / (1 - r)`` is taken as its factors, ``(hi - eta)(eta -
+    (1 - sqrt r) / (1 + sqrt r))`` with ``hi - eta = edge_tint (hi - lo)``: no cancellation, and 0
+    exactly at ``edge_tint = 0``. There ``k = sqrt(k^2)`` has an infinite derivative while the
+    reflectance (a function of ``k^2``) has none: ``k`` is ``sqrt(k^2 + K2_FLOOR)``, whose
+    derivative times ``2 k`` is ``k^2``'s (where ``max(k^2, 0)`` under the root made a fit's
+    Jacobian NaN in a channel whose edge tint reached 0: gold's blue, every standard error lost)."""
     r = jnp.clip(f0, 0.0, 0.9999)
     sr = jnp.sqrt(r)
-    eta = edge_tint * (1.0 - r) / (1.0 + r) + (1.0 - edge_tint) * (1.0 + sr) / (1.0 - sr)
-    k = jnp.sqrt(jnp.maximum(r * jnp.square(eta + 1.0) - jnp.square(eta - 1.0), 0.0) / (1.0 - r))
-    return eta, k
+    lo, hi = (1.0 - r) / (1.0 + r), (1.0 + sr) / (1.0 - sr)
+    eta = edge_tint * lo + (1.0 - edge_tint) * hi
+    k2 = edge_tint * (hi - lo) * (eta - (1.0 - sr) / (1.0 + sr))
+    return eta, jnp.sqrt(k2 + K2_FLOOR)
 
 
 def edge_tint_from_conductor(eta, k):

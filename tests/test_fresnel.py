@@ -63,6 +63,40 @@ def test_the_edge_tint_is_a_change_of_variables_of_every_conductor():
         np.testing.assert_allclose(back[1], k, rtol=1e-4, atol=1e-3)
 
 
+@pytest.mark.parametrize("f0", [0.04, 0.3, 0.7])
+def test_the_reflectance_is_smooth_in_the_edge_tint_where_k_reaches_0(f0):
+    """At edge tint 0 (the largest eta an F0 allows) the conductor is a dielectric, k = 0 (to
+    1e-5: 1e-6 under the root's floor; a cancellation made it 1e-3 at F0 0.3), and ``k =
+    sqrt(k^2)`` has an infinite derivative there while the reflectance, a function of ``k^2``,
+    has none: its derivative in the tint is finite and the one-sided difference's (``k^2`` is
+    linear in the tint there, so a step of 1e-3 is good to about 1e-3 of it; float32)."""
+    import jax
+    import jax.numpy as jnp
+
+    def reflectance(g, c=jnp.float32(0.3)):
+        return fresnel_conductor(c, *conductor_from_edge_tint(jnp.float32(f0), g))[0]
+
+    assert float(conductor_from_edge_tint(jnp.float32(f0), jnp.float32(0.0))[1]) < 1e-5
+    at_0 = float(jax.grad(reflectance)(jnp.float32(0.0)))
+    step = float(reflectance(jnp.float32(1e-3)) - reflectance(jnp.float32(0.0))) / 1e-3
+    assert np.isfinite(at_0) and at_0 == pytest.approx(step, rel=1e-2)
+
+
+def test_a_conductor_with_a_channel_at_edge_tint_0_keeps_its_standard_errors():
+    """A metal whose blue channel is a dielectric (k = 0, edge tint 0: on its bound) fitted with
+    the conductor curve: F0 and roughness recovered (1e-3, as the fits above) and every standard
+    error given. The derivative of k at 0 made the Jacobian NaN in that channel, and every
+    parameter "not constrained by the images"."""
+    scene = grazing_scene(48)
+    truth = Material.conductor((0.2, 0.5, 1.5), (3.0, 2.4, 0.0), 0.35)
+    r = fit(render(truth, scene, geometry="smith-ggx"), scene, model="specular", geometry="smith-ggx",
+            fresnel="conductor")
+    assert r.converged and not r.warnings, r.warnings
+    np.testing.assert_allclose(r.f0, truth.f0, atol=1e-3)
+    assert r.material.roughness == pytest.approx(0.35, abs=1e-3)
+    assert all(e is not None for key in ("f0", "edge_tint", "roughness") for e in np.atleast_1d(r.stderr[key]))
+
+
 @pytest.mark.parametrize("material", [
     Material.specular_workflow((0.91, 0.92, 0.92), (0.02, 0.02, 0.02), 0.3, f82_tint=(0.75, 0.8, 0.85)),
     Material.conductor(*GOLD, 0.4, diffuse=(0.05, 0.1, 0.2)),
