@@ -45,6 +45,10 @@ def warning_text(code: str, **details) -> str:
                 "away, and solving again from there found no lower cost: the standard errors describe this "
                 "point, and a better optimum may lie in that direction (a local minimum, or parameters that "
                 "trade)")
+    if code == "smoothest":
+        return (f"roughness is held at its lower bound {details['roughness']:.4f} (alpha "
+                f"{details['roughness'] ** 2:.4f}): the highlight is sharper than the fit reaches, and the surface "
+                "may be smoother still")
     if code == "rough-roughness":
         return (f"roughness is poorly constrained (± {details['stderr']:.2f}): the images show no clear "
                 "highlight")

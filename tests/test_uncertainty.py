@@ -104,3 +104,33 @@ def test_a_fit_in_parts_has_the_standard_errors_of_a_fit_in_one(monkeypatch):
         se, got = np.asarray(se), np.asarray(parts.stderr[name])
         assert np.all(np.abs(got - se) <= 1e-3 * se), (name, got, se)
     assert abs(parts.material.roughness - whole.material.roughness) < 1e-4
+
+
+def test_parameters_singular_only_on_their_bounds_leave_the_others_their_standard_errors(small_scene):
+    """A white metal: albedo 1 and metallic 1 move F0 alike (``J^T J`` singular in them), and the
+    box alone pins them, on their upper bounds. The roughness, the one parameter left free, keeps
+    its standard error (it was n/a, with a warning that the parameters are not identifiable and
+    ``--strict`` failing); the held ones have none."""
+    from pbrfit import fit
+
+    truth = Material.metallic_workflow((1.0, 1.0, 1.0), 1.0, 0.35)
+    r = fit(render(truth, small_scene), small_scene)
+    assert r.converged and r.identifiable and not r.warnings, r.warnings
+    assert set(r.on_bounds) == {"albedo_r", "albedo_g", "albedo_b", "metallic"}
+    assert r.material.roughness == pytest.approx(0.35, abs=1e-4)
+    assert r.stderr["roughness"] is not None and r.stderr["roughness"] < 1e-3
+    assert r.stderr["metallic"] is None and r.stderr["albedo"] == [None] * 3
+
+
+def test_a_highlight_sharper_than_the_smoothest_fit_says_so(small_scene):
+    """Gold at roughness 0.02, below the fit's lowest (0.0316, alpha 1e-3): the roughness is held
+    on that bound, and the result says so instead of that the images show no clear highlight
+    (from a standard error of 1.24 taken as if the roughness were free); it has no standard
+    error, and the others are taken with it held."""
+    from pbrfit import fit
+
+    r = fit(render(Material.from_table("gold", 0.02), small_scene), small_scene)
+    assert r.on_bounds["roughness"] == "lower" and r.stderr["roughness"] is None
+    assert any("held at its lower bound 0.0316" in w for w in r.warnings), r.warnings
+    assert not any("no clear highlight" in w for w in r.warnings), r.warnings
+    assert max(r.stderr["f0"][1:]) < 1e-3         # green and blue F0: as well determined as the rest of gold's

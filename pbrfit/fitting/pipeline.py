@@ -340,14 +340,15 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     used = sol.weight > 0
     n_res = 3 * int(used.sum())
     rms = float(np.sqrt(weighted_squares(sol.residual, used) / max(n_res, 1)))
+    par = options.parametrisation
+    held = (p <= np.asarray(par.lo)) | (p >= np.asarray(par.hi))
     stderr, correlations, warnings = standard_errors(options.layout, options.scale, p, sol.k, sol.jtj, sol.cost,
-                                                     n_res, sol.d_shading, meat=sol.meat)
+                                                     n_res, sol.d_shading, meat=sol.meat, held=held)
     exposure, white_balance = options.camera_scale.report(sol.k)
     caveat = f82_caveat(incidence, sol.weight) if options.fresnel == "f82" and incidence is not None else None
     caveat = () if caveat is None else (caveat,)
     if sol.short is not None:
         caveat += (warning_text("short-of-optimum", distance=sol.short),)
-    par = options.parametrisation
     on_bounds = {name: ("lower" if v <= lo else "upper") for name, v, lo, hi in zip(par.names, p, par.lo, par.hi)
                  if v <= lo or v >= hi}
     return FitResult(

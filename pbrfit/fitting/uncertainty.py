@@ -117,14 +117,23 @@ def float32_enough(jtj) -> bool:
     return not free.any() or bool(np.linalg.cond(sub) < FLOAT32_CONDITION)
 
 
-def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None):
+def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, held=None):
     """``(stderr, correlations, warnings)``: the standard errors of the parameters and of F0,
     diffuse, alpha and the camera scale; the correlations above :data:`CORRELATION_SHOWN`; and
     warnings ``(code, details)`` about what the images do not determine, from ``jtj``, the
     float64 ``J^T J`` of the weighted residuals in the parameters and ``log k``, and ``meat``,
     their ``sum_i w_i J_i^T J_i`` (the sandwich covariance; without it, the Gauss-Newton one
     from the ``cost``). A standard error is None for a parameter the images do not constrain (its
-    Jacobian column is zero), and for all of them when the rest of ``J^T J`` is singular."""
+    Jacobian column is zero), and for all of them when the rest of ``J^T J`` is singular.
+
+    ``held`` (``(P,)`` bool) marks the parameters on a bound of their box. Where ``J^T J`` is
+    singular only in them (a white metal: albedo 1 and metallic 1 move F0 alike, and the box
+    alone pins them), the others' standard errors are taken with those held, and theirs are
+    None. A roughness held on its lower bound has none either, and the others' are taken with it
+    held: the highlight is sharper than the fit reaches (a warning says so), and the cost's
+    curvature there says nothing of how far beyond the bound the truth lies (gold at roughness
+    0.02 gave roughness 0.0316 ± 1.24, and every albedo trading off with the others).
+    """
     names = list(PARAMETRISATIONS[model].names) + list(CAMERA_SCALES[scale].names)
     n_p = len(p)
     dof = max(n_res - len(names), 1)
@@ -132,6 +141,15 @@ def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None):
     cov = np.full_like(jtj, np.nan)
     corr = None
     warnings = [("unconstrained", {"name": n}) for n, f in zip(names, free) if not f]
+    held = np.zeros(len(jtj), bool) if held is None else np.concatenate([held, np.zeros(len(jtj) - n_p, bool)])
+    smoothest = bool(held[n_p - 1] and p[-1] <= PARAMETRISATIONS[model].lo[-1])
+    if smoothest:           # the truth lies beyond the box: no curvature of the cost says how far
+        free[n_p - 1] = False
+        sub = jtj[np.ix_(free, free)] / np.outer(d[free], d[free])
+    if free.any() and not np.linalg.cond(sub) < 1e12 and (free & ~held).any():
+        rest = free & ~held
+        if np.linalg.cond(jtj[np.ix_(rest, rest)] / np.outer(d[rest], d[rest])) < 1e12:
+            free, sub = rest, jtj[np.ix_(rest, rest)] / np.outer(d[rest], d[rest])
     if free.any() and np.linalg.cond(sub) < 1e12:
         inv = np.linalg.inv(sub)
         if meat is None:
@@ -194,7 +212,9 @@ def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None):
     strong.sort(reverse=True)
     if strong:
         warnings.append(("trade-off", {"pairs": [(pair, c) for _, pair, c in strong]}))
-    if rough_se is not None and rough_se > 0.1:
+    if smoothest:
+        warnings.append(("smoothest", {"roughness": float(p[-1])}))
+    elif rough_se is not None and rough_se > 0.1:
         warnings.append(("rough-roughness", {"stderr": rough_se}))
     return out, correlations, warnings
 
