@@ -157,7 +157,10 @@ def light_arrays(scene: Scene) -> LightArrays:
     is_point = np.asarray([l.type == "point" for l in scene.lights], np.float32)
     if all(l.axis is None for l in scene.lights):
         return LightArrays(np.asarray(vector, np.float32), power, is_point)
-    axis = np.asarray([ISOTROPIC_AXIS if l.axis is None else l.axis for l in scene.lights], np.float32)
+    axis = np.asarray([ISOTROPIC_AXIS if l.axis is None else l.axis for l in scene.lights], np.float64)
+    # unit length, as traced_lights makes it: a Light built by hand (or dataclasses.replace) may
+    # carry any length, and the falloff's cosine would be raised to it
+    axis = (axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)).astype(np.float32)
     falloff = np.asarray([0.0 if l.axis is None else l.falloff for l in scene.lights], np.float32)
     return LightArrays(np.asarray(vector, np.float32), power, is_point, axis, falloff)
 

@@ -115,3 +115,23 @@ def test_the_incidence_of_many_views_at_once_is_each_views_own():
             for a, b in zip(together, alone):
                 b = np.asarray(b)
                 np.testing.assert_allclose(a[v, :len(r)], b, rtol=1e-6, atol=1e-6 * max(1.0, np.abs(b).max()))
+
+
+def test_an_led_axis_of_any_length_renders_as_its_direction():
+    """A light built by hand (here by ``dataclasses.replace``) may carry an LED axis that is not
+    unit length; the concrete render takes its direction, as the traced render and
+    ``Scene.from_dict`` do (the concrete one raised its length to the falloff: a peak of 3258
+    where the image is 1.68)."""
+    import dataclasses
+
+    import jax
+
+    from pbrfit import Material, Scene, render
+    material = Material.metallic_workflow((0.8, 0.3, 0.2), 0.3, 0.5)
+    scene = Scene.from_dict({"camera": {"width": 32, "height": 32}, "lights": [
+        {"type": "point", "position": [1, 1, 3], "intensity": 20, "axis": [-1, -1, -3], "falloff": 4}]})
+    longer = dataclasses.replace(scene, lights=(dataclasses.replace(scene.lights[0], axis=(-2.0, -2.0, -6.0)),))
+    unit = render(material, scene)
+    np.testing.assert_allclose(render(material, longer), unit, rtol=0, atol=1e-6 * unit.max())
+    traced = np.asarray(jax.jit(lambda s: render(material, s))(longer))
+    np.testing.assert_allclose(traced, unit, rtol=0, atol=1e-5 * unit.max())      # float32 geometry there
