@@ -226,3 +226,14 @@ def test_dataset_json_point_lights_are_checked_against_the_real_sphere(tmp_path,
     (tmp_path / "latin1.json").write_bytes('{"images": "\xe9"}'.encode("latin-1"))
     assert main(["fit", str(tmp_path / "latin1.json")]) == 2
     assert "cannot read dataset file" in capsys.readouterr().err
+
+
+def test_from_arrays_refuses_fewer_lights_than_images():
+    """Eight images and five lights: refused by name (the images past the fifth were dropped
+    without a word), as five images and eight lights are."""
+    from pbrfit import InputError
+    from pbrfit.photos import Dataset
+    images = np.ones((8, 16, 16, 3), np.float32)
+    for n_images, n_lights in ((8, 5), (5, 8)):
+        with pytest.raises(InputError, match=f"got {n_images} images and {n_lights} lights"):
+            Dataset.from_arrays(images[:n_images], [(0.0, 0.0, 1.0)] * n_lights)

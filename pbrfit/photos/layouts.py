@@ -104,6 +104,9 @@ class Dataset:
         :class:`~pbrfit.scene.Light`, a list of them, or a unit direction ``(3,)``: a
         directional light of irradiance 1), ``mask`` ``(H, W)`` bool, and ``normals`` (as
         :meth:`with_normals`; without them, the sphere is found from the mask or the lit region)."""
+        if len(images) == 0 or len(images) != len(lights):
+            raise InputError(f"Dataset.from_arrays got {len(images)} images and {len(lights)} lights; pass one "
+                             "light (or list of lights) per image")
         views = []
         for i, (img, light) in enumerate(zip(images, lights)):
             if not isinstance(img, Image):
@@ -114,9 +117,6 @@ class Dataset:
             elif not isinstance(light, (list, tuple)) or not all(isinstance(x, Light) for x in light):
                 light = (_directional(np.asarray(light, float)),)
             views.append(View(f"{name}[{i}]", img, tuple(light)))
-        if not views or len(views) != len(lights):
-            raise InputError(f"Dataset.from_arrays got {len(views)} images and {len(lights)} lights; pass one "
-                             "light (or list of lights) per image")
         _check_views(views, name)
         mask = None if mask is None else np.asarray(mask, bool)
         out = cls(tuple(views), place_sphere(views, mask, None, None, name), mask, name, sphere_given=False)
