@@ -26,6 +26,11 @@ class atomic_output:
             raise InputError(f"cannot write {self.path}: it is a folder; give a file name")
         if os.path.exists(self.path) and not force:
             raise InputError(f"{self.path} already exists; pass --force to overwrite it (force=True from Python)")
+        if os.path.exists(self.path) and not os.path.isfile(self.path):
+            raise InputError(f"cannot write {self.path}: it is not a regular file (a pipe or a device), which a "
+                             "complete file cannot replace; give a file name")
+        if os.path.islink(self.path):     # the file it names is replaced, and the link stays
+            self.path = os.path.realpath(self.path)
         directory = os.path.dirname(os.path.abspath(self.path))
         if not os.path.isdir(directory):
             parent = directory

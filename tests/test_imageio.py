@@ -115,3 +115,20 @@ def test_writes_never_overwrite_or_leave_partial_files(tmp_path):
     with pytest.raises(InputError, match="folder .* does not exist"):
         write_image(tmp_path / "no" / "x.exr", _ramp())
     assert sorted(os.listdir(tmp_path)) == ["out.png"]  # no temporary left behind
+
+
+def test_a_forced_write_goes_through_a_link_and_never_onto_a_pipe(tmp_path):
+    """``force`` through a symbolic link replaces the file it names and keeps the link (the link
+    itself became the new file, the target left as it was); a named pipe (or a device) is
+    refused by name, not replaced by a file."""
+    target, link = tmp_path / "target.png", tmp_path / "link.png"
+    write_image(target, _ramp())
+    before = target.read_bytes()
+    link.symlink_to(target)
+    write_image(link, _ramp() * 0.5, force=True)
+    assert link.is_symlink() and os.path.samefile(link, target) and target.read_bytes() != before
+    pipe = tmp_path / "pipe.png"
+    os.mkfifo(pipe)
+    with pytest.raises(InputError, match="is not a regular file"):
+        write_image(pipe, _ramp(), force=True)
+    assert not pipe.is_file() and sorted(p.name for p in tmp_path.iterdir()) == ["link.png", "pipe.png", "target.png"]
