@@ -152,6 +152,16 @@ def test_specular_maps_say_they_have_no_gltf(object_folder, tmp_path, capsys):
             "metallic-roughness)") in capsys.readouterr().err
 
 
+def test_a_maps_folder_in_a_missing_folder_is_refused_before_the_fit(object_folder, tmp_path, capsys):
+    """``--maps`` into a folder that does not exist: refused at once, by name, before any image
+    is fitted (it failed after the whole fit, its report printed)."""
+    out = tmp_path / "missing" / "maps"
+    assert main(["fit", str(object_folder), "--maps", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and not out.parent.exists()
+    assert f"cannot write --maps {out}: folder {out.parent} does not exist; create it first" in captured.err
+
+
 @pytest.mark.skipif(shutil.which("node") is None or not (NODE_MODULES / "gltf-validator").is_dir(),
                     reason="Khronos glTF-Validator not installed (npm install --prefix .ci/node gltf-validator)")
 def test_the_maps_gltf_passes_the_khronos_validator(object_folder, tmp_path):

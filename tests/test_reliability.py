@@ -254,6 +254,9 @@ def test_symbolic_links_that_loop_or_dangle_are_named(tmp_path, result, capsys):
      "--linear must be 3 numbers >= 0 (colour values are never negative), got -0.5, 2, 0.3"),
     (["--srgb", "-1"], "--srgb must be 3 numbers >= 0"),
     (["--roughness", "0", "--alpha", "0.5"], "pass --roughness or --alpha, not both"),
+    (["--srgb", "255,128,0"], "--srgb takes encoded values in [0, 1], got 255, 128, 0; for 8-bit codes divide by 255 "
+                              "(--srgb 1, 0.502, 0)"),
+    (["--metal-f0", "1,0.71,0.29", "--f82", "0.9,0.8,0.6"], "1 needs an infinite index; pass 0.999 for the nearest"),
 ])
 def test_convert_refuses_what_it_used_to_misread(capsys, argv, message):
     _fails(capsys, ["convert", *argv], message)

@@ -146,6 +146,9 @@ def _fit_dataset(args, image_path) -> int:
         raise InputError("--maps fits Schlick's Fresnel with the dataset's lights; drop --fresnel and --refine-lights")
     if args.maps and os.path.exists(args.maps) and not args.force:
         raise InputError(f"{args.maps} already exists; pass --force to replace it")
+    if args.maps and not os.path.isdir(os.path.dirname(os.path.abspath(args.maps))):
+        raise InputError(f"cannot write --maps {args.maps}: folder {os.path.dirname(os.path.abspath(args.maps))} "
+                         "does not exist; create it first")
     if args.maps:
         from ..maps.files import holds
         for source in (args.image, args.scene, args.normals, args.depth):
@@ -222,6 +225,9 @@ def cmd_convert(args) -> int:
         if getattr(args, k) is not None and min(getattr(args, k)) < 0:
             raise InputError(f"--{k} must be 3 numbers >= 0 (colour values are never negative), "
                              f"got {fmt(getattr(args, k))}")
+    if args.srgb is not None and max(args.srgb) > 1:
+        raise InputError(f"--srgb takes encoded values in [0, 1], got {fmt(args.srgb)}; for 8-bit codes divide by "
+                         f"255 (--srgb {fmt(np.round(np.asarray(args.srgb) / 255, 4))})")
     if args.roughness is not None or args.alpha is not None:
         r = args.roughness if args.roughness is not None else float(C.alpha_to_roughness(args.alpha))
         if not 0 <= r <= 1:
@@ -253,7 +259,8 @@ def _convert_conductor(args, fmt) -> None:
     if args.metal_f0 is not None:
         f0, f82 = np.asarray(args.metal_f0), np.asarray(args.f82)
         if f0.min() < 0 or f0.max() >= 1 or f82.min() < 0 or f82.max() > 1:
-            raise InputError("--metal-f0 must be in [0, 1) and --f82 in [0, 1]")
+            raise InputError("--metal-f0 must be in [0, 1) and --f82 in [0, 1] (a conductor's F0 is below 1: "
+                             "1 needs an infinite index; pass 0.999 for the nearest)")
         eta, k = (np.asarray(x) for x in brdf.conductor_from_f0_f82(f0, f82))
         reached = np.asarray(brdf.fresnel_conductor(brdf.F82_COS, eta, k))
         if np.abs(reached - f82).max() > 1e-3:      # the nearest conductor, said to be no more than that
