@@ -70,8 +70,8 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=None, meat=Fa
     without the Jacobian ever held whole: the samples are halved until a part holds at most
     ``chunk`` (or is odd; :data:`GRAM_CHUNK` unless given), and each part's ``(P, 3, part)``
     Jacobian multiplied out in turn. A fitted camera scale couples all samples (its closed form
-    sums over them): with one, the samples are taken together. Under Schlick's Fresnel and no
-    camera scale, the sums come from the render's own structure instead (:func:`_sums_of_bases`,
+    sums over them): with one, the samples are taken together. Under Schlick's Fresnel, the sums
+    come from the render's own structure instead (:func:`_sums_of_bases`,
     in parts of :data:`SUMS_CHUNK` unless given). With ``meat``, also the middle of the sandwich
     covariance (:func:`pbrfit.fitting.uncertainty.standard_errors`): ``sum_i w_i J_i^T J_i`` over
     the residuals ``i``, ``w_i`` from :func:`sandwich_weights`, whose leverages need ``(J^T J)^-1``
@@ -88,7 +88,7 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=None, meat=Fa
     def part_sums(c, acc):
         a = part(c)
         if structured:
-            jtj, jtr, r, *more = _sums_of_bases(q, a, model, geometry, inverse)
+            jtj, jtr, r, *more = _sums_of_bases(q, a, model, geometry, inverse, scale)
         else:
             r, jt = jax.vmap(lambda e: jax.jvp(lambda y: residuals(y, a, model, geometry, scale), (q,), (e,)),
                              out_axes=(None, 0))(basis)
@@ -104,7 +104,7 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=None, meat=Fa
 
 def _layout(args, model, scale, chunk=None):
     """Whether :func:`normal_equations` sums the render's bases, and its :func:`_parts`."""
-    structured = scale == "none" and PARAMETRISATIONS[model].fresnel == "schlick"
+    structured = PARAMETRISATIONS[model].fresnel == "schlick"
     if chunk is None:
         chunk = SUMS_CHUNK if structured else GRAM_CHUNK
     return (structured, *_parts(args, chunk if scale == "none" else args[0].shape[-1]))
@@ -134,9 +134,9 @@ def middle_sum(r, jt, inverse):
     return _gram(jt * jnp.sqrt(sandwich_weights(r, jnp.einsum("p...,pq,q...->...", jt, inverse, jt))))
 
 
-def _sums_of_bases(q, args, model, geometry, inverse=None):
-    """``J^T J``, ``J^T r`` and ``r`` of :func:`residuals` (no camera scale, Schlick's Fresnel)
-    from the structure of the render ``u A + F0 B(roughness) + C(roughness)`` per channel
+def _sums_of_bases(q, args, model, geometry, inverse=None, scale="none"):
+    """``J^T J``, ``J^T r`` and ``r`` of :func:`residuals` (Schlick's Fresnel) from the
+    structure of the render ``u A + F0 B(roughness) + C(roughness)`` per channel
     (:class:`~pbrfit.shading.ShadingTerms`, ``u = diffuse (1 - F0) / pi``): each channel's row
     of the Jacobian is ``A du/dq + B dF0/dq + (F0 dB/dr + dC/dr) dr/dq``, three sample vectors
     times three small ``(P,)`` ones, so that ``J^T J`` and ``J^T r`` are nine sums over the
@@ -146,7 +146,14 @@ def _sums_of_bases(q, args, model, geometry, inverse=None):
     float32 rounding. Given ``inverse`` (``(J^T J)^-1``, or True: that of these sums), also
     the sandwich's middle sum: the same nine sums per channel, each sample's products weighted by
     :func:`sandwich_weights` (its leverage a quadratic form of the three vectors, ``coef (J^T
-    J)^-1 coef^T`` per channel)."""
+    J)^-1 coef^T`` per channel).
+
+    A camera scale ``k`` (``scale``, solved in closed form: :meth:`~pbrfit.fitting.options.CameraScale.best`)
+    adds a fourth vector, the weighted render ``w pred``: the residual ``w (k pred - target)``
+    moves with ``k dpred/dq + pred dk/dq``, and ``dk/dq`` is the closed form's own derivative,
+    made of the sums of the three vectors with ``w pred`` and ``w target``. The residuals are
+    taken after ``k``, so that ``J^T r`` sums them as they are (not ``k J^T (w pred) - J^T (w
+    target)``, whose float32 difference near the optimum is rounding)."""
     target, weight, terms = args
     n = target.shape[-1]
     par = PARAMETRISATIONS[model]
@@ -156,26 +163,50 @@ def _sums_of_bases(q, args, model, geometry, inverse=None):
                                (jnp.ones_like(roughness),))
     a, b, c, db, dc = (pixel_mean(x, n) for x in (terms.diffuse_basis, b, c, db, dc))
     u = diffuse * (1.0 - f0) / jnp.pi
-    r = weight * (u[:, None] * a + f0[:, None] * b + c - target)
     rows = (weight * a, weight * b, weight * (f0[:, None] * db + dc))    # each (3, N)
     coef = jnp.stack(((d_diffuse * (1.0 - f0)[:, None] - diffuse[:, None] * d_f0) / jnp.pi, d_f0,
                       jnp.broadcast_to(d_roughness, d_f0.shape)))       # (3 vectors, 3 channels, P)
+    if scale == "none":
+        r = weight * (u[:, None] * a + f0[:, None] * b + c - target)
+    else:
+        wp, wt = weight * (u[:, None] * a + f0[:, None] * b + c), weight * target
+        k, dk = _scale_and_derivative(scale, wp, wt, rows, coef)
+        r = k[:, None] * wp - wt
+        rows, coef = rows + (wp,), jnp.concatenate([k[None, :, None] * coef, dk[None]])
+    m = len(rows)
 
     def gram(by=None):      # the sum over the samples of J_i^T J_i, each sample's products times ``by``
         w = rows if by is None else [x * by for x in rows]
-        sums = {(i, k): jnp.sum(w[i] * rows[k], -1) for i in range(3) for k in range(i, 3)}
-        s = jnp.stack([jnp.stack([sums[min(i, k), max(i, k)] for k in range(3)]) for i in range(3)])   # (3, 3, 3)
+        sums = {(i, j): jnp.sum(w[i] * rows[j], -1) for i in range(m) for j in range(i, m)}
+        s = jnp.stack([jnp.stack([sums[min(i, j), max(i, j)] for j in range(m)]) for i in range(m)])   # (m, m, 3)
         # the small side as broadcast products (a dot of such small arrays is a kernel of its own)
         return jnp.sum(s[:, :, :, None, None] * coef[:, None, :, :, None] * coef[None, :, :, None, :], (0, 1, 2))
 
-    sr = jnp.stack([jnp.sum(x * r, -1) for x in rows])                                           # (3, 3)
+    sr = jnp.stack([jnp.sum(x * r, -1) for x in rows])                                           # (m, 3)
     out = (gram(), jnp.sum(sr[:, :, None] * coef, (0, 1)), r)
     if inverse is None:
         return out
     inverse = small_inverse(out[0]) if inverse is True else inverse
-    g = jnp.sum(coef[:, None, :, :, None] * inverse[None, None, None] * coef[None, :, :, None, :], (3, 4))  # (3, 3, 3)
-    leverage = sum(g[v, w][:, None] * rows[v] * rows[w] for v in range(3) for w in range(3))
+    g = jnp.sum(coef[:, None, :, :, None] * inverse[None, None, None] * coef[None, :, :, None, :], (3, 4))  # (m, m, 3)
+    leverage = sum(g[v, w][:, None] * rows[v] * rows[w] for v in range(m) for w in range(m))
     return out + (gram(sandwich_weights(r, leverage)),)
+
+
+def _scale_and_derivative(scale, wp, wt, rows, coef):
+    """The camera scale ``k`` ``(3,)`` of :meth:`~pbrfit.fitting.options.CameraScale.best`
+    (``sum w^2 pred target / sum w^2 pred^2``, over every channel for an exposure, per channel
+    for a white balance) from the weighted render ``wp`` and target ``wt`` ``(3, N)``, and its
+    derivative ``(3, P)`` in the parameters, whose render moves by ``sum_v rows_v coef_v``."""
+    num, den = jnp.sum(wp * wt, -1), jnp.sum(wp * wp, -1)                               # (3,)
+    d_num = sum(jnp.sum(x * wt, -1)[:, None] * cv for x, cv in zip(rows, coef))           # (3, P)
+    d_den = 2.0 * sum(jnp.sum(x * wp, -1)[:, None] * cv for x, cv in zip(rows, coef))
+    if scale == "exposure":
+        total = jnp.maximum(jnp.sum(den), 1e-30)
+        k = jnp.sum(num) / total
+        return jnp.full(3, k), jnp.broadcast_to((jnp.sum(d_num, 0) - k * jnp.sum(d_den, 0)) / total, d_num.shape)
+    den = jnp.maximum(den, 1e-30)
+    k = num / den
+    return k, (d_num - k[:, None] * d_den) / den[:, None]
 
 
 def _gram(jt):
