@@ -177,7 +177,8 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
         weight = weights
     else:
         p, cost, result, steps, weight = irls(solved[:4], target, valid, terms, loss=options.loss,
-                                              irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol)
+                                              irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol,
+                                              held=held)
     ats = solved[4] if at_solution else [None] * n
     sols = _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options, lanes)
     if options.loss == "linear":

@@ -27,10 +27,13 @@ def robust_weights(u, loss):
     return 1.0 / (1.0 + (u / c) ** 2)
 
 
-def irls(solved, target, valid, terms, *, loss, irls_steps, lanes, opts, tol):
+def irls(solved, target, valid, terms, *, loss, irls_steps, lanes, opts, tol, held=None):
     """Reweight and solve again, at most ``irls_steps`` times, from ``solved`` (the bounded
-    solve's ``(p, cost, result, steps)`` with 0/1 weights ``valid``), each fit of the batch
-    until it stops moving. Returns ``(p, cost, result, steps, weight)``."""
+    solve's ``(p, cost, result, steps)`` with 0/1 weights ``valid``, ``held`` its parameters on
+    their bounds), each fit of the batch until it stops moving. Each solve starts from the last
+    one's active set: a metal's metallic, clipped onto its bound, took a round of its own to be
+    held again in every solve (96 images under Huber weights: four solver calls where two do).
+    Returns ``(p, cost, result, steps, weight)``."""
     p, cost, result, steps = solved
     dt = target.dtype
     n = len(p)
@@ -44,7 +47,9 @@ def irls(solved, target, valid, terms, *, loss, irls_steps, lanes, opts, tol):
         sigma = np.where(sigma > 0, sigma, 1.0)
         w_new = valid * np.sqrt(robust_weights(u / sigma[:, None], loss))
         weight = np.where(done[:, None], weight, w_new).astype(dt)
-        p_new, cost_new, result_new, more = solve_bounded(p, target, weight, terms, lanes=lanes, **opts, **tol)
+        p_new, cost_new, result_new, more, _, held_new = solve_bounded(p, target, weight, terms, lanes=lanes,
+                                                                       gradients=True, fixed=held, **opts, **tol)
+        held = held_new if held is None else np.where(done[:, None], held, held_new)
         steps = steps + np.where(done, 0, more)
         cost, result = np.where(done, cost, cost_new), np.where(done, result, result_new)
         moved = np.max(np.abs(p_new - p), -1)
