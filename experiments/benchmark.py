@@ -30,7 +30,8 @@ model, batches and the command line, all measured in one run on this machine.
    (:func:`contenders.fit_stages`).
 3b. **A dense photograph set**: 96 images, every pixel of the sphere (~1.5 M samples), one
    directional light each: ``fit_dataset`` against SciPy's ``least_squares`` on the same
-   samples, each in a fresh process (pbrfit before and after SciPy), with peak memory
+   samples, each in a fresh process (pbrfit before and after SciPy), with peak memory; and
+   ``fit_dataset`` with its defaults, as ``pbrfit fit FOLDER`` runs it
    (:func:`contenders.dense_dataset`).
 4. **The command line**: ``pbrfit fit IMAGE`` as a new process, with an empty cache folder
    (cold: the fit's programs traced, compiled and kept) and again with the folder it filled
@@ -432,14 +433,16 @@ def main():
         print("\n3b. a dense photograph set: 96 images, every sphere pixel (fresh processes)")
         with tempfile.TemporaryDirectory() as tmp:
             report["dense"] = d = contenders.dense_dataset(Path(tmp) / "dense", Path(__file__).resolve().parent)
-        for mode in ("pbrfit", "scipy"):
+        for mode in ("pbrfit", "scipy", "defaults"):
             r = d[mode]
-            print(f"  {mode:<7} {r['samples']:>8} samples  {r['seconds']:7.2f} s  {r['steps']:>4} steps  "
+            print(f"  {mode:<8} {r['samples']:>8} samples  {r['seconds']:7.2f} s  {r['steps']:>4} steps  "
                   f"F0 err {r['f0_error']:.1e}  rough err {r['roughness_error']:.1e}  "
                   f"peak {r['peak_rss_gib']:.2f} GiB (reading the set {r['read_s']:.1f} s, not counted)")
         print("  pbrfit's runs before and after SciPy's: " + ", ".join(f"{x:.2f} s" for x in d["pbrfit"]["runs_s"]))
         print(f"  scipy / pbrfit = {d['scipy_over_pbrfit']:.1f} (pbrfit's first call, compilation included: "
               f"{d['pbrfit']['first_s']:.2f} s, {d['scipy_over_pbrfit_first']:.1f})")
+        print(f"  defaults (as pbrfit fit FOLDER: both workflows, exposure, Huber, the sphere refined): "
+              f"first call {d['defaults']['first_s']:.2f} s, then {d['defaults']['seconds']:.2f} s")
 
     print("\n4. the command line, pbrfit fit IMAGE (256x256) as a new process")
     report["cli"], report["cli_memory_gib"] = c, mem = command_line()

@@ -87,13 +87,17 @@ from pbrfit.synthetic import SHINY_PLASTIC
 t0 = time.perf_counter()
 dataset = load_dataset(folder)
 read_s = time.perf_counter() - t0
-if mode == "pbrfit":       # the problem SciPy solves: least squares, the sphere and exposure known
+if mode != "scipy":
+    # "pbrfit": the problem SciPy solves (least squares, the sphere and exposure known);
+    # "defaults": what `pbrfit fit FOLDER` runs (both workflows, an unknown exposure, Huber
+    # weights, the sphere refined by the images)
+    opts = dict(model="metallic", scale="none", refine=False, loss="linear") if mode == "pbrfit" else {}
     t0 = time.perf_counter()
-    r = fit_dataset(dataset, model="metallic", scale="none", refine=False, loss="linear")
+    r = fit_dataset(dataset, **opts)
     first_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    r = fit_dataset(dataset, model="metallic", scale="none", refine=False, loss="linear")
-    p = [*r.material.albedo, r.material.metallic, r.material.roughness]
+    r = fit_dataset(dataset, **opts)
+    f0, roughness = np.asarray(r.f0), r.material.roughness
     out = dict(seconds=time.perf_counter() - t0, first_s=first_s, samples=r.samples, steps=r.iterations)
 else:
     sys.path.insert(0, sys.argv[3])
@@ -105,10 +109,10 @@ else:
     p, nfev = benchmark.scipy_fit(s.target[keep].astype(np.float64), inc, benchmark.START)
     out = dict(seconds=time.perf_counter() - t0, first_s=time.perf_counter() - t0, samples=int(keep.sum()),
                steps=int(nfev))
+    f0, roughness = 0.04 * (1 - p[3]) + np.asarray(p[:3]) * p[3], p[4]
 truth = SHINY_PLASTIC
-f0 = 0.04 * (1 - p[3]) + np.asarray(p[:3]) * p[3]
 out.update(read_s=read_s, f0_error=float(np.abs(f0 - truth.f0).max()),
-           roughness_error=float(abs(p[4] - truth.roughness)),
+           roughness_error=float(abs(roughness - truth.roughness)),
            peak_rss_gib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20)
 print(json.dumps(out))
 """
@@ -118,17 +122,18 @@ def dense_dataset(folder, here, size: int = 176, radius_px: float = 76.0, n_ligh
     """pbrfit and SciPy on every pixel of a simulated 96-image set (written to ``folder``; 16-bit,
     shot noise, known exposure and white balance), each in a fresh process; pbrfit before and
     after SciPy (its time the mean of the two), so that the machine's drift over SciPy's half
-    minute weighs on both sides alike."""
+    minute weighs on both sides alike; and ``fit_dataset`` with its defaults, as ``pbrfit fit
+    FOLDER`` runs it (no baseline: SciPy's problem is the first)."""
     from pbrfit.synthetic import simulate_photos
 
     simulate_photos(folder, n_lights=n_lights, size=size, radius_px=radius_px, exposure=1.0, force=True)
     env = dict(os.environ, PBRFIT_CACHE_DIR="off")
-    runs = {"pbrfit": [], "scipy": []}
-    for mode in ("pbrfit", "scipy", "pbrfit"):
+    runs = {"pbrfit": [], "scipy": [], "defaults": []}
+    for mode in ("pbrfit", "scipy", "pbrfit", "defaults"):
         proc = subprocess.run([sys.executable, "-c", _DENSE, mode, str(folder), str(here)], capture_output=True,
                               text=True, env=env, check=True)
         runs[mode].append(json.loads(proc.stdout.strip().splitlines()[-1]))
-    out = {"scipy": runs["scipy"][0], "pbrfit": dict(runs["pbrfit"][0])}
+    out = {"scipy": runs["scipy"][0], "pbrfit": dict(runs["pbrfit"][0]), "defaults": runs["defaults"][0]}
     ours = out["pbrfit"]
     ours["runs_s"] = [r["seconds"] for r in runs["pbrfit"]]
     ours["seconds"] = float(np.mean(ours["runs_s"]))
