@@ -186,3 +186,41 @@ def test_the_readme_inverse_rendering_snippet_recovers_material_and_light():
     value = ns["solution"].value
     np.testing.assert_allclose(np.asarray(value["light"]), ns["scene"].lights[0].position, atol=1e-4)
     np.testing.assert_allclose(np.asarray(jax.nn.sigmoid(value["u"])), [0.8, 0.35, 0.2, 0.5, 0.35], atol=1e-4)
+
+
+def test_image_residuals_take_their_default_weights_from_a_traced_sphere():
+    """``image_residuals`` of a scene whose sphere is traced (its radius here), with the default
+    weights: they are the traced sphere's pixels (NumPy's mask of a tracer raised
+    TracerArrayConversionError), :func:`pixel_weights` at the value traced: the loss and its
+    gradient in the radius are those with those weights given (float32 rounding: 1e-5)."""
+    from pbrfit.fitting import image_residuals, pixel_weights
+
+    material, scene = Material.from_table("copper", 0.4), default_scene(32)
+    image = render(material, dataclasses.replace(scene, sphere=dataclasses.replace(scene.sphere, radius=0.95)))
+
+    def loss(radius, weight=None):
+        traced = dataclasses.replace(scene, sphere=dataclasses.replace(scene.sphere, radius=radius))
+        return jnp.sum(jnp.square(image_residuals(material, traced, image, weight)))
+
+    radius, given = jnp.float32(scene.sphere.radius), pixel_weights(image, scene)
+    assert float(jax.jit(loss)(radius)) == pytest.approx(float(loss(radius, given)), rel=1e-5)
+    assert float(jax.grad(loss)(radius)) == pytest.approx(float(jax.grad(loss)(radius, given)), rel=1e-5)
+    assert float(jax.grad(loss)(radius)) != 0.0
+
+
+def test_values_made_before_jax_was_imported_are_pytrees():
+    """pbrfit imported first, a material and a scene made, then JAX: ``jax.grad`` of a render in
+    the material flattens it before any pbrfit function runs, and gets a Material of gradients
+    (it raised "not a valid JAX type": the classes were registered by pbrfit's JAX modules only).
+    A new interpreter, so that JAX is not imported yet."""
+    import subprocess
+    import sys
+
+    code = ("import sys, pbrfit\n"
+            "m, s = pbrfit.Material.from_table('gold', 0.3), pbrfit.default_scene(16)\n"
+            "assert 'jax' not in sys.modules\n"
+            "import jax, jax.numpy as jnp\n"
+            "g = jax.grad(lambda mm: jnp.sum(pbrfit.render(mm, s)))(m)\n"
+            "print(type(g).__name__, float(g.roughness) != 0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.stdout.split() == ["Material", "True"], out.stderr[-2000:]

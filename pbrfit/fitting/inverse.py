@@ -23,10 +23,11 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..geometry import pixel_geometry
+from ..geometry import pixel_geometry, traced_geometry
 from ..imageio import Image
 from ..scene import Scene
 from ..shading import render
+from ..tracing import is_traced
 
 __all__ = ["image_residuals", "pixel_weights"]
 
@@ -48,8 +49,14 @@ def image_residuals(material, scene: Scene, image, weight=None, *, geometry: str
     least-squares problem, pure JAX in ``material`` and ``scene`` (differentiable in every
     number of them, :func:`pbrfit.render`). ``image`` is linear radiance ``(height, width, 3)``
     or an :class:`~pbrfit.imageio.Image`; ``weight`` ``(height, width)`` defaults to
-    :func:`pixel_weights`."""
+    :func:`pixel_weights` (of the traced sphere where the scene is traced: its pixels at the
+    value traced, no gradient through which pixels they are)."""
     pixels = image.pixels if isinstance(image, Image) else image
-    if weight is None:
+    if weight is None and is_traced(scene):
+        weight = traced_geometry(scene).mask
+        if isinstance(image, Image):
+            weight = weight & ~jnp.asarray(image.clipped)
+        weight = weight.astype(jnp.float32)
+    elif weight is None:
         weight = pixel_weights(image, scene)
     return (jnp.asarray(weight)[..., None] * (render(material, scene, geometry=geometry) - pixels)).reshape(-1)
