@@ -27,6 +27,8 @@ imported: at once when JAX came first, else when pbrfit's first JAX module loads
 
 from __future__ import annotations
 
+import importlib.abc
+import importlib.util
 import sys
 
 __all__ = ["is_traced", "register_pending", "register_when_jax"]
@@ -43,11 +45,40 @@ def is_traced(*values) -> bool:
 
 
 def register_when_jax(cls: type, data_fields: list[str], meta_fields: list[str]) -> type:
-    """Register the dataclass ``cls`` as a JAX pytree now if JAX is imported, else when
-    :func:`register_pending` is called."""
+    """Register the dataclass ``cls`` as a JAX pytree now if JAX is imported, else as soon as
+    it is (:class:`_AfterJax`) or :func:`register_pending` is called."""
     _PENDING.append((cls, data_fields, meta_fields))
     register_pending()
+    if _PENDING and not any(isinstance(f, _AfterJax) for f in sys.meta_path):
+        sys.meta_path.insert(0, _AfterJax())
     return cls
+
+
+class _AfterJax(importlib.abc.MetaPathFinder):
+    """Registers the classes waiting for JAX right after ``import jax`` runs, when pbrfit came
+    first: a material or scene made before JAX was imported and handed to ``jax.grad`` is
+    flattened by JAX before any pbrfit function runs (it was "not a valid JAX type")."""
+
+    def find_spec(self, fullname, path, target=None):
+        if fullname != "jax":
+            return None
+        sys.meta_path.remove(self)          # the real finders find JAX
+        spec = importlib.util.find_spec(fullname)
+        if spec is not None and spec.loader is not None:
+            spec.loader = _ThenRegister(spec.loader)
+        return spec
+
+
+class _ThenRegister(importlib.abc.Loader):
+    def __init__(self, loader):
+        self.loader = loader
+
+    def create_module(self, spec):
+        return self.loader.create_module(spec)
+
+    def exec_module(self, module):
+        self.loader.exec_module(module)
+        register_pending()
 
 
 def register_pending() -> None:
