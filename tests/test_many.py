@@ -163,6 +163,23 @@ def test_resume_after_a_torn_line(tmp_path, capsys, files, cache):
 
 
 
+def test_resume_knows_an_input_however_its_path_is_written(tmp_path, capsys, files, cache, monkeypatch):
+    """The same files named as ./x, from their own folder, or twice on one command line: resumed,
+    each is already fitted (it was fitted again and its line appended: 12 lines for 4 images);
+    named twice in one run, it is fitted once. Each line records the file it fitted."""
+    two = files["six"][:2]
+    out = tmp_path / "results.jsonl"
+    assert run(capsys, "fit", *two, two[0], "--scene", files["scene"], "--jsonl", out)[0] == 0
+    assert [r["input"] for r in records(out)] == two
+    assert [r["input_file"] for r in records(out)] == [os.path.realpath(p) for p in two]
+    folder = os.path.dirname(two[0])
+    monkeypatch.chdir(folder)
+    for names in ([os.path.join(".", os.path.basename(p)) for p in two], [os.path.basename(p) for p in two]):
+        code, _, err = run(capsys, "fit", *names, "--scene", files["scene"], "--jsonl", out, "--resume")
+        assert code == 0 and f"pbrfit: resuming {out}: 2 inputs already fitted, 0 to go" in err.splitlines(), err
+    assert len(records(out)) == 2
+
+
 @pytest.mark.parametrize("text", ["garbage\n", "garbage", '{"results": [1, 2, 3]}'],
                          ids=["a complete line", "no newline", "JSON, not a result"])
 def test_resume_refuses_a_file_that_is_not_pbrfits(tmp_path, capsys, files, text):

@@ -113,7 +113,11 @@ def expand_inputs(paths) -> list[str]:
             out += matches
         else:
             out.append(path)
-    return list(dict.fromkeys(out))      # a file matched twice is fitted once
+    # a file named twice (matched twice, or as ./a.exr and a.exr) is fitted once, as first named
+    first = {}
+    for p in out:
+        first.setdefault(os.path.realpath(p), p)
+    return list(first.values())
 
 
 def fit_options(args, dataset: bool = True) -> dict:

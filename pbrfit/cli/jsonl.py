@@ -21,16 +21,17 @@ from ..result import FitFailure, Status
 from ..scene import load_scene
 from .common import EXIT_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, fit_one_dataset, fit_options, is_dataset, refuse_inputs
 
-__all__ = ["LINE_START", "Progress", "ResultLog", "fit_many", "read_jsonl"]
+__all__ = ["LINE_START", "Progress", "ResultLog", "fit_many", "input_key", "read_jsonl"]
 
 
 def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
                inputs=None) -> tuple[list[str], set[str], int]:
     """The complete lines of a --jsonl file, the inputs they finished, and how many failed
     inputs are dropped to be fitted again: those among ``inputs`` (all when None; none with
-    ``keep_failed``; a failed input not asked for again keeps its line). A torn last line (the
-    run was killed while writing it: no newline after it) is dropped; any other line that is
-    not a result is refused (the file is not pbrfit's)."""
+    ``keep_failed``; a failed input not asked for again keeps its line). Inputs are compared as
+    the files they name (:func:`input_key`), however the paths were written. A torn last line
+    (the run was killed while writing it: no newline after it) is dropped; any other line that
+    is not a result is refused (the file is not pbrfit's)."""
     if text is None:
         with open(path, encoding="utf-8") as f:
             text = f.read()
@@ -49,12 +50,19 @@ def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
                 break
             raise InputError(f"{path} line {i + 1} is not a pbrfit result line; pass another --jsonl file "
                              "or --force to start it again") from None
-        if record.get("status") == Status.FAILED and not keep_failed and (inputs is None or name in inputs):
+        key = record.get("input_file") or input_key(name)     # (lines written before it was recorded)
+        if record.get("status") == Status.FAILED and not keep_failed and (inputs is None or key in inputs):
             retried += 1
             continue
-        done.add(name)
+        done.add(key)
         kept.append(line)
     return kept, done, retried
+
+
+def input_key(path: str) -> str:
+    """The file an input names, whatever the path's form (``./a.exr``, ``a.exr`` from another
+    folder, a link): what ``--resume`` compares, and what each line records as ``input_file``."""
+    return os.path.realpath(path)
 
 
 #: How every result line starts (:meth:`ResultLog.write`).
@@ -112,7 +120,7 @@ class ResultLog:
 
     def write(self, path: str, record: dict) -> None:
         """One input's line, flushed to disk."""
-        self.out.write(json.dumps({"input": path, **record}) + "\n")
+        self.out.write(json.dumps({"input": path, "input_file": input_key(path), **record}) + "\n")
         self.out.flush()
         if self.out is not sys.stdout:
             os.fsync(self.out.fileno())
@@ -160,8 +168,8 @@ def fit_many(args, inputs) -> int:
     if args.jsonl:
         refuse_inputs(args, "jsonl", args.jsonl, inputs)
     log = ResultLog(args.jsonl, resume=args.resume, force=args.force, skip_failed=args.skip_failed,
-                    inputs=set(inputs))
-    todo = [p for p in inputs if p not in log.done]
+                    inputs={input_key(p) for p in inputs})
+    todo = [p for p in inputs if input_key(p) not in log.done]
     if args.resume:
         again = f" ({log.retried} that had failed are tried again)" if log.retried else ""
         print(f"pbrfit: resuming {args.jsonl}: {len(inputs) - len(todo)} inputs already fitted, "
