@@ -407,7 +407,8 @@ def _camera(data: Any, source: str, sphere: Sphere) -> Camera:
     if not np.any(forward):
         cam.fail("camera.target is the camera's position; look at a point away from it")
     if np.linalg.norm(np.cross(forward / np.linalg.norm(forward), _unit(up))) < 1e-6:
-        cam.fail(f"camera.up {list(up)} is along the viewing direction; give a direction across it (e.g. [0, 1, 0])")
+        across = [0, 0, 1] if abs(_unit(forward)[2]) < 0.9 else [0, 1, 0]    # (one that is not along it)
+        cam.fail(f"camera.up {list(up)} is along the viewing direction; give a direction across it (e.g. {across})")
     distance = math.dist(position, sphere.center)
     if distance <= sphere.radius:
         cam.fail(f"camera.position {list(position)} is inside the sphere (distance {distance:g} <= radius "

@@ -257,6 +257,7 @@ def test_symbolic_links_that_loop_or_dangle_are_named(tmp_path, result, capsys):
     (["--srgb", "255,128,0"], "--srgb takes encoded values in [0, 1], got 255, 128, 0; for 8-bit codes divide by 255 "
                               "(--srgb 1, 0.502, 0)"),
     (["--metal-f0", "1,0.71,0.29", "--f82", "0.9,0.8,0.6"], "1 needs an infinite index; pass 0.999 for the nearest"),
+    (["--alpha", "1.5"], "--alpha must be in [0, 1] (alpha = roughness^2), got 1.5"),
 ])
 def test_convert_refuses_what_it_used_to_misread(capsys, argv, message):
     _fails(capsys, ["convert", *argv], message)
@@ -317,3 +318,20 @@ def test_a_jpeg_is_read_with_its_ringing_clipped_and_a_warning(tmp_path):
     result = fit(image, scene)
     assert np.abs(np.subtract(result.material.f0, gold.f0)).max() < 0.02
     assert abs(result.material.roughness - 0.3) < 0.01
+
+
+def test_skip_failed_without_resume_is_refused(tmp_path, result, capsys):
+    """--skip-failed only means something to --resume; alone it was ignored without a word."""
+    _fails(capsys, ["fit", result / "gold.exr", "--scene", result / "s.json", "--jsonl", tmp_path / "r.jsonl",
+                    "--skip-failed"], "--skip-failed keeps the failed lines of a file --resume continues; add --resume",
+           tmp_path / "r.jsonl")
+
+
+def test_an_up_along_the_view_is_refused_with_a_direction_across_it(tmp_path, capsys):
+    """A pinhole looking along y with up (0, 1, 0): the fix offered is a direction across the view
+    (it offered (0, 1, 0), the very vector refused)."""
+    from pbrfit import InputError, Scene
+    camera = {"width": 16, "height": 16, "projection": "perspective", "fov": 40, "position": [0, -5, 0],
+              "target": [0, 0, 0], "up": [0, 1, 0]}
+    with pytest.raises(InputError, match=r"along the viewing direction; give a direction across it \(e.g. \[0, 0, 1\]"):
+        Scene.from_dict({"camera": camera, "lights": [{"type": "directional", "direction": [0, 0, 1]}]})

@@ -93,6 +93,8 @@ def _check_fit_numbers(args) -> None:
         raise InputError(f"--seed must be a whole number >= 0, got {args.seed}")
     if args.holdout is not None and not 0.0 <= args.holdout < 1.0:
         raise InputError(f"--holdout must be in [0, 1), got {args.holdout:g}")
+    if args.skip_failed and not args.resume:
+        raise InputError("--skip-failed keeps the failed lines of a file --resume continues; add --resume")
 
 
 def cmd_fit(args) -> int:
@@ -228,6 +230,8 @@ def cmd_convert(args) -> int:
     if args.srgb is not None and max(args.srgb) > 1:
         raise InputError(f"--srgb takes encoded values in [0, 1], got {fmt(args.srgb)}; for 8-bit codes divide by "
                          f"255 (--srgb {fmt(np.round(np.asarray(args.srgb) / 255, 4))})")
+    if args.alpha is not None and not 0 <= args.alpha <= 1:
+        raise InputError(f"--alpha must be in [0, 1] (alpha = roughness^2), got {args.alpha:g}")
     if args.roughness is not None or args.alpha is not None:
         r = args.roughness if args.roughness is not None else float(C.alpha_to_roughness(args.alpha))
         if not 0 <= r <= 1:

@@ -270,8 +270,8 @@ def fitted_pixels(dataset: Dataset, edge: float = 0.95, dtype: str = "float32"):
         keep &= dataset.mask
     idx = np.flatnonzero(keep)
     if len(idx) == 0:
-        raise InputError("no pixel of the surface is left to fit (check the mask, and the sphere's position or "
-                         "the normal map)")
+        raise InputError(f"no pixel of the surface is left to fit (check the mask, the sphere's position or "
+                         f"the normal map, and --edge {edge:g}: a pixel is kept where |(n_x, n_y)| <= edge)")
     return geom, idx
 
 
