@@ -558,3 +558,14 @@ def test_solve_batch_names_the_incidence_layout_it_takes():
     with pytest.raises(ValueError, match=r"as pad_samples lays it out \(cosines \(B, L, N\)"):
         solve_batch(np.ones((1, n, 3), np.float32), np.ones((1, n), np.float32), raw, np.arange(n),
                     Options("metallic", "schlick-ggx", "none", "linear", 64, 1e-4, 1e-5, "float32"))
+
+
+@pytest.mark.parametrize("name, roughness", [("water", 0.1), ("glass_high", 0.3)])
+def test_a_poor_metallic_fit_of_a_dielectric_suggests_the_specular_workflow(small_scene, name, roughness):
+    """Water (F0 0.02) and a dense glass (0.08) fitted in the metallic workflow, whose dielectric
+    F0 is 0.04: poor fits, whose cause now offers the specular workflow (which fits them: its F0
+    is free) beside checking the lights and the sphere, which were all it said."""
+    image = render(Material.from_table(name, roughness), small_scene)
+    r = fit(image, small_scene)
+    assert r.poor_fit is not None and "try --model specular (model='specular' from Python)" in r.poor_fit, r.poor_fit
+    assert fit(image, small_scene, model="specular").poor_fit is None

@@ -15,7 +15,7 @@ from ..errors import InputError
 from ..imageio import Image
 from ..result import FitFailure, FitResult
 from ..scene import Scene
-from .diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, relative
+from .diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, relative, workflow_hint
 from .options import Options
 from .pipeline import NON_FINITE, first_samples, solve, solve_batch, to_result
 from .samples import coarse, image_samples, scene_samples
@@ -111,7 +111,7 @@ def diagnosed(result: FitResult, residual, samples, seen, image, mask) -> FitRes
     idx = np.flatnonzero(seen.geometry.mask)
     normal = np.asarray(seen.geometry.normal).reshape(-1, 3)[idx]
     cause = likely_cause(samples.target, residual, samples.weight, normal, samples.n_clipped,
-                         getattr(image, "encoding", None))
+                         getattr(image, "encoding", None)) + workflow_hint(result.material)
     return dataclasses.replace(result, poor_fit=f"relative RMS residual {rel:.3f}: {cause}")
 
 

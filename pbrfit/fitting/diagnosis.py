@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["F82_DEPARTS", "F82_SHARE", "NOISE_FACTOR", "POOR_FIT", "POWER_LAW_CORRELATION", "f82_caveat", "image_noise",
-           "likely_cause", "poor_fit", "relative", "weighted_squares"]
+__all__ = ["DIELECTRIC_METALLIC", "F82_DEPARTS", "F82_SHARE", "NOISE_FACTOR", "POOR_FIT", "POWER_LAW_CORRELATION",
+           "f82_caveat", "image_noise", "likely_cause", "poor_fit", "relative", "weighted_squares", "workflow_hint"]
 
 #: The relative RMS residual that a fit may always reach without being called poor.
 POOR_FIT = 0.1
@@ -136,6 +136,20 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
                 "check them")
     return ("the fit does not explain the images: check the scene's lights (count, positions, directions), "
             "the encoding (--encoding) and the sphere's position")
+
+
+#: A metallic-workflow fit at most this metallic is a dielectric, whose F0 that workflow fixes at 0.04.
+DIELECTRIC_METALLIC = 0.1
+
+
+def workflow_hint(material) -> str:
+    """What a poor fit's cause adds for a metallic-workflow fit of a dielectric: its F0 is fixed
+    at 0.04 there, and a glass or water (F0 0.02-0.08) is then explained by neither the lights nor
+    the sphere but by the specular workflow, whose F0 is free ("" for any other fit)."""
+    if material.model != "metallic" or material.metallic > DIELECTRIC_METALLIC:
+        return ""
+    return (f"; or, as it fits a dielectric (metallic {material.metallic:.2f}) whose F0 the metallic workflow "
+            "fixes at 0.04, its F0 may be another: try --model specular (model='specular' from Python)")
 
 
 def _power_law(t, pred):
