@@ -183,7 +183,9 @@ def f0_table(materials: Iterable[str] | None = None, *, colourspace: str = "sRGB
     """
     if colourspace not in COLOURSPACES:
         raise InputError(f"unknown colour space {colourspace!r}; choose one of {', '.join(COLOURSPACES)}")
-    return [_material_row(m, colourspace, clip) for m in (materials or default_materials())]
+    if isinstance(materials, str):      # one name, not its letters
+        materials = [materials]
+    return [_material_row(m, colourspace, clip) for m in (default_materials() if materials is None else materials)]
 
 
 # --- tables of fits -----------------------------------------------------------------------

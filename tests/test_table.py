@@ -175,3 +175,16 @@ def test_table_from_fits_tells_a_poor_fit_from_a_converged_one(tmp_path, capsys)
     assert lines[2].rstrip(" |").endswith("POOR FIT") and lines[3].rstrip(" |").endswith("converged")
     assert main(["table", "--from-fits", *fits, "--format", "json"]) == 0
     assert [r["status"] for r in json.loads(capsys.readouterr().out)] == ["poor fit", "converged"]
+
+
+def test_one_name_is_one_material_and_a_bad_index_is_refused():
+    """``f0_table(materials="gold")`` is gold's row (it read the letters: "no material 'g'"); an
+    index with a real part not above 0, or not a number, is refused by name (it returned inf, or
+    9.0 for -0.5, or a bare ValueError)."""
+    from pbrfit import InputError
+    assert [row.material for row in f0_table(materials="gold")] == [row.material for row in f0_table(["gold"])]
+    assert len(f0_table(materials="gold")) == 1
+    for bad in (-1.0, -0.5, 0.0, "x"):
+        with pytest.raises(InputError, match="an index of refraction"):
+            f0_from_ior(bad)
+    assert float(f0_from_ior(1.5)) == pytest.approx(0.04)
