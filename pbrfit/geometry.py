@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .aot import kept, padded_rows, padded_size
+from .errors import InputError
 from .normals import normal_geometry_arrays
 from .scene import Light, Scene
 from .tracing import register_pending
@@ -150,6 +151,9 @@ def light_arrays(scene: Scene) -> LightArrays:
     """The scene's lights packed as :class:`LightArrays` (float32). The camera's exposure is
     folded into ``power`` (the image records ``2**exposure`` times the radiance, and radiance
     is linear in every light's power)."""
+    if not scene.lights:
+        raise InputError("the scene has no lights, so nothing lights the sphere; add one (Light(...), or "
+                         "\"lights\" in a scene file)")
     vector = [l.position if l.type == "point" else l.direction for l in scene.lights]
     gain = 2.0 ** scene.camera.exposure
     with np.errstate(over="ignore"):    # a power beyond float32 becomes inf: render() refuses it by name

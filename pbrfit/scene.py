@@ -85,6 +85,12 @@ class Camera:
     #: None: the image centre.
     principal_px: tuple[float, float] | None = None
 
+    def __post_init__(self):
+        for name in ("width", "height"):       # (static: concrete even while traced)
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise InputError(f"a camera's {name} is a whole number of pixels >= 1, got {v!r}")
+
     @property
     def pixel_size(self) -> float:
         """World-space size of one (square) pixel of the orthographic camera."""
@@ -137,8 +143,14 @@ class Light:
         need = {"point": ("position", "intensity"), "directional": ("direction", "irradiance")}.get(self.type)
         if need is None:
             raise InputError(f"unknown light type {self.type!r}; use \"point\" or \"directional\"")
+        given = {name: getattr(self, name) for name in need}
         if not _numbers(self.color, self.position, self.intensity, self.direction, self.irradiance):
-            return      # arrays, tracers or JAX's placeholders (a pytree being rebuilt): nothing to check
+            # arrays, tracers or JAX's placeholders (a pytree being rebuilt, its leaves all None or
+            # all placeholders): nothing to check, but a field left out beside an array given
+            if any(v is None for v in given.values()) and any(isinstance(v, np.ndarray) for v in given.values()):
+                absent = next(name for name, v in given.items() if v is None)
+                raise InputError(f"a {self.type} light needs {absent}=...; pass it by keyword")
+            return
         for name in need:
             if getattr(self, name) is None:
                 raise InputError(f"a {self.type} light needs {name}=...; pass it by keyword")

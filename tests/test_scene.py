@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 from conftest import write_json
 
 from pbrfit import Material, Scene, default_scene, load_scene, render
@@ -135,3 +136,17 @@ def test_an_led_axis_of_any_length_renders_as_its_direction():
     np.testing.assert_allclose(render(material, longer), unit, rtol=0, atol=1e-6 * unit.max())
     traced = np.asarray(jax.jit(lambda s: render(material, s))(longer))
     np.testing.assert_allclose(traced, unit, rtol=0, atol=1e-5 * unit.max())      # float32 geometry there
+
+
+def test_scenes_built_by_hand_are_checked_by_name():
+    """A scene built from its classes, not from a file: no lights, a camera of 0 pixels, a point
+    light without its intensity are refused by name (a JAX shape error, ZeroDivisionError, and a
+    TypeError inside render, before)."""
+    from pbrfit import Camera, InputError, Light, Material, Scene, Sphere, render
+    material = Material.from_table("gold", 0.3)
+    with pytest.raises(InputError, match="the scene has no lights"):
+        render(material, Scene(Camera(16, 16), Sphere(), ()))
+    with pytest.raises(InputError, match="a camera's width is a whole number of pixels >= 1, got 0"):
+        Camera(0, 32)
+    with pytest.raises(InputError, match="a point light needs intensity="):
+        Light("point", position=np.array([0.0, 0.0, 4.0]))
