@@ -151,7 +151,9 @@ def conductor_from_edge_tint(f0, edge_tint):
     lo, hi = (1.0 - r) / (1.0 + r), (1.0 + sr) / (1.0 - sr)
     eta = edge_tint * lo + (1.0 - edge_tint) * hi
     k2 = edge_tint * (hi - lo) * (eta - (1.0 - sr) / (1.0 + sr))
-    return eta, jnp.sqrt(k2 + K2_FLOOR)
+    # past the box (an unbounded solver's trial step beyond edge tint 0) no conductor: k = 0 there,
+    # by where (a maximum would halve the derivative at 0)
+    return eta, jnp.sqrt(jnp.where(k2 < 0, 0.0, k2) + K2_FLOOR)
 
 
 def edge_tint_from_conductor(eta, k):

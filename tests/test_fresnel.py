@@ -66,7 +66,8 @@ def test_the_edge_tint_is_a_change_of_variables_of_every_conductor():
 @pytest.mark.parametrize("f0", [0.04, 0.3, 0.7])
 def test_the_reflectance_is_smooth_in_the_edge_tint_where_k_reaches_0(f0):
     """At edge tint 0 (the largest eta an F0 allows) the conductor is a dielectric, k = 0 (to
-    1e-5: 1e-6 under the root's floor; a cancellation made it 1e-3 at F0 0.3), and ``k =
+    1e-5: 1e-6 under the root's floor; a cancellation made it 1e-3 at F0 0.3; and past 0, where
+    an unbounded solver's trial step may go, still k = 0, not NaN), and ``k =
     sqrt(k^2)`` has an infinite derivative there while the reflectance, a function of ``k^2``,
     has none: its derivative in the tint is finite and the one-sided difference's (``k^2`` is
     linear in the tint there, so a step of 1e-3 is good to about 1e-3 of it; float32)."""
@@ -77,6 +78,7 @@ def test_the_reflectance_is_smooth_in_the_edge_tint_where_k_reaches_0(f0):
         return fresnel_conductor(c, *conductor_from_edge_tint(jnp.float32(f0), g))[0]
 
     assert float(conductor_from_edge_tint(jnp.float32(f0), jnp.float32(0.0))[1]) < 1e-5
+    assert float(conductor_from_edge_tint(jnp.float32(f0), jnp.float32(-1e-3))[1]) < 1e-5   # past the box: no NaN
     at_0 = float(jax.grad(reflectance)(jnp.float32(0.0)))
     step = float(reflectance(jnp.float32(1e-3)) - reflectance(jnp.float32(0.0))) / 1e-3
     assert np.isfinite(at_0) and at_0 == pytest.approx(step, rel=1e-2)
