@@ -105,14 +105,15 @@ _POINTS = {"metallic": [0.9, 0.6, 0.4, 0.7, 0.45], "specular": [0.8, 0.5, 0.3, 0
 
 @pytest.mark.parametrize("scale, supersample, chunk, model", [
     ("none", 1, 1 << 18, "metallic"), ("none", 1, 64, "metallic"), ("none", 2, 64, "metallic"),
-    ("none", 2, 64, "specular"), ("white-balance", 1, 64, "metallic"), ("none", 2, 64, "specular-f82"),
+    ("none", 2, 64, "specular"), ("white-balance", 1, 64, "metallic"), ("exposure", 1, 64, "metallic"),
+    ("exposure", 2, 64, "specular"), ("none", 2, 64, "specular-f82"),
     ("none", 1, 64, "specular-conductor")])
 def test_normal_equations_are_those_of_the_jacobian(scale, supersample, chunk, model):
     """J^T J and J^T r summed part by part, and the residuals put together from the parts (a
     few samples at a time, never the whole Jacobian; supersampled rays with their pixels; a
     fitted camera scale, which couples every sample, in one part; the F82 and conductor
-    models, whose Fresnel parameters come first; under Schlick's curve and no camera scale,
-    from the render's bases rather than from tangents) equal those of the whole Jacobian in float64, to
+    models, whose Fresnel parameters come first; under Schlick's curve, with or without a camera
+    scale, from the render's bases rather than from tangents) equal those of the whole Jacobian in float64, to
     float32's rounding of ~10^3 samples' sums (1e-5 of the largest entry; the residuals to
     1e-6). So does the sandwich's middle sum, its leverages from float32's (J^T J)^-1, in parts
     as in one (1e-4 of its largest entry; 3e-2 for the conductor, whose blue k at this point is

@@ -153,7 +153,10 @@ def _sums_of_bases(q, args, model, geometry, inverse=None, scale="none"):
     moves with ``k dpred/dq + pred dk/dq``, and ``dk/dq`` is the closed form's own derivative,
     made of the sums of the three vectors with ``w pred`` and ``w target``. The residuals are
     taken after ``k``, so that ``J^T r`` sums them as they are (not ``k J^T (w pred) - J^T (w
-    target)``, whose float32 difference near the optimum is rounding)."""
+    target)``, whose float32 difference near the optimum is rounding). The sandwich's middle sum is
+    asked for without a camera scale only (a fit with one takes its standard errors from the
+    Jacobian with ``log k`` explicit: :func:`evaluate`), and with one it is not to be trusted:
+    its leverages invert a ``J^T J`` that the scale leaves near singular."""
     target, weight, terms = args
     n = target.shape[-1]
     par = PARAMETRISATIONS[model]
@@ -197,16 +200,14 @@ def _scale_and_derivative(scale, wp, wt, rows, coef):
     (``sum w^2 pred target / sum w^2 pred^2``, over every channel for an exposure, per channel
     for a white balance) from the weighted render ``wp`` and target ``wt`` ``(3, N)``, and its
     derivative ``(3, P)`` in the parameters, whose render moves by ``sum_v rows_v coef_v``."""
-    num, den = jnp.sum(wp * wt, -1), jnp.sum(wp * wp, -1)                               # (3,)
+    k = CAMERA_SCALES[scale].best(wp, wt, jnp.ones((), wp.dtype))        # (the weights are in wp, wt)
+    den = jnp.sum(wp * wp, -1)                                                                # (3,)
     d_num = sum(jnp.sum(x * wt, -1)[:, None] * cv for x, cv in zip(rows, coef))           # (3, P)
     d_den = 2.0 * sum(jnp.sum(x * wp, -1)[:, None] * cv for x, cv in zip(rows, coef))
-    if scale == "exposure":
-        total = jnp.maximum(jnp.sum(den), 1e-30)
-        k = jnp.sum(num) / total
-        return jnp.full(3, k), jnp.broadcast_to((jnp.sum(d_num, 0) - k * jnp.sum(d_den, 0)) / total, d_num.shape)
+    if scale == "exposure":         # one k of the sums over every channel
+        d_num, d_den, den = jnp.sum(d_num, 0), jnp.sum(d_den, 0), jnp.sum(den)
     den = jnp.maximum(den, 1e-30)
-    k = num / den
-    return k, (d_num - k[:, None] * d_den) / den[:, None]
+    return k, jnp.broadcast_to((d_num - k[:, None] * d_den) / den[..., None], (3, d_num.shape[-1]))
 
 
 def _gram(jt):
