@@ -22,6 +22,8 @@ class atomic_output:
 
     def __init__(self, path: str | os.PathLike, *, force: bool = False):
         self.path = os.fspath(path)
+        if os.path.islink(self.path):     # the file it names is written (and checked), and the link stays
+            self.path = os.path.realpath(self.path)
         if os.path.isdir(self.path):
             raise InputError(f"cannot write {self.path}: it is a folder; give a file name")
         if os.path.exists(self.path) and not force:
@@ -29,8 +31,6 @@ class atomic_output:
         if os.path.exists(self.path) and not os.path.isfile(self.path):
             raise InputError(f"cannot write {self.path}: it is not a regular file (a pipe or a device), which a "
                              "complete file cannot replace; give a file name")
-        if os.path.islink(self.path):     # the file it names is replaced, and the link stays
-            self.path = os.path.realpath(self.path)
         directory = os.path.dirname(os.path.abspath(self.path))
         if not os.path.isdir(directory):
             parent = directory

@@ -32,7 +32,7 @@ def irls(solved, target, valid, terms, *, loss, irls_steps, lanes, opts, tol, he
     solve's ``(p, cost, result, steps)`` with 0/1 weights ``valid``, ``held`` its parameters on
     their bounds), each fit of the batch until it stops moving. Each solve starts from the last
     one's active set: a metal's metallic, clipped onto its bound, took a round of its own to be
-    held again in every solve (96 images under Huber weights: four solver calls where two do).
+    held again in every solve (96 images under Huber weights: four solver calls -> three).
     Returns ``(p, cost, result, steps, weight)``."""
     p, cost, result, steps = solved
     dt = target.dtype
