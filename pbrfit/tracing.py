@@ -21,8 +21,9 @@ Material   ``albedo``, ``roughness``, ``metallic``, ``specular_f0``  ``model``
 So ``jax.grad`` of a loss of ``render(material, scene)`` gives a ``Material`` and a ``Scene``
 of gradients, ``jax.vmap`` maps over a batch of them, and ``jax.jit`` compiles once per image
 size, workflow and light types. Each class is registered as soon as both it and JAX are
-imported: at once when JAX came first, else when pbrfit's first JAX module loads
-(:mod:`pbrfit.geometry`, under :func:`pbrfit.render` and :func:`pbrfit.fit`).
+imported: at once when JAX came first, else right after ``import jax`` (:class:`_AfterJax`),
+or when pbrfit's first JAX module loads (:mod:`pbrfit.geometry`, under :func:`pbrfit.render`
+and :func:`pbrfit.fit`), whichever comes first.
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ def register_when_jax(cls: type, data_fields: list[str], meta_fields: list[str])
     it is (:class:`_AfterJax`) or :func:`register_pending` is called."""
     _PENDING.append((cls, data_fields, meta_fields))
     register_pending()
-    if _PENDING and not any(isinstance(f, _AfterJax) for f in sys.meta_path):
+    if _PENDING and "jax" not in sys.modules and not any(isinstance(f, _AfterJax) for f in sys.meta_path):
         sys.meta_path.insert(0, _AfterJax())
     return cls
 
@@ -57,13 +58,22 @@ def register_when_jax(cls: type, data_fields: list[str], meta_fields: list[str])
 class _AfterJax(importlib.abc.MetaPathFinder):
     """Registers the classes waiting for JAX right after ``import jax`` runs, when pbrfit came
     first: a material or scene made before JAX was imported and handed to ``jax.grad`` is
-    flattened by JAX before any pbrfit function runs (it was "not a valid JAX type")."""
+    flattened by JAX before any pbrfit function runs (it was "not a valid JAX type"). It finds
+    nothing itself: it asks the other finders for ``jax`` and wraps the loader of their spec,
+    which runs JAX's own loader and hands it back to the module (``__loader__``, ``__spec__``),
+    so that a probe (``importlib.util.find_spec``) leaves it waiting and resources read as ever.
+    Once JAX is imported it is never asked again (Python looks in ``sys.modules`` first)."""
+
+    _asking = False       # (while it asks the other finders: imports of one module are serialised)
 
     def find_spec(self, fullname, path, target=None):
-        if fullname != "jax":
+        if fullname != "jax" or self._asking or not _PENDING:
             return None
-        sys.meta_path.remove(self)          # the real finders find JAX
-        spec = importlib.util.find_spec(fullname)
+        self._asking = True
+        try:
+            spec = importlib.util.find_spec(fullname)
+        finally:
+            self._asking = False
         if spec is not None and spec.loader is not None:
             spec.loader = _ThenRegister(spec.loader)
         return spec
@@ -77,6 +87,7 @@ class _ThenRegister(importlib.abc.Loader):
         return self.loader.create_module(spec)
 
     def exec_module(self, module):
+        module.__loader__ = module.__spec__.loader = self.loader
         self.loader.exec_module(module)
         register_pending()
 

@@ -212,14 +212,17 @@ def test_values_made_before_jax_was_imported_are_pytrees():
     """pbrfit imported first, a material and a scene made, then JAX: ``jax.grad`` of a render in
     the material flattens it before any pbrfit function runs, and gets a Material of gradients
     (it raised "not a valid JAX type": the classes were registered by pbrfit's JAX modules only).
-    A new interpreter, so that JAX is not imported yet."""
+    A probe for JAX before its import (``importlib.util.find_spec``) does not disarm that, and
+    JAX's own loader is its module's after it (its files read through it as ever). A new
+    interpreter, so that JAX is not imported yet."""
     import subprocess
     import sys
 
-    code = ("import sys, pbrfit\n"
+    code = ("import importlib.util, pkgutil, sys, pbrfit\n"
             "m, s = pbrfit.Material.from_table('gold', 0.3), pbrfit.default_scene(16)\n"
-            "assert 'jax' not in sys.modules\n"
+            "assert 'jax' not in sys.modules and importlib.util.find_spec('jax') is not None\n"
             "import jax, jax.numpy as jnp\n"
+            "assert pkgutil.get_data('jax', 'version.py')\n"
             "g = jax.grad(lambda mm: jnp.sum(pbrfit.render(mm, s)))(m)\n"
             "print(type(g).__name__, float(g.roughness) != 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
