@@ -130,6 +130,10 @@ def read_depth(path: str | os.PathLike, shape) -> np.ndarray:
         raise InputError(f"depth map {path} is a {img.bits}-bit integer image; depth is world z per pixel, "
                          "stored as a float EXR or TIFF")
     depth = img.pixels[..., 0].astype(np.float64)
+    if img.pixels.ndim == 3 and not np.array_equal(img.pixels[..., 1:], np.repeat(img.pixels[..., :1], 2, -1),
+                                                   equal_nan=True):
+        raise InputError(f"depth map {path} has channels that differ (an image or a normal map?); depth is one "
+                         "channel of world z per pixel")
     if depth.shape != tuple(shape):
         raise InputError(f"depth map {path} is {depth.shape[1]}x{depth.shape[0]} but the images are "
                          f"{shape[1]}x{shape[0]}; use a depth map of the images' size")

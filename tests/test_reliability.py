@@ -335,3 +335,25 @@ def test_an_up_along_the_view_is_refused_with_a_direction_across_it(tmp_path, ca
               "target": [0, 0, 0], "up": [0, 1, 0]}
     with pytest.raises(InputError, match=r"along the viewing direction; give a direction across it \(e.g. \[0, 0, 1\]"):
         Scene.from_dict({"camera": camera, "lights": [{"type": "directional", "direction": [0, 0, 1]}]})
+
+
+def test_fill_without_maps_is_refused_and_a_depth_of_three_channels_too(tmp_path, result, capsys):
+    """--fill only means something to --maps (it was ignored); a depth map whose channels differ
+    (an image or a normal map given as --depth) is refused by name (it was read as its red
+    channel, and the fit came out poor)."""
+    _fails(capsys, ["fit", result / "gold.exr", "--scene", result / "s.json", "--fill", "uniform"],
+           "--fill chooses how --maps fills a pixel's roughness; add --maps OUT_DIR")
+    from pbrfit.normals import read_depth
+    rgb = np.random.default_rng(0).uniform(size=(8, 8, 3)).astype(np.float32)
+    write_image(tmp_path / "d.exr", rgb)
+    with pytest.raises(InputError, match="has channels that differ"):
+        read_depth(tmp_path / "d.exr", (8, 8))
+    write_image(tmp_path / "z.exr", np.repeat(rgb[..., :1], 3, -1))
+    np.testing.assert_array_equal(read_depth(tmp_path / "z.exr", (8, 8)), rgb[..., 0])
+
+
+def test_a_table_to_dash_goes_to_standard_output(tmp_path, capsys, monkeypatch):
+    """``table -o -``: the table on standard output, as without -o (it wrote a file named "-")."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["table", "--material", "gold", "-o", "-"]) == 0
+    assert "gold" in capsys.readouterr().out.lower() and not (tmp_path / "-").exists()

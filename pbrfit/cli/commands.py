@@ -95,6 +95,8 @@ def _check_fit_numbers(args) -> None:
         raise InputError(f"--holdout must be in [0, 1), got {args.holdout:g}")
     if args.skip_failed and not args.resume:
         raise InputError("--skip-failed keeps the failed lines of a file --resume continues; add --resume")
+    if args.fill is not None and not args.maps:
+        raise InputError("--fill chooses how --maps fills a pixel's roughness; add --maps OUT_DIR")
 
 
 def cmd_fit(args) -> int:
@@ -163,14 +165,14 @@ def _fit_dataset(args, image_path) -> int:
     if args.maps:
         from ..maps.files import write_maps
         from ..maps.fit import fit_maps
-        maps = fit_maps(dataset, model=result.model, geometry=result.geometry, fill=args.fill, edge=args.edge,
-                        uniform=result)
+        maps = fit_maps(dataset, model=result.model, geometry=result.geometry, fill=args.fill or "spatial",
+                        edge=args.edge, uniform=result)
         write_maps(maps, args.maps, normals=None if dataset.normals is None else dataset.normals.normal,
                    dataset=dataset, force=args.force)
         roughness = maps.names.index("roughness")
         print(f"wrote {args.maps}: {int(maps.mask.sum())} pixels, relative RMS residual {maps.relative_rms:.4f} "
               f"(median pixel {float(np.nanmedian(maps.residual)):.4f}), roughness filled at "
-              f"{int(maps.filled[..., roughness].sum())} ({args.fill}), {maps.seconds:.1f} s")
+              f"{int(maps.filled[..., roughness].sum())} ({args.fill or 'spatial'}), {maps.seconds:.1f} s")
         if maps.model != "metallic":
             print("pbrfit: warning: no material.gltf for the specular workflow's maps (glTF's core material is "
                   "metallic-roughness); its maps are written; fit with --model metallic for one", file=sys.stderr)
@@ -336,6 +338,8 @@ def cmd_table(args) -> int:
     from .. import table as T
     from ..files import write_text
 
+    if args.output == "-":          # standard output, as without -o
+        args.output = None
     check_outputs(args, "output", "plot")
     if args.list_sources:
         from ..ior import DEFAULT_SOURCES, list_sources

@@ -193,7 +193,7 @@ def _fit(sub):
                    help="datasets: fit every pixel (albedo/metallic/roughness or F0/diffuse/roughness) and write "
                         "the maps, their standard errors, maps.json and (metallic workflow) material.gltf into "
                         "this new folder")
-    f.add_argument("--fill", choices=("spatial", "uniform", "none"), default="spatial",
+    f.add_argument("--fill", choices=("spatial", "uniform", "none"), default=None,
                    help="with --maps: where a pixel's images cannot tell its roughness, take it from sure "
                         "neighbours (spatial, default), the uniform fit, or keep the pixel's own (none)")
     f.add_argument("--refine-lights", action="store_true",
