@@ -84,6 +84,19 @@ def test_a_batch_solves_again_only_the_fits_short_of_their_optimum(small_scene):
         assert b.exposure == pytest.approx(one.exposure, rel=0.01)
         assert np.abs(np.subtract(b.f0, m.f0)).max() < 0.01, (b.f0, m.f0)
 
+def test_a_colour_held_on_its_bound_along_the_valley_is_solved_again(small_scene):
+    """Copper at roughness 0.3 under twice the light, the exposure fitted: along the valley where
+    F0 and the exposure trade, the active set held its red F0 on its bound 1 (0.95 is true), where
+    its gradient was below ten times the free ones' (rounding, so flat is the valley), and the
+    fit stopped 0.05 off, 7 standard errors, converged and saying nothing. A held parameter whose
+    Gauss-Newton step points into the box counts in the distance to the optimum now, and the fit
+    is solved again from that step: F0 to 0.01, the valley's accuracy, or a warning says how far
+    the optimum lies (measured: 0.001)."""
+    truth = Material.from_table("copper", 0.3)
+    r = fit(render(truth, small_scene) * 2.0, small_scene, scale="exposure")
+    assert r.converged and (np.abs(np.subtract(r.f0, truth.f0)).max() < 0.01 or not r.identifiable), (r.f0, r.warnings)
+
+
 def test_a_noisy_fit_stops_at_its_optimum_without_shrinking_its_region_on_rounding(small_scene):
     """Gold under 1 % noise, ten seeds. At the optimum a trial step's loss differs from the
     point's by the float32 render's rounding alone, which grows with the residuals (up to ~7 eps

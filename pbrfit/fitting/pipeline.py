@@ -215,6 +215,24 @@ def _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options
 SHORT_DISTANCE, SHORT_STEP, RESTARTS = 5.0, 2e-3, 6
 
 
+def _held_by_the_box(sol: Solution, grad, held, par, n_res: int):
+    """The parameters of ``held`` that the box holds (its bound active): those whose
+    Gauss-Newton step, taken with every parameter free, points out of the box. One whose step
+    points in is held by the active set's rule alone (its gradient below ten times the free
+    ones', which along a flat valley is rounding too), and counts in the distance to the
+    optimum: copper under an unknown exposure stopped with its red F0 on its bound 1, 0.05 from
+    the truth and 7 standard errors, and nothing said."""
+    held = np.asarray(held, bool)
+    if not held.any():
+        return held
+    step = from_optimum(sol.jtj, grad, np.zeros_like(held), sol.cost, n_res)[1]
+    if step is None:
+        return held
+    p = np.asarray(sol.p)
+    inward = ((p <= np.asarray(par.lo)) & (step > 0)) | ((p >= np.asarray(par.hi)) & (step < 0))
+    return held & ~inward
+
+
 def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, lanes: Lanes, at_solution, opts,
                 tol):
     """Solve again, from its Gauss-Newton step, each least-squares fit of ``sols`` that stopped
@@ -230,7 +248,8 @@ def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, 
             if sol.result != Stop.CONVERGED or settled[i]:
                 continue
             n_res = 3 * np.count_nonzero(sol.weight)
-            dist, step = from_optimum(sol.jtj, grad[i] * float(unit[i]) ** 2, held[i], sol.cost, n_res)
+            g = grad[i] * float(unit[i]) ** 2
+            dist, step = from_optimum(sol.jtj, g, _held_by_the_box(sol, g, held[i], par, n_res), sol.cost, n_res)
             if dist is not None and dist > SHORT_DISTANCE and np.abs(step).max() > SHORT_STEP:
                 short.append(i)
                 starts.append(np.clip(sol.p + step, par.lo, par.hi))
