@@ -24,7 +24,7 @@ from ..aot import kept, padded_rows, padded_size
 from ..geometry import incidence, pixel_geometry, traced_geometry, views_lights
 from ..scene import Scene
 from ..shading import outgoing_radiance
-from .sphere import sphere_scene
+from .sphere import sphere_scene, sphere_world
 
 __all__ = ["STEPS", "refine_sphere", "sphere_in_pixels"]
 
@@ -59,9 +59,9 @@ def _sphere_sums(c, scene, idx, lights, target, valid, scale, f0, diffuse, rough
     w, h = scene.camera.width, scene.camera.height
 
     def channels(c):        # the residuals (V, N) of each channel
-        camera = dataclasses.replace(scene.camera, extent=min(w, h) / (2.0 * c[2]))
-        sphere = dataclasses.replace(scene.sphere, center=jnp.stack([(c[0] - w / 2) / c[2], (h / 2 - c[1]) / c[2],
-                                                                     jnp.zeros_like(c[0])]))
+        extent, (x, y) = sphere_world(w, h, (c[0], c[1]), c[2])
+        camera = dataclasses.replace(scene.camera, extent=extent)
+        sphere = dataclasses.replace(scene.sphere, center=jnp.stack([x, y, jnp.zeros_like(x)]))
         g = traced_geometry(dataclasses.replace(scene, camera=camera, sphere=sphere))
         normal, position = g.normal.reshape(-1, 3)[idx], g.position.reshape(-1, 3)[idx]
         inc = jax.vmap(incidence, in_axes=(None, None, 0))(normal, position, lights)               # (V, N, L)

@@ -14,7 +14,8 @@ import numpy as np
 from ..errors import InputError
 from ..scene import Scene, is_finite, parse_scene, show_json
 
-__all__ = ["fit_circle", "fit_cone", "lit_region", "pinhole_scene", "pixel_rays", "place_sphere", "sphere_scene"]
+__all__ = ["fit_circle", "fit_cone", "lit_region", "pinhole_scene", "pixel_rays", "place_sphere", "sphere_scene",
+           "sphere_world"]
 
 
 #: What the convex hull of a digitised disc's pixel centres lacks of its radius, in pixels
@@ -133,16 +134,23 @@ def _robust_circle(x, y):
     return cx, cy, r
 
 
+def sphere_world(width: int, height: int, center_px, radius_px):
+    """``(extent, (x, y))``: the camera's extent and the sphere's centre in world units (sphere
+    radii, the origin at the image centre, y up) of a sphere seen at ``center_px`` (x right, y
+    down) with ``radius_px``; plain arithmetic, so traced values pass (the refinement's)."""
+    cx, cy = center_px
+    return min(width, height) / (2.0 * radius_px), ((cx - width / 2) / radius_px, (height / 2 - cy) / radius_px)
+
+
 def sphere_scene(width: int, height: int, center_px, radius_px: float) -> Scene:
     """The scene of a sphere seen at ``center_px`` with ``radius_px`` in a ``width x height``
-    photograph: world units are sphere radii, the origin at the image centre."""
-    cx, cy = center_px
+    photograph: world units are sphere radii, the origin at the image centre (:func:`sphere_world`)."""
     if radius_px <= 0:
         raise InputError(f"sphere radius_px must be > 0, got {radius_px:g}")
+    extent, (x, y) = sphere_world(width, height, center_px, radius_px)
     return Scene.from_dict({
-        "camera": {"width": width, "height": height, "extent": min(width, height) / (2.0 * radius_px)},
-        "sphere": {"center": [(cx - width / 2) / radius_px, (height / 2 - cy) / radius_px, 0.0],
-                   "radius": 1.0},
+        "camera": {"width": width, "height": height, "extent": extent},
+        "sphere": {"center": [x, y, 0.0], "radius": 1.0},
         "lights": [{"type": "directional", "direction": [0, 0, 1], "irradiance": 1.0}],
     }, "dataset sphere")
 
