@@ -77,7 +77,12 @@ def _scaled(jtj):
     to a unit diagonal."""
     d = np.sqrt(np.maximum(np.diag(jtj), 0.0))
     free = d > 1e-9 * d.max() if d.size and d.max() > 0 else np.zeros(len(d), bool)
-    return free, d, jtj[np.ix_(free, free)] / np.outer(d[free], d[free])
+    return free, d, _block(jtj, d, free)
+
+
+def _block(jtj, d, keep):
+    """The rows and columns ``keep`` of ``J^T J``, scaled by the column norms ``d`` to a unit diagonal."""
+    return jtj[np.ix_(keep, keep)] / np.outer(d[keep], d[keep])
 
 
 def from_optimum(jtj, grad, held, cost: float, n_res: int):
@@ -94,7 +99,7 @@ def from_optimum(jtj, grad, held, cost: float, n_res: int):
     keep = np.concatenate([~np.asarray(held, bool), np.ones(len(jtj) - n_p, bool)])
     free, d, sub = _scaled(jtj)
     free &= keep
-    sub = jtj[np.ix_(free, free)] / np.outer(d[free], d[free])
+    sub = _block(jtj, d, free)
     sigma2 = cost / max(n_res - len(jtj), 1)
     if not free.any() or not sigma2 > 0:
         return None, None
@@ -145,11 +150,11 @@ def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, 
     smoothest = bool(held[n_p - 1] and p[-1] <= PARAMETRISATIONS[model].lo[-1])
     if smoothest:           # the truth lies beyond the box: no curvature of the cost says how far
         free[n_p - 1] = False
-        sub = jtj[np.ix_(free, free)] / np.outer(d[free], d[free])
+        sub = _block(jtj, d, free)
     if free.any() and not np.linalg.cond(sub) < 1e12 and (free & ~held).any():
         rest = free & ~held
-        if np.linalg.cond(jtj[np.ix_(rest, rest)] / np.outer(d[rest], d[rest])) < 1e12:
-            free, sub = rest, jtj[np.ix_(rest, rest)] / np.outer(d[rest], d[rest])
+        if np.linalg.cond(_block(jtj, d, rest)) < 1e12:
+            free, sub = rest, _block(jtj, d, rest)
     if free.any() and np.linalg.cond(sub) < 1e12:
         inv = np.linalg.inv(sub)
         if meat is None:
