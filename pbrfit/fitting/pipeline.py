@@ -369,8 +369,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     caveat = () if caveat is None else (caveat,)
     if sol.short is not None:
         caveat += (warning_text("short-of-optimum", distance=sol.short),)
-    on_bounds = {name: ("lower" if v <= lo else "upper") for name, v, lo, hi in zip(par.names, p, par.lo, par.hi)
-                 if v <= lo or v >= hi}
+    on_bounds = {name: ("lower" if v <= lo else "upper") for name, v, lo, h in zip(par.names, p, par.lo, held) if h}
     return FitResult(
         material=options.parametrisation.material(p), geometry=options.geometry, stderr=stderr, rms=rms,
         converged=sol.result == Stop.CONVERGED, message=Stop(sol.result).message,
