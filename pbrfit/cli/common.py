@@ -9,7 +9,7 @@ import sys
 from ..errors import InputError
 
 __all__ = ["DATASET_FILES", "EXIT_INPUT", "EXIT_INTERNAL", "EXIT_NOT_CONVERGED", "EXIT_OK", "INPUT_ARGS", "PLOT_EXTS",
-           "check_outputs", "exit_code", "expand_inputs", "fit_one_dataset", "fit_options", "is_dataset",
+           "check_outputs", "exit_code", "expand_inputs", "fit_one_dataset", "fit_options", "input_key", "is_dataset",
            "refuse_inputs"]
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
@@ -116,8 +116,14 @@ def expand_inputs(paths) -> list[str]:
     # a file named twice (matched twice, or as ./a.exr and a.exr) is fitted once, as first named
     first = {}
     for p in out:
-        first.setdefault(os.path.realpath(p), p)
+        first.setdefault(input_key(p), p)
     return list(first.values())
+
+
+def input_key(path: str) -> str:
+    """The file an input names, whatever the path's form (``./a.exr``, ``a.exr`` from another
+    folder, a link): what ``--resume`` compares, and what each line records as ``input_file``."""
+    return os.path.realpath(path)
 
 
 def fit_options(args, dataset: bool = True) -> dict:

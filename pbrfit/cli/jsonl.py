@@ -19,9 +19,18 @@ import time
 from ..errors import InputError
 from ..result import FitFailure, Status
 from ..scene import load_scene
-from .common import EXIT_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, fit_one_dataset, fit_options, is_dataset, refuse_inputs
+from .common import (
+    EXIT_INPUT,
+    EXIT_NOT_CONVERGED,
+    EXIT_OK,
+    fit_one_dataset,
+    fit_options,
+    input_key,
+    is_dataset,
+    refuse_inputs,
+)
 
-__all__ = ["LINE_START", "Progress", "ResultLog", "fit_many", "input_key", "read_jsonl"]
+__all__ = ["LINE_START", "Progress", "ResultLog", "fit_many", "read_jsonl"]
 
 
 def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
@@ -57,12 +66,6 @@ def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
         done.add(key)
         kept.append(line)
     return kept, done, retried
-
-
-def input_key(path: str) -> str:
-    """The file an input names, whatever the path's form (``./a.exr``, ``a.exr`` from another
-    folder, a link): what ``--resume`` compares, and what each line records as ``input_file``."""
-    return os.path.realpath(path)
 
 
 #: How every result line starts (:meth:`ResultLog.write`).
