@@ -143,17 +143,15 @@ class Light:
         need = {"point": ("position", "intensity"), "directional": ("direction", "irradiance")}.get(self.type)
         if need is None:
             raise InputError(f"unknown light type {self.type!r}; use \"point\" or \"directional\"")
-        given = {name: getattr(self, name) for name in need}
-        if not _numbers(self.color, self.position, self.intensity, self.direction, self.irradiance):
-            # arrays, tracers or JAX's placeholders (a pytree being rebuilt, its leaves all None or
-            # all placeholders): nothing to check, but a field left out beside an array given
-            if any(v is None for v in given.values()) and any(isinstance(v, np.ndarray) for v in given.values()):
-                absent = next(name for name, v in given.items() if v is None)
-                raise InputError(f"a {self.type} light needs {absent}=...; pass it by keyword")
+        given = [getattr(self, name) for name in need]
+        absent = next((name for name, v in zip(need, given) if v is None), None)
+        numbers = _numbers(self.color, self.position, self.intensity, self.direction, self.irradiance)
+        # arrays, tracers or JAX's placeholders (a pytree being rebuilt, its leaves all None or all
+        # placeholders) are not checked, but a field left out beside an array given is
+        if absent and (numbers or any(isinstance(v, np.ndarray) for v in given)):
+            raise InputError(f"a {self.type} light needs {absent}=...; pass it by keyword")
+        if not numbers:
             return
-        for name in need:
-            if getattr(self, name) is None:
-                raise InputError(f"a {self.type} light needs {name}=...; pass it by keyword")
         if len(self.color) != 3 or len(getattr(self, need[0])) != 3:
             raise InputError(f"a light's color and {need[0]} are 3 numbers each; pass them by keyword")
         for name in ("direction", "axis"):      # (as Scene.from_dict refuses them)
