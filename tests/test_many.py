@@ -382,6 +382,32 @@ def test_resume_without_a_failed_input_keeps_its_line(tmp_path, capsys, files, c
     assert {r["input"]: r["status"] for r in records(out)} == {files["six"][0]: "converged", str(bad): "failed"}
 
 
+def test_resume_refuses_a_file_fitted_with_other_options(tmp_path, capsys, files, cache):
+    """Each line records the options that change a result; --resume with others is refused,
+    naming the option, and leaves the file as it was (it resumed and mixed the two models'
+    results in one file). The same options, written another way (the scene by another path),
+    resume."""
+    out = tmp_path / "r.jsonl"
+    two, four = files["six"][:2], files["six"][:4]
+    code, _, _ = run(capsys, "fit", *two, "--scene", files["scene"], "--jsonl", out)
+    assert code == 0
+    before = out.read_text()
+    assert records(out)[0]["fit_options"]["scene"] == os.path.realpath(files["scene"])
+    for extra, said in ((["--model", "specular"], "no --model, this run with --model specular"),
+                        (["--loss", "huber"], "no --loss, this run with --loss huber"),
+                        (["--max-steps", "9"], "--max-steps 256, this run with --max-steps 9")):
+        code, _, err = run(capsys, "fit", *four, "--scene", files["scene"], "--jsonl", out, "--resume", *extra)
+        assert code == 2
+        assert err == (f"pbrfit: error: --resume: {out} line 1 was fitted with {said}; resume with the options it "
+                       "was fitted with, or pass --force to start it again\n")
+        assert out.read_text() == before
+    other = tmp_path / "same_scene.json"
+    os.symlink(files["scene"], other)
+    code, _, err = run(capsys, "fit", *four, "--scene", other, "--jsonl", out, "--resume")
+    assert code == 0 and "2 inputs already fitted, 2 to go" in err
+    assert len(records(out)) == 4
+
+
 def test_stress_two_processes_200_inputs_interrupted_and_resumed(tmp_path, capsys, monkeypatch):
     """200 inputs: a second process on the same --jsonl is refused while the first writes, the
     first is interrupted (a real SIGINT) and resumed: every input appears exactly once, every

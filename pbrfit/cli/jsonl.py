@@ -1,11 +1,13 @@
 """Several inputs: one JSON line each, appended and flushed as each finishes, with ``--resume``.
 
-The protocol of a ``--jsonl`` file: each line is ``{"input": PATH, ...result}`` (a
-:class:`~pbrfit.result.FitResult`'s JSON, or ``status: failed`` with ``error``); a line is
+The protocol of a ``--jsonl`` file: each line is ``{"input": PATH, "input_file": REAL PATH,
+"fit_options": {...}, ...result}`` (a :class:`~pbrfit.result.FitResult`'s JSON, or ``status:
+failed`` with ``error``; ``fit_options`` the options that change a result, :func:`fitted_with`); a line is
 written whole and flushed to disk before the next fit starts, so an interrupted run keeps
 every finished line; a torn last line (the run was killed while writing it) is dropped and
 its input fitted again; ``--resume`` keeps the complete lines and fits only the inputs not in
-them (inputs that failed are tried again unless ``--skip-failed``). The file is locked while a
+them (inputs that failed are tried again unless ``--skip-failed``), and refuses a file whose
+results were fitted with other options (a resumed file would mix them). The file is locked while a
 run writes it.
 """
 
@@ -30,17 +32,39 @@ from .common import (
     refuse_inputs,
 )
 
-__all__ = ["LINE_START", "Progress", "ResultLog", "fit_many", "read_jsonl"]
+__all__ = ["LINE_START", "RESULT_OPTIONS", "Progress", "ResultLog", "fit_many", "fitted_with", "read_jsonl"]
+
+#: The options of ``pbrfit fit`` that change a result (files among them compared as the files
+#: they name): each line records them as ``fit_options``, and ``--resume`` keeps no line fitted
+#: with others. (``--batch`` and ``--strict`` change no result: a batch fits each image as alone.)
+RESULT_OPTIONS = ("scene", "mask", "normals", "depth", "model", "geometry", "fresnel", "encoding", "scale", "loss",
+                  "supersample", "max_steps", "refine_lights", "holdout", "seed", "edge", "max_samples")
+_FILE_OPTIONS = ("scene", "mask", "normals", "depth")
+
+
+def fitted_with(args) -> dict:
+    """The :data:`RESULT_OPTIONS` of a command line, as a line records them (None: not given)."""
+    given = {name: getattr(args, name, None) for name in RESULT_OPTIONS}
+    return {name: input_key(v) if name in _FILE_OPTIONS and v is not None else v for name, v in given.items()}
+
+
+def _flag(name: str, value) -> str:
+    """An option as the command line writes it: ``--model specular``, ``no --mask``."""
+    flag = "--" + name.replace("_", "-")
+    if value is None or value is False:
+        return f"no {flag}"
+    return flag if value is True else f"{flag} {value}"
 
 
 def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
-               inputs=None) -> tuple[list[str], set[str], int]:
+               inputs=None, options: dict | None = None) -> tuple[list[str], set[str], int]:
     """The complete lines of a --jsonl file, the inputs they finished, and how many failed
     inputs are dropped to be fitted again: those among ``inputs`` (all when None; none with
     ``keep_failed``; a failed input not asked for again keeps its line). Inputs are compared as
     the files they name (:func:`input_key`), however the paths were written. A torn last line
     (the run was killed while writing it: no newline after it) is dropped; any other line that
-    is not a result is refused (the file is not pbrfit's)."""
+    is not a result is refused (the file is not pbrfit's), and so is a result fitted with other
+    ``options`` than these (:func:`fitted_with`; lines that do not record them are kept)."""
     if text is None:
         with open(path, encoding="utf-8") as f:
             text = f.read()
@@ -63,6 +87,13 @@ def read_jsonl(path: str, text: str | None = None, *, keep_failed: bool = False,
         if record.get("status") == Status.FAILED and not keep_failed and (inputs is None or key in inputs):
             retried += 1
             continue
+        fitted = record.get("fit_options")
+        if options is not None and isinstance(fitted, dict) and record.get("status") != Status.FAILED:
+            for name, value in options.items():
+                if fitted.get(name, value) != value:
+                    raise InputError(f"--resume: {path} line {i + 1} was fitted with {_flag(name, fitted[name])}, "
+                                     f"this run with {_flag(name, value)}; resume with the options it was fitted "
+                                     "with, or pass --force to start it again")
         done.add(key)
         kept.append(line)
     return kept, done, retried
@@ -88,12 +119,13 @@ class ResultLog:
     the first rewrites on ``--resume``. A resumed file is rewritten in place (under the lock)
     without its torn last line and its failed inputs."""
 
-    def __init__(self, path: str | None, *, resume: bool, force: bool, skip_failed: bool = False, inputs=None):
+    def __init__(self, path: str | None, *, resume: bool, force: bool, skip_failed: bool = False, inputs=None,
+                 options: dict | None = None):
         import fcntl
 
         from ..files import atomic_output
 
-        self.path, self.done, self.retried, self.out = path, set(), 0, sys.stdout
+        self.path, self.done, self.retried, self.out, self.options = path, set(), 0, sys.stdout, options
         if path is None:
             return
         exists = os.path.exists(path)
@@ -113,7 +145,12 @@ class ResultLog:
         kept = []
         if resume:
             f.seek(0)
-            kept, self.done, self.retried = read_jsonl(path, f.read(), keep_failed=skip_failed, inputs=inputs)
+            try:
+                kept, self.done, self.retried = read_jsonl(path, f.read(), keep_failed=skip_failed, inputs=inputs,
+                                                           options=options)
+            except InputError:
+                f.close()           # and its lock: the file is left as it was
+                raise
         f.seek(0)
         f.truncate()
         f.write("".join(line + "\n" for line in kept))
@@ -122,8 +159,9 @@ class ResultLog:
         self.out = f
 
     def write(self, path: str, record: dict) -> None:
-        """One input's line, flushed to disk."""
-        self.out.write(json.dumps({"input": path, "input_file": input_key(path), **record}) + "\n")
+        """One input's line (with the log's ``fit_options``), flushed to disk."""
+        given = {} if self.options is None else {"fit_options": self.options}
+        self.out.write(json.dumps({"input": path, "input_file": input_key(path), **given, **record}) + "\n")
         self.out.flush()
         if self.out is not sys.stdout:
             os.fsync(self.out.fileno())
@@ -171,7 +209,7 @@ def fit_many(args, inputs) -> int:
     if args.jsonl:
         refuse_inputs(args, "jsonl", args.jsonl, inputs)
     log = ResultLog(args.jsonl, resume=args.resume, force=args.force, skip_failed=args.skip_failed,
-                    inputs={input_key(p) for p in inputs})
+                    inputs={input_key(p) for p in inputs}, options=fitted_with(args))
     todo = [p for p in inputs if input_key(p) not in log.done]
     if args.resume:
         again = f" ({log.retried} that had failed are tried again)" if log.retried else ""
