@@ -23,6 +23,7 @@ from typing import Any
 import colour
 import numpy as np
 
+from .choices import F82_COS
 from .errors import InputError
 from .files import missing
 from .ior import DEFAULT_SOURCES, f0_from_ior, fresnel_reflectance, refractive_index, resolve_source
@@ -53,7 +54,6 @@ _NAMES = {"Au": "Gold", "Ag": "Silver", "Cu": "Copper", "Fe": "Iron", "Al": "Alu
           "Cr": "Chromium", "Ni": "Nickel", "Ti": "Titanium", "Co": "Cobalt", "Pd": "Palladium",
           "V": "Vanadium", "Pt": "Platinum", "W": "Tungsten", "Mo": "Molybdenum", "Zn": "Zinc",
           "Pb": "Lead"}
-_COS_82 = float(np.cos(np.radians(82.0)))
 
 
 @functools.cache
@@ -113,7 +113,7 @@ class F0Row:
 def _row(material, name, kind, source, nk, colourspace, clip, lecture) -> F0Row:
     f0 = reflectance_to_rgb(f0_from_ior(nk), colourspace)
     f0_srgb_lin = f0 if colourspace == "sRGB" else reflectance_to_rgb(f0_from_ior(nk), "sRGB")
-    f82 = reflectance_to_rgb(fresnel_reflectance(nk, _COS_82), colourspace) if kind == "metal" else None
+    f82 = reflectance_to_rgb(fresnel_reflectance(nk, F82_COS), colourspace) if kind == "metal" else None
     out = bool(np.any(f0 < 0) or np.any(f0 > 1) or (f82 is not None and (np.any(f82 < 0) or np.any(f82 > 1))))
     if clip:
         f0, f0_srgb_lin = np.clip(f0, 0, 1), np.clip(f0_srgb_lin, 0, 1)
@@ -233,7 +233,7 @@ class FitRow:
 
 def _fitted_f82(d: dict) -> tuple[float, float, float] | None:
     """The reflectance at 82 degrees of a result's Fresnel curve (Schlick's, F82's or the conductor's)."""
-    from .brdf import F82_COS, fresnel
+    from .brdf import fresnel
 
     kind = d.get("fresnel", "schlick")
     params = {"schlick": None, "f82": d.get("f82_tint"), "conductor": (d.get("eta"), d.get("k"))}.get(kind)

@@ -188,3 +188,22 @@ def test_one_name_is_one_material_and_a_bad_index_is_refused():
         with pytest.raises(InputError, match="an index of refraction"):
             f0_from_ior(bad)
     assert float(f0_from_ior(1.5)) == pytest.approx(0.04)
+
+
+def test_the_f82_column_is_at_the_angle_the_f82_model_takes():
+    """A metal's F82 is its measured index's reflectance at ``cos = 1/7`` (81.8 degrees), where
+    Hoffman's model, :func:`~pbrfit.brdf.conductor_from_f0_f82` and a fit's F82 (``table
+    --from-fits``) take it: the table took it at cos 82 degrees, 0.006 off in gold's blue, a
+    third of the 0.016 the table's metals come back within when fitted."""
+    from pbrfit.brdf import conductor_from_f0_f82, fresnel_conductor
+    from pbrfit.choices import F82_COS
+
+    for metal, source in (("gold", "main/Au/Johnson"), ("copper", "main/Cu/Johnson")):
+        row = f0_table([metal], colourspace="Rec.2020")[0]      # (in sRGB gold's red F0 is 1.04)
+        assert row.source == source
+        nk = refractive_index(source, WAVELENGTHS)
+        np.testing.assert_allclose(row.f82_linear, reflectance_to_rgb(fresnel_reflectance(nk, F82_COS), "Rec.2020"),
+                                   atol=1e-9)
+        # the conductor made of the table's F0 and F82 meets it at the model's angle
+        eta, k = conductor_from_f0_f82(np.asarray(row.f0_linear), np.asarray(row.f82_linear))
+        np.testing.assert_allclose(fresnel_conductor(np.asarray(F82_COS), eta, k), row.f82_linear, atol=1e-5)
