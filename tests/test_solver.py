@@ -149,7 +149,8 @@ def test_the_gram_in_parts_is_that_of_the_jacobian(scale):
     Jacobian, and scaled by the image's unit squared), equals the float64 product of the
     Jacobian's columns that a small set takes, to float32's rounding of a part's ~10^4 terms
     (each entry scaled by its columns' norms: 3e-7 and 8e-7 measured, sqrt(10^4) x 6e-8 a
-    random walk's; a part left out or counted twice is off by ~0.1). So is the sandwich's middle
+    random walk's; a part left out or counted twice is off by ~0.1), and so is what a robust
+    loss's bread lacks along each sample's residual. So is the sandwich's middle
     sum, to 1e-5 of its diagonal, where J^T J's float32 inverse is good enough for its leverages
     (no camera scale: scaled condition number 20; 1e8 with the white balance, whose dense fit
     multiplies its Jacobian out on the host instead)."""
@@ -161,15 +162,22 @@ def test_the_gram_in_parts_is_that_of_the_jacobian(scale):
     assert args[0].shape[-1] >= 2 * GRAM_PART      # at least two parts
     p, unit = jnp.asarray([0.9, 0.6, 0.4, 0.7, 0.45], jnp.float32), jnp.float32(2.5)
     opts = dict(model="metallic", geometry="schlick-ggx", scale=scale)
-    _, _, parts, meat_parts, *_ = (np.asarray(x) for x in evaluate_gram(p, *args, unit, **opts))
+    n = args[0].shape[-1]
+    bend = np.where(np.arange(n) % 3 == 0, 0.0, np.linspace(0, 1, n)).astype(np.float32)   # a robust loss's
+    _, _, parts, meat_parts, bend_parts, *_ = (np.asarray(x) for x in evaluate_gram(p, *args, unit, bend, **opts))
     _, r, jac, *_ = (np.asarray(x, np.float64) for x in evaluate(p, *args, unit, **opts))
     want = gram(jac)
     got = summed_gram(parts)
     assert len(parts) >= args[0].shape[-1] // GRAM_PART and got.shape == (5 + 3 * (scale != "none"),) * 2
     d = np.sqrt(np.diag(want))
     assert np.abs((got - want) / np.outer(d, d)).max() < 1e-5
+    # what the robust bread lacks: each sample's J_i^T r_i (its three channels' rows), weighed by bend / |r_i|^2
+    res = (r.T * np.asarray(args[1])).ravel()
+    along = (jac * res[:, None]).reshape(3, n, -1).sum(0)
+    norm2 = np.square(res).reshape(3, n).sum(0)
+    lack = (along * np.where(norm2 > 0, bend / np.where(norm2 > 0, norm2, 1), 0)[:, None]).T @ along
+    assert np.abs((summed_gram(bend_parts) - lack) / np.outer(d, d)).max() < 1e-5
     if scale == "none":
-        res = (r.T * np.asarray(args[1])).ravel()           # the weighted residuals, as the Jacobian's rows
         leverage = np.einsum("ip,pq,iq->i", jac, np.linalg.inv(want), jac)
         meat = (jac * sandwich_weights(res, leverage)[:, None]).T @ jac
         m = np.sqrt(np.diag(meat))

@@ -49,6 +49,41 @@ def test_the_roughness_error_of_a_metal_is_covered_by_its_standard_error(small_s
     assert 0.45 < np.mean(np.abs(z) < 1) < 0.9, z     # 68 % expected; 0.45-0.9 is 3 sd of 40 draws
 
 
+@pytest.mark.parametrize("material, loss", [(("gold", None), "linear"), (((0.8, 0.35, 0.2), 0.5), "huber")])
+def test_free_parameters_beside_held_ones_and_robust_fits_are_covered(small_scene, material, loss):
+    """Over 80 noisy renders, error / standard error has an rms near 1 for the parameters a fit
+    leaves free, in two cases where it was not:
+
+    * gold (metallic workflow), in the fits (69 of 80) that hold its red albedo and metallic on
+      their bound 1: its green and blue albedo's errors were taken with every parameter free,
+      rms 1.56 and 1.30 (taken with the held ones held, as the fit holds them: 0.96, 0.94);
+    * a half metal under the Huber loss: the sandwich's bread was the reweighted ``J^T J``, and
+      the highlight's pixels beyond Huber's threshold count only across their residual in the
+      loss's Hessian (rms 1.25-1.87 for albedo, F0 and roughness; 0.94-0.98 with that bread).
+
+    The rms of 80 (or the held fits') standard normal z's lies within [0.75, 1.26] with
+    probability 0.999; the test allows [0.7, 1.35]."""
+    if material[1] is None:
+        truth = Material.from_table(material[0], 0.35)
+        names = [("albedo", 1), ("albedo", 2), ("f0", 2)]
+    else:
+        truth = Material.metallic_workflow(*material, 0.3)
+        names = [("albedo", 0), ("albedo", 1), ("f0", 0)]
+    clean = np.asarray(render(truth, small_scene))
+    results = fit_batch([_noisy(clean, "proportional", seed) for seed in range(2 * REPEATS)], small_scene, loss=loss)
+    assert all(r.converged for r in results)
+    if loss == "linear":
+        results = [r for r in results if r.on_bounds]
+        assert len(results) > REPEATS, len(results)
+    rms = {}
+    for group, i in names:
+        z = [(getattr(r.material, group)[i] - getattr(truth, group)[i]) / r.stderr[group][i] for r in results]
+        rms[f"{group}[{i}]"] = float(np.sqrt(np.mean(np.square(z))))
+    z = [(r.material.roughness - truth.roughness) / r.stderr["roughness"] for r in results]
+    rms["roughness"] = float(np.sqrt(np.mean(np.square(z))))
+    assert all(0.7 < v < 1.35 for v in rms.values()), rms
+
+
 def test_the_standard_errors_are_the_sandwich_of_the_jacobian_and_the_residuals():
     """On a made-up Jacobian and residuals, each standard error is the square root of the
     diagonal of ``(J^T J)^-1 (sum w_i J_i^T J_i) (J^T J)^-1``, to float64 rounding (HC3 as

@@ -315,14 +315,17 @@ def evaluate(p, target, weight, terms, unit, *, model, geometry, scale):
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
-def evaluate_gram(p, target, weight, terms, unit, *, model, geometry, scale):
+def evaluate_gram(p, target, weight, terms, unit, bend, *, model, geometry, scale):
     """:func:`evaluate` with ``J^T J`` in parts instead of the Jacobian, for sets of many
     samples: ``(C, Q, Q)``, one float32 ``J^T J`` for each part of :data:`GRAM_PART` samples
     (each part's tangents summed column by column by :func:`_gram` as they are made),
     times ``unit^2``, and as many of the sandwich's middle sum (times ``unit^4``; its leverages
-    from the inverse of their float32 sum, in a second pass), for the host to sum in float64
-    (:func:`pbrfit.fitting.uncertainty.summed_gram`). A dense set's whole Jacobian (113 MB) was
-    written, copied and multiplied out on the host: 0.1 s of its 0.5 s fit. Float32 products
+    from the inverse of their float32 sum, in a second pass) and of what a robust loss's bread
+    lacks, ``sum_i bend_i (J_i^T r_i)(J_i^T r_i)^T / |r_i|^2`` over the samples ``i`` (``bend``
+    ``(N,)``: :func:`pbrfit.fitting.robust.robust_bend`, 0 for least squares; times ``unit^2``),
+    for the host to sum in float64 (:func:`pbrfit.fitting.uncertainty.summed_gram`). A dense
+    set's whole Jacobian (113 MB) was written, copied and multiplied out on the host: 0.1 s of
+    its 0.5 s fit. Float32 products
     are enough where ``J^T J`` is well conditioned; where it is not, the host asks
     :func:`evaluate` instead (:func:`pbrfit.fitting.uncertainty.float32_enough`). A single
     image takes :func:`evaluate`: its Jacobian and the host's product cost less (1.7 + 1.5 ms
@@ -330,7 +333,7 @@ def evaluate_gram(p, target, weight, terms, unit, *, model, geometry, scale):
     0.15 s more compilation."""
     k, r, q, d_f0, d_diffuse = _at_solution(p, target, weight, terms, model, geometry, scale)
     n_p = p.shape[0]
-    count, _, part = _parts((target, weight, terms), GRAM_PART)
+    count, size, part = _parts((target, weight, terms), GRAM_PART)
     basis = jnp.eye(q.shape[0], dtype=q.dtype)
 
     def tangents(c):
@@ -341,6 +344,13 @@ def evaluate_gram(p, target, weight, terms, unit, *, model, geometry, scale):
     gram = jax.lax.map(lambda c: _gram(tangents(c)[1]), jnp.arange(count))
     inverse = small_inverse(jnp.sum(gram, 0))
 
-    # the leverages need the whole J^T J's inverse: a second pass over the parts
-    meat = jax.lax.map(lambda c: middle_sum(*tangents(c), inverse), jnp.arange(count))
-    return k, r.T * unit, gram * jnp.square(unit), meat * jnp.square(jnp.square(unit)), d_f0, d_diffuse
+    def second(c):      # the leverages need the whole J^T J's inverse: a second pass over the parts
+        r_c, jt = tangents(c)
+        along = jnp.sum(jt * r_c, axis=1)                         # (Q, part): each sample's J_i^T r_i
+        norm2 = jnp.sum(jnp.square(r_c), axis=0)
+        by = jax.lax.dynamic_slice_in_dim(bend, c * size, size) / jnp.where(norm2 > 0, norm2, 1)
+        return middle_sum(r_c, jt, inverse), _gram(along * jnp.sqrt(by))
+
+    meat, bent = jax.lax.map(second, jnp.arange(count))
+    return (k, r.T * unit, gram * jnp.square(unit), meat * jnp.square(jnp.square(unit)), bent * jnp.square(unit),
+            d_f0, d_diffuse)

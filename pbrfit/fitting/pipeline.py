@@ -82,6 +82,7 @@ class Solution(NamedTuple):
     short: float | None = None   # its distance to its Gauss-Newton model's optimum, where solving again
                                  # did not get nearer (:func:`_to_optimum`): said in its warnings
     meat: np.ndarray | None = None   # float64 sum of w_i J_i^T J_i (the sandwich covariance's middle), as jtj
+    bread: np.ndarray | None = None  # a robust fit's: the loss's Hessian in the Gauss-Newton sense (None: jtj)
 
 
 def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
@@ -172,23 +173,25 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     solved = solve_bounded(p, target, valid, terms, lanes=lanes, at_solution=at_solution, gradients=True, **opts,
                            **tol)
     grad, held = solved[-2:]
+    bend = None
     if options.loss == "linear":
         p, cost, result, steps = solved[:4]
         weight = weights
     else:
-        p, cost, result, steps, weight = irls(solved[:4], target, valid, terms, loss=options.loss,
-                                              irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol,
-                                              held=held)
+        p, cost, result, steps, weight, bend = irls(solved[:4], target, valid, terms, loss=options.loss,
+                                                    irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol,
+                                                    held=held)
     ats = solved[4] if at_solution else [None] * n
-    sols = _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options, lanes)
+    sols = _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options, lanes, bend)
     if options.loss == "linear":
         _to_optimum(sols, grad, held, target, valid, terms, unit, options, lanes, at_solution, opts, tol)
     return sols
 
 
-def _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options: Options, lanes: Lanes):
+def _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options: Options, lanes: Lanes, bend=None):
     """The :class:`Solution` s of solved fits: from their solver's last call where it will do
-    (:func:`from_solver`), else from the Jacobian at their solutions (:func:`evaluated`)."""
+    (:func:`from_solver`), else from the Jacobian at their solutions (:func:`evaluated`; a robust
+    fit's ``bend``, :func:`~pbrfit.fitting.robust.robust_bend`, makes its bread)."""
     dt = target.dtype
     sols = [from_solver(at, p[i], cost[i], result[i], steps[i], weight[i], unit[i], options)
             for i, at in enumerate(ats)]
@@ -197,7 +200,8 @@ def _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options
         # at least a whole group of the batch's lanes (repeats of the last), so that no new program is compiled
         rest = np.concatenate([rest, np.full(max(0, lanes.size(len(p)) - len(rest)), rest[-1])])
         args = take_rows(rest, p.astype(dt), target, weight, terms, unit)
-        for i, sol in zip(rest, evaluated(*args, cost[rest], result[rest], steps[rest], options, lanes)):
+        bent = None if bend is None else np.asarray(bend)[rest]
+        for i, sol in zip(rest, evaluated(*args, cost[rest], result[rest], steps[rest], options, lanes, bent)):
             sols[i] = sol
     return sols
 
@@ -282,48 +286,65 @@ def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, 
                 sols[i] = sols[i]._replace(short=distances[k])
 
 
-def evaluated(p, target, weight, terms, unit, cost, result, steps, options: Options, lanes: Lanes) -> list[Solution]:
+def evaluated(p, target, weight, terms, unit, cost, result, steps, options: Options, lanes: Lanes,
+              bend=None) -> list[Solution]:
     """The :class:`Solution` s of fits solved at ``p`` from the Jacobian of their weighted
     residuals there: multiplied out on the host in float64 (at most :data:`GRAM_WHOLE` samples),
-    or summed in float32 parts on the device (float64 where they are not enough)."""
+    or summed in float32 parts on the device (float64 where they are not enough). A robust fit's
+    ``bend`` ``(B, N)`` (:func:`~pbrfit.fitting.robust.robust_bend`) gives each its bread."""
     n = len(p)
     opts = dict(model=options.layout, geometry=options.geometry, scale=options.scale)
     args = (p, target, weight, terms, unit)
+    bends = np.zeros(np.shape(weight), target.dtype) if bend is None else np.asarray(bend, target.dtype)
     if target.shape[-1] <= GRAM_WHOLE:
         k, r, jac, d_f0, d_diffuse = in_lanes(evaluate_batch, n, lanes, *args, **opts)
-        jtj, meat = zip(*[_grams(j, r[i], weight[i]) for i, j in enumerate(jac)])
+        jtj, meat, bread = zip(*[_grams(j, r[i], weight[i], bends[i]) for i, j in enumerate(jac)])
     else:
-        k, r, parts, meat_parts, d_f0, d_diffuse = in_lanes(evaluate_gram_batch, n, lanes, *args, **opts)
+        k, r, parts, meat_parts, bend_parts, d_f0, d_diffuse = in_lanes(evaluate_gram_batch, n, lanes, *args, bends,
+                                                                        **opts)
         jtj = [summed_gram(g) for g in parts]
         meat = [summed_gram(g) for g in meat_parts]
+        bread = [g - summed_gram(b) for g, b in zip(jtj, bend_parts)]
         loose = np.array([i for i, g in enumerate(jtj) if not float32_enough(g)], int)
         if len(loose):
             jac = in_lanes(evaluate_batch, len(loose), lanes, *take_rows(loose, *args), **opts)[2]
             for i, j in zip(loose, jac):
-                jtj[i], meat[i] = _grams(j, r[i], weight[i])
+                jtj[i], meat[i], bread[i] = _grams(j, r[i], weight[i], bends[i])
     k = np.asarray(k, np.float64)
     return [_solution(p[i], k[i], np.asarray(r[i]), weight[i], jtj[i], cost[i], unit[i], result[i], steps[i],
-                      (d_f0[i], d_diffuse[i]), options, meat=meat[i]) for i in range(n)]
+                      (d_f0[i], d_diffuse[i]), options, meat=meat[i], bread=None if bend is None else bread[i])
+            for i in range(n)]
 
 
-def _grams(jac, residual, weight):
-    """``J^T J`` and the sandwich's middle sum ``sum_i w_i J_i^T J_i`` in float64 of a fit's
-    Jacobian ``(3 N, Q)`` (rows channel by channel) and its unweighted residuals ``(N, 3)``
-    (:func:`~pbrfit.fitting.objective.sandwich_weights`: the leverages from the pseudo-inverse
-    of ``J^T J``)."""
+def _grams(jac, residual, weight, bend):
+    """``J^T J``, the sandwich's middle sum ``sum_i w_i J_i^T J_i`` and its bread, ``J^T J``
+    less ``sum_i bend_i (J_i^T r_i)(J_i^T r_i)^T / |r_i|^2`` over the samples (each a residual
+    vector of three channels: :func:`~pbrfit.fitting.robust.robust_bend`), in float64, of a fit's
+    Jacobian ``(3 N, Q)`` (rows channel by channel) of its weighted residuals and its unweighted
+    residuals ``(N, 3)`` (:func:`~pbrfit.fitting.objective.sandwich_weights`: the leverages from
+    the pseudo-inverse of ``J^T J``)."""
     r = (np.asarray(residual, np.float64) * np.asarray(weight, np.float64)[:, None]).T.reshape(-1)
     jtj = gram(jac)
     leverage = leverages(jac, np.linalg.pinv(jtj, hermitian=True))
-    return jtj, gram(jac, by=np.sqrt(sandwich_weights(r, leverage)))
+    meat = gram(jac, by=np.sqrt(sandwich_weights(r, leverage)))
+    bend = np.asarray(bend, np.float64)
+    if not bend.any():
+        return jtj, meat, jtj
+    n = len(bend)
+    along = (np.asarray(jac, np.float64) * r[:, None]).reshape(3, n, -1).sum(0)     # (N, Q): J_i^T r_i
+    norm2 = np.square(r).reshape(3, n).sum(0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        by = np.sqrt(np.where(norm2 > 0, bend / norm2, 0.0))
+    return jtj, meat, jtj - gram(along, by=by)
 
 
 def _solution(p, k, residual, weight, jtj, cost, unit, result, steps, d_shading, options: Options, *,
-              meat=None) -> Solution:
+              meat=None, bread=None) -> Solution:
     """A :class:`Solution` of a fit's solver outputs: ``p`` clipped into the box, the cost (in
     units of the image's mean) in the image's units squared, in float64 and Python numbers."""
     par = options.parametrisation
     return Solution(np.clip(np.asarray(p, np.float64), par.lo, par.hi), k, residual, np.asarray(weight, np.float64),
-                    jtj, float(cost) * float(unit) ** 2, int(result), int(steps), d_shading, meat=meat)
+                    jtj, float(cost) * float(unit) ** 2, int(result), int(steps), d_shading, meat=meat, bread=bread)
 
 
 def from_solver(at: AtSolution | None, p, cost, result, steps, weight, unit, options: Options) -> Solution | None:
@@ -363,7 +384,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     par = options.parametrisation
     held = (p <= np.asarray(par.lo)) | (p >= np.asarray(par.hi))
     stderr, correlations, warnings = standard_errors(options.layout, options.scale, p, sol.k, sol.jtj, sol.cost,
-                                                     n_res, sol.d_shading, meat=sol.meat, held=held)
+                                                     n_res, sol.d_shading, meat=sol.meat, held=held, bread=sol.bread)
     exposure, white_balance = options.camera_scale.report(sol.k)
     caveat = f82_caveat(incidence, sol.weight) if options.fresnel == "f82" and incidence is not None else None
     caveat = () if caveat is None else (caveat,)

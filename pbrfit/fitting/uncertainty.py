@@ -122,66 +122,92 @@ def float32_enough(jtj) -> bool:
     return not free.any() or bool(np.linalg.cond(sub) < FLOAT32_CONDITION)
 
 
-def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, held=None):
+def _covariance(jtj, d, keep, meat, bread, cost: float, dof: int):
+    """``(cov, inv)``: the covariance of the parameters ``keep`` (the rest held: NaN in their
+    rows and columns), the sandwich's with ``meat`` (its bread ``bread``'s block where given and
+    invertible, else ``jtj``'s), else the Gauss-Newton one from the ``cost``; and ``jtj``'s block
+    inverted, scaled to a unit diagonal (the correlations). ``(None, None)`` where that block is
+    singular."""
+    sub = _block(jtj, d, keep)
+    if not keep.any() or not np.linalg.cond(sub) < 1e12:
+        return None, None
+    inv = np.linalg.inv(sub)
+    if meat is None:
+        scaled_cov = cost / dof * inv
+    else:
+        outer = inv
+        if bread is not None:
+            bent = _block(bread, d, keep)
+            if np.linalg.cond(bent) < 1e12:
+                outer = np.linalg.inv(bent)
+        scaled_cov = outer @ (meat[np.ix_(keep, keep)] / np.outer(d[keep], d[keep])) @ outer
+    cov = np.full_like(jtj, np.nan)
+    cov[np.ix_(keep, keep)] = scaled_cov / np.outer(d[keep], d[keep])
+    return cov, inv
+
+
+def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, held=None, bread=None):
     """``(stderr, correlations, warnings)``: the standard errors of the parameters and of F0,
     diffuse, alpha and the camera scale; the correlations above :data:`CORRELATION_SHOWN`; and
     warnings ``(code, details)`` about what the images do not determine, from ``jtj``, the
     float64 ``J^T J`` of the weighted residuals in the parameters and ``log k``, and ``meat``,
     their ``sum_i w_i J_i^T J_i`` (the sandwich covariance; without it, the Gauss-Newton one
-    from the ``cost``). A standard error is None for a parameter the images do not constrain (its
-    Jacobian column is zero), and for all of them when the rest of ``J^T J`` is singular.
+    from the ``cost``), whose bread is ``bread`` where given (a robust loss's Hessian:
+    :func:`~pbrfit.fitting.robust.robust_bend`), else ``jtj``. A standard error is None for a
+    parameter the images do not constrain (its Jacobian column is zero), and for all of them
+    when the rest of ``J^T J`` is singular.
 
-    ``held`` (``(P,)`` bool) marks the parameters on a bound of their box. Where ``J^T J`` is
-    singular only in them (a white metal: albedo 1 and metallic 1 move F0 alike, and the box
-    alone pins them), the others' standard errors are taken with those held, and theirs are
-    None. A roughness held on its lower bound has none either, and the others' are taken with it
-    held: the highlight is sharper than the fit reaches (a warning says so), and the cost's
-    curvature there says nothing of how far beyond the bound the truth lies (gold at roughness
-    0.02 gave roughness 0.0316 ± 1.24, and every albedo trading off with the others).
+    ``held`` (``(P,)`` bool) marks the parameters on a bound of their box, which the fit held
+    there. The others' standard errors are taken with them held, as the fit took them: gold's
+    green and blue albedo, with its red albedo and metallic on their bound 1, scatter 1.5-1.8
+    times the errors taken with every parameter free (60 noisy fits), and as those taken with
+    them held. A held parameter's own standard error is taken as if it were free (how far the
+    images would let it move), and so is that of a value that depends on one (a metal's F0 and
+    diffuse colour, through its metallic); None where ``J^T J`` is singular in the held ones (a
+    white metal: albedo 1 and metallic 1 move F0 alike, and the box alone pins them). A
+    roughness held on its lower bound has none either: the highlight is sharper than the fit
+    reaches (a warning says so), and the cost's curvature there says nothing of how far beyond
+    the bound the truth lies (gold at roughness 0.02 gave roughness 0.0316 ± 1.24, and every
+    albedo trading off with the others).
     """
     names = list(PARAMETRISATIONS[model].names) + list(CAMERA_SCALES[scale].names)
     n_p = len(p)
     dof = max(n_res - len(names), 1)
-    free, d, sub = _scaled(jtj)     # a zero Jacobian column: the image says nothing of it
-    cov = np.full_like(jtj, np.nan)
-    corr = None
+    free, d, _ = _scaled(jtj)     # a zero Jacobian column: the image says nothing of it
     warnings = [("unconstrained", {"name": n}) for n, f in zip(names, free) if not f]
     held = np.zeros(len(jtj), bool) if held is None else np.concatenate([held, np.zeros(len(jtj) - n_p, bool)])
     smoothest = bool(held[n_p - 1] and p[-1] <= PARAMETRISATIONS[model].lo[-1])
     if smoothest:           # the truth lies beyond the box: no curvature of the cost says how far
         free[n_p - 1] = False
-        sub = _block(jtj, d, free)
-    if free.any() and not np.linalg.cond(sub) < 1e12 and (free & ~held).any():
-        rest = free & ~held
-        if np.linalg.cond(_block(jtj, d, rest)) < 1e12:
-            free, sub = rest, _block(jtj, d, rest)
-    if free.any() and np.linalg.cond(sub) < 1e12:
-        inv = np.linalg.inv(sub)
-        if meat is None:
-            scaled_cov = cost / dof * inv
-        else:
-            scaled_cov = inv @ (meat[np.ix_(free, free)] / np.outer(d[free], d[free])) @ inv
-        cov[np.ix_(free, free)] = scaled_cov / np.outer(d[free], d[free])
-        dd = np.sqrt(np.diag(inv))
-        corr = np.full_like(jtj, np.nan)
-        corr[np.ix_(free, free)] = inv / np.outer(dd, dd)
-    else:
-        cov = None
+    # every constrained parameter free (the held ones' own errors), and the held ones held (the others')
+    cov_all, inv_all = _covariance(jtj, d, free, meat, bread, cost, dof)
+    rest = free & ~held
+    cov, inv = (cov_all, inv_all) if not (free & held).any() else _covariance(jtj, d, rest, meat, bread, cost, dof)
+    corr = None
+    if cov is None:
         warnings.append(("singular", {}))
+    else:
+        keep = free if inv_all is not None else rest
+        use = inv_all if inv_all is not None else inv
+        dd = np.sqrt(np.diag(use))
+        corr = np.full_like(jtj, np.nan)
+        corr[np.ix_(keep, keep)] = use / np.outer(dd, dd)
 
     def se_of(fn):
-        if cov is None:
-            return [None] * 3
         g = np.asarray(fn, np.float64)
-        # only the parameters a derived value depends on count (0 * nan would poison it)
-        var = [g[i][g[i] != 0] @ cov[:n_p, :n_p][np.ix_(g[i] != 0, g[i] != 0)] @ g[i][g[i] != 0]
-               for i in range(len(g))]
-        return [float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else None for v in var]
+        out = []
+        for gi in g:
+            on = gi != 0            # only the parameters a derived value depends on count (0 * nan would poison it)
+            c = cov_all if held[:n_p][on].any() else cov
+            v = np.nan if c is None else gi[on] @ c[:n_p, :n_p][np.ix_(on, on)] @ gi[on]
+            out.append(float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else None)
+        return out
 
     def se(i):
-        if cov is None or not np.isfinite(cov[i, i]):
+        c = cov_all if held[i] else cov
+        if c is None or not np.isfinite(c[i, i]):
             return None
-        return float(np.sqrt(max(cov[i, i], 0.0)))
+        return float(np.sqrt(max(c[i, i], 0.0)))
 
     rough_se = se(n_p - 1)
     d_f0, d_diffuse = d_shading
