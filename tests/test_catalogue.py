@@ -490,6 +490,50 @@ def cse455_folder_without_its_mask(tmp, good):
     (tmp / "ball" / "lights.txt").write_text("2\n0 0 1\n0.5 0.5 0.7\n")
     return ["fit", tmp / "ball"]
 
+
+def _cse455(tmp, good, numbers, lights):
+    """A CSE 455 folder: gold.exr as gray.N.exr for each of ``numbers``, its mask, and ``lights``
+    as lights.txt."""
+    (tmp / "ball").mkdir()
+    for i in numbers:
+        (tmp / "ball" / f"gray.{i}.exr").write_bytes((good / "gold.exr").read_bytes())
+    write_image(tmp / "ball" / "gray.mask.exr", np.ones((64, 64, 3), np.float32))
+    (tmp / "ball" / "lights.txt").write_text(lights)
+    return ["fit", tmp / "ball"]
+
+
+@case("{tmp}/ball: gray.1.exr is missing: the images are numbered 0 to 2 and take the directions of lights.txt in "
+      "that order, so the later ones would take the wrong lights; add it, or renumber the images from 0 without a "
+      "gap and remove its direction from lights.txt")
+def cse455_gap_in_the_numbering(tmp, good):
+    return _cse455(tmp, good, (0, 2), "2\n0 0 1\n0.5 0.5 0.7\n")
+
+
+@case("{tmp}/ball: gray.01.exr and gray.1.exr are both image number 1; keep one of them")
+def cse455_two_images_of_one_number(tmp, good):
+    argv = _cse455(tmp, good, (0, 1), "2\n0 0 1\n0.5 0.5 0.7\n")
+    (tmp / "ball" / "gray.01.exr").write_bytes((good / "gold.exr").read_bytes())
+    return argv
+
+
+@case("{tmp}/ball/lights.txt, line 1: the count says 3 lights but 2 directions follow it; give one direction per "
+      "image and their count on the first line")
+def cse455_count_not_the_directions(tmp, good):
+    return _cse455(tmp, good, (0, 1), "3\n0 0 1\n0.5 0.5 0.7\n")
+
+
+@case("{tmp}/ball: 2 light directions in {tmp}/ball/lights.txt for 3 images (numbered 0 to 2); give one direction "
+      "per image, in the order of their numbers, and their count on the first line")
+def cse455_count_not_the_images(tmp, good):
+    return _cse455(tmp, good, (0, 1, 2), "2\n0 0 1\n0.5 0.5 0.7\n")
+
+
+@case("{tmp}/ball/lights.txt, line 3 (gray.1.exr): the light points straight away from the camera (z = -1 in camera "
+      "coordinates: x right, y up, z towards the camera) and lights no visible point of the sphere; check the sign "
+      "of z, or leave the image out")
+def cse455_light_straight_away(tmp, good):
+    return _cse455(tmp, good, (0, 1), "2\n0 0 1\n0 0 -2\n")
+
 # workflow, geometry, material
 
 @case("unknown model 'foo'; choose one of metallic, specular or auto (datasets: the better of both on "

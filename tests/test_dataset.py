@@ -3,6 +3,7 @@ calibration, robust fits and held-out validation."""
 
 import json
 import os
+import warnings
 
 import numpy as np
 import pytest
@@ -237,3 +238,51 @@ def test_from_arrays_refuses_fewer_lights_than_images():
     for n_images, n_lights in ((8, 5), (5, 8)):
         with pytest.raises(InputError, match=f"got {n_images} images and {n_lights} lights"):
             Dataset.from_arrays(images[:n_images], [(0.0, 0.0, 1.0)] * n_lights)
+
+
+def _disc_set(folder, layout, directions, size=48):
+    """A dataset of flat grey discs (no render needed: the loaders only read it) in ``layout``,
+    one image per light direction; returns what ``load_dataset`` takes."""
+    os.makedirs(folder)
+    yy, xx = np.mgrid[:size, :size]
+    disc = (np.hypot(xx + 0.5 - size / 2, yy + 0.5 - size / 2) < size / 3).astype(np.float32)
+    stem = "gray.{i}.exr" if layout == "cse455" else "{i:03d}.exr"
+    names = [stem.format(i=i) for i in range(len(directions))]
+    for name in names:
+        write_image(folder / name, np.repeat(disc[..., None] * 0.5, 3, -1))
+    rows = "".join(" ".join(f"{v:g}" for v in d) + "\n" for d in directions)
+    if layout == "cse455":
+        write_image(folder / "gray.mask.exr", disc)
+        (folder / "lights.txt").write_text(f"{len(directions)}\n{rows}")
+        return folder
+    write_image(folder / "mask.png", disc, encoding="linear", bits=8)
+    if layout == "diligent":
+        (folder / "filenames.txt").write_text("".join(n + "\n" for n in names))
+        (folder / "light_directions.txt").write_text(rows)
+        return folder
+    spec = {"images": [{"file": n, "lights": [{"type": "directional", "direction": list(d), "irradiance": 1}]}
+                       for n, d in zip(names, directions)], "mask": "mask.png"}
+    (folder / "dataset.json").write_text(json.dumps(spec))
+    return folder / "dataset.json"
+
+
+@pytest.mark.parametrize("layout", ["diligent", "cse455", "json"])
+def test_a_light_pointing_away_from_the_camera_is_warned_of_by_its_line(tmp_path, layout):
+    """A light direction with z < 0 (camera coordinates: z towards the camera) lights only a
+    crescent at the sphere's edge, and is most likely a sign error: loading says so, naming where
+    it was given; a set whose lights all face the camera loads without a warning (it was silent
+    either way)."""
+    from pbrfit import InputWarning
+    good = _disc_set(tmp_path / "good", layout, [(0, 0, 1), (0.6, 0, 0.8), (0, 0.6, 0.8)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InputWarning)
+        load_dataset(good)
+    target = _disc_set(tmp_path / "away", layout, [(0, 0, 1), (0.8, 0, -0.6), (0, 0.6, 0.8)])
+    where = {"diligent": f"{tmp_path}/away/light_directions.txt, line 2 (001.exr)",
+             "cse455": f"{tmp_path}/away/lights.txt, line 3 (gray.1.exr)",
+             "json": f"{target}: images[1] (001.exr), lights[0]"}[layout]
+    with pytest.warns(InputWarning) as caught:
+        assert len(load_dataset(target).views) == 3
+    assert [str(w.message) for w in caught] == [
+        f"{where}: the light points away from the camera (z = -0.600 < 0 in camera coordinates: x right, y up, "
+        "z towards the camera); it lights at most a crescent at the sphere's edge: check the sign of z"]

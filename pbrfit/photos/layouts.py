@@ -24,7 +24,12 @@ Two layouts are read by :func:`load_dataset` (and ``pbrfit fit DIR``):
 * **CSE 455** (the University of Washington course's photometric-stereo sets): a folder of
   ``NAME.0.EXT``, ``NAME.1.EXT``, ... and ``NAME.mask.EXT``, with ``lights.txt`` (a count,
   then one direction per image, in the folder or beside it); intensities equal; linear unless
-  told otherwise.
+  told otherwise. The images are numbered from 0 without a gap (they take the directions in
+  the order of their numbers), and the count is that of the directions and of the images.
+
+A light direction that points away from the camera (z < 0 in camera coordinates) lights at most
+a crescent at the sphere's edge: loading warns of it (an :class:`~pbrfit.errors.InputWarning`
+naming the line), and refuses one that points straight away (it lights nothing visible).
 
 The sphere is placed, in this order of preference, from ``sphere.center_px``/``radius_px``
 (pixels; x right, y down from the image's top-left corner), from a scene-style ``sphere`` and
@@ -42,10 +47,11 @@ import json
 import math
 import os
 import re
+import warnings
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, InputWarning
 from ..files import missing, numbered_lines, read_lines
 from ..imageio import Image, read_image, read_mask
 from ..normals import NORMAL_FILES, NormalMap, read_depth, read_normals
@@ -125,10 +131,26 @@ class Dataset:
 
 def read_directions(path: str) -> np.ndarray:
     """Unit light directions, one ``x y z`` per line (a first line holding only the count, as
-    in the CSE 455 sets, is skipped). Raises :class:`InputError` naming the bad line."""
+    in the CSE 455 sets, is checked against the directions that follow it and skipped). Raises
+    :class:`InputError` naming the bad line."""
+    return _direction_lines(path)[0]
+
+
+def _direction_lines(path: str) -> tuple[np.ndarray, list[int]]:
+    """:func:`read_directions` and the line number of each direction in the file."""
     lines = [(i, line.split()) for i, line in numbered_lines(path, "light file")]
     if lines and len(lines[0][1]) == 1:
-        lines = lines[1:]
+        (i, (text,)), lines = lines[0], lines[1:]
+        try:
+            count = float(text)
+        except ValueError:
+            count = math.nan
+        if not count.is_integer() or count < 0:
+            raise InputError(f"{path}, line {i}: expected the count of the directions below it (a whole number) "
+                             f"or three numbers x y z, got {text!r}")
+        if int(count) != len(lines):
+            raise InputError(f"{path}, line {i}: the count says {int(count)} lights but {len(lines)} directions "
+                             "follow it; give one direction per image and their count on the first line")
     rows = []
     for i, parts in lines:
         try:
@@ -140,7 +162,27 @@ def read_directions(path: str) -> np.ndarray:
                              f"got {' '.join(parts)!r}")
         rows.append(v)
     d = np.asarray(rows, float).reshape(-1, 3)
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
+    return d / np.linalg.norm(d, axis=1, keepdims=True), [i for i, _ in lines]
+
+
+def _warn_away(where: list[str], directions, towards_camera=(0.0, 0.0, 1.0)) -> None:
+    """An :class:`InputWarning` naming the first of the lights ``directions`` ``(V, 3)`` that
+    point away from the camera (``where[k]`` says where light ``k`` was given): such a light
+    lights only a crescent at the sphere's limb, and is most likely a sign error; one that points
+    straight away lights no visible point of the sphere, and is refused."""
+    cos = np.asarray(directions, float).reshape(-1, 3) @ np.asarray(towards_camera, float)
+    behind = np.flatnonzero(cos < -1 + 1e-6)       # a crescent under a millionth of the radius wide
+    if len(behind):
+        raise InputError(f"{where[behind[0]]}: the light points straight away from the camera (z = -1 in camera "
+                         "coordinates: x right, y up, z towards the camera) and lights no visible point of the "
+                         "sphere; check the sign of z, or leave the image out")
+    away = np.flatnonzero(cos < 0)
+    if not len(away):
+        return
+    more = f" (and {len(away) - 1} more)" if len(away) > 1 else ""
+    warnings.warn(f"{where[away[0]]}: the light points away from the camera (z = {cos[away[0]]:.3f} < 0 in camera "
+                  f"coordinates: x right, y up, z towards the camera){more}; it lights at most a crescent at the "
+                  "sphere's edge: check the sign of z", InputWarning, stacklevel=3)
 
 
 def read_rows(path: str, what: str, widths=(3,), check=math.isfinite) -> list[list[float]]:
@@ -214,11 +256,13 @@ def _load_diligent(folder: str, encoding) -> Dataset:
     if not names:
         raise InputError(f"{names_path} lists no image; add one image name per line")
     near = _near_lights(folder, len(names))
-    directions = read_directions(os.path.join(folder, "light_directions.txt")) if near is None else np.zeros(
-        (len(names), 3))
+    dpath = os.path.join(folder, "light_directions.txt")
+    directions, lines = _direction_lines(dpath) if near is None else (np.zeros((len(names), 3)), [])
     if len(directions) != len(names):
         raise InputError(f"{folder}: {len(directions)} light directions for {len(names)} images; "
                          "light_directions.txt needs one line per image of filenames.txt")
+    if near is None:
+        _warn_away([f"{dpath}, line {i} ({name})" for i, name in zip(lines, names)], directions)
     intensities = np.ones((len(names), 3))
     ipath = os.path.join(folder, "light_intensities.txt")
     if os.path.exists(ipath):
@@ -294,6 +338,11 @@ def _load_json(path: str, encoding) -> Dataset:
     views = [dataclasses.replace(v, lights=parse_scene({"sphere": sphere, "lights": lights},
                                                         f"{path}: images[{i}]").lights)
              for i, (v, (_, _, lights)) in enumerate(zip(views, images))]
+    given = [(f"{path}: images[{i}] ({v.name}), lights[{j}]", light.direction) for i, v in enumerate(views)
+             for j, light in enumerate(v.lights) if light.type == "directional"]
+    cam = scene.camera
+    towards = (0.0, 0.0, 1.0) if cam.projection != "perspective" else np.subtract(cam.position, scene.sphere.center)
+    _warn_away([w for w, _ in given], [d for _, d in given], towards / np.linalg.norm(towards))
     intrinsics = isinstance(data.get("camera"), dict) and "focal_px" in data["camera"]   # the sphere from its cone
     return Dataset(tuple(views), scene, mask, path, sphere_given=data.get("sphere") is not None or intrinsics)
 
@@ -305,12 +354,22 @@ def numbered_images(folder: str) -> tuple[list[str], str] | None:
     if not masks:
         return None
     stem, ext = os.path.basename(masks[0]).split(".mask.")
-    numbered = []
-    for path in glob.glob(os.path.join(folder, f"{glob.escape(stem)}.*.{ext}")):
+    numbered = {}
+    for path in sorted(glob.glob(os.path.join(folder, f"{glob.escape(stem)}.*.{ext}"))):
         m = re.fullmatch(rf"{re.escape(stem)}\.(\d+)\.{re.escape(ext)}", os.path.basename(path))
+        if m and int(m.group(1)) in numbered:
+            raise InputError(f"{folder}: {os.path.basename(numbered[int(m.group(1))])} and {os.path.basename(path)} "
+                             f"are both image number {int(m.group(1))}; keep one of them")
         if m:
-            numbered.append((int(m.group(1)), path))
-    return [p for _, p in sorted(numbered)], masks[0]
+            numbered[int(m.group(1))] = path
+    gaps = sorted(set(range(max(numbered, default=-1) + 1)) - set(numbered))
+    if gaps:
+        more = f" (and {len(gaps) - 1} more numbers)" if len(gaps) > 1 else ""
+        raise InputError(f"{folder}: {stem}.{gaps[0]}.{ext} is missing{more}: the images are numbered 0 to "
+                         f"{max(numbered)} and take the directions of lights.txt in that order, so the later ones "
+                         "would take the wrong lights; add it, or renumber the images from 0 without a gap and "
+                         "remove its direction from lights.txt")
+    return [numbered[k] for k in sorted(numbered)], masks[0]
 
 
 def _load_cse455(folder: str, listing, encoding) -> Dataset:
@@ -324,10 +383,12 @@ def _load_cse455(folder: str, listing, encoding) -> Dataset:
     if lights is None:
         raise InputError(f"{folder} has no lights.txt (in it or beside it); add one light direction x y z per "
                          "image")
-    directions = read_directions(lights)
+    directions, lines = _direction_lines(lights)
     if len(directions) != len(images):
-        raise InputError(f"{folder}: {len(directions)} light directions in {lights} for {len(images)} images; "
-                         "give one line per image")
+        raise InputError(f"{folder}: {len(directions)} light directions in {lights} for {len(images)} images "
+                         f"(numbered 0 to {len(images) - 1}); give one direction per image, in the order of their "
+                         "numbers, and their count on the first line")
+    _warn_away([f"{lights}, line {i} ({os.path.basename(p)})" for i, p in zip(lines, images)], directions)
     views = [View(os.path.basename(p), read_image(p, encoding=encoding or "linear"), (_directional(d),))
              for p, d in zip(images, directions)]
     _check_views(views, folder)
