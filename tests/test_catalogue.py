@@ -534,6 +534,17 @@ def cse455_count_not_the_images(tmp, good):
 def cse455_light_straight_away(tmp, good):
     return _cse455(tmp, good, (0, 1), "2\n0 0 1\n0 0 -2\n")
 
+
+@case("{tmp}/ball: image b.exr is 48x40 but a.exr is 64x64; all images must be the same size: crop or scale it to "
+      "match, or leave it out")
+def diligent_images_of_two_sizes(tmp, good):
+    (tmp / "ball").mkdir()
+    (tmp / "ball" / "a.exr").write_bytes((good / "gold.exr").read_bytes())
+    write_image(tmp / "ball" / "b.exr", np.full((40, 48, 3), 0.5, np.float32))
+    (tmp / "ball" / "filenames.txt").write_text("a.exr\nb.exr\n")
+    (tmp / "ball" / "light_directions.txt").write_text("0 0 1\n0.5 0.5 0.7\n")
+    return ["fit", tmp / "ball"]
+
 # workflow, geometry, material
 
 @case("unknown model 'foo'; choose one of metallic, specular or auto (datasets: the better of both on "

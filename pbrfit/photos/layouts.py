@@ -236,9 +236,12 @@ def _directional(direction, color=(1.0, 1.0, 1.0)) -> Light:
 
 
 def _check_views(views, where):
-    shapes = {v.image.shape for v in views}
-    if len(shapes) > 1:
-        raise InputError(f"{where}: the images have different sizes {sorted(shapes)}; all must be the same")
+    first = views[0]
+    other = next((v for v in views if v.image.shape != first.image.shape), None)
+    if other is not None:
+        (h, w), (h0, w0) = other.image.shape, first.image.shape
+        raise InputError(f"{where}: image {other.name} is {w}x{h} but {first.name} is {w0}x{h0}; all images must "
+                         "be the same size: crop or scale it to match, or leave it out")
 
 
 def _load_diligent(folder: str, encoding) -> Dataset:
