@@ -545,6 +545,15 @@ def diligent_images_of_two_sizes(tmp, good):
     (tmp / "ball" / "light_directions.txt").write_text("0 0 1\n0.5 0.5 0.7\n")
     return ["fit", tmp / "ball"]
 
+
+@case("{tmp}/ball has no filenames.txt (not a DiLiGenT folder) but holds dataset.json; pass {tmp}/ball/dataset.json "
+      "(the dataset JSON) instead of the folder")
+def folder_of_a_dataset_json(tmp, good):
+    (tmp / "ball").mkdir()
+    _dataset(tmp / "ball", good)
+    os.rename(tmp / "ball" / "ds.json", tmp / "ball" / "dataset.json")
+    return ["fit", tmp / "ball"]
+
 # workflow, geometry, material
 
 @case("unknown model 'foo'; choose one of metallic, specular or auto (datasets: the better of both on "

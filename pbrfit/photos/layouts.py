@@ -253,6 +253,9 @@ def _load_diligent(folder: str, encoding) -> Dataset:
             raise InputError(f"{folder} has numbered images ({numbered[0]}, ...) but no {stem}.mask.{ext} beside "
                              f"them (the CSE 455 layout); add the sphere's mask as {stem}.mask.{ext} (white on the "
                              "sphere), or list the images in filenames.txt (DiLiGenT), or pass a dataset JSON")
+        if os.path.isfile(os.path.join(folder, "dataset.json")):
+            raise InputError(f"{folder} has no filenames.txt (not a DiLiGenT folder) but holds dataset.json; pass "
+                             f"{os.path.join(folder, 'dataset.json')} (the dataset JSON) instead of the folder")
         raise InputError(f"{folder} has no filenames.txt: not a DiLiGenT folder; add filenames.txt "
                          "(one image per line) or pass a dataset JSON")
     names = read_lines(names_path, "image list")
