@@ -93,6 +93,22 @@ def test_several_inputs_with_a_glob_and_a_broken_file(tmp_path, capsys, small_sc
     assert sorted(json.loads(line)["input"] for line in stdout.splitlines()) == sorted([*truth, str(broken)])
 
 
+def test_each_failed_input_is_named_with_its_reason_as_it_fails(tmp_path, capsys, files, cache):
+    """With several inputs, standard error had only the count ("2 failed"): the reasons were in
+    the --jsonl file alone. Each failure is now one line, its input and its reason."""
+    broken = [tmp_path / "a.exr", tmp_path / "b.exr"]
+    for path in broken:
+        path.write_bytes(b"junk")
+    out = tmp_path / "out.jsonl"
+    code, stdout, err = run(capsys, "fit", *broken, "--scene", files["scene"], "--jsonl", out)
+    assert (code, stdout) == (2, "")
+    assert err.splitlines() == [
+        *(f"pbrfit: failed: {path}: image file {path} is not an EXR file (it does not start with the EXR "
+          "signature); export the image again as EXR" for path in broken),
+        f"pbrfit: 0 converged, 0 poor fits, 0 not converged, 2 failed, of 2 inputs -> {out}"]
+    assert [r["status"] for r in records(out)] == ["failed", "failed"]
+
+
 def test_a_glob_that_matches_nothing(tmp_path, capsys, files, cache):
     pattern = str(tmp_path / "nothing_*.exr")
     code, _, err = run(capsys, "fit", files["six"][0], pattern, "--scene", files["scene"],

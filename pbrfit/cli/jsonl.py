@@ -188,6 +188,10 @@ class Progress:
         print(f"\r  fit {self.done}/{self.total}  {rate:.1f} inputs/s  {left:.0f} s left   ",
               end="", file=sys.stderr, flush=True)
 
+    def say(self, line: str) -> None:
+        """A line on standard error, over the progress line when there is one."""
+        print(("\r\033[K" if self.live else "") + line, file=sys.stderr, flush=True)
+
     def close(self):
         if self.live:
             print(file=sys.stderr)
@@ -224,6 +228,8 @@ def fit_many(args, inputs) -> int:
             status = Status.NOT_CONVERGED
         counts[status] += 1
         log.write(path, record)
+        if status == Status.FAILED:         # the summary counts failures; each one's reason is said as it fails
+            progress.say(f"pbrfit: failed: {path}: {record.get('error')}")
         progress.update()
 
     try:
