@@ -37,6 +37,27 @@ def test_help_lists_every_command():
 
 
 
+def test_help_states_every_exit_code_the_layouts_and_their_encodings():
+    """``pbrfit --help`` listed exit codes 0, 1, 2 and 3 for a fit that did not converge, not
+    3 for a poor fit nor 130 for Ctrl-C; ``fit --help`` said --encoding defaults to srgb, which
+    DiLiGenT and CSE 455 folders do not (they are read as linear), and named no CSE 455 folder."""
+    import argparse
+    import re
+
+    from pbrfit.cli import EXIT_INPUT, EXIT_INTERNAL, EXIT_NOT_CONVERGED, EXIT_OK, build_parser
+    parser = build_parser()
+    text = " ".join(parser.format_help().split())
+    codes = re.search(r"exit codes: (.*)", text).group(1)
+    for code in (EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_NOT_CONVERGED, 130):
+        assert re.search(rf"(^|; ){code} ", codes), (code, codes)
+    assert "3 the fit did not converge or is a poor fit" in codes and "130 interrupted" in codes
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    fit_help = " ".join(sub.choices["fit"].format_help().split())
+    assert "a CSE 455 folder (NAME.0.EXT, NAME.1.EXT, ..., NAME.mask.EXT, lights.txt)" in fit_help
+    assert ('default: srgb for an image, linear for DiLiGenT and CSE 455 folders, a dataset JSON\'s "encoding" '
+            "(else srgb)") in fit_help
+
+
 def _same_render(written, rendered) -> bool:
     """The render a command wrote (a float32 EXR: written and read exactly) is the API's, to 1e-6
     of its brightest pixel: the command may run a kept program, the API a traced one, which

@@ -2,7 +2,8 @@
 
 Exit codes: 0 success; 2 bad input (a one-line message, no traceback unless ``--debug``);
 3 the fit ran but did not converge (its results are still printed and written, marked
-``converged: false``), or with ``--strict`` is not identifiable; 130 interrupted (with several
+``converged: false``) or is a poor fit (``status: "poor fit"``), or with ``--strict`` is not
+identifiable; 130 interrupted (with several
 inputs every finished line is kept); 1 an internal error (a bug: please report it with
 ``--debug`` output).
 

@@ -97,8 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Recover PBR material parameters (F0, albedo, metallic, roughness) from images "
                     "of a sphere under known lights.",
         epilog=textwrap.dedent("""\
-            exit codes: 0 ok, 2 bad input, 3 fit did not converge (or, with --strict, is not
-            identifiable), 1 internal error"""),
+            exit codes: 0 ok; 1 internal error (a bug: rerun with --debug and report it); 2 bad input
+            (with several inputs: any of them failed); 3 the fit did not converge or is a poor fit
+            (it does not explain its images), or, with --strict, is not identifiable; 130 interrupted
+            (Ctrl-C)"""),
         formatter_class=argparse.RawDescriptionHelpFormatter)
     from .. import __version__
     parser.add_argument("--version", action="version", version=f"pbrfit {__version__}")
@@ -163,8 +165,10 @@ def _fit(sub):
                 "photographs, in linear radiance; clipped pixels of integer images are left out.")
     f.add_argument("image", nargs="+",
                    help="image file (EXR/HDR linear, PNG/TIFF sRGB unless --encoding linear), or a "
-                        "dataset: a DiLiGenT folder or a dataset JSON; several (or a quoted glob such "
-                        "as 'shots/*.exr') are fitted one after another, one JSON line each")
+                        "dataset: a DiLiGenT folder (filenames.txt, light_directions.txt), a CSE 455 folder "
+                        "(NAME.0.EXT, NAME.1.EXT, ..., NAME.mask.EXT, lights.txt) or a dataset JSON; several "
+                        "(or a quoted glob such as 'shots/*.exr') are fitted one after another, one JSON line "
+                        "each")
     f.add_argument("--scene", help="scene JSON file the image was taken with (default: built-in scene)")
     f.add_argument("--model", metavar="{" + ",".join(MODELS + ("auto",)) + "}",
                    help="metallic (albedo, metallic, roughness) or specular (F0, diffuse, roughness); "
@@ -175,7 +179,9 @@ def _fit(sub):
                         "conductor (exact, complex index n + ik per channel); the latter two fit the specular "
                         "workflow")
     f.add_argument("--encoding", choices=("srgb", "linear"),
-                   help="encoding of an integer image (default srgb)")
+                   help="encoding of integer (PNG/TIFF/TGA) images; default: srgb for an image, linear for "
+                        "DiLiGenT and CSE 455 folders, a dataset JSON's \"encoding\" (else srgb); "
+                        "float EXR/HDR are always linear")
     f.add_argument("--mask", help="image whose white pixels are fitted (others left out)")
     f.add_argument("--scale", choices=SCALES,
                    help="camera unknowns to fit (default: none for an image, exposure for a dataset)")
