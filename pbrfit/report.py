@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["LABELS", "dataset_lines", "demo_table", "fit_summary", "holdout_lines", "warning_text"]
+__all__ = ["LABELS", "NA_LEGEND", "dataset_lines", "demo_table", "fit_summary", "holdout_lines", "warning_text"]
 
 #: How a parameter (or camera unknown) is named in a message.
 LABELS = {"albedo_r": "albedo (red)", "albedo_g": "albedo (green)", "albedo_b": "albedo (blue)",
@@ -59,19 +59,29 @@ def _pm(value, err) -> str:
     return f"{value:.4f} ± " + ("n/a" if err is None else f"{err:.4f}")
 
 
+#: What a "± n/a" means (:func:`pbrfit.fitting.uncertainty.standard_errors` gives no standard
+#: error there), printed below the values wherever one is shown.
+NA_LEGEND = ("  ± n/a: no standard error: the images do not constrain that value (no pixel responds to it, or "
+             "the parameters are not identifiable together), or it is held on a bound of its range, where the "
+             "cost's curvature says nothing of how far it may move")
+
+#: The width of a summary line's label ("white bal." and the values after it).
+_LABEL = 12
+
+
 def fit_summary(result) -> str:
     """A readable report: each parameter with its standard error."""
     m, se = result.material, result.stderr
 
     def rgb(name, values, key=None):
         errs = se.get(key or name) or [None] * 3
-        return f"  {name:<10}" + "  ".join(_pm(v, e) for v, e in zip(values, errs))
+        return f"  {name:<{_LABEL}}" + "  ".join(_pm(v, e) for v, e in zip(values, errs))
 
     fresnel = "" if m.fresnel == "schlick" else f", fresnel {m.fresnel}"
     lines = [f"model {m.model}, geometry {result.geometry}{fresnel}, loss {result.loss}, "
              f"{result.n_pixels} pixels fitted ({result.n_clipped} clipped left out)"]
     if m.model == "metallic":
-        lines += [rgb("albedo", m.albedo), f"  {'metallic':<10}{_pm(m.metallic, se['metallic'])}"]
+        lines += [rgb("albedo", m.albedo), f"  {'metallic':<{_LABEL}}{_pm(m.metallic, se['metallic'])}"]
     else:
         lines.append(rgb("diffuse", m.albedo))
     if m.fresnel == "f82":
@@ -79,17 +89,19 @@ def fit_summary(result) -> str:
     if m.fresnel == "conductor":
         from .brdf import edge_tint_from_conductor
         tint = np.asarray(edge_tint_from_conductor(np.array(m.eta), np.array(m.k))[1])
-        lines += [rgb("edge tint", tint, "edge_tint"), f"  {'eta, k':<10}" + "  ".join(
+        lines += [rgb("edge tint", tint, "edge_tint"), f"  {'eta, k':<{_LABEL}}" + "  ".join(
             f"{e:.4f} + {k:.4f}i" for e, k in zip(m.eta, m.k)) + "   (the complex index per channel)"]
-    lines += [f"  {'roughness':<10}{_pm(m.roughness, se['roughness'])}"
+    lines += [f"  {'roughness':<{_LABEL}}{_pm(m.roughness, se['roughness'])}"
               f"   (alpha = roughness^2 = {m.alpha:.4f})",
               rgb("f0", m.f0),
-              f"  {'f0 (sRGB)':<10}" + "  ".join(f"{v:.4f}" for v in result.f0_srgb)]
+              f"  {'f0 (sRGB)':<{_LABEL}}" + "  ".join(f"{v:.4f}" for v in result.f0_srgb)]
     if result.exposure is not None:
-        lines.append(f"  {'exposure':<10}{_pm(result.exposure, se.get('exposure'))}"
+        lines.append(f"  {'exposure':<{_LABEL}}{_pm(result.exposure, se.get('exposure'))}"
                      f"   ({np.log2(result.exposure):+.2f} stops)")
     if result.white_balance is not None:
         lines.append(rgb("white bal.", result.white_balance, "white_balance"))
+    if any("± n/a" in line for line in lines):
+        lines.append(NA_LEGEND)
     lines.append(f"  rms residual {result.rms:.3g}, {result.iterations} iterations, {result.seconds:.2f} s")
     if result.samples is not None:
         lines.append(f"  {result.samples} samples fitted over the training images (every usable pixel unless "
@@ -157,6 +169,8 @@ def demo_table(truth, result) -> str:
     for name, t, f, e in rows:
         lines.append(f"  {name:<12}{'  '.join(f'{v:.4f}' for v in t):<27}"
                      + "  ".join(_pm(v, s) for v, s in zip(f, e)))
+    if any("± n/a" in line for line in lines):
+        lines.append(NA_LEGEND)
     lines.append(f"\n  rms residual {result.rms:.3g}, {result.iterations} iterations, {result.seconds:.1f} s"
                  + ("" if result.converged else f", NOT CONVERGED: {result.message}"))
     return "\n".join(lines)
