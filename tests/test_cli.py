@@ -37,6 +37,20 @@ def test_help_lists_every_command():
 
 
 
+def test_python_m_pbrfit_runs_the_command_and_its_help_imports_no_jax(tmp_path):
+    """``python -m pbrfit`` said "No module named pbrfit.__main__"; it is now the ``pbrfit``
+    command, whose --help answers without importing JAX, and whose exit codes are the command's."""
+    proc = subprocess.run([sys.executable, "-X", "importtime", "-m", "pbrfit", "--help"], capture_output=True,
+                          text=True)
+    assert proc.returncode == 0 and "usage: pbrfit" in proc.stdout and "exit codes:" in proc.stdout
+    imported = {line.rsplit("|", 1)[-1].strip() for line in proc.stderr.splitlines() if line.startswith("import time:")}
+    assert "pbrfit.cli" in imported and not any(m == "jax" or m.startswith("jax.") for m in imported)
+    proc = subprocess.run([sys.executable, "-m", "pbrfit", "fit", tmp_path / "missing.exr"], capture_output=True,
+                          text=True)
+    assert proc.returncode == 2
+    assert proc.stderr == f"pbrfit: error: image file {tmp_path / 'missing.exr'} does not exist; check the path\n"
+
+
 def test_help_states_every_exit_code_the_layouts_and_their_encodings():
     """``pbrfit --help`` listed exit codes 0, 1, 2 and 3 for a fit that did not converge, not
     3 for a poor fit nor 130 for Ctrl-C; ``fit --help`` said --encoding defaults to srgb, which
