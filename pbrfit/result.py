@@ -165,6 +165,15 @@ class FitResult:
         k = np.ones(3) * (1.0 if self.exposure is None else self.exposure)
         return k * (1.0 if self.white_balance is None else np.asarray(self.white_balance))
 
+    def diagnosed(self, poor_fit: str | None) -> FitResult:
+        """This result with its :attr:`poor_fit` cause (None: it explains its images). A
+        converged poor fit's ``message`` says so and why, as its ``status`` does (it said
+        "converged"); one that did not converge keeps the solver's reason."""
+        if poor_fit is None:
+            return dataclasses.replace(self, poor_fit=None)
+        message = f"poor fit: {poor_fit}" if self.converged else self.message
+        return dataclasses.replace(self, poor_fit=poor_fit, message=message)
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON of ``pbrfit fit --json`` (schema :data:`SCHEMA`)."""
         m = self.material

@@ -286,3 +286,14 @@ def test_a_light_pointing_away_from_the_camera_is_warned_of_by_its_line(tmp_path
     assert [str(w.message) for w in caught] == [
         f"{where}: the light points away from the camera (z = -0.600 < 0 in camera coordinates: x right, y up, "
         "z towards the camera); it lights at most a crescent at the sphere's edge: check the sign of z"]
+
+
+def test_a_poor_dataset_fit_says_why_in_its_message(tmp_path):
+    """Lights whose x is flipped: a poor fit, whose JSON said status "poor fit" beside message
+    "converged"; the message now gives the poor fit's cause, as the README says of exit code 3."""
+    folder = write_diligent(tmp_path / "flipped", PLASTIC, exposure=1.0)
+    np.savetxt(folder / "light_directions.txt", _directions() * [-1, 1, 1])
+    result = fit_dataset(load_dataset(folder), model="metallic")
+    d = result.to_dict()
+    assert d["status"] == "poor fit" and d["converged"] is True, d["message"]
+    assert d["message"] == f"poor fit: {d['poor_fit']}" and "relative RMS residual" in d["message"]

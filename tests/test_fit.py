@@ -582,3 +582,11 @@ def test_a_poor_metallic_fit_of_a_dielectric_suggests_the_specular_workflow(smal
     r = fit(image, small_scene)
     assert r.poor_fit is not None and "try --model specular (model='specular' from Python)" in r.poor_fit, r.poor_fit
     assert fit(image, small_scene, model="specular").poor_fit is None
+
+
+def test_a_poor_fits_message_gives_its_cause(small_scene):
+    """Water fitted in the metallic workflow is a poor fit: its JSON said status "poor fit" and
+    message "converged"; the message now says it is a poor fit and why."""
+    r = fit(render(Material.from_table("water", 0.1), small_scene), small_scene)
+    assert r.converged and r.status == "poor fit"
+    assert r.to_dict()["message"] == r.message == f"poor fit: {r.poor_fit}"

@@ -112,7 +112,7 @@ def diagnosed(result: FitResult, residual, samples, seen, image, mask) -> FitRes
     normal = np.asarray(seen.geometry.normal).reshape(-1, 3)[idx]
     cause = likely_cause(samples.target, residual, samples.weight, normal, samples.n_clipped,
                          getattr(image, "encoding", None)) + workflow_hint(result.material)
-    return dataclasses.replace(result, poor_fit=f"relative RMS residual {rel:.3f}: {cause}")
+    return result.diagnosed(f"relative RMS residual {rel:.3f}: {cause}")
 
 
 @serial_blas

@@ -146,10 +146,10 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
     if len(candidates) > 1 or model == "auto":
         extra["model_choice"] = {"chosen": chosen, "why": why,
                                  "candidates": {k: v.score for k, v in candidates.items()}}
-    extra["poor_fit"] = _diagnose(dataset, train_ids, train, result)
     if refined is not None:
         extra["sphere_px"] = refined
-    return dataclasses.replace(result.fit, seconds=time.perf_counter() - started, **extra)
+    return dataclasses.replace(result.fit, seconds=time.perf_counter() - started, **extra).diagnosed(
+        _diagnose(dataset, train_ids, train, result))
 
 
 def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result) -> str | None:
