@@ -39,6 +39,7 @@ __all__ = [
     "conductor_from_f0_f82",
     "edge_tint_from_conductor",
     "f0_from_conductor",
+    "f82_coefficient",
     "fresnel",
     "fresnel_conductor",
     "fresnel_f82",
@@ -50,6 +51,7 @@ __all__ = [
     "k_ibl",
     "lambert",
     "ndf_ggx",
+    "schlick_82",
     "schlick_weight",
 ]
 
@@ -105,9 +107,22 @@ def fresnel_f82(cos_theta, f0, f82_tint):
     so that ``F(1/7) = f82_tint * Schlick(F0, 1/7)``: ``f82_tint`` is the reflectance at about
     82 degrees relative to Schlick's; 1 gives Schlick back. RGB ``f0`` and ``f82_tint``."""
     mu = jnp.clip(jnp.asarray(cos_theta), 0.0, 1.0)[..., None]
-    schlick_82 = f0 + (1.0 - f0) * (1.0 - F82_COS) ** 5
-    a = schlick_82 * (1.0 - f82_tint) / (F82_COS * (1.0 - F82_COS) ** 6)
-    return f0 + (1.0 - f0) * (1.0 - mu) ** 5 - a * mu * (1.0 - mu) ** 6
+    return f0 + (1.0 - f0) * (1.0 - mu) ** 5 - f82_coefficient(f0, f82_tint) * mu * (1.0 - mu) ** 6
+
+
+def schlick_82(f0):
+    """Schlick's reflectance at ``cos = 1/7`` (:data:`F82_COS`, 82 degrees), ``F0 + (1 - F0)
+    (1 - 1/7)^5``. Plain arithmetic, its constant in Python's float64: NumPy in, NumPy out (no
+    JAX program on the host), JAX in, JAX out; the same value as :func:`fresnel_schlick` there to
+    float rounding (whose weight is rounded in the input's precision)."""
+    return f0 + (1.0 - f0) * (1.0 - F82_COS) ** 5
+
+
+def f82_coefficient(f0, f82_tint):
+    """The ``a`` of :func:`fresnel_f82`, ``Schlick(F0, 1/7) (1 - f82_tint) / ((1/7) (1 - 1/7)^6)``
+    (RGB; plain arithmetic as :func:`schlick_82`): the curve and the renderer's F82 bases
+    (:func:`pbrfit.shading.radiance_from_terms`) both take it from here."""
+    return schlick_82(f0) * (1.0 - f82_tint) / (F82_COS * (1.0 - F82_COS) ** 6)
 
 
 def fresnel_conductor(cos_theta, eta, k):

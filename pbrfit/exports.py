@@ -161,9 +161,10 @@ def f82_tint_of(material: Material) -> np.ndarray:
         return np.asarray(material.f82_tint, np.float64)
     if material.fresnel != "conductor":
         return np.ones(3)
+    from .brdf import schlick_82  # plain arithmetic: on these float64 arrays, NumPy's
+
     n = np.asarray(material.eta, np.float64) + 1j * np.asarray(material.k, np.float64)
-    f0 = f0_from_ior(n)
-    return fresnel_reflectance(n, F82_COS) / (f0 + (1.0 - f0) * (1.0 - F82_COS) ** 5)
+    return fresnel_reflectance(n, F82_COS) / schlick_82(f0_from_ior(n))
 
 
 def _open_pbr(doc, material: Material, name: str, warnings: list[str]):

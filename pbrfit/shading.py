@@ -22,10 +22,10 @@ import numpy as np
 
 from .aot import kept, padded_rows, padded_size
 from .brdf import (
-    F82_COS,
     alpha_from_roughness,
     cook_torrance_lobe,
     f0_from_metallic,
+    f82_coefficient,
     f_r,
     fresnel_conductor,
     geometry_smith,
@@ -177,9 +177,7 @@ def radiance_from_terms(terms: ShadingTerms, f0, diffuse, roughness, fresnel_par
         q = mu * (1.0 - mu) ** 6                                            # (L, N)
         p_basis = _sum_lights(terms.irradiance * q)
         q_basis = _sum_lights(terms.irradiance * _lobe(roughness, terms, geometry) * q)
-        schlick_82 = f0 + (1.0 - f0) * (1.0 - F82_COS) ** 5
-        a = schlick_82 * (1.0 - fresnel_params[:, None]) / (F82_COS * (1.0 - F82_COS) ** 6)
-        out = out + a * (diffuse / jnp.pi * p_basis - q_basis)
+        out = out + f82_coefficient(f0, fresnel_params[:, None]) * (diffuse / jnp.pi * p_basis - q_basis)
     return out
 
 

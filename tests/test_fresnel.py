@@ -9,6 +9,7 @@ another CPU's rounding.
 
 import json
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -22,6 +23,7 @@ from pbrfit.brdf import (
     fresnel_conductor,
     fresnel_f82,
     fresnel_schlick,
+    schlick_82,
 )
 from pbrfit.cli import main
 from pbrfit.ior import fresnel_reflectance
@@ -52,6 +54,17 @@ def test_the_f82_curve_is_hoffmans():
                                rtol=1e-6)                       # the tint is F(82 deg) over Schlick's
     ends = np.asarray(fresnel_f82(np.array([1.0, 0.0]), f0, tint))
     np.testing.assert_allclose(ends, [f0, np.ones(3)], atol=1e-7)   # exact head-on and at grazing
+
+
+def test_schlick_at_82_degrees_is_one_formula_for_numpy_and_jax():
+    """The F82 curve, the renderer's F82 bases and the MaterialX export's tint take Schlick's
+    reflectance at 1/7 from :func:`schlick_82`: on NumPy arrays it stays NumPy (an export is
+    host work) and equals Schlick's curve there, to float32 rounding of the curve's weight."""
+    f0 = np.array([0.91, 0.6, 0.2])
+    host = schlick_82(f0)
+    assert type(host) is np.ndarray and host.dtype == np.float64
+    np.testing.assert_allclose(host, np.asarray(fresnel_schlick(F82_COS, f0)), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(schlick_82(jnp.asarray(f0, jnp.float32))), host, rtol=1e-6)
 
 
 def test_the_edge_tint_is_a_change_of_variables_of_every_conductor():
