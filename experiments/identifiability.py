@@ -35,7 +35,7 @@ import numpy as np
 from _common import finish, noisy, parse_args, print_table, through_file, write_csv, write_json
 
 from pbrfit import Material, Scene, default_scene, fit
-from pbrfit.brdf import f0_from_metallic
+from pbrfit.brdf import diffuse_from_metallic, f0_from_metallic
 from pbrfit.geometry import LightArrays, light_arrays, pixel_geometry
 from pbrfit.shading import render, shade
 
@@ -70,7 +70,8 @@ class Model:
 
     def _predict(self, p, lights):
         albedo, m, r = p[:3], p[3], p[4]
-        return shade(self.normal, self.position, lights, f0_from_metallic(albedo, m), albedo * (1.0 - m), r)
+        return shade(self.normal, self.position, lights, f0_from_metallic(albedo, m),
+                     diffuse_from_metallic(albedo, m), r)
 
 
 def lights_of(scene):

@@ -37,6 +37,7 @@ __all__ = [
     "K2_FLOOR",
     "conductor_from_edge_tint",
     "conductor_from_f0_f82",
+    "diffuse_from_metallic",
     "edge_tint_from_conductor",
     "f0_from_conductor",
     "f82_coefficient",
@@ -81,6 +82,14 @@ def f0_from_metallic(albedo, metallic):
     xp = np if isinstance(albedo, np.ndarray) and isinstance(metallic, np.ndarray) else jnp
     metallic = xp.asarray(metallic)[..., None]
     return DIELECTRIC_F0 * (1.0 - metallic) + xp.asarray(albedo) * metallic
+
+
+def diffuse_from_metallic(albedo, metallic):
+    """Metallic workflow effective diffuse colour ``albedo (1 - metallic)`` (linear RGB): with
+    ``kD = 1 - F`` in :func:`f_r`, the lecture's ``kD = (1 - kS)(1 - metallic)``. Plain
+    arithmetic on an RGB array ``albedo`` and a scalar ``metallic``: NumPy in, NumPy out (no JAX
+    program on the host), JAX in, JAX out (a Python number's ``1 - metallic`` in float64)."""
+    return albedo * (1.0 - metallic)
 
 
 def schlick_weight(cos_theta):

@@ -46,12 +46,14 @@ def alpha_to_roughness(alpha):
 
 def k_direct(roughness):
     """The lecture's Schlick-GGX ``k`` for point lights: ``(roughness + 1)^2 / 8`` (in float64;
-    :func:`pbrfit.brdf.k_direct` is the renderer's, in JAX)."""
+    :func:`pbrfit.brdf.k_direct` is the renderer's, in JAX: this module is NumPy-only, for the
+    command line's start-up; tests/test_brdf.py holds the two together)."""
     return np.square(np.asarray(roughness, float) + 1.0) / 8.0
 
 
 def k_ibl(roughness):
-    """Schlick-GGX ``k`` for image-based lighting: ``roughness^2 / 2`` (in float64)."""
+    """Schlick-GGX ``k`` for image-based lighting: ``roughness^2 / 2`` (in float64;
+    :func:`pbrfit.brdf.k_ibl` is the renderer's, in JAX)."""
     return np.square(np.asarray(roughness, float)) / 2.0
 
 

@@ -184,16 +184,18 @@ class Material:
     @property
     def diffuse(self) -> tuple[float, float, float]:
         """Effective diffuse colour: ``albedo (1 - metallic)`` or the specular workflow's albedo."""
+        from .brdf import diffuse_from_metallic
+
         if self.model == "specular":
             return self.albedo
-        if is_traced(self):
-            return sys.modules["jax.numpy"].asarray(self.albedo) * (1.0 - self.metallic)
-        return tuple(a * (1.0 - self.metallic) for a in self.albedo)
+        return self._derived(diffuse_from_metallic, self.albedo, self.metallic)
 
     @property
     def alpha(self) -> float:
-        """GGX width ``max(roughness**2, ALPHA_MIN)``."""
-        return max(self.roughness ** 2, ALPHA_MIN)   # brdf.alpha_from_roughness, in float64
+        """GGX width ``max(roughness**2, ALPHA_MIN)``: :func:`pbrfit.brdf.alpha_from_roughness`
+        written again in float64 (a material's report and exports; brdf's is float32 JAX), held to
+        it by tests/test_brdf.py."""
+        return max(self.roughness ** 2, ALPHA_MIN)
 
     def shading_params(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(f0, diffuse, roughness)`` as float32 arrays: what the renderer consumes."""

@@ -24,6 +24,7 @@ from .aot import kept, padded_rows, padded_size
 from .brdf import (
     alpha_from_roughness,
     cook_torrance_lobe,
+    diffuse_from_metallic,
     f0_from_metallic,
     f82_coefficient,
     f_r,
@@ -303,7 +304,7 @@ def _render_traced(material: Material, scene: Scene, geometry: str):
         f0, diffuse = jnp.asarray(material.specular_f0), albedo
         params = None if material.f82_tint is None else jnp.asarray(material.f82_tint)
     else:
-        f0, diffuse = f0_from_metallic(albedo, material.metallic), albedo * (1.0 - material.metallic)
+        f0, diffuse = f0_from_metallic(albedo, material.metallic), diffuse_from_metallic(albedo, material.metallic)
         params = None
     if not is_traced(scene):
         geom = pixel_geometry(scene)

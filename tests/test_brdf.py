@@ -27,6 +27,37 @@ def test_f0_from_metallic_is_the_lectures_mix():
     assert np.allclose(B.f0_from_metallic(albedo, 0.25), 0.75 * 0.04 + 0.25 * albedo)
 
 
+def test_the_metallic_workflows_diffuse_is_one_formula_for_numpy_and_jax():
+    """``albedo (1 - metallic)``: NumPy in, NumPy out (a material's report), and the same
+    numbers as a Material's diffuse colour and the fit's parameter map."""
+    from pbrfit import Material
+    from pbrfit.fitting.options import PARAMETRISATIONS
+    albedo = np.array([1.0, 0.71, 0.29])
+    host = B.diffuse_from_metallic(albedo, np.float64(0.25))
+    assert type(host) is np.ndarray
+    np.testing.assert_array_equal(host, 0.75 * albedo)
+    assert Material.metallic_workflow(albedo, 0.25, 0.3).diffuse == tuple(0.75 * albedo)
+    f0, diffuse, _ = PARAMETRISATIONS["metallic"].shading(jnp.array([*albedo, 0.25, 0.3], jnp.float32))
+    np.testing.assert_allclose(diffuse, host, rtol=1e-7)
+    np.testing.assert_allclose(f0, B.f0_from_metallic(albedo, np.float64(0.25)), rtol=1e-7)
+
+
+def test_the_float64_copies_of_the_terms_hold_to_brdfs():
+    """``conventions.k_direct``, ``k_ibl`` (NumPy only, for the command line's start-up) and
+    ``Material.alpha`` (float64, a material's report and exports) are brdf's formulas written
+    again: equal to brdf's float32 JAX values to float32 rounding (2 ulp, rtol 2.4e-7), the
+    floor of alpha below roughness sqrt(ALPHA_MIN) included."""
+    from pbrfit import Material
+    from pbrfit import conventions as C
+    r = np.array([0.0, 0.01, 0.03, 0.0316, 0.04, 0.3, 0.5, 0.77, 1.0])
+    r32 = jnp.asarray(r, jnp.float32)
+    np.testing.assert_allclose(C.k_direct(r), B.k_direct(r32), rtol=2.4e-7)
+    np.testing.assert_allclose(C.k_ibl(r), B.k_ibl(r32), rtol=2.4e-7)
+    alpha = [Material.metallic_workflow((0.5, 0.5, 0.5), 0.0, float(x)).alpha for x in r]
+    np.testing.assert_allclose(alpha, B.alpha_from_roughness(r32), rtol=2.4e-7)
+    assert alpha[:3] == [B.ALPHA_MIN] * 3
+
+
 def test_ndf_ggx_hand_values():
     # alpha = 1: D = 1 / pi for every n.h
     assert np.allclose(B.ndf_ggx(jnp.array([0.0, 0.3, 1.0]), 1.0), 1 / math.pi)

@@ -54,11 +54,11 @@ class Parametrisation:
 
     def shading(self, p):
         """Parameter vector (JAX or NumPy) -> the renderer's ``(f0, diffuse, roughness)``."""
-        from ..brdf import f0_from_metallic
+        from ..brdf import diffuse_from_metallic, f0_from_metallic
 
         if self.model == "metallic":
             albedo, metallic = p[:3], p[3]
-            return f0_from_metallic(albedo, metallic), albedo * (1.0 - metallic), p[4]
+            return f0_from_metallic(albedo, metallic), diffuse_from_metallic(albedo, metallic), p[4]
         if self.fresnel in ("conductor", "f82"):
             return p[:3], p[6:9], p[9]
         return p[:3], p[3:6], p[6]

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..brdf import DIELECTRIC_F0
+from ..brdf import DIELECTRIC_F0, diffuse_from_metallic, f0_from_metallic
 from ..geometry import pixel_mean
 from ..shading import specular_bases
 from .options import CAMERA_SCALES, ROUGHNESS_MIN
@@ -126,7 +126,7 @@ def profile_start(target, weight, terms, model, geometry, scale="none"):
 
     def cost_m(m):
         al = albedo(m)
-        return cost(DIELECTRIC_F0 * (1.0 - m) + m * al, al * (1.0 - m), b, c)
+        return cost(f0_from_metallic(al, m), diffuse_from_metallic(al, m), b, c)
 
     m = ms[jnp.argmin(jax.vmap(cost_m)(ms))]
     return jnp.concatenate([albedo(m), m[None], r[None]])
