@@ -2,7 +2,10 @@
 
 Every formula of the PBR lecture (after learnopengl.com's "PBR Theory") lives here and only
 here, written as in the lecture, as pure JAX functions of cosines. They broadcast over any
-leading axes, are differentiable, and are jit- and vmap-able.
+leading axes, are differentiable, and are jit- and vmap-able. The light loop's sum rearranged
+to be linear in F0 and the diffuse colour (what the renderer and the fit evaluate) is
+:mod:`pbrfit.shading`'s: :class:`~pbrfit.shading.ShadingTerms` and its one sum,
+:func:`~pbrfit.shading.schlick_radiance`, built from these terms and tested against the loop.
 
 Conventions
 -----------

@@ -52,8 +52,8 @@ from .normals import NormalMap
 from .scene import Scene
 from .tracing import is_traced
 
-__all__ = ["ShadingTerms", "outgoing_radiance", "radiance_at", "radiance_from_terms", "render", "shade",
-           "shading_terms", "shading_terms_kept", "shading_terms_samples_last", "specular_bases"]
+__all__ = ["ShadingTerms", "outgoing_radiance", "radiance_at", "radiance_from_terms", "render", "schlick_radiance",
+           "shade", "shading_terms", "shading_terms_kept", "shading_terms_samples_last", "specular_bases"]
 
 
 def outgoing_radiance(inc: Incidence, f0, diffuse, roughness, geometry="schlick-ggx", fresnel_kind="schlick",
@@ -156,6 +156,15 @@ def _specular_bases_jvp(geometry, primals, tangents):
     return out, tuple(d * dr for d in d_out)
 
 
+def schlick_radiance(f0, diffuse, a, b, c):
+    """The sum of :class:`ShadingTerms`, ``Lo = diffuse (1 - F0) / pi * A + F0 * B + C`` per
+    channel, of colours ``(3,)`` and bases ``(3, N)``: the one place it is written, for
+    :func:`radiance_from_terms`, the profile start (:func:`pbrfit.fitting.start.profile_start`)
+    and the structured normal equations (:mod:`pbrfit.fitting.objective`), whose bases may be
+    pixel means of the terms' (traced into each program, it compiles as the sum written there)."""
+    return (diffuse * (1.0 - f0) / jnp.pi)[:, None] * a + f0[:, None] * b + c
+
+
 def radiance_from_terms(terms: ShadingTerms, f0, diffuse, roughness, fresnel_params=None, geometry="schlick-ggx",
                         fresnel_kind="schlick"):
     """Outgoing radiance ``(3, N)`` from :class:`ShadingTerms` (linear RGB ``f0``, ``diffuse``
@@ -171,9 +180,9 @@ def radiance_from_terms(terms: ShadingTerms, f0, diffuse, roughness, fresnel_par
     if fresnel_kind == "conductor":
         return _conductor_radiance(terms, diffuse, roughness, geometry, *fresnel_params)
     b, c = specular_bases(roughness, terms, geometry)
-    f0, diffuse = f0[:, None], diffuse[:, None]
-    out = diffuse * (1.0 - f0) / jnp.pi * terms.diffuse_basis + f0 * b + c
+    out = schlick_radiance(f0, diffuse, terms.diffuse_basis, b, c)
     if fresnel_kind == "f82":
+        f0, diffuse = f0[:, None], diffuse[:, None]
         mu = _cos_hv(terms)
         q = mu * (1.0 - mu) ** 6                                            # (L, N)
         p_basis = _sum_lights(terms.irradiance * q)

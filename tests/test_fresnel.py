@@ -16,6 +16,7 @@ import pytest
 from pbrfit import InputError, Material, fit, render, write_image
 from pbrfit.brdf import (
     F82_COS,
+    GEOMETRIES,
     conductor_from_edge_tint,
     edge_tint_from_conductor,
     f0_from_conductor,
@@ -112,28 +113,36 @@ def test_a_conductor_with_a_channel_at_edge_tint_0_keeps_its_standard_errors():
     assert all(e is not None for key in ("f0", "edge_tint", "roughness") for e in np.atleast_1d(r.stderr[key]))
 
 
+@pytest.mark.parametrize("geometry", GEOMETRIES)
 @pytest.mark.parametrize("material", [
     Material.specular_workflow((0.91, 0.92, 0.92), (0.02, 0.02, 0.02), 0.3, f82_tint=(0.75, 0.8, 0.85)),
     Material.conductor(*GOLD, 0.4, diffuse=(0.05, 0.1, 0.2)),
-])
-def test_the_shading_terms_render_the_light_loop(material):
-    """render() goes through the shading terms (the fit's form); the light loop is the lecture's."""
+    Material.metallic_workflow((0.8, 0.35, 0.2), 0.3, 0.27),
+    Material.specular_workflow((0.05, 0.04, 0.03), (0.6, 0.2, 0.1), 0.05),
+], ids=["f82", "conductor", "schlick-metallic", "schlick-specular-sharp"])
+def test_the_shading_terms_render_the_light_loop(material, geometry):
+    """render() goes through the shading terms (the fit's form: Schlick's sum ``diffuse (1 - F0)
+    / pi A + F0 B + C``, F82's two more bases, the conductor's curve per light); the light loop is
+    the lecture's. Both are float32 sums of the same products grouped differently: they differ by
+    up to 2.6e-7 of the image's peak here (about 2 float32 ulp); 2e-6 of the peak leaves 8x for
+    another CPU's rounding, and a term left out or doubled is 1e-3 of it or more."""
     import jax.numpy as jnp
 
     from pbrfit.geometry import incidence, light_arrays, pixel_geometry
     from pbrfit.shading import outgoing_radiance
     scene = grazing_scene(48)
-    image = render(material, scene)
+    image = render(material, scene, geometry=geometry)
     geom = pixel_geometry(scene)
     idx = np.flatnonzero(geom.mask)
     inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], light_arrays(scene))
     loop = np.asarray(outgoing_radiance(inc, jnp.asarray(material.f0, jnp.float32),
                                         jnp.asarray(material.diffuse, jnp.float32), material.roughness,
-                                        "schlick-ggx", material.fresnel, material.fresnel_params()))
-    np.testing.assert_allclose(image.reshape(-1, 3)[idx], loop, rtol=0, atol=2e-5 * loop.max())
-    # and it is not Schlick's image: the grazing lights see the difference
-    schlick = render(Material.specular_workflow(material.f0, material.diffuse, material.roughness), scene)
-    assert np.abs(schlick - image).max() > 0.01 * image.max()
+                                        geometry, material.fresnel, material.fresnel_params()))
+    np.testing.assert_allclose(image.reshape(-1, 3)[idx], loop, rtol=0, atol=2e-6 * loop.max())
+    if material.fresnel != "schlick":     # and it is not Schlick's image: the grazing lights see the difference
+        schlick = render(Material.specular_workflow(material.f0, material.diffuse, material.roughness), scene,
+                         geometry=geometry)
+        assert np.abs(schlick - image).max() > 0.01 * image.max()
 
 
 @pytest.fixture(scope="module")

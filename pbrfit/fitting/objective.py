@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from ..geometry import pixel_mean
-from ..shading import radiance_from_terms, specular_bases
+from ..shading import radiance_from_terms, schlick_radiance, specular_bases
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
 __all__ = ["GRAM_CHUNK", "GRAM_PART", "SUMS_CHUNK", "evaluate", "evaluate_gram", "meat_in_one_pass", "middle_sum",
@@ -165,14 +165,13 @@ def _sums_of_bases(q, args, model, geometry, inverse=None, scale="none"):
     (b, c), (db, dc) = jax.jvp(lambda r: specular_bases(r, terms, geometry), (roughness,),
                                (jnp.ones_like(roughness),))
     a, b, c, db, dc = (pixel_mean(x, n) for x in (terms.diffuse_basis, b, c, db, dc))
-    u = diffuse * (1.0 - f0) / jnp.pi
     rows = (weight * a, weight * b, weight * (f0[:, None] * db + dc))    # each (3, N)
     coef = jnp.stack(((d_diffuse * (1.0 - f0)[:, None] - diffuse[:, None] * d_f0) / jnp.pi, d_f0,
                       jnp.broadcast_to(d_roughness, d_f0.shape)))       # (3 vectors, 3 channels, P)
     if scale == "none":
-        r = weight * (u[:, None] * a + f0[:, None] * b + c - target)
+        r = weight * (schlick_radiance(f0, diffuse, a, b, c) - target)
     else:
-        wp, wt = weight * (u[:, None] * a + f0[:, None] * b + c), weight * target
+        wp, wt = weight * schlick_radiance(f0, diffuse, a, b, c), weight * target
         k, dk = _scale_and_derivative(scale, wp, wt, rows, coef)
         r = k[:, None] * wp - wt
         rows, coef = rows + (wp,), jnp.concatenate([k[None, :, None] * coef, dk[None]])

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..brdf import DIELECTRIC_F0, diffuse_from_metallic, f0_from_metallic
 from ..geometry import pixel_mean
-from ..shading import specular_bases
+from ..shading import schlick_radiance, specular_bases
 from .options import CAMERA_SCALES, ROUGHNESS_MIN
 
 __all__ = ["PROFILE_METALLIC", "PROFILE_ROUGHNESS", "coarse_start", "profile_start"]
@@ -70,7 +70,7 @@ def profile_start(target, weight, terms, model, geometry, scale="none"):
         return f0, diffuse, b, c
 
     def cost(f0, diffuse, b, c):
-        pred = (diffuse * (1.0 - f0) / jnp.pi)[:, None] * a + f0[:, None] * b + c
+        pred = schlick_radiance(f0, diffuse, a, b, c)
         if free:
             pred = CAMERA_SCALES[scale].best(pred, target, weight)[:, None] * pred
         return jnp.sum(w2 * jnp.square(pred - target))
