@@ -14,9 +14,10 @@
   exact F(82 deg) over Schlick's there), ``specular_roughness`` = roughness.
 * **Mitsuba 3** (``.xml`` whose root is one ``<bsdf version="3.0.0">``, and
   :func:`mitsuba_dict`): ``principled`` (``roughness``; Mitsuba's alpha = roughness^2), or
-  ``roughconductor`` / ``roughplastic`` with ``alpha = roughness^2`` written out; a fit with the
-  conductor curve, or the F82 curve (the conductor of the same reflectance head-on and at 82
-  degrees), is a ``roughconductor`` with its ``eta`` and ``k``.
+  ``roughconductor`` / ``roughplastic`` with ``alpha = max(roughness^2, ALPHA_MIN)`` written
+  out (:attr:`~pbrfit.material.Material.alpha`, as pbrfit renders it); a fit with the conductor
+  curve, or the F82 curve (the conductor of the same reflectance head-on and at 82 degrees), is a
+  ``roughconductor`` with its ``eta`` and ``k``.
 * **JSON**: pbrfit's own result (``pbrfit fit --json``).
 
 Nothing is clamped silently: where a format cannot hold a value, the export says what was lost.
@@ -32,7 +33,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from .choices import F82_COS
+from .choices import ALPHA_MIN, F82_COS
 from .conventions import f0_to_ior
 from .errors import InputError
 from .files import missing, write_text
@@ -255,13 +256,14 @@ def mitsuba_dict(material: Material, bsdf: str = "principled", warnings: list[st
 
     ``bsdf="principled"`` (default) keeps the metallic workflow; ``"rough"`` chooses
     ``roughconductor`` for a metal (metallic >= 0.5) and ``roughplastic`` otherwise, with
-    ``alpha = roughness^2``. A material of the exact conductor curve is always a
+    ``alpha`` = :attr:`Material.alpha` (``roughness^2`` floored at ``ALPHA_MIN``, as pbrfit renders
+    it: these two take alpha as given). A material of the exact conductor curve is always a
     ``roughconductor`` with its ``eta`` and ``k``, and one of the F82 curve with those of the
     conductor that reflects as it does head-on and at 82 degrees.
     """
     warnings = [] if warnings is None else warnings
     rgb = lambda v: {"type": "rgb", "value": [float(x) for x in v]}
-    alpha = float(material.roughness) ** 2
+    alpha = float(material.alpha)
     if material.fresnel in ("conductor", "f82"):    # a metal's curve: Mitsuba's exact conductor, whatever bsdf says
         if max(material.albedo) > 0:
             warnings.append(f"roughconductor has no diffuse lobe: the fitted diffuse "
@@ -319,8 +321,8 @@ def mitsuba_xml(material: Material, bsdf: str = "principled", warnings: list[str
     """The Mitsuba dict written as an XML file whose root is one ``<bsdf version="3.0.0">``."""
     d = mitsuba_dict(material, bsdf, warnings)
     lines = [f'<bsdf version="3.0.0" type={quoteattr(d["type"])}>',
-             f"    <!-- pbrfit: roughness {material.roughness:.6g}, alpha = roughness^2 = "
-             f"{material.roughness ** 2:.6g}; colours linear RGB -->"]
+             f"    <!-- pbrfit: roughness {material.roughness:.6g}, alpha = max(roughness^2, {ALPHA_MIN:g}) = "
+             f"{material.alpha:.6g}; colours linear RGB -->"]
     for key, value in d.items():
         if key == "type":
             continue

@@ -193,6 +193,24 @@ def test_an_f82_metal_exports_to_mitsuba_as_the_conductor_of_its_curve(tmp_path)
     assert mi.load_file(str(tmp_path / "m.xml")) is not None
 
 
+def test_exports_write_the_alpha_pbrfit_renders_with(tmp_path, capsys):
+    """Below roughness sqrt(ALPHA_MIN) (0.0316) pbrfit renders at alpha's floor, 1e-3, not at
+    roughness^2 (1e-4 at roughness 0.01): Mitsuba's roughconductor and roughplastic, which take
+    alpha as given, get the floored one (as does the file's comment and the command line's
+    summary); principled, glTF and MaterialX take the roughness itself."""
+    sharp = Material.from_table("gold", 0.01)
+    assert sharp.alpha == pytest.approx(1e-3)
+    assert mitsuba_dict(sharp, "rough")["alpha"] == pytest.approx(1e-3)
+    assert mitsuba_dict(Material.specular_workflow(0.04, 0.5, 0.01), "rough")["alpha"] == pytest.approx(1e-3)
+    assert mitsuba_dict(sharp)["roughness"] == 0.01
+    (tmp_path / "m.json").write_text(json.dumps({"schema": SCHEMA, **sharp.to_dict()}))
+    argv = ["export", str(tmp_path / "m.json"), "-o", str(tmp_path / "m.xml"), "--mitsuba-bsdf", "rough"]
+    assert main(argv) == 0
+    assert "roughness 0.0100, alpha 0.0010" in capsys.readouterr().out
+    text = (tmp_path / "m.xml").read_text()
+    assert '<float name="alpha" value="0.001"/>' in text and "alpha = max(roughness^2, 0.001) = 0.001;" in text
+
+
 def test_a_specular_fit_exports_to_materialx_with_its_f0_exact_and_its_tint_a_colour(tmp_path):
     """standard_surface's specular_color is a tint in [0, 1]: the index of F0's largest
     channel and F0 / that channel give F0 head-on exactly (it was the mean's index with a tint

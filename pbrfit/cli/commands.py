@@ -207,7 +207,7 @@ def cmd_export(args) -> int:
     for w in warnings:
         print(f"pbrfit: warning: {w}", file=sys.stderr)
     print(f"wrote {args.output} ({fmt}, {material.model} workflow, roughness {material.roughness:.4f}, "
-          f"alpha {material.roughness ** 2:.4f})")
+          f"alpha {material.alpha:.4f})")
     return EXIT_OK
 
 
