@@ -206,3 +206,37 @@ def test_a_dense_fits_standard_errors_are_those_of_float64_products(material, sc
     products = errors()
     assert np.all(np.isfinite(parts)) and np.all(parts > 0)
     assert np.allclose(parts, products, rtol=1e-3 if scale == "none" else 1e-9)
+
+
+def _benchmark_module():
+    """experiments/benchmark.py, imported by path (experiments/ is no package)."""
+    import importlib.util
+
+    from conftest import REPO
+    spec = importlib.util.spec_from_file_location("benchmark", REPO / "experiments" / "benchmark.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("p", [[1.0, 0.71, 0.29, 1.0, 0.35], [0.8, 0.35, 0.2, 0.3, 0.27], [0.9, 0.6, 0.4, 0.7, 0.05],
+                               [0.2, 0.3, 0.4, 0.0, 1.0], [0.9, 0.6, 0.4, 1.0, 0.02]])
+def test_the_benchmarks_numpy_model_is_pbrfits(p):
+    """The SciPy baseline of experiments/benchmark.py fits its own NumPy copy of the lecture's
+    model (``numpy_render``): it renders what pbrfit's renderer does at the same samples, within
+    1e-5 of each value. pbrfit renders in float32, the copy in float64: 5e-7 measured (a few
+    float32 roundings of a light sum), so 1e-5 leaves 20x for another CPU's, while a term of the
+    model written otherwise (k_IBL for k_direct, kD without 1 - F, alpha without its floor at
+    roughness 0.02) moves values by 1e-2 or more. The copy's ``n.h`` is taken in float64 from the
+    incidence's ``sin^2`` of the half vector, which is the sample pbrfit renders: its float32 cosine
+    costs the lecture's NDF form 1.5e-3 at roughness 0.05 (the cancellation brdf.ndf_ggx avoids)."""
+    import pbrfit
+    from pbrfit.shading import radiance_at
+
+    bench = _benchmark_module()
+    _, inc = bench.samples(pbrfit.default_scene(64))
+    cos = [np.asarray(x, np.float64) for x in (inc.n_dot_v, inc.n_dot_l, inc.n_dot_h, inc.h_dot_v)]
+    cos[2] = np.sqrt(1.0 - np.asarray(inc.sin2_h, np.float64))
+    want = bench.numpy_render(np.array(p), *cos, np.asarray(inc.radiance, np.float64))
+    got = radiance_at(inc, pbrfit.Material.metallic_workflow(p[:3], p[3], p[4]))
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=0)
