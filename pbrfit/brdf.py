@@ -24,7 +24,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from .choices import ALPHA_MIN, F82_COS, FRESNELS, GEOMETRIES
+from .choices import ALPHA_MIN, F82_COS, FRESNELS, GEOMETRIES, check
 
 __all__ = [
     "ALPHA_MIN",
@@ -217,13 +217,12 @@ def conductor_from_f0_f82(f0, f82, steps: int = 60):
 def fresnel(cos_theta, f0, kind="schlick", params=None):
     """The Fresnel curve ``kind`` of :data:`FRESNELS`: Schlick of ``f0``; F82 of ``f0`` with
     ``params`` the tint (RGB); the conductor of ``params = (eta, k)`` (``f0`` unused)."""
+    check("fresnel", kind)
     if kind == "schlick":
         return fresnel_schlick(cos_theta, f0)
     if kind == "f82":
         return fresnel_f82(cos_theta, f0, params)
-    if kind == "conductor":
-        return fresnel_conductor(cos_theta, *params)
-    raise ValueError(f"unknown fresnel {kind!r}; choose one of {', '.join(FRESNELS)}")
+    return fresnel_conductor(cos_theta, *params)
 
 
 def ndf_ggx(n_dot_h, alpha, sin2_h=None):
@@ -275,13 +274,12 @@ def geometry_smith(n_dot_v, n_dot_l, roughness, geometry="schlick-ggx"):
     ``geometry="schlick-ggx"`` is the lecture's term with ``k = k_direct(roughness)``;
     ``geometry="smith-ggx"`` is the exact GGX G1 with ``alpha = roughness^2``.
     """
+    check("geometry", geometry)
     if geometry == "schlick-ggx":
         k = k_direct(roughness)
         return geometry_schlick_ggx(n_dot_v, k) * geometry_schlick_ggx(n_dot_l, k)
-    if geometry == "smith-ggx":
-        alpha = alpha_from_roughness(roughness)
-        return geometry_smith_ggx_g1(n_dot_v, alpha) * geometry_smith_ggx_g1(n_dot_l, alpha)
-    raise ValueError(f"unknown geometry {geometry!r}; choose one of {', '.join(GEOMETRIES)}")
+    alpha = alpha_from_roughness(roughness)
+    return geometry_smith_ggx_g1(n_dot_v, alpha) * geometry_smith_ggx_g1(n_dot_l, alpha)
 
 
 def cook_torrance_lobe(d, g, n_dot_v, n_dot_l):

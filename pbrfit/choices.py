@@ -1,17 +1,18 @@
 """The names of pbrfit's choices and its limits, and the one check of a chosen name.
 
 NumPy-free and JAX-free: the command line builds its help from these, so that
-``pbrfit --help`` answers at once. Every ``model=``, ``geometry=``, ``scale=``, ``loss=`` and
-``encoding=`` of the API and the CLI goes through :func:`check`, so that the message for an
-unknown name is the same everywhere.
+``pbrfit --help`` answers at once. Every ``model=``, ``geometry=``, ``fresnel=``, ``scale=``,
+``loss=``, ``encoding=`` and ``dtype=`` of the API and the CLI, and every other name chosen from a
+list (an export format, a Mitsuba BSDF, a table's format and colour space, a photograph layout)
+goes through :func:`check`, so that the message for an unknown name is the same everywhere.
 """
 
 from __future__ import annotations
 
 from .errors import InputError
 
-__all__ = ["ALPHA_MIN", "ENCODINGS", "F82_COS", "FRESNELS", "GEOMETRIES", "LOSSES", "MAX_SUPERSAMPLE", "MODELS",
-           "SCALES", "check", "check_supersample"]
+__all__ = ["ALPHA_MIN", "DTYPES", "ENCODINGS", "F82_COS", "FRESNELS", "GEOMETRIES", "LOSSES", "MAX_SUPERSAMPLE",
+           "MITSUBA_BSDFS", "MODELS", "SCALES", "TABLE_FORMATS", "check", "check_supersample"]
 
 #: Parametrisations of a material: albedo/metallic/roughness or F0/diffuse/roughness.
 MODELS = ("metallic", "specular")
@@ -25,6 +26,12 @@ SCALES = ("none", "exposure", "white-balance")
 LOSSES = ("linear", "huber", "cauchy")
 #: How integer image files encode their values.
 ENCODINGS = ("srgb", "linear")
+#: The float widths of a fit.
+DTYPES = ("float32", "float64")
+#: The Mitsuba 3 BSDFs an export chooses between (pbrfit.exports.mitsuba_dict).
+MITSUBA_BSDFS = ("principled", "rough")
+#: The formats of a table of F0 or fits (pbrfit.table.format_rows).
+TABLE_FORMATS = ("md", "csv", "json")
 #: Smallest GGX alpha (as in Mitsuba 3): keeps the NDF finite as roughness -> 0.
 ALPHA_MIN = 1e-3
 
@@ -35,14 +42,16 @@ F82_COS = 1.0 / 7.0
 MAX_SUPERSAMPLE = 16
 
 _CHOICES = {"model": MODELS, "geometry": GEOMETRIES, "scale": SCALES, "loss": LOSSES, "fresnel": FRESNELS,
-            "encoding": ENCODINGS}
+            "encoding": ENCODINGS, "dtype": DTYPES, "Mitsuba BSDF": MITSUBA_BSDFS, "table format": TABLE_FORMATS}
 
 
-def check(kind: str, value):
+def check(kind: str, value, names=None):
     """``value`` if it is one of the choices of ``kind`` (``"model"``, ``"geometry"``,
-    ``"scale"``, ``"loss"``, ``"encoding"``), else an :class:`~pbrfit.errors.InputError`
-    that lists them."""
-    names = _CHOICES[kind]
+    ``"fresnel"``, ``"scale"``, ``"loss"``, ``"encoding"``, ``"dtype"``, ``"Mitsuba BSDF"``,
+    ``"table format"``; or ``names``, for a kind whose names live with their module: an
+    export format, a colour space, a photograph layout), else an
+    :class:`~pbrfit.errors.InputError` that lists them."""
+    names = _CHOICES[kind] if names is None else names
     if value not in names:
         raise InputError(f"unknown {kind} {value!r}; choose one of {', '.join(names)}")
     return value

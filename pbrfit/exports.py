@@ -33,7 +33,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from .choices import ALPHA_MIN, F82_COS
+from .choices import ALPHA_MIN, F82_COS, check
 from .conventions import f0_to_ior
 from .errors import InputError
 from .files import missing, write_text
@@ -284,8 +284,7 @@ def mitsuba_dict(material: Material, bsdf: str = "principled", warnings: list[st
                                 f"{np.round(material.f0, 4).tolist()} is lost (exported as its mean {mean:.4f})")
             d.update(metallic=0.0, eta=ior)
         return d
-    if bsdf != "rough":
-        raise InputError(f"unknown Mitsuba BSDF choice {bsdf!r}; choose principled or rough")
+    check("Mitsuba BSDF", bsdf)
     metallic = 1.0 if material.model == "metallic" and material.metallic >= 0.5 else 0.0
     if material.model == "metallic" and material.metallic not in (0.0, 1.0):
         warnings.append(f"roughconductor/roughplastic cannot mix metal and dielectric: metallic "
@@ -345,8 +344,7 @@ def format_of(path: str, fmt: str | None = None, *, option: str | None = "fmt=")
     ext = os.path.splitext(path)[1].lower()
     by_ext = {e: name for name, e in FORMATS.items()}
     if fmt:
-        if fmt not in FORMATS:
-            raise InputError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
+        check("export format", fmt, FORMATS)
         if ext in by_ext and by_ext[ext] != fmt:
             raise InputError(f"{path} is named as a {by_ext[ext]} file ({ext}) but the format asked for is {fmt}; "
                              f"name it {FORMATS[fmt]} or ask for {by_ext[ext]}")

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .choices import ALPHA_MIN, MODELS
+from .choices import ALPHA_MIN, FRESNELS, MODELS, check
 from .errors import InputError
 from .tracing import is_traced, register_when_jax
 
@@ -71,7 +71,7 @@ def lookup_material(name: str) -> TableEntry:
     key = name.strip().lower().replace(" ", "_").replace("-", "_")
     key = _ALIASES.get(key, key)
     if key not in F0_TABLE:
-        raise InputError(f"unknown material {name!r}; choose one of {', '.join(F0_TABLE)}")
+        check("material", name, F0_TABLE)       # raises, naming the name as given
     return F0_TABLE[key]
 
 
@@ -240,7 +240,7 @@ def check_material_dict(data: dict[str, Any]) -> None:
         raise InputError(f"\"model\" must be one of {', '.join(MODELS)}, got {_show(model)}")
     keys = ("f0", "diffuse", "roughness") if model == "specular" else ("albedo", "metallic", "roughness")
     fresnel = data.get("fresnel", "schlick")
-    if fresnel not in ("schlick", "f82", "conductor") or (fresnel != "schlick" and model != "specular"):
+    if fresnel not in FRESNELS or (fresnel != "schlick" and model != "specular"):
         raise InputError(f"\"fresnel\" must be schlick, or f82 or conductor with model specular, got {_show(fresnel)}")
     keys += {"schlick": (), "f82": ("f82_tint",), "conductor": ("eta", "k")}[fresnel]
     for key in keys:

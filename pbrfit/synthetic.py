@@ -26,6 +26,7 @@ import sys
 
 import numpy as np
 
+from .choices import check
 from .errors import InputError
 from .files import write_text
 from .imageio import write_image
@@ -142,8 +143,7 @@ def simulate_photos(folder: str | os.PathLike, material: Material = SHINY_PLASTI
     """
     from .photos.sphere import sphere_scene
 
-    if layout not in PHOTO_LAYOUTS:
-        raise InputError(f"unknown layout {layout!r}; choose one of {', '.join(PHOTO_LAYOUTS)}")
+    check("layout", layout, PHOTO_LAYOUTS)
     folder = os.fspath(folder)
     os.makedirs(folder, exist_ok=True)
     rng = np.random.default_rng(seed)

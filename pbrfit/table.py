@@ -23,7 +23,7 @@ from typing import Any
 import colour
 import numpy as np
 
-from .choices import F82_COS
+from .choices import F82_COS, check
 from .errors import InputError
 from .files import missing
 from .ior import DEFAULT_SOURCES, f0_from_ior, fresnel_reflectance, refractive_index, resolve_source
@@ -76,8 +76,7 @@ def _sd(values) -> colour.SpectralDistribution:
 def reflectance_to_rgb(reflectance, colourspace: str = "sRGB") -> np.ndarray:
     """Linear RGB of a spectral reflectance sampled at 380, 385, ..., 780 nm (81 values),
     normalised so that a perfect reflector (R = 1 everywhere) gives exactly (1, 1, 1)."""
-    if colourspace not in COLOURSPACES:
-        raise InputError(f"unknown colour space {colourspace!r}; choose one of {', '.join(COLOURSPACES)}")
+    check("colour space", colourspace, COLOURSPACES)
     cmfs, illuminant, white_xy, white_rgb = _observer(colourspace)
     xyz = colour.sd_to_XYZ(_sd(reflectance), cmfs, illuminant, method="Integration") / 100.0
     rgb = colour.XYZ_to_RGB(xyz, COLOURSPACES[colourspace], illuminant=white_xy,
@@ -181,8 +180,7 @@ def f0_table(materials: Iterable[str] | None = None, *, colourspace: str = "sRGB
     ``colourspace``: one of :data:`COLOURSPACES`. ``clip``: clip out-of-gamut values to [0, 1]
     (they are flagged either way).
     """
-    if colourspace not in COLOURSPACES:
-        raise InputError(f"unknown colour space {colourspace!r}; choose one of {', '.join(COLOURSPACES)}")
+    check("colour space", colourspace, COLOURSPACES)
     if isinstance(materials, str):      # one name, not its letters
         materials = [materials]
     return [_material_row(m, colourspace, clip) for m in (default_materials() if materials is None else materials)]
@@ -331,8 +329,7 @@ def _hex(srgb) -> str:
 
 def format_rows(rows: list, fmt: str = "md", *, compare: bool = False) -> str:
     """Render F0 or fit rows as a Markdown table (``md``), ``csv`` or ``json``."""
-    if fmt not in ("md", "csv", "json"):
-        raise InputError(f"unknown format {fmt!r}; choose md, csv or json")
+    check("table format", fmt)
     if fmt == "json":
         return json.dumps([r.to_dict() for r in rows], indent=2) + "\n"
     fits = bool(rows) and isinstance(rows[0], FitRow)

@@ -350,6 +350,34 @@ def test_sphere_outside_the_image_and_unknown_options(small_scene):
         fit(image, small_scene, geometry="beckmann")
 
 
+def test_every_unknown_name_gets_the_one_message(tmp_path):
+    """A name chosen from a list, wherever it is passed, is refused by the one check
+    (pbrfit.choices.check): ``unknown KIND 'NAME'; choose one of A, B, ...``."""
+    import jax.numpy as jnp
+
+    from pbrfit.brdf import fresnel
+    from pbrfit.exports import format_of, mitsuba_dict
+    from pbrfit.fitting.options import Options
+    from pbrfit.synthetic import simulate_photos
+    from pbrfit.table import format_rows, reflectance_to_rgb
+    cases = [
+        (lambda: Options(dtype="int32"), "dtype 'int32'; choose one of float32, float64"),
+        (lambda: fresnel(0.5, jnp.ones(3), "fresnell"), "fresnel 'fresnell'; choose one of schlick, f82, conductor"),
+        (lambda: Material.from_table("unobtainium", 0.3), "material 'unobtainium'; choose one of water, plastic_low,"),
+        (lambda: mitsuba_dict(Material.from_table("gold", 0.3), "smooth"),
+         "Mitsuba BSDF 'smooth'; choose one of principled, rough"),
+        (lambda: format_of("m.out", "obj"), "export format 'obj'; choose one of gltf, materialx, mitsuba, json"),
+        (lambda: format_rows([], "html"), "table format 'html'; choose one of md, csv, json"),
+        (lambda: reflectance_to_rgb(np.ones(81), "XYZ"),
+         "colour space 'XYZ'; choose one of sRGB, ACEScg, Display P3, Rec.2020"),
+        (lambda: simulate_photos(tmp_path, layout="mat"), "layout 'mat'; choose one of diligent, cse455, json"),
+    ]
+    for call, message in cases:
+        with pytest.raises(InputError) as e:
+            call()
+        assert str(e.value).startswith("unknown " + message), str(e.value)
+
+
 def test_unconstrained_parameter_has_no_standard_error(small_scene):
     # Lights without blue: nothing in the image says what the blue albedo is.
     data = small_scene.to_dict()

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..choices import ALPHA_MIN, check, check_supersample
+from ..choices import ALPHA_MIN, DTYPES, check, check_supersample
 from ..errors import InputError
 from ..material import ETA_MAX, F82_TINT_MAX, K_MAX, Material
 
@@ -168,8 +168,8 @@ CAMERA_SCALES = {
 def check_dtype(dtype) -> str:
     """``"float32"`` or ``"float64"`` (the latter only in JAX's 64-bit mode)."""
     name = np.dtype(dtype).name if dtype in ("float32", "float64", np.float32, np.float64) else str(dtype)
-    if name not in ("float32", "float64"):
-        raise InputError(f"unknown dtype {dtype!r}; choose float32 or float64")
+    if name not in DTYPES:
+        check("dtype", dtype)       # not one of them: the message names what was passed
     import jax
     if name == "float64" and not jax.config.jax_enable_x64:
         raise InputError("float64 needs JAX's 64-bit mode: set JAX_ENABLE_X64=1 in the environment "
