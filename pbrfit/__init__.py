@@ -20,7 +20,8 @@ from .lazy import lazy_exports
 
 #: public name -> the module that defines it
 _EXPORTS = {
-    "GEOMETRIES": "choices", "LOSSES": "choices", "MODELS": "choices", "SCALES": "choices",
+    "ENCODINGS": "choices", "FRESNELS": "choices", "GEOMETRIES": "choices", "LOSSES": "choices", "MODELS": "choices",
+    "SCALES": "choices",
     "InputError": "errors", "InputWarning": "errors", "FitFailure": "result", "FitResult": "result", "Status": "result",
     "fit": "fitting", "fit_batch": "fitting", "Options": "fitting",
     "Dataset": "photos", "fit_dataset": "photos", "load_dataset": "photos",

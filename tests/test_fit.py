@@ -350,6 +350,15 @@ def test_sphere_outside_the_image_and_unknown_options(small_scene):
         fit(image, small_scene, geometry="beckmann")
 
 
+def test_the_choices_fit_and_read_image_take_are_public():
+    """Every list of names that fit(), render() and read_image() choose from is a top-level name
+    (loaded on first use, as the rest: ``import pbrfit`` stays free of JAX, tests/test_layout.py)."""
+    import pbrfit
+    from pbrfit import choices
+    for name in ("MODELS", "GEOMETRIES", "FRESNELS", "SCALES", "LOSSES", "ENCODINGS"):
+        assert name in pbrfit.__all__ and name in dir(pbrfit) and getattr(pbrfit, name) is getattr(choices, name)
+
+
 def test_every_unknown_name_gets_the_one_message(tmp_path):
     """A name chosen from a list, wherever it is passed, is refused by the one check
     (pbrfit.choices.check): ``unknown KIND 'NAME'; choose one of A, B, ...``."""
