@@ -16,19 +16,8 @@ import numpy as np
 from .errors import InputError
 from .ior import f0_from_ior
 
-__all__ = ["CONVENTIONS", "alpha_to_roughness", "f0_to_ior", "ior_to_f0", "k_direct", "k_ibl",
+__all__ = ["alpha_to_roughness", "f0_to_ior", "ior_to_f0", "k_direct", "k_ibl",
            "linear_to_srgb", "roughness_to_alpha", "srgb_to_linear"]
-
-#: What each target takes: its roughness parameter and its colour encoding.
-CONVENTIONS = {
-    "the lecture (learnopengl)": ("roughness; alpha = roughness^2 in the NDF, k_direct in G", "linear"),
-    "glTF 2.0": ("roughnessFactor = roughness (alpha = roughness^2)", "baseColorFactor linear"),
-    "MaterialX standard_surface": ("specular_roughness = roughness (alpha = roughness^2)", "linear"),
-    "Mitsuba 3 principled": ("roughness (alpha = roughness^2)", "linear"),
-    "Mitsuba 3 roughconductor/roughplastic": ("alpha = roughness^2", "linear"),
-    "Blender Principled BSDF": ("Roughness = roughness (alpha = roughness^2)", "linear in nodes, colour pickers sRGB"),
-    "Unreal Engine": ("Roughness = roughness (alpha = roughness^2)", "BaseColor linear, textures sRGB"),
-}
 
 
 def roughness_to_alpha(roughness):

@@ -38,7 +38,6 @@ from .files import atomic_output, missing
 __all__ = ["ENCODINGS", "Image", "read_image", "read_mask", "write_image"]
 
 _FLOAT_EXTS = {".exr", ".hdr"}
-_INT_EXTS = {".png", ".tif", ".tiff", ".tga", ".jpg", ".jpeg", ".bmp", ".ppm", ".pnm"}
 _WRITE_EXTS = {".exr", ".hdr", ".png", ".tif", ".tiff"}
 
 #: File signatures of the formats pbrfit reads, and the extensions each goes by. TGA has no

@@ -22,7 +22,7 @@ from .choices import ALPHA_MIN, FRESNELS, MODELS, check
 from .errors import InputError
 from .tracing import is_traced, register_when_jax
 
-__all__ = ["F0_TABLE", "MATERIAL_NAMES", "MODELS", "Material", "check_material_dict", "lookup_material"]
+__all__ = ["F0_TABLE", "MODELS", "Material", "check_material_dict", "lookup_material"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,9 +58,6 @@ F0_TABLE: dict[str, TableEntry] = {
 }
 _ALIASES = {"plastic": "plastic_low", "glass_low": "plastic_low", "glass": "plastic_low",
             "ruby": "glass_high", "aluminum": "aluminium"}
-
-#: Names accepted by :meth:`Material.from_table` (aliases included).
-MATERIAL_NAMES = tuple(F0_TABLE) + tuple(_ALIASES)
 
 
 def lookup_material(name: str) -> TableEntry:

@@ -268,20 +268,17 @@ class NormalLevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         return y, aux, {}
 
 
-#: The damped steps :func:`least_squares` can take: the normal equations' (the default), the
-#: Householder QR of the whole Jacobian once per accepted point (for problems whose tolerances
-#: float32 normal equations cannot meet: the lights' refinement), and optimistix's own, which
-#: factorises ``[J; sqrt(lambda) I]`` with lineax's (LAPACK) QR for every trial step (kept for
-#: ``experiments/solver_choices.py``, which measures them all).
-DESCENTS = ("normal", "qr-once", "lineax-qr")
-
-
 def least_squares(fn, y0, args, *, rtol, atol, floor, step_size, max_steps, jac="fwd", descent="normal",
                   normal=None, full_hessians=1, rounding=0.0):
     """Minimise ``0.5 * sum(fn(y, args)**2)`` from ``y0`` with a trust region of ``step_size``
-    and one of :data:`DESCENTS`: ``"normal"`` (:class:`NormalLevenbergMarquardt`, given its
-    ``normal`` equations), else optimistix's Gauss-Newton steps with the Jacobian by forward
-    (``jac="fwd"``) or reverse (``"bwd"``) differentiation. Returns the solution, optimistix's
+    and one of three damped steps (``descent``): ``"normal"``, the normal equations' (the
+    default: :class:`NormalLevenbergMarquardt`, given its ``normal`` equations); ``"qr-once"``,
+    the Householder QR of the whole Jacobian once per accepted point (for problems whose
+    tolerances float32 normal equations cannot meet: the lights' refinement); ``"lineax-qr"``,
+    optimistix's own, which factorises ``[J; sqrt(lambda) I]`` with lineax's (LAPACK) QR for
+    every trial step (kept for ``experiments/solver_choices.py``, which measures them all). The
+    last two take the Jacobian by forward (``jac="fwd"``) or reverse (``"bwd"``)
+    differentiation. Returns the solution, optimistix's
     result code, whether the step limit stopped it, the number of steps, the trust region's
     last size (to continue from) and, for ``"normal"``, the cost, the full gradient, the full
     ``J^T J`` (as ``normal`` gives it: ``full_hessians`` of them) and the residuals at the solution
