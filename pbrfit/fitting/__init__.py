@@ -9,7 +9,8 @@ Modules, in the order a fit runs through them: ``options`` (what to fit, and the
 its unknowns), ``samples`` (images -> samples, with every input check), ``objective`` (the residuals),
 ``start`` (the roughness profile), ``lm`` and ``solver`` (Levenberg-Marquardt),
 ``active_set`` (bounds), ``schedule`` (lanes, devices, chunks, threads), ``robust`` (IRLS),
-``uncertainty`` (standard errors), ``pipeline`` (the stages together), ``api``; and
+``uncertainty`` (standard errors), ``diagnosis`` (does the fit explain its images: the noise,
+a poor fit and its likely cause), ``pipeline`` (the stages together), ``api``; and
 ``inverse``: the residual of a problem of the user's own (other unknowns, other solvers).
 """
 

@@ -3,7 +3,9 @@
 * :mod:`~pbrfit.maps.solve`: every pixel's small least-squares problem, thousands in one program;
 * :mod:`~pbrfit.maps.fit`: :func:`fit_maps` (the uniform fit, the pixels, the fill of what a
   pixel's images cannot tell) and :class:`Maps`;
-* :mod:`~pbrfit.maps.files`: the maps as EXR/PNG textures, ``maps.json``, a glTF material.
+* :mod:`~pbrfit.maps.files`: the maps as EXR/PNG textures, ``maps.json``, a glTF material;
+* :mod:`~pbrfit.maps.objects`: synthetic objects that are not spheres (bumps, a cylinder),
+  painted with varying materials: the maps' test objects.
 """
 
 from ..lazy import lazy_exports

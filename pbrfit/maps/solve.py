@@ -6,8 +6,8 @@ profile start of :mod:`pbrfit.fitting.start` and the uniform fit's values (the b
 kept; two ends the noise cannot tell apart widen the standard errors), each a fixed number of projected
 Levenberg-Marquardt steps (normal equations of a ``P x P`` system; parameters pushed against
 their bounds by the gradient held there), then the Jacobian at the solution for the standard
-errors. Parameters not ``free`` stay at their starting values (the maps' fill of
-:mod:`pbrfit.maps.fill` fixes them). No host round trip between steps: a chunk of pixels is
+errors. Parameters not ``free`` stay at their starting values (the maps' fill,
+:func:`pbrfit.maps.fit.fill`, fixes them). No host round trip between steps: a chunk of pixels is
 one call. Units as in :mod:`pbrfit.fitting.pipeline`: each pixel's targets and shading terms
 divided by its mean target.
 """

@@ -1,9 +1,11 @@
 """Photographs: datasets of one sphere under many lights, where its sphere is, and joint fits.
 
-* :mod:`~pbrfit.photos.layouts`: the DiLiGenT folder and pbrfit's dataset JSON, read into a
-  :class:`Dataset`;
+* :mod:`~pbrfit.photos.layouts`: the DiLiGenT and CSE 455 folders and pbrfit's dataset JSON,
+  read into a :class:`Dataset`;
 * :mod:`~pbrfit.photos.sphere`: the sphere from a mask (a robust circle fit) and the scene it
   implies (NumPy only);
+* :mod:`~pbrfit.photos.refine`: the sphere's centre and radius refined by the images;
+* :mod:`~pbrfit.photos.limit`: the best any isotropic BRDF could do (a non-parametric fit);
 * :mod:`~pbrfit.photos.joint`: one material fitted to all images, and its held-out error;
 * :mod:`~pbrfit.photos.lights`: the images' lights refined with the material.
 

@@ -1,6 +1,6 @@
 """Photograph datasets: one sphere under many lights, read from their layouts on disk.
 
-Two layouts are read by :func:`load_dataset` (and ``pbrfit fit DIR``):
+Three layouts are read by :func:`load_dataset` (and ``pbrfit fit DIR``):
 
 * **DiLiGenT** (the photometric-stereo standard), a folder with ``filenames.txt`` (one image
   name per line), ``light_directions.txt`` (one unit vector per line, camera coordinates: x
