@@ -4,7 +4,9 @@ A material model is a :class:`Parametrisation` (the names of its scalar paramete
 order, their box, and the map to the renderer's ``(f0, diffuse, roughness)``); a camera scale
 is a :class:`CameraScale` (what the image records relative to the render, solved in closed
 form inside the residuals). Everything else in :mod:`pbrfit.fitting` reads these two tables
-rather than testing ``model == "metallic"``.
+rather than testing ``model == "metallic"``, but the profile start
+(:func:`pbrfit.fitting.start.profile_start`), which maps the F0 and diffuse colour it solves
+for onto each model's vector (the metallic workflow's by a search of its own over metallic).
 """
 
 from __future__ import annotations
@@ -72,9 +74,12 @@ class Parametrisation:
         return {"schlick": lambda: None, "f82": lambda: p[3:6],
                 "conductor": lambda: conductor_from_edge_tint(p[:3], p[3:6])}[self.fresnel]()
 
-    def groups(self) -> dict[str, tuple[int, int, int]]:
-        """The RGB parameters of the Fresnel curve beyond F0 and where they are in the vector."""
-        return {"schlick": {}, "f82": {"f82_tint": (3, 4, 5)}, "conductor": {"edge_tint": (3, 4, 5)}}[self.fresnel]
+    def groups(self) -> dict[str, tuple[int, int, int] | int]:
+        """The parameters a result reports by name beyond F0, the diffuse colour and roughness,
+        and where they are in the vector (an RGB triple, or one index): the metallic workflow's
+        albedo and metallic, the Fresnel curve's tint."""
+        return {"metallic": {"albedo": (0, 1, 2), "metallic": 3}, "specular": {},
+                "specular-f82": {"f82_tint": (3, 4, 5)}, "specular-conductor": {"edge_tint": (3, 4, 5)}}[self.key]
 
     def material(self, p) -> Material:
         """The :class:`~pbrfit.material.Material` of a parameter vector."""

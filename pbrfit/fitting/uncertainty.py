@@ -189,14 +189,9 @@ def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, 
            "diffuse": se_of(d_diffuse),
            "roughness": rough_se,
            "alpha": None if rough_se is None else 2.0 * float(p[-1]) * rough_se}
-    par = PARAMETRISATIONS[model]
-    if par.model == "metallic":
-        out["albedo"] = [se(i) for i in range(3)]
-        out["metallic"] = se(3)
-    else:
-        out["albedo"] = out["diffuse"]
-    for name, idx in par.groups().items():
-        out[name] = [se(i) for i in idx]
+    out["albedo"] = out["diffuse"]      # the specular workflow's albedo is its diffuse colour
+    for name, idx in PARAMETRISATIONS[model].groups().items():
+        out[name] = se(idx) if isinstance(idx, int) else [se(i) for i in idx]
     out.update(_camera_errors(scale, k, cov, n_p, se))
     correlations = {}
     if corr is not None:
