@@ -2,7 +2,10 @@
 
 Every formula of the PBR lecture (after learnopengl.com's "PBR Theory") lives here and only
 here, written as in the lecture, as pure JAX functions of cosines. They broadcast over any
-leading axes, are differentiable, and are jit- and vmap-able.
+leading axes, are differentiable, and are jit- and vmap-able. The light loop's sum rearranged
+to be linear in F0 and the diffuse colour (what the renderer and the fit evaluate) is
+:mod:`pbrfit.shading`'s: :class:`~pbrfit.shading.ShadingTerms` and its one sum,
+:func:`~pbrfit.shading.schlick_radiance`, built from these terms and tested against the loop.
 
 Conventions
 -----------
@@ -21,7 +24,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from .choices import ALPHA_MIN, F82_COS, FRESNELS, GEOMETRIES
+from .choices import ALPHA_MIN, F82_COS, FRESNELS, GEOMETRIES, check
 
 __all__ = [
     "ALPHA_MIN",
@@ -37,8 +40,10 @@ __all__ = [
     "K2_FLOOR",
     "conductor_from_edge_tint",
     "conductor_from_f0_f82",
+    "diffuse_from_metallic",
     "edge_tint_from_conductor",
     "f0_from_conductor",
+    "f82_coefficient",
     "fresnel",
     "fresnel_conductor",
     "fresnel_f82",
@@ -50,6 +55,7 @@ __all__ = [
     "k_ibl",
     "lambert",
     "ndf_ggx",
+    "schlick_82",
     "schlick_weight",
 ]
 
@@ -81,6 +87,14 @@ def f0_from_metallic(albedo, metallic):
     return DIELECTRIC_F0 * (1.0 - metallic) + xp.asarray(albedo) * metallic
 
 
+def diffuse_from_metallic(albedo, metallic):
+    """Metallic workflow effective diffuse colour ``albedo (1 - metallic)`` (linear RGB): with
+    ``kD = 1 - F`` in :func:`f_r`, the lecture's ``kD = (1 - kS)(1 - metallic)``. Plain
+    arithmetic on an RGB array ``albedo`` and a scalar ``metallic``: NumPy in, NumPy out (no JAX
+    program on the host), JAX in, JAX out (a Python number's ``1 - metallic`` in float64)."""
+    return albedo * (1.0 - metallic)
+
+
 def schlick_weight(cos_theta):
     """Schlick's interpolation weight ``(1 - cos_theta)^5`` (0 head-on, 1 at grazing)."""
     return (1.0 - jnp.clip(jnp.asarray(cos_theta), 0.0, 1.0)) ** 5
@@ -105,9 +119,22 @@ def fresnel_f82(cos_theta, f0, f82_tint):
     so that ``F(1/7) = f82_tint * Schlick(F0, 1/7)``: ``f82_tint`` is the reflectance at about
     82 degrees relative to Schlick's; 1 gives Schlick back. RGB ``f0`` and ``f82_tint``."""
     mu = jnp.clip(jnp.asarray(cos_theta), 0.0, 1.0)[..., None]
-    schlick_82 = f0 + (1.0 - f0) * (1.0 - F82_COS) ** 5
-    a = schlick_82 * (1.0 - f82_tint) / (F82_COS * (1.0 - F82_COS) ** 6)
-    return f0 + (1.0 - f0) * (1.0 - mu) ** 5 - a * mu * (1.0 - mu) ** 6
+    return f0 + (1.0 - f0) * (1.0 - mu) ** 5 - f82_coefficient(f0, f82_tint) * mu * (1.0 - mu) ** 6
+
+
+def schlick_82(f0):
+    """Schlick's reflectance at ``cos = 1/7`` (:data:`F82_COS`, 82 degrees), ``F0 + (1 - F0)
+    (1 - 1/7)^5``. Plain arithmetic, its constant in Python's float64: NumPy in, NumPy out (no
+    JAX program on the host), JAX in, JAX out; the same value as :func:`fresnel_schlick` there to
+    float rounding (whose weight is rounded in the input's precision)."""
+    return f0 + (1.0 - f0) * (1.0 - F82_COS) ** 5
+
+
+def f82_coefficient(f0, f82_tint):
+    """The ``a`` of :func:`fresnel_f82`, ``Schlick(F0, 1/7) (1 - f82_tint) / ((1/7) (1 - 1/7)^6)``
+    (RGB; plain arithmetic as :func:`schlick_82`): the curve and the renderer's F82 bases
+    (:func:`pbrfit.shading.radiance_from_terms`) both take it from here."""
+    return schlick_82(f0) * (1.0 - f82_tint) / (F82_COS * (1.0 - F82_COS) ** 6)
 
 
 def fresnel_conductor(cos_theta, eta, k):
@@ -190,13 +217,12 @@ def conductor_from_f0_f82(f0, f82, steps: int = 60):
 def fresnel(cos_theta, f0, kind="schlick", params=None):
     """The Fresnel curve ``kind`` of :data:`FRESNELS`: Schlick of ``f0``; F82 of ``f0`` with
     ``params`` the tint (RGB); the conductor of ``params = (eta, k)`` (``f0`` unused)."""
+    check("fresnel", kind)
     if kind == "schlick":
         return fresnel_schlick(cos_theta, f0)
     if kind == "f82":
         return fresnel_f82(cos_theta, f0, params)
-    if kind == "conductor":
-        return fresnel_conductor(cos_theta, *params)
-    raise ValueError(f"unknown fresnel {kind!r}; choose one of {', '.join(FRESNELS)}")
+    return fresnel_conductor(cos_theta, *params)
 
 
 def ndf_ggx(n_dot_h, alpha, sin2_h=None):
@@ -248,13 +274,12 @@ def geometry_smith(n_dot_v, n_dot_l, roughness, geometry="schlick-ggx"):
     ``geometry="schlick-ggx"`` is the lecture's term with ``k = k_direct(roughness)``;
     ``geometry="smith-ggx"`` is the exact GGX G1 with ``alpha = roughness^2``.
     """
+    check("geometry", geometry)
     if geometry == "schlick-ggx":
         k = k_direct(roughness)
         return geometry_schlick_ggx(n_dot_v, k) * geometry_schlick_ggx(n_dot_l, k)
-    if geometry == "smith-ggx":
-        alpha = alpha_from_roughness(roughness)
-        return geometry_smith_ggx_g1(n_dot_v, alpha) * geometry_smith_ggx_g1(n_dot_l, alpha)
-    raise ValueError(f"unknown geometry {geometry!r}; choose one of {', '.join(GEOMETRIES)}")
+    alpha = alpha_from_roughness(roughness)
+    return geometry_smith_ggx_g1(n_dot_v, alpha) * geometry_smith_ggx_g1(n_dot_l, alpha)
 
 
 def cook_torrance_lobe(d, g, n_dot_v, n_dot_l):

@@ -16,19 +16,8 @@ import numpy as np
 from .errors import InputError
 from .ior import f0_from_ior
 
-__all__ = ["CONVENTIONS", "alpha_to_roughness", "f0_to_ior", "ior_to_f0", "k_direct", "k_ibl",
+__all__ = ["alpha_to_roughness", "f0_to_ior", "ior_to_f0", "k_direct", "k_ibl",
            "linear_to_srgb", "roughness_to_alpha", "srgb_to_linear"]
-
-#: What each target takes: its roughness parameter and its colour encoding.
-CONVENTIONS = {
-    "the lecture (learnopengl)": ("roughness; alpha = roughness^2 in the NDF, k_direct in G", "linear"),
-    "glTF 2.0": ("roughnessFactor = roughness (alpha = roughness^2)", "baseColorFactor linear"),
-    "MaterialX standard_surface": ("specular_roughness = roughness (alpha = roughness^2)", "linear"),
-    "Mitsuba 3 principled": ("roughness (alpha = roughness^2)", "linear"),
-    "Mitsuba 3 roughconductor/roughplastic": ("alpha = roughness^2", "linear"),
-    "Blender Principled BSDF": ("Roughness = roughness (alpha = roughness^2)", "linear in nodes, colour pickers sRGB"),
-    "Unreal Engine": ("Roughness = roughness (alpha = roughness^2)", "BaseColor linear, textures sRGB"),
-}
 
 
 def roughness_to_alpha(roughness):
@@ -46,12 +35,14 @@ def alpha_to_roughness(alpha):
 
 def k_direct(roughness):
     """The lecture's Schlick-GGX ``k`` for point lights: ``(roughness + 1)^2 / 8`` (in float64;
-    :func:`pbrfit.brdf.k_direct` is the renderer's, in JAX)."""
+    :func:`pbrfit.brdf.k_direct` is the renderer's, in JAX: this module is NumPy-only, for the
+    command line's start-up; tests/test_brdf.py holds the two together)."""
     return np.square(np.asarray(roughness, float) + 1.0) / 8.0
 
 
 def k_ibl(roughness):
-    """Schlick-GGX ``k`` for image-based lighting: ``roughness^2 / 2`` (in float64)."""
+    """Schlick-GGX ``k`` for image-based lighting: ``roughness^2 / 2`` (in float64;
+    :func:`pbrfit.brdf.k_ibl` is the renderer's, in JAX)."""
     return np.square(np.asarray(roughness, float)) / 2.0
 
 

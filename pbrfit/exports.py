@@ -14,9 +14,10 @@
   exact F(82 deg) over Schlick's there), ``specular_roughness`` = roughness.
 * **Mitsuba 3** (``.xml`` whose root is one ``<bsdf version="3.0.0">``, and
   :func:`mitsuba_dict`): ``principled`` (``roughness``; Mitsuba's alpha = roughness^2), or
-  ``roughconductor`` / ``roughplastic`` with ``alpha = roughness^2`` written out; a fit with the
-  conductor curve, or the F82 curve (the conductor of the same reflectance head-on and at 82
-  degrees), is a ``roughconductor`` with its ``eta`` and ``k``.
+  ``roughconductor`` / ``roughplastic`` with ``alpha = max(roughness^2, ALPHA_MIN)`` written
+  out (:attr:`~pbrfit.material.Material.alpha`, as pbrfit renders it); a fit with the conductor
+  curve, or the F82 curve (the conductor of the same reflectance head-on and at 82 degrees), is a
+  ``roughconductor`` with its ``eta`` and ``k``.
 * **JSON**: pbrfit's own result (``pbrfit fit --json``).
 
 Nothing is clamped silently: where a format cannot hold a value, the export says what was lost.
@@ -32,7 +33,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from .choices import F82_COS
+from .choices import ALPHA_MIN, F82_COS, check
 from .conventions import f0_to_ior
 from .errors import InputError
 from .files import missing, write_text
@@ -161,9 +162,10 @@ def f82_tint_of(material: Material) -> np.ndarray:
         return np.asarray(material.f82_tint, np.float64)
     if material.fresnel != "conductor":
         return np.ones(3)
+    from .brdf import schlick_82  # plain arithmetic: on these float64 arrays, NumPy's
+
     n = np.asarray(material.eta, np.float64) + 1j * np.asarray(material.k, np.float64)
-    f0 = f0_from_ior(n)
-    return fresnel_reflectance(n, F82_COS) / (f0 + (1.0 - f0) * (1.0 - F82_COS) ** 5)
+    return fresnel_reflectance(n, F82_COS) / schlick_82(f0_from_ior(n))
 
 
 def _open_pbr(doc, material: Material, name: str, warnings: list[str]):
@@ -254,13 +256,14 @@ def mitsuba_dict(material: Material, bsdf: str = "principled", warnings: list[st
 
     ``bsdf="principled"`` (default) keeps the metallic workflow; ``"rough"`` chooses
     ``roughconductor`` for a metal (metallic >= 0.5) and ``roughplastic`` otherwise, with
-    ``alpha = roughness^2``. A material of the exact conductor curve is always a
+    ``alpha`` = :attr:`Material.alpha` (``roughness^2`` floored at ``ALPHA_MIN``, as pbrfit renders
+    it: these two take alpha as given). A material of the exact conductor curve is always a
     ``roughconductor`` with its ``eta`` and ``k``, and one of the F82 curve with those of the
     conductor that reflects as it does head-on and at 82 degrees.
     """
     warnings = [] if warnings is None else warnings
     rgb = lambda v: {"type": "rgb", "value": [float(x) for x in v]}
-    alpha = float(material.roughness) ** 2
+    alpha = float(material.alpha)
     if material.fresnel in ("conductor", "f82"):    # a metal's curve: Mitsuba's exact conductor, whatever bsdf says
         if max(material.albedo) > 0:
             warnings.append(f"roughconductor has no diffuse lobe: the fitted diffuse "
@@ -281,8 +284,7 @@ def mitsuba_dict(material: Material, bsdf: str = "principled", warnings: list[st
                                 f"{np.round(material.f0, 4).tolist()} is lost (exported as its mean {mean:.4f})")
             d.update(metallic=0.0, eta=ior)
         return d
-    if bsdf != "rough":
-        raise InputError(f"unknown Mitsuba BSDF choice {bsdf!r}; choose principled or rough")
+    check("Mitsuba BSDF", bsdf)
     metallic = 1.0 if material.model == "metallic" and material.metallic >= 0.5 else 0.0
     if material.model == "metallic" and material.metallic not in (0.0, 1.0):
         warnings.append(f"roughconductor/roughplastic cannot mix metal and dielectric: metallic "
@@ -318,8 +320,8 @@ def mitsuba_xml(material: Material, bsdf: str = "principled", warnings: list[str
     """The Mitsuba dict written as an XML file whose root is one ``<bsdf version="3.0.0">``."""
     d = mitsuba_dict(material, bsdf, warnings)
     lines = [f'<bsdf version="3.0.0" type={quoteattr(d["type"])}>',
-             f"    <!-- pbrfit: roughness {material.roughness:.6g}, alpha = roughness^2 = "
-             f"{material.roughness ** 2:.6g}; colours linear RGB -->"]
+             f"    <!-- pbrfit: roughness {material.roughness:.6g}, alpha = max(roughness^2, {ALPHA_MIN:g}) = "
+             f"{material.alpha:.6g}; colours linear RGB -->"]
     for key, value in d.items():
         if key == "type":
             continue
@@ -342,8 +344,7 @@ def format_of(path: str, fmt: str | None = None, *, option: str | None = "fmt=")
     ext = os.path.splitext(path)[1].lower()
     by_ext = {e: name for name, e in FORMATS.items()}
     if fmt:
-        if fmt not in FORMATS:
-            raise InputError(f"unknown export format {fmt!r}; choose one of {', '.join(FORMATS)}")
+        check("export format", fmt, FORMATS)
         if ext in by_ext and by_ext[ext] != fmt:
             raise InputError(f"{path} is named as a {by_ext[ext]} file ({ext}) but the format asked for is {fmt}; "
                              f"name it {FORMATS[fmt]} or ask for {by_ext[ext]}")

@@ -18,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from .choices import ALPHA_MIN, MODELS
+from .choices import ALPHA_MIN, FRESNELS, MODELS, check
 from .errors import InputError
 from .tracing import is_traced, register_when_jax
 
-__all__ = ["F0_TABLE", "MATERIAL_NAMES", "MODELS", "Material", "check_material_dict", "lookup_material"]
+__all__ = ["F0_TABLE", "MODELS", "Material", "check_material_dict", "lookup_material"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,9 +59,6 @@ F0_TABLE: dict[str, TableEntry] = {
 _ALIASES = {"plastic": "plastic_low", "glass_low": "plastic_low", "glass": "plastic_low",
             "ruby": "glass_high", "aluminum": "aluminium"}
 
-#: Names accepted by :meth:`Material.from_table` (aliases included).
-MATERIAL_NAMES = tuple(F0_TABLE) + tuple(_ALIASES)
-
 
 def lookup_material(name: str) -> TableEntry:
     """The F0 table row of ``name`` (case-insensitive; spaces and dashes read as ``_``)."""
@@ -71,7 +68,7 @@ def lookup_material(name: str) -> TableEntry:
     key = name.strip().lower().replace(" ", "_").replace("-", "_")
     key = _ALIASES.get(key, key)
     if key not in F0_TABLE:
-        raise InputError(f"unknown material {name!r}; choose one of {', '.join(F0_TABLE)}")
+        check("material", name, F0_TABLE)       # raises, naming the name as given
     return F0_TABLE[key]
 
 
@@ -184,16 +181,18 @@ class Material:
     @property
     def diffuse(self) -> tuple[float, float, float]:
         """Effective diffuse colour: ``albedo (1 - metallic)`` or the specular workflow's albedo."""
+        from .brdf import diffuse_from_metallic
+
         if self.model == "specular":
             return self.albedo
-        if is_traced(self):
-            return sys.modules["jax.numpy"].asarray(self.albedo) * (1.0 - self.metallic)
-        return tuple(a * (1.0 - self.metallic) for a in self.albedo)
+        return self._derived(diffuse_from_metallic, self.albedo, self.metallic)
 
     @property
     def alpha(self) -> float:
-        """GGX width ``max(roughness**2, ALPHA_MIN)``."""
-        return max(self.roughness ** 2, ALPHA_MIN)   # brdf.alpha_from_roughness, in float64
+        """GGX width ``max(roughness**2, ALPHA_MIN)``: :func:`pbrfit.brdf.alpha_from_roughness`
+        written again in float64 (a material's report and exports; brdf's is float32 JAX), held to
+        it by tests/test_brdf.py."""
+        return max(self.roughness ** 2, ALPHA_MIN)
 
     def shading_params(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(f0, diffuse, roughness)`` as float32 arrays: what the renderer consumes."""
@@ -238,7 +237,7 @@ def check_material_dict(data: dict[str, Any]) -> None:
         raise InputError(f"\"model\" must be one of {', '.join(MODELS)}, got {_show(model)}")
     keys = ("f0", "diffuse", "roughness") if model == "specular" else ("albedo", "metallic", "roughness")
     fresnel = data.get("fresnel", "schlick")
-    if fresnel not in ("schlick", "f82", "conductor") or (fresnel != "schlick" and model != "specular"):
+    if fresnel not in FRESNELS or (fresnel != "schlick" and model != "specular"):
         raise InputError(f"\"fresnel\" must be schlick, or f82 or conductor with model specular, got {_show(fresnel)}")
     keys += {"schlick": (), "f82": ("f82_tint",), "conductor": ("eta", "k")}[fresnel]
     for key in keys:

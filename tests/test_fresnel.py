@@ -9,12 +9,14 @@ another CPU's rounding.
 
 import json
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from pbrfit import InputError, Material, fit, render, write_image
 from pbrfit.brdf import (
     F82_COS,
+    GEOMETRIES,
     conductor_from_edge_tint,
     edge_tint_from_conductor,
     f0_from_conductor,
@@ -22,6 +24,7 @@ from pbrfit.brdf import (
     fresnel_conductor,
     fresnel_f82,
     fresnel_schlick,
+    schlick_82,
 )
 from pbrfit.cli import main
 from pbrfit.ior import fresnel_reflectance
@@ -52,6 +55,17 @@ def test_the_f82_curve_is_hoffmans():
                                rtol=1e-6)                       # the tint is F(82 deg) over Schlick's
     ends = np.asarray(fresnel_f82(np.array([1.0, 0.0]), f0, tint))
     np.testing.assert_allclose(ends, [f0, np.ones(3)], atol=1e-7)   # exact head-on and at grazing
+
+
+def test_schlick_at_82_degrees_is_one_formula_for_numpy_and_jax():
+    """The F82 curve, the renderer's F82 bases and the MaterialX export's tint take Schlick's
+    reflectance at 1/7 from :func:`schlick_82`: on NumPy arrays it stays NumPy (an export is
+    host work) and equals Schlick's curve there, to float32 rounding of the curve's weight."""
+    f0 = np.array([0.91, 0.6, 0.2])
+    host = schlick_82(f0)
+    assert type(host) is np.ndarray and host.dtype == np.float64
+    np.testing.assert_allclose(host, np.asarray(fresnel_schlick(F82_COS, f0)), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(schlick_82(jnp.asarray(f0, jnp.float32))), host, rtol=1e-6)
 
 
 def test_the_edge_tint_is_a_change_of_variables_of_every_conductor():
@@ -99,28 +113,36 @@ def test_a_conductor_with_a_channel_at_edge_tint_0_keeps_its_standard_errors():
     assert all(e is not None for key in ("f0", "edge_tint", "roughness") for e in np.atleast_1d(r.stderr[key]))
 
 
+@pytest.mark.parametrize("geometry", GEOMETRIES)
 @pytest.mark.parametrize("material", [
     Material.specular_workflow((0.91, 0.92, 0.92), (0.02, 0.02, 0.02), 0.3, f82_tint=(0.75, 0.8, 0.85)),
     Material.conductor(*GOLD, 0.4, diffuse=(0.05, 0.1, 0.2)),
-])
-def test_the_shading_terms_render_the_light_loop(material):
-    """render() goes through the shading terms (the fit's form); the light loop is the lecture's."""
+    Material.metallic_workflow((0.8, 0.35, 0.2), 0.3, 0.27),
+    Material.specular_workflow((0.05, 0.04, 0.03), (0.6, 0.2, 0.1), 0.05),
+], ids=["f82", "conductor", "schlick-metallic", "schlick-specular-sharp"])
+def test_the_shading_terms_render_the_light_loop(material, geometry):
+    """render() goes through the shading terms (the fit's form: Schlick's sum ``diffuse (1 - F0)
+    / pi A + F0 B + C``, F82's two more bases, the conductor's curve per light); the light loop is
+    the lecture's. Both are float32 sums of the same products grouped differently: they differ by
+    up to 2.6e-7 of the image's peak here (about 2 float32 ulp); 2e-6 of the peak leaves 8x for
+    another CPU's rounding, and a term left out or doubled is 1e-3 of it or more."""
     import jax.numpy as jnp
 
     from pbrfit.geometry import incidence, light_arrays, pixel_geometry
     from pbrfit.shading import outgoing_radiance
     scene = grazing_scene(48)
-    image = render(material, scene)
+    image = render(material, scene, geometry=geometry)
     geom = pixel_geometry(scene)
     idx = np.flatnonzero(geom.mask)
     inc = incidence(geom.normal.reshape(-1, 3)[idx], geom.position.reshape(-1, 3)[idx], light_arrays(scene))
     loop = np.asarray(outgoing_radiance(inc, jnp.asarray(material.f0, jnp.float32),
                                         jnp.asarray(material.diffuse, jnp.float32), material.roughness,
-                                        "schlick-ggx", material.fresnel, material.fresnel_params()))
-    np.testing.assert_allclose(image.reshape(-1, 3)[idx], loop, rtol=0, atol=2e-5 * loop.max())
-    # and it is not Schlick's image: the grazing lights see the difference
-    schlick = render(Material.specular_workflow(material.f0, material.diffuse, material.roughness), scene)
-    assert np.abs(schlick - image).max() > 0.01 * image.max()
+                                        geometry, material.fresnel, material.fresnel_params()))
+    np.testing.assert_allclose(image.reshape(-1, 3)[idx], loop, rtol=0, atol=2e-6 * loop.max())
+    if material.fresnel != "schlick":     # and it is not Schlick's image: the grazing lights see the difference
+        schlick = render(Material.specular_workflow(material.f0, material.diffuse, material.roughness), scene,
+                         geometry=geometry)
+        assert np.abs(schlick - image).max() > 0.01 * image.max()
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,9 @@ A material model is a :class:`Parametrisation` (the names of its scalar paramete
 order, their box, and the map to the renderer's ``(f0, diffuse, roughness)``); a camera scale
 is a :class:`CameraScale` (what the image records relative to the render, solved in closed
 form inside the residuals). Everything else in :mod:`pbrfit.fitting` reads these two tables
-rather than testing ``model == "metallic"``.
+rather than testing ``model == "metallic"``, but the profile start
+(:func:`pbrfit.fitting.start.profile_start`), which maps the F0 and diffuse colour it solves
+for onto each model's vector (the metallic workflow's by a search of its own over metallic).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..choices import ALPHA_MIN, check, check_supersample
+from ..choices import ALPHA_MIN, DTYPES, check, check_supersample
 from ..errors import InputError
 from ..material import ETA_MAX, F82_TINT_MAX, K_MAX, Material
 
@@ -54,11 +56,11 @@ class Parametrisation:
 
     def shading(self, p):
         """Parameter vector (JAX or NumPy) -> the renderer's ``(f0, diffuse, roughness)``."""
-        from ..brdf import f0_from_metallic
+        from ..brdf import diffuse_from_metallic, f0_from_metallic
 
         if self.model == "metallic":
             albedo, metallic = p[:3], p[3]
-            return f0_from_metallic(albedo, metallic), albedo * (1.0 - metallic), p[4]
+            return f0_from_metallic(albedo, metallic), diffuse_from_metallic(albedo, metallic), p[4]
         if self.fresnel in ("conductor", "f82"):
             return p[:3], p[6:9], p[9]
         return p[:3], p[3:6], p[6]
@@ -72,9 +74,12 @@ class Parametrisation:
         return {"schlick": lambda: None, "f82": lambda: p[3:6],
                 "conductor": lambda: conductor_from_edge_tint(p[:3], p[3:6])}[self.fresnel]()
 
-    def groups(self) -> dict[str, tuple[int, int, int]]:
-        """The RGB parameters of the Fresnel curve beyond F0 and where they are in the vector."""
-        return {"schlick": {}, "f82": {"f82_tint": (3, 4, 5)}, "conductor": {"edge_tint": (3, 4, 5)}}[self.fresnel]
+    def groups(self) -> dict[str, tuple[int, int, int] | int]:
+        """The parameters a result reports by name beyond F0, the diffuse colour and roughness,
+        and where they are in the vector (an RGB triple, or one index): the metallic workflow's
+        albedo and metallic, the Fresnel curve's tint."""
+        return {"metallic": {"albedo": (0, 1, 2), "metallic": 3}, "specular": {},
+                "specular-f82": {"f82_tint": (3, 4, 5)}, "specular-conductor": {"edge_tint": (3, 4, 5)}}[self.key]
 
     def material(self, p) -> Material:
         """The :class:`~pbrfit.material.Material` of a parameter vector."""
@@ -168,8 +173,8 @@ CAMERA_SCALES = {
 def check_dtype(dtype) -> str:
     """``"float32"`` or ``"float64"`` (the latter only in JAX's 64-bit mode)."""
     name = np.dtype(dtype).name if dtype in ("float32", "float64", np.float32, np.float64) else str(dtype)
-    if name not in ("float32", "float64"):
-        raise InputError(f"unknown dtype {dtype!r}; choose float32 or float64")
+    if name not in DTYPES:
+        check("dtype", dtype)       # not one of them: the message names what was passed
     import jax
     if name == "float64" and not jax.config.jax_enable_x64:
         raise InputError("float64 needs JAX's 64-bit mode: set JAX_ENABLE_X64=1 in the environment "
