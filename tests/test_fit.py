@@ -177,6 +177,21 @@ def test_a_fit_that_solving_again_cannot_improve_keeps_its_answer_and_says_how_f
         z = np.abs(np.subtract(r.f0, truth.f0)) / np.asarray(r.stderr["f0"], float)
         assert z.max() < 10, (r.f0, r.stderr["f0"])
 
+def test_a_sharp_highlight_under_noise_is_not_called_short_of_its_optimum(small_scene):
+    """Gold at roughness 0.1 under 1 % noise (40 seeds): the distance to the Gauss-Newton model's
+    optimum is measured in the standard errors' own (sandwich) units. In the Gauss-Newton ones
+    (one pooled variance, the dim pixels') 21 of 60 such fits were put 14-80 "standard errors"
+    from an optimum that solving again from there did not find (its cost the same to 1e-6), a
+    warning that also made them not identifiable; in the sandwich's they lie within 1.6."""
+    from pbrfit import fit_batch
+
+    clean = render(Material.from_table("gold", 0.1), small_scene)
+    results = fit_batch([add_noise(clean, 0.01, 1000 + seed) for seed in range(40)], small_scene)
+    warned = [r.warnings for r in results if any("Gauss-Newton model puts its optimum" in w for w in r.warnings)]
+    assert not warned, warned
+    assert all(r.converged for r in results)
+
+
 def test_the_distance_to_the_optimum_is_the_newton_decrement_in_noise_units():
     """On a linear least-squares problem, where Gauss-Newton is exact: at the optimum the distance
     and the step are 0; displaced by d, the step is -d and the distance sqrt(d^T J^T J d / sigma^2)
@@ -187,17 +202,23 @@ def test_the_distance_to_the_optimum_is_the_newton_decrement_in_noise_units():
     y = jac @ [0.3, 0.5, 0.7] + rng.normal(0, 0.1, 400)
     best = np.linalg.lstsq(jac, y, rcond=None)[0]
     r = jac @ best - y
-    dist, step = from_optimum(jac.T @ jac, jac.T @ r, np.zeros(3, bool), float(r @ r), 400)
+    dist, step, _ = from_optimum(jac.T @ jac, jac.T @ r, np.zeros(3, bool), float(r @ r), 400)
     assert dist < 1e-6 and np.abs(step).max() < 1e-12
     d = np.array([0.01, -0.02, 0.005])
     r = jac @ (best + d) - y
-    dist, step = from_optimum(jac.T @ jac, jac.T @ r, np.zeros(3, bool), float(r @ r), 400)
+    dist, step, _ = from_optimum(jac.T @ jac, jac.T @ r, np.zeros(3, bool), float(r @ r), 400)
     np.testing.assert_allclose(step, -d, rtol=1e-9)
     assert dist == pytest.approx(np.sqrt(d @ jac.T @ jac @ d / (float(r @ r) / (400 - 3))), rel=1e-9)
     assert dist > 2         # (standard errors of about 0.005: 400 residuals of noise 0.1; d is 1-4 of them)
     # a parameter held (on its bound) takes no step, and its gradient counts for nothing
-    dist, step = from_optimum(jac.T @ jac, jac.T @ r, np.array([False, False, True]), float(r @ r), 400)
+    dist, step, _ = from_optimum(jac.T @ jac, jac.T @ r, np.array([False, False, True]), float(r @ r), 400)
     assert step[2] == 0 and dist > 0
+    # in the sandwich's units, given its middle sum: sqrt(g^T M^-1 g), the step in the standard errors' metric
+    meat = (jac * r[:, None] ** 2).T @ jac
+    g = jac.T @ r
+    dist, step, decrease = from_optimum(jac.T @ jac, g, np.zeros(3, bool), float(r @ r), 400, meat=meat)
+    assert dist == pytest.approx(np.sqrt(g @ np.linalg.solve(meat, g)), rel=1e-9)
+    assert decrease == pytest.approx(g @ np.linalg.solve(jac.T @ jac, g), rel=1e-9)
 
 def test_a_trade_off_warning_names_the_fix_that_applies():
     """A known exposure is offered as the fix only where a camera scale is among the pairs that

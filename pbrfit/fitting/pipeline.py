@@ -207,7 +207,7 @@ def _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options
 
 
 #: A least-squares fit whose own Gauss-Newton model puts its optimum more than
-#: :data:`SHORT_DISTANCE` noise units away (:func:`~pbrfit.fitting.uncertainty.from_optimum`) and
+#: :data:`SHORT_DISTANCE` standard errors away (:func:`~pbrfit.fitting.uncertainty.from_optimum`) and
 #: a step of more than :data:`SHORT_STEP` in some parameter away stopped short of it: the solver
 #: crept along a direction the images barely determine (a metal under an unknown exposure, whose
 #: F0 and exposure trade almost exactly: F0 0.47 for copper's 0.95, 198 standard errors off)
@@ -253,11 +253,12 @@ def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, 
                 continue
             n_res = 3 * np.count_nonzero(sol.weight)
             g = grad[i] * float(unit[i]) ** 2
-            dist, step = from_optimum(sol.jtj, g, _held_by_the_box(sol, g, held[i], par, n_res), sol.cost, n_res)
+            dist, step, decrease = from_optimum(sol.jtj, g, _held_by_the_box(sol, g, held[i], par, n_res), sol.cost,
+                                                n_res, meat=sol.meat)
             if dist is not None and dist > SHORT_DISTANCE and np.abs(step).max() > SHORT_STEP:
                 short.append(i)
                 starts.append(np.clip(sol.p + step, par.lo, par.hi))
-                promised.append(dist ** 2 * sol.cost / max(n_res - len(sol.jtj), 1))     # g^T (J^T J)^-1 g
+                promised.append(decrease)     # g^T (J^T J)^-1 g
                 distances.append(dist)
         if not short:
             return

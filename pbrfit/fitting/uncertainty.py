@@ -85,15 +85,21 @@ def _block(jtj, d, keep):
     return jtj[np.ix_(keep, keep)] / np.outer(d[keep], d[keep])
 
 
-def from_optimum(jtj, grad, held, cost: float, n_res: int):
-    """``(distance, step)``: how far a fit's parameters lie from the optimum of its own
-    Gauss-Newton model, ``sqrt(g^T (J^T J)^-1 g / sigma^2)`` (the Newton decrement in units of
-    the noise: at the optimum 0, up to rounding; 1 is about one standard error), and that
-    model's step to it in the parameters (0 where ``held``). ``jtj`` is the fit's ``J^T J`` in
-    its parameters and ``log k`` (:func:`standard_errors`' units), ``grad`` its cost gradient
-    ``J^T r`` in the parameters in the same units (``log k``'s is 0: the scale is solved in
-    closed form), ``held`` the parameters held on their bounds. ``(None, None)`` where
-    ``J^T J`` cannot be inverted."""
+def from_optimum(jtj, grad, held, cost: float, n_res: int, meat=None):
+    """``(distance, step, decrease)``: how far a fit's parameters lie from the optimum of its own
+    Gauss-Newton model, in standard errors (at the optimum 0, up to rounding; 1 is about one),
+    that model's step to it in the parameters (0 where ``held``) and the decrease of the cost
+    it promises, ``g^T (J^T J)^-1 g``. ``jtj`` is the fit's ``J^T J`` in its parameters and
+    ``log k`` (:func:`standard_errors`' units), ``grad`` its cost gradient ``J^T r`` in the
+    parameters in the same units (``log k``'s is 0: the scale is solved in closed form),
+    ``held`` the parameters held on their bounds. The distance is the step measured by the
+    sandwich covariance ``(J^T J)^-1 M (J^T J)^-1`` of the standard errors, ``sqrt(g^T M^-1 g)``,
+    given its middle sum ``meat`` ``M``; without it (or where ``M`` cannot be inverted), by the
+    Gauss-Newton one, ``sqrt(g^T (J^T J)^-1 g / sigma^2)`` (the Newton decrement in units of
+    the noise). Under noise that grows with the signal the Gauss-Newton units are the dim
+    pixels' and far too small for the highlight's parameters: 21 of 60 fits of gold at
+    roughness 0.1 under 1 % noise (64x64) were put 14-80 of them from an optimum that solving
+    again did not find, a false warning. ``(None, None, None)`` where ``J^T J`` cannot be inverted."""
     n_p = len(grad)
     g = np.concatenate([np.where(held, 0.0, grad), np.zeros(len(jtj) - n_p)])
     keep = np.concatenate([~np.asarray(held, bool), np.ones(len(jtj) - n_p, bool)])
@@ -102,14 +108,21 @@ def from_optimum(jtj, grad, held, cost: float, n_res: int):
     sub = _block(jtj, d, free)
     sigma2 = cost / max(n_res - len(jtj), 1)
     if not free.any() or not sigma2 > 0:
-        return None, None
+        return None, None, None
     w, v = np.linalg.eigh(sub)          # (a 5x5 to 10x10: its eigenvalues say whether it can be inverted)
     if not w[0] > 1e-12 * w[-1]:
-        return None, None
-    x = (v @ ((v.T @ (g[free] / d[free])) / w)) / d[free]          # (J^T J)^-1 g on the free ones
+        return None, None, None
+    gs = g[free] / d[free]
+    x = (v @ ((v.T @ gs) / w)) / d[free]          # (J^T J)^-1 g on the free ones
     step = np.zeros(len(jtj))
     step[free] = -x
-    return float(np.sqrt(max(g[free] @ x, 0.0) / sigma2)), step[:n_p]
+    decrease = max(float(g[free] @ x), 0.0)
+    dist = np.sqrt(decrease / sigma2)
+    if meat is not None:
+        wm, vm = np.linalg.eigh(_block(meat, d, free))
+        if wm[0] > 1e-12 * wm[-1]:
+            dist = np.sqrt(max(float(gs @ (vm @ ((vm.T @ gs) / wm))), 0.0))
+    return float(dist), step[:n_p], decrease
 
 
 def float32_enough(jtj) -> bool:
