@@ -45,6 +45,10 @@ def warning_text(code: str, **details) -> str:
                 "away, and solving again from there found no lower cost: the standard errors describe this "
                 "point, and a better optimum may lie in that direction (a local minimum, or parameters that "
                 "trade)")
+    if code == "clipped":
+        return (f"{100 * details['share']:.0f} % of the sphere's pixels ({details['clipped']}) are clipped and left "
+                "out, the brightest among them: the fit sees only the dimmer rest, which another material may "
+                "explain as well; take the images with less exposure (or merge brackets)")
     if code == "smoothest":
         return (f"roughness is held at its lower bound {details['roughness']:.4f} (alpha "
                 f"{details['roughness'] ** 2:.4f}): the highlight is sharper than the fit reaches, and the surface "

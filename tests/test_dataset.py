@@ -297,3 +297,26 @@ def test_a_poor_dataset_fit_says_why_in_its_message(tmp_path):
     d = result.to_dict()
     assert d["status"] == "poor fit" and d["converged"] is True, d["message"]
     assert d["message"] == f"poor fit: {d['poor_fit']}" and "relative RMS residual" in d["message"]
+
+
+def test_a_set_shot_too_bright_says_how_much_of_the_sphere_it_clipped(tmp_path):
+    """Eight 8-bit photographs of the simulator's plastic exposed 20 times too brightly: 70 %
+    of the sphere's pixels clip and are left out, and the dim rest is explained by a far rougher
+    material (0.9 for 0.3, the exposure fitted) as well as by the true one. The fit said nothing
+    of the clipping ("converged", identifiable); it now warns with the share and the fix, so it
+    is not identifiable. The same set at its right exposure clips its highlights' few pixels
+    and says nothing."""
+    from pbrfit.synthetic import simulate_photos
+
+    for exposure, warned in ((20.0, True), (1.0, False)):
+        folder = tmp_path / f"x{exposure:g}"
+        simulate_photos(folder, n_lights=8, size=64, radius_px=24.0, bits=8, exposure=exposure)
+        r = fit_dataset(load_dataset(str(folder)), model="metallic")
+        said = [w for w in r.warnings if "clipped and left out" in w]
+        if warned:
+            assert len(said) == 1 and r.n_clipped > 2 * r.n_pixels, (r.n_clipped, r.n_pixels, r.warnings)
+            assert "take the images with less exposure" in said[0] and not r.identifiable
+            share = int(said[0].split(" %")[0])
+            assert share == round(100 * r.n_clipped / (r.n_clipped + r.n_pixels)), said
+        else:
+            assert not said and r.n_clipped < 0.05 * r.n_pixels, (r.n_clipped, r.warnings)

@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["DIELECTRIC_METALLIC", "F82_DEPARTS", "F82_SHARE", "NOISE_FACTOR", "POOR_FIT", "POWER_LAW_CORRELATION",
-           "f82_caveat", "image_noise", "likely_cause", "poor_fit", "relative", "weighted_squares", "workflow_hint"]
+__all__ = ["CLIPPED_SHARE", "DIELECTRIC_METALLIC", "F82_DEPARTS", "F82_SHARE", "NOISE_FACTOR", "POOR_FIT",
+           "POWER_LAW_CORRELATION", "clipped_caveat", "f82_caveat", "image_noise", "likely_cause", "poor_fit",
+           "relative", "weighted_squares", "workflow_hint"]
 
 #: The relative RMS residual that a fit may always reach without being called poor.
 POOR_FIT = 0.1
@@ -37,6 +38,20 @@ F82_DEPARTS = (47.0, 80.0)
 #: ... and the share of lit samples there above which an ``f82`` fit says so (the grazing scene of
 #: :func:`pbrfit.reference.grazing_scene`: 16 %, its F0 0.029 off).
 F82_SHARE = 0.05
+#: The share of the sphere's pixels clipped (left out) beyond which a fit says it sees only the
+#: rest. A highlight clips a few percent; a set shot 20 times too bright (8-bit, its plastic at
+#: roughness 0.3) clipped 70 %, and its 30 % of dim pixels were explained as well by roughness 0.92
+#: as by the true 0.3: "converged", and nothing said of the clipping.
+CLIPPED_SHARE = 0.25
+
+
+def clipped_caveat(n_clipped: int, n_used: int) -> tuple[str, dict] | None:
+    """The warning ``(code, details)`` of a fit that left out :data:`CLIPPED_SHARE` or more of
+    its pixels as clipped (``n_clipped`` left out, ``n_used`` fitted), else None."""
+    total = n_clipped + n_used
+    if total == 0 or n_clipped < CLIPPED_SHARE * total:
+        return None
+    return "clipped", {"share": n_clipped / total, "clipped": n_clipped}
 
 
 def image_noise(pixels: np.ndarray, usable: np.ndarray) -> float:

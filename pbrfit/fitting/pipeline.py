@@ -32,7 +32,7 @@ from ..errors import InputError
 from ..geometry import Incidence
 from ..report import warning_text
 from ..result import FitResult, Stop
-from .diagnosis import f82_caveat, weighted_squares
+from .diagnosis import clipped_caveat, f82_caveat, weighted_squares
 from .lm import import_solver_ahead
 from .objective import sandwich_weights
 from .options import Options
@@ -372,10 +372,13 @@ def from_solver(at: AtSolution | None, p, cost, result, steps, weight, unit, opt
 
 
 def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float, incidence=None,
-              **extra) -> FitResult:
+              n_fitted: int | None = None, **extra) -> FitResult:
     """The :class:`~pbrfit.result.FitResult` of a :class:`Solution`: the material, its standard
     errors, correlations and warnings, the camera scale and how the solver stopped. With the
-    samples' ``incidence``, an ``f82`` fit also warns of lights where its curve is unreliable."""
+    samples' ``incidence``, an ``f82`` fit also warns of lights where its curve is unreliable;
+    one that left out many of its pixels as clipped (``n_clipped``, against ``n_fitted``, the
+    pixels its samples stand for: those of weight above 0 unless given) says so
+    (:func:`~pbrfit.fitting.diagnosis.clipped_caveat`)."""
     p = sol.p
     if not np.all(np.isfinite(p)):     # never passed off as an answer
         raise InputError(NON_FINITE)
@@ -389,6 +392,9 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     exposure, white_balance = options.camera_scale.report(sol.k)
     caveat = f82_caveat(incidence, sol.weight) if options.fresnel == "f82" and incidence is not None else None
     caveat = () if caveat is None else (caveat,)
+    clipped = clipped_caveat(n_clipped, int(used.sum()) if n_fitted is None else n_fitted)
+    if clipped is not None:
+        caveat += (warning_text(clipped[0], **clipped[1]),)
     if sol.short is not None:
         caveat += (warning_text("short-of-optimum", distance=sol.short),)
     on_bounds = {name: ("lower" if v <= lo else "upper") for name, v, lo, h in zip(par.names, p, par.lo, held) if h}

@@ -197,7 +197,9 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
     sol = solve(target, train.weight, train.incidence, start, options)
     if fixed_k is not None:         # the residuals of the images, not of the images divided by the scale taken
         sol = sol._replace(residual=sol.residual * fixed_k)
-    fit = to_result(sol, options, n_clipped=int(sum(train.clipped)), seconds=0.0, incidence=train.incidence)
+    # (a subsample's weight is the square root of the pixels it stands for)
+    fit = to_result(sol, options, n_clipped=int(sum(train.clipped)), seconds=0.0, incidence=train.incidence,
+                    n_fitted=int(round(float(np.square(train.weight, dtype=np.float64).sum()))))
     k = sol.k if fixed_k is None else fixed_k
     if fixed_k is not None:
         exposure, wb = Options(model, **base).camera_scale.report(fixed_k)
