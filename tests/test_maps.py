@@ -284,3 +284,44 @@ def test_maps_on_two_devices_are_one_devices(tmp_path):
     assert np.median(diff) < 1e-5 and np.mean(diff.max(1) < 1e-4) > 0.7
     err_two, err_one = np.abs(two - truth[maps.mask]).mean(), np.abs(one - truth[maps.mask]).mean()
     assert err_two <= 1.1 * err_one + 1e-4 and err_one <= 1.1 * err_two + 1e-4, (err_two, err_one)
+
+
+def test_the_maps_take_the_sphere_the_uniform_fit_refined(tmp_path):
+    """A photograph set's uniform fit refines the sphere from the images (its mask's circle is a
+    pixel's guess); the maps are fitted on that sphere's pixels, not on the mask's circle's (on
+    which the maps of a uniform material had fitted 3659 pixels with a relative RMS of 0.0148, on
+    the refined sphere's 3670 with 0.0142: 16 images of 96x96)."""
+    import dataclasses
+
+    from pbrfit.photos import fit_dataset, load_dataset, sphere_scene
+    from pbrfit.photos.joint import fitted_pixels
+    from pbrfit.synthetic import simulate_photos
+
+    simulate_photos(tmp_path / "set", n_lights=8, size=64, radius_px=24.0)
+    dataset = load_dataset(str(tmp_path / "set"))
+    result = fit_dataset(dataset, model="metallic")
+    assert result.sphere_px is not None
+    refined = dataclasses.replace(dataset, scene=sphere_scene(64, 64, tuple(result.sphere_px[:2]), result.sphere_px[2]))
+    on_refined = np.zeros(64 * 64, bool)
+    on_refined[fitted_pixels(refined)[1]] = True
+    on_mask = np.zeros(64 * 64, bool)
+    on_mask[fitted_pixels(dataset)[1]] = True
+    assert (on_refined != on_mask).any()        # the refinement moved the sphere by enough to change its pixels
+    maps = fit_maps(dataset, uniform=result)
+    np.testing.assert_array_equal(maps.mask.ravel(), on_refined)
+
+
+def test_maps_that_predict_held_out_images_worse_than_the_uniform_fit_say_so(tmp_path, capsys):
+    """Maps of a uniform material fit the images' noise: on two held-out images of eight they
+    predict 0.028 where the uniform fit predicts 0.014 (relative RMS), which the command printed
+    and left to the reader; it now warns that the material may be uniform."""
+    from pbrfit.synthetic import simulate_photos
+
+    simulate_photos(tmp_path / "set", n_lights=8, size=64, radius_px=24.0)
+    code = main(["fit", str(tmp_path / "set"), "--maps", str(tmp_path / "maps"), "--holdout", "0.25"])
+    out, err = capsys.readouterr()
+    line = next(x for x in out.splitlines() if x.startswith("held out (2 images): relative RMS of the maps"))
+    maps_rms, uniform_rms = (float(x.split()[-1].rstrip(",")) for x in line.split(", of the uniform fit"))
+    assert maps_rms > 1.1 * uniform_rms, line
+    assert "warning: the maps predict the held-out images worse than the uniform fit" in err
+    assert code == 0

@@ -47,7 +47,7 @@ from ..errors import InputError
 from ..fitting.options import PARAMETRISATIONS
 from ..fitting.schedule import serial_blas
 from ..geometry import Incidence, incidence_views, views_lights
-from ..photos import Dataset, fit_dataset
+from ..photos import Dataset, fit_dataset, sphere_scene
 from ..photos.joint import fitted_pixels, relative_rms
 from ..result import FitResult
 from ..scene import Scene
@@ -180,6 +180,10 @@ def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schl
     if uniform is None:
         uniform = fit_dataset(dataset, model=model, geometry=geometry, scale=scale, edge=edge, dtype=dtype,
                               holdout=holdout, seed=seed)
+    if uniform.sphere_px is not None:   # the sphere the uniform fit refined from the images, not the mask's
+        cam = dataset.scene.camera
+        dataset = dataclasses.replace(dataset, scene=sphere_scene(cam.width, cam.height, tuple(uniform.sphere_px[:2]),
+                                                                  uniform.sphere_px[2]))
     held_names = set(uniform.holdout["test_images"]) if uniform.holdout else set()
     held = dataclasses.replace(dataset, views=tuple(v for v in dataset.views if v.name in held_names))
     dataset = dataclasses.replace(dataset, views=tuple(v for v in dataset.views if v.name not in held_names))
