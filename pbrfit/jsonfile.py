@@ -1,6 +1,8 @@
 """Reading JSON as pbrfit's scene and dataset files need it: a field given twice in one object
 is refused (plain ``json`` keeps the last silently), and so are files too large or nested too
-deep to be a scene or dataset (checked before parsing).
+deep to be a scene or dataset (checked before parsing). And writing it as strict JSON:
+:func:`dump_json` writes a number that is not finite as ``null`` (Python's ``json`` writes
+``NaN``, which other parsers refuse).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["MAX_JSON_BYTES", "MAX_JSON_DEPTH", "load_json"]
+__all__ = ["MAX_JSON_BYTES", "MAX_JSON_DEPTH", "dump_json", "load_json"]
 
 
 class _Object(dict):
@@ -85,3 +87,19 @@ def load_json(text: str, source: str) -> Any:
     if duplicate:
         raise InputError(f"{source}: field {duplicate} is given twice; keep one of them")
     return data
+
+
+def _finite(value):
+    """``value`` with every float that is not finite as None, in lists, tuples and dicts."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+def dump_json(data: Any, **kwargs) -> str:
+    """``json.dumps`` of ``data`` as strict JSON: NaN and infinities are written ``null``."""
+    return json.dumps(_finite(data), allow_nan=False, **kwargs)

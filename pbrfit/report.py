@@ -159,7 +159,8 @@ def dataset_lines(result) -> str:
                 f"power x{power:.3f} ± {err:.3f}")
 
     return "\n".join(f"    {im['file']:<28} {im['role']:<9} {im['pixels']:>6} px  {im['clipped']:>5} clipped  "
-                     f"relative rms {im['relative_rms']:.4f}{light(im)}" for im in result.images)
+                     + ("relative rms —  (a black image)" if im["relative_rms"] is None else
+                        f"relative rms {im['relative_rms']:.4f}") + light(im) for im in result.images)
 
 
 def demo_table(truth, result) -> str:

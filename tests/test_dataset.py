@@ -320,3 +320,27 @@ def test_a_set_shot_too_bright_says_how_much_of_the_sphere_it_clipped(tmp_path):
             assert share == round(100 * r.n_clipped / (r.n_clipped + r.n_pixels)), said
         else:
             assert not said and r.n_clipped < 0.05 * r.n_pixels, (r.n_clipped, r.warnings)
+
+
+def test_a_black_image_gives_strict_json_and_says_it_is_black(tmp_path, capsys):
+    """An image of a set that came out black (its light did not fire) has no relative RMS (its
+    pixels sum to 0): the result JSON carried a bare NaN, which strict JSON parsers refuse, and
+    the report printed "relative rms nan". It is null now, and the report says the image is black."""
+    from pbrfit import read_image
+    from pbrfit.synthetic import simulate_photos
+
+    folder = tmp_path / "set"
+    simulate_photos(folder, n_lights=8, size=64, radius_px=24.0)
+    name = sorted(p.name for p in folder.glob("*.png") if p.name != "mask.png")[3]
+    shape = read_image(str(folder / name), encoding="linear").shape
+    write_image(folder / name, np.zeros(shape, np.float32), encoding="linear", bits=16, force=True)
+    main(["fit", str(folder), "--json", str(tmp_path / "r.json")])
+    out, _ = capsys.readouterr()
+
+    def refuse(constant):
+        raise AssertionError(f"{constant} is not JSON")
+    rows = json.loads((tmp_path / "r.json").read_text(), parse_constant=refuse)["images"]
+    black = next(r for r in rows if r["file"] == name)
+    assert black["relative_rms"] is None and black["rms"] is not None
+    assert all(r["relative_rms"] is not None for r in rows if r["file"] != name)
+    assert "relative rms —  (a black image)" in next(line for line in out.splitlines() if name in line)

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 
 import numpy as np
 
 from ..errors import InputError
+from ..jsonfile import dump_json
 from ..material import Material
 from ..scene import load_scene
 from .common import EXIT_OK, check_outputs, exit_code, expand_inputs, fit_one_dataset, fit_options, is_dataset
@@ -77,7 +77,7 @@ def _finish_fit(args, image, result, scene, truth=None, image_path=None, known=N
         print(f"wrote {args.export}")
     if args.json:
         data = {"image": image_path, **result.to_dict()} if image_path else result.to_dict()
-        write_text(args.json, json.dumps(data, indent=2) + "\n", force=args.force)
+        write_text(args.json, dump_json(data, indent=2) + "\n", force=args.force)
     if args.plot and image is not None:   # a dataset's figure is drawn by plot_dataset_fit
         from ..plot import plot_fit
         fitted = render(result.material, scene, geometry=result.geometry, **(known or {})) * result.camera_scale

@@ -19,6 +19,7 @@ import sys
 import time
 
 from ..errors import InputError
+from ..jsonfile import dump_json
 from ..result import FitFailure, Status
 from ..scene import load_scene
 from .common import (
@@ -161,7 +162,7 @@ class ResultLog:
     def write(self, path: str, record: dict) -> None:
         """One input's line (with the log's ``fit_options``), flushed to disk."""
         given = {} if self.options is None else {"fit_options": self.options}
-        self.out.write(json.dumps({"input": path, "input_file": input_key(path), **given, **record}) + "\n")
+        self.out.write(dump_json({"input": path, "input_file": input_key(path), **given, **record}) + "\n")
         self.out.flush()
         if self.out is not sys.stdout:
             os.fsync(self.out.fileno())

@@ -22,7 +22,6 @@ the end; an existing folder is replaced only with ``force``.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import tempfile
@@ -31,6 +30,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..imageio import write_image
+from ..jsonfile import dump_json
 from .fit import Maps
 
 __all__ = ["holds", "write_maps"]
@@ -110,7 +110,7 @@ def _write_all(maps: Maps, out: str, normals) -> list[str]:
             "seconds": maps.seconds, "holdout": maps.holdout, "uniform_fit": u.to_dict(),
             "files": sorted(files + ["maps.json"])}
     with open(os.path.join(out, "maps.json"), "w", encoding="utf-8") as f:
-        f.write(json.dumps(data, indent=2) + "\n")
+        f.write(dump_json(data, indent=2) + "\n")
     return sorted(files + ["maps.json"])
 
 

@@ -426,5 +426,6 @@ def _image_rows(samples: DatasetSamples, sums: _Sums, role, references=None) -> 
         for key, ref in (references or {}).items():
             columns[f"{key}_relative_rms"] = np.where(ref.target > 0, np.sqrt(ref.weighted / ref.target), np.nan)
     return [{"file": name, "role": role, "pixels": int(sums.count[k]), "clipped": n_clipped,
-             "rms": float(rms[k]) if sums.count[k] else None, **{c: float(v[k]) for c, v in columns.items()}}
+             "rms": float(rms[k]) if sums.count[k] else None,
+             **{c: float(v[k]) if np.isfinite(v[k]) else None for c, v in columns.items()}}   # (None: a black image)
             for k, (name, n_clipped) in enumerate(zip(samples.views, samples.clipped))]
