@@ -344,3 +344,22 @@ def test_a_black_image_gives_strict_json_and_says_it_is_black(tmp_path, capsys):
     assert black["relative_rms"] is None and black["rms"] is not None
     assert all(r["relative_rms"] is not None for r in rows if r["file"] != name)
     assert "relative rms —  (a black image)" in next(line for line in out.splitlines() if name in line)
+
+
+def test_a_poor_fit_names_the_images_that_alone_do_not_fit(tmp_path):
+    """Two images of twelve swapped in filenames.txt (each under the other's light): the fit is
+    poor, and its cause said only "check the scene's lights" while their own rows showed a
+    relative RMS of about 0.8 against the others' 0.01; it now names them."""
+    from pbrfit.synthetic import simulate_photos
+
+    folder = tmp_path / "set"
+    simulate_photos(folder, n_lights=12, size=64, radius_px=24.0)
+    names = (folder / "filenames.txt").read_text().split()
+    names[3], names[9] = names[9], names[3]
+    (folder / "filenames.txt").write_text("\n".join(names) + "\n")
+    r = fit_dataset(load_dataset(str(folder)), model="metallic")
+    assert r.status == "poor fit", r.status
+    assert "2 of the 12 images do not fit where the rest do" in r.poor_fit, r.poor_fit
+    said = r.poor_fit.split("do not fit where the rest do: ")[1]
+    assert said.index(names[3]) >= 0 and said.index(names[9]) >= 0
+    assert sum(name in said for name in names) == 2, said

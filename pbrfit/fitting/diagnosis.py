@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["CLIPPED_SHARE", "DIELECTRIC_METALLIC", "F82_DEPARTS", "F82_SHARE", "NOISE_FACTOR", "POOR_FIT",
-           "POWER_LAW_CORRELATION", "clipped_caveat", "f82_caveat", "image_noise", "likely_cause", "poor_fit",
-           "relative", "weighted_squares", "workflow_hint"]
+__all__ = ["CLIPPED_SHARE", "DIELECTRIC_METALLIC", "F82_DEPARTS", "F82_SHARE", "NOISE_FACTOR", "OUTLIER_FACTOR",
+           "POOR_FIT", "POWER_LAW_CORRELATION", "clipped_caveat", "f82_caveat", "image_noise", "likely_cause",
+           "poor_fit", "relative", "weighted_squares", "workflow_hint"]
 
 #: The relative RMS residual that a fit may always reach without being called poor.
 POOR_FIT = 0.1
@@ -96,12 +96,13 @@ def poor_fit(rel_rms: float, noise: float, target, weight) -> bool:
 
 
 def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding: str | None = None,
-                 images=()) -> str:
+                 images=(), names=()) -> str:
     """One line on why a fit does not explain its images: ``target`` and ``residual``
     ``(N, 3)`` (render minus image), ``weight`` ``(N,)``, the samples' unit normals ``(N, 3)``
     (x right, y up, z towards the camera); ``images``, the slices of the samples that are one
     image each (a dataset), lets the images' brightest regions be followed from one light to
-    the next."""
+    the next, and with their ``names`` the few images that alone do not fit be named
+    (:func:`_outlier_images`)."""
     w = np.asarray(weight, np.float64) > 0
     t, r, n = np.asarray(target, np.float64)[w], np.asarray(residual, np.float64)[w], np.asarray(normal)[w]
     pred = t + r
@@ -116,6 +117,10 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
         return (f"the image is {how} than the best render of any material under these lights: check "
                 "camera.exposure (in stops, 2**exposure) and the lights' intensities, or fit the exposure "
                 "(--scale exposure; scale='exposure' from Python)")
+    if len(names) == len(images) >= 3:
+        outliers = _outlier_images(target, residual, weight, images, names)
+        if outliers:
+            return outliers
     if len(images) >= 4:
         flipped = _flipped_axis(target, residual, weight, normal, images)
         if flipped:
@@ -151,6 +156,26 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
                 "check them")
     return ("the fit does not explain the images: check the scene's lights (count, positions, directions), "
             "the encoding (--encoding) and the sphere's position")
+
+
+#: An image of a set is an outlier when its relative RMS residual is above this many times the
+#: median image's (and above :data:`POOR_FIT`): two images of twelve swapped in filenames.txt
+#: fitted 0.85 and 0.78, the rest 0.013.
+OUTLIER_FACTOR = 5.0
+
+
+def _outlier_images(target, residual, weight, images, names) -> str | None:
+    """The sentence naming the images of a set (at most a third of them) that alone do not fit
+    (:data:`OUTLIER_FACTOR`), else None."""
+    rel = np.array([relative(residual[sl], target[sl], weight[sl]) for sl in images])
+    bad = np.flatnonzero((rel > OUTLIER_FACTOR * np.median(rel)) & (rel > POOR_FIT))
+    if not len(bad) or len(bad) > len(images) / 3:
+        return None
+    shown = ", ".join(f"{names[i]} ({rel[i]:.2f})" for i in bad[:5]) + (f" and {len(bad) - 5} more" if len(bad) > 5
+                                                                       else "")
+    return (f"{len(bad)} of the {len(images)} images do not fit where the rest do: {shown}, against a median "
+            f"relative RMS of {np.median(rel):.3f}: their lights are likely wrong or swapped (check their lines "
+            "in the lights file), or leave them out")
 
 
 #: A metallic-workflow fit at most this metallic is a dielectric, whose F0 that workflow fixes at 0.04.

@@ -171,7 +171,7 @@ def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result) -> str 
         return None
     encoding = dataset.views[view_ids[0]].image.encoding
     cause = likely_cause(train.target, residual, train.weight, train.normal, int(sum(train.clipped)), encoding,
-                         train.slices)
+                         train.slices, train.views)
     return f"relative RMS residual {rel:.3f}: {cause}"
 
 
