@@ -136,11 +136,14 @@ def fit_summary(result) -> str:
 
 
 def holdout_lines(h) -> str:
-    """The three held-out figures, and how to read them."""
+    """The three held-out figures, and how to read them (with refined lights, which they are)."""
     gap = h["relative_rms"] / h["limit_relative_rms"] if h.get("limit_relative_rms") else float("nan")
+    given = h.get("given_lights_relative_rms")
+    refined = "" if given is None else (f"   (each held-out image's light refined from its own pixels, the material "
+                                        f"held; under the given lights {given:.4f})")
     return (f"  held-out relative rms on {len(h['test_images'])} images, {h.get('pixels', 0)} pixels:\n"
             f"    Lambertian sphere   {h['lambertian_relative_rms']:.4f}\n"
-            f"    this fit            {h['relative_rms']:.4f}\n"
+            f"    this fit            {h['relative_rms']:.4f}{refined}\n"
             f"    best isotropic BRDF {h['limit_relative_rms']:.4f}   (this fit / best = {gap:.2f}; above 1 is the "
             "model's error beyond what any isotropic BRDF of these normals misses)")
 
@@ -154,9 +157,9 @@ def dataset_lines(result) -> str:
         power, err = lt["power"], lt["stderr"]["power"]
         if isinstance(power, list):        # RGB (--scale white-balance)
             return (f"  light moved {lt['correction_deg']:.2f} ± {lt['stderr']['direction_deg']:.2f} deg, "
-                    "power x(" + ", ".join(f"{p:.3f} ± {e:.3f}" for p, e in zip(power, err)) + ")")
+                    "power x(" + ", ".join(f"{p:.3f} ± {e:.2g}" for p, e in zip(power, err)) + ")")
         return (f"  light moved {lt['correction_deg']:.2f} ± {lt['stderr']['direction_deg']:.2f} deg, "
-                f"power x{power:.3f} ± {err:.3f}")
+                f"power x{power:.3f} ± {err:.2g}")
 
     return "\n".join(f"    {im['file']:<28} {im['role']:<9} {im['pixels']:>6} px  {im['clipped']:>5} clipped  "
                      + ("relative rms —  (a black image)" if im["relative_rms"] is None else

@@ -474,3 +474,26 @@ def test_refined_lights_under_white_balance_take_a_power_per_channel(tmp_path, c
     assert power[1::2, 1].mean() / power[0::2, 1].mean() == pytest.approx(1.0, rel=0.01)
     got = np.array([im["light"]["direction"] for im in images])
     assert np.median(np.degrees(np.arccos(np.clip(np.sum(got * truth, 1), -1, 1)))) < 0.5
+
+
+def test_a_held_out_figure_with_refined_lights_says_so_and_gives_the_given_lights_one(tmp_path, capsys):
+    """With ``--refine-lights`` each held-out image's light is refined from its own pixels (the
+    material held), so its held-out figure is not a prediction of the images as a plain fit's is:
+    the report said nothing and the figure read as one. It now says how the lights were found and
+    gives, beside it, the held-out figure under the given lights (the plain fit's, same split)."""
+    from pbrfit.synthetic import light_directions
+    simulate_photos(tmp_path, n_lights=12, size=64, radius_px=24.0, seed=2)
+    wrong = _turned(light_directions(12), 3.0, np.random.default_rng(0))
+    (tmp_path / "light_directions.txt").write_text("".join(" ".join(f"{x:.6f}" for x in row) + "\n" for row in wrong))
+    argv = ["fit", str(tmp_path), "--model", "metallic", "--holdout", "0.25"]
+    main([*argv, "--json", str(tmp_path / "plain.json")])
+    capsys.readouterr()
+    main([*argv, "--refine-lights", "--json", str(tmp_path / "refined.json")])
+    report = capsys.readouterr().out
+    plain, refined = (json.loads((tmp_path / f"{n}.json").read_text())["holdout"] for n in ("plain", "refined"))
+    assert refined["test_images"] == plain["test_images"]
+    assert refined["given_lights_relative_rms"] == pytest.approx(plain["relative_rms"], rel=1e-6)
+    assert refined["relative_rms"] < plain["relative_rms"]
+    line = next(x for x in report.splitlines() if x.strip().startswith("this fit"))
+    assert "each held-out image's light refined from its own pixels" in line
+    assert f"under the given lights {plain['relative_rms']:.4f}" in line

@@ -343,4 +343,7 @@ def fit_refining_lights(dataset: Dataset, **options):
     final = fit_dataset(dataset, **options)
     images = tuple({**row, "light": rows[row["file"]]} for row in final.images)
     sphere_px = None if first.sphere_px is None else [float(v) for v in sphere_in_pixels(dataset.scene)]
-    return dataclasses.replace(final, images=images, sphere_px=sphere_px)
+    holdout = final.holdout
+    if holdout:     # each held-out light came from that image's own pixels: beside it, the prediction under the given
+        holdout = {**holdout, "given_lights_relative_rms": first.holdout["relative_rms"]}
+    return dataclasses.replace(final, images=images, sphere_px=sphere_px, holdout=holdout)
