@@ -69,13 +69,23 @@ def load_result(path: str, warnings: list[str] | None = None) -> tuple[Material,
     [0, 1] are clamped (in both), each with a message in ``warnings``."""
     try:
         with open(path, encoding="utf-8-sig") as f:
-            data = json.load(f)
+            text = f.read()
+        data = json.loads(text)
     except FileNotFoundError:
         raise missing(path, "result file") from None
     except (OSError, ValueError) as e:
+        lines = _result_lines(text) if isinstance(e, ValueError) else 0
+        if lines > 1:
+            raise InputError(f"{path} holds {lines} results, one per line (a --jsonl file): export takes one; write "
+                             f"its line to a file of its own (e.g. the second: sed -n 2p {path} > one.json)") from None
         raise InputError(f"cannot read result file {path} ({e}); pass the JSON of pbrfit fit --json") from None
     if not isinstance(data, dict):
         raise InputError(f"{path} is not a pbrfit fit result; pass the JSON of pbrfit fit --json")
+    if isinstance(data.get("uniform_fit"), dict) and "files" in data:     # a maps.json: its uniform fit
+        warnings = [] if warnings is None else warnings
+        warnings.append(f"{path} holds per-pixel maps (material.gltf beside it is theirs); exported: their uniform "
+                        "fit")
+        data = data["uniform_fit"]
     schema = data.get("schema", SCHEMA)
     if schema != SCHEMA:
         raise InputError(f"{path} has schema {schema!r}, this pbrfit reads {SCHEMA!r}; refit with this version")
@@ -86,6 +96,15 @@ def load_result(path: str, warnings: list[str] | None = None) -> tuple[Material,
         return Material.from_dict(data), data
     except InputError as e:
         raise InputError(f"{path} is not a pbrfit fit result: {e}; pass the JSON of pbrfit fit --json") from None
+
+
+def _result_lines(text: str) -> int:
+    """How many lines of ``text`` are JSON objects (a ``--jsonl`` file's results), 0 if any is not."""
+    lines = [line for line in text.splitlines() if line.strip()]
+    try:
+        return len(lines) if all(isinstance(json.loads(line), dict) for line in lines) else 0
+    except ValueError:
+        return 0
 
 
 def _dielectric_f0(material: Material, warnings: list[str], reference=np.mean):

@@ -237,3 +237,32 @@ def test_a_warning_shows_the_value_past_its_range():
     warnings = []
     materialx_document(Material.conductor((0.143, 0.375, 1.442), (3.983, 2.386, 1.603), 0.3), warnings=warnings)
     assert any("the F82 tint (0.9841, 0.9984, 1.003) is written as it is" in w for w in warnings), warnings
+
+
+def test_export_says_what_a_poor_fit_a_jsonl_and_a_maps_json_are(tmp_path, capsys):
+    """export of a poor fit or of one whose parameters are not identifiable wrote it without a
+    word; of a --jsonl file it said "Extra data: line 2"; of a maps.json "albedo must be 3
+    numbers". Now: a warning for the first two (the export is still written), one line naming
+    the file's lines and how to take one for the third, and a maps.json's uniform fit exported
+    with a warning that says so."""
+    from pbrfit.fitting import fit
+    good = fit(render(GOLD, default_scene(64)), default_scene(64)).to_dict()
+    poor = {**good, "status": "poor fit", "poor_fit": "relative RMS residual 0.352: check the lights"}
+    loose = {**good, "identifiable": False}
+    for name, data in (("poor", poor), ("loose", loose)):
+        (tmp_path / f"{name}.json").write_text(json.dumps(data))
+        assert main(["export", str(tmp_path / f"{name}.json"), "-o", str(tmp_path / f"{name}.gltf")]) == 0
+        err = capsys.readouterr().err
+        said = ("is a poor fit (relative RMS residual 0.352: check the lights)" if name == "poor"
+                else "parameters are not all identifiable from its images")
+        assert said in err and (tmp_path / f"{name}.gltf").exists(), err
+    (tmp_path / "many.jsonl").write_text("".join(json.dumps({"input": f"{i}.exr", **good}) + "\n" for i in range(3)))
+    assert main(["export", str(tmp_path / "many.jsonl"), "-o", str(tmp_path / "m.gltf")]) == 2
+    err = capsys.readouterr().err
+    assert "holds 3 results, one per line (a --jsonl file): export takes one" in err and err.count("\n") == 1, err
+    (tmp_path / "maps.json").write_text(json.dumps({"model": "metallic", "files": ["maps.json"], "uniform_fit": good}))
+    assert main(["export", str(tmp_path / "maps.json"), "-o", str(tmp_path / "u.json")]) == 0
+    assert "holds per-pixel maps (material.gltf beside it is theirs); exported: their uniform fit" in \
+        capsys.readouterr().err
+    material, _ = load_result(str(tmp_path / "u.json"))
+    assert np.allclose(material.f0, GOLD.f0, atol=2e-3)

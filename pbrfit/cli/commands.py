@@ -212,6 +212,13 @@ def cmd_export(args) -> int:
     fmt = format_of(args.output, args.to, option="--to")
     warnings = []
     material, data = load_result(args.result, warnings)
+    status = data.get("status")
+    if status in ("poor fit", "not converged"):
+        why = data.get("poor_fit") or data.get("message")
+        warnings.append(f"{args.result} is a {status} ({why}): the material exported may not be what its images show")
+    elif data.get("identifiable") is False:
+        warnings.append(f"{args.result}'s parameters are not all identifiable from its images (its warnings say "
+                        "which): the material exported is one answer among many")
     warnings += export(material, args.output, fmt, result=data, mitsuba_bsdf=args.mitsuba_bsdf, force=args.force)
     for w in warnings:
         print(f"pbrfit: warning: {w}", file=sys.stderr)
