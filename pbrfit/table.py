@@ -17,6 +17,7 @@ import functools
 import io
 import json
 import os
+import warnings
 from collections.abc import Iterable
 from typing import Any
 
@@ -24,7 +25,7 @@ import colour
 import numpy as np
 
 from .choices import F82_COS, check
-from .errors import InputError
+from .errors import InputError, InputWarning
 from .files import missing
 from .ior import DEFAULT_SOURCES, f0_from_ior, fresnel_reflectance, refractive_index, resolve_source
 from .material import F0_TABLE, Material, lookup_material
@@ -248,12 +249,14 @@ def _truth_beside(image: str | None, result_path: str):
         return None
     # pbrfit fit --json writes the image's path relative to the result's folder
     image = os.path.join(os.path.dirname(os.path.abspath(result_path)), image)
-    candidate = os.path.splitext(image)[0] + ".json"
+    # an image's NAME.json (data_synthetic/), or a simulated photograph set's truth.json
+    folder = os.path.isdir(image)
+    candidate = os.path.join(image, "truth.json") if folder else os.path.splitext(image)[0] + ".json"
     try:
         with open(candidate, encoding="utf-8") as f:
             data = json.load(f)
-        return Material.from_dict(data["truth"])
-    except (OSError, ValueError, KeyError, TypeError):
+        return Material.from_dict(data["material" if folder else "truth"])
+    except (OSError, ValueError, KeyError, TypeError, InputError):
         return None
 
 
@@ -272,7 +275,7 @@ def _records(path: str) -> list[tuple[str, dict]]:
         return [(path, json.loads(text))]
     except ValueError:
         lines = text.splitlines()
-    records = []
+    records, failed = [], []
     for i, line in enumerate(lines):
         try:
             d = json.loads(line)
@@ -283,7 +286,19 @@ def _records(path: str) -> list[tuple[str, dict]]:
                              "or --jsonl files") from None
         if isinstance(d, dict) and d.get("status") != "failed":
             records.append((f"{path}:{d.get('input', i + 1)}", d))
+        elif isinstance(d, dict):
+            failed.append(str(d.get("input", f"line {i + 1}")))
+    if failed:
+        warnings.warn(InputWarning(f"{path}: {len(failed)} failed inputs left out of the table ("
+                                   f"{', '.join(failed[:3])}{' ...' if len(failed) > 3 else ''})"), stacklevel=3)
     return records
+
+
+def _status(d: dict) -> str:
+    """A result's status as the table shows it: a converged fit whose parameters are not all
+    identifiable says so."""
+    status = str(d.get("status") or ("converged" if d.get("converged") else "not converged"))
+    return f"{status}, not identifiable" if status == "converged" and d.get("identifiable") is False else status
 
 
 def fits_table(paths: Iterable[str], measured: str | None = None, colourspace: str = "sRGB") -> list[FitRow]:
@@ -312,7 +327,7 @@ def fits_table(paths: Iterable[str], measured: str | None = None, colourspace: s
                                None if truth is None else truth.f0,
                                None if truth is None else truth.roughness,
                                _fitted_f82(d), measured_f82,
-                               str(d.get("status") or ("converged" if d.get("converged") else "not converged"))))
+                               _status(d)))
     return rows
 
 

@@ -207,3 +207,25 @@ def test_the_f82_column_is_at_the_angle_the_f82_model_takes():
         # the conductor made of the table's F0 and F82 meets it at the model's angle
         eta, k = conductor_from_f0_f82(np.asarray(row.f0_linear), np.asarray(row.f82_linear))
         np.testing.assert_allclose(fresnel_conductor(np.asarray(F82_COS), eta, k), row.f82_linear, atol=1e-5)
+
+
+def test_table_from_fits_says_what_it_left_out_and_what_is_not_identifiable(tmp_path, capsys):
+    """A --jsonl file's failed lines were left out without a word, a converged fit whose
+    parameters are not identifiable read "converged", and a simulated photograph set's fit had no
+    truth beside it (its truth.json sits in its folder). Now: a warning naming the failed inputs,
+    the status "converged, not identifiable", and the set's truth."""
+    from pbrfit.photos import fit_dataset, load_dataset
+    from pbrfit.synthetic import SHINY_PLASTIC, simulate_photos
+
+    folder = tmp_path / "set"
+    simulate_photos(folder, n_lights=8, size=64, radius_px=24.0)
+    fitted = fit_dataset(load_dataset(str(folder)), model="metallic").to_dict()
+    lines = [{"input": str(folder), **fitted}, {"input": "bad.exr", "status": "failed", "error": "unreadable"},
+             {"input": "loose.exr", **fitted, "identifiable": False}]
+    (tmp_path / "r.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    assert main(["table", "--from-fits", str(tmp_path / "r.jsonl"), "--format", "json"]) == 0
+    out, err = capsys.readouterr()
+    rows = json.loads(out)
+    assert f"{tmp_path / 'r.jsonl'}: 1 failed inputs left out of the table (bad.exr)" in err
+    assert [r["status"] for r in rows] == ["converged", "converged, not identifiable"]
+    assert rows[0]["truth_roughness"] == SHINY_PLASTIC.roughness and rows[0]["roughness_error"] < 0.01
