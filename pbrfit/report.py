@@ -37,7 +37,8 @@ def warning_text(code: str, **details) -> str:
         more = f" and {len(pairs) - 3} more pairs" if len(pairs) > 3 else ""
         # a camera scale among them: knowing it is the fix; else one of the material's, or more lights
         camera = any(word in str(pair) for pair, _ in pairs for word in ("exposure", " scale"))
-        fix = "fix one of them (e.g. a known exposure: --scale none)" if camera else "fix one of them"
+        fix = ("fix one of them (e.g. a known exposure: --scale none, where the lights' intensities are known)"
+               if camera else "fix one of them")
         return (f"parameters trade off against each other: {shown}{more}; the images can hardly "
                 f"tell them apart: {fix} or add lights")
     if code == "short-of-optimum":

@@ -227,7 +227,8 @@ def test_a_trade_off_warning_names_the_fix_that_applies():
     material = warning_text("trade-off", pairs=[("albedo (red) / metallic", 0.991)])
     camera = warning_text("trade-off", pairs=[("exposure / albedo (red)", -0.995)])
     assert material.endswith("the images can hardly tell them apart: fix one of them or add lights")
-    assert camera.endswith("fix one of them (e.g. a known exposure: --scale none) or add lights")
+    assert camera.endswith("fix one of them (e.g. a known exposure: --scale none, where the lights' intensities are "
+                           "known) or add lights")
 
 def test_result_dict_has_the_documented_keys(small_scene):
     truth = Material.from_table("copper", 0.4)
