@@ -60,7 +60,9 @@ def warning_text(code: str, **details) -> str:
     raise ValueError(f"no text for warning {code!r}")
 
 
-def _pm(value, err) -> str:
+def _pm(value, err, held=False) -> str:
+    if held:
+        return f"{value:.4f} (held)"
     return f"{value:.4f} ± " + ("n/a" if err is None else f"{err:.4f}")
 
 
@@ -77,16 +79,19 @@ _LABEL = 12
 def fit_summary(result) -> str:
     """A readable report: each parameter with its standard error."""
     m, se = result.material, result.stderr
+    held = result.held or {}
 
     def rgb(name, values, key=None):
         errs = se.get(key or name) or [None] * 3
-        return f"  {name:<{_LABEL}}" + "  ".join(_pm(v, e) for v, e in zip(values, errs))
+        return f"  {name:<{_LABEL}}" + "  ".join(_pm(v, e, f"{key or name}{c}" in held)
+                                                for v, e, c in zip(values, errs, ("_r", "_g", "_b")))
 
     fresnel = "" if m.fresnel == "schlick" else f", fresnel {m.fresnel}"
     lines = [f"model {m.model}, geometry {result.geometry}{fresnel}, loss {result.loss}, "
              f"{result.n_pixels} pixels fitted ({result.n_clipped} clipped left out)"]
     if m.model == "metallic":
-        lines += [rgb("albedo", m.albedo), f"  {'metallic':<{_LABEL}}{_pm(m.metallic, se['metallic'])}"]
+        lines += [rgb("albedo", m.albedo),
+                  f"  {'metallic':<{_LABEL}}{_pm(m.metallic, se['metallic'], 'metallic' in held)}"]
     else:
         lines.append(rgb("diffuse", m.albedo))
     if m.fresnel == "f82":
@@ -96,7 +101,7 @@ def fit_summary(result) -> str:
         tint = np.asarray(edge_tint_from_conductor(np.array(m.eta), np.array(m.k))[1])
         lines += [rgb("edge tint", tint, "edge_tint"), f"  {'eta, k':<{_LABEL}}" + "  ".join(
             f"{e:.4f} + {k:.4f}i" for e, k in zip(m.eta, m.k)) + "   (the complex index per channel)"]
-    lines += [f"  {'roughness':<{_LABEL}}{_pm(m.roughness, se['roughness'])}"
+    lines += [f"  {'roughness':<{_LABEL}}{_pm(m.roughness, se['roughness'], 'roughness' in held)}"
               f"   (alpha = roughness^2 = {m.alpha:.4f})",
               rgb("f0", m.f0),
               f"  {'f0 (sRGB)':<{_LABEL}}" + "  ".join(f"{v:.4f}" for v in result.f0_srgb)]

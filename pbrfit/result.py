@@ -127,6 +127,8 @@ class FitResult:
     #: The parameters held on a bound of their box by the active set ("lower" or "upper"): the
     #: images pull them outside it (a metal's metallic = 1 is the usual case).
     on_bounds: dict[str, str] | None = None
+    #: The parameters the user held at known values (``hold=``, ``--hold``), by name: not fitted.
+    held: dict[str, float] | None = None
 
     @property
     def model(self) -> str:
@@ -196,7 +198,7 @@ class FitResult:
                 d[key] = list(getattr(m, key))
         if self.images is not None:
             d["images"] = list(self.images)
-        for key in ("holdout", "samples", "model_choice", "scale_from", "poor_fit", "sphere_px", "on_bounds"):
+        for key in ("holdout", "samples", "model_choice", "scale_from", "poor_fit", "sphere_px", "on_bounds", "held"):
             if getattr(self, key) is not None:
                 d[key] = getattr(self, key)
         return d

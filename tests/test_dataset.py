@@ -363,3 +363,27 @@ def test_a_poor_fit_names_the_images_that_alone_do_not_fit(tmp_path):
     said = r.poor_fit.split("do not fit where the rest do: ")[1]
     assert said.index(names[3]) >= 0 and said.index(names[9]) >= 0
     assert sum(name in said for name in names) == 2, said
+
+
+def test_hold_on_the_command_line(tmp_path, capsys):
+    """``--hold metallic=0`` fits a set's plastic with its metallic held (the report says
+    "(held)", the JSON "held"); it needs one workflow (--model), and a hold that is not NAME=VALUE
+    is refused with an example."""
+    from pbrfit.synthetic import SHINY_PLASTIC, simulate_photos
+
+    folder = tmp_path / "set"
+    simulate_photos(folder, n_lights=8, size=64, radius_px=24.0)
+    out = tmp_path / "r.json"
+    assert main(["fit", str(folder), "--model", "metallic", "--hold", "metallic=0", "--json", str(out)]) == 0
+    report = capsys.readouterr().out
+    assert "metallic    0.0000 (held)" in report
+    r = json.loads(out.read_text())
+    assert r["held"] == {"metallic": 0.0} and r["metallic"] == 0.0 and r["stderr"]["metallic"] is None
+    np.testing.assert_allclose(r["albedo"], SHINY_PLASTIC.albedo, rtol=0.05)
+    for argv, message in ((["--hold", "metallic=0"], "--hold names the parameters of one workflow: pass --model "
+                                                     "metallic or --model specular with it"),
+                          (["--model", "metallic", "--hold", "metallic"], "--hold metallic: write NAME=VALUE, e.g. "
+                                                                          "--hold metallic=0")):
+        assert main(["fit", str(folder), *argv]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err

@@ -649,3 +649,46 @@ def test_a_poor_fits_message_gives_its_cause(small_scene):
     r = fit(render(Material.from_table("water", 0.1), small_scene), small_scene)
     assert r.converged and r.status == "poor fit"
     assert r.to_dict()["message"] == r.message == f"poor fit: {r.poor_fit}"
+
+
+def test_held_parameters_are_not_fitted_and_the_rest_are(small_scene):
+    """hold= holds parameters the user knows: a plastic (metallic 0) under an unknown exposure,
+    where metallic, the albedo and the exposure trade, fitted with metallic held at 0: metallic
+    is exactly 0 with no standard error, F0 exactly 0.04 (its error 0: it depends on metallic
+    alone then), the albedo and exposure come back within 3 of their standard errors, which are
+    smaller than the free fit's; a batch holds as a single fit does; the result and its JSON say
+    what was held, and the active set's on_bounds does not list it."""
+    from pbrfit import fit_batch
+
+    truth = Material.metallic_workflow((0.6, 0.3, 0.2), 0.0, 0.4)
+    image = add_noise(render(truth, small_scene) * 1.7, 0.01, 1)
+    free = fit(image, small_scene, scale="exposure")
+    held = fit(image, small_scene, scale="exposure", hold={"metallic": 0})
+    assert held.converged and held.material.metallic == 0.0 and held.stderr["metallic"] is None
+    assert held.held == {"metallic": 0.0} and held.to_dict()["held"] == {"metallic": 0.0}
+    assert not held.on_bounds or "metallic" not in held.on_bounds
+    np.testing.assert_allclose(held.f0, 0.04, rtol=1e-6)
+    assert held.stderr["f0"] == [0.0, 0.0, 0.0]
+    for i in range(3):
+        assert abs(held.material.albedo[i] - truth.albedo[i]) < 3 * held.stderr["albedo"][i]
+        assert held.stderr["albedo"][i] < free.stderr["albedo"][i]
+    assert abs(held.exposure - 1.7) < 3 * held.stderr["exposure"] and held.stderr["exposure"] < free.stderr["exposure"]
+    (batched,) = fit_batch([image], small_scene, scale="exposure", hold={"metallic": 0})
+    np.testing.assert_allclose(batched.material.albedo, held.material.albedo, atol=1e-4)
+    assert batched.material.metallic == 0.0
+    # an RGB group, one value or three; a robust loss holds it too
+    rough = fit(image, small_scene, scale="exposure", loss="huber", hold={"roughness": 0.4, "albedo": (0.6, 0.3, 0.2)})
+    assert rough.material.roughness == pytest.approx(0.4) and rough.material.albedo == pytest.approx((0.6, 0.3, 0.2))
+    assert rough.stderr["roughness"] is None and rough.stderr["albedo"] == [None] * 3
+    assert abs(rough.exposure - 1.7) < 0.02
+
+
+@pytest.mark.parametrize("hold, message", [
+    ({"f0": 0.04}, "'f0' is not a parameter of the metallic workflow; hold one of albedo, metallic, roughness"),
+    ({"metallic": 2}, "hold metallic = 2 is outside its range [0, 1]; pass a value within it"),
+    ({"albedo": (0.5, 0.5)}, "hold albedo: give one number or 3 (got (0.5, 0.5))"),
+    ({"albedo": 0.5, "metallic": 0, "roughness": 0.3}, "hold leaves no parameter to fit")])
+def test_a_bad_hold_is_refused_by_name(small_scene, hold, message):
+    with pytest.raises(InputError) as e:
+        fit(render(Material.from_table("gold", 0.3), small_scene), small_scene, hold=hold)
+    assert message in str(e.value)

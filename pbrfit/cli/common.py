@@ -10,7 +10,7 @@ from ..errors import InputError
 
 __all__ = ["DATASET_FILES", "EXIT_INPUT", "EXIT_INTERNAL", "EXIT_NOT_CONVERGED", "EXIT_OK", "INPUT_ARGS", "PLOT_EXTS",
            "check_outputs", "exit_code", "expand_inputs", "fit_one_dataset", "fit_options", "input_key", "is_dataset",
-           "refuse_inputs"]
+           "parse_holds", "refuse_inputs"]
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2, 3
 
@@ -140,6 +140,8 @@ def fit_options(args, dataset: bool = True) -> dict:
         raise InputError(f"--max-steps must be at least 1, got {args.max_steps}")
     given = {"geometry": args.geometry, "max_steps": args.max_steps}
     given.update({name: getattr(args, name) for name in ("model", "scale", "loss") if getattr(args, name) is not None})
+    if getattr(args, "hold", None):
+        given["hold"] = parse_holds(args.hold)
     if args.fresnel != "schlick":
         if args.model not in (None, "specular", "auto"):
             raise InputError(f"--fresnel {args.fresnel} fits the specular workflow (its F0 or n, k are free); "
@@ -156,6 +158,21 @@ def fit_options(args, dataset: bool = True) -> dict:
         raise InputError("--refine-lights refines a dataset's lights (a folder or a dataset JSON); one image's "
                          "lights are the scene's: drop --refine-lights")
     return given
+
+
+def parse_holds(items) -> dict:
+    """``--hold NAME=VALUE`` options as ``{name: value}`` (a value one number or three, by commas)."""
+    out = {}
+    for item in items:
+        name, eq, text = item.partition("=")
+        try:
+            values = [float(v) for v in text.split(",")] if eq and name.strip() else None
+        except ValueError:
+            values = None
+        if not values or len(values) not in (1, 3):
+            raise InputError(f"--hold {item}: write NAME=VALUE, e.g. --hold metallic=0 or --hold albedo=0.5,0.4,0.3")
+        out[name.strip()] = values[0] if len(values) == 1 else tuple(values)
+    return out
 
 
 def fit_one_dataset(args, path):

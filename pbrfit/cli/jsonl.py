@@ -39,7 +39,7 @@ __all__ = ["LINE_START", "RESULT_OPTIONS", "Progress", "ResultLog", "fit_many", 
 #: they name): each line records them as ``fit_options``, and ``--resume`` keeps no line fitted
 #: with others. (``--batch`` and ``--strict`` change no result: a batch fits each image as alone.)
 RESULT_OPTIONS = ("scene", "mask", "normals", "depth", "model", "geometry", "fresnel", "encoding", "scale", "loss",
-                  "supersample", "max_steps", "refine_lights", "holdout", "seed", "edge", "max_samples")
+                  "hold", "supersample", "max_steps", "refine_lights", "holdout", "seed", "edge", "max_samples")
 _FILE_OPTIONS = ("scene", "mask", "normals", "depth")
 
 

@@ -187,6 +187,9 @@ def _fit(sub):
                    help="camera unknowns to fit (default: none for an image, exposure for a dataset)")
     f.add_argument("--loss", choices=LOSSES,
                    help="least squares or a robust loss (default: linear for an image, huber for a dataset)")
+    f.add_argument("--hold", action="append", metavar="NAME=VALUE",
+                   help="a parameter you know, held at VALUE and not fitted (repeatable): metallic=0 (a dielectric: "
+                        "F0 0.04), roughness=0.3, albedo=0.5,0.4,0.3; names of the --model's workflow")
     f.add_argument("--supersample", type=int, default=1, metavar="S",
                    help="images: render each pixel as the mean of SxS rays over its square, for highlights "
                         "a few pixels wide (default 1: pixel centres; costs S^2)")

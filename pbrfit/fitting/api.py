@@ -28,7 +28,7 @@ __all__ = ["diagnosed", "fit", "fit_batch"]
 def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlick-ggx",
         mask=None, scale: str = "none", loss: str = "linear", max_steps: int = 256,
         rtol: float = 1e-4, atol: float = 1e-5, dtype: str = "float32", fresnel: str = "schlick",
-        supersample: int = 1, normals=None, depth=None) -> FitResult:
+        supersample: int = 1, normals=None, depth=None, hold=None) -> FitResult:
     """Recover a material from an image of the scene's sphere (or of any surface whose
     ``normals`` are known).
 
@@ -77,10 +77,16 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
         camera coordinates (x right, y up, z towards the camera; zero or non-finite where
         there is none) or a :class:`~pbrfit.normals.NormalMap`, and optionally the world z of
         each pixel's surface point (for point lights; default 0, see :mod:`pbrfit.normals`).
+    hold
+        Parameters you know, held at their values and not fitted: ``{name: value}``, a name of
+        the workflow's parameters (``"metallic"``, ``"roughness"``, ``"albedo_r"``, ...) or an
+        RGB group (``"albedo"``, ``"f0"``, ``"diffuse"``: one value or three). A held
+        parameter has no standard error; the others' are taken with it held. ``{"metallic":
+        0}`` fits a dielectric in the metallic workflow, whose F0 is then 0.04.
     """
     started = time.perf_counter()
     options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype, fresnel=fresnel,
-                      supersample=supersample)
+                      supersample=supersample, hold=hold or {})
     seen = scene_samples(scene, options.dtype, options.supersample, normals, depth)
     samples = image_samples(image, scene, mask, options.dtype, seen)
     sol = solve(samples.target, samples.weight, samples.incidence, coarse(len(samples.target)), options)
@@ -121,7 +127,7 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
               rtol: float = 1e-4, atol: float = 1e-5, chunk_size: int = 256,
               memory_budget: float = 512e6, devices=None, dtype: str = "float32",
               threads: int | None = None, fresnel: str = "schlick", supersample: int = 1, normals=None,
-              depth=None) -> list:
+              depth=None, hold=None) -> list:
     """:func:`fit` over many images at once: vmapped, sharded over ``devices`` (all of JAX's
     devices by default, every host's in a multi-host run) with :mod:`jax.sharding`, in chunks
     so that memory stays bounded for any number of images.
@@ -138,10 +144,11 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     :mod:`pbrfit.fitting.schedule`, split between ``threads`` lane schedulers (2 by default;
     1 in a multi-host run, whose processes must issue their programs in the same order).
     ``normals`` and ``depth`` are :func:`fit`'s known surface: None (the sphere), one for all
-    images, or a list of one per image (None in it: that image's sphere).
+    images, or a list of one per image (None in it: that image's sphere); ``hold`` is
+    :func:`fit`'s, for every image.
     """
     options = Options(model, geometry, scale, loss, max_steps, rtol, atol, dtype, fresnel=fresnel,
-                      supersample=supersample)
+                      supersample=supersample, hold=hold or {})
     images = list(images)
     n = len(images)
     scenes = list(scenes) if isinstance(scenes, (list, tuple)) else [scenes] * n

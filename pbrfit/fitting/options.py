@@ -81,6 +81,19 @@ class Parametrisation:
         return {"metallic": {"albedo": (0, 1, 2), "metallic": 3}, "specular": {},
                 "specular-f82": {"f82_tint": (3, 4, 5)}, "specular-conductor": {"edge_tint": (3, 4, 5)}}[self.key]
 
+    def indices(self, name: str) -> tuple[int, ...]:
+        """Where the parameter ``name`` is in the vector: one of :attr:`names`, or an RGB group of
+        them (``albedo``, ``f0``, ``diffuse``, ``f82_tint``, ``edge_tint``: its three)."""
+        if name in self.names:
+            return (self.names.index(name),)
+        rgb = tuple(self.names.index(name + c) for c in _RGB if name + c in self.names)
+        if len(rgb) == 3:
+            return rgb
+        groups = sorted({n[:-2] for n in self.names if n.endswith(_RGB)})
+        raise InputError(f"{name!r} is not a parameter of the {self.key} workflow; hold one of "
+                         f"{', '.join(groups + [n for n in self.names if not n.endswith(_RGB)])} (or a channel "
+                         f"such as {self.names[0]})")
+
     def material(self, p) -> Material:
         """The :class:`~pbrfit.material.Material` of a parameter vector."""
         if self.model == "metallic":
@@ -194,7 +207,11 @@ class Options:
     the image's mean); ``dtype`` the float width of the whole fit; ``irls_steps`` the most
     reweightings of a robust loss; ``fresnel`` the Fresnel curve (:data:`pbrfit.choices.FRESNELS`;
     other than Schlick's in the specular workflow only); ``supersample`` the rays per pixel side
-    (each pixel rendered as the mean of ``S x S`` rays: for highlights a few pixels wide)."""
+    (each pixel rendered as the mean of ``S x S`` rays: for highlights a few pixels wide);
+    ``hold`` parameters held at values the user knows, ``{name: value}`` (a name of the
+    parametrisation, or an RGB group of three with one value or three: ``{"metallic": 0}``,
+    ``{"albedo": (0.5, 0.5, 0.5)}``), never solved for and without standard errors: the others'
+    are taken with them held (:attr:`pinned`)."""
 
     model: str = "metallic"
     geometry: str = "schlick-ggx"
@@ -207,6 +224,7 @@ class Options:
     irls_steps: int = 5
     fresnel: str = "schlick"
     supersample: int = 1
+    hold: Any = ()
 
     def __post_init__(self):
         for kind in ("model", "geometry", "fresnel", "scale", "loss"):
@@ -225,6 +243,40 @@ class Options:
                     or not 0 < value <= 1:
                 raise InputError(f"{name} must be a number in (0, 1], got {value!r}")
         object.__setattr__(self, "dtype", check_dtype(self.dtype))
+        object.__setattr__(self, "hold", self._held(self.hold))
+
+    def _held(self, hold) -> tuple[tuple[int, float], ...]:
+        """``hold`` as ``((index, value), ...)`` in vector order, each value checked in its box."""
+        if isinstance(hold, tuple) and all(isinstance(h, tuple) and len(h) == 2 and isinstance(h[0], int)
+                                           for h in hold):
+            return hold             # (already checked: a copy of these options)
+        if not isinstance(hold, dict):
+            raise InputError(f"hold must be a dict of parameter names and values, e.g. {{'metallic': 0}}; "
+                             f"got {hold!r}")
+        par = self.parametrisation
+        out = {}
+        for name, value in hold.items():
+            idx = par.indices(str(name))
+            values = np.broadcast_to(np.asarray(value, np.float64), (len(idx),)) if np.ndim(value) == 0 or \
+                np.size(value) == len(idx) else None
+            if values is None or not np.all(np.isfinite(values)):
+                raise InputError(f"hold {name}: give one number or {len(idx)} (got {value!r})")
+            for i, v in zip(idx, values):
+                if not par.lo[i] <= v <= par.hi[i]:
+                    raise InputError(f"hold {par.names[i]} = {v:g} is outside its range [{par.lo[i]:g}, "
+                                     f"{par.hi[i]:g}]; pass a value within it")
+                out[i] = float(v)
+        if len(out) == par.size:
+            raise InputError("hold leaves no parameter to fit; hold fewer (or render the material instead)")
+        return tuple(sorted(out.items()))
+
+    @property
+    def pinned(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(mask, values)`` ``(P,)`` of the parameters :attr:`hold` holds (values 0 elsewhere)."""
+        mask, values = np.zeros(self.parametrisation.size, bool), np.zeros(self.parametrisation.size)
+        for i, v in self.hold:
+            mask[i], values[i] = True, v
+        return mask, values
 
     @property
     def layout(self) -> str:

@@ -168,10 +168,14 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     # the start puts the terms in the image's units (a scene's terms serve all its images)
     p, terms = in_lanes(start_batch, n, lanes, target, valid, terms, unit, whole=(np.asarray(coarse, np.int32),),
                         host=False, model=model, geometry=options.geometry, scale=options.scale)
+    pinned, values = options.pinned
+    if pinned.any():            # the user's holds: the start takes their values, the solves never free them
+        p = np.array(p)
+        p[:, pinned] = values[pinned]
     # a least-squares fit takes what the standard errors need from its solver's last call on it
     at_solution = options.loss == "linear" and options.scale == "none"
     solved = solve_bounded(p, target, valid, terms, lanes=lanes, at_solution=at_solution, gradients=True, **opts,
-                           **tol)
+                           **tol, pinned=pinned)
     grad, held = solved[-2:]
     bend = None
     if options.loss == "linear":
@@ -180,7 +184,7 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     else:
         p, cost, result, steps, weight, bend = irls(solved[:4], target, valid, terms, loss=options.loss,
                                                     irls_steps=options.irls_steps, lanes=lanes, opts=opts, tol=tol,
-                                                    held=held)
+                                                    held=held, pinned=pinned)
     ats = solved[4] if at_solution else [None] * n
     sols = _solutions(p, cost, result, steps, weight, ats, unit, target, terms, options, lanes, bend)
     if options.loss == "linear":
@@ -253,8 +257,8 @@ def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, 
                 continue
             n_res = 3 * np.count_nonzero(sol.weight)
             g = grad[i] * float(unit[i]) ** 2
-            dist, step, decrease = from_optimum(sol.jtj, g, _held_by_the_box(sol, g, held[i], par, n_res), sol.cost,
-                                                n_res, meat=sol.meat)
+            boxed = _held_by_the_box(sol, g, held[i], par, n_res) | options.pinned[0]
+            dist, step, decrease = from_optimum(sol.jtj, g, boxed, sol.cost, n_res, meat=sol.meat)
             if dist is not None and dist > SHORT_DISTANCE and np.abs(step).max() > SHORT_STEP:
                 short.append(i)
                 starts.append(np.clip(sol.p + step, par.lo, par.hi))
@@ -271,7 +275,7 @@ def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, 
         starts = np.array(starts + [starts[-1]] * (len(rows) - len(short)))
         args = take_rows(rows, target, valid, terms)
         solved = solve_bounded(starts.astype(target.dtype), *args, lanes=lanes, at_solution=at_solution,
-                               gradients=True, **opts, **tol)
+                               gradients=True, **opts, **tol, pinned=options.pinned[0])
         q, cost, result, more = solved[:4]
         ats = solved[4] if at_solution else [None] * len(rows)
         again = _solutions(q, cost, result, more, np.asarray(args[1]), ats, unit[rows], args[0], args[2], options,
@@ -386,9 +390,11 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     n_res = 3 * int(used.sum())
     rms = float(np.sqrt(weighted_squares(sol.residual, used) / max(n_res, 1)))
     par = options.parametrisation
-    held = (p <= np.asarray(par.lo)) | (p >= np.asarray(par.hi))
+    pinned = options.pinned[0]
+    held = (p <= np.asarray(par.lo)) | (p >= np.asarray(par.hi)) | pinned
     stderr, correlations, warnings = standard_errors(options.layout, options.scale, p, sol.k, sol.jtj, sol.cost,
-                                                     n_res, sol.d_shading, meat=sol.meat, held=held, bread=sol.bread)
+                                                     n_res, sol.d_shading, meat=sol.meat, held=held, bread=sol.bread,
+                                                     pinned=pinned)
     exposure, white_balance = options.camera_scale.report(sol.k)
     caveat = f82_caveat(incidence, sol.weight) if options.fresnel == "f82" and incidence is not None else None
     caveat = () if caveat is None else (caveat,)
@@ -397,12 +403,13 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
         caveat += (warning_text(clipped[0], **clipped[1]),)
     if sol.short is not None:
         caveat += (warning_text("short-of-optimum", distance=sol.short),)
-    on_bounds = {name: ("lower" if v <= lo else "upper") for name, v, lo, h in zip(par.names, p, par.lo, held) if h}
+    on_bounds = {name: ("lower" if v <= lo else "upper") for name, v, lo, h in zip(par.names, p, par.lo, held & ~pinned)
+                 if h}
     return FitResult(
         material=options.parametrisation.material(p), geometry=options.geometry, stderr=stderr, rms=rms,
         converged=sol.result == Stop.CONVERGED, message=Stop(sol.result).message,
         iterations=sol.steps, seconds=seconds, n_pixels=int(used.sum()), n_clipped=n_clipped,
         loss=options.loss, exposure=exposure, white_balance=white_balance, correlations=correlations,
         warnings=tuple(warning_text(code, **details) for code, details in warnings) + caveat,
-        on_bounds=on_bounds or None,
+        on_bounds=on_bounds or None, held={par.names[i]: v for i, v in options.hold} or None,
         **extra)

@@ -48,12 +48,13 @@ def robust_bend(u, loss):
     return np.minimum(2 * t2 / (1 + t2), 1.0)
 
 
-def irls(solved, target, valid, terms, *, loss, irls_steps, lanes, opts, tol, held=None):
+def irls(solved, target, valid, terms, *, loss, irls_steps, lanes, opts, tol, held=None, pinned=None):
     """Reweight and solve again, at most ``irls_steps`` times, from ``solved`` (the bounded
     solve's ``(p, cost, result, steps)`` with 0/1 weights ``valid``, ``held`` its parameters on
     their bounds), each fit of the batch until it stops moving. Each solve starts from the last
     one's active set: a metal's metallic, clipped onto its bound, took a round of its own to be
-    held again in every solve (96 images under Huber weights: four solver calls -> three).
+    held again in every solve (96 images under Huber weights: four solver calls -> three);
+    ``pinned`` the user's holds (:func:`~pbrfit.fitting.schedule.solve_bounded`).
     Returns ``(p, cost, result, steps, weight, bend)``, ``bend`` the last weights'
     :func:`robust_bend` (what the standard errors' bread needs)."""
     p, cost, result, steps = solved
@@ -71,7 +72,8 @@ def irls(solved, target, valid, terms, *, loss, irls_steps, lanes, opts, tol, he
         weight = np.where(done[:, None], weight, w_new).astype(dt)
         bend = np.where(done[:, None], bend, (valid > 0) * robust_bend(u / sigma[:, None], loss)).astype(dt)
         p_new, cost_new, result_new, more, _, held_new = solve_bounded(p, target, weight, terms, lanes=lanes,
-                                                                       gradients=True, fixed=held, **opts, **tol)
+                                                                       gradients=True, fixed=held, **opts, **tol,
+                                                                       pinned=pinned)
         held = held_new if held is None else np.where(done[:, None], held, held_new)
         steps = steps + np.where(done, 0, more)
         cost, result = np.where(done, cost, cost_new), np.where(done, result, result_new)

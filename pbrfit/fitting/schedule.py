@@ -99,7 +99,7 @@ class AtSolution(NamedTuple):
 
 
 def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_SET_ROUNDS, lanes=Lanes(),
-                  segment=SEGMENT, at_solution=False, gradients=False, fixed=None, **opts):
+                  segment=SEGMENT, at_solution=False, gradients=False, fixed=None, pinned=None, **opts):
     """:func:`~pbrfit.fitting.lm.levenberg_marquardt` inside the box, by the active set of
     :func:`~pbrfit.fitting.active_set.next_round`: solve, fix or release parameters on their
     bounds, solve again, until the set stops changing (at most ``rounds`` times; a set still
@@ -121,7 +121,9 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
     changing). With ``gradients``, also each fit's cost gradient at its last solve ``(B, P)``
     (``J^T r`` in the solver's units: the image's divided by its mean) and the parameters held
     on their bounds there ``(B, P)``, after the rest. ``fixed`` ``(B, P)``: the parameters held in
-    the first round (a solve again from a solution: its set), all free by default."""
+    the first round (a solve again from a solution: its set), all free by default; ``pinned``
+    ``(P,)``: those held in every round at their values in ``p`` (the user's holds: never
+    released)."""
     par = PARAMETRISATIONS[model]
     lo, hi = np.asarray(par.lo), np.asarray(par.hi)
     p = np.array(p)
@@ -129,6 +131,8 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
     count = lanes.size(n)
     seg = max_steps if n == 1 else max(d for d in range(1, min(segment, max_steps) + 1) if max_steps % d == 0)
     fixed = np.zeros(p.shape, bool) if fixed is None else np.array(fixed, bool)
+    pinned = np.zeros(p.shape[1], bool) if pinned is None else np.asarray(pinned, bool)
+    fixed |= pinned
     steps, round_steps, rounds_done = (np.zeros(n, np.int64) for _ in range(3))
     stable = np.zeros(n, bool)
     step_size = np.ones(n, target.dtype)
@@ -155,7 +159,7 @@ def solve_bounded(p, target, weight, terms, *, model, max_steps, rounds=ACTIVE_S
                 still.append(j)
                 continue
             # the round is over: the active set's rule decides whether another one follows
-            turn = next_round(p[j], grad[k], fixed[j], lo, hi)
+            turn = next_round(p[j], np.where(pinned, 0.0, grad[k]), fixed[j], lo, hi)   # (a pinned one stays)
             stable[j] = turn.stable
             rounds_done[j] += 1
             if not stable[j] and rounds_done[j] < rounds:

@@ -159,7 +159,8 @@ def _covariance(jtj, d, keep, meat, bread, cost: float, dof: int):
     return cov, inv
 
 
-def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, held=None, bread=None):
+def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, held=None, bread=None,
+                    pinned=None):
     """``(stderr, correlations, warnings)``: the standard errors of the parameters and of F0,
     diffuse, alpha and the camera scale; the correlations above :data:`CORRELATION_SHOWN`; and
     warnings ``(code, details)`` about what the images do not determine, from ``jtj``, the
@@ -181,14 +182,19 @@ def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, 
     roughness held on its lower bound has none either: the highlight is sharper than the fit
     reaches (a warning says so), and the cost's curvature there says nothing of how far beyond
     the bound the truth lies (gold at roughness 0.02 gave roughness 0.0316 ± 1.24, and every
-    albedo trading off with the others).
+    albedo trading off with the others). ``pinned`` ``(P,)`` marks the parameters the user
+    held (:attr:`~pbrfit.fitting.options.Options.hold`): known, so without standard errors, and
+    adding nothing to those of the values that depend on them.
     """
     names = list(PARAMETRISATIONS[model].names) + list(CAMERA_SCALES[scale].names)
     n_p = len(p)
     dof = max(n_res - len(names), 1)
     free, d, _ = _scaled(jtj)     # a zero Jacobian column: the image says nothing of it
-    warnings = [("unconstrained", {"name": n}) for n, f in zip(names, free) if not f]
     held = np.zeros(len(jtj), bool) if held is None else np.concatenate([held, np.zeros(len(jtj) - n_p, bool)])
+    known = np.zeros(len(jtj), bool) if pinned is None else np.concatenate([pinned, np.zeros(len(jtj) - n_p, bool)])
+    warnings = [("unconstrained", {"name": n}) for n, f, h in zip(names, free, known) if not f and not h]
+    free &= ~known
+    held &= ~known
     smoothest = bool(held[n_p - 1] and p[-1] <= PARAMETRISATIONS[model].lo[-1])
     if smoothest:           # the truth lies beyond the box: no curvature of the cost says how far
         free[n_p - 1] = False
@@ -210,7 +216,8 @@ def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, 
         g = np.asarray(fn, np.float64)
         out = []
         for gi in g:
-            on = gi != 0            # only the parameters a derived value depends on count (0 * nan would poison it)
+            # only the parameters a derived value depends on count (0 * nan would poison it), the known ones not
+            on = (gi != 0) & ~known[:n_p]
             c = cov_all if held[:n_p][on].any() else cov
             v = np.nan if c is None else gi[on] @ c[:n_p, :n_p][np.ix_(on, on)] @ gi[on]
             out.append(float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else None)

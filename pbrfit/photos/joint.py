@@ -73,7 +73,7 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
                 scale: str = "exposure", loss: str = "huber", holdout: float = 0.0, seed: int = 0,
                 edge: float = 0.95, max_samples: int | None = None, max_steps: int = 256, rtol: float = 1e-4,
                 atol: float = 1e-5, dtype: str = "float32", refine: bool = True,
-                fresnel: str = "schlick") -> FitResult:
+                fresnel: str = "schlick", hold=None) -> FitResult:
     """Fit one material to all images of ``dataset`` jointly.
 
     ``model``: ``"auto"`` (both workflows, the better kept; the result's ``model_choice``
@@ -90,7 +90,9 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
     its centre and radius by the images first (:mod:`pbrfit.photos.refine`); the result's
     ``sphere_px`` then holds them. ``fresnel``: as for :func:`pbrfit.fitting.fit` (a curve other
     than Schlick's fits the specular workflow: ``"auto"`` then means ``"specular"``; the
-    metallic fits the camera scale comes from keep Schlick's).
+    metallic fits the camera scale comes from keep Schlick's). ``hold``: parameters held at known
+    values, as for :func:`pbrfit.fitting.fit` (names of one workflow: ``model`` is then not
+    ``"auto"``; the metallic fit a specular one takes its camera scale from holds none).
     """
     started = time.perf_counter()
     if model != "auto":
@@ -105,8 +107,11 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
     if holdout > 0 and n < 2:
         raise InputError("--holdout needs at least two images; add images or drop --holdout")
     train_ids, test = split_views(n, holdout, seed)
+    if hold and model == "auto":
+        raise InputError("--hold names the parameters of one workflow: pass --model metallic or --model specular "
+                         "with it")
     base = dict(geometry=geometry, scale=scale, loss=loss, max_steps=max_steps, rtol=rtol, atol=atol, dtype=dtype,
-                fresnel=fresnel)
+                fresnel=fresnel, hold=hold or {})
     if fresnel != "schlick" and model == "auto":
         model = "specular"
     Options(model="metallic" if model == "auto" else model, **base)   # every option checked before the images are read
@@ -117,7 +122,8 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
     refined = None
     candidates = {}
     if not dataset.sphere_given and refine and dataset.normals is None:
-        first = _fit_model("metallic", train, held, start, base, None)
+        # (for a specular fit, only the sphere and the camera scale come from it: it holds nothing)
+        first = _fit_model("metallic", train, held, start, base if model != "specular" else {**base, "hold": {}}, None)
         scene = None
         if first.fit.converged:
             scene = refine_sphere(dataset, train_ids, first.fit.material, first.fit.camera_scale, geometry)
@@ -190,7 +196,7 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
     fixed_k = None
     if model == "specular" and options.scale != "none":
         if metallic is None:
-            metallic = _fit_model("metallic", train, held, start, base, None)
+            metallic = _fit_model("metallic", train, held, start, {**base, "hold": {}}, None)
         fixed_k = metallic.fit.camera_scale
         options = Options(model, **{**base, "scale": "none"})
         target = target / fixed_k
