@@ -92,7 +92,8 @@ class FitResult:
     noise counts, as a camera's grows with the signal: see
     :mod:`pbrfit.fitting.uncertainty`), or None where the images do not constrain it. Colours
     are linear RGB; ``f0_srgb`` is F0 encoded with the sRGB transfer function. ``exposure``
-    (image = exposure x render) and ``white_balance`` (per channel, green = 1) are set when
+    (image = exposure x render: a linear factor, where a scene's ``camera.exposure`` is in
+    stops) and ``white_balance`` (per channel, green = 1) are set when
     they were fitted.
     """
 
