@@ -30,6 +30,7 @@ _EXPORTS = {
     "f0_from_ior": "ior", "F0_TABLE": "material", "Material": "material", "render": "shading",
     "Camera": "scene", "Light": "scene", "Scene": "scene", "Sphere": "scene",
     "default_scene": "scene", "load_scene": "scene", "f0_table": "table", "fits_table": "table",
+    "export": "exports", "load_result": "exports", "calibrate_lights": "calibrate",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -379,6 +379,10 @@ def test_the_choices_fit_and_read_image_take_are_public():
     from pbrfit import choices
     for name in ("MODELS", "GEOMETRIES", "FRESNELS", "SCALES", "LOSSES", "ENCODINGS"):
         assert name in pbrfit.__all__ and name in dir(pbrfit) and getattr(pbrfit, name) is getattr(choices, name)
+    # and what the command line's export and calibrate-lights run
+    from pbrfit import calibrate, exports
+    for name, module in (("export", exports), ("load_result", exports), ("calibrate_lights", calibrate)):
+        assert name in pbrfit.__all__ and getattr(pbrfit, name) is getattr(module, name)
 
 
 def test_every_unknown_name_gets_the_one_message(tmp_path):
