@@ -237,7 +237,7 @@ def test_a_scene_with_a_byte_order_mark_is_read(tmp_path, result, capsys):
     (tmp_path / "bom.json").write_text((result / "s.json").read_text(), encoding="utf-8-sig")
     assert (tmp_path / "bom.json").read_bytes()[:3] == b"\xef\xbb\xbf"
     assert main(["fit", str(result / "gold.exr"), "--scene", str(tmp_path / "bom.json")]) == 0
-    assert "roughness 0.5000" in capsys.readouterr().out
+    assert "roughness   0.5000" in capsys.readouterr().out
 
 
 def test_symbolic_links_that_loop_or_dangle_are_named(tmp_path, result, capsys):
