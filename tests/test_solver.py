@@ -164,7 +164,9 @@ def test_the_gram_in_parts_is_that_of_the_jacobian(scale):
     opts = dict(model="metallic", geometry="schlick-ggx", scale=scale)
     n = args[0].shape[-1]
     bend = np.where(np.arange(n) % 3 == 0, 0.0, np.linspace(0, 1, n)).astype(np.float32)   # a robust loss's
-    _, _, parts, meat_parts, bend_parts, *_ = (np.asarray(x) for x in evaluate_gram(p, *args, unit, bend, **opts))
+    keep = np.ones(5 + 3 * (scale != "none"), bool)
+    _, _, parts, meat_parts, bend_parts, *_ = (np.asarray(x) for x in evaluate_gram(p, *args, unit, bend, keep,
+                                                                                       **opts))
     _, r, jac, *_ = (np.asarray(x, np.float64) for x in evaluate(p, *args, unit, **opts))
     want = gram(jac)
     got = summed_gram(parts)

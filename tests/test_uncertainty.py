@@ -169,3 +169,31 @@ def test_a_highlight_sharper_than_the_smoothest_fit_says_so(small_scene):
     assert any("held at its lower bound 0.0316" in w for w in r.warnings), r.warnings
     assert not any("no clear highlight" in w for w in r.warnings), r.warnings
     assert max(r.stderr["f0"][1:]) < 1e-3         # green and blue F0: as well determined as the rest of gold's
+
+
+def test_held_parameters_take_no_part_in_the_leverages(small_scene):
+    """A half metal at roughness 0.1 under an unknown exposure, its roughness held at the truth
+    (hold=), 60 renders with noise of 2 % of each pixel: the sandwich's leverages were taken
+    over every column of the Jacobian, the held roughness's too, which raised those of the
+    highlight's pixels (the ones that decide the roughness) and the others' errors with them:
+    their scatter was 0.46-0.50 of their standard errors; with the leverages of the parameters
+    solved for, 0.76-0.90. A parameter held on a bound of its box counts no more than one the
+    user holds: the sums of the solver's program and of the host's Jacobian both leave them out.
+    And gold under an unknown exposure, its red albedo held on its bound 1: the trade-off test
+    took the correlations with every parameter free, "albedo (red) / albedo (green) +1.000",
+    and called the fit unidentifiable where the green albedo's error (taken with the red held)
+    is 0.002."""
+    truth = Material.metallic_workflow((0.9, 0.6, 0.3), 0.5, 0.1)
+    clean = np.asarray(render(truth, small_scene))
+    images = [clean * (1 + 0.02 * np.random.default_rng(100 + s).standard_normal(clean.shape)).astype(np.float32)
+              for s in range(60)]
+    results = fit_batch(images, small_scene, scale="exposure", hold={"roughness": 0.1})
+    est = np.array([[r.exposure, r.material.albedo[1], r.material.metallic] for r in results])
+    se = np.array([[r.stderr["exposure"], r.stderr["albedo"][1], r.stderr["metallic"]] for r in results], float)
+    ratio = est.std(0, ddof=1) / np.sqrt(np.mean(se ** 2, 0))
+    assert np.all((ratio > 0.65) & (ratio < 1.5)), ratio       # 60 draws: a ratio within 0.8-1.2, 2 sd
+    gold = np.asarray(render(Material.from_table("gold", 0.3), small_scene)) * 1.3
+    r = fit_batch([gold * (1 + 0.01 * np.random.default_rng(5).standard_normal(gold.shape)).astype(np.float32)],
+                  small_scene, scale="exposure")[0]
+    assert r.on_bounds == {"albedo_r": "upper"} and r.stderr["albedo"][1] < 0.01, (r.on_bounds, r.stderr)
+    assert not any("trade off" in w for w in r.warnings), r.warnings

@@ -84,7 +84,8 @@ def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, mod
     in_loop = solution and meat_in_one_pass(args, model, scale)
 
     def normal(y, a):       # the normal equations of the free parameters, of all of them, the residuals
-        jtj, jtr, r, *meat = normal_equations(jnp.where(a[1], a[0], y), a[2], model, geometry, scale, meat=in_loop)
+        jtj, jtr, r, *meat = normal_equations(jnp.where(a[1], a[0], y), a[2], model, geometry, scale, meat=in_loop,
+                                              keep=~a[1])   # (the leverages of the parameters solved for)
         free = ~a[1]
         full = jnp.stack([jtj, *meat]) if in_loop else jtj
         return jnp.where(free[:, None] & free[None, :], jtj, 0), jnp.where(free, jtr, 0), full, jtr, r
@@ -101,7 +102,7 @@ def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, mod
         if in_loop:
             jtj, meat = jtj
         elif solution:
-            meat = normal_equations(p, args, model, geometry, scale, meat=small_inverse(jtj))[3]
+            meat = normal_equations(p, args, model, geometry, scale, meat=small_inverse(jtj, ~fixed))[3]
     else:
         # the cost and its gradient J^T r by forward differentiation: the tangents the solver's own
         # steps take, rather than a reverse pass (a second, larger copy of the render in the program)
@@ -110,7 +111,7 @@ def levenberg_marquardt(p_start, fixed, step_size, target, weight, terms, *, mod
         jt = jt.reshape(p.size, -1)
         cost, grad, jtj = jnp.sum(jnp.square(r)), jt @ r.ravel(), jt @ jt.T
         if solution:
-            meat = middle_sum(r.ravel(), jt, small_inverse(jtj))
+            meat = middle_sum(r.ravel(), jt, small_inverse(jtj, ~fixed))
     out = (p, cost, result, hit_limit, steps, grad, size)
     return out + (jtj, r, meat, *shading_jacobians(p, model)) if solution else out
 

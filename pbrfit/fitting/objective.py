@@ -64,7 +64,7 @@ def residuals(p, args, model, geometry, scale="none"):
     return weight * (CAMERA_SCALES[scale].best(pred, target, weight)[:, None] * pred - target)
 
 
-def normal_equations(q, args, model, geometry, scale="none", chunk=None, meat=False):
+def normal_equations(q, args, model, geometry, scale="none", chunk=None, meat=False, keep=None):
     """``J^T J``, ``J^T r`` and ``r`` of :func:`residuals` at ``q`` (``J`` its Jacobian in
     ``q``, by forward differentiation: ``P`` tangents in one pass, whose primal is ``r``),
     without the Jacobian ever held whole: the samples are halved until a part holds at most
@@ -77,23 +77,26 @@ def normal_equations(q, args, model, geometry, scale="none", chunk=None, meat=Fa
     the residuals ``i``, ``w_i`` from :func:`sandwich_weights`, whose leverages need ``(J^T J)^-1``
     at ``q``: given (an array), or ``True``: from the same pass where the samples are one part
     (:func:`meat_in_one_pass`; the render's terms made once, the sums taken twice), else from a
-    second pass over the parts."""
+    second pass over the parts; its inverse of the parameters ``keep`` (``(P,)`` bool: those the
+    fit solves for; all when None), the others held (:func:`small_inverse`)."""
     structured, count, size, part = _layout(args, model, scale, chunk)
     if meat is True and count > 1:
         jtj, jtr, r = normal_equations(q, args, model, geometry, scale, chunk)
-        return jtj, jtr, r, normal_equations(q, args, model, geometry, scale, chunk, meat=small_inverse(jtj))[3]
+        return jtj, jtr, r, normal_equations(q, args, model, geometry, scale, chunk,
+                                             meat=small_inverse(jtj, keep))[3]
     inverse = None if meat is False else meat       # True: each part's own J^T J's inverse
     basis = jnp.eye(q.shape[0], dtype=q.dtype)
 
     def part_sums(c, acc):
         a = part(c)
         if structured:
-            jtj, jtr, r, *more = _sums_of_bases(q, a, model, geometry, inverse, scale)
+            jtj, jtr, r, *more = _sums_of_bases(q, a, model, geometry, inverse, scale, keep)
         else:
             r, jt = jax.vmap(lambda e: jax.jvp(lambda y: residuals(y, a, model, geometry, scale), (q,), (e,)),
                              out_axes=(None, 0))(basis)
             jtj, jtr = _gram(jt), jnp.stack([jnp.sum(jt[i] * r) for i in range(len(jt))])
-            more = [] if inverse is None else [middle_sum(r, jt, small_inverse(jtj) if inverse is True else inverse)]
+            more = [] if inverse is None else [middle_sum(r, jt, small_inverse(jtj, keep) if inverse is True
+                                                          else inverse)]
         return (acc[0] + jtj, acc[1] + jtr, jax.lax.dynamic_update_slice_in_dim(acc[2], r, c * size, axis=1),
                 *(x + m for x, m in zip(acc[3:], more)))
 
@@ -134,7 +137,7 @@ def middle_sum(r, jt, inverse):
     return _gram(jt * jnp.sqrt(sandwich_weights(r, jnp.einsum("p...,pq,q...->...", jt, inverse, jt))))
 
 
-def _sums_of_bases(q, args, model, geometry, inverse=None, scale="none"):
+def _sums_of_bases(q, args, model, geometry, inverse=None, scale="none", keep=None):
     """``J^T J``, ``J^T r`` and ``r`` of :func:`residuals` (Schlick's Fresnel) from the
     structure of the render ``u A + F0 B(roughness) + C(roughness)`` per channel
     (:class:`~pbrfit.shading.ShadingTerms`, ``u = diffuse (1 - F0) / pi``): each channel's row
@@ -188,7 +191,7 @@ def _sums_of_bases(q, args, model, geometry, inverse=None, scale="none"):
     out = (gram(), jnp.sum(sr[:, :, None] * coef, (0, 1)), r)
     if inverse is None:
         return out
-    inverse = small_inverse(out[0]) if inverse is True else inverse
+    inverse = small_inverse(out[0], keep) if inverse is True else inverse
     g = jnp.sum(coef[:, None, :, :, None] * inverse[None, None, None] * coef[None, :, :, None, :], (3, 4))  # (m, m, 3)
     leverage = sum(g[v, w][:, None] * rows[v] * rows[w] for v in range(m) for w in range(m))
     return out + (gram(sandwich_weights(r, leverage)),)
@@ -260,10 +263,16 @@ def spd_solve(a, b):
     return m[:, n] if b.ndim == 1 else m[:, n:]
 
 
-def small_inverse(jtj):
+def small_inverse(jtj, keep=None):
     """``(J^T J)^-1`` of a small ``J^T J`` (float32 sums will do: it weighs the leverages of
     :func:`sandwich_weights`), equilibrated and regularised by 1e-6 of its unit diagonal, by
-    :func:`spd_solve`; a column of zeros (a parameter the images do not see) gets zeros."""
+    :func:`spd_solve`; a column of zeros (a parameter the images do not see) gets zeros, and so
+    do the parameters not in ``keep`` (``(P,)`` bool: those held; the inverse is of the rest's
+    block). A held parameter takes no part in a residual's leverage: counted, it raised the
+    leverages of the pixels that decide it, and the standard errors of the rest with them (a
+    sharp highlight's roughness held, the others' errors 2 times their scatter)."""
+    if keep is not None:
+        jtj = jnp.where(keep[:, None] & keep[None, :], jtj, 0)
     seen = jnp.diagonal(jtj) > 0
     d = jnp.sqrt(jnp.maximum(jnp.diagonal(jtj), 1e-30))
     eye = jnp.eye(jtj.shape[0], dtype=jtj.dtype)
@@ -314,14 +323,15 @@ def evaluate(p, target, weight, terms, unit, *, model, geometry, scale):
 
 
 @functools.partial(jax.jit, static_argnames=("model", "geometry", "scale"))
-def evaluate_gram(p, target, weight, terms, unit, bend, *, model, geometry, scale):
+def evaluate_gram(p, target, weight, terms, unit, bend, keep, *, model, geometry, scale):
     """:func:`evaluate` with ``J^T J`` in parts instead of the Jacobian, for sets of many
     samples: ``(C, Q, Q)``, one float32 ``J^T J`` for each part of :data:`GRAM_PART` samples
     (each part's tangents summed column by column by :func:`_gram` as they are made),
     times ``unit^2``, and as many of the sandwich's middle sum (times ``unit^4``; its leverages
     from the inverse of their float32 sum, in a second pass) and of what a robust loss's bread
     lacks, ``sum_i bend_i (J_i^T r_i)(J_i^T r_i)^T / |r_i|^2`` over the samples ``i`` (``bend``
-    ``(N,)``: :func:`pbrfit.fitting.robust.robust_bend`, 0 for least squares; times ``unit^2``),
+    ``(N,)``: :func:`pbrfit.fitting.robust.robust_bend`, 0 for least squares; times ``unit^2``;
+    the leverages of the parameters ``keep``, ``(Q,)`` bool, the others held: :func:`small_inverse`),
     for the host to sum in float64 (:func:`pbrfit.fitting.uncertainty.summed_gram`). A dense
     set's whole Jacobian (113 MB) was written, copied and multiplied out on the host: 0.1 s of
     its 0.5 s fit. Float32 products
@@ -341,7 +351,7 @@ def evaluate_gram(p, target, weight, terms, unit, bend, *, model, geometry, scal
                         out_axes=(None, 0))(basis)
 
     gram = jax.lax.map(lambda c: _gram(tangents(c)[1]), jnp.arange(count))
-    inverse = small_inverse(jnp.sum(gram, 0))
+    inverse = small_inverse(jnp.sum(gram, 0), keep)
 
     def second(c):      # the leverages need the whole J^T J's inverse: a second pass over the parts
         r_c, jt = tangents(c)

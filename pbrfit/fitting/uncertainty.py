@@ -205,20 +205,29 @@ def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, 
     corr = None
     if cov is None:
         warnings.append(("singular", {}))
-    else:
-        keep = free if inv_all is not None else rest
-        use = inv_all if inv_all is not None else inv
-        dd = np.sqrt(np.diag(use))
+    else:           # the free ones' with the held ones held, as their errors; a held one's with it free
         corr = np.full_like(jtj, np.nan)
-        corr[np.ix_(keep, keep)] = use / np.outer(dd, dd)
+        for keep, use in ((free, inv_all), (rest, inv)):
+            if use is not None:
+                dd = np.sqrt(np.diag(use))
+                corr[np.ix_(keep, keep)] = use / np.outer(dd, dd)
 
     def se_of(fn):
         g = np.asarray(fn, np.float64)
         out = []
         for gi in g:
-            # only the parameters a derived value depends on count (0 * nan would poison it), the known ones not
+            if np.count_nonzero(gi) == 1 and known[:n_p][gi != 0].all() and gi[gi != 0][0] == 1:
+                out.append(None)        # the value is a held parameter itself (the specular workflow's F0)
+                continue
+            # only the parameters a derived value depends on count (0 * nan would poison it), the known ones not;
+            # a held one's as if free, where that covariance exists (else it counts as known too)
             on = (gi != 0) & ~known[:n_p]
-            c = cov_all if held[:n_p][on].any() else cov
+            c = cov_all if held[:n_p][on].any() and cov_all is not None else cov
+            if c is cov and held[:n_p][on].any():
+                if not (on & ~held[:n_p]).any():
+                    out.append(None)        # held ones' alone, and no covariance with them free
+                    continue
+                on &= ~held[:n_p]
             v = np.nan if c is None else gi[on] @ c[:n_p, :n_p][np.ix_(on, on)] @ gi[on]
             out.append(float(np.sqrt(max(v, 0.0))) if np.isfinite(v) else None)
         return out
@@ -247,11 +256,11 @@ def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, 
                 if np.isfinite(c) and abs(c) > CORRELATION_SHOWN:
                     correlations[f"{label(names[i])} / {label(names[j])}"] = round(float(c), 4)
     strong = []
-    if corr is not None:
+    if corr is not None:        # a parameter held on its bound trades with none: the box holds it
         ses = [se(i) for i in range(len(names))]
         for i in range(len(names)):
             for j in range(i + 1, len(names)):
-                c = corr[i, j]
+                c = corr[i, j] if rest[i] and rest[j] else np.nan
                 loose = max((v for v in (ses[i], ses[j]) if v is not None), default=0.0) > TRADE_OFF_SE
                 if np.isfinite(c) and abs(c) > TRADE_OFF and loose:
                     strong.append((abs(c), f"{label(names[i])} / {label(names[j])}", round(float(c), 4)))
