@@ -301,12 +301,16 @@ def evaluated(p, target, weight, terms, unit, cost, result, steps, options: Opti
     opts = dict(model=options.layout, geometry=options.geometry, scale=options.scale)
     args = (p, target, weight, terms, unit)
     bends = np.zeros(np.shape(weight), target.dtype) if bend is None else np.asarray(bend, target.dtype)
+    # the parameters solved for, whose leverages the sandwich counts: not those held on a bound or by the user
+    par = options.parametrisation
+    held = (p <= np.asarray(par.lo, p.dtype)) | (p >= np.asarray(par.hi, p.dtype)) | options.pinned[0]
+    keep = np.concatenate([~held, np.ones((n, options.camera_scale.size), bool)], 1)
     if target.shape[-1] <= GRAM_WHOLE:
         k, r, jac, d_f0, d_diffuse = in_lanes(evaluate_batch, n, lanes, *args, **opts)
-        jtj, meat, bread = zip(*[_grams(j, r[i], weight[i], bends[i]) for i, j in enumerate(jac)])
+        jtj, meat, bread = zip(*[_grams(j, r[i], weight[i], bends[i], keep[i]) for i, j in enumerate(jac)])
     else:
         k, r, parts, meat_parts, bend_parts, d_f0, d_diffuse = in_lanes(evaluate_gram_batch, n, lanes, *args, bends,
-                                                                        **opts)
+                                                                        keep, **opts)
         jtj = [summed_gram(g) for g in parts]
         meat = [summed_gram(g) for g in meat_parts]
         bread = [g - summed_gram(b) for g, b in zip(jtj, bend_parts)]
@@ -314,23 +318,24 @@ def evaluated(p, target, weight, terms, unit, cost, result, steps, options: Opti
         if len(loose):
             jac = in_lanes(evaluate_batch, len(loose), lanes, *take_rows(loose, *args), **opts)[2]
             for i, j in zip(loose, jac):
-                jtj[i], meat[i], bread[i] = _grams(j, r[i], weight[i], bends[i])
+                jtj[i], meat[i], bread[i] = _grams(j, r[i], weight[i], bends[i], keep[i])
     k = np.asarray(k, np.float64)
     return [_solution(p[i], k[i], np.asarray(r[i]), weight[i], jtj[i], cost[i], unit[i], result[i], steps[i],
                       (d_f0[i], d_diffuse[i]), options, meat=meat[i], bread=None if bend is None else bread[i])
             for i in range(n)]
 
 
-def _grams(jac, residual, weight, bend):
+def _grams(jac, residual, weight, bend, keep):
     """``J^T J``, the sandwich's middle sum ``sum_i w_i J_i^T J_i`` and its bread, ``J^T J``
     less ``sum_i bend_i (J_i^T r_i)(J_i^T r_i)^T / |r_i|^2`` over the samples (each a residual
     vector of three channels: :func:`~pbrfit.fitting.robust.robust_bend`), in float64, of a fit's
     Jacobian ``(3 N, Q)`` (rows channel by channel) of its weighted residuals and its unweighted
     residuals ``(N, 3)`` (:func:`~pbrfit.fitting.objective.sandwich_weights`: the leverages from
-    the pseudo-inverse of ``J^T J``)."""
+    the pseudo-inverse of ``J^T J``'s block of the parameters ``keep``, those solved for)."""
     r = (np.asarray(residual, np.float64) * np.asarray(weight, np.float64)[:, None]).T.reshape(-1)
     jtj = gram(jac)
-    leverage = leverages(jac, np.linalg.pinv(jtj, hermitian=True))
+    keep = np.asarray(keep, bool)
+    leverage = leverages(jac, np.linalg.pinv(np.where(keep[:, None] & keep[None, :], jtj, 0.0), hermitian=True))
     meat = gram(jac, by=np.sqrt(sandwich_weights(r, leverage)))
     bend = np.asarray(bend, np.float64)
     if not bend.any():
@@ -386,6 +391,10 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     p = sol.p
     if not np.all(np.isfinite(p)):     # never passed off as an answer
         raise InputError(NON_FINITE)
+    if options.hold:                    # the values held as given (the solver's are their float32 roundings)
+        p = p.copy()
+        for i, v in options.hold:
+            p[i] = v
     used = sol.weight > 0
     n_res = 3 * int(used.sum())
     rms = float(np.sqrt(weighted_squares(sol.residual, used) / max(n_res, 1)))
