@@ -67,6 +67,7 @@ def _clamped(data: dict[str, Any], warnings: list[str]) -> dict[str, Any]:
 def load_result(path: str, warnings: list[str] | None = None) -> tuple[Material, dict[str, Any]]:
     """The fitted material of a ``pbrfit fit --json`` file, and the whole JSON. Values outside
     [0, 1] are clamped (in both), each with a message in ``warnings``."""
+    text = None
     try:
         with open(path, encoding="utf-8-sig") as f:
             text = f.read()
@@ -74,7 +75,7 @@ def load_result(path: str, warnings: list[str] | None = None) -> tuple[Material,
     except FileNotFoundError:
         raise missing(path, "result file") from None
     except (OSError, ValueError) as e:
-        lines = _result_lines(text) if isinstance(e, ValueError) else 0
+        lines = _result_lines(text) if text is not None else 0
         if lines > 1:
             raise InputError(f"{path} holds {lines} results, one per line (a --jsonl file): export takes one; write "
                              f"its line to a file of its own (e.g. the second: sed -n 2p {path} > one.json)") from None

@@ -383,7 +383,10 @@ def test_hold_on_the_command_line(tmp_path, capsys):
     for argv, message in ((["--hold", "metallic=0"], "--hold names the parameters of one workflow: pass --model "
                                                      "metallic or --model specular with it"),
                           (["--model", "metallic", "--hold", "metallic"], "--hold metallic: write NAME=VALUE, e.g. "
-                                                                          "--hold metallic=0")):
+                                                                          "--hold metallic=0"),
+                          (["--model", "metallic", "--hold", "metallic=0", "--refine-lights"],
+                           "--refine-lights solves the lights with every parameter of the material free: it does not "
+                           "hold parameters; drop --hold or --refine-lights")):
         assert main(["fit", str(folder), *argv]) == 2
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, err

@@ -266,3 +266,12 @@ def test_export_says_what_a_poor_fit_a_jsonl_and_a_maps_json_are(tmp_path, capsy
         capsys.readouterr().err
     material, _ = load_result(str(tmp_path / "u.json"))
     assert np.allclose(material.f0, GOLD.f0, atol=2e-3)
+
+
+def test_export_of_a_file_that_is_not_text_is_refused_in_one_line(tmp_path, capsys):
+    """A result file that is not UTF-8 (an image passed by mistake) ended in an internal error."""
+    (tmp_path / "r.json").write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe\x00")
+    assert main(["export", str(tmp_path / "r.json"), "-o", str(tmp_path / "r.gltf")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"pbrfit: error: cannot read result file {tmp_path / 'r.json'}") and err.count("\n") == 1
+    assert not (tmp_path / "r.gltf").exists()

@@ -696,3 +696,14 @@ def test_a_bad_hold_is_refused_by_name(small_scene, hold, message):
     with pytest.raises(InputError) as e:
         fit(render(Material.from_table("gold", 0.3), small_scene), small_scene, hold=hold)
     assert message in str(e.value)
+
+
+def test_a_held_f0_of_the_specular_workflow_has_no_standard_error(small_scene):
+    """The specular workflow's F0 is a parameter: held, it has no standard error (it said 0.0,
+    as if measured exactly), as the metallic workflow's held albedo has none; the report says
+    "(held)"."""
+    truth = Material.specular_workflow((0.04, 0.04, 0.04), (0.6, 0.3, 0.2), 0.4)
+    r = fit(add_noise(render(truth, small_scene), 0.01, 2), small_scene, model="specular", hold={"f0": 0.04})
+    assert r.stderr["f0"] == [None] * 3 and all(e > 0 for e in r.stderr["diffuse"])
+    np.testing.assert_allclose(r.f0, 0.04, rtol=1e-12)         # the value held, not its float32 rounding
+    assert "f0          0.0400 (held)  0.0400 (held)  0.0400 (held)" in r.summary()

@@ -325,3 +325,19 @@ def test_maps_that_predict_held_out_images_worse_than_the_uniform_fit_say_so(tmp
     assert maps_rms > 1.1 * uniform_rms, line
     assert "warning: the maps predict the held-out images worse than the uniform fit" in err
     assert code == 0
+
+
+def test_the_maps_hold_what_the_uniform_fit_held(tmp_path):
+    """A uniform fit with hold= (metallic and roughness held): each pixel's solve freed every
+    parameter, so the maps' metallic ran from 0 to 0.79 and their roughness from 0.03 to 0.95
+    where the user had held them; every pixel holds them now."""
+    from pbrfit.photos import fit_dataset, load_dataset
+    from pbrfit.synthetic import simulate_photos
+
+    simulate_photos(tmp_path / "set", n_lights=8, size=64, radius_px=24.0)
+    dataset = load_dataset(str(tmp_path / "set"))
+    uniform = fit_dataset(dataset, model="metallic", hold={"metallic": 0.3, "roughness": 0.5})
+    maps = fit_maps(dataset, uniform=uniform)
+    for name, value in (("metallic", 0.3), ("roughness", 0.5)):
+        values = maps.values[..., maps.names.index(name)][maps.mask]
+        np.testing.assert_allclose(values, value, atol=1e-6)

@@ -214,8 +214,9 @@ def cmd_export(args) -> int:
     material, data = load_result(args.result, warnings)
     status = data.get("status")
     if status in ("poor fit", "not converged"):
+        what = "is a poor fit" if status == "poor fit" else "did not converge"
         why = data.get("poor_fit") or data.get("message")
-        warnings.append(f"{args.result} is a {status} ({why}): the material exported may not be what its images show")
+        warnings.append(f"{args.result} {what} ({why}): the material exported may not be what its images show")
     elif data.get("identifiable") is False:
         warnings.append(f"{args.result}'s parameters are not all identifiable from its images (its warnings say "
                         "which): the material exported is one answer among many")

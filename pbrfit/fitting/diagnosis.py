@@ -168,13 +168,14 @@ def _outlier_images(target, residual, weight, images, names) -> str | None:
     """The sentence naming the images of a set (at most a third of them) that alone do not fit
     (:data:`OUTLIER_FACTOR`), else None."""
     rel = np.array([relative(residual[sl], target[sl], weight[sl]) for sl in images])
-    bad = np.flatnonzero((rel > OUTLIER_FACTOR * np.median(rel)) & (rel > POOR_FIT))
+    with np.errstate(invalid="ignore"):
+        bad = np.flatnonzero((rel > OUTLIER_FACTOR * np.nanmedian(rel)) & (rel > POOR_FIT))
     if not len(bad) or len(bad) > len(images) / 3:
         return None
     shown = ", ".join(f"{names[i]} ({rel[i]:.2f})" for i in bad[:5]) + (f" and {len(bad) - 5} more" if len(bad) > 5
                                                                        else "")
     return (f"{len(bad)} of the {len(images)} images do not fit where the rest do: {shown}, against a median "
-            f"relative RMS of {np.median(rel):.3f}: their lights are likely wrong or swapped (check their lines "
+            f"relative RMS of {np.nanmedian(rel):.3f}: their lights are likely wrong or swapped (check their lines "
             "in the lights file), or leave them out")
 
 

@@ -247,13 +247,13 @@ class Options:
 
     def _held(self, hold) -> tuple[tuple[int, float], ...]:
         """``hold`` as ``((index, value), ...)`` in vector order, each value checked in its box."""
+        par = self.parametrisation
         if isinstance(hold, tuple) and all(isinstance(h, tuple) and len(h) == 2 and isinstance(h[0], int)
-                                           for h in hold):
-            return hold             # (already checked: a copy of these options)
+                                           for h in hold):        # (a copy of these options': by index)
+            hold = {par.names[i] if 0 <= i < par.size else i: v for i, v in hold}
         if not isinstance(hold, dict):
             raise InputError(f"hold must be a dict of parameter names and values, e.g. {{'metallic': 0}}; "
                              f"got {hold!r}")
-        par = self.parametrisation
         out = {}
         for name, value in hold.items():
             idx = par.indices(str(name))

@@ -192,6 +192,8 @@ def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schl
     n, n_p = len(samples.index), par.size
     p_uniform = par.vector(uniform.material) if uniform.model == model else np.full(n_p, 0.5)
     free = np.ones((n, n_p), bool)
+    if uniform.held and uniform.model == model:     # what the user held, every pixel holds (at the start's value)
+        free[:, [par.names.index(name) for name in uniform.held]] = False
     opts = dict(model=model, geometry=geometry, chunk=chunk, devices=devices)
     first = solve_pixels(samples.target, samples.weight, samples.incidence, np.tile(p_uniform, (n, 1)), free, **opts)
     k = np.asarray(uniform.camera_scale, np.float64)
@@ -205,7 +207,7 @@ def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schl
         if len(redo):
             again = solve_pixels(samples.target[redo], samples.weight[redo],
                                  jax.tree_util.tree_map(lambda x: x[redo], samples.incidence), p[redo],
-                                 ~filled[redo], start=False, **opts)
+                                 free[redo] & ~filled[redo], start=False, **opts)
             p[redo] = again.p
             pred = pred.copy()
             pred[redo] = again.pred

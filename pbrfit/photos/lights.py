@@ -319,6 +319,9 @@ def fit_refining_lights(dataset: Dataset, **options):
     :func:`~pbrfit.photos.joint.fit_dataset`'s. The result's ``images[i]["light"]`` holds each
     image's refined light, its correction and their standard errors."""
     check_refinable(dataset, options.get("fresnel", "schlick"))
+    if options.get("hold"):
+        raise InputError("--refine-lights solves the lights with every parameter of the material free: it does not "
+                         "hold parameters; drop --hold or --refine-lights")
     geometry = options.get("geometry", "schlick-ggx")
     first = fit_dataset(dataset, **options)
     if first.sphere_px is not None:
