@@ -255,9 +255,11 @@ def test_mitsuba_metals_are_recovered_by_the_f82_curve(metal):
     :data:`~pbrfit.reference.F82_LIGHTS` (half vectors at 10, 22.5, 35 and 82 degrees: where
     Hoffman's curve meets the metal's, none where it departs): F0 within 0.01, alpha within
     3 % and the fitted reflectance at 82 degrees within 0.03 of the exact one of Mitsuba's
-    eta, k (measured: 0.0035, 0.5 % and 0.017 at worst), with no warning but one: rough gold's
-    F0 and diffuse in red trade off (correlation -0.993), its diffuse's standard error 0.022
-    (the sandwich's, which the curve's misfit at the bright pixels doubles). Schlick's curve,
+    eta, k (measured: 0.0035, 0.5 % and 0.017 at worst), with no warning: rough gold's F0 and
+    diffuse in red trade off (correlation -0.993), but its diffuse is held on its bound 0, which
+    pins it (its F0 in red 0.9666 for 0.9667: a held parameter trades with none; with every
+    parameter taken as free, the diffuse's standard error is 0.022, and that was a warning).
+    Schlick's curve,
     which cannot bend to the 82-degree light, explains the sharp highlights (alpha 0.05) worse:
     RMS residual 2.1x (gold) to 34x (chromium) the F82 curve's. The fourth light, behind
     the sphere, lights only a crescent at n.v 0.1-0.28: 64 pixels across and that crescent
@@ -269,9 +271,7 @@ def test_mitsuba_metals_are_recovered_by_the_f82_curve(metal):
         image = mitsuba_render(bsdf, scene, footprint="area")
         f82 = fit(image, scene, model="specular", geometry="smith-ggx", fresnel="f82", mask=inner, supersample=4)
         assert f82.converged, (alpha, f82.message)
-        trade_off = "parameters trade off against each other: F0 (red) / diffuse (red)"
-        expected = [trade_off] if (metal, alpha) == ("Au", 0.5) else []
-        assert [w[:len(trade_off)] for w in f82.warnings] == expected, (alpha, f82.warnings)
+        assert not f82.warnings, (alpha, f82.warnings)
         assert np.abs(np.subtract(f82.f0, f0)).max() < 0.01, (alpha, f82.f0, f0)
         assert f82.alpha == pytest.approx(alpha, rel=0.03)
         exact = np.asarray(fresnel_conductor(np.asarray(F82_COS), eta, k))
