@@ -270,6 +270,11 @@ class Options:
             raise InputError("hold leaves no parameter to fit; hold fewer (or render the material instead)")
         return tuple(sorted(out.items()))
 
+    def held(self, p) -> np.ndarray:
+        """Where parameters ``p`` (``(..., P)``) are held: on a bound of their box, or by :attr:`hold`."""
+        par, p = self.parametrisation, np.asarray(p)
+        return (p <= np.asarray(par.lo, p.dtype)) | (p >= np.asarray(par.hi, p.dtype)) | self.pinned[0]
+
     @property
     def pinned(self) -> tuple[np.ndarray, np.ndarray]:
         """``(mask, values)`` ``(P,)`` of the parameters :attr:`hold` holds (values 0 elsewhere)."""

@@ -302,9 +302,7 @@ def evaluated(p, target, weight, terms, unit, cost, result, steps, options: Opti
     args = (p, target, weight, terms, unit)
     bends = np.zeros(np.shape(weight), target.dtype) if bend is None else np.asarray(bend, target.dtype)
     # the parameters solved for, whose leverages the sandwich counts: not those held on a bound or by the user
-    par = options.parametrisation
-    held = (p <= np.asarray(par.lo, p.dtype)) | (p >= np.asarray(par.hi, p.dtype)) | options.pinned[0]
-    keep = np.concatenate([~held, np.ones((n, options.camera_scale.size), bool)], 1)
+    keep = np.concatenate([~options.held(p), np.ones((n, options.camera_scale.size), bool)], 1)
     if target.shape[-1] <= GRAM_WHOLE:
         k, r, jac, d_f0, d_diffuse = in_lanes(evaluate_batch, n, lanes, *args, **opts)
         jtj, meat, bread = zip(*[_grams(j, r[i], weight[i], bends[i], keep[i]) for i, j in enumerate(jac)])
@@ -400,7 +398,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     rms = float(np.sqrt(weighted_squares(sol.residual, used) / max(n_res, 1)))
     par = options.parametrisation
     pinned = options.pinned[0]
-    held = (p <= np.asarray(par.lo)) | (p >= np.asarray(par.hi)) | pinned
+    held = options.held(p)
     stderr, correlations, warnings = standard_errors(options.layout, options.scale, p, sol.k, sol.jtj, sol.cost,
                                                      n_res, sol.d_shading, meat=sol.meat, held=held, bread=sol.bread,
                                                      pinned=pinned)
