@@ -13,12 +13,7 @@ from ..material import Material
 from ..scene import load_scene
 from .common import EXIT_OK, check_outputs, exit_code, expand_inputs, fit_one_dataset, fit_options, is_dataset
 
-__all__ = ["MAPS_WORSE", "cmd_calibrate", "cmd_convert", "cmd_demo", "cmd_export", "cmd_fit", "cmd_render",
-           "cmd_table"]
-
-#: How much worse than the uniform fit the maps may predict the held-out images before the
-#: command warns that they fit noise.
-MAPS_WORSE = 1.1
+__all__ = ["cmd_calibrate", "cmd_convert", "cmd_demo", "cmd_export", "cmd_fit", "cmd_render", "cmd_table"]
 
 
 def material_from_args(args) -> Material:
@@ -184,10 +179,6 @@ def _fit_dataset(args, image_path) -> int:
         if maps.holdout:
             print(f"held out ({len(maps.holdout['test_images'])} images): relative RMS of the maps "
                   f"{maps.holdout['relative_rms']:.4f}, of the uniform fit {maps.holdout['uniform_relative_rms']:.4f}")
-            if maps.holdout["relative_rms"] > MAPS_WORSE * maps.holdout["uniform_relative_rms"]:
-                print("pbrfit: warning: the maps predict the held-out images worse than the uniform fit: the "
-                      "per-pixel values fit the images' noise; the material may be uniform (take the uniform fit, or "
-                      "--fill uniform)", file=sys.stderr)
     if args.plot:
         from ..plot import plot_dataset_fit
         plot_dataset_fit(args.plot, dataset, result, force=args.force)

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from typing import NamedTuple
 
 import jax
@@ -43,7 +44,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..choices import check
-from ..errors import InputError
+from ..errors import InputError, InputWarning
 from ..fitting.options import PARAMETRISATIONS
 from ..fitting.schedule import serial_blas
 from ..geometry import Incidence, incidence_views, views_lights
@@ -53,8 +54,8 @@ from ..result import FitResult
 from ..scene import Scene
 from .solve import render_pixels, solve_pixels
 
-__all__ = ["FILLS", "FILL_SIGMA", "Maps", "PRIOR_FLOOR", "SE_CAP", "SURE", "fill", "fit_maps", "map_samples",
-           "view_incidence"]
+__all__ = ["FILLS", "FILL_SIGMA", "MAPS_WORSE", "Maps", "PRIOR_FLOOR", "SE_CAP", "SURE", "fill", "fit_maps",
+           "map_samples", "view_incidence"]
 
 #: How unsure pixels get their values: from sure neighbours, from the uniform fit, or as solved.
 FILLS = ("spatial", "uniform", "none")
@@ -66,6 +67,9 @@ FILL_SIGMA = 0.05
 PRIOR_FLOOR = 0.02
 #: The standard deviation of a value anywhere in [0, 1]: no standard error is reported above it.
 SE_CAP = float(np.sqrt(1.0 / 12.0))
+#: How much worse than the uniform fit the maps may predict the held-out images before a
+#: warning says that they fit the images' noise.
+MAPS_WORSE = 1.1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -226,6 +230,10 @@ def fit_maps(dataset: Dataset, *, model: str = "metallic", geometry: str = "schl
         report = {"test_images": [v.name for v in held.views], "pixels": int(np.count_nonzero(test.weight)),
                   "relative_rms": relative_rms(flat(guess), flat(test.target), test.weight.reshape(-1)),
                   "uniform_relative_rms": uniform.holdout["relative_rms"]}
+        if report["relative_rms"] > MAPS_WORSE * report["uniform_relative_rms"]:
+            warnings.warn(InputWarning("the maps predict the held-out images worse than the uniform fit: the "
+                                       "per-pixel values fit the images' noise; the material may be uniform (take "
+                                       "the uniform fit, or --fill uniform)"), stacklevel=2)
     maps = [_image(samples, x) for x in (p, se, filled)]
     return Maps(model, geometry, par.names, *maps, _mask(samples), _image(samples, rel), uniform, fill,
                 time.perf_counter() - started, derived, report, _image(samples, shared), k,
