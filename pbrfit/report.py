@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["LABELS", "NA_LEGEND", "dataset_lines", "demo_table", "fit_summary", "holdout_lines", "warning_text"]
+__all__ = ["LABELS", "NA_LEGEND", "dataset_lines", "demo_table", "fit_summary", "holdout_lines", "noise_line",
+           "warning_text"]
 
 #: How a parameter (or camera unknown) is named in a message.
 LABELS = {"albedo_r": "albedo (red)", "albedo_g": "albedo (green)", "albedo_b": "albedo (blue)",
@@ -50,6 +51,11 @@ def warning_text(code: str, **details) -> str:
         return (f"{100 * details['share']:.0f} % of the sphere's pixels ({details['clipped']}) are clipped and left "
                 "out, the brightest among them: the fit sees only the dimmer rest, which another material may "
                 "explain as well; take the images with less exposure (or merge brackets)")
+    if code == "tinted-dielectric":
+        shown = ", ".join(f"{v:.3f}" for v in details["f0"])
+        return (f"F0 ({shown}) is a dielectric's, and tinted, as no dielectric's is: a camera's white balance, or "
+                "lights of colours the scene does not give, tint the images so; fit it as a dielectric with a white "
+                "balance (--model metallic --hold metallic=0 --scale white-balance), or give the lights' colours")
     if code == "smoothest":
         return (f"roughness is held at its lower bound {details['roughness']:.4f} (alpha "
                 f"{details['roughness'] ** 2:.4f}): the highlight is sharper than the fit reaches, and the surface "
@@ -113,6 +119,8 @@ def fit_summary(result) -> str:
     if any("± n/a" in line for line in lines):
         lines.append(NA_LEGEND)
     lines.append(f"  rms residual {result.rms:.3g}, {result.iterations} iterations, {result.seconds:.2f} s")
+    if result.noise_ratio is not None:
+        lines.append(noise_line(result.noise_ratio))
     if result.samples is not None:
         lines.append(f"  {result.samples} samples fitted over the training images (every usable pixel unless "
                      "--max-samples)")
@@ -141,8 +149,21 @@ def fit_summary(result) -> str:
     return "\n".join(lines)
 
 
+def noise_line(ratio: float) -> str:
+    """The line of a fit's residual against its images' own noise (``FitResult.noise_ratio``)."""
+    from .fitting.diagnosis import MODEL_ERROR_FACTOR
+    line = f"  the residual is {ratio:.2f} times the images' own noise"
+    if ratio <= MODEL_ERROR_FACTOR:
+        return line + " (the model explains all but the noise)"
+    return (line + ": the model misses something the images hold (vignetting, a black level or tone curve, "
+            "errors in the lights, interreflections, or a material it cannot reproduce), which the standard errors "
+            "(of the noise alone) do not count: the values may be off by more than they say")
+
+
 def holdout_lines(h) -> str:
-    """The three held-out figures, and how to read them (with refined lights, which they are)."""
+    """The held-out figures, and how to read them (with refined lights, which they are), and the
+    images' own noise beside them."""
+    from .fitting.diagnosis import MODEL_ERROR_FACTOR
     gap = h["relative_rms"] / h["limit_relative_rms"] if h.get("limit_relative_rms") else float("nan")
     given = h.get("given_lights_relative_rms")
     refined = "" if given is None else (f"   (each held-out image's light refined from its own pixels, the material "
@@ -151,7 +172,11 @@ def holdout_lines(h) -> str:
             f"    Lambertian sphere   {h['lambertian_relative_rms']:.4f}\n"
             f"    this fit            {h['relative_rms']:.4f}{refined}\n"
             f"    best isotropic BRDF {h['limit_relative_rms']:.4f}   (this fit / best = {gap:.2f}; above 1 is the "
-            "model's error beyond what any isotropic BRDF of these normals misses)")
+            "model's error beyond what any isotropic BRDF of these normals misses)"
+            + ("" if h.get("noise_ratio") is None else
+               f"\n    this fit's error is {h['noise_ratio']:.2f} times the held-out images' own noise (1: a model "
+               "without error; on all but their brightest tenth)"
+               + ("" if h["noise_ratio"] <= MODEL_ERROR_FACTOR else ": the model misses something they hold")))
 
 
 def dataset_lines(result) -> str:

@@ -130,6 +130,12 @@ class FitResult:
     on_bounds: dict[str, str] | None = None
     #: The parameters the user held at known values (``hold=``, ``--hold``), by name: not fitted.
     held: dict[str, float] | None = None
+    #: The fitted residual's RMS over the images' own noise at the same samples (about 1 where
+    #: the model explains all but the noise; :func:`pbrfit.fitting.diagnosis.noise_ratio`), None
+    #: where not measured (a residual under half a percent). Above
+    #: :data:`~pbrfit.fitting.diagnosis.MODEL_ERROR_FACTOR` the model misses something the images
+    #: hold, which the standard errors (of the noise alone) do not count.
+    noise_ratio: float | None = None
 
     @property
     def model(self) -> str:
@@ -199,7 +205,8 @@ class FitResult:
                 d[key] = list(getattr(m, key))
         if self.images is not None:
             d["images"] = list(self.images)
-        for key in ("holdout", "samples", "model_choice", "scale_from", "poor_fit", "sphere_px", "on_bounds", "held"):
+        for key in ("holdout", "samples", "model_choice", "scale_from", "poor_fit", "sphere_px", "on_bounds", "held",
+                    "noise_ratio"):
             if getattr(self, key) is not None:
                 d[key] = getattr(self, key)
         return d

@@ -390,3 +390,116 @@ def test_hold_on_the_command_line(tmp_path, capsys):
         assert main(["fit", str(folder), *argv]) == 2
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, err
+
+
+def _with_offset(folder, offset):
+    """The set in ``folder`` with ``offset`` (of white) added to every pixel of its images."""
+    from pbrfit import read_image
+    for name in (folder / "filenames.txt").read_text().split():
+        image = read_image(str(folder / name), encoding="linear")
+        write_image(str(folder / name), np.minimum(image.pixels + offset, 1.0), encoding="linear", bits=16, force=True)
+
+
+def test_a_black_level_is_named_as_one_not_as_the_encoding(tmp_path):
+    """A black level of 5 % of white (the simulator's plastic, 16 lights) makes a poor fit
+    (relative RMS 0.13), whose cause was "it looks sRGB-encoded but was read as linear; pass
+    --encoding srgb": the offset brightens the shadows as sRGB does, and following that advice
+    made the fit worse (0.138 -> 0.184). The pixels no light reaches are bright too, which no
+    encoding makes them: ``image = a render + b`` explains the images nine times closer than
+    any power of the render, and the cause names the black level."""
+    from pbrfit.synthetic import simulate_photos
+
+    simulate_photos(tmp_path, n_lights=16, size=96, radius_px=36.0)
+    _with_offset(tmp_path, 0.05)
+    r = fit_dataset(load_dataset(str(tmp_path)), holdout=0.5)
+    assert r.status == "poor fit" and "a black level the camera adds" in r.poor_fit, r.poor_fit
+    assert "encoding" not in r.poor_fit and "sRGB" not in r.poor_fit
+    b = float(r.poor_fit.split("by about ")[1].split()[0])
+    assert 0.03 < b < 0.06, r.poor_fit     # (the fit's albedo takes some of the 0.05)
+
+
+def test_a_set_with_a_black_level_says_its_residual_is_beyond_its_noise(tmp_path):
+    """The simulator's plastic (16 lights, 16-bit) as shot, and with a black level of 2 % of
+    white added to every pixel (a camera's offset, or ambient light): the second fits albedo
+    (0.705, 0.268, 0.140) for (0.62, 0.21, 0.09), 40-110 of its standard errors off, and was
+    "converged" with nothing said, as its relative RMS (0.064) is under the poor-fit floor. Its
+    residual is 5.3 times the images' own noise (4.6 held out), and the result says the model
+    misses something; the set as shot is at 0.92 (0.96), where 0.8-1.25 allows for the
+    estimate's scatter."""
+    from pbrfit.synthetic import simulate_photos
+
+    clean = tmp_path / "clean"
+    simulate_photos(clean, n_lights=16, size=96, radius_px=36.0)
+    offset = tmp_path / "offset"
+    simulate_photos(offset, n_lights=16, size=96, radius_px=36.0)
+    _with_offset(offset, 0.02)
+    r = fit_dataset(load_dataset(str(clean)), holdout=0.5)
+    assert 0.8 < r.noise_ratio < 1.25 and 0.8 < r.holdout["noise_ratio"] < 1.25, (r.noise_ratio, r.holdout)
+    assert "explains all but the noise" in r.summary()
+    r = fit_dataset(load_dataset(str(offset)), holdout=0.5)
+    assert r.status == "converged" and r.noise_ratio > 2.5 and r.holdout["noise_ratio"] > 2.5, (r.status,
+                                                                                                 r.noise_ratio)
+    assert "the model misses something the images hold" in r.summary()
+
+
+def test_a_white_balance_that_leaves_a_colour_held_by_its_bound_alone_is_not_identifiable(tmp_path):
+    """The simulator's plastic (16 lights, 16-bit) fitted with a white balance: per-channel
+    scales and the metallic workflow's colours are one unknown but for the Fresnel's weak edge,
+    and the fit walks along it until the red albedo meets its bound 1: metallic 0.023 ± 0.00006
+    for 0, said "identifiable", no warning. As if free, that red albedo's standard error is 5.5
+    (correlation 1.00 with metallic and the red scale): the box alone holds it, and the result
+    says the parameters trade off now."""
+    from pbrfit.synthetic import simulate_photos
+
+    simulate_photos(tmp_path, n_lights=16, size=96, radius_px=36.0)
+    r = fit_dataset(load_dataset(str(tmp_path)), holdout=0.5, scale="white-balance")
+    assert not r.identifiable, (r.on_bounds, r.warnings)     # (on its bound or not: where the walk stops)
+    said = [w for w in r.warnings if "trade off" in w]
+    assert len(said) == 1 and "albedo (red)" in said[0] and "metallic" in said[0], r.warnings
+
+
+def test_a_mask_the_images_put_too_far_from_the_sphere_is_said_to_be(tmp_path):
+    """A mask 2 px too large (dilated; the simulator's plastic, 16 lights): its circle's radius
+    is 1.7 px off, the images put the sphere 1.5 px from it, beyond the refinement's 1 px, and
+    the refined sphere was dropped without a word (roughness then 18 of its standard errors off).
+    It is said now; the set's own mask is refined and says nothing."""
+    from scipy import ndimage
+
+    from pbrfit import read_image
+    from pbrfit.synthetic import simulate_photos
+
+    simulate_photos(tmp_path, n_lights=16, size=96, radius_px=36.0)
+    r = fit_dataset(load_dataset(str(tmp_path)), model="metallic")
+    assert r.sphere_px is not None and not any("circle of the mask" in w for w in r.warnings), r.warnings
+    mask = read_image(str(tmp_path / "mask.png"), encoding="linear").pixels[..., 0] > 0.5
+    write_image(str(tmp_path / "mask.png"), ndimage.binary_dilation(mask, iterations=2).astype(np.float32),
+                encoding="linear", bits=8, force=True)
+    r = fit_dataset(load_dataset(str(tmp_path)), model="metallic")
+    said = [w for w in r.warnings if "circle of the mask" in w]
+    assert r.sphere_px is None and len(said) == 1 and "check the mask" in said[0], r.warnings
+    moved = float(said[0].split("the sphere ")[1].split(" px")[0])
+    assert 1.0 < moved < 3.0, said
+
+
+def test_a_white_balance_read_as_a_tinted_dielectric_is_said_to_be_one(tmp_path):
+    """The simulator's plastic (F0 0.04) photographed with a white balance of (1, 0.85, 1.2)
+    that the set does not give: under the default exposure the specular workflow predicts the
+    held-out images best, with a tinted F0 (0.039, 0.033, 0.047) ± 3e-5, which no dielectric
+    has, and said nothing. It warns now, with the fit that the warning offers: a dielectric
+    under a white balance, whose albedo comes back within 1e-3 and its white balance within 1 %."""
+    from pbrfit import read_image
+    from pbrfit.synthetic import simulate_photos
+
+    simulate_photos(tmp_path, n_lights=16, size=96, radius_px=36.0)
+    gain = np.array([1.0, 0.85, 1.2])
+    for name in (tmp_path / "filenames.txt").read_text().split():
+        image = read_image(str(tmp_path / name), encoding="linear")
+        write_image(str(tmp_path / name), np.minimum(image.pixels * gain, 1.0), encoding="linear", bits=16,
+                    force=True)
+    r = fit_dataset(load_dataset(str(tmp_path)), holdout=0.5)
+    said = [w for w in r.warnings if "tinted" in w]
+    assert r.model == "specular" and len(said) == 1 and "--hold metallic=0 --scale white-balance" in said[0], r.warnings
+    r = fit_dataset(load_dataset(str(tmp_path)), holdout=0.5, model="metallic", hold={"metallic": 0},
+                    scale="white-balance")
+    assert not r.warnings and np.allclose(r.material.albedo, (0.62, 0.21, 0.09), atol=1e-3), (r.material, r.warnings)
+    np.testing.assert_allclose(np.asarray(r.white_balance), gain / gain[1], rtol=0.01)

@@ -707,3 +707,44 @@ def test_a_held_f0_of_the_specular_workflow_has_no_standard_error(small_scene):
     assert r.stderr["f0"] == [None] * 3 and all(e > 0 for e in r.stderr["diffuse"])
     np.testing.assert_allclose(r.f0, 0.04, rtol=1e-12)         # the value held, not its float32 rounding
     assert "f0          0.0400 (held)  0.0400 (held)  0.0400 (held)" in r.summary()
+
+
+@pytest.mark.parametrize("loss", ["huber", "cauchy"])
+def test_a_robust_fit_that_sets_its_outliers_aside_is_no_poor_fit(small_scene, loss):
+    """2 % of the pixels three times too bright (specks, dust in the light): the robust losses
+    set them aside and recover the material (roughness 0.3499 for 0.35, albedo within 4e-4),
+    but the diagnosis weighed the residual as sampled, the outliers in full (relative RMS
+    0.26), and called the fit poor, telling the user to check lights that were right. It weighs
+    it as the fit did now. The linear loss, which fits the specks, is still a poor fit."""
+    plastic = Material.metallic_workflow((0.8, 0.3, 0.2), 0.0, 0.35)
+    image = np.asarray(add_noise(render(plastic, small_scene), 0.01, 0))
+    rng = np.random.default_rng(0)
+    image = np.where((rng.random(image.shape[:2]) < 0.02)[..., None], 3.0 * image, image)
+    r = fit(image, small_scene, loss=loss)
+    assert r.status == "converged" and r.poor_fit is None, r.message
+    assert abs(r.material.roughness - 0.35) < 2e-3 and np.allclose(r.material.albedo, (0.8, 0.3, 0.2), atol=3e-3)
+    assert fit(image, small_scene).status == "poor fit"
+
+
+def test_a_fit_says_how_its_residual_compares_with_the_images_noise():
+    """The residual of a fit of a render with noise (1 % and 3 % of each pixel, 256x256) is the
+    noise: its ratio to the noise measured from the image alone is 0.99-1.02 here; 0.8-1.25
+    allows for the estimate's scatter and the shading's curvature in the second differences (a
+    64x64 gold measures 0.2-0.5: its lobe bends more per pixel than its noise). A noise-free
+    render's residual is float32 rounding: no ratio. A model that misses part of the image (a
+    constant glow of 2 % of the peak added) is flagged, and the report says so."""
+    from pbrfit import default_scene
+    scene = default_scene(256)
+    plastic = Material.metallic_workflow((0.8, 0.3, 0.2), 0.0, 0.35)
+    clean = np.asarray(render(plastic, scene))
+    assert fit(clean, scene).noise_ratio is None
+    for noise in (0.01, 0.03):
+        r = fit(add_noise(clean, noise, 1), scene)
+        assert 0.8 < r.noise_ratio < 1.25, (noise, r.noise_ratio)
+        assert "the model explains all but the noise" in r.summary()
+    sphere = clean.sum(-1) > 0
+    glow = np.where(sphere[..., None], clean + 0.02 * clean.max(), 0.0)
+    r = fit(add_noise(glow, 0.01, 1).astype(np.float32), scene)
+    assert r.status == "converged" and r.noise_ratio > 2.0, (r.status, r.noise_ratio)
+    assert "the model misses something the images hold" in r.summary()
+    assert r.to_dict()["noise_ratio"] == r.noise_ratio

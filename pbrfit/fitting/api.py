@@ -15,7 +15,16 @@ from ..errors import InputError
 from ..imageio import Image
 from ..result import FitFailure, FitResult
 from ..scene import Scene
-from .diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, relative, workflow_hint
+from .diagnosis import (
+    MODEL_ERROR_FLOOR,
+    POOR_FIT,
+    image_noise,
+    likely_cause,
+    noise_ratio,
+    poor_fit,
+    relative,
+    workflow_hint,
+)
 from .options import Options
 from .pipeline import NON_FINITE, first_samples, solve, solve_batch, to_result
 from .samples import coarse, image_samples, scene_samples
@@ -92,31 +101,37 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
     sol = solve(samples.target, samples.weight, samples.incidence, coarse(len(samples.target)), options)
     result = to_result(sol, options, n_clipped=samples.n_clipped, seconds=time.perf_counter() - started,
                        incidence=samples.incidence)
-    return diagnosed(result, sol.residual, samples, seen, image, mask)
+    return diagnosed(result, sol.residual, samples, seen, image, mask, sol.weight)
 
 
-def diagnosed(result: FitResult, residual, samples, seen, image, mask) -> FitResult:
+def diagnosed(result: FitResult, residual, samples, seen, image, mask, weight=None) -> FitResult:
     """``result``, marked as a poor fit (with its likely cause) when its residual is beyond
     what the image's own noise allows (:mod:`pbrfit.fitting.diagnosis`), whether or not its
-    solver converged (wrong lights are where a solver wanders)."""
+    solver converged (wrong lights are where a solver wanders), and with its residual against
+    that noise (``noise_ratio``). The residual is weighed by the fit's final ``weight`` (a
+    robust loss's, which leaves its outliers out of the judgement as out of the fit; the
+    samples' own when None)."""
     m = len(samples.target)
     residual = residual[:m]
-    rel = relative(residual, samples.target, samples.weight)
-    if rel <= POOR_FIT:             # below the floor no image's noise makes it poor: skip estimating it
+    weight = samples.weight if weight is None else np.asarray(weight)[:m]
+    rel = relative(residual, samples.target, weight)
+    if rel <= MODEL_ERROR_FLOOR:    # below the floor no image's noise is measured against
         return result
     pixels = image.pixels if isinstance(image, Image) else np.asarray(image, np.float64)
-    if pixels.ndim == 3:
-        pixels = pixels.mean(-1)
+    if pixels.ndim == 2:
+        pixels = np.repeat(pixels[..., None], 3, axis=-1)
     usable = seen.geometry.mask.copy()
     if mask is not None:
         usable &= np.asarray(mask, bool)
     if isinstance(image, Image):
         usable &= ~image.clipped
-    if not poor_fit(rel, image_noise(pixels[..., None], usable), samples.target, samples.weight):
+    result = dataclasses.replace(result, noise_ratio=noise_ratio(residual, weight, [pixels], [usable],
+                                                                 samples.target))
+    if rel <= POOR_FIT or not poor_fit(rel, image_noise(pixels.mean(-1)[..., None], usable), samples.target, weight):
         return result
     idx = np.flatnonzero(seen.geometry.mask)
     normal = np.asarray(seen.geometry.normal).reshape(-1, 3)[idx]
-    cause = likely_cause(samples.target, residual, samples.weight, normal, samples.n_clipped,
+    cause = likely_cause(samples.target, residual, weight, normal, samples.n_clipped,
                          getattr(image, "encoding", None)) + workflow_hint(result.material)
     return result.diagnosed(f"relative RMS residual {rel:.3f}: {cause}")
 
@@ -215,4 +230,4 @@ def _result(sol, samples, options: Options, check):
     sol = first_samples(sol, len(samples.target))
     seen, image, mask = check
     result = to_result(sol, options, n_clipped=samples.n_clipped, seconds=0.0, incidence=samples.incidence)
-    return diagnosed(result, sol.residual, samples, seen, image, mask)
+    return diagnosed(result, sol.residual, samples, seen, image, mask, sol.weight)

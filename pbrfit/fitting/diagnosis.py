@@ -18,9 +18,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["CLIPPED_SHARE", "DIELECTRIC_METALLIC", "F82_DEPARTS", "F82_SHARE", "NOISE_FACTOR", "OUTLIER_FACTOR",
-           "POOR_FIT", "POWER_LAW_CORRELATION", "clipped_caveat", "f82_caveat", "image_noise", "likely_cause",
-           "poor_fit", "relative", "weighted_squares", "workflow_hint"]
+__all__ = ["CLIPPED_SHARE", "DIELECTRIC_F0", "DIELECTRIC_METALLIC", "F82_DEPARTS", "F82_SHARE", "MODEL_ERROR_FACTOR",
+           "MODEL_ERROR_FLOOR", "NOISE_BINS", "NOISE_FACTOR", "NOISE_IMAGES", "NOISE_TRIPLES", "OFFSET_CLOSER",
+           "OUTLIER_FACTOR", "POOR_FIT", "POWER_LAW_CORRELATION", "TINT_RATIO", "clipped_caveat", "f82_caveat",
+           "image_noise", "likely_cause", "noise_ratio", "poor_fit", "relative", "tint_caveat",
+           "weighted_squares", "workflow_hint"]
 
 #: The relative RMS residual that a fit may always reach without being called poor.
 POOR_FIT = 0.1
@@ -43,6 +45,23 @@ F82_SHARE = 0.05
 #: roughness 0.3) clipped 70 %, and its 30 % of dim pixels were explained as well by roughness 0.92
 #: as by the true 0.3: "converged", and nothing said of the clipping.
 CLIPPED_SHARE = 0.25
+#: The fitted residual's RMS over the images' own noise (:func:`noise_ratio`) beyond which a fit
+#: that is not poor says that its model misses something the images hold, which its standard
+#: errors (of noise alone) do not count. Photo sets of the simulator's plastic (16 lights, 96 px,
+#: 16-bit): 0.94-1.03 as shot (and with noise 3 % of white); 2.0 with a 10 % vignette, 1.9 with a
+#: 10 % glow of interreflection, 2.3 with a 5 % flicker of the lights, 3.5 with light directions
+#: 2 degrees off, 4.6 with a black level of 2 % -- each fitted with values 9-117 of their
+#: standard errors off, and "converged", nothing said.
+MODEL_ERROR_FACTOR = 1.5
+#: ... and the relative RMS residual below which it is not looked at (a noise-free render's is
+#: float32 rounding, which no image's noise is measured against).
+MODEL_ERROR_FLOOR = 0.005
+#: The brightness bins of :func:`noise_ratio` (a camera's noise grows with the signal).
+NOISE_BINS = 20
+#: ... measured on at most this many images of a set (every k-th: a camera's noise is the same in
+#: each) and this many of their pixel channels (every k-th), so that a dense set of 96 images
+#: measures it in tens of milliseconds.
+NOISE_IMAGES, NOISE_TRIPLES = 16, 1 << 18
 
 
 def clipped_caveat(n_clipped: int, n_used: int) -> tuple[str, dict] | None:
@@ -52,6 +71,30 @@ def clipped_caveat(n_clipped: int, n_used: int) -> tuple[str, dict] | None:
     if total == 0 or n_clipped < CLIPPED_SHARE * total:
         return None
     return "clipped", {"share": n_clipped / total, "clipped": n_clipped}
+
+
+#: A specular-workflow F0 below this in every channel is a dielectric's, and one whose largest
+#: channel is above :data:`TINT_RATIO` times its smallest (by 3 standard errors) is tinted, as no
+#: dielectric's is (glass, water, plastics: grey to within a few percent).
+DIELECTRIC_F0, TINT_RATIO = 0.1, 1.25
+
+
+def tint_caveat(f0, f0_stderr) -> tuple[str, dict] | None:
+    """The warning ``(code, details)`` of a specular-workflow fit whose F0 ``(3,)`` is a
+    dielectric's and tinted (:data:`DIELECTRIC_F0`, :data:`TINT_RATIO`; ``f0_stderr`` its
+    standard errors, None where there are none), else None: a camera's white balance, or lights
+    of colours the scene does not give, tint the images as that F0 does. The simulator's plastic
+    (F0 0.04) photographed with a white balance of (1, 0.85, 1.2) and fitted under an exposure:
+    the specular workflow predicted the held-out images best with F0 (0.039, 0.033, 0.047) ±
+    3e-5, said nothing; fitted as a dielectric (metallic held at 0) with a white balance, its
+    albedo is within 5e-4 and its white balance within 0.2 %."""
+    f0 = np.asarray(f0, np.float64)
+    if not f0.max() < DIELECTRIC_F0 or not f0.min() > 0:
+        return None
+    se = np.asarray([np.nan if e is None else e for e in (f0_stderr or [None] * 3)], np.float64)
+    if f0.max() <= TINT_RATIO * f0.min() or not f0.max() - f0.min() > 3 * np.nanmax(np.append(se, 0.0)):
+        return None
+    return "tinted-dielectric", {"f0": f0.tolist()}
 
 
 def image_noise(pixels: np.ndarray, usable: np.ndarray) -> float:
@@ -65,6 +108,56 @@ def image_noise(pixels: np.ndarray, usable: np.ndarray) -> float:
     if d.size < 30:
         return 0.0
     return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(6.0))
+
+
+def noise_ratio(residual, weight, images, usables, values) -> float | None:
+    """The RMS of a fit's ``residual`` ``(N, 3)`` over the RMS noise its images ``(H, W, 3)``
+    hold at the same samples (``values`` ``(N, 3)``, weighted by ``weight`` ``(N,)`` squared, as
+    the fit weighs them): about 1 where the model explains everything but the noise. The noise
+    is measured on each image's ``usable`` pixels ``(H, W)`` from second differences along rows
+    (:func:`image_noise`'s) in :data:`NOISE_BINS` bins of the pixel's own value (equal counts),
+    each bin's variance by the median absolute deviation, at least the quantisation of its
+    codes (the median gap between its distinct values, squared over 12): a camera's noise grows
+    with the signal, and one noise for all pixels put a photo set that its model explains at 2.1
+    times it, these bins at 0.94. Both are taken over the samples below the brightest tenth of
+    the pixels: a highlight's second differences are its own curvature more than its noise
+    (which put the noise of a shiny gold's few highlight pixels at 10-30 times what it is, or a
+    tenth of it in one bin with dimmer pixels). None where the residual is below
+    :data:`MODEL_ERROR_FLOOR` of the samples' RMS or the noise cannot be measured (fewer than
+    3000 usable triples)."""
+    if relative(residual, values, weight) <= MODEL_ERROR_FLOOR:
+        return None
+    diffs, mids = [], []
+    step = max(1, len(images) // NOISE_IMAGES)
+    for pixels, usable in zip(images[::step], usables[::step]):
+        rows, cols = np.flatnonzero(usable.any(1)), np.flatnonzero(usable.any(0))
+        if not len(rows):
+            continue
+        box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+        p, u = np.asarray(pixels[box], np.float64), usable[box]
+        ok = u[:, :-2] & u[:, 1:-1] & u[:, 2:]
+        diffs.append((p[:, :-2] - 2 * p[:, 1:-1] + p[:, 2:])[ok].ravel())
+        mids.append(p[:, 1:-1][ok].ravel())
+    if not diffs or sum(x.size for x in diffs) < 3000:
+        return None
+    d, mid = np.concatenate(diffs), np.concatenate(mids)
+    d, mid = d[::max(1, d.size // NOISE_TRIPLES)], mid[::max(1, d.size // NOISE_TRIPLES)]
+    edges = np.quantile(mid, np.linspace(0.0, 0.9, NOISE_BINS + 1))
+    where = np.searchsorted(edges, mid, side="right") - 1
+    var = np.zeros(NOISE_BINS)
+    for b in range(NOISE_BINS):
+        x, v = d[where == b], np.unique(mid[where == b])
+        if x.size:
+            gap = float(np.median(np.diff(v))) if v.size > 1 else 0.0
+            var[b] = max((1.4826 * np.median(np.abs(x - np.median(x)))) ** 2 / 6.0, gap * gap / 12.0)
+    x = np.asarray(values, np.float64)
+    w2 = np.broadcast_to(np.square(np.asarray(weight, np.float64))[:, None], x.shape)
+    at = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, NOISE_BINS - 1)
+    bulk = (x <= edges[-1]) & (w2 > 0)
+    noise = np.sum(w2[bulk] * var[at[bulk]])
+    if not noise > 0:
+        return None
+    return float(np.sqrt(np.sum(w2[bulk] * np.square(np.asarray(residual, np.float64))[bulk]) / noise))
 
 
 def weighted_squares(x, weight, slices=None):
@@ -130,6 +223,13 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
     # too, -0.55 left to right, as its lights come from one side). Loosely, and brighter in the
     # shadows: light the lights do not explain, once the lopsided check has not named the lights.
     power = _power_law(t, pred)
+    offset = _offset(t, pred, power)
+    if offset is not None:
+        a, b = offset
+        return (f"the image is brighter than any render by about {b:.3g} everywhere, where no light reaches too "
+                f"(image ~ {a:.3g} x render + {b:.3g}, closer than any power of it): a black level the camera adds, "
+                "or light from elsewhere (ambient light, the room); subtract the black level from the images, or "
+                "mask out that light")
     if power is not None:
         gamma, correlation = power
         if correlation > POWER_LAW_CORRELATION and 0.3 < gamma < 0.85 and encoding != "srgb":
@@ -206,6 +306,36 @@ def _power_law(t, pred):
     if not (np.std(x) > 0 and np.std(y) > 0):
         return None
     return float(np.cov(x, y)[0, 1] / np.var(x, ddof=1)), float(np.corrcoef(x, y)[0, 1])
+
+
+#: How much closer (sum of squares) ``image = a render + b`` must come than ``image = c
+#: render^gamma`` for :func:`likely_cause` to name an offset: a black level of 5 % of white, or
+#: 3 % of ambient light on the sphere (the simulator's plastic, 16 lights), 0.11 times the power
+#: law's; sRGB or gamma 2.2 read as linear 3.2 and 2.9 times; the CSE 455 chrome ball (its room) 0.95.
+OFFSET_CLOSER = 0.5
+
+
+def _offset(t, pred, power):
+    """``(a, b)`` of ``image = a render + b`` over the samples ``(N, 3)`` (each channel's mean)
+    where it explains the image clearly better than the power law ``power`` (:func:`_power_law`'s
+    ``(gamma, correlation)``, fitted where both light, taken as 0 where the render is) and ``b``
+    is above 1 % of the image's mean, else None: a black level or ambient light, which lifts
+    the pixels no light reaches too, where a wrong encoding leaves them black."""
+    x, y = pred.mean(-1), t.mean(-1)
+    if x.size < 50 or not np.std(x) > 0:
+        return None
+    a, b = np.polyfit(x, y, 1)
+    if not b > 0.01 * max(float(np.mean(y)), 1e-30) or not a > 0:
+        return None
+    closer = float(np.sum(np.square(a * x + b - y)))
+    if power is not None:
+        lit = x > 0
+        gamma = power[0]
+        scale = np.sum(y[lit] * x[lit] ** gamma) / max(np.sum(x[lit] ** (2 * gamma)), 1e-300)
+        power_sse = float(np.sum(np.square(np.where(lit, scale * np.maximum(x, 0) ** gamma, 0.0) - y)))
+        if closer > OFFSET_CLOSER * power_sse:
+            return None
+    return float(a), float(b)
 
 
 def _flipped_axis(target, residual, weight, normal, images) -> str | None:

@@ -32,7 +32,7 @@ from ..errors import InputError
 from ..geometry import Incidence
 from ..report import warning_text
 from ..result import FitResult, Stop
-from .diagnosis import clipped_caveat, f82_caveat, weighted_squares
+from .diagnosis import clipped_caveat, f82_caveat, tint_caveat, weighted_squares
 from .lm import import_solver_ahead
 from .objective import sandwich_weights
 from .options import Options
@@ -385,7 +385,8 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     samples' ``incidence``, an ``f82`` fit also warns of lights where its curve is unreliable;
     one that left out many of its pixels as clipped (``n_clipped``, against ``n_fitted``, the
     pixels its samples stand for: those of weight above 0 unless given) says so
-    (:func:`~pbrfit.fitting.diagnosis.clipped_caveat`)."""
+    (:func:`~pbrfit.fitting.diagnosis.clipped_caveat`), and so does a specular fit of a tinted
+    dielectric's F0 (:func:`~pbrfit.fitting.diagnosis.tint_caveat`)."""
     p = sol.p
     if not np.all(np.isfinite(p)):     # never passed off as an answer
         raise InputError(NON_FINITE)
@@ -406,8 +407,10 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     caveat = f82_caveat(incidence, sol.weight) if options.fresnel == "f82" and incidence is not None else None
     caveat = () if caveat is None else (caveat,)
     clipped = clipped_caveat(n_clipped, int(used.sum()) if n_fitted is None else n_fitted)
-    if clipped is not None:
-        caveat += (warning_text(clipped[0], **clipped[1]),)
+    tint = tint_caveat(par.material(p).f0, stderr["f0"]) if options.model == "specular" else None
+    for found in (clipped, tint):
+        if found is not None:
+            caveat += (warning_text(found[0], **found[1]),)
     if sol.short is not None:
         caveat += (warning_text("short-of-optimum", distance=sol.short),)
     on_bounds = {name: ("lower" if v <= lo else "upper") for name, v, lo, h in zip(par.names, p, par.lo, held & ~pinned)

@@ -23,8 +23,8 @@ import numpy as np
 from ..report import label
 from .options import CAMERA_SCALES, PARAMETRISATIONS
 
-__all__ = ["CORRELATION_SHOWN", "FLOAT32_CONDITION", "TRADE_OFF", "TRADE_OFF_SE", "float32_enough", "from_optimum",
-           "gram", "leverages", "standard_errors", "summed_gram"]
+__all__ = ["ADRIFT_SE", "CORRELATION_SHOWN", "FLOAT32_CONDITION", "TRADE_OFF", "TRADE_OFF_SE", "float32_enough",
+           "from_optimum", "gram", "leverages", "standard_errors", "summed_gram"]
 
 #: Correlations reported in a result.
 CORRELATION_SHOWN = 0.9
@@ -34,6 +34,13 @@ CORRELATION_SHOWN = 0.9
 #: standard error ~0) is no trade-off.
 TRADE_OFF = 0.98
 TRADE_OFF_SE = 0.02
+#: A parameter held on a bound whose standard error as if free is above this (its whole range,
+#: in [0, 1]) is held there by the box alone, not by the images: its trade-offs are warned of.
+#: A plastic fitted with a white balance (the metallic workflow's colours and the channel
+#: scales are then one unknown but for the Fresnel's edge): red albedo held at 1, ± 5.5 as if
+#: free, correlation 1.00 with metallic, and metallic 0.023 ± 0.00006 for 0, "identifiable";
+#: rough gold's diffuse held at 0 in an F82 fit, ± 0.022, is pinned by its bound.
+ADRIFT_SE = 1.0
 #: The largest scaled condition number of a float32 ``J^T J`` that is inverted as it is (see
 #: :func:`float32_enough`).
 FLOAT32_CONDITION = 1e4
@@ -256,11 +263,14 @@ def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, 
                 if np.isfinite(c) and abs(c) > CORRELATION_SHOWN:
                     correlations[f"{label(names[i])} / {label(names[j])}"] = round(float(c), 4)
     strong = []
-    if corr is not None:        # a parameter held on its bound trades with none: the box holds it
+    if corr is not None:        # a parameter held on its bound trades with none: the box holds it ...
         ses = [se(i) for i in range(len(names))]
+        # ... unless the box alone holds it: as if free, its error spans its range (the images do not)
+        adrift = [bool(held[i] and free[i] and ses[i] is not None and ses[i] > ADRIFT_SE) for i in range(len(names))]
         for i in range(len(names)):
             for j in range(i + 1, len(names)):
-                c = corr[i, j] if rest[i] and rest[j] else np.nan
+                pair = (rest[i] and rest[j]) or (adrift[i] and free[j]) or (adrift[j] and free[i])
+                c = corr[i, j] if pair else np.nan
                 loose = max((v for v in (ses[i], ses[j]) if v is not None), default=0.0) > TRADE_OFF_SE
                 if np.isfinite(c) and abs(c) > TRADE_OFF and loose:
                     strong.append((abs(c), f"{label(names[i])} / {label(names[j])}", round(float(c), 4)))

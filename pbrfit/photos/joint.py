@@ -28,7 +28,15 @@ import numpy as np
 from ..choices import MODELS, check
 from ..errors import InputError
 from ..fitting import Options, check_finite, check_lit, check_usable, solve, to_result
-from ..fitting.diagnosis import POOR_FIT, image_noise, likely_cause, poor_fit, weighted_squares
+from ..fitting.diagnosis import (
+    POOR_FIT,
+    image_noise,
+    likely_cause,
+    noise_ratio,
+    poor_fit,
+    relative,
+    weighted_squares,
+)
 from ..fitting.schedule import serial_blas
 from ..fitting.uncertainty import TRADE_OFF_SE
 from ..geometry import Incidence, incidence_views, pixel_geometry, surface_geometry, views_lights
@@ -36,7 +44,7 @@ from ..result import FitResult
 from ..shading import radiance_at
 from .layouts import Dataset
 from .limit import fit_binned
-from .refine import refine_sphere, sphere_in_pixels
+from .refine import MAX_TOTAL, refine_sphere, sphere_in_pixels
 
 __all__ = ["DatasetSamples", "dataset_samples", "fit_dataset", "fitted_pixels", "lambertian",
            "relative_rms", "split_views"]
@@ -120,13 +128,17 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
     start = _start_samples(train)
     held = dataset_samples(dataset, test, edge, None, dtype) if test else None
     refined = None
-    candidates = {}
+    candidates, caveats = {}, []
     if not dataset.sphere_given and refine and dataset.normals is None:
         # (for a specular fit, only the sphere and the camera scale come from it: it holds nothing)
         first = _fit_model("metallic", train, held, start, base if model != "specular" else {**base, "hold": {}}, None)
         scene = None
         if first.fit.converged:
-            scene = refine_sphere(dataset, train_ids, first.fit.material, first.fit.camera_scale, geometry)
+            scene, moved = refine_sphere(dataset, train_ids, first.fit.material, first.fit.camera_scale, geometry)
+            if moved > MAX_TOTAL:
+                caveats.append(f"the images put the sphere {moved:.1f} px from the circle of the mask (its centre or "
+                               f"radius), further than the {MAX_TOTAL:g} px a mask is off: it stays where the mask "
+                               "puts it, and the images may disagree with it; check the mask (or the lights)")
         if scene is None:               # the sphere stays: this metallic fit is the candidate
             candidates["metallic"] = first
         else:
@@ -148,37 +160,50 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
         refs = {key: _image_sums(held, pred - held.target) for key, pred in result.extra["references"].items()}
         extra["images"] += tuple(_image_rows(held, _image_sums(held, result.extra["held_residual"]), "held out",
                                              refs))
-        extra["holdout"] = _holdout_report(held, result, holdout, seed)
+        extra["holdout"] = _holdout_report(held, result, holdout, seed, _noise_images(dataset, test))
     if len(candidates) > 1 or model == "auto":
         extra["model_choice"] = {"chosen": chosen, "why": why,
                                  "candidates": {k: v.score for k, v in candidates.items()}}
     if refined is not None:
         extra["sphere_px"] = refined
-    return dataclasses.replace(result.fit, seconds=time.perf_counter() - started, **extra).diagnosed(
-        _diagnose(dataset, train_ids, train, result))
+    cause, extra["noise_ratio"] = _diagnose(dataset, train_ids, train, result)
+    return dataclasses.replace(result.fit, seconds=time.perf_counter() - started, warnings=result.fit.warnings
+                               + tuple(caveats), **extra).diagnosed(cause)
 
 
-def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result) -> str | None:
-    """The likely cause when the fit does not explain its training images, else None
-    (:mod:`pbrfit.fitting.diagnosis`): the noise of each image from its own pixels. A fit whose
-    solver did not converge is diagnosed too: wrong lights are where a solver wanders."""
+def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result) -> tuple[str | None, float | None]:
+    """``(cause, noise ratio)``: the likely cause when the fit does not explain its training
+    images, else None (:mod:`pbrfit.fitting.diagnosis`), and its residual against the images'
+    own noise (:func:`~pbrfit.fitting.diagnosis.noise_ratio`, weighed as the fit weighed it: a
+    robust loss's outliers, dust or specks, left out; None where not measured). A fit whose
+    solver did not converge is diagnosed too: wrong lights are where a solver wanders. The
+    cause is judged on the residual as sampled, not as the robust loss (Huber by default)
+    weighed it: the error of lights 5 degrees off sits in the few pixels of the highlights,
+    which the loss sets aside as it does specks (2 % of the samples down-weighted below half
+    in both), and weighed so it was no poor fit."""
     residual = result.extra["train_residual"]
-    sums = result.extra["train_sums"]
-    den = sums.target.sum()
-    rel = float(np.sqrt(sums.weighted.sum() / den)) if den > 0 else 0.0
+    images, usables = _noise_images(dataset, view_ids)
+    ratio = noise_ratio(residual, result.extra["train_weight"], images, usables, train.target)
+    rel = relative(residual, train.target, train.weight)
     if rel <= POOR_FIT:             # below the floor no image's noise makes it poor: skip estimating it
-        return None
-    on = pixel_geometry(dataset.scene).mask
-    if dataset.mask is not None:
-        on = on & dataset.mask
-    noise = float(np.sqrt(np.mean([image_noise(dataset.views[v].image.pixels.mean(-1)[..., None],
-                                               on & ~dataset.views[v].image.clipped) ** 2 for v in view_ids])))
+        return None, ratio
+    noise = float(np.sqrt(np.mean([image_noise(im.mean(-1)[..., None], on) ** 2 for im, on in zip(images, usables)])))
     if not poor_fit(rel, noise, train.target, train.weight):
-        return None
+        return None, ratio
     encoding = dataset.views[view_ids[0]].image.encoding
     cause = likely_cause(train.target, residual, train.weight, train.normal, int(sum(train.clipped)), encoding,
                          train.slices, train.views)
-    return f"relative RMS residual {rel:.3f}: {cause}"
+    return f"relative RMS residual {rel:.3f}: {cause}", ratio
+
+
+def _noise_images(dataset: Dataset, view_ids) -> tuple[list, list]:
+    """The pixels of the views ``view_ids`` and where each is usable (on the sphere and the
+    mask, not clipped), for the noise of :mod:`pbrfit.fitting.diagnosis`."""
+    on = pixel_geometry(dataset.scene).mask
+    if dataset.mask is not None:
+        on = on & dataset.mask
+    views = [dataset.views[v].image for v in view_ids]
+    return [im.pixels for im in views], [on & ~im.clipped for im in views]
 
 
 class _Candidate(NamedTuple):
@@ -217,7 +242,7 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
     rss = float(sums.weighted.sum())
     n_par = options.parametrisation.size + Options(model, **base).camera_scale.size
     score = {"bic": n_res * math.log(max(rss, 1e-300) / max(n_res, 1)) + n_par * math.log(max(n_res, 1))}
-    extra = {"train_residual": sol.residual, "train_sums": sums}
+    extra = {"train_residual": sol.residual, "train_weight": sol.weight, "train_sums": sums}
     if held is not None:
         pred = radiance_at(held.incidence, fit.material, fit.geometry) * k
         extra["held_residual"] = pred - held.target
@@ -256,14 +281,18 @@ def _choose(candidates, have_holdout: bool, model: str) -> tuple[str, str]:
     return best, f"{verdict} {what}: " + ", ".join(f"{k} {v:.4g}" for k, v in scores.items())
 
 
-def _holdout_report(held, result, fraction, seed) -> dict:
+def _holdout_report(held, result, fraction, seed, noise_images) -> dict:
+    """The held-out figures: this fit's relative RMS error on every usable pixel of the held-out
+    images, a Lambertian fit's and the best isotropic BRDF's, and the images' own noise (what
+    this fit's error against the images' own noise: :func:`~pbrfit.fitting.diagnosis.noise_ratio`)."""
     refs = result.extra["references"]
     pred = result.extra["held_residual"] + held.target
     return {"fraction": fraction, "seed": seed, "test_images": list(held.views),
             "pixels": int(np.count_nonzero(held.weight)),
             "relative_rms": relative_rms(pred, held.target, held.weight),
             "lambertian_relative_rms": relative_rms(refs["lambertian"], held.target, held.weight),
-            "limit_relative_rms": relative_rms(refs["limit"], held.target, held.weight)}
+            "limit_relative_rms": relative_rms(refs["limit"], held.target, held.weight),
+            "noise_ratio": noise_ratio(result.extra["held_residual"], held.weight, *noise_images, held.target)}
 
 
 def fitted_pixels(dataset: Dataset, edge: float = 0.95, dtype: str = "float32"):

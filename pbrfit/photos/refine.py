@@ -81,9 +81,11 @@ def _sphere_sums(c, scene, idx, lights, target, valid, scale, f0, diffuse, rough
 _sphere_sums_kept = kept(_sphere_sums, "photos.refine_sphere")
 
 
-def refine_sphere(dataset, view_ids, material, camera_scale, geometry: str) -> Scene | None:
+def refine_sphere(dataset, view_ids, material, camera_scale, geometry: str) -> tuple[Scene | None, float]:
     """The dataset's scene with the sphere that best explains the views ``view_ids`` rendered
-    with ``material`` times ``camera_scale``; None when the first sphere stays."""
+    with ``material`` times ``camera_scale`` (None when the first sphere stays), and how far
+    the images put that sphere from the first (the largest move of its centre's coordinates or
+    radius, in pixels: above :data:`MAX_TOTAL`, the first stays)."""
     cam = dataset.scene.camera
     start = np.array(sphere_in_pixels(dataset.scene))
     geom = pixel_geometry(dataset.scene)
@@ -122,6 +124,7 @@ def refine_sphere(dataset, view_ids, material, camera_scale, geometry: str) -> S
         if cost >= best_cost:
             break
         best, best_cost = c.copy(), cost
-    if np.abs(best - start).max() > MAX_TOTAL or np.array_equal(best, start):
-        return None
-    return sphere_scene(cam.width, cam.height, (best[0], best[1]), best[2])
+    moved = float(np.abs(best - start).max())
+    if moved > MAX_TOTAL or moved == 0.0:
+        return None, moved
+    return sphere_scene(cam.width, cam.height, (best[0], best[1]), best[2]), moved
