@@ -14,6 +14,11 @@
   value marks nothing clipped); pass a mask image to leave pixels out.
 * A file whose content is another format than its extension says (PNG bytes named ``.exr``),
   or no image at all (text, a Git LFS pointer), is refused with a message that says which.
+* A PNG records its encoding: pbrfit writes a cICP chunk (and gAMA 1.0 when linear, the sRGB
+  chunk when sRGB), and a PNG that records one (cICP, or gAMA 1.0) is read in it unless told
+  otherwise; an ``encoding`` that contradicts it wins, with an
+  :class:`~pbrfit.errors.InputWarning`. An sRGB chunk alone records nothing (see
+  ``_recorded_encoding``); a TIFF cannot record linear.
 * Arrays are ``(height, width, 3)`` float32, row 0 at the top of the image.
 
 Every write goes to a temporary file beside the target, renamed into place when complete, so
@@ -129,14 +134,64 @@ def _first_line(geterror, default: str) -> str:
     return (text.strip().splitlines() or [default])[0]
 
 
-def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image:
+#: The cICP chunk's transfer characteristics (ITU-T H.273) of pbrfit's two encodings; its
+#: colour primaries are BT.709's (1), as sRGB's, matrix 0 (RGB), full range (1).
+_CICP_TRANSFER = {"linear": 8, "srgb": 13}
+#: The names OpenImageIO gives the colour space of a PNG whose gAMA chunk says gamma 1.0
+#: (3.x: lin_rec709_scene; 2.x: linear). It names a PNG with no colour chunk at all sRGB, as
+#: one with the sRGB chunk, so only a linear name (or cICP) tells a record apart.
+_LINEAR_NAMES = {"lin_rec709_scene", "lin_rec709", "linear", "scene_linear"}
+
+
+def _recorded_encoding(spec, format_name: str) -> tuple[str, str] | None:
+    """The encoding an integer image file records, and where: ``("linear", "its gAMA chunk
+    says gamma 1.0")``, ``("srgb", "its cICP chunk")``, ... or None when it records none.
+
+    Only a PNG records one: its cICP chunk (transfer characteristics 8, linear, or 13, sRGB),
+    else its gAMA chunk at gamma 1.0 (linear). Its sRGB chunk (and gAMA at 1/2.2) is no record:
+    OpenImageIO adds both to every PNG it is not told the encoding of (linear ones included, as
+    pbrfit's own were before it wrote cICP), so they say nothing an sRGB default does not.
+    ``spec`` is the file's OpenImageIO ``ImageSpec``, ``format_name`` its ``format_name()``."""
+    if format_name != "png":
+        return None
+    cicp = spec.getattribute("CICP")
+    if cicp is not None and len(cicp) == 4:
+        return next(((enc, "its cICP chunk") for enc, t in _CICP_TRANSFER.items() if cicp[1] == t), None)
+    if spec.get_string_attribute("oiio:ColorSpace").lower() in _LINEAR_NAMES:
+        return "linear", "its gAMA chunk says gamma 1.0"
+    return None
+
+
+def _choose_encoding(path: str, encoding, default, recorded) -> str:
+    """An integer file's encoding: the one asked for (with a warning if the file records another),
+    else the file's, else ``default``, else sRGB."""
+    if encoding is None:
+        return recorded[0] if recorded else (default or "srgb")
+    if recorded and recorded[0] != encoding:
+        name = {"srgb": "sRGB", "linear": "linear"}
+        warnings.warn(f"{path} records that it is {name[recorded[0]]} ({recorded[1]}) but is read as "
+                      f"{name[encoding]}, as asked; to read it as the file says, drop --encoding {encoding} "
+                      f"(encoding=\"{encoding}\" in Python, \"encoding\" in a dataset JSON)", InputWarning,
+                      stacklevel=3)
+    return encoding
+
+
+def read_image(path: str | os.PathLike, *, encoding: str | None = None,
+               default: str | None = None) -> Image:
     """Read an image file as linear radiance.
 
-    ``encoding`` applies to integer formats (PNG, TIFF, JPEG): ``"srgb"`` or ``"linear"``;
-    None (the default) reads them as sRGB. Float formats (EXR, HDR, float TIFF) are always
-    linear: ``"srgb"`` for one is refused (its values were never encoded).
+    ``encoding`` applies to integer formats (PNG, TIFF, JPEG): ``"srgb"`` or ``"linear"``.
+    None (the default) reads a file in the encoding it records (a PNG's cICP chunk, or gAMA
+    at gamma 1.0, as :func:`write_image` writes them), and one that records none in
+    ``default`` (None: sRGB; a layout's convention, such as DiLiGenT's linear, passes its own).
+    An ``encoding`` given always wins; where the file records the other one, an
+    :class:`~pbrfit.errors.InputWarning` says so (a PNG's sRGB chunk alone records nothing:
+    OpenImageIO writes it into every PNG it is not told the encoding of, linear ones too). Float
+    formats (EXR, HDR, float TIFF) are always linear: ``"srgb"`` for one is refused (its values
+    were never encoded).
     """
     _check_encoding(encoding)
+    _check_encoding(default)
     path = os.fspath(path)
     if not os.path.exists(path):
         raise missing(path, "image file")
@@ -155,6 +210,7 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
             jpeg = inp.format_name() == "jpeg"
             is_float = spec.format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
             native = oiio.FLOAT if is_float else (oiio.UINT16 if spec.format.size() >= 2 else oiio.UINT8)
+            recorded = None if is_float else _recorded_encoding(spec, inp.format_name())
             data = inp.read_image(0, 0, 0, spec.nchannels, native)
             err = _first_line(inp.geterror, "")
         finally:
@@ -184,7 +240,7 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
                       f"{JPEG_MARGIN} codes of white and {JPEG_RING} pixels around them are left out as clipped; "
                       "use PNG, TIFF or EXR for measurement", InputWarning, stacklevel=2)
     values = data.astype(np.float64) / maxcode
-    enc = encoding or "srgb"
+    enc = _choose_encoding(path, encoding, default, recorded)
     if enc == "srgb":
         from .conventions import srgb_to_linear
         values = srgb_to_linear(values)
@@ -208,7 +264,7 @@ def read_mask(path: str | os.PathLike, shape=None) -> np.ndarray:
     """A boolean mask from an image file: True where the pixel is more than half white.
     Checks that it has the ``(height, width)`` ``shape`` (when given) and any True pixel."""
     path = os.fspath(path)
-    mask = read_image(path, encoding="linear").pixels.mean(-1) > 0.5
+    mask = read_image(path, default="linear").pixels.mean(-1) > 0.5
     if shape is not None and mask.shape != tuple(shape):
         raise InputError(f"mask {path} is {mask.shape[1]}x{mask.shape[0]} but the images are "
                          f"{shape[1]}x{shape[0]}; use a mask of the images' size")
@@ -224,8 +280,12 @@ def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
 
     The format follows the extension: ``.exr``/``.hdr`` store float linear radiance;
     ``.png``/``.tif`` store 16-bit (or ``bits=8``) integers, sRGB-encoded unless
-    ``encoding="linear"``, clipped to [0, 1]; ``.tif`` with ``bits=32`` stores float. An
-    existing file is only replaced with ``force=True``.
+    ``encoding="linear"``, clipped to [0, 1]; ``.tif`` with ``bits=32`` stores float. A PNG
+    records its encoding, so that :func:`read_image` reads it back in it: a cICP chunk
+    (BT.709 primaries; transfer 13, sRGB, or 8, linear) and a gAMA chunk of gamma 1.0 when
+    linear, the sRGB chunk when sRGB. A TIFF cannot record linear (OpenImageIO writes no tag
+    for it): read one with ``encoding="linear"``. An existing file is only replaced with
+    ``force=True``.
     """
     _check_encoding(encoding)
     path = os.fspath(path)
@@ -264,6 +324,10 @@ def write_image(path: str | os.PathLike, pixels, *, encoding: str | None = None,
     spec = oiio.ImageSpec(w, h, nch, fmt)
     if ext == ".exr":
         spec.attribute("compression", "zip")
+    if ext == ".png":   # the encoding, recorded (see _recorded_encoding): for sRGB also the sRGB chunk, as before
+        enc = encoding or "srgb"
+        spec.attribute("oiio:ColorSpace", "linear" if enc == "linear" else "sRGB")
+        spec.attribute("CICP", oiio.TypeDesc("int[4]"), (1, _CICP_TRANSFER[enc], 0, 1))
     with atomic_output(path, force=force) as tmp:
         out = oiio.ImageOutput.create(tmp)
         if out is None or not out.open(tmp, spec):

@@ -1,12 +1,15 @@
 """Image files through OpenImageIO: formats, encodings, clipping, atomic writes."""
 
 import os
+import struct
+import warnings
+import zlib
 
 import numpy as np
 import OpenImageIO as oiio
 import pytest
 
-from pbrfit import InputError, read_image, write_image
+from pbrfit import InputError, InputWarning, read_image, write_image
 
 
 def _ramp(h=8, w=12):
@@ -73,6 +76,98 @@ def test_srgb_encoding_on_write(tmp_path):
     assert codes.ravel().tolist() == [128, 128, 128]
     write_image(tmp_path / "l.png", np.full((1, 1, 3), 0.5, np.float32), bits=8, encoding="linear")
     assert read_image(tmp_path / "l.png", encoding="linear").pixels[0, 0, 0] == pytest.approx(128 / 255)
+
+
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+
+def _write_png_by_hand(path, codes, *chunks):
+    """An 8-bit RGB PNG of ``codes`` with only the colour chunks given (another writer than
+    OpenImageIO, which adds the sRGB chunk to every PNG it is not told the encoding of)."""
+    h, w, _ = codes.shape
+    rows = b"".join(b"\x00" + codes[y].astype(np.uint8).tobytes() for y in range(h))
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+                     + b"".join(_png_chunk(k, d) for k, d in chunks)
+                     + _png_chunk(b"IDAT", zlib.compress(rows)) + _png_chunk(b"IEND", b""))
+
+
+def _cicp(path):
+    inp = oiio.ImageInput.open(str(path))
+    cicp = inp.spec().getattribute("CICP")
+    inp.close()
+    return None if cicp is None else tuple(cicp)
+
+
+@pytest.mark.parametrize("bits", [8, 16])
+def test_a_linear_png_reads_back_linear_without_being_told(tmp_path, bits):
+    """The reviewer's 0.5 -> 0.214: a PNG written linear records it (cICP transfer 8, gAMA 1.0),
+    so it is read back linear with no encoding given. Tolerance: half a code step (the write
+    rounds to the nearest of 2^bits - 1 steps; the read divides by it exactly), plus float32's."""
+    img = _ramp() * 0.9
+    img[0, 0] = 0.5
+    write_image(tmp_path / "l.png", img, encoding="linear", bits=bits)
+    assert _cicp(tmp_path / "l.png") == (1, 8, 0, 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InputWarning)
+        back = read_image(tmp_path / "l.png")
+        assert read_image(tmp_path / "l.png", encoding="linear").encoding == "linear"  # agrees: no warning
+    step = 1 / (2 ** bits - 1)
+    assert back.encoding == "linear" and back.bits == bits
+    assert np.abs(back.pixels - img).max() <= step / 2 + 1e-7
+    assert back.pixels[0, 0, 0] == pytest.approx(0.5, abs=step / 2 + 1e-7)   # not sRGB-decoded (0.214)
+
+
+@pytest.mark.parametrize("bits, tol", [(16, 2e-5), (8, 6e-3)])
+def test_an_srgb_png_round_trips_as_before_and_records_srgb(tmp_path, bits, tol):
+    """The default write is sRGB as before (the same codes, its sRGB chunk as OpenImageIO always
+    wrote it) and now also records it in a cICP chunk (transfer 13): read with no encoding, it
+    is sRGB; the tolerance is test_integer_formats_round_trip_through_srgb's."""
+    img = _ramp() * 0.9
+    write_image(tmp_path / "s.png", img, bits=bits)
+    assert _cicp(tmp_path / "s.png") == (1, 13, 0, 1)
+    back = read_image(tmp_path / "s.png")
+    assert back.encoding == "srgb" and np.allclose(back.pixels, img, atol=tol)
+
+
+@pytest.mark.parametrize("written, asked", [("linear", "srgb"), ("srgb", "linear")])
+def test_an_encoding_that_contradicts_the_file_wins_with_a_warning(tmp_path, written, asked):
+    write_image(tmp_path / "x.png", np.full((2, 2, 3), 0.5, np.float32), encoding=written, bits=8)
+    with pytest.warns(InputWarning) as caught:
+        img = read_image(tmp_path / "x.png", encoding=asked)
+    name = {"srgb": "sRGB", "linear": "linear"}
+    assert [str(w.message) for w in caught] == [
+        f"{tmp_path / 'x.png'} records that it is {name[written]} (its cICP chunk) but is read as {name[asked]}, as "
+        f"asked; to read it as the file says, drop --encoding {asked} (encoding=\"{asked}\" in Python, \"encoding\" "
+        "in a dataset JSON)"]
+    assert img.encoding == asked          # the argument wins
+    code = 128 / 255 if written == "linear" else ((0.5 ** (1 / 2.4)) * 1.055 - 0.055)
+    expected = ((code + 0.055) / 1.055) ** 2.4 if asked == "srgb" else round(code * 255) / 255
+    assert img.pixels[0, 0, 0] == pytest.approx(expected, abs=1e-6)
+
+
+def test_pngs_of_other_writers_are_read_as_their_colour_chunks_say(tmp_path):
+    """A PNG with no colour chunk, or only the sRGB chunk (OpenImageIO writes it unasked, so
+    pbrfit's linear PNGs before they recorded it carry it too) records nothing: sRGB by default
+    (a layout's linear where it passes one), and encoding="linear" without a warning. gAMA 1.0
+    or cICP transfer 8 (any writer) records linear."""
+    codes = np.array([[[128, 64, 20]]], np.uint8)       # above sRGB's linear toe
+    _write_png_by_hand(tmp_path / "bare.png", codes)
+    _write_raw(tmp_path / "oiio.png", codes)                                  # sRGB chunk, gAMA 1/2.2, cHRM
+    _write_png_by_hand(tmp_path / "gamma1.png", codes, (b"gAMA", struct.pack(">I", 100000)))
+    _write_png_by_hand(tmp_path / "cicp8.png", codes, (b"cICP", bytes([1, 8, 0, 1])))
+    _write_png_by_hand(tmp_path / "gamma22.png", codes, (b"gAMA", struct.pack(">I", 45455)))
+    srgb = ((codes[0, 0] / 255 + 0.055) / 1.055) ** 2.4
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InputWarning)
+        for name in ("bare.png", "oiio.png", "gamma22.png"):
+            img = read_image(tmp_path / name)
+            assert img.encoding == "srgb" and np.allclose(img.pixels[0, 0], srgb, rtol=1e-6), name
+            assert read_image(tmp_path / name, encoding="linear").encoding == "linear"
+            assert read_image(tmp_path / name, default="linear").encoding == "linear"
+        for name in ("gamma1.png", "cicp8.png"):
+            img = read_image(tmp_path / name, default="srgb")
+            assert img.encoding == "linear" and np.allclose(img.pixels[0, 0], codes[0, 0] / 255, rtol=1e-6), name
 
 
 def test_clipped_pixels_are_flagged(tmp_path):
