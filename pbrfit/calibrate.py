@@ -142,15 +142,15 @@ def calibrate_lights(folder: str | os.PathLike, *, encoding: str | None = None, 
                      focal_px: float | None = None, principal_px=None):
     """Light directions ``(N, 3)`` from a folder of chrome-sphere images, and their paths (and
     with ``uncertainty``, each light's in degrees, ``(N,)``, third). Integer images are read as
-    linear unless ``encoding="srgb"`` (as ``pbrfit fit DIR`` reads DiLiGenT folders). With
+    linear unless ``encoding="srgb"`` or the file records sRGB (a PNG's cICP chunk; as
+    ``pbrfit fit DIR`` reads DiLiGenT folders). With
     ``focal_px`` (pixels) the camera is that pinhole, its principal point ``principal_px``
     (pixels x right, y down; default the image centre); otherwise orthographic."""
     folder = os.fspath(folder)
     if not os.path.isdir(folder):
         raise InputError(f"{folder} is not a folder; pass the folder of chrome images")
     images, mask_path = _listing(folder)
-    encoding = encoding or "linear"
-    first = read_image(images[0], encoding=encoding)
+    first = read_image(images[0], encoding=encoding, default="linear")
     mask = read_mask(mask_path, first.shape)
     circle = fit_circle(mask)
     pinhole = None
@@ -164,7 +164,7 @@ def calibrate_lights(folder: str | os.PathLike, *, encoding: str | None = None, 
         pinhole = Pinhole.from_mask(mask, focal_px, principal_px)
     directions, spread = [], []
     for path in images:
-        img = first if path == images[0] else read_image(path, encoding=encoding)
+        img = first if path == images[0] else read_image(path, encoding=encoding, default="linear")
         if img.shape != first.shape:
             raise InputError(f"chrome image {path} is {img.shape[1]}x{img.shape[0]}, the others "
                              f"{first.shape[1]}x{first.shape[0]}; all must be the same size")

@@ -170,6 +170,25 @@ def test_pngs_of_other_writers_are_read_as_their_colour_chunks_say(tmp_path):
             assert img.encoding == "linear" and np.allclose(img.pixels[0, 0], codes[0, 0] / 255, rtol=1e-6), name
 
 
+def test_photo_sets_pbrfit_writes_load_in_their_encoding_without_a_warning(tmp_path):
+    """The simulator's linear photo sets (a dataset JSON that says "linear", a DiLiGenT folder
+    linear by convention) and its sRGB chrome set (DiLiGenT layout, read by calibrate_lights,
+    linear by convention) load without a warning; the chrome images, which record sRGB, are now
+    read as sRGB (they were read as linear)."""
+    from pbrfit.calibrate import calibrate_lights
+    from pbrfit.photos import load_dataset
+    from pbrfit.synthetic import simulate_chrome, simulate_photos
+    simulate_photos(tmp_path / "json", layout="json", n_lights=3, size=32, radius_px=12.0)
+    simulate_photos(tmp_path / "dil", n_lights=3, size=32, radius_px=12.0)
+    simulate_chrome(tmp_path / "chrome", n_lights=3, size=48, radius_px=18.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InputWarning)
+        for path in (tmp_path / "json" / "dataset.json", tmp_path / "dil"):
+            assert {v.image.encoding for v in load_dataset(path).views} == {"linear"}
+        calibrate_lights(tmp_path / "chrome")
+    assert read_image(tmp_path / "chrome" / "000.png", default="linear").encoding == "srgb"
+
+
 def test_clipped_pixels_are_flagged(tmp_path):
     codes = np.zeros((2, 3, 3), np.uint16)
     codes[0, 0] = [65535, 10, 10]      # one channel at the maximum: clipped

@@ -153,7 +153,7 @@ def _render(sub):
     r.add_argument("--bits", type=int, choices=(8, 16, 32),
                    help="bits per channel of PNG/TIFF (default 16; 32 = float TIFF)")
     r.add_argument("--encoding", choices=("srgb", "linear"),
-                   help="encoding of integer formats (default srgb)")
+                   help="encoding of integer formats (default srgb); a PNG records it")
     r.add_argument("-o", "--output", required=True, help="output image: .exr, .hdr, .png or .tif")
     _common(r)
 
@@ -164,7 +164,8 @@ def _fit(sub):
                 "Fit the lecture's model to an image of the scene's sphere, or to a dataset of "
                 "photographs, in linear radiance; clipped pixels of integer images are left out.")
     f.add_argument("image", nargs="+",
-                   help="image file (EXR/HDR linear, PNG/TIFF sRGB unless --encoding linear), or a "
+                   help="image file (EXR/HDR linear, PNG/TIFF sRGB unless --encoding linear or the PNG records "
+                        "linear), or a "
                         "dataset: a DiLiGenT folder (filenames.txt, light_directions.txt), a CSE 455 folder "
                         "(NAME.0.EXT, NAME.1.EXT, ..., NAME.mask.EXT, lights.txt) or a dataset JSON; several "
                         "(or a quoted glob such as 'shots/*.exr') are fitted one after another, one JSON line "
@@ -179,8 +180,9 @@ def _fit(sub):
                         "conductor (exact, complex index n + ik per channel); the latter two fit the specular "
                         "workflow")
     f.add_argument("--encoding", choices=("srgb", "linear"),
-                   help="encoding of integer (PNG/TIFF/TGA) images; default: srgb for an image, linear for "
-                        "DiLiGenT and CSE 455 folders, a dataset JSON's \"encoding\" (else srgb); "
+                   help="encoding of integer (PNG/TIFF/TGA) images; default: a dataset JSON's \"encoding\", "
+                        "else the one a PNG records (cICP, or gAMA 1.0), else srgb for an image or a dataset JSON, "
+                        "linear for DiLiGenT and CSE 455 folders; "
                         "float EXR/HDR are always linear")
     f.add_argument("--mask", help="image whose white pixels are fitted (others left out)")
     f.add_argument("--scale", choices=SCALES,
@@ -282,7 +284,8 @@ def _calibrate(sub):
                 "a light direction (camera coordinates: x right, y up, z towards the camera).")
     c.add_argument("folder", help="filenames.txt + mask.png (DiLiGenT), or NAME.N.EXT + NAME.mask.EXT")
     c.add_argument("-o", "--output", required=True, help="light directions file, one x y z per line")
-    c.add_argument("--encoding", choices=("srgb", "linear"), help="encoding of integer images (default linear)")
+    c.add_argument("--encoding", choices=("srgb", "linear"),
+                   help="encoding of integer images (default: the one a PNG records, else linear)")
     c.add_argument("--focal-px", type=float, metavar="F",
                    help="a calibrated pinhole's focal length in pixels: the perspective model (default orthographic)")
     c.add_argument("--principal-px", type=_xy, metavar="X,Y",

@@ -282,7 +282,7 @@ def _load_diligent(folder: str, encoding) -> Dataset:
         if not os.path.exists(path):
             raise InputError(f"image {name} listed in filenames.txt is missing from {folder}; add it "
                              "or remove its line")
-        img = read_image(path, encoding=encoding or "linear")
+        img = read_image(path, encoding=encoding, default="linear")
         img = dataclasses.replace(img, pixels=(img.pixels / rgb).astype(np.float32))
         views.append(View(name, img, () if near else (_directional(d),)))
     _check_views(views, folder)
@@ -395,7 +395,7 @@ def _load_cse455(folder: str, listing, encoding) -> Dataset:
                          f"(numbered 0 to {len(images) - 1}); give one direction per image, in the order of their "
                          "numbers, and their count on the first line")
     _warn_away([f"{lights}, line {i} ({os.path.basename(p)})" for i, p in zip(lines, images)], directions)
-    views = [View(os.path.basename(p), read_image(p, encoding=encoding or "linear"), (_directional(d),))
+    views = [View(os.path.basename(p), read_image(p, encoding=encoding, default="linear"), (_directional(d),))
              for p, d in zip(images, directions)]
     _check_views(views, folder)
     mask = read_mask(mask_path, views[0].image.shape)
