@@ -6,7 +6,8 @@ Three layouts are read by :func:`load_dataset` (and ``pbrfit fit DIR``):
   name per line), ``light_directions.txt`` (one unit vector per line, camera coordinates: x
   right, y up, z towards the camera), optionally ``light_intensities.txt`` (RGB per image; the
   pixels are divided by them) and ``mask.png``. Images are linear (16-bit PNG) unless told
-  otherwise; ``Normal_gt.mat`` or ``normals.exr`` beside them is the object's normal map
+  otherwise or a PNG records sRGB (:func:`~pbrfit.imageio.read_image`'s ``default``);
+  ``Normal_gt.mat`` or ``normals.exr`` beside them is the object's normal map
   (:mod:`pbrfit.normals`), fitted in place of a sphere. Each light is directional with
   irradiance 1; or, with ``light_positions.txt`` instead (near lights: one ``x y z`` per
   line, in the dataset's world units, below), a point light of intensity 1 there, an LED
@@ -24,7 +25,7 @@ Three layouts are read by :func:`load_dataset` (and ``pbrfit fit DIR``):
 * **CSE 455** (the University of Washington course's photometric-stereo sets): a folder of
   ``NAME.0.EXT``, ``NAME.1.EXT``, ... and ``NAME.mask.EXT``, with ``lights.txt`` (a count,
   then one direction per image, in the folder or beside it); intensities equal; linear unless
-  told otherwise. The images are numbered from 0 without a gap (they take the directions in
+  told otherwise (or a PNG records sRGB). The images are numbered from 0 without a gap (they take the directions in
   the order of their numbers), and the count is that of the directions and of the images.
 
 A light direction that points away from the camera (z < 0 in camera coordinates) lights at most
