@@ -68,8 +68,8 @@ def test_help_states_every_exit_code_the_layouts_and_their_encodings():
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     fit_help = " ".join(sub.choices["fit"].format_help().split())
     assert "a CSE 455 folder (NAME.0.EXT, NAME.1.EXT, ..., NAME.mask.EXT, lights.txt)" in fit_help
-    assert ('default: srgb for an image, linear for DiLiGenT and CSE 455 folders, a dataset JSON\'s "encoding" '
-            "(else srgb)") in fit_help
+    assert ('default: a dataset JSON\'s "encoding", else the one a PNG records (cICP, or gAMA 1.0), else srgb for '
+            "an image or a dataset JSON, linear for DiLiGenT and CSE 455 folders") in fit_help
 
 
 def _same_render(written, rendered) -> bool:

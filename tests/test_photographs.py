@@ -16,7 +16,7 @@ import os
 import numpy as np
 import pytest
 
-from pbrfit import Material, Scene, default_scene, read_image, render, write_image
+from pbrfit import InputWarning, Material, Scene, default_scene, read_image, render, write_image
 from pbrfit.cli import main
 from pbrfit.geometry import pixel_geometry
 from pbrfit.photos import load_dataset, sphere_scene
@@ -174,7 +174,9 @@ def test_srgb_gold_read_as_linear_names_the_encoding(tmp_path):
     from pbrfit import fit
     scene = default_scene(64)
     write_image(tmp_path / "gold.png", render(Material.from_table("gold", 0.35), scene), bits=8)   # sRGB-encoded
-    r = fit(read_image(tmp_path / "gold.png", encoding="linear"), scene)
+    with pytest.warns(InputWarning, match="gold.png records that it is sRGB .* but is read as linear"):
+        image = read_image(tmp_path / "gold.png", encoding="linear")     # the file says so first
+    r = fit(image, scene)
     assert r.poor_fit is not None and r.poor_fit.endswith("pass --encoding srgb (encoding='srgb' from Python)")
 
 
