@@ -783,8 +783,9 @@ def test_catalogue_through_a_real_process(name, tmp_path, good):
 def test_channels_are_accepted(tmp_path, good, capsys, channels):
     """Grey is broadcast to RGB; grey + alpha and RGBA ignore alpha, which marks nothing clipped
     even when it is opaque (the maximum code value); the fit of each finds the render's roughness."""
-    rgb = read_image(good / "gold.png", encoding="linear").pixels       # dim: nothing clipped
-    codes = np.round(rgb * 65535).astype(np.uint16)
+    inp = oiio.ImageInput.open(str(good / "gold.png"))          # its codes as they are; dim: nothing clipped
+    codes = np.asarray(inp.read_image(0, 0, 0, 3, oiio.UINT16))
+    inp.close()
     opaque = np.full(codes.shape[:2] + (1,), 65535, np.uint16)
     data = {1: codes[..., 1:2], 2: np.concatenate([codes[..., 1:2], opaque], -1),
             4: np.concatenate([codes, opaque], -1)}[channels]
