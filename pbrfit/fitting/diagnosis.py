@@ -59,9 +59,9 @@ MODEL_ERROR_FLOOR = 0.005
 #: The brightness bins of :func:`noise_ratio` (a camera's noise grows with the signal).
 NOISE_BINS = 20
 #: ... measured on at most this many images of a set (every k-th: a camera's noise is the same in
-#: each) and this many of their pixel channels (every k-th), so that a dense set of 96 images
-#: measures it in tens of milliseconds.
-NOISE_IMAGES, NOISE_TRIPLES = 16, 1 << 18
+#: each), on about this many of their pixels (every k-th row) and samples (every k-th), so that
+#: it costs a fit about a millisecond (the ratio of 256x256 renders with noise moved by 0.01).
+NOISE_IMAGES, NOISE_TRIPLES = 16, 1 << 14
 
 
 def clipped_caveat(n_clipped: int, n_used: int) -> tuple[str, dict] | None:
@@ -125,39 +125,43 @@ def noise_ratio(residual, weight, images, usables, values) -> float | None:
     tenth of it in one bin with dimmer pixels). None where the residual is below
     :data:`MODEL_ERROR_FLOOR` of the samples' RMS or the noise cannot be measured (fewer than
     3000 usable triples)."""
-    if relative(residual, values, weight) <= MODEL_ERROR_FLOOR:
+    every = max(1, len(values) // NOISE_TRIPLES)      # the samples, every k-th (a mean of squares: thousands do)
+    x, r = (np.asarray(np.asarray(a)[::every], np.float64) for a in (values, residual))
+    w2 = np.broadcast_to(np.square(np.asarray(np.asarray(weight)[::every], np.float64))[:, None], x.shape)
+    if not np.sum(w2 * r * r) > MODEL_ERROR_FLOOR ** 2 * np.sum(w2 * x * x):
         return None
     diffs, mids = [], []
     step = max(1, len(images) // NOISE_IMAGES)
-    for pixels, usable in zip(images[::step], usables[::step]):
+    images, usables = images[::step], usables[::step]
+    total = sum(int(np.count_nonzero(u)) for u in usables)
+    for pixels, usable in zip(images, usables):
         rows, cols = np.flatnonzero(usable.any(1)), np.flatnonzero(usable.any(0))
         if not len(rows):
-            continue
-        box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+            continue        # every k-th row of the image's box: rows are alike, and a few thousand triples do
+        box = np.s_[rows[0]:rows[-1] + 1:max(1, 3 * total // NOISE_TRIPLES), cols[0]:cols[-1] + 1]
         p, u = np.asarray(pixels[box], np.float64), usable[box]
         ok = u[:, :-2] & u[:, 1:-1] & u[:, 2:]
         diffs.append((p[:, :-2] - 2 * p[:, 1:-1] + p[:, 2:])[ok].ravel())
         mids.append(p[:, 1:-1][ok].ravel())
     if not diffs or sum(x.size for x in diffs) < 3000:
         return None
-    d, mid = np.concatenate(diffs), np.concatenate(mids)
-    d, mid = d[::max(1, d.size // NOISE_TRIPLES)], mid[::max(1, d.size // NOISE_TRIPLES)]
-    edges = np.quantile(mid, np.linspace(0.0, 0.9, NOISE_BINS + 1))
-    where = np.searchsorted(edges, mid, side="right") - 1
+    order = np.argsort(np.concatenate(mids), kind="stable")
+    mid, d = np.concatenate(mids)[order], np.concatenate(diffs)[order]
+    edges = mid[np.minimum((np.linspace(0.0, 0.9, NOISE_BINS + 1) * len(mid)).astype(int), len(mid) - 1)]
+    cuts = np.searchsorted(mid, edges[:-1], side="left")
+    cuts = np.append(cuts, np.searchsorted(mid, edges[-1], side="right"))
     var = np.zeros(NOISE_BINS)
     for b in range(NOISE_BINS):
-        x, v = d[where == b], np.unique(mid[where == b])
-        if x.size:
-            gap = float(np.median(np.diff(v))) if v.size > 1 else 0.0
-            var[b] = max((1.4826 * np.median(np.abs(x - np.median(x)))) ** 2 / 6.0, gap * gap / 12.0)
-    x = np.asarray(values, np.float64)
-    w2 = np.broadcast_to(np.square(np.asarray(weight, np.float64))[:, None], x.shape)
+        db, gaps = d[cuts[b]:cuts[b + 1]], np.diff(mid[cuts[b]:cuts[b + 1]])
+        if db.size:
+            gap = float(np.median(gaps[gaps > 0])) if np.any(gaps > 0) else 0.0
+            var[b] = max((1.4826 * np.median(np.abs(db - np.median(db)))) ** 2 / 6.0, gap * gap / 12.0)
     at = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, NOISE_BINS - 1)
     bulk = (x <= edges[-1]) & (w2 > 0)
     noise = np.sum(w2[bulk] * var[at[bulk]])
     if not noise > 0:
         return None
-    return float(np.sqrt(np.sum(w2[bulk] * np.square(np.asarray(residual, np.float64))[bulk]) / noise))
+    return float(np.sqrt(np.sum(w2[bulk] * np.square(r[bulk])) / noise))
 
 
 def weighted_squares(x, weight, slices=None):
