@@ -283,8 +283,9 @@ def _choose(candidates, have_holdout: bool, model: str) -> tuple[str, str]:
 
 def _holdout_report(held, result, fraction, seed, noise_images) -> dict:
     """The held-out figures: this fit's relative RMS error on every usable pixel of the held-out
-    images, a Lambertian fit's and the best isotropic BRDF's, and the images' own noise (what
-    this fit's error against the images' own noise: :func:`~pbrfit.fitting.diagnosis.noise_ratio`)."""
+    images, a Lambertian fit's and the best isotropic BRDF's, and this fit's error over the
+    images' own noise (:func:`~pbrfit.fitting.diagnosis.noise_ratio`; ``noise_images`` their
+    pixels and usable masks)."""
     refs = result.extra["references"]
     pred = result.extra["held_residual"] + held.target
     return {"fraction": fraction, "seed": seed, "test_images": list(held.views),
