@@ -22,7 +22,7 @@ from .choices import ALPHA_MIN, FRESNELS, MODELS, check
 from .errors import InputError
 from .tracing import is_traced, register_when_jax
 
-__all__ = ["F0_TABLE", "MODELS", "Material", "check_material_dict", "lookup_material"]
+__all__ = ["F0_TABLE", "MODELS", "Material", "check_material_dict", "is_concrete", "lookup_material"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,27 +77,64 @@ F82_TINT_MAX, ETA_MAX, K_MAX = 1.5, 1e4, 1e4
 
 
 def _rgb(value, name: str, hi: float = 1.0) -> tuple[float, float, float]:
+    """``value`` as 3 floats (one number: all three); its range is :class:`Material`'s check."""
     if is_traced(value):          # inside jit/grad/vmap: a (3,) array, unchecked
         return sys.modules["jax.numpy"].broadcast_to(sys.modules["jax.numpy"].asarray(value), (3,))
     try:
         arr = np.broadcast_to(np.asarray(value, dtype=float), (3,))
     except (TypeError, ValueError):
         raise InputError(f"{name} must be 3 numbers in [0, {hi:g}] (or one for all three), got {value!r}") from None
-    if not np.all(np.isfinite(arr)) or arr.min() < 0 or arr.max() > hi:
-        raise InputError(f"{name} must be 3 numbers in [0, {hi:g}], got {np.asarray(value).tolist()}")
     return tuple(float(x) for x in arr)
 
 
 def _unit(value, name: str) -> float:
+    """``value`` as a float; its range is :class:`Material`'s check."""
     if is_traced(value):
         return value
     try:
-        value = float(value)
+        return float(value)
     except (TypeError, ValueError):
         raise InputError(f"{name} must be a number in [0, 1], got {value!r}") from None
-    if not 0.0 <= value <= 1.0:
-        raise InputError(f"{name} must be in [0, 1], got {value:g}")
-    return value
+
+
+def is_concrete(value) -> bool:
+    """Whether ``value`` is what a constructor checks: a Python number, a NumPy scalar or array,
+    or a tuple or list of numbers. A ``jax.Array`` (a tracer inside ``jit``/``grad``/``vmap``,
+    or concrete: a gradient may be negative) and None are not."""
+    if isinstance(value, (tuple, list)):
+        return bool(value) and all(is_concrete(v) for v in value)
+    return isinstance(value, (int, float, np.number, np.ndarray)) and not isinstance(value, (bool, np.bool_))
+
+
+def _check_range(value, name: str, hi: float, rgb: bool, above_zero: bool = False) -> None:
+    """Refuse a concrete ``value`` (a number, or 3 of them with ``rgb``) outside ``[0, hi]``
+    (``(0, hi]`` with ``above_zero``), or not finite, naming it ``name``."""
+    arr = np.asarray(value, dtype=float)
+    if rgb and isinstance(value, (tuple, list)) and len(value) != 3:
+        raise InputError(f"{name} must be 3 numbers in [0, {hi:g}], got {arr.tolist()}")
+    low = arr.min() <= 0 if above_zero else arr.min() < 0
+    if arr.size and np.all(np.isfinite(arr)) and not low and arr.max() <= hi:
+        return
+    span = f"{'(' if above_zero else '['}0, {hi:g}]"
+    if rgb:
+        raise InputError(f"{name} must be 3 numbers in {span}, got {arr.tolist()}")
+    raise InputError(f"{name} must be in {span}, got {float(arr.max() if arr.max() > hi else arr.min()):g}")
+
+
+#: What a material's workflow and Fresnel curve need: ``(field, name in messages, maximum)``, in
+#: the order they are checked; ``eta`` must be above 0, the others may be 0.
+_NEEDS = {
+    ("metallic", "schlick"): (("albedo", "albedo", 1.0), ("roughness", "roughness", 1.0),
+                              ("metallic", "metallic", 1.0)),
+    ("specular", "schlick"): (("albedo", "diffuse", 1.0), ("roughness", "roughness", 1.0),
+                              ("specular_f0", "f0", 1.0)),
+    ("specular", "f82"): (("albedo", "diffuse", 1.0), ("roughness", "roughness", 1.0), ("specular_f0", "f0", 1.0),
+                          ("f82_tint", "f82_tint", F82_TINT_MAX)),
+    ("specular", "conductor"): (("albedo", "diffuse", 1.0), ("roughness", "roughness", 1.0),
+                                ("eta", "eta", ETA_MAX), ("k", "k", K_MAX)),
+}
+_FACTORY = {"metallic": "Material.metallic_workflow(albedo, metallic, roughness)",
+            "specular": "Material.specular_workflow(f0, diffuse, roughness) or Material.conductor(eta, k, roughness)"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,7 +145,9 @@ class Material:
     :meth:`from_table`. All colours are linear RGB in [0, 1]. ``fresnel`` is the curve of
     :func:`pbrfit.brdf.fresnel`: ``"schlick"`` (the lecture's), ``"f82"`` (Schlick with the
     ``f82_tint`` RGB) or ``"conductor"`` (exact, of the complex index ``eta + i k`` per channel;
-    its F0 follows from them).
+    its F0 follows from them). Built directly (``Material("metallic", albedo, roughness,
+    metallic=...)``), it checks the same: a known model and curve, the fields they need, and
+    concrete values in the factories' ranges (traced ones pass unchecked).
     """
 
     model: str
@@ -120,6 +159,24 @@ class Material:
     f82_tint: tuple[float, float, float] | None = None
     eta: tuple[float, float, float] | None = None
     k: tuple[float, float, float] | None = None
+
+    def __post_init__(self):
+        """Refuse an unknown model or Fresnel curve, a field its workflow needs left out (None),
+        and concrete values out of range (as the factories do); tracers and ``jax.Array``
+        values are not checked (:func:`is_concrete`). O(1): a few comparisons."""
+        check("model", self.model)
+        check("fresnel", self.fresnel)
+        needs = _NEEDS.get((self.model, self.fresnel))
+        if needs is None:
+            raise InputError(f"fresnel {self.fresnel!r} takes the specular workflow (model=\"specular\"), "
+                             f"got model {self.model!r}; build it with {_FACTORY['specular']}")
+        for field, name, hi in needs:
+            value = getattr(self, field)
+            if value is None:
+                raise InputError(f"a {self.model}-workflow Material needs {field}=... (it was left out: None); "
+                                 f"pass it by keyword, or build it with {_FACTORY[self.model]}")
+            if is_concrete(value):
+                _check_range(value, name, hi, rgb=field not in ("roughness", "metallic"), above_zero=field == "eta")
 
     @classmethod
     def metallic_workflow(cls, albedo, metallic: float, roughness: float) -> Material:
@@ -142,11 +199,8 @@ class Material:
         """A conductor of complex index ``eta + i k`` (RGB each, ``eta`` in (0, 1e4], ``k`` in
         [0, 1e4]) with the exact Fresnel curve, in the specular workflow (``diffuse`` 0 for a
         bare metal)."""
-        eta = _rgb(eta, "eta", ETA_MAX)
-        if not is_traced(eta) and min(eta) <= 0:
-            raise InputError(f"eta must be 3 numbers in (0, {ETA_MAX:g}], got {list(eta)}")
         return cls("specular", _rgb(diffuse, "diffuse"), _unit(roughness, "roughness"), fresnel="conductor",
-                   eta=eta, k=_rgb(k, "k", K_MAX))
+                   eta=_rgb(eta, "eta", ETA_MAX), k=_rgb(k, "k", K_MAX))
 
     @classmethod
     def from_table(cls, name: str, roughness: float) -> Material:

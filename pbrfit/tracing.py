@@ -1,8 +1,10 @@
 """JAX's view of pbrfit's values, asked without importing JAX: whether they are being traced
 (inside ``jit``, ``grad``, ``vmap``), and the scene and the material as pytrees.
 
-Constructors check concrete values with their usual messages and skip what cannot be checked
-on a tracer; :func:`pbrfit.render` takes its pure-JAX path when anything is traced.
+Constructors check concrete values (Python numbers, NumPy arrays) with their usual messages and
+skip what cannot be checked on a tracer (or any ``jax.Array``); JAX rebuilds a pytree without
+its constructor, so its checks never see the gradients or batches JAX puts in the leaves.
+:func:`pbrfit.render` takes its pure-JAX path when anything is traced.
 
 The classes are pytrees whose numeric fields are leaves (traced values welcome) and whose
 fields that fix shapes and code paths are static:
@@ -98,5 +100,29 @@ def register_pending() -> None:
     if jax is None or not hasattr(jax, "tree_util"):
         return
     while _PENDING:
-        cls, data_fields, meta_fields = _PENDING.pop()
-        jax.tree_util.register_dataclass(cls, data_fields=data_fields, meta_fields=meta_fields)
+        _register(jax.tree_util, *_PENDING.pop())
+
+
+def _register(tree_util, cls: type, data_fields: list[str], meta_fields: list[str]) -> None:
+    """Register ``cls`` as :func:`jax.tree_util.register_dataclass` would, with its fields'
+    names as keys, but rebuild it without ``__init__`` (equinox's idiom): the checks of its
+    ``__post_init__`` see the values a user passes (or ``dataclasses.replace`` does), not the
+    gradients, batches or placeholders JAX puts in its leaves (a Material of gradients has a
+    negative roughness), and a rebuild costs no check."""
+    keys = [tree_util.GetAttrKey(name) for name in data_fields]
+
+    def flatten_with_keys(x):
+        return [(k, getattr(x, k.name)) for k in keys], tuple(getattr(x, name) for name in meta_fields)
+
+    def flatten(x):
+        return [getattr(x, name) for name in data_fields], tuple(getattr(x, name) for name in meta_fields)
+
+    def unflatten(meta, data):
+        x = object.__new__(cls)
+        for name, value in zip(meta_fields, meta):
+            object.__setattr__(x, name, value)
+        for name, value in zip(data_fields, data):
+            object.__setattr__(x, name, value)
+        return x
+
+    tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)

@@ -42,6 +42,50 @@ def test_the_metallic_workflows_diffuse_is_one_formula_for_numpy_and_jax():
     np.testing.assert_allclose(f0, B.f0_from_metallic(albedo, np.float64(0.25)), rtol=1e-7)
 
 
+def test_a_material_built_directly_is_checked_as_the_factories_check():
+    """``Material(...)`` itself refuses what ``Material.metallic_workflow`` & co. refuse, with
+    one-line messages: a negative roughness and a model's typo rendered before, and a metallic
+    material without ``metallic`` rendered as a "float32 overflow" of the lights (issue:
+    constructors)."""
+    from pbrfit import InputError, Material
+    cases = [
+        (lambda: Material("metallic", (0.5, 0.5, 0.5), -0.3, metallic=0.0), "roughness must be in [0, 1], got -0.3"),
+        (lambda: Material("metalic", (0.5, 0.5, 0.5), 0.3, metallic=0.0),
+         "unknown model 'metalic'; choose one of metallic, specular"),
+        (lambda: Material("metallic", (0.5, 0.5, 0.5), 0.3),
+         "a metallic-workflow Material needs metallic=... (it was left out: None); pass it by keyword, or build "
+         "it with Material.metallic_workflow(albedo, metallic, roughness)"),
+        (lambda: Material("metallic", (0.5, 0.5, 0.5), 0.3, metallic=1.2), "metallic must be in [0, 1], got 1.2"),
+        (lambda: Material("metallic", (1.5, 0.5, 0.5), 0.3, metallic=0.0),
+         "albedo must be 3 numbers in [0, 1], got [1.5, 0.5, 0.5]"),
+        (lambda: Material("specular", (0.5, 0.5, 0.5), 0.3), "a specular-workflow Material needs specular_f0=..."),
+        (lambda: Material("specular", (0.5, 0.5, 0.5), 0.3, specular_f0=(0.04,) * 3, fresnel="f82"),
+         "a specular-workflow Material needs f82_tint=..."),
+        (lambda: Material("metallic", (0.5, 0.5, 0.5), 0.3, metallic=0.0, fresnel="f82"),
+         "fresnel 'f82' takes the specular workflow (model=\"specular\"), got model 'metallic'"),
+        (lambda: Material.conductor((0.0, 1.0, 1.0), (3.0, 3.0, 3.0), 0.3),
+         "eta must be 3 numbers in (0, 10000], got [0.0, 1.0, 1.0]"),
+    ]
+    for call, message in cases:
+        with pytest.raises(InputError) as info:
+            call()
+        assert message in str(info.value) and "\n" not in str(info.value), (message, str(info.value))
+    # the factories' materials and a hand-built one in range still build
+    assert Material("metallic", (0.5, 0.5, 0.5), 0.3, metallic=0.0) == Material.metallic_workflow(0.5, 0.0, 0.3)
+
+
+def test_a_material_of_gradients_is_not_checked():
+    """JAX rebuilds a Material of gradients (or any leaves) without its checks: a negative
+    roughness there is a gradient, not a mistake; traced values are never checked either."""
+    from pbrfit import Material
+    material = Material.metallic_workflow((0.5, 0.5, 0.5), 0.0, 0.3)
+    flipped = jax.tree_util.tree_map(lambda x: -np.asarray(x) - 1.0, material)      # NumPy leaves, out of range
+    assert isinstance(flipped, Material) and float(flipped.roughness) == pytest.approx(-1.3)
+    doubled = jax.jit(lambda m: m.roughness * 2)(Material("metallic", (0.5,) * 3, 0.3, metallic=0.0))
+    assert float(doubled) == pytest.approx(0.6)
+    assert float(jax.grad(lambda r: Material("metallic", (0.5,) * 3, r, metallic=0.0).roughness ** 2)(-0.5)) == -1.0
+
+
 def test_the_float64_copies_of_the_terms_hold_to_brdfs():
     """``conventions.k_direct``, ``k_ibl`` (NumPy only, for the command line's start-up) and
     ``Material.alpha`` (float64, a material's report and exports) are brdf's formulas written
