@@ -45,13 +45,14 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from .errors import FieldError, InputError
 from .files import missing
 from .jsonfile import load_json
+from .scenechecks import MAX_FALLOFF, check_camera, check_light, check_scene, check_sphere
 from .tracing import register_when_jax
 
-__all__ = ["PROJECTIONS", "Camera", "Light", "Scene", "Sphere", "default_scene", "is_finite", "load_json", "load_scene",
-           "parse_scene", "show_json"]
+__all__ = ["MAX_FALLOFF", "PROJECTIONS", "Camera", "Light", "Scene", "Sphere", "default_scene", "is_finite",
+           "load_json", "load_scene", "parse_scene", "show_json"]
 
 _MAX_PIXELS = 8192
 #: The largest magnitude of any scene number: a point light's intensity over the square of its
@@ -90,6 +91,7 @@ class Camera:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise InputError(f"a camera's {name} is a whole number of pixels >= 1, got {v!r}")
+        check_camera(self)       # extent, exposure, fov (pbrfit.scenechecks: concrete values only)
 
     @property
     def pixel_size(self) -> float:
@@ -116,6 +118,9 @@ class Sphere:
     center: tuple[float, float, float] = (0.0, 0.0, 0.0)
     radius: float = 1.0
 
+    def __post_init__(self):
+        check_sphere(self)       # a finite centre, a radius above 0
+
 
 def _numbers(*fields) -> bool:
     """Whether every field given (not None) is a Python number or a tuple or list of them."""
@@ -126,7 +131,9 @@ def _numbers(*fields) -> bool:
 @dataclasses.dataclass(frozen=True)
 class Light:
     """A point light (``position``, ``intensity``) or a directional light (``direction``,
-    ``irradiance``). ``color`` is linear RGB. ``direction`` points towards the light."""
+    ``irradiance``). ``color`` is linear RGB. ``direction`` points towards the light. Concrete
+    values are checked as a scene file's are (:mod:`pbrfit.scenechecks`): ``intensity``,
+    ``irradiance`` and ``falloff`` >= 0, ``color`` not negative, all finite."""
 
     type: str
     color: tuple[float, float, float] = (1.0, 1.0, 1.0)
@@ -159,6 +166,7 @@ class Light:
                 raise InputError(f"a light's {name} must not be the zero vector; pass the way it points")
         if self.axis is not None and self.falloff is None:
             object.__setattr__(self, "falloff", 1.0)        # an LED's default: cos^1
+        check_light(self)        # finite, powers and falloff >= 0, colour not negative
 
     @property
     def power(self) -> tuple[float, float, float]:
@@ -178,11 +186,17 @@ class Light:
 @dataclasses.dataclass(frozen=True)
 class Scene:
     """Camera, sphere and lights. Build one with :func:`default_scene`, :func:`load_scene` or
-    :meth:`Scene.from_dict`; all three validate their input."""
+    :meth:`Scene.from_dict`; all three validate their input, and so does ``Scene(camera,
+    sphere, lights)``: a point light inside the sphere is refused, and a light that reaches no
+    point of the sphere the camera sees (behind it) is an :class:`~pbrfit.errors.InputWarning`
+    (the scene still renders)."""
 
     camera: Camera
     sphere: Sphere
     lights: tuple[Light, ...]
+
+    def __post_init__(self):
+        check_scene(self)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -282,7 +296,7 @@ class _Fields:
     def name(self, key: str) -> str:
         return f"{self.where}.{key}" if self.where != "scene" else key
 
-    def number(self, key: str, default=None, *, minimum=None, positive=False, integer=False):
+    def number(self, key: str, default=None, *, positive=False, integer=False):
         if key not in self.data:
             if default is None:
                 self.fail(f"missing field {self.name(key)}; add it")
@@ -297,14 +311,12 @@ class _Fields:
             self.fail(f"{self.name(key)} must be {kind}, got {show_json(value)}")
         if positive and value <= 0:
             self.fail(f"{self.name(key)} must be > 0, got {value:g}")
-        if minimum is not None and value < minimum:
-            self.fail(f"{self.name(key)} must be >= {minimum:g}, got {value:g}")
         if abs(value) > MAX_MAGNITUDE:
             self.fail(f"{self.name(key)} is {value:g}, beyond the {MAX_MAGNITUDE:g} pbrfit renders in float32; "
                       "use smaller units")
         return int(value) if integer else float(value)
 
-    def vector(self, key: str, default=None, *, nonnegative=False, nonzero=False):
+    def vector(self, key: str, default=None, *, nonzero=False):
         if key not in self.data:
             if default is None:
                 self.fail(f"missing field {self.name(key)}; add it as [x, y, z]")
@@ -314,8 +326,6 @@ class _Fields:
                 isinstance(v, bool) or not isinstance(v, (int, float)) or not is_finite(v)
                 for v in value)):
             self.fail(f"{self.name(key)} must be a list of 3 finite numbers, got {show_json(value)}")
-        if nonnegative and min(value) < 0:
-            self.fail(f"{self.name(key)} must have no negative component, got {show_json(value)}")
         if nonzero and not any(value):
             self.fail(f"{self.name(key)} must not be the zero vector")
         if max(abs(v) for v in value) > MAX_MAGNITUDE:
@@ -328,7 +338,7 @@ def parse_scene(data: Any, source: str) -> Scene:
     """Validate a parsed JSON scene (``source`` names it in errors): :meth:`Scene.from_dict`."""
     top = _Fields(data, "scene", source, {"camera", "sphere", "lights"})
     sph = _Fields(data.get("sphere", {}), "sphere", source, {"center", "radius"})
-    sphere = Sphere(sph.vector("center", (0.0, 0.0, 0.0)), sph.number("radius", 1.0, positive=True))
+    sphere = built(source, "sphere.", Sphere, sph.vector("center", (0.0, 0.0, 0.0)), sph.number("radius", 1.0))
     camera = _camera(data.get("camera", {}), source, sphere)
     exposure = camera.exposure
 
@@ -350,34 +360,32 @@ def parse_scene(data: Any, source: str) -> Scene:
         if kind == "point":
             f = _Fields(raw, where, source, {"type", "position", "color", "intensity", "axis", "falloff"})
             position = f.vector("position")
-            distance = math.dist(position, sphere.center)
-            if distance <= sphere.radius:
-                f.fail(f"{where}.position {list(position)} is inside the sphere (distance {distance:g} "
-                       f"<= radius {sphere.radius:g}); move the light outside it")
             axis, falloff = None, None
             if "axis" in raw or "falloff" in raw:
                 if "axis" not in raw:
                     f.fail(f"{where}.falloff needs {where}.axis, the way the LED faces; add it as [x, y, z]")
                 axis = _unit(f.vector("axis", nonzero=True))
-                falloff = f.number("falloff", 1.0, minimum=0.0)
-                if falloff > MAX_FALLOFF:
-                    f.fail(f"{where}.falloff must be at most {MAX_FALLOFF:g} (cos^falloff), got {falloff:g}")
-            lights.append(Light("point", f.vector("color", (1.0, 1.0, 1.0), nonnegative=True),
-                                position=position, intensity=f.number("intensity", minimum=0.0),
-                                axis=axis, falloff=falloff))
+                falloff = f.number("falloff", 1.0)
+            lights.append(built(source, f"{where}.", Light, "point", f.vector("color", (1.0, 1.0, 1.0)),
+                                position=position, intensity=f.number("intensity"), axis=axis, falloff=falloff))
         elif kind == "directional":
             f = _Fields(raw, where, source, {"type", "direction", "color", "irradiance"})
-            lights.append(Light("directional", f.vector("color", (1.0, 1.0, 1.0), nonnegative=True),
+            lights.append(built(source, f"{where}.", Light, "directional", f.vector("color", (1.0, 1.0, 1.0)),
                                 direction=_unit(f.vector("direction", nonzero=True)),
-                                irradiance=f.number("irradiance", minimum=0.0)))
+                                irradiance=f.number("irradiance")))
         else:
             top.fail(f"{where}.type must be \"point\" or \"directional\", got {show_json(kind)}")
     _check_gain(source, exposure, lights)
-    return Scene(camera, sphere, tuple(lights))
+    return built(source, "", Scene, camera, sphere, tuple(lights))
 
 
-#: The steepest LED fall-off a scene may give (``cos^falloff``; an LED of a 10-degree beam is about 90).
-MAX_FALLOFF = 1000.0
+def built(source: str, where: str, cls, *args, **kwargs):
+    """``cls(*args, **kwargs)``, a :class:`~pbrfit.errors.FieldError` of its checks named where
+    the file ``source`` holds the field (``where`` + its field: ``lights[0].intensity``)."""
+    try:
+        return cls(*args, **kwargs)
+    except FieldError as e:
+        raise InputError(f"{source}: {where}{e.field} {e.problem}") from None
 
 
 def _unit(v) -> tuple[float, float, float]:
@@ -404,13 +412,9 @@ def _camera(data: Any, source: str, sphere: Sphere) -> Camera:
     if max(width, height) > _MAX_PIXELS:
         cam.fail(f"camera size {width}x{height} is larger than {_MAX_PIXELS} pixels on a side; use a smaller image")
     exposure = cam.number("exposure", 0.0)
-    if abs(exposure) > 64:
-        cam.fail(f"camera.exposure must be within [-64, 64] stops, got {exposure:g}")
     if projection == "orthographic":
-        return Camera(width, height, cam.number("extent", 1.0, positive=True), exposure)
+        return built(source, "camera.", Camera, width, height, cam.number("extent", 1.0), exposure)
     fov = cam.number("fov")
-    if not 0 < fov < 180:
-        cam.fail(f"camera.fov must be within (0, 180) degrees (along the shorter image axis), got {fov:g}")
     position, target = cam.vector("position", (0.0, 0.0, 5.0)), cam.vector("target", (0.0, 0.0, 0.0))
     up = cam.vector("up", (0.0, 1.0, 0.0), nonzero=True)
     forward = np.subtract(target, position)
@@ -429,7 +433,8 @@ def _camera(data: Any, source: str, sphere: Sphere) -> Camera:
                 isinstance(v, (int, float)) and not isinstance(v, bool) and is_finite(v) for v in principal)):
             cam.fail(f"camera.principal_px must be [x, y], two finite numbers of pixels, got {show_json(principal)}")
         principal = (float(principal[0]), float(principal[1]))
-    return Camera(width, height, 1.0, exposure, "perspective", fov, position, target, up, principal)
+    return built(source, "camera.", Camera, width, height, 1.0, exposure, "perspective", fov, position, target, up,
+                 principal)
 
 
 def _check_gain(source: str, exposure: float, lights: list[Light]) -> None:

@@ -150,3 +150,67 @@ def test_scenes_built_by_hand_are_checked_by_name():
         Camera(0, 32)
     with pytest.raises(InputError, match="a point light needs intensity="):
         Light("point", position=np.array([0.0, 0.0, 4.0]))
+
+
+def test_the_scene_classes_check_concrete_values_as_a_scene_file_does():
+    """``Light``, ``Sphere``, ``Camera`` and ``Scene`` built directly refuse what
+    ``Scene.from_dict`` refuses, in the same words (a negative intensity rendered negative
+    radiance, a radius of -1 a sphere, an extent of 0 a constant image, a light inside the
+    sphere made fit blame lights "behind it or of zero power"); traced values pass unchecked."""
+    import dataclasses
+
+    import jax
+
+    from pbrfit import Camera, InputError, Light, Sphere
+    cases = [
+        (lambda: Light("point", position=(2.0, 2.0, 4.0), intensity=-3.0),
+         "a point light's intensity must be >= 0, got -3"),
+        (lambda: Light("directional", direction=(0, 0, 1), irradiance=-1),
+         "a directional light's irradiance must be >= 0"),
+        (lambda: Light("point", (1, -1, 1), position=(2, 2, 4), intensity=1),
+         "a point light's color must have no negative component, got [1, -1, 1]"),
+        (lambda: Sphere(radius=-1.0), "the sphere's radius must be > 0, got -1"),
+        (lambda: Camera(32, 32, extent=0.0), "a camera's extent must be > 0, got 0"),
+        (lambda: Camera(32, 32, exposure=100.0), "a camera's exposure must be within [-64, 64] stops, got 100"),
+        (lambda: Scene(Camera(32, 32), Sphere(), (Light("point", position=(0, 0, 0.5), intensity=3.0),)),
+         "lights[0].position [0.0, 0.0, 0.5] is inside the sphere (distance 0.5 <= radius 1); move the light outside"),
+    ]
+    for call, message in cases:
+        with pytest.raises(InputError) as info:
+            call()
+        assert message in str(info.value) and "\n" not in str(info.value), (message, str(info.value))
+    # a scene file's messages are the same rules, named where the file holds the field
+    with pytest.raises(InputError, match=r"^s\.json: lights\[0\]\.intensity must be >= 0, got -3$"):
+        Scene.from_dict({"lights": [{"type": "point", "position": [2, 2, 4], "intensity": -3}]}, "s.json")
+    # traced values (and JAX's rebuilds of a scene of gradients) are not checked
+    scene = default_scene(16)
+    grad = jax.grad(lambda r: render(Material.from_table("gold", 0.3), dataclasses.replace(
+        scene, sphere=dataclasses.replace(scene.sphere, radius=r))).sum())(1.0)
+    assert np.isfinite(float(grad))
+    assert jax.tree_util.tree_map(lambda x: -1.0 * np.asarray(x), scene).sphere.radius == -1.0
+
+
+def test_a_light_behind_the_sphere_is_a_warning_and_still_renders():
+    """A light that reaches no point of the sphere the camera sees (a directional light along
+    -z, a point light behind it) was accepted silently among others; it is an InputWarning naming
+    it and the likely sign error, and the scene still renders; a light at the sphere's limb
+    (the F82 reference's, 164 degrees off the view) is no warning."""
+    import warnings
+
+    from pbrfit import InputWarning
+    from pbrfit.reference import grazing_scene
+    good = {"type": "point", "position": [2, 2, 4], "intensity": 16}
+    for behind, where in [({"type": "directional", "direction": [0, 0, -1], "irradiance": 3},
+                           "lights[1], the directional light towards [0, 0, -1]"),
+                          ({"type": "point", "position": [0, 0, -4], "intensity": 3},
+                           "lights[1], the point light at [0, 0, -4]")]:
+        with pytest.warns(InputWarning) as record:
+            scene = Scene.from_dict({"camera": {"width": 16, "height": 16}, "lights": [good, behind]})
+        message = str(record[0].message)
+        assert message.startswith(where) and "most likely a sign error; check the sign of its z" in message
+        assert record[0].filename == __file__          # the user's line, not pbrfit's
+        assert render(Material.from_table("gold", 0.3), scene).max() > 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        grazing_scene(16, thetas=(20, 45, 70, 164))
+        default_scene(16)
