@@ -43,7 +43,8 @@ def f0_from_ior(n, k=None):
     ``n`` and ``k`` are numbers or arrays (``k`` defaults to 0, a dielectric); ``n`` may also
     be complex. Returns ``|(n~ - 1) / (n~ + 1)|^2`` as a float array: ``f0_from_ior(1.5)`` is
     0.04, ``f0_from_ior(2.42)`` (diamond) about 0.172. An index whose real part is not above 0,
-    or that is not a number, is refused (an :class:`~pbrfit.errors.InputError`).
+    a ``k`` below 0 (as :meth:`pbrfit.Material.conductor` refuses it) or anything not a number is
+    refused (an :class:`~pbrfit.errors.InputError`).
     """
     try:
         nc = np.asarray(n, dtype=complex)
@@ -53,6 +54,9 @@ def f0_from_ior(n, k=None):
         raise InputError(f"an index of refraction is a number (or n and k), got {n!r}") from None
     if not np.all(nc.real > 0):
         raise InputError(f"an index of refraction has a real part above 0 (air is 1, glass 1.5), got {n!r}")
+    if k is not None and not np.all(np.asarray(k, dtype=float) >= 0):
+        raise InputError(f"an extinction coefficient k is >= 0 (0 for a dielectric, gold's about 2-4), got {k!r}; "
+                         "pass its magnitude")
     nc = nc.real + 1j * np.abs(nc.imag)
     return np.abs((nc - 1.0) / (nc + 1.0)) ** 2
 

@@ -131,8 +131,12 @@ def test_scenes_with_other_light_counts_are_grouped(images, small_scene):
 
 def test_mismatched_arguments_are_refused(images, small_scene):
     from pbrfit import InputError
-    with pytest.raises(InputError, match="fit_batch got 2 images but 3 scenes and 2 masks"):
+    # each count names only what was passed (the scenes' named masks never passed, before)
+    with pytest.raises(InputError, match=r"^fit_batch got 2 images but 3 scenes; pass one scene for all images or "
+                                         r"one per image$"):
         fit_batch(images[:2], [small_scene] * 3)
+    with pytest.raises(InputError, match=r"^fit_batch got 2 images but 1 masks; pass one mask per image"):
+        fit_batch(images[:2], small_scene, masks=[None])
     with pytest.raises(InputError, match=r"fit_batch got threads=0; pass 1 or more \(or None for the default\)"):
         fit_batch(images[:2], small_scene, threads=0)
 

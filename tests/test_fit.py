@@ -707,3 +707,16 @@ def test_a_held_f0_of_the_specular_workflow_has_no_standard_error(small_scene):
     assert r.stderr["f0"] == [None] * 3 and all(e > 0 for e in r.stderr["diffuse"])
     np.testing.assert_allclose(r.f0, 0.04, rtol=1e-12)         # the value held, not its float32 rounding
     assert "f0          0.0400 (held)  0.0400 (held)  0.0400 (held)" in r.summary()
+
+
+def test_a_mask_of_weights_is_refused_not_cast_to_bool(small_scene):
+    """A float mask of 0.5 weights became all True (every pixel fitted at full weight); a mask
+    of numbers all 0 or 1 is still a mask."""
+    image = render(Material.metallic_workflow((0.8, 0.3, 0.2), 0.0, 0.35), small_scene)
+    h, w = small_scene.shape
+    with pytest.raises(InputError, match=r"^a mask is boolean \(True: fit the pixel\), got float64 values such as "
+                                         r"0\.5; pass mask > 0\.5 \(pbrfit has no per-pixel weights\)$"):
+        fit(image, small_scene, mask=np.full((h, w), 0.5))
+    half = np.zeros((h, w))
+    half[:, w // 2:] = 1
+    assert fit(image, small_scene, mask=half).n_pixels == fit(image, small_scene, mask=half > 0).n_pixels

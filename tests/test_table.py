@@ -8,6 +8,7 @@ import colour
 import numpy as np
 import pytest
 
+from pbrfit import InputError
 from pbrfit.cli import main
 from pbrfit.ior import f0_from_ior, fresnel_reflectance, refractive_index
 from pbrfit.table import COLOURSPACES, WAVELENGTHS, f0_table, reflectance_to_rgb
@@ -19,6 +20,9 @@ def test_f0_from_ior_hand_values():
     # a conductor: ((n - 1)^2 + k^2) / ((n + 1)^2 + k^2)
     assert f0_from_ior(0.2, 3.0) == pytest.approx((0.64 + 9) / (1.44 + 9))
     assert f0_from_ior(0.2 - 3.0j) == f0_from_ior(0.2 + 3.0j)  # either sign convention for k
+    # a negative k given apart is refused, as Material.conductor refuses it (it gave 0.172 for (1.5, -1))
+    with pytest.raises(InputError, match=r"^an extinction coefficient k is >= 0 .*got -1; pass its magnitude$"):
+        f0_from_ior(1.5, -1)
 
 
 def test_fresnel_at_angles():

@@ -152,10 +152,13 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     images = list(images)
     n = len(images)
     scenes = list(scenes) if isinstance(scenes, (list, tuple)) else [scenes] * n
+    if len(scenes) != n:
+        raise InputError(f"fit_batch got {n} images but {len(scenes)} scenes; pass one scene for all images "
+                         "or one per image")
     masks = [None] * n if masks is None else list(masks)
-    if len(scenes) != n or len(masks) != n:
-        raise InputError(f"fit_batch got {n} images but {len(scenes)} scenes and {len(masks)} masks; "
-                         "pass one scene (or one per image) and one mask per image")
+    if len(masks) != n:
+        raise InputError(f"fit_batch got {n} images but {len(masks)} masks; pass one mask per image (None: "
+                         "no mask)")
     surfaces = []
     for name, given in (("normals", normals), ("depth", depth)):
         each = list(given) if type(given) in (list, tuple) else [given] * n     # (a NormalMap is a tuple too)

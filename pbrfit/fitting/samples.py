@@ -30,8 +30,8 @@ from ..imageio import Image
 from ..normals import NormalMap
 from ..scene import Scene
 
-__all__ = ["MIN_PIXELS", "NOTHING_LIT", "PLATEAU_MIN", "Samples", "SceneSamples", "check_finite", "check_lit",
-           "check_usable", "clipped_plateau", "coarse", "image_samples", "scene_samples"]
+__all__ = ["MIN_PIXELS", "NOTHING_LIT", "PLATEAU_MIN", "Samples", "SceneSamples", "boolean_mask", "check_finite",
+           "check_lit", "check_usable", "clipped_plateau", "coarse", "image_samples", "scene_samples"]
 
 #: The fewest usable sphere pixels a fit accepts.
 MIN_PIXELS = 10
@@ -142,6 +142,22 @@ def check_pixels(image) -> None:
         raise InputError(f"fit() takes an array of linear radiance, got {type(image).__name__}")
 
 
+def boolean_mask(mask) -> np.ndarray:
+    """``mask`` as a boolean array: booleans, or numbers that are all 0 or 1; a weight map (0.5)
+    is refused, not cast (every non-zero weight became True)."""
+    arr = np.asarray(mask)
+    if arr.dtype != bool:
+        try:
+            values = arr.astype(float)
+        except (TypeError, ValueError):
+            raise InputError(f"a mask is a boolean array (True: fit the pixel), got {arr.dtype}") from None
+        if not np.all((values == 0) | (values == 1)):
+            bad = values[(values != 0) & (values != 1)].ravel()[0]
+            raise InputError(f"a mask is boolean (True: fit the pixel), got {arr.dtype} values such as {bad:g}; "
+                             "pass mask > 0.5 (pbrfit has no per-pixel weights)")
+    return arr.astype(bool, copy=False)
+
+
 def warn_negative(values, keep, name: str) -> None:
     """Warn when usable pixels are negative beyond noise (below -5% of the brightest): linear
     radiance is never negative, so a black level was likely subtracted twice or the file holds
@@ -249,7 +265,7 @@ def _pixels_to_fit(image, scene: Scene, mask, geom):
     idx = np.flatnonzero(geom.mask)
     keep = np.ones(len(idx), bool)
     if mask is not None:
-        mask = np.asarray(mask, dtype=bool)
+        mask = boolean_mask(mask)
         if mask.shape != (h, w):
             raise InputError(f"mask has shape {mask.shape} but the image is {h}x{w}; pass a mask of the image's size")
         keep = mask.ravel()[idx]
