@@ -188,8 +188,8 @@ class Scene:
     """Camera, sphere and lights. Build one with :func:`default_scene`, :func:`load_scene` or
     :meth:`Scene.from_dict`; all three validate their input, and so does ``Scene(camera,
     sphere, lights)``: a point light inside the sphere is refused, and a light that reaches no
-    point of the sphere the camera sees (behind it) is an :class:`~pbrfit.errors.InputWarning`
-    (the scene still renders)."""
+    point of the sphere the camera sees (behind it) beside others that do is an
+    :class:`~pbrfit.errors.InputWarning` (the scene still renders)."""
 
     camera: Camera
     sphere: Sphere

@@ -96,7 +96,8 @@ def _vector(value):
 
 def check_scene(scene) -> None:
     """Refuse a point light inside the sphere (it lights the inside, which no camera sees), and
-    warn of the lights that reach no visible point of it (:func:`lights_behind`)."""
+    warn of the lights that reach no visible point of it (:func:`lights_behind`) beside others
+    that do (with none lit, a fit refuses the scene for it)."""
     center, radius = _vector(scene.sphere.center), scene.sphere.radius
     if center is None or not is_concrete(radius) or np.ndim(radius):
         return
@@ -106,7 +107,10 @@ def check_scene(scene) -> None:
             raise FieldError("", f"lights[{i}].position", f"{[float(x) for x in position]} is inside the sphere "
                              f"(distance {math.dist(position, center):g} <= radius {float(radius):g}); move the "
                              "light outside it")
-    for i in lights_behind(scene):
+    behind = lights_behind(scene)
+    if len(behind) == len(scene.lights):
+        return          # nothing lit: a fit refuses it (samples.NOTHING_LIT), a render is black
+    for i in behind:
         light = scene.lights[i]
         where = (f"at {show_numbers(light.position)}" if light.type == "point"
                  else f"towards {show_numbers(light.direction)}")

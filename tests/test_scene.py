@@ -197,7 +197,7 @@ def test_a_light_behind_the_sphere_is_a_warning_and_still_renders():
     (the F82 reference's, 164 degrees off the view) is no warning."""
     import warnings
 
-    from pbrfit import InputWarning
+    from pbrfit import InputError, InputWarning, fit
     from pbrfit.reference import grazing_scene
     good = {"type": "point", "position": [2, 2, 4], "intensity": 16}
     for behind, where in [({"type": "directional", "direction": [0, 0, -1], "irradiance": 3},
@@ -213,4 +213,8 @@ def test_a_light_behind_the_sphere_is_a_warning_and_still_renders():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         grazing_scene(16, thetas=(20, 45, 70, 164))
+        # every light behind: no warning, a fit refuses it by its own message
+        alone = Scene.from_dict({"camera": {"width": 16, "height": 16}, "lights": [behind]})
+    with pytest.raises(InputError, match="the scene's lights reach no visible pixel of the sphere"):
+        fit(render(Material.from_table("gold", 0.3), default_scene(16)), alone)
         default_scene(16)
