@@ -16,7 +16,7 @@ SOURCES = sorted(PACKAGE.rglob("*.py")) + sorted((REPO / "tests").glob("*.py")) 
 
 #: The modules whose job needs no JAX: importing one must not import it.
 NUMPY_ONLY = ["pbrfit.choices", "pbrfit.errors", "pbrfit.files", "pbrfit.conventions", "pbrfit.scene",
-              "pbrfit.material", "pbrfit.ior", "pbrfit.imageio", "pbrfit.result", "pbrfit.report",
+              "pbrfit.scenechecks", "pbrfit.material", "pbrfit.ior", "pbrfit.imageio", "pbrfit.result", "pbrfit.report",
               "pbrfit.calibrate", "pbrfit.photos.sphere", "pbrfit.photos.layouts", "pbrfit.table",
               "pbrfit.exports", "pbrfit.aot", "pbrfit.cli", "pbrfit.cli.parser", "pbrfit", "pbrfit.lazy",
               "pbrfit.tracing", "pbrfit.normals", "pbrfit.maps"]
