@@ -748,3 +748,16 @@ def test_a_fit_says_how_its_residual_compares_with_the_images_noise():
     assert r.status == "converged" and r.noise_ratio > 2.0, (r.status, r.noise_ratio)
     assert "the model misses something the images hold" in r.summary()
     assert r.to_dict()["noise_ratio"] == r.noise_ratio
+
+
+def test_a_mask_of_weights_is_refused_not_cast_to_bool(small_scene):
+    """A float mask of 0.5 weights became all True (every pixel fitted at full weight); a mask
+    of numbers all 0 or 1 is still a mask."""
+    image = render(Material.metallic_workflow((0.8, 0.3, 0.2), 0.0, 0.35), small_scene)
+    h, w = small_scene.shape
+    with pytest.raises(InputError, match=r"^a mask is boolean \(True: fit the pixel\), got float64 values such as "
+                                         r"0\.5; pass mask > 0\.5 \(pbrfit has no per-pixel weights\)$"):
+        fit(image, small_scene, mask=np.full((h, w), 0.5))
+    half = np.zeros((h, w))
+    half[:, w // 2:] = 1
+    assert fit(image, small_scene, mask=half).n_pixels == fit(image, small_scene, mask=half > 0).n_pixels
