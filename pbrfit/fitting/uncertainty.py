@@ -35,11 +35,14 @@ CORRELATION_SHOWN = 0.9
 TRADE_OFF = 0.98
 TRADE_OFF_SE = 0.02
 #: A parameter held on a bound whose standard error as if free is above this (its whole range,
-#: in [0, 1]) is held there by the box alone, not by the images: its trade-offs are warned of.
-#: A plastic fitted with a white balance (the metallic workflow's colours and the channel
-#: scales are then one unknown but for the Fresnel's edge): red albedo held at 1, ± 5.5 as if
-#: free, correlation 1.00 with metallic, and metallic 0.023 ± 0.00006 for 0, "identifiable";
-#: rough gold's diffuse held at 0 in an F82 fit, ± 0.022, is pinned by its bound.
+#: in [0, 1]) is held there by the box alone, not by the images: its trade-offs with metallic
+#: and roughness are warned of. A plastic fitted with a white balance (the metallic workflow's
+#: colours and the channel scales are then one unknown but for the Fresnel's edge): red albedo
+#: held at 1, ± 5.5 as if free, correlation 1.00 with metallic, and metallic 0.023 ± 0.00006
+#: for 0, "identifiable". Gold under an unknown exposure holds its red albedo at 1 so too, but
+#: what it trades with there is its other colours and the exposure, as one scale: the bound
+#: fixes that as a convention (its green albedo ± 0.002 with the red held). Rough gold's diffuse
+#: held at 0 in an F82 fit, ± 0.022 as if free, is pinned by its bound.
 ADRIFT_SE = 1.0
 #: The largest scaled condition number of a float32 ``J^T J`` that is inverted as it is (see
 #: :func:`float32_enough`).
@@ -266,10 +269,13 @@ def standard_errors(model, scale, p, k, jtj, cost, n_res, d_shading, meat=None, 
     if corr is not None:        # a parameter held on its bound trades with none: the box holds it ...
         ses = [se(i) for i in range(len(names))]
         # ... unless the box alone holds it: as if free, its error spans its range (the images do not)
+        # and its valley moves metallic or roughness, which are then the bound's choice (colours and the
+        # camera's scale it moves together with, as an exposure does: the box fixes that as a convention)
         adrift = [bool(held[i] and free[i] and ses[i] is not None and ses[i] > ADRIFT_SE) for i in range(len(names))]
+        moved = [bool(rest[i] and names[i] in ("metallic", "roughness")) for i in range(len(names))]
         for i in range(len(names)):
             for j in range(i + 1, len(names)):
-                pair = (rest[i] and rest[j]) or (adrift[i] and free[j]) or (adrift[j] and free[i])
+                pair = (rest[i] and rest[j]) or (adrift[i] and moved[j]) or (adrift[j] and moved[i])
                 c = corr[i, j] if pair else np.nan
                 loose = max((v for v in (ses[i], ses[j]) if v is not None), default=0.0) > TRADE_OFF_SE
                 if np.isfinite(c) and abs(c) > TRADE_OFF and loose:
