@@ -4,11 +4,12 @@
   (EXR as 32-bit float, never half).
 * Integer formats (PNG, TIFF, TGA, JPEG, ... at 8 or 16 bits) are sRGB-encoded unless told
   ``encoding="linear"``; they are decoded and encoded with the sRGB transfer functions
-  (IEC 61966-2-1) of :mod:`pbrfit.conventions`. Pixels with any channel at the maximum code
-  value are *clipped*: their true radiance is unknown, so :func:`pbrfit.fit` leaves them out.
-  JPEG also rings around a clipped highlight: there, codes within :data:`JPEG_MARGIN` of the
-  maximum and :data:`JPEG_RING` pixels around them are clipped too, with an
-  :class:`~pbrfit.errors.InputWarning` that lossy compression biases the fit.
+  (IEC 61966-2-1) of :mod:`pbrfit.conventions`. A channel at the maximum code value is
+  *clipped*: its true radiance is unknown, so :func:`pbrfit.fit` leaves that channel out (the
+  pixel's other channels are fitted); a pixel with any channel clipped counts as a clipped
+  pixel. JPEG also rings around a clipped highlight: there, codes within :data:`JPEG_MARGIN`
+  of the maximum and :data:`JPEG_RING` pixels around them are clipped too, all three channels,
+  with an :class:`~pbrfit.errors.InputWarning` that lossy compression biases the fit.
 * One channel (grey) is broadcast to RGB; two channels are grey + alpha and four are RGBA. Alpha
   is ignored: it is neither a mask nor a clipping flag (an opaque alpha at the maximum code
   value marks nothing clipped); pass a mask image to leave pixels out.
@@ -80,14 +81,27 @@ def _check_signature(path: str) -> None:
 @dataclasses.dataclass(frozen=True)
 class Image:
     """A decoded image: ``pixels`` (linear, ``(H, W, 3)`` float32), ``clipped`` (``(H, W)``
-    bool, True where an integer image hit its maximum code value), the ``bits`` per channel
-    of the file (32 for float), its ``encoding`` and ``path``."""
+    bool, True where any channel of an integer image hit its maximum code value), the ``bits``
+    per channel of the file (32 for float), its ``encoding`` and ``path``, and
+    ``clipped_channels`` (``(H, W, 3)`` bool: which channels hit it, those a fit leaves out;
+    a JPEG's ring marks all three; None given: every channel of a ``clipped`` pixel).
+    ``clipped`` is always ``clipped_channels.any(-1)``."""
 
     pixels: np.ndarray
     clipped: np.ndarray
     bits: int
     encoding: str
     path: str
+    clipped_channels: np.ndarray | None = None
+
+    def __post_init__(self):
+        channels = self.clipped_channels
+        if channels is None:
+            channels = np.broadcast_to(np.asarray(self.clipped, bool)[..., None], self.pixels.shape)
+        else:
+            channels = np.asarray(channels, bool)
+            object.__setattr__(self, "clipped", channels.any(-1))
+        object.__setattr__(self, "clipped_channels", channels)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -177,9 +191,9 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
         pixels = data.astype(np.float32)
         return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path)
     maxcode = np.iinfo(data.dtype).max
-    clipped = (data == maxcode).any(-1)
+    channels = data == maxcode
     if jpeg:
-        clipped = _jpeg_clipped(data, maxcode)
+        channels = np.broadcast_to(_jpeg_clipped(data, maxcode)[..., None], data.shape)
         warnings.warn(f"{path} is a JPEG: lossy compression biases highlights and colours; pixels within "
                       f"{JPEG_MARGIN} codes of white and {JPEG_RING} pixels around them are left out as clipped; "
                       "use PNG, TIFF or EXR for measurement", InputWarning, stacklevel=2)
@@ -188,7 +202,7 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None) -> Image
     if enc == "srgb":
         from .conventions import srgb_to_linear
         values = srgb_to_linear(values)
-    return Image(np.asarray(values, np.float32), clipped, 8 * data.dtype.itemsize, enc, path)
+    return Image(np.asarray(values, np.float32), channels.any(-1), 8 * data.dtype.itemsize, enc, path, channels)
 
 
 #: JPEG's ringing around a clipped highlight: codes this close to the maximum count as clipped,
