@@ -177,7 +177,7 @@ def solver_inputs(target, inc):
     terms = shading_terms(inc)
     terms = terms.in_units(unit)
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None],
-                                  (target.T / unit, np.ones(len(target), np.float32), terms))
+                                  (target.T / unit, np.ones(target.T.shape, np.float32), terms))
 
 
 def profile_start(batch):

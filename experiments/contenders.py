@@ -103,7 +103,7 @@ else:
     sys.path.insert(0, sys.argv[3])
     import benchmark
     s = dataset_samples(dataset, list(range(len(dataset.views))))
-    keep = s.weight > 0
+    keep = (s.weight > 0).all(-1)     # (the pixels with no channel clipped)
     inc = type(s.incidence)(*(np.asarray(x)[keep] for x in s.incidence))
     t0 = time.perf_counter()
     p, nfev = benchmark.scipy_fit(s.target[keep].astype(np.float64), inc, benchmark.START)

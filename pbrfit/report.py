@@ -47,9 +47,10 @@ def warning_text(code: str, **details) -> str:
                 "point, and a better optimum may lie in that direction (a local minimum, or parameters that "
                 "trade)")
     if code == "clipped":
-        return (f"{100 * details['share']:.0f} % of the sphere's pixels ({details['clipped']}) are clipped and left "
-                "out, the brightest among them: the fit sees only the dimmer rest, which another material may "
-                "explain as well; take the images with less exposure (or merge brackets)")
+        return (f"{100 * details['share']:.0f} % of the sphere's pixels ({details['clipped']}) have a clipped "
+                "channel, the brightest among them: only their unclipped channels are fitted, and where every "
+                "channel clipped the fit sees nothing, so that another material may explain the rest as well; take "
+                "the images with less exposure (or merge brackets)")
     if code == "smoothest":
         return (f"roughness is held at its lower bound {details['roughness']:.4f} (alpha "
                 f"{details['roughness'] ** 2:.4f}): the highlight is sharper than the fit reaches, and the surface "
@@ -88,7 +89,7 @@ def fit_summary(result) -> str:
 
     fresnel = "" if m.fresnel == "schlick" else f", fresnel {m.fresnel}"
     lines = [f"model {m.model}, geometry {result.geometry}{fresnel}, loss {result.loss}, "
-             f"{result.n_pixels} pixels fitted ({result.n_clipped} clipped left out)"]
+             f"{result.n_pixels} pixels fitted ({result.n_clipped} clipped: their clipped channels left out)"]
     if m.model == "metallic":
         lines += [rgb("albedo", m.albedo),
                   f"  {'metallic':<{_LABEL}}{_pm(m.metallic, se['metallic'], 'metallic' in held)}"]

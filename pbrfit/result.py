@@ -94,7 +94,9 @@ class FitResult:
     are linear RGB; ``f0_srgb`` is F0 encoded with the sRGB transfer function. ``exposure``
     (image = exposure x render: a linear factor, where a scene's ``camera.exposure`` is in
     stops) and ``white_balance`` (per channel, green = 1) are set when
-    they were fitted.
+    they were fitted. ``n_pixels`` counts the pixels with at least one channel fitted,
+    ``n_clipped`` those with at least one channel clipped (a clipped channel is left out, the
+    pixel's others fitted: a pixel may count in both); ``rms`` is over the channels fitted.
     """
 
     material: Material

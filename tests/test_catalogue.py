@@ -798,7 +798,7 @@ def test_channels_are_accepted(tmp_path, good, capsys, channels):
     assert not image.clipped.any()
     assert main(["fit", str(path), "--scene", str(good / "scene.json")]) == 0
     out, err = capsys.readouterr()
-    assert "pixels fitted (0 clipped left out)" in out and "error" not in err
+    assert "pixels fitted (0 clipped: their clipped channels left out)" in out and "error" not in err
     # the render's roughness, from every channel count (noise-free 16-bit codes: to 1e-3)
     assert abs(float(re.search(r"roughness +([0-9.]+)", out).group(1)) - GOLD.roughness) < 1e-3, out
 

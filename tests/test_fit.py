@@ -293,9 +293,11 @@ def test_clipped_pixels_are_left_out_and_counted(tmp_path, small_scene):
     expected = int((bright[_sphere(small_scene)] >= 1.0 - 1e-5).any(-1).sum())
     assert expected > 20
     write_image(tmp_path / "g.png", bright)
-    result = fit(read_image(tmp_path / "g.png"), small_scene)
+    image = read_image(tmp_path / "g.png")
+    result = fit(image, small_scene)
     assert result.n_clipped == pytest.approx(expected, abs=2)
-    assert result.n_pixels == _sphere(small_scene).sum() - result.n_clipped
+    # a pixel is fitted while a channel of it is not clipped
+    assert result.n_pixels == _sphere(small_scene).sum() - (image.clipped_channels.all(-1) & _sphere(small_scene)).sum()
     assert np.allclose(result.f0, truth.f0, atol=0.02)
 
 
@@ -632,7 +634,7 @@ def test_solve_batch_names_the_incidence_layout_it_takes():
     n = len(inc.n_dot_l)
     raw = type(inc)(*(np.asarray(x)[None] for x in inc))
     with pytest.raises(ValueError, match=r"as pad_samples lays it out \(cosines \(B, L, N\)"):
-        solve_batch(np.ones((1, n, 3), np.float32), np.ones((1, n), np.float32), raw, np.arange(n),
+        solve_batch(np.ones((1, n, 3), np.float32), np.ones((1, n, 3), np.float32), raw, np.arange(n),
                     Options("metallic", "schlick-ggx", "none", "linear", 64, 1e-4, 1e-5, "float32"))
 
 

@@ -230,17 +230,17 @@ def test_a_fits_padded_samples_reach_its_programs_in_place(monkeypatch):
     rng = np.random.default_rng(3)
     raw = rng.uniform(size=(1001 * 3 + 1,)).astype(np.float32)
     target = raw[1:].reshape(1001, 3)           # 4 bytes past NumPy's own alignment
-    weight = np.ones(1001, np.float32)
+    weight = np.ones((1001, 3), np.float32)
     cosines = [rng.uniform(size=(1001, 2)).astype(np.float32) for _ in range(5)]       # (N, L), two lights
     inc = Incidence(*cosines, radiance=rng.uniform(size=(1001, 2, 3)).astype(np.float32))
     carried = ("n_dot_v", "n_dot_l", "h_dot_v", "sin2_h")     # the terms take no n.h (Incidence)
     for lanes in (1, 3):
         t, w, padded = schedule.pad_samples([(target, weight, inc)] * lanes, 1024, lanes)
-        assert t.shape == (lanes, 1024, 3) and w.shape == (lanes, 1024)
+        assert t.shape == (lanes, 1024, 3) and w.shape == (lanes, 1024, 3)
         assert np.array_equal(t[:, :1001], np.broadcast_to(target, (lanes, 1001, 3)))
-        assert np.array_equal(w[:, :1001], np.ones((lanes, 1001)))
+        assert np.array_equal(w[:, :1001], np.ones((lanes, 1001, 3)))
         assert np.array_equal(t[:, 1001:], np.zeros((lanes, 23, 3)))
-        assert np.array_equal(w[:, 1001:], np.zeros((lanes, 23)))
+        assert np.array_equal(w[:, 1001:], np.zeros((lanes, 23, 3)))
         assert padded.n_dot_h is None
         for name in carried:                            # laid out samples last, in the same copy
             got, x = getattr(padded, name), getattr(inc, name)

@@ -94,7 +94,7 @@ def _fit_inputs(scene, material, supersample=1):
     # padded as a fit pads them: a sample count that halves into parts
     target, weight, inc = jax.tree_util.tree_map(lambda x: x[0], pad_samples(
         [(s.target, s.weight, s.incidence)], padded_size(len(s.target)), 1))
-    return jnp.asarray(target.T), jnp.asarray(weight), shading_terms_samples_last(inc)
+    return jnp.asarray(target.T), jnp.asarray(weight.T), shading_terms_samples_last(inc)
 
 
 #: A point of each model where the normal equations are compared (the colours off their bounds).

@@ -162,7 +162,8 @@ def _fit(sub):
     f = _command(sub, "fit", "cmd_fit", "fit material parameters to an image, or to a dataset of photographs",
                 _EPILOG_FIT,
                 "Fit the lecture's model to an image of the scene's sphere, or to a dataset of "
-                "photographs, in linear radiance; clipped pixels of integer images are left out.")
+                "photographs, in linear radiance; clipped channels of integer images are left out (a "
+                "pixel's others are fitted).")
     f.add_argument("image", nargs="+",
                    help="image file (EXR/HDR linear, PNG/TIFF sRGB unless --encoding linear), or a "
                         "dataset: a DiLiGenT folder (filenames.txt, light_directions.txt), a CSE 455 folder "

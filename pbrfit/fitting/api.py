@@ -36,9 +36,11 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
     ----------
     image
         An :class:`~pbrfit.imageio.Image` from :func:`~pbrfit.imageio.read_image` (its clipped
-        pixels are left out) or an array ``(height, width, 3)`` of **linear** radiance (where
-        a channel piles up at exactly its maximum, as a clipped image's does, those pixels are
-        left out as clipped, with a warning: :func:`~pbrfit.fitting.samples.clipped_plateau`).
+        channels are left out, each pixel's other channels fitted) or an array ``(height, width,
+        3)`` of **linear** radiance (where a channel piles up at exactly its maximum, as a clipped
+        image's does, those channels are left out as clipped, with a warning:
+        :func:`~pbrfit.fitting.samples.clipped_plateau`). The result's ``n_pixels`` counts the
+        pixels with at least one channel fitted, ``n_clipped`` those with at least one clipped.
     scene
         The camera, sphere and lights the image was taken with.
     model

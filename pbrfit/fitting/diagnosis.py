@@ -38,20 +38,22 @@ F82_DEPARTS = (47.0, 80.0)
 #: ... and the share of lit samples there above which an ``f82`` fit says so (the grazing scene of
 #: :func:`pbrfit.reference.grazing_scene`: 16 %, its F0 0.029 off).
 F82_SHARE = 0.05
-#: The share of the sphere's pixels clipped (left out) beyond which a fit says it sees only the
-#: rest. A highlight clips a few percent; a set shot 20 times too bright (8-bit, its plastic at
-#: roughness 0.3) clipped 70 %, and its 30 % of dim pixels were explained as well by roughness 0.92
-#: as by the true 0.3: "converged", and nothing said of the clipping.
+#: The share of the sphere's pixels with a clipped channel beyond which a fit says that it sees
+#: their other channels only. A highlight clips a few percent; a set shot 20 times too bright
+#: (8-bit, its plastic at roughness 0.3) clipped a channel of 70 %: when those pixels were left
+#: out whole, its 30 % of dim pixels were explained as well by roughness 0.92 as by the true 0.3,
+#: "converged", and nothing said of the clipping; with their unclipped channels fitted it finds
+#: 0.3, and the brightest light is still unseen.
 CLIPPED_SHARE = 0.25
 
 
-def clipped_caveat(n_clipped: int, n_used: int) -> tuple[str, dict] | None:
-    """The warning ``(code, details)`` of a fit that left out :data:`CLIPPED_SHARE` or more of
-    its pixels as clipped (``n_clipped`` left out, ``n_used`` fitted), else None."""
-    total = n_clipped + n_used
-    if total == 0 or n_clipped < CLIPPED_SHARE * total:
+def clipped_caveat(n_clipped: int, n_seen: int) -> tuple[str, dict] | None:
+    """The warning ``(code, details)`` of a fit where :data:`CLIPPED_SHARE` or more of its
+    pixels have a clipped channel (``n_clipped`` of them, of the ``n_seen`` pixels it looked
+    at, clipped or not), else None."""
+    if n_seen <= 0 or n_clipped < CLIPPED_SHARE * n_seen:
         return None
-    return "clipped", {"share": n_clipped / total, "clipped": n_clipped}
+    return "clipped", {"share": n_clipped / n_seen, "clipped": n_clipped}
 
 
 def image_noise(pixels: np.ndarray, usable: np.ndarray) -> float:
@@ -68,11 +70,17 @@ def image_noise(pixels: np.ndarray, usable: np.ndarray) -> float:
 
 
 def weighted_squares(x, weight, slices=None):
-    """``sum_n weight_n sum_i x_ni^2`` of samples ``x`` ``(N, C)`` (per slice of ``slices``,
-    as an array, when given), summed in float64: each sample's few squares in ``x``'s dtype
-    by a matrix product, then weighted in float64 (float64 copies and einsum took 24 ms of
-    1.57 M samples, this 6)."""
-    rows = np.square(x) @ np.ones(np.shape(x)[1], np.asarray(x).dtype)
+    """``sum_n weight_n sum_i x_ni^2`` of samples ``x`` ``(N, C)``, or ``sum_n sum_i
+    weight_ni x_ni^2`` with weights per channel ``(N, C)`` (per slice of ``slices``, as an
+    array, when given), summed in float64: each sample's few squares (weighted per channel) in
+    ``x``'s dtype by a matrix product, then summed (weighted) in float64 (float64 copies and
+    einsum took 24 ms of 1.57 M samples, this 6)."""
+    x = np.asarray(x)
+    if np.ndim(weight) == 2:
+        rows = (np.square(x) * np.asarray(weight).astype(x.dtype, copy=False)) @ np.ones(x.shape[1], x.dtype)
+        weight = np.ones(len(rows))
+    else:
+        rows = np.square(x) @ np.ones(x.shape[1], x.dtype)
     w = np.asarray(weight, np.float64)
     if slices is None:
         return float(rows.astype(np.float64) @ w)
@@ -80,10 +88,18 @@ def weighted_squares(x, weight, slices=None):
 
 
 def relative(residual, target, weight) -> float:
-    """The relative RMS residual ``sqrt(sum w^2 r^2 / sum w^2 t^2)``."""
+    """The relative RMS residual ``sqrt(sum w^2 r^2 / sum w^2 t^2)`` (``weight`` ``(N,)`` or
+    per channel ``(N, 3)``)."""
     w = np.square(np.asarray(weight, np.float64))
     den = weighted_squares(target, w)
     return float(np.sqrt(weighted_squares(residual, w) / den)) if den > 0 else 0.0
+
+
+def _per_pixel(weight):
+    """A pixel's weight where its every channel is fitted, 0 where one is not (weights ``(N,)``
+    as they are)."""
+    weight = np.asarray(weight)
+    return weight if weight.ndim == 1 else np.where((weight > 0).all(-1), weight.max(-1), 0.0)
 
 
 def poor_fit(rel_rms: float, noise: float, target, weight) -> bool:
@@ -99,16 +115,19 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
                  images=(), names=()) -> str:
     """One line on why a fit does not explain its images: ``target`` and ``residual``
     ``(N, 3)`` (render minus image), ``weight`` ``(N,)``, the samples' unit normals ``(N, 3)``
-    (x right, y up, z towards the camera); ``images``, the slices of the samples that are one
+    (x right, y up, z towards the camera), looked at where every channel is fitted (``weight``
+    ``(N,)`` or ``(N, 3)``; ``n_clipped`` the pixels with a clipped channel, of all); ``images``,
+    the slices of the samples that are one
     image each (a dataset), lets the images' brightest regions be followed from one light to
     the next, and with their ``names`` the few images that alone do not fit be named
     (:func:`_outlier_images`)."""
-    w = np.asarray(weight, np.float64) > 0
+    weight = _per_pixel(weight)
+    w = weight > 0
     t, r, n = np.asarray(target, np.float64)[w], np.asarray(residual, np.float64)[w], np.asarray(normal)[w]
     pred = t + r
     if n_clipped > 0.2 * (w.sum() + n_clipped):
-        return (f"{n_clipped} of the sphere's pixels are clipped: the highlights are lost; take the photos "
-                "at a darker exposure")
+        return (f"{n_clipped} of the sphere's pixels have a clipped channel: the highlights are lost; take the "
+                "photos at a darker exposure")
     denom = float(np.sum(pred * pred))
     ratio = float(np.sum(t * pred)) / denom if denom > 0 else np.inf
     if not 0.5 < ratio < 2.0:
@@ -238,9 +257,10 @@ def f82_caveat(incidence, weight) -> str | None:
     """The warning of an ``f82`` fit where more than :data:`F82_SHARE` of the lit samples (each
     sample with each light that reaches it) see half vectors in :data:`F82_DEPARTS`, else None.
     ``incidence`` is ``(M, L)`` per sample or ``(M * S^2, L)`` per supersampled ray, ``weight``
-    ``(M,)``."""
+    ``(M,)`` or per channel ``(M, 3)``."""
     h_dot_v, n_dot_l = (np.asarray(x, np.float64) for x in (incidence.h_dot_v, incidence.n_dot_l))
-    used = np.repeat(np.asarray(weight) > 0, len(n_dot_l) // len(weight))[:, None]
+    used = np.asarray(weight) > 0
+    used = np.repeat(used if used.ndim == 1 else used.any(-1), len(n_dot_l) // len(weight))[:, None]
     lit = (n_dot_l > 0) & used & (np.asarray(incidence.radiance).max(-1) > 0)
     theta = np.degrees(np.arccos(np.clip(h_dot_v[lit], -1.0, 1.0)))
     inside = (theta > F82_DEPARTS[0]) & (theta < F82_DEPARTS[1])

@@ -35,7 +35,8 @@ __all__ = ["image_residuals", "pixel_weights"]
 def pixel_weights(image, scene: Scene, mask=None) -> np.ndarray:
     """``(height, width)`` float32: 1 on the pixels a fit may use (on the scene's sphere, not
     clipped when ``image`` is an :class:`~pbrfit.imageio.Image`, inside ``mask`` when given),
-    0 elsewhere."""
+    0 elsewhere. One weight per pixel: a pixel with any channel clipped is 0 (where
+    :func:`pbrfit.fit` keeps its other channels; pass ``weight`` of your own to do the same)."""
     weight = pixel_geometry(scene).mask.copy()
     if isinstance(image, Image):
         weight &= ~image.clipped

@@ -5,7 +5,8 @@ The render comes from the samples' :class:`~pbrfit.shading.ShadingTerms` (one pa
 lobe per evaluation, two for a Jacobian), and the camera scale ``k`` is solved in closed form
 inside (:meth:`~pbrfit.fitting.options.CameraScale.best`, variable projection), so the solver
 only sees the material's parameters. ``target`` is ``(3, N)``: the sample axis last, as in the
-shading terms. Supersampled terms hold ``S`` rays per pixel (``(..., N * S)``): the render of a
+shading terms, and so is ``weight`` (per channel: a clipped channel's 0, the pixel's others
+kept). Supersampled terms hold ``S`` rays per pixel (``(..., N * S)``): the render of a
 pixel is their mean (:func:`~pbrfit.geometry.pixel_mean`).
 """
 
@@ -57,8 +58,8 @@ def predict(p, terms, model, geometry, n_pixels=None):
 
 
 def residuals(p, args, model, geometry, scale="none"):
-    """What the solver minimises: ``weight * (k * render - target)``, ``args`` being
-    ``(target, weight, terms)``."""
+    """What the solver minimises: ``weight * (k * render - target)`` ``(3, N)``, ``args`` being
+    ``(target, weight, terms)`` (``target`` and ``weight`` ``(3, N)``: a weight per channel)."""
     target, weight, terms = args
     pred = predict(p, terms, model, geometry, target.shape[-1])
     return weight * (CAMERA_SCALES[scale].best(pred, target, weight)[:, None] * pred - target)

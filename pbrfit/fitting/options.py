@@ -155,7 +155,7 @@ class CameraScale:
 
     def best(self, pred, target, weight):
         """The ``k`` (3,) that best maps ``pred`` onto ``target`` (both ``(3, N)``) in weighted
-        least squares."""
+        least squares, ``weight`` ``(3, N)`` per channel (or anything that broadcasts to it)."""
         import jax.numpy as jnp
 
         if self.name == "none":

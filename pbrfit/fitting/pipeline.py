@@ -71,9 +71,9 @@ class Solution(NamedTuple):
 
     p: np.ndarray            # physical parameters, in the box
     k: np.ndarray            # camera scale per channel (1 when not fitted)
-    residual: np.ndarray     # (M, 3) unweighted k * render - image, in the fit's dtype (0 at samples of weight 0
+    residual: np.ndarray     # (M, 3) unweighted k * render - image, in the fit's dtype (0 at channels of weight 0
                              # when it comes from the solver: from_solver)
-    weight: np.ndarray       # (M,) final weights (0 = left out)
+    weight: np.ndarray       # (M, 3) final weights per channel (0 = left out: masked out, or a clipped channel)
     jtj: np.ndarray          # float64 J^T J of the weighted residuals in (p, log k)
     cost: float              # weighted sum of squares, in the image's units squared
     result: int              # a pbrfit.result.Stop code
@@ -86,7 +86,7 @@ class Solution(NamedTuple):
 
 
 def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
-    """:func:`solve_batch` of one fit: ``target`` ``(N, 3)``, ``weight`` ``(N,)``, ``inc`` of
+    """:func:`solve_batch` of one fit: ``target`` ``(N, 3)``, ``weight`` ``(N, 3)`` (per channel), ``inc`` of
     ``(N, L)``, the profile start looking at the samples ``coarse``. The samples are padded to
     :func:`~pbrfit.aot.padded_size` (weight 0: they add nothing to any sum), and so are the
     start's (with a padded sample), so that another image size or mask mostly runs the programs
@@ -138,7 +138,8 @@ def first_samples(sol: Solution, m: int) -> Solution:
 
 def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: Lanes = Lanes(),
                 terms=None) -> list[Solution]:
-    """The solver core over a batch: ``target`` ``(B, N, 3)``, ``valid`` ``(B, N)``, ``inc``
+    """The solver core over a batch: ``target`` ``(B, N, 3)``, ``valid`` ``(B, N, 3)`` (0/1 per
+    channel; transposed to ``(B, 3, N)`` with the target for the device), ``inc``
     an :class:`~pbrfit.geometry.Incidence` as :func:`~pbrfit.fitting.schedule.pad_samples`
     lays it out (cosines ``(B, L, N)``, radiance ``(B, N, L, 3)``), placed by ``lanes``; or,
     instead of ``inc``, its shading ``terms`` when already made (:func:`scene_terms`)."""
@@ -148,9 +149,12 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     import_solver_ahead()
     dt = np.dtype(options.dtype)
     target, valid = np.asarray(target, dt), np.asarray(valid, dt)
-    used = (valid > 0).astype(dt)       # each image's mean over its samples, by a matrix product (a masked
-    with np.errstate(divide="ignore", invalid="ignore"):           # mean took 32 ms of 1.77 M samples, this 4)
-        unit = np.matmul(used[:, None, :], target).sum((1, 2)) / (3 * used.sum(1))
+    if valid.shape != target.shape:
+        raise ValueError(f"solve_batch takes weights per channel, of the target's shape {target.shape}; got "
+                         f"{valid.shape}")
+    used = (valid > 0).astype(dt)       # each image's mean over its channels used, by a dot product (a masked
+    with np.errstate(divide="ignore", invalid="ignore"):           # mean took 32 ms of 1.77 M samples)
+        unit = np.array([np.vdot(u, t) for u, t in zip(used, target)]) / used.sum((1, 2))
     unit = np.where(np.isfinite(unit) & (unit > 0), unit, 1.0).astype(dt)
     n = len(target)
     if terms is None:
@@ -159,7 +163,9 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     # C-contiguous and aligned, so that no program call copies it (pbrfit.aot.host_empty)
     target = np.divide(np.transpose(target, (0, 2, 1)), unit[:, None, None],
                        out=host_empty((n, target.shape[2], target.shape[1]), dt))
-    weights = valid             # on the host: each fit's weights taken from them (no device op per fit)
+    transposed = host_empty(target.shape, dt)      # the weights laid out as the target
+    np.copyto(transposed, np.transpose(valid, (0, 2, 1)))
+    valid = weights = transposed    # on the host: each fit's weights taken from them (no device op per fit)
     if resident(n, lanes):      # copied into the device once, not into every stage's call
         target, valid = jax.device_put((target, valid))
     model = options.layout
@@ -255,7 +261,7 @@ def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, 
         for i, sol in enumerate(sols):
             if sol.result != Stop.CONVERGED or settled[i]:
                 continue
-            n_res = 3 * np.count_nonzero(sol.weight)
+            n_res = np.count_nonzero(sol.weight)     # the channels fitted
             g = grad[i] * float(unit[i]) ** 2
             boxed = _held_by_the_box(sol, g, held[i], par, n_res) | options.pinned[0]
             dist, step, decrease = from_optimum(sol.jtj, g, boxed, sol.cost, n_res, meat=sol.meat)
@@ -295,12 +301,13 @@ def evaluated(p, target, weight, terms, unit, cost, result, steps, options: Opti
               bend=None) -> list[Solution]:
     """The :class:`Solution` s of fits solved at ``p`` from the Jacobian of their weighted
     residuals there: multiplied out on the host in float64 (at most :data:`GRAM_WHOLE` samples),
-    or summed in float32 parts on the device (float64 where they are not enough). A robust fit's
-    ``bend`` ``(B, N)`` (:func:`~pbrfit.fitting.robust.robust_bend`) gives each its bread."""
+    or summed in float32 parts on the device (float64 where they are not enough); ``target`` and
+    ``weight`` ``(B, 3, N)``, as the device holds them. A robust fit's ``bend`` ``(B, N)``
+    (:func:`~pbrfit.fitting.robust.robust_bend`, per pixel) gives each its bread."""
     n = len(p)
     opts = dict(model=options.layout, geometry=options.geometry, scale=options.scale)
     args = (p, target, weight, terms, unit)
-    bends = np.zeros(np.shape(weight), target.dtype) if bend is None else np.asarray(bend, target.dtype)
+    bends = np.zeros((n, target.shape[-1]), target.dtype) if bend is None else np.asarray(bend, target.dtype)
     # the parameters solved for, whose leverages the sandwich counts: not those held on a bound or by the user
     keep = np.concatenate([~options.held(p), np.ones((n, options.camera_scale.size), bool)], 1)
     if target.shape[-1] <= GRAM_WHOLE:
@@ -327,10 +334,10 @@ def _grams(jac, residual, weight, bend, keep):
     """``J^T J``, the sandwich's middle sum ``sum_i w_i J_i^T J_i`` and its bread, ``J^T J``
     less ``sum_i bend_i (J_i^T r_i)(J_i^T r_i)^T / |r_i|^2`` over the samples (each a residual
     vector of three channels: :func:`~pbrfit.fitting.robust.robust_bend`), in float64, of a fit's
-    Jacobian ``(3 N, Q)`` (rows channel by channel) of its weighted residuals and its unweighted
-    residuals ``(N, 3)`` (:func:`~pbrfit.fitting.objective.sandwich_weights`: the leverages from
+    Jacobian ``(3 N, Q)`` (rows channel by channel) of its weighted residuals, its unweighted
+    residuals ``(N, 3)`` and weights ``(3, N)`` (:func:`~pbrfit.fitting.objective.sandwich_weights`: the leverages from
     the pseudo-inverse of ``J^T J``'s block of the parameters ``keep``, those solved for)."""
-    r = (np.asarray(residual, np.float64) * np.asarray(weight, np.float64)[:, None]).T.reshape(-1)
+    r = (np.asarray(residual, np.float64).T * np.asarray(weight, np.float64)).reshape(-1)
     jtj = gram(jac)
     keep = np.asarray(keep, bool)
     leverage = leverages(jac, np.linalg.pinv(np.where(keep[:, None] & keep[None, :], jtj, 0.0), hermitian=True))
@@ -349,9 +356,10 @@ def _grams(jac, residual, weight, bend, keep):
 def _solution(p, k, residual, weight, jtj, cost, unit, result, steps, d_shading, options: Options, *,
               meat=None, bread=None) -> Solution:
     """A :class:`Solution` of a fit's solver outputs: ``p`` clipped into the box, the cost (in
-    units of the image's mean) in the image's units squared, in float64 and Python numbers."""
+    units of the image's mean) in the image's units squared, the weights ``(3, N)`` as the
+    device holds them transposed to ``(N, 3)``, in float64 and Python numbers."""
     par = options.parametrisation
-    return Solution(np.clip(np.asarray(p, np.float64), par.lo, par.hi), k, residual, np.asarray(weight, np.float64),
+    return Solution(np.clip(np.asarray(p, np.float64), par.lo, par.hi), k, residual, np.asarray(weight, np.float64).T,
                     jtj, float(cost) * float(unit) ** 2, int(result), int(steps), d_shading, meat=meat, bread=bread)
 
 
@@ -361,7 +369,7 @@ def from_solver(at: AtSolution | None, p, cost, result, steps, weight, unit, opt
     products agree with the host's float64 ones to 1e-5 of the diagonal; over 143 noisy 64x64
     fits the standard errors from it differ from the Jacobian's float64 products' by at most
     7e-5 of each under :func:`float32_enough`'s bound, 7e-4 above it) and its residuals divided
-    by their weights (a sample of weight 0 gets 0), so that no program runs after the solver's
+    by their weights ``(3, N)`` (a channel of weight 0 gets 0), so that no program runs after the solver's
     (one 256x256 fit 4-5 ms less). None where they will not do: the box clipped the solution,
     or ``J^T J`` is too ill-conditioned for float32 sums (:func:`float32_enough`)."""
     if at is None:
@@ -379,13 +387,16 @@ def from_solver(at: AtSolution | None, p, cost, result, steps, weight, unit, opt
 
 
 def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float, incidence=None,
-              n_fitted: int | None = None, **extra) -> FitResult:
+              n_seen: int | None = None, **extra) -> FitResult:
     """The :class:`~pbrfit.result.FitResult` of a :class:`Solution`: the material, its standard
     errors, correlations and warnings, the camera scale and how the solver stopped. With the
     samples' ``incidence``, an ``f82`` fit also warns of lights where its curve is unreliable;
-    one that left out many of its pixels as clipped (``n_clipped``, against ``n_fitted``, the
-    pixels its samples stand for: those of weight above 0 unless given) says so
-    (:func:`~pbrfit.fitting.diagnosis.clipped_caveat`)."""
+    one where many of its pixels have a clipped channel (``n_clipped`` of them, against
+    ``n_seen``, the pixels its samples stand for, clipped or not: unless given, ``n_clipped``
+    and those with every channel fitted) says so
+    (:func:`~pbrfit.fitting.diagnosis.clipped_caveat`). ``n_pixels`` counts the pixels with at
+    least one channel fitted; the relative RMS residual and the standard errors count the
+    channels fitted."""
     p = sol.p
     if not np.all(np.isfinite(p)):     # never passed off as an answer
         raise InputError(NON_FINITE)
@@ -393,8 +404,9 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
         p = p.copy()
         for i, v in options.hold:
             p[i] = v
-    used = sol.weight > 0
-    n_res = 3 * int(used.sum())
+    used = sol.weight > 0                               # (M, 3): the channels fitted
+    n_res = int(np.count_nonzero(used))
+    pixels = used.any(-1)
     rms = float(np.sqrt(weighted_squares(sol.residual, used) / max(n_res, 1)))
     par = options.parametrisation
     pinned = options.pinned[0]
@@ -405,7 +417,9 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     exposure, white_balance = options.camera_scale.report(sol.k)
     caveat = f82_caveat(incidence, sol.weight) if options.fresnel == "f82" and incidence is not None else None
     caveat = () if caveat is None else (caveat,)
-    clipped = clipped_caveat(n_clipped, int(used.sum()) if n_fitted is None else n_fitted)
+    if n_seen is None:      # the pixels with every channel fitted, and those with a channel clipped
+        n_seen = int(np.count_nonzero(used.all(-1))) + n_clipped
+    clipped = clipped_caveat(n_clipped, n_seen)
     if clipped is not None:
         caveat += (warning_text(clipped[0], **clipped[1]),)
     if sol.short is not None:
@@ -415,7 +429,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     return FitResult(
         material=options.parametrisation.material(p), geometry=options.geometry, stderr=stderr, rms=rms,
         converged=sol.result == Stop.CONVERGED, message=Stop(sol.result).message,
-        iterations=sol.steps, seconds=seconds, n_pixels=int(used.sum()), n_clipped=n_clipped,
+        iterations=sol.steps, seconds=seconds, n_pixels=int(pixels.sum()), n_clipped=n_clipped,
         loss=options.loss, exposure=exposure, white_balance=white_balance, correlations=correlations,
         warnings=tuple(warning_text(code, **details) for code, details in warnings) + caveat,
         on_bounds=on_bounds or None, held={par.names[i]: v for i, v in options.hold} or None,

@@ -50,27 +50,32 @@ def robust_bend(u, loss):
 
 def irls(solved, target, valid, terms, *, loss, irls_steps, lanes, opts, tol, held=None, pinned=None):
     """Reweight and solve again, at most ``irls_steps`` times, from ``solved`` (the bounded
-    solve's ``(p, cost, result, steps)`` with 0/1 weights ``valid``, ``held`` its parameters on
+    solve's ``(p, cost, result, steps)`` with 0/1 weights per channel ``valid`` ``(B, 3, N)``,
+    laid out as ``target``; each pixel weighted by the RMS of its channels fitted), ``held`` its parameters on
     their bounds), each fit of the batch until it stops moving. Each solve starts from the last
     one's active set: a metal's metallic, clipped onto its bound, took a round of its own to be
     held again in every solve (96 images under Huber weights: four solver calls -> three);
     ``pinned`` the user's holds (:func:`~pbrfit.fitting.schedule.solve_bounded`).
-    Returns ``(p, cost, result, steps, weight, bend)``, ``bend`` the last weights'
-    :func:`robust_bend` (what the standard errors' bread needs)."""
+    Returns ``(p, cost, result, steps, weight, bend)``, ``weight`` as ``valid``, ``bend`` the last
+    weights' :func:`robust_bend` per pixel ``(B, N)`` (what the standard errors' bread needs)."""
     p, cost, result, steps = solved
     dt = target.dtype
     n = len(p)
-    weight, bend = valid, np.zeros(valid.shape, dt)
+    valid = np.asarray(valid)
+    used = valid > 0
+    channels = used.sum(1)                                                      # (B, N)
+    pixel = channels > 0
+    weight, bend = valid, np.zeros(pixel.shape, dt)
     done = np.zeros(n, bool)
     for _ in range(irls_steps):
         _, r = in_lanes(scaled_residuals_batch, n, lanes, p.astype(dt), target, valid, terms, **opts)
-        u = np.sqrt(np.mean(np.square(np.asarray(r)), 1))                      # (B, N)
-        sigma = np.array([1.4826 * np.median(ui[v > 0]) if np.any(v > 0) else 1.0
-                          for ui, v in zip(u, valid)])
+        # each pixel's RMS over its channels fitted (a clipped channel's residual is not the pixel's)
+        u = np.sqrt(np.sum(np.square(np.asarray(r)) * used, 1) / np.maximum(channels, 1))     # (B, N)
+        sigma = np.array([1.4826 * np.median(ui[v]) if np.any(v) else 1.0 for ui, v in zip(u, pixel)])
         sigma = np.where(sigma > 0, sigma, 1.0)
-        w_new = valid * np.sqrt(robust_weights(u / sigma[:, None], loss))
-        weight = np.where(done[:, None], weight, w_new).astype(dt)
-        bend = np.where(done[:, None], bend, (valid > 0) * robust_bend(u / sigma[:, None], loss)).astype(dt)
+        w_new = valid * np.sqrt(robust_weights(u / sigma[:, None], loss))[:, None, :]
+        weight = np.where(done[:, None, None], weight, w_new).astype(dt)
+        bend = np.where(done[:, None], bend, pixel * robust_bend(u / sigma[:, None], loss)).astype(dt)
         p_new, cost_new, result_new, more, _, held_new = solve_bounded(p, target, weight, terms, lanes=lanes,
                                                                        gradients=True, fixed=held, **opts, **tol,
                                                                        pinned=pinned)

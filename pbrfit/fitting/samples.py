@@ -1,7 +1,9 @@
 """Images, scene and mask -> the samples a fit sees, with every input check made once.
 
-A sample is one sphere pixel of one image: its linear target radiance, a 0/1 weight (0 for a
-masked-out or clipped pixel) and the :class:`~pbrfit.geometry.Incidence` of every light there.
+A sample is one sphere pixel of one image: its linear target radiance ``(3,)``, a 0/1 weight
+per channel ``(3,)`` (0 for a masked-out pixel's channels and for a clipped channel: the
+pixel's other channels are fitted) and the :class:`~pbrfit.geometry.Incidence` of every light
+there.
 Single images (:func:`image_samples`) and photograph datasets (:mod:`pbrfit.photos`) both end
 in :func:`check_usable` and :func:`check_lit`, so that the same problem gets the same message.
 """
@@ -54,8 +56,9 @@ class SceneSamples(NamedTuple):
 
 
 class Samples(NamedTuple):
-    """The samples of one fit: ``target`` ``(N, 3)`` linear radiance, ``weight`` ``(N,)`` 0/1,
-    ``incidence`` of ``(N, L)``, and how many clipped pixels were left out."""
+    """The samples of one fit: ``target`` ``(N, 3)`` linear radiance, ``weight`` ``(N, 3)`` 0/1
+    per channel (a clipped channel 0, the pixel's others 1), ``incidence`` of ``(N, L)``, and
+    ``n_clipped``: the pixels (in the mask) with at least one channel clipped."""
 
     target: np.ndarray
     weight: np.ndarray
@@ -160,13 +163,15 @@ def warn_negative(values, keep, name: str) -> None:
 
 
 def check_usable(target, weight, name: str = "the image") -> None:
-    """Refuse samples with fewer than :data:`MIN_PIXELS` usable pixels, or black on all of them."""
-    if weight.sum() < MIN_PIXELS:
-        raise InputError(f"only {int(weight.sum())} sphere pixels are usable (clipped or masked out); "
+    """Refuse samples with fewer than :data:`MIN_PIXELS` usable pixels (a pixel is usable with
+    any channel of ``weight`` ``(N, 3)`` above 0), or black on all of them."""
+    used = weight > 0
+    n_used = int(np.count_nonzero(used[:, 0] | used[:, 1] | used[:, 2]))       # (by column: 2x faster)
+    if n_used < MIN_PIXELS:
+        raise InputError(f"only {n_used} sphere pixels are usable (clipped or masked out); "
                          "use a darker exposure or a larger mask")
-    positive = (target[:, 0] > 0) | (target[:, 1] > 0) | (target[:, 2] > 0)     # (by column: 2x faster)
-    if not np.any(positive & (weight > 0)):
-        if np.min(target[weight > 0]) < 0:         # a black level subtracted twice, an image negated
+    if not np.any((target > 0) & used):
+        if np.min(target[used]) < 0:         # a black level subtracted twice, an image negated
             raise InputError(f"{name} is negative or zero on every usable sphere pixel: linear radiance is never "
                              "negative; check the black level and the image's sign")
         raise InputError(f"{name} is black on every usable sphere pixel: nothing to fit; check the exposure "
@@ -186,11 +191,12 @@ def check_finite(values, keep, name: str = "the image") -> None:
 
 def check_lit(inc: Incidence, weight, power, message: str = NOTHING_LIT) -> None:
     """Refuse a fit where no light of ``power`` ``(L, 3)`` reaches any usable sample (every
-    parameter would be free)."""
+    parameter would be free; ``weight`` ``(N,)`` or per channel ``(N, 3)``)."""
     powered = np.asarray(power).max(-1) > 0
     lit = (np.asarray(inc.n_dot_l)[:, powered] > 0).any(-1)         # (N,), or (N * S,)
     lit = lit.reshape(len(weight), -1).any(1)                        # a pixel is lit by any ray
-    if not np.any(lit & (np.asarray(weight) > 0)):
+    used = np.asarray(weight) > 0
+    if not np.any(lit & (used if used.ndim == 1 else used.any(-1))):
         raise InputError(message)
 
 
@@ -201,13 +207,13 @@ PLATEAU_MIN = 20
 
 
 def clipped_plateau(values, keep) -> np.ndarray:
-    """Where an array of linear radiance ``(N, 3)`` looks clipped: the ``keep`` samples whose
-    value in some channel is exactly that channel's maximum, where at least :data:`PLATEAU_MIN`
+    """Which channels ``(N, 3)`` bool of an array of linear radiance ``(N, 3)`` look clipped: a
+    channel of the ``keep`` samples whose value is exactly that channel's maximum, where at least :data:`PLATEAU_MIN`
     of them share it and more than twice as many as share the next value below (clipping piles
     every brighter value onto one; a render has at most its symmetry's ties there, a noisy
     photograph none, and an image quantised to codes fewer at its top code than at the one
     below)."""
-    out = np.zeros(len(values), bool)
+    out = np.zeros(values.shape, bool)
     every = keep.all()
     for c in range(values.shape[1]):
         # channel by channel (NumPy's reductions over the first axis of (N, 3) took 20x longer):
@@ -220,7 +226,7 @@ def clipped_plateau(values, keep) -> np.ndarray:
         n_next = int(np.count_nonzero(below == below.max())) if below.size else 0
         at = keep & (values[:, c] == top)
         if at.sum() > 2 * n_next:
-            out |= at
+            out[:, c] = at
     return out
 
 
@@ -230,10 +236,12 @@ def coarse(n: int, target: int = 4096) -> np.ndarray:
 
 
 def _pixels_to_fit(image, scene: Scene, mask, geom):
-    """Linear targets and 0/1 weights at the sphere pixels ``geom``, after checking the image."""
+    """Linear targets ``(N, 3)``, 0/1 weights per channel ``(N, 3)`` (a clipped channel left
+    out) and the count of pixels with a clipped channel, at the sphere pixels ``geom``, after
+    checking the image."""
     clipped = None
     if isinstance(image, Image):
-        pixels, clipped, name = image.pixels, image.clipped, image.path
+        pixels, clipped, name = image.pixels, image.clipped_channels, image.path
     else:
         check_pixels(image)
         pixels, name = np.asarray(image, dtype=np.float32), "the image"
@@ -266,15 +274,14 @@ def _pixels_to_fit(image, scene: Scene, mask, geom):
     if clipped is None:         # an array: clipped where a channel piles up at its maximum
         on_sphere = clipped_plateau(values, keep)
         if on_sphere.any():
-            warnings.warn(f"{name} has {int(on_sphere.sum())} sphere pixels at exactly its maximum in a channel, "
-                          "as a clipped image has: left out as clipped (pass read_image's Image, whose clipped "
-                          "pixels are known, to decide yourself)", InputWarning, stacklevel=3)
+            warnings.warn(f"{name} has {int(on_sphere.any(-1).sum())} sphere pixels at exactly its maximum in a "
+                          "channel, as a clipped image has: those channels left out as clipped (pass read_image's "
+                          "Image, whose clipped channels are known, to decide yourself)", InputWarning, stacklevel=3)
     else:
-        on_sphere = clipped.ravel()[idx]
-    n_clipped = int((keep & on_sphere).sum())
-    keep &= ~on_sphere
+        on_sphere = np.take(clipped.reshape(-1, 3), idx, axis=0)
+    n_clipped = int((keep & on_sphere.any(-1)).sum())
     if n_sphere == 0:
         raise InputError("the sphere covers no pixel of the image; check the scene's sphere and camera")
-    weight = keep.astype(np.float32)
+    weight = (keep[:, None] & ~on_sphere).astype(np.float32)
     check_usable(target, weight, name)
     return target, weight, n_clipped

@@ -300,9 +300,9 @@ def chunk_size(n_samples: int, n_params: int, budget_bytes: float) -> int:
 
 
 def pad_samples(items, n_samples: int, lanes: int):
-    """The one padding rule of a batch: each fit's samples ``(target, weight, incidence)`` padded
-    to ``n_samples`` with zeros of weight 0 (they add nothing to any sum of the fit; a
-    supersampled incidence to as many times its rays per pixel), and a
+    """The one padding rule of a batch: each fit's samples ``(target, weight, incidence)``
+    (``weight`` ``(N, 3)`` per channel) padded to ``n_samples`` with zeros of weight 0 (they add
+    nothing to any sum of the fit; a supersampled incidence to as many times its rays per pixel), and a
     batch of fewer fits than ``lanes`` padded with repeats of its last one, so that a short
     last chunk runs the same compiled lanes. Returns stacked ``target``, ``weight``,
     ``incidence`` with the batch axis first (the incidence laid out by :func:`padded_incidence`)."""

@@ -28,7 +28,8 @@ PROFILE_METALLIC = tuple(float(m) for m in np.linspace(0.0, 1.0, 21))
 
 
 def profile_start(target, weight, terms, model, geometry, scale="none"):
-    """A start for the solver from the roughness profile, in closed form.
+    """A start for the solver from the roughness profile, in closed form (``target`` and
+    ``weight`` ``(3, N)``: a weight per channel, each channel's sums over its own samples).
 
     At a fixed roughness the render is ``u A + F0 B + C`` per channel
     (:class:`~pbrfit.shading.ShadingTerms`), linear in ``u = diffuse (1 - F0) / pi`` and

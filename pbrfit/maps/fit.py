@@ -132,7 +132,9 @@ class MapSamples(NamedTuple):
     index: np.ndarray
     #: ``(B, 3, V)`` their values in each of the ``V`` images
     target: np.ndarray
-    #: ``(B, V)`` 0 where clipped
+    #: ``(B, V)`` 0 where clipped: one weight per pixel, a pixel with any channel clipped left out
+    #: of its image whole (unlike the uniform fit, which keeps its other channels: simpler here,
+    #: and a pixel's images are many)
     weight: np.ndarray
     #: the :class:`~pbrfit.geometry.Incidence` of ``(B, V, L)``
     incidence: Incidence

@@ -1,7 +1,8 @@
 """One material fitted to all images of a photograph dataset jointly, and its held-out error.
 
-Every usable pixel is fitted: the sphere's pixels in the mask, unclipped, within ``edge``
-(default 0.95) of the radius from the centre (farther out the normals, more than 72 degrees
+Every usable pixel is fitted: the sphere's pixels in the mask within ``edge``
+(default 0.95) of the radius from the centre, each channel that is not clipped (a pixel's
+clipped channel is left out, its others fitted) (farther out the normals, more than 72 degrees
 from the view, are the least certain). ``max_samples`` subsamples on request, keeping every
 pixel near a specular peak (:func:`_subsample`). Held-out images are predicted on every such
 pixel by the renderer (:func:`pbrfit.shading.radiance_at`), beside two references fitted on
@@ -51,10 +52,11 @@ START_SAMPLES = 4096
 
 
 class DatasetSamples(NamedTuple):
-    """Flat samples over (view, pixel): ``target`` ``(N, 3)``, ``weight`` ``(N,)`` (0 for a
-    clipped pixel; a subsample's weight counts the pixels it stands for), ``incidence`` of
+    """Flat samples over (view, pixel): ``target`` ``(N, 3)``, ``weight`` ``(N, 3)`` per channel
+    (0 for a clipped channel; a subsample's weight counts the pixels it stands for), ``incidence`` of
     ``(N, L)``, the surface's ``normal`` and world ``position`` ``(N, 3)`` there, and per view
-    its name, its slice of the samples and its clipped pixels; ``view`` ``(N, 3)`` the
+    its name, its slice of the samples and its clipped pixels (those with a clipped channel, of
+    all its pixels, not only the subsample's); ``view`` ``(N, 3)`` the
     directions towards a pinhole camera (None: orthographic, ``(0, 0, 1)``)."""
 
     target: np.ndarray
@@ -143,7 +145,7 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
     chosen, why = _choose(candidates, held is not None, model)
     result = candidates[chosen]
     extra = {"images": tuple(_image_rows(train, result.extra["train_sums"], "fit")), "holdout": None,
-             "samples": int(np.count_nonzero(train.weight))}
+             "samples": _pixels(train.weight)}
     if held is not None:
         refs = {key: _image_sums(held, pred - held.target) for key, pred in result.extra["references"].items()}
         extra["images"] += tuple(_image_rows(held, _image_sums(held, result.extra["held_residual"]), "held out",
@@ -203,9 +205,12 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
     sol = solve(target, train.weight, train.incidence, start, options)
     if fixed_k is not None:         # the residuals of the images, not of the images divided by the scale taken
         sol = sol._replace(residual=sol.residual * fixed_k)
-    # (a subsample's weight is the square root of the pixels it stands for)
-    fit = to_result(sol, options, n_clipped=int(sum(train.clipped)), seconds=0.0, incidence=train.incidence,
-                    n_fitted=int(round(float(np.square(train.weight, dtype=np.float64).sum()))))
+    # the pixels looked at: the clipped ones and those every channel of which is fitted, each standing for
+    # the square of its weight (a subsample's weight is the square root of the pixels it stands for)
+    whole = (train.weight > 0).all(-1)
+    n_clipped = int(sum(train.clipped))
+    fit = to_result(sol, options, n_clipped=n_clipped, seconds=0.0, incidence=train.incidence,
+                    n_seen=n_clipped + int(round(float(np.square(train.weight[whole, 0], dtype=np.float64).sum()))))
     k = sol.k if fixed_k is None else fixed_k
     if fixed_k is not None:
         exposure, wb = Options(model, **base).camera_scale.report(fixed_k)
@@ -213,7 +218,7 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
                                   stderr={**fit.stderr, "exposure": None},
                                   warnings=fit.warnings + _inherited(metallic.fit))
     sums = _image_sums(train, sol.residual)
-    n_res = 3 * int(sums.count.sum())
+    n_res = int(sums.channels.sum())
     rss = float(sums.weighted.sum())
     n_par = options.parametrisation.size + Options(model, **base).camera_scale.size
     score = {"bic": n_res * math.log(max(rss, 1e-300) / max(n_res, 1)) + n_par * math.log(max(n_res, 1))}
@@ -260,7 +265,7 @@ def _holdout_report(held, result, fraction, seed) -> dict:
     refs = result.extra["references"]
     pred = result.extra["held_residual"] + held.target
     return {"fraction": fraction, "seed": seed, "test_images": list(held.views),
-            "pixels": int(np.count_nonzero(held.weight)),
+            "pixels": _pixels(held.weight),
             "relative_rms": relative_rms(pred, held.target, held.weight),
             "lambertian_relative_rms": relative_rms(refs["lambertian"], held.target, held.weight),
             "limit_relative_rms": relative_rms(refs["limit"], held.target, held.weight)}
@@ -308,7 +313,7 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
     per_view = None if max_samples is None else max(1, max_samples // len(view_ids))
     picks, clipped = [], []         # each view's rows of idx (None: all) and their weights
     for view in views:
-        c = view.image.clipped.ravel()[idx]
+        c = np.take(view.image.clipped_channels.reshape(-1, 3), idx, axis=0)
         w = (~c).astype(np.float32)
         rows = None
         if per_view is not None and per_view < len(idx):
@@ -316,7 +321,7 @@ def dataset_samples(dataset: Dataset, view_ids, edge: float = 0.95, max_samples:
             check_finite(t, np.ones(len(idx), bool), f"image {view.name}")
             rows, w = _subsample(t, w, per_view)
         picks.append((rows, w))
-        clipped.append(int(c.sum()))
+        clipped.append(int(c.any(-1).sum()))
     counts = [len(idx) if rows is None else len(rows) for rows, _ in picks]
     ends = np.cumsum(counts)
     slices = tuple(slice(int(e - n), int(e)) for e, n in zip(ends, counts))
@@ -355,7 +360,7 @@ def _subsample(target, weight, count):
     ``count``), and a regular subset of the rest whose weights stand for the pixels between
     them (a weight multiplies a residual, so ``sqrt`` of the pixels each stands for)."""
     brightness = _brightness(target, weight)
-    n_peak = min(count // 2, int(np.ceil((1 - PEAK_QUANTILE) * np.count_nonzero(weight > 0))))
+    n_peak = min(count // 2, int(np.ceil((1 - PEAK_QUANTILE) * _pixels(weight))))
     ranked = np.argsort(brightness)
     peak = np.zeros(len(target), bool)
     peak[ranked[len(ranked) - n_peak:]] = True
@@ -369,10 +374,16 @@ def _subsample(target, weight, count):
 
 
 def _brightness(target, weight):
-    """Each sample's mean over the colour channels, -inf where its weight is 0, in the target's
-    dtype (NumPy's mean over a last axis of 3 took 46 ms of 1.57 M samples; a matrix-vector
-    product takes 4)."""
-    return np.where(weight > 0, target @ np.full(3, 1 / 3, target.dtype), target.dtype.type(-np.inf))
+    """Each sample's mean over the colour channels, -inf where no channel's weight ``(N, 3)`` is
+    above 0, in the target's dtype (NumPy's mean over a last axis of 3 took 46 ms of 1.57 M samples;
+    a matrix-vector product takes 4)."""
+    return np.where(weight @ np.ones(3, weight.dtype) > 0, target @ np.full(3, 1 / 3, target.dtype),
+                    target.dtype.type(-np.inf))
+
+
+def _pixels(weight) -> int:
+    """The pixels with at least one channel of ``weight`` ``(N, 3)`` fitted."""
+    return int(np.count_nonzero(weight @ np.ones(3, weight.dtype)))
 
 
 def _start_samples(train: DatasetSamples) -> np.ndarray:
@@ -388,23 +399,25 @@ def _start_samples(train: DatasetSamples) -> np.ndarray:
 
 def lambertian(target, valid, inc):
     """The baseline: Lambertian shading with a free RGB scale (albedo x exposure), in closed
-    form. Returns the scale ``(3,)`` and the basis ``(N, 3)`` it multiplies."""
+    form, weighted by ``valid`` ``(N, 3)`` per channel. Returns the scale ``(3,)`` and the basis
+    ``(N, 3)`` it multiplies."""
     basis = np.sum(np.asarray(inc.radiance) * np.asarray(inc.n_dot_l)[..., None], axis=-2) / np.pi
-    w = np.square(np.asarray(valid, np.float64))[:, None]
+    w = np.square(np.asarray(valid, np.float64))
     return np.sum(w * basis * target, 0) / np.maximum(np.sum(w * basis * basis, 0), 1e-30), basis
 
 
 def relative_rms(pred, target, valid) -> float:
-    """``sqrt(sum (pred - target)^2 / sum target^2)`` over the samples of nonzero ``valid``
-    (weighted by ``valid^2``)."""
-    w = np.square(np.asarray(valid, np.float64))[:, None]
+    """``sqrt(sum (pred - target)^2 / sum target^2)`` over the channels of nonzero ``valid``
+    ``(N, 3)`` (weighted by ``valid^2``)."""
+    w = np.square(np.asarray(valid, np.float64))
     den = float(np.sum(np.square(target) * w))
     return float(np.sqrt(np.sum(np.square(pred - target) * w) / den)) if den > 0 else float("nan")
 
 
 class _Sums(NamedTuple):
     """Sums over each image's samples (float64, one entry per image), for its report row."""
-    count: np.ndarray       # used samples (weight > 0)
+    count: np.ndarray       # used samples (a channel's weight > 0)
+    channels: np.ndarray    # used channels (weight > 0)
     used: np.ndarray        # residual^2 over them
     weighted: np.ndarray    # weight^2 residual^2
     target: np.ndarray      # weight^2 target^2
@@ -418,16 +431,19 @@ def _image_sums(samples: DatasetSamples, residual) -> _Sums:
     w2 = np.square(samples.weight, dtype=np.float64)
     weighted = weighted_squares(residual, w2, samples.slices)
     same = np.array_equal(used, w2)     # weights of 0 and 1: one sum serves both
-    count = np.array([np.count_nonzero(used[sl]) for sl in samples.slices], np.float64)
-    return _Sums(count, weighted if same else weighted_squares(residual, used, samples.slices), weighted,
+    per_pixel = used @ np.ones(3)
+    count = np.array([np.count_nonzero(per_pixel[sl]) for sl in samples.slices], np.float64)
+    channels = np.array([per_pixel[sl].sum() for sl in samples.slices], np.float64)
+    return _Sums(count, channels, weighted if same else weighted_squares(residual, used, samples.slices), weighted,
                  weighted_squares(samples.target, w2, samples.slices))
 
 
 def _image_rows(samples: DatasetSamples, sums: _Sums, role, references=None) -> list[dict[str, Any]]:
-    """One row per image: its pixels, clipped pixels, RMS residual and relative RMS residual
-    (as :func:`relative_rms`), from its :class:`_Sums` (and each reference's relative RMS)."""
+    """One row per image: its pixels (with a channel fitted), clipped pixels (with a channel
+    clipped), RMS residual (over the channels fitted) and relative RMS residual (as
+    :func:`relative_rms`), from its :class:`_Sums` (and each reference's relative RMS)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        rms = np.sqrt(sums.used / (3 * sums.count))
+        rms = np.sqrt(sums.used / sums.channels)
         columns = {"relative_rms": np.where(sums.target > 0, np.sqrt(sums.weighted / sums.target), np.nan)}
         for key, ref in (references or {}).items():
             columns[f"{key}_relative_rms"] = np.where(ref.target > 0, np.sqrt(ref.weighted / ref.target), np.nan)

@@ -27,7 +27,8 @@ material, from the directions (or positions) and powers the dataset gives:
   linearised pass each, then gathered), 3.7x cheaper at 16 images (0.20 s against 0.76 s).
 * **The solve.** pbrfit's Levenberg-Marquardt (optimistix's, :mod:`pbrfit.fitting.solver`)
   over at most :data:`MAX_SAMPLES` samples (every image's brightest pixels and a regular
-  subset, as the dataset fit's start takes them), least squares on the unclipped pixels;
+  subset, as the dataset fit's start takes them), least squares on the pixels with no channel clipped (one
+  weight per pixel: a pixel with a clipped channel is left out whole);
   standard errors from the Jacobian at the solution, scaled by the residual variance.
   Held-out images are refined one by one with the material held (three numbers from each
   image's own pixels), so that they can be predicted.
@@ -144,7 +145,7 @@ def refine_lights(dataset: Dataset, samples, view_ids, material: Material, camer
     e1, e2 = _frame(d0)
     n_views = len(view_ids)
     view_of = np.concatenate([np.full(sl.stop - sl.start, i) for i, sl in enumerate(samples.slices)])
-    keep = np.flatnonzero(samples.weight > 0)
+    keep = np.flatnonzero((samples.weight > 0).all(-1))     # (a pixel with a clipped channel left out whole)
     if len(keep) > MAX_SAMPLES:
         keep = keep[np.linspace(0, len(keep) - 1, MAX_SAMPLES).astype(int)]
     f32 = lambda x: jnp.asarray(x, jnp.float32)     # noqa: E731

@@ -48,7 +48,8 @@ class BinnedBRDF:
 
 def fit_binned(target, weight, inc) -> BinnedBRDF:
     """The least-squares table of the training samples ``target`` ``(N, 3)`` with weights
-    ``weight`` ``(N,)`` (0 = left out) and incidence ``(N, L)``."""
+    per channel ``weight`` ``(N, 3)`` (0 = left out: a clipped channel) and incidence ``(N, L)``;
+    each channel's bins that no sample of it reaches take its nearest reached bin's value."""
     from scipy import ndimage, sparse
     from scipy.sparse.linalg import lsqr
 
@@ -59,22 +60,20 @@ def fit_binned(target, weight, inc) -> BinnedBRDF:
     rows = np.repeat(np.arange(n), n_lights)
     size = H_BINS * D_BINS
     rho = np.zeros((size, 3))
-    seen = np.zeros(size, bool)
     for c in range(3):
-        values = (w[:, None] * basis[..., c]).ravel()
+        wc = w[:, c]
+        values = (wc[:, None] * basis[..., c]).ravel()
         keep = values != 0
         a = sparse.csr_matrix((values[keep], (rows[keep], bins.ravel()[keep])), shape=(n, size))
-        if c == 0:
-            seen = np.asarray(abs(a).sum(0)).ravel() > 0
+        seen = np.asarray(abs(a).sum(0)).ravel() > 0
         if n_lights == 1:         # one bin per row: the normal equations are diagonal
-            num = np.asarray(a.T @ (w * np.asarray(target[:, c], np.float64))).ravel()
+            num = np.asarray(a.T @ (wc * np.asarray(target[:, c], np.float64))).ravel()
             den = np.asarray(a.multiply(a).sum(0)).ravel()
             rho[:, c] = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
         else:
-            rho[:, c] = lsqr(a, w * np.asarray(target[:, c], np.float64), atol=1e-10, btol=1e-10)[0]
-    if seen.any() and not seen.all():       # empty bins: the nearest bin with data
-        grid = ~seen.reshape(H_BINS, D_BINS)
-        idx = ndimage.distance_transform_edt(grid, return_distances=False, return_indices=True)
-        flat = (idx[0] * D_BINS + idx[1]).ravel()
-        rho = rho[flat]
+            rho[:, c] = lsqr(a, wc * np.asarray(target[:, c], np.float64), atol=1e-10, btol=1e-10)[0]
+        if seen.any() and not seen.all():       # empty bins: the nearest bin with data
+            grid = ~seen.reshape(H_BINS, D_BINS)
+            idx = ndimage.distance_transform_edt(grid, return_distances=False, return_indices=True)
+            rho[:, c] = rho[(idx[0] * D_BINS + idx[1]).ravel(), c]
     return BinnedBRDF(rho)

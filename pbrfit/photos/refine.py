@@ -50,7 +50,8 @@ def _sphere_sums(c, scene, idx, lights, target, valid, scale, f0, diffuse, rough
     ``(V,)`` and ``J^T J``, ``J^T r`` ``(3, 3)``, ``(3,)`` of the residuals in ``c`` (by central
     differences of :data:`DELTA`), the residuals being ``(render * scale - target) * valid`` at
     the pixels ``idx`` of every view (``target`` ``(V, N, 3)`` already times ``valid`` ``(V, N,
-    1)``), each view's render the lecture's light loop under its ``lights``
+    3)``, 0 at a clipped channel: the pixel's others count), each view's render the lecture's
+    light loop under its ``lights``
     (:func:`~pbrfit.geometry.views_lights`). ``scene`` is :func:`sphere_scene`'s at any sphere:
     its camera and sphere follow ``c`` here. The seven evaluations are one loop's body (unrolled,
     they compiled 0.3 s slower and ran as fast; forward differentiation of the loop ran 0.47 s
@@ -97,10 +98,10 @@ def refine_sphere(dataset, view_ids, material, camera_scale, geometry: str) -> S
     # residuals of each sphere, 3.8 M numbers for 96 images of 16 k pixels, and their differences
     # came to the host: 4.4 s of a dense set's fit
     size, count = padded_size(len(idx)), padded_size(len(views), least=1)
-    valid = np.zeros((count, size, 1), np.float32)
+    valid = np.zeros((count, size, 3), np.float32)
     target = np.zeros((count, size, 3), np.float32)
     for v, view in enumerate(views):
-        valid[v, :len(idx), 0] = ~view.image.clipped.ravel()[idx]
+        valid[v, :len(idx)] = ~view.image.clipped_channels.reshape(-1, 3)[idx]
         target[v, :len(idx)] = view.image.pixels.reshape(-1, 3)[idx] * valid[v, :len(idx)]
     scene = sphere_scene(cam.width, cam.height, tuple(start[:2]), start[2])
     lights = jax.tree_util.tree_map(lambda x: padded_rows(x, count), views_lights(scene, [v.lights for v in views]))
