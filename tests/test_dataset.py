@@ -300,24 +300,35 @@ def test_a_poor_dataset_fit_says_why_in_its_message(tmp_path):
 
 
 def test_a_set_shot_too_bright_says_how_much_of_the_sphere_it_clipped(tmp_path):
-    """Eight 8-bit photographs of the simulator's plastic exposed 20 times too brightly: 70 %
-    of the sphere's pixels clip and are left out, and the dim rest is explained by a far rougher
-    material (0.9 for 0.3, the exposure fitted) as well as by the true one. The fit said nothing
-    of the clipping ("converged", identifiable); it now warns with the share and the fix, so it
-    is not identifiable. The same set at its right exposure clips its highlights' few pixels
-    and says nothing."""
+    """Eight 8-bit photographs of the simulator's plastic (albedo (0.62, 0.21, 0.09), roughness
+    0.3) exposed 20 times too brightly: 74 % of the sphere's pixels (9502 of 12832) have a
+    clipped channel, mostly the red alone. Left out whole, the dim rest was explained by a far
+    rougher material (0.91 for 0.3, metallic 0.17 for 0, the exposure fitted) and the fit said
+    nothing of the clipping. With each clipped channel left out and the pixel's others fitted,
+    12504 pixels are fitted and roughness is 0.299 ± 0.001 (metallic 0); the fit still warns
+    with the share of pixels with a clipped channel and the fix (so it is not identifiable),
+    and says that their unclipped channels are fitted. The same set at its right exposure clips
+    its highlights' few pixels and says nothing."""
+    from pbrfit.photos.joint import fitted_pixels
     from pbrfit.synthetic import simulate_photos
 
     for exposure, warned in ((20.0, True), (1.0, False)):
         folder = tmp_path / f"x{exposure:g}"
         simulate_photos(folder, n_lights=8, size=64, radius_px=24.0, bits=8, exposure=exposure)
-        r = fit_dataset(load_dataset(str(folder)), model="metallic")
-        said = [w for w in r.warnings if "clipped and left out" in w]
+        dataset = load_dataset(str(folder))
+        r = fit_dataset(dataset, model="metallic")
+        said = [w for w in r.warnings if "have a clipped channel" in w]
         if warned:
-            assert len(said) == 1 and r.n_clipped > 2 * r.n_pixels, (r.n_clipped, r.n_pixels, r.warnings)
+            seen = len(dataset.views) * len(fitted_pixels(dataset)[1])
+            assert len(said) == 1 and r.n_clipped > 0.6 * seen, (r.n_clipped, seen, r.warnings)
+            assert r.n_pixels > 0.9 * seen          # their unclipped channels are fitted
+            assert "only their unclipped channels are fitted" in said[0]
             assert "take the images with less exposure" in said[0] and not r.identifiable
             share = int(said[0].split(" %")[0])
-            assert share == round(100 * r.n_clipped / (r.n_clipped + r.n_pixels)), said
+            assert share == round(100 * r.n_clipped / seen), said
+            se = r.stderr["roughness"]
+            assert abs(r.material.roughness - 0.3) < max(3 * se, 0.01), (r.material.roughness, se)
+            assert r.material.metallic < 0.02
         else:
             assert not said and r.n_clipped < 0.05 * r.n_pixels, (r.n_clipped, r.warnings)
 

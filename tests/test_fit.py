@@ -301,6 +301,78 @@ def test_clipped_pixels_are_left_out_and_counted(tmp_path, small_scene):
     assert np.allclose(result.f0, truth.f0, atol=0.02)
 
 
+def test_an_overexposed_red_plastic_is_fitted_from_its_unclipped_channels(tmp_path, small_scene):
+    """A red plastic (albedo (0.8, 0.2, 0.1), roughness 0.3) rendered 5 times brighter than its
+    brightest pixel's white and written as an 8-bit PNG clips its red over most of the sphere:
+    2615 of the 3228 sphere pixels (64x64) have a clipped channel, 40 all three. Left out whole
+    (the pixel-dropping fit, as pbrfit fitted it before), the 613 dim pixels gave roughness
+    0.247 ± 0.075 and the albedo's standard errors 3e-4; with each clipped channel left out and
+    the pixel's others fitted, 3188 pixels are fitted and roughness is 0.3001 ± 1e-4, the albedo
+    (0.8001, 0.2000, 0.1000) ± (1e-4, 2e-5, 1e-5) (the exposure known; 8-bit quantisation the
+    only error)."""
+    import dataclasses
+    import math
+
+    from pbrfit import write_image
+    truth = Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.3)
+    clean = render(truth, small_scene)
+    factor = 5.0 / float(clean.max())
+    write_image(tmp_path / "red.png", clean * factor, bits=8)
+    image = read_image(tmp_path / "red.png")
+    d = small_scene.to_dict()
+    bright = Scene.from_dict({**d, "camera": {**d["camera"], "exposure": d["camera"].get("exposure", 0.0)
+                                             + math.log2(factor)}})
+    sphere = _sphere(small_scene)
+    some, every = (image.clipped_channels.any(-1) & sphere).sum(), (image.clipped_channels.all(-1) & sphere).sum()
+    assert some > 0.7 * sphere.sum() and every < 0.05 * sphere.sum()      # red clips, green and blue mostly not
+    result = fit(image, bright)
+    assert result.n_clipped == some and result.n_pixels == sphere.sum() - every
+    assert result.converged and abs(result.material.roughness - 0.3) < 0.005
+    assert np.abs(np.subtract(result.material.albedo, truth.albedo)).max() < 0.005
+    # the pixel-dropping fit: every channel of a pixel with one clipped left out
+    dropped = fit(dataclasses.replace(image, clipped_channels=np.broadcast_to(image.clipped[..., None],
+                                                                              image.pixels.shape)), bright)
+    assert dropped.n_pixels == sphere.sum() - some and dropped.n_clipped == some
+    assert result.stderr["roughness"] < 0.1 * dropped.stderr["roughness"]
+    assert np.all(np.less(result.stderr["albedo"], dropped.stderr["albedo"]))
+
+
+def test_a_pixel_with_one_clipped_channel_gives_its_other_two_to_the_fit(small_scene):
+    """The samples of a pixel whose red channel is clipped weigh its green and blue (weights
+    (0, 1, 1)); the solver fits them: its channels of nonzero weight are three per pixel less
+    one per clipped channel, the result counts the pixel as fitted and clipped, the red held in
+    the file (here nonsense) does not move the fit, and the standard errors of green and blue are
+    those of more pixels than when the pixel is left out whole."""
+    import dataclasses
+
+    from pbrfit.fitting import Options, coarse, image_samples, scene_samples, solve
+    from pbrfit.imageio import Image
+    truth = Material.metallic_workflow((0.5, 0.4, 0.3), 0.0, 0.35)
+    clean = render(truth, small_scene)
+    noisy = clean * (1 + 0.01 * np.random.default_rng(0).standard_normal(clean.shape)).astype(np.float32)
+    sphere = _sphere(small_scene)
+    channels = np.zeros(clean.shape, bool)
+    channels[:, :32, 0] = True                       # the red of the left half "clipped"
+    channels &= sphere[..., None]
+    pixels = np.where(channels, 7.0, noisy).astype(np.float32)     # and holding nonsense
+    image = Image(pixels, channels.any(-1), 16, "linear", "red-clipped", channels)
+    n, k = int(sphere.sum()), int(channels.sum())
+    samples = image_samples(image, small_scene, seen=scene_samples(small_scene))
+    assert samples.n_clipped == k and np.count_nonzero(samples.weight) == 3 * n - k
+    assert np.array_equal(samples.weight[samples.weight[:, 0] == 0], np.tile([0.0, 1.0, 1.0], (k, 1)))
+    sol = solve(samples.target, samples.weight, samples.incidence, coarse(n), Options())
+    assert np.count_nonzero(sol.weight) == 3 * n - k
+    result = fit(image, small_scene)
+    assert result.n_pixels == n and result.n_clipped == k
+    assert abs(result.material.roughness - 0.35) < 0.01
+    assert np.abs(np.subtract(result.material.albedo, truth.albedo)).max() < 0.01
+    whole = fit(dataclasses.replace(image, clipped_channels=np.broadcast_to(channels.any(-1)[..., None],
+                                                                            clean.shape)), small_scene)
+    assert whole.n_pixels == n - k
+    assert result.stderr["albedo"][1] < 0.9 * whole.stderr["albedo"][1]
+    assert result.stderr["albedo"][2] < 0.9 * whole.stderr["albedo"][2]
+
+
 def test_an_array_clipped_at_its_maximum_has_its_plateau_left_out(small_scene):
     """An array (not a file read by read_image, whose clipped codes are known) clipped at 1.0:
     its pixels piled up at exactly the maximum are taken as clipped, left out and counted, with a
