@@ -408,8 +408,9 @@ def lambertian(target, valid, inc):
 
 def relative_rms(pred, target, valid) -> float:
     """``sqrt(sum (pred - target)^2 / sum target^2)`` over the channels of nonzero ``valid``
-    ``(N, 3)`` (weighted by ``valid^2``)."""
+    ``(N, 3)``, or the pixels of nonzero ``valid`` ``(N,)`` (the maps'), weighted by ``valid^2``."""
     w = np.square(np.asarray(valid, np.float64))
+    w = w[:, None] if w.ndim == 1 else w
     den = float(np.sum(np.square(target) * w))
     return float(np.sqrt(np.sum(np.square(pred - target) * w) / den)) if den > 0 else float("nan")
 
