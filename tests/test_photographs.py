@@ -69,7 +69,8 @@ def test_every_usable_pixel_is_fitted_and_predicted(photo_set):
     dataset = _fitted(target, r)
     geom = pixel_geometry(dataset.scene)
     usable = geom.mask & dataset.mask & (np.hypot(geom.normal[..., 0], geom.normal[..., 1]) <= 0.95)
-    counts = {v.name: int((usable & ~v.image.clipped).sum()) for v in dataset.views}
+    # a pixel is fitted where a channel of it is not clipped
+    counts = {v.name: int((usable & ~v.image.clipped_channels.all(-1)).sum()) for v in dataset.views}
     rows = {im["file"]: im for im in r["images"]}
     assert all(rows[name]["pixels"] == n for name, n in counts.items())
     train = [name for name in counts if rows[name]["role"] == "fit"]
@@ -91,8 +92,8 @@ def test_held_out_figures_match_an_independent_render_of_the_json(photo_set):
         if view.name not in r["holdout"]["test_images"]:
             continue
         scene = Scene(dataset.scene.camera, dataset.scene.sphere, view.lights)
-        on = usable & ~view.image.clipped
-        pred = render(material, scene, geometry=r["geometry"])[on] * scale
+        on = usable[..., None] & ~view.image.clipped_channels       # every channel not clipped
+        pred = (render(material, scene, geometry=r["geometry"]) * scale)[on]
         num += float(np.sum(np.square(pred - view.image.pixels[on])))
         den += float(np.sum(np.square(view.image.pixels[on])))
     assert abs(np.sqrt(num / den) - r["holdout"]["relative_rms"]) < 1e-3
@@ -117,10 +118,10 @@ def test_the_specular_workflow_under_an_unknown_exposure_is_no_mirror(photo_set)
         usable &= dataset.mask
     squares = count = 0.0
     for view in dataset.views:
-        on = usable & ~view.image.clipped
-        pred = render(r.material, Scene(dataset.scene.camera, dataset.scene.sphere, view.lights))[on] * r.exposure
+        on = usable[..., None] & ~view.image.clipped_channels       # the channels fitted
+        pred = (render(r.material, Scene(dataset.scene.camera, dataset.scene.sphere, view.lights)) * r.exposure)[on]
         squares += float(np.sum(np.square(pred - view.image.pixels[on])))
-        count += 3 * int(on.sum())
+        count += int(on.sum())
     assert r.exposure > 1.5 or r.exposure < 0.67
     assert abs(r.rms / np.sqrt(squares / count) - 1) < 0.01, (r.rms, np.sqrt(squares / count))
 
