@@ -432,10 +432,10 @@ def test_a_black_level_is_named_as_one_not_as_the_encoding(tmp_path):
 def test_a_set_with_a_black_level_says_its_residual_is_beyond_its_noise(tmp_path):
     """The simulator's plastic (16 lights, 16-bit) as shot, and with a black level of 2 % of
     white added to every pixel (a camera's offset, or ambient light): the second fits albedo
-    (0.705, 0.268, 0.140) for (0.62, 0.21, 0.09), 40-110 of its standard errors off, and was
+    (0.705, 0.268, 0.140) for (0.62, 0.21, 0.09), 40-120 of its standard errors off, and was
     "converged" with nothing said, as its relative RMS (0.064) is under the poor-fit floor. Its
-    residual is 5.3 times the images' own noise (4.6 held out), and the result says the model
-    misses something; the set as shot is at 0.92 (0.96), where 0.8-1.25 allows for the
+    residual is 5.3 times the images' own noise (4.7 held out), and the result says the model
+    misses something; the set as shot is at 0.93 (0.96), where 0.8-1.25 allows for the
     estimate's scatter."""
     from pbrfit.synthetic import simulate_photos
 

@@ -802,7 +802,7 @@ def test_a_robust_fit_that_sets_its_outliers_aside_is_no_poor_fit(small_scene, l
 
 def test_a_fit_says_how_its_residual_compares_with_the_images_noise():
     """The residual of a fit of a render with noise (1 % and 3 % of each pixel, 256x256) is the
-    noise: its ratio to the noise measured from the image alone is 0.99-1.02 here; 0.8-1.25
+    noise: its ratio to the noise measured from the image alone is 0.98-0.99 here; 0.8-1.25
     allows for the estimate's scatter and the shading's curvature in the second differences (a
     64x64 gold measures 0.2-0.5: its lobe bends more per pixel than its noise). A noise-free
     render's residual is float32 rounding: no ratio. A model that misses part of the image (a
