@@ -407,7 +407,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
             p[i] = v
     used = sol.weight > 0                               # (M, 3): the channels fitted
     n_res = int(np.count_nonzero(used))
-    pixels = used.any(-1)
+    pixels = used[:, 0] | used[:, 1] | used[:, 2]     # (by column: any(-1) over 3 is slow)
     rms = float(np.sqrt(weighted_squares(sol.residual, used) / max(n_res, 1)))
     par = options.parametrisation
     pinned = options.pinned[0]
@@ -419,7 +419,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     caveat = f82_caveat(incidence, sol.weight) if options.fresnel == "f82" and incidence is not None else None
     caveat = () if caveat is None else (caveat,)
     if n_seen is None:      # the pixels with every channel fitted, and those with a channel clipped
-        n_seen = int(np.count_nonzero(used.all(-1))) + n_clipped
+        n_seen = int(np.count_nonzero(used[:, 0] & used[:, 1] & used[:, 2])) + n_clipped
     clipped = clipped_caveat(n_clipped, n_seen)
     tint = tint_caveat(par.material(p).f0, stderr["f0"]) if options.model == "specular" else None
     for found in (clipped, tint):
