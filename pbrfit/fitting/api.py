@@ -15,16 +15,7 @@ from ..errors import InputError
 from ..imageio import Image
 from ..result import FitFailure, FitResult
 from ..scene import Scene
-from .diagnosis import (
-    MODEL_ERROR_FLOOR,
-    POOR_FIT,
-    image_noise,
-    likely_cause,
-    noise_ratio,
-    poor_fit,
-    relative,
-    workflow_hint,
-)
+from .diagnosis import judge_fit, workflow_hint
 from .options import Options
 from .pipeline import NON_FINITE, first_samples, solve, solve_batch, to_result
 from .samples import coarse, image_samples, scene_samples
@@ -116,10 +107,7 @@ def diagnosed(result: FitResult, residual, samples, seen, image, mask, weight=No
     m = len(samples.target)
     residual = residual[:m]
     weight = samples.weight if weight is None else np.asarray(weight)[:m]
-    rel = relative(residual, samples.target, weight)
-    if rel <= MODEL_ERROR_FLOOR:    # below the floor no image's noise is measured against
-        return result
-    pixels = image.pixels if isinstance(image, Image) else np.asarray(image, np.float64)
+    pixels = image.pixels if isinstance(image, Image) else np.asarray(image)
     if pixels.ndim == 2:
         pixels = np.repeat(pixels[..., None], 3, axis=-1)
     usable = seen.geometry.mask.copy()
@@ -127,15 +115,14 @@ def diagnosed(result: FitResult, residual, samples, seen, image, mask, weight=No
         usable &= np.asarray(mask, bool)
     if isinstance(image, Image):
         usable &= ~image.clipped
-    result = dataclasses.replace(result, noise_ratio=noise_ratio(residual, weight, [pixels], [usable],
-                                                                 samples.target))
-    if rel <= POOR_FIT or not poor_fit(rel, image_noise(pixels.mean(-1)[..., None], usable), samples.target, weight):
-        return result
-    idx = np.flatnonzero(seen.geometry.mask)
-    normal = np.asarray(seen.geometry.normal).reshape(-1, 3)[idx]
-    cause = likely_cause(samples.target, residual, weight, normal, samples.n_clipped,
-                         getattr(image, "encoding", None)) + workflow_hint(result.material)
-    return result.diagnosed(f"relative RMS residual {rel:.3f}: {cause}")
+
+    def normal():
+        return np.asarray(seen.geometry.normal).reshape(-1, 3)[np.flatnonzero(seen.geometry.mask)]
+
+    cause, ratio = judge_fit(residual, samples.target, weight, [pixels], [usable], normal,
+                             n_clipped=samples.n_clipped, encoding=getattr(image, "encoding", None))
+    result = dataclasses.replace(result, noise_ratio=ratio)
+    return result if cause is None else result.diagnosed(cause + workflow_hint(result.material))
 
 
 @serial_blas

@@ -21,7 +21,7 @@ import numpy as np
 __all__ = ["CLIPPED_SHARE", "DIELECTRIC_F0", "DIELECTRIC_METALLIC", "F82_DEPARTS", "F82_SHARE", "MODEL_ERROR_FACTOR",
            "MODEL_ERROR_FLOOR", "NOISE_BINS", "NOISE_FACTOR", "NOISE_IMAGES", "NOISE_TRIPLES", "OFFSET_CLOSER",
            "OUTLIER_FACTOR", "POOR_FIT", "POWER_LAW_CORRELATION", "TINT_RATIO", "clipped_caveat", "f82_caveat",
-           "image_noise", "likely_cause", "noise_ratio", "poor_fit", "relative", "tint_caveat",
+           "image_noise", "judge_fit", "likely_cause", "noise_ratio", "poor_fit", "relative", "tint_caveat",
            "weighted_squares", "workflow_hint"]
 
 #: The relative RMS residual that a fit may always reach without being called poor.
@@ -166,6 +166,30 @@ def noise_ratio(residual, weight, images, usables, values) -> float | None:
     if not noise > 0:
         return None
     return float(np.sqrt(np.sum(w2[bulk] * np.square(r[bulk])) / noise))
+
+
+def judge_fit(residual, target, weight, images, usables, normal, *, as_sampled=None, n_clipped: int = 0,
+              encoding: str | None = None, slices=(), names=()) -> tuple[str | None, float | None]:
+    """``(cause, noise ratio)`` of a fit's ``residual`` ``(N, 3)`` at samples ``target``
+    weighed by the fit's final ``weight``: the line ``"relative RMS residual R: why"`` where
+    the fit does not explain its images (above :data:`POOR_FIT` and :func:`poor_fit`'s noise of
+    ``images`` on their ``usables``, pooled by the RMS of each image's :func:`image_noise`;
+    :func:`likely_cause`, given the samples' ``normal``, an array or a function that makes it,
+    called only then), else None; and :func:`noise_ratio`. The cause is judged on the residual
+    weighed by ``as_sampled`` where given (the samples' own weights: a photo set's, whose
+    robust loss sets aside the highlight pixels of wrong lights as it does specks), else by
+    ``weight`` (one image under a robust loss: its specks are no poor fit)."""
+    ratio = noise_ratio(residual, weight, images, usables, target)
+    judged = weight if as_sampled is None else as_sampled
+    rel = relative(residual, target, judged)
+    if rel <= POOR_FIT:             # below the floor no image's noise makes it poor: skip estimating it
+        return None, ratio
+    noise = float(np.sqrt(np.mean([image_noise(im.mean(-1)[..., None], on) ** 2 for im, on in zip(images, usables)])))
+    if not poor_fit(rel, noise, target, judged):
+        return None, ratio
+    cause = likely_cause(target, residual, judged, normal() if callable(normal) else normal, n_clipped, encoding,
+                         slices, names)
+    return f"relative RMS residual {rel:.3f}: {cause}", ratio
 
 
 def weighted_squares(x, weight, slices=None):

@@ -29,15 +29,7 @@ import numpy as np
 from ..choices import MODELS, check
 from ..errors import InputError
 from ..fitting import Options, check_finite, check_lit, check_usable, solve, to_result
-from ..fitting.diagnosis import (
-    POOR_FIT,
-    image_noise,
-    likely_cause,
-    noise_ratio,
-    poor_fit,
-    relative,
-    weighted_squares,
-)
+from ..fitting.diagnosis import judge_fit, noise_ratio, weighted_squares
 from ..fitting.schedule import serial_blas
 from ..fitting.uncertainty import TRADE_OFF_SE
 from ..geometry import Incidence, incidence_views, pixel_geometry, surface_geometry, views_lights
@@ -158,22 +150,23 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
     result = candidates[chosen]
     extra = {"images": tuple(_image_rows(train, result.extra["train_sums"], "fit")), "holdout": None,
              "samples": _pixels(train.weight)}
+    noise = _usable(dataset)        # (the sphere refined, if it was)
     if held is not None:
         refs = {key: _image_sums(held, pred - held.target) for key, pred in result.extra["references"].items()}
         extra["images"] += tuple(_image_rows(held, _image_sums(held, result.extra["held_residual"]), "held out",
                                              refs))
-        extra["holdout"] = _holdout_report(held, result, holdout, seed, _noise_images(dataset, test))
+        extra["holdout"] = _holdout_report(held, result, holdout, seed, _noise_images(noise, test))
     if len(candidates) > 1 or model == "auto":
         extra["model_choice"] = {"chosen": chosen, "why": why,
                                  "candidates": {k: v.score for k, v in candidates.items()}}
     if refined is not None:
         extra["sphere_px"] = refined
-    cause, extra["noise_ratio"] = _diagnose(dataset, train_ids, train, result)
+    cause, extra["noise_ratio"] = _diagnose(dataset, train_ids, train, result, _noise_images(noise, train_ids))
     return dataclasses.replace(result.fit, seconds=time.perf_counter() - started, warnings=result.fit.warnings
                                + tuple(caveats), **extra).diagnosed(cause)
 
 
-def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result) -> tuple[str | None, float | None]:
+def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result, noise) -> tuple[str | None, float | None]:
     """``(cause, noise ratio)``: the likely cause when the fit does not explain its training
     images, else None (:mod:`pbrfit.fitting.diagnosis`), and its residual against the images'
     own noise (:func:`~pbrfit.fitting.diagnosis.noise_ratio`, weighed as the fit weighed it: a
@@ -183,29 +176,24 @@ def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result) -> tupl
     weighed it: the error of lights 5 degrees off sits in the few pixels of the highlights,
     which the loss sets aside as it does specks (2 % of the samples down-weighted below half
     in both), and weighed so it was no poor fit."""
-    residual = result.extra["train_residual"]
-    images, usables = _noise_images(dataset, view_ids)
-    ratio = noise_ratio(residual, result.extra["train_weight"], images, usables, train.target)
-    rel = relative(residual, train.target, train.weight)
-    if rel <= POOR_FIT:             # below the floor no image's noise makes it poor: skip estimating it
-        return None, ratio
-    noise = float(np.sqrt(np.mean([image_noise(im.mean(-1)[..., None], on) ** 2 for im, on in zip(images, usables)])))
-    if not poor_fit(rel, noise, train.target, train.weight):
-        return None, ratio
-    encoding = dataset.views[view_ids[0]].image.encoding
-    cause = likely_cause(train.target, residual, train.weight, train.normal, int(sum(train.clipped)), encoding,
-                         train.slices, train.views)
-    return f"relative RMS residual {rel:.3f}: {cause}", ratio
+    return judge_fit(result.extra["train_residual"], train.target, result.extra["train_weight"],
+                     *noise, train.normal, as_sampled=train.weight,
+                     n_clipped=int(sum(train.clipped)), encoding=dataset.views[view_ids[0]].image.encoding,
+                     slices=train.slices, names=train.views)
 
 
-def _noise_images(dataset: Dataset, view_ids) -> tuple[list, list]:
-    """The pixels of the views ``view_ids`` and where each is usable (on the sphere and the
-    mask, not clipped), for the noise of :mod:`pbrfit.fitting.diagnosis`."""
+def _usable(dataset: Dataset) -> tuple[list, list]:
+    """The pixels of every view and where each is usable (on the sphere and the mask, not
+    clipped), for the noise of :mod:`pbrfit.fitting.diagnosis`."""
     on = pixel_geometry(dataset.scene).mask
     if dataset.mask is not None:
         on = on & dataset.mask
-    views = [dataset.views[v].image for v in view_ids]
-    return [im.pixels for im in views], [on & ~im.clipped for im in views]
+    return [v.image.pixels for v in dataset.views], [on & ~v.image.clipped for v in dataset.views]
+
+
+def _noise_images(noise: tuple[list, list], view_ids) -> tuple[list, list]:
+    """:func:`_usable`'s pixels and masks of the views ``view_ids``."""
+    return [noise[0][v] for v in view_ids], [noise[1][v] for v in view_ids]
 
 
 class _Candidate(NamedTuple):
