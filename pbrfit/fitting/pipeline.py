@@ -37,6 +37,7 @@ from .lm import import_solver_ahead
 from .objective import sandwich_weights
 from .options import Options
 from .robust import irls
+from .samples import any_channel
 from .schedule import (
     AtSolution,
     Lanes,
@@ -407,7 +408,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
             p[i] = v
     used = sol.weight > 0                               # (M, 3): the channels fitted
     n_res = int(np.count_nonzero(used))
-    pixels = used[:, 0] | used[:, 1] | used[:, 2]     # (by column: any(-1) over 3 is slow)
+    pixels = any_channel(used)
     rms = float(np.sqrt(weighted_squares(sol.residual, used) / max(n_res, 1)))
     par = options.parametrisation
     pinned = options.pinned[0]
@@ -421,7 +422,8 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     if n_seen is None:      # the pixels with every channel fitted, and those with a channel clipped
         n_seen = int(np.count_nonzero(used[:, 0] & used[:, 1] & used[:, 2])) + n_clipped
     clipped = clipped_caveat(n_clipped, n_seen)
-    tint = tint_caveat(par.material(p).f0, stderr["f0"]) if options.model == "specular" else None
+    material = par.material(p)
+    tint = tint_caveat(material.f0, stderr["f0"]) if options.model == "specular" else None
     for found in (clipped, tint):
         if found is not None:
             caveat += (warning_text(found[0], **found[1]),)
@@ -430,7 +432,7 @@ def to_result(sol: Solution, options: Options, *, n_clipped: int, seconds: float
     on_bounds = {name: ("lower" if v <= lo else "upper") for name, v, lo, h in zip(par.names, p, par.lo, held & ~pinned)
                  if h}
     return FitResult(
-        material=options.parametrisation.material(p), geometry=options.geometry, stderr=stderr, rms=rms,
+        material=material, geometry=options.geometry, stderr=stderr, rms=rms,
         converged=sol.result == Stop.CONVERGED, message=Stop(sol.result).message,
         iterations=sol.steps, seconds=seconds, n_pixels=int(pixels.sum()), n_clipped=n_clipped,
         loss=options.loss, exposure=exposure, white_balance=white_balance, correlations=correlations,

@@ -32,8 +32,8 @@ from ..imageio import Image
 from ..normals import NormalMap
 from ..scene import Scene
 
-__all__ = ["MIN_PIXELS", "NOTHING_LIT", "PLATEAU_MIN", "Samples", "SceneSamples", "boolean_mask", "check_finite",
-           "check_lit", "check_usable", "clipped_plateau", "coarse", "image_samples", "scene_samples"]
+__all__ = ["MIN_PIXELS", "NOTHING_LIT", "PLATEAU_MIN", "Samples", "SceneSamples", "any_channel", "boolean_mask",
+           "check_finite", "check_lit", "check_usable", "clipped_plateau", "coarse", "image_samples", "scene_samples"]
 
 #: The fewest usable sphere pixels a fit accepts.
 MIN_PIXELS = 10
@@ -182,7 +182,7 @@ def check_usable(target, weight, name: str = "the image") -> None:
     """Refuse samples with fewer than :data:`MIN_PIXELS` usable pixels (a pixel is usable with
     any channel of ``weight`` ``(N, 3)`` above 0), or black on all of them."""
     used = weight > 0
-    n_used = int(np.count_nonzero(_any_channel(used)))
+    n_used = int(np.count_nonzero(any_channel(used)))
     if n_used < MIN_PIXELS:
         raise InputError(f"only {n_used} sphere pixels are usable (clipped or masked out); "
                          "use a darker exposure or a larger mask")
@@ -194,7 +194,7 @@ def check_usable(target, weight, name: str = "the image") -> None:
                          "and the lights")
 
 
-def _any_channel(x):
+def any_channel(x):
     """Where any channel of a bool ``(N, 3)`` is set, column by column (NumPy's ``any(-1)`` over
     the minor axis of 3 took 0.4-0.9 ms of a 256x256 fit's samples, this 0.02)."""
     return x[:, 0] | x[:, 1] | x[:, 2]
@@ -218,7 +218,7 @@ def check_lit(inc: Incidence, weight, power, message: str = NOTHING_LIT) -> None
     lit = (np.asarray(inc.n_dot_l)[:, powered] > 0).any(-1)         # (N,), or (N * S,)
     lit = lit.reshape(len(weight), -1).any(1)                        # a pixel is lit by any ray
     used = np.asarray(weight) > 0
-    if not np.any(lit & (used if used.ndim == 1 else _any_channel(used))):
+    if not np.any(lit & (used if used.ndim == 1 else any_channel(used))):
         raise InputError(message)
 
 
@@ -296,12 +296,12 @@ def _pixels_to_fit(image, scene: Scene, mask, geom):
     if clipped is None:         # an array: clipped where a channel piles up at its maximum
         on_sphere = clipped_plateau(values, keep)
         if on_sphere.any():
-            warnings.warn(f"{name} has {int(_any_channel(on_sphere).sum())} sphere pixels at exactly its maximum in a "
+            warnings.warn(f"{name} has {int(any_channel(on_sphere).sum())} sphere pixels at exactly its maximum in a "
                           "channel, as a clipped image has: those channels left out as clipped (pass read_image's "
                           "Image, whose clipped channels are known, to decide yourself)", InputWarning, stacklevel=3)
     else:
         on_sphere = np.take(clipped.reshape(-1, 3), idx, axis=0)
-    n_clipped = int(np.count_nonzero(keep & _any_channel(on_sphere)))
+    n_clipped = int(np.count_nonzero(keep & any_channel(on_sphere)))
     if n_sphere == 0:
         raise InputError("the sphere covers no pixel of the image; check the scene's sphere and camera")
     weight = (keep[:, None] & ~on_sphere).astype(np.float32)
