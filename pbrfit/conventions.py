@@ -20,30 +20,36 @@ __all__ = ["alpha_to_roughness", "f0_to_ior", "ior_to_f0", "k_direct", "k_ibl",
            "linear_to_srgb", "roughness_to_alpha", "srgb_to_linear"]
 
 
+def _unit(name: str, values, note: str = "") -> np.ndarray:
+    """``values`` as float64, refused unless every one is in [0, 1]: a perceptual roughness and
+    its alpha live there (a negative one squared would pass for a positive one)."""
+    v = np.asarray(values, float)
+    if not np.all((v >= 0) & (v <= 1)):
+        raise InputError(f"{name} must be in [0, 1]{note}, got {np.round(v, 6).tolist()}")
+    return v
+
+
 def roughness_to_alpha(roughness):
-    """GGX ``alpha = roughness^2`` (without pbrfit's rendering floor)."""
-    return np.square(np.asarray(roughness, float))
+    """GGX ``alpha = roughness^2`` (without pbrfit's rendering floor); roughness in [0, 1]."""
+    return np.square(_unit("roughness", roughness))
 
 
 def alpha_to_roughness(alpha):
-    """Perceptual roughness ``sqrt(alpha)``."""
-    alpha = np.asarray(alpha, float)
-    if np.any(alpha < 0):
-        raise InputError(f"alpha must be >= 0, got {alpha}")
-    return np.sqrt(alpha)
+    """Perceptual roughness ``sqrt(alpha)``; alpha in [0, 1]."""
+    return np.sqrt(_unit("alpha", alpha, " (alpha = roughness^2)"))
 
 
 def k_direct(roughness):
     """The lecture's Schlick-GGX ``k`` for point lights: ``(roughness + 1)^2 / 8`` (in float64;
     :func:`pbrfit.brdf.k_direct` is the renderer's, in JAX: this module is NumPy-only, for the
-    command line's start-up; tests/test_brdf.py holds the two together)."""
-    return np.square(np.asarray(roughness, float) + 1.0) / 8.0
+    command line's start-up; tests/test_brdf.py holds the two together); roughness in [0, 1]."""
+    return np.square(_unit("roughness", roughness) + 1.0) / 8.0
 
 
 def k_ibl(roughness):
     """Schlick-GGX ``k`` for image-based lighting: ``roughness^2 / 2`` (in float64;
-    :func:`pbrfit.brdf.k_ibl` is the renderer's, in JAX)."""
-    return np.square(np.asarray(roughness, float)) / 2.0
+    :func:`pbrfit.brdf.k_ibl` is the renderer's, in JAX); roughness in [0, 1]."""
+    return np.square(_unit("roughness", roughness)) / 2.0
 
 
 #: IEC 61966-2-1: linear below the break (0.0031308 linear), a 2.4 power above; decoding breaks

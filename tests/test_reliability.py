@@ -268,6 +268,22 @@ def test_convert_takes_a_negative_number_as_a_value(capsys):
     assert "roughness must be in [0, 1], got -0.5" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("call, message", [
+    (lambda C: C.roughness_to_alpha(-0.5), "roughness must be in [0, 1], got -0.5"),
+    (lambda C: C.roughness_to_alpha([0.2, 2.0]), "roughness must be in [0, 1], got [0.2, 2.0]"),
+    (lambda C: C.k_direct(-1), "roughness must be in [0, 1], got -1.0"),
+    (lambda C: C.k_ibl(1.5), "roughness must be in [0, 1], got 1.5"),
+    (lambda C: C.alpha_to_roughness(4.0), "alpha must be in [0, 1] (alpha = roughness^2), got 4.0"),
+])
+def test_conventions_refuse_a_roughness_the_command_line_refuses(call, message):
+    """The Python conversions took roughness -0.5 to alpha 0.25 (its square passes for 0.5's) and
+    k_direct(-1) to 0 without a word, where `pbrfit convert` refused them."""
+    from pbrfit import conventions as C
+    with pytest.raises(InputError) as e:
+        call(C)
+    assert str(e.value) == message
+
+
 def test_table_reads_the_lines_of_a_batch_jsonl(tmp_path, result, capsys):
     scene = default_scene(48)
     write_image(tmp_path / "cu.exr", render(Material.from_table("copper", 0.4), scene))

@@ -242,10 +242,8 @@ def cmd_convert(args) -> int:
                          f"255 (--srgb {fmt(np.round(np.asarray(args.srgb) / 255, 4))})")
     if args.alpha is not None and not 0 <= args.alpha <= 1:
         raise InputError(f"--alpha must be in [0, 1] (alpha = roughness^2), got {args.alpha:g}")
-    if args.roughness is not None or args.alpha is not None:
+    if args.roughness is not None or args.alpha is not None:   # (the conventions refuse a roughness outside [0, 1])
         r = args.roughness if args.roughness is not None else float(C.alpha_to_roughness(args.alpha))
-        if not 0 <= r <= 1:
-            raise InputError(f"roughness must be in [0, 1], got {r:g}")
         print(f"roughness {r:.6g}  alpha {float(C.roughness_to_alpha(r)):.6g}  "
               f"k_direct {float(C.k_direct(r)):.6g}  k_IBL {float(C.k_ibl(r)):.6g}")
     if args.srgb is not None:
