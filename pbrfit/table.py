@@ -31,7 +31,7 @@ from .ior import DEFAULT_SOURCES, f0_from_ior, fresnel_reflectance, refractive_i
 from .material import F0_TABLE, Material, lookup_material
 
 __all__ = ["COLOURSPACES", "DIELECTRICS", "F0Row", "FitRow", "LECTURE_METALS", "f0_table",
-           "fits_table", "format_rows", "plot_swatches", "reflectance_to_rgb"]
+           "fits_table", "format_rows", "plot_swatches", "reflectance_to_rgb", "srgb_to_colourspace"]
 
 #: Colour spaces a table can be made in (pbrfit name -> colour-science name).
 COLOURSPACES = {"sRGB": "sRGB", "ACEScg": "ACEScg", "Display P3": "Display P3",
@@ -85,10 +85,35 @@ def reflectance_to_rgb(reflectance, colourspace: str = "sRGB") -> np.ndarray:
     return np.asarray(rgb / white_rgb, float)
 
 
+def _from_xyz(colourspace: str) -> np.ndarray:
+    """The 3x3 matrix that :func:`reflectance_to_rgb` applies to a reflectance's XYZ (the
+    colour space's own matrix from XYZ, CAT02, the normalisation to a perfect reflector)."""
+    _, _, white_xy, white_rgb = _observer(colourspace)
+    rgb = colour.XYZ_to_RGB(np.eye(3), COLOURSPACES[colourspace], illuminant=white_xy,
+                            chromatic_adaptation_transform="CAT02")
+    return np.asarray(rgb / white_rgb, float).T
+
+
+def srgb_to_colourspace(rgb, colourspace: str) -> np.ndarray:
+    """A table's linear sRGB colour in another of its colour spaces: the RGB there of the
+    reflectance that gives ``rgb`` in sRGB (the inverse of the path :func:`reflectance_to_rgb`
+    takes to sRGB, then its path to ``colourspace``; colour-science's sRGB matrices to and
+    from XYZ are the standard's rounded ones, not each other's inverses, so the inverse is
+    taken here). The lecture's F0 values are linear sRGB: compared in ACEScg they are first
+    converted so."""
+    check("colour space", colourspace, COLOURSPACES)
+    rgb = np.asarray(rgb, float)
+    if colourspace == "sRGB":
+        return rgb
+    xyz = np.linalg.solve(_from_xyz("sRGB"), rgb.reshape(-1, 3).T)
+    return (_from_xyz(colourspace) @ xyz).T.reshape(rgb.shape)
+
+
 @dataclasses.dataclass(frozen=True)
 class F0Row:
-    """One material of a generated table. Colours are in ``colourspace`` (linear) except
-    ``f0_srgb``, which is always sRGB, encoded."""
+    """One material of a generated table. Colours are in ``colourspace`` (linear), the
+    lecture's F0 too (converted from the lecture's linear sRGB), except ``f0_srgb``, which is
+    always sRGB, encoded; ``out_of_gamut`` is of ``colourspace``."""
 
     material: str                 # element symbol (metals) or common name (dielectrics)
     name: str
@@ -120,8 +145,9 @@ def _row(material, name, kind, source, nk, colourspace, clip, lecture) -> F0Row:
         f82 = None if f82 is None else np.clip(f82, 0, 1)
     srgb = colour.cctf_encoding(f0_srgb_lin, function="sRGB")
     tup = lambda a: None if a is None else tuple(float(x) for x in a)
+    lecture = None if lecture is None else srgb_to_colourspace(lecture, colourspace)
     return F0Row(material, name, kind, source, colourspace, tup(f0), tup(srgb), tup(f82), out,
-                 bool(clip and out), lecture)
+                 bool(clip and out), tup(lecture))
 
 
 def _lecture(key):
@@ -363,9 +389,9 @@ def format_rows(rows: list, fmt: str = "md", *, compare: bool = False) -> str:
                                 "—" if r.f82_difference is None else f"{r.f82_difference:.2e}"]
     else:
         space = rows[0].colourspace if rows else "sRGB"
-        header = ["Material", f"F0 (Linear {space})", "F0 (sRGB)", "Color", "F82 (Linear)", "Source"]
+        header = ["Material", f"F0 (Linear {space})", "F0 (sRGB)", "Color", f"F82 (Linear {space})", "Source"]
         if compare:
-            header += ["Lecture F0 (Linear)", "Difference"]
+            header += [f"Lecture F0 (Linear {space})", "Difference"]
         body = []
         for r in rows:
             cells = [r.name + (" *" if r.out_of_gamut else ""), _fmt(r.f0_linear), _fmt(r.f0_srgb),

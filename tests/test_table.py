@@ -11,7 +11,7 @@ import pytest
 from pbrfit import InputError
 from pbrfit.cli import main
 from pbrfit.ior import f0_from_ior, fresnel_reflectance, refractive_index
-from pbrfit.table import COLOURSPACES, WAVELENGTHS, f0_table, reflectance_to_rgb
+from pbrfit.table import COLOURSPACES, WAVELENGTHS, f0_table, reflectance_to_rgb, srgb_to_colourspace
 
 
 def test_f0_from_ior_hand_values():
@@ -109,6 +109,26 @@ def test_cli_table_has_the_lecture_and_ten_more_metals(capsys):
     for r in metals:
         assert re.fullmatch(r"main/[A-Z][a-z]?/[\w.-]+", r["source"]) and len(r["f82_linear"]) == 3
     assert next(r for r in rows if r["material"] == "Au")["source"] == "main/Au/Johnson"
+
+
+@pytest.mark.parametrize("space", ["ACEScg", "Rec.2020", "Display P3"])
+def test_the_lecture_is_compared_in_the_tables_colour_space(space, capsys):
+    """The lecture's F0 are linear sRGB; a table in ACEScg subtracted them from its ACEScg values
+    as they were (copper's difference (-0.14, +0.00, +0.00), gold's (-0.10, +0.04, +0.13) where
+    sRGB says (-0.02, -0.02, -0.02) and (+0.04, +0.02, +0.07)). Converted, a colour the two
+    spaces share is the same reflectance: the sRGB row's F0 converted is the space's F0 (float64
+    rounding, 1e-12), and a difference stays the size it is in sRGB (within 0.015: the spaces'
+    primaries weigh the channels differently)."""
+    srgb, other = (f0_table(["gold", "copper", "Fe"], colourspace=c) for c in ("sRGB", space))
+    for s, o in zip(srgb, other):
+        np.testing.assert_allclose(srgb_to_colourspace(s.f0_linear, space), o.f0_linear, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(o.lecture_f0, srgb_to_colourspace(s.lecture_f0, space), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.subtract(o.f0_linear, o.lecture_f0), np.subtract(s.f0_linear, s.lecture_f0),
+                                   rtol=0, atol=0.015)
+    assert main(["table", "--compare", "--colourspace", space, "--material", "copper"]) == 0
+    out = capsys.readouterr().out
+    assert f"| Lecture F0 (Linear {space}) | Difference |" in out and f"| F82 (Linear {space}) |" in out
+    assert "(-0.02, -0.02, -0.02) |" in out
 
 
 def test_cli_table_markdown_compare_and_sources(capsys, tmp_path):
