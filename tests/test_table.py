@@ -131,6 +131,13 @@ def test_the_lecture_is_compared_in_the_tables_colour_space(space, capsys):
     assert "(-0.02, -0.02, -0.02) |" in out
 
 
+def test_several_materials_after_one_option(capsys):
+    """`--material gold copper` was "unrecognized arguments: copper"; it takes several now, and
+    repeating the option still adds to them."""
+    assert main(["table", "--material", "gold", "copper", "--material", "n=1.5", "--format", "json"]) == 0
+    assert [r["material"] for r in json.loads(capsys.readouterr().out)] == ["Au", "Cu", "n=1.5"]
+
+
 def test_cli_table_markdown_compare_and_sources(capsys, tmp_path):
     assert main(["table", "--compare", "--material", "gold", "--material", "Au:McPeak"]) == 0
     out = capsys.readouterr().out

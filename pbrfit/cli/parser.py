@@ -298,10 +298,10 @@ def _table(sub):
     t = _command(sub, "table", "cmd_table", "F0 tables from measured refractive indices, or from fit results",
                 _EPILOG_TABLE, "F0 (and F82 for metals) from the refractiveindex.info database, "
                 "integrated against the CIE 1931 2 degree observer under D65.")
-    t.add_argument("--material", action="append",
-                   help="a material: lecture name (gold, water), element (Cr), Au:McPeak, "
-                        "main/Au/McPeak or n=1.52; repeat for several (default: the lecture's "
-                        "ten and eleven more metals)")
+    t.add_argument("--material", action="extend", nargs="+", metavar="MATERIAL",
+                   help="materials: lecture name (gold, water), element (Cr), Au:McPeak, "
+                        "main/Au/McPeak or n=1.52; several after one --material or repeated (default: "
+                        "the lecture's ten and eleven more metals)")
     t.add_argument("--colourspace", "--colorspace", default="sRGB",
                    choices=("sRGB", "ACEScg", "Display P3", "Rec.2020"), help="linear RGB space (default sRGB)")
     t.add_argument("--clip", action="store_true", help="clip out-of-gamut values to [0, 1] (flagged either way)")
