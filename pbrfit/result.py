@@ -48,8 +48,13 @@ class Stop(enum.IntEnum):
         return _STOP_MESSAGES[self]
 
 
-#: The rounds of the active set of bounds before a still-changing set is reported.
-ACTIVE_SET_ROUNDS = 4
+#: The rounds of the active set of bounds before a still-changing set is reported. Most fits
+#: take one or two; the CSE 455 grey sphere under its own lights and the linear loss takes six
+#: (its first solve leaves the box on all five parameters, which are then released one or two a
+#: round): at four it stopped, "not converged", at roughness 1 (held-out error 0.0635, a
+#: Lambertian sphere's 0.0646), at six it converges (0.0525). A round costs a solve only where
+#: the set is still changing.
+ACTIVE_SET_ROUNDS = 8
 
 _STOP_MESSAGES = {
     Stop.CONVERGED: "converged",

@@ -163,6 +163,19 @@ def test_grey_sphere_fit_beats_the_lambertian_baseline(photos, tmp_path):
     assert result.exposure is not None and result.exposure > 0
 
 
+def test_the_grey_sphere_under_its_own_lights_converges_under_the_linear_loss(photos):
+    """The README's "Which loss" says the losses agree on the grey sphere; under the set's own
+    lights.txt the linear loss stopped after four rounds of the active set, "not converged", at
+    albedo 1, roughness 1: a held-out error of 0.0635, no better than a Lambertian sphere's
+    (0.0646). Its first solve leaves the box on every parameter and the set settles in the
+    sixth round, at 0.0525 (Huber's 0.0524): within 3 % of Huber's, as the README says."""
+    linear, huber = (fit_dataset(load_dataset(photos / "gray"), holdout=0.5, loss=loss, model="metallic")
+                     for loss in ("linear", "huber"))
+    assert linear.converged and huber.converged
+    assert linear.holdout["relative_rms"] <= 1.03 * huber.holdout["relative_rms"], (linear.holdout, huber.holdout)
+    assert linear.holdout["relative_rms"] < 0.9 * linear.holdout["lambertian_relative_rms"]
+
+
 def test_the_photographs_poor_fits_name_their_causes(photos):
     """The chrome ball mirrors its room (light no point light explains: not the encoding, which
     decoding as sRGB would make worse); the grey sphere decoded as sRGB is the encoding, although
