@@ -179,3 +179,16 @@ def test_every_pbrfit_import_of_the_tests_and_experiments_exists():
             missing += [f"{path.relative_to(REPO)}:{line}: {module} has no {n}" for n in names
                         if not hasattr(mod, n) and importlib.util.find_spec(f"{module}.{n}") is None]
     assert not missing, "\n".join(missing)
+
+
+def test_a_public_submodule_is_reached_from_a_bare_import():
+    """The README writes `pbrfit.aot.enable_caches()` and `pbrfit.conventions.k_ibl`; after a
+    bare `import pbrfit` they were "module 'pbrfit' has no attribute 'aot'" (the lazy loader
+    served the exported names only). A name that is neither stays an AttributeError."""
+    code = ("import pbrfit\n"
+            "print(callable(pbrfit.aot.enable_caches), pbrfit.conventions.k_ibl(0.5),\n"
+            "      callable(pbrfit.photos.fit_dataset))\n"
+            "try:\n    pbrfit.no_such_thing\nexcept AttributeError as e:\n    print(e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines() == ["True 0.125 True", "module 'pbrfit' has no attribute 'no_such_thing'"]
