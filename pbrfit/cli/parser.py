@@ -312,5 +312,6 @@ def _table(sub):
     t.add_argument("--plot", help="write a chart of swatches rendered by pbrfit (.png/.pdf)")
     t.add_argument("--list-sources", metavar="ELEMENT", help="list the measurements of ELEMENT and exit")
     t.add_argument("--from-fits", nargs="+", metavar="RESULT",
-                   help="tabulate pbrfit fit --json results, beside their truth when known")
+                   help="tabulate pbrfit fit --json results or --jsonl files (a row per line), beside their "
+                        "truth when known")
     _common(t)

@@ -142,9 +142,10 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
     :class:`~pbrfit.result.FitResult` (check ``converged``) or a
     :class:`~pbrfit.result.FitFailure` for an image that cannot be fitted -- one bad image
     never fails the others. The results are :func:`fit`'s image by image. Images with the
-    same number of lights share one compiled solver (sample counts are padded up to a
-    multiple of 256). ``chunk_size`` bounds the images held prepared at once, and
-    ``memory_budget`` (bytes) lowers it for large images. Each chunk is solved in the lanes of
+    same number of lights share one compiled solver (sample counts are padded up to one of
+    eight sizes per octave, at least 256: :func:`pbrfit.aot.padded_size`). ``chunk_size``
+    bounds the images held prepared at once, and ``memory_budget`` (bytes) lowers it for large
+    images. Each chunk is solved in the lanes of
     :mod:`pbrfit.fitting.schedule`, split between ``threads`` lane schedulers (2 by default;
     1 in a multi-host run, whose processes must issue their programs in the same order).
     ``normals`` and ``depth`` are :func:`fit`'s known surface: None (the sphere), one for all
