@@ -7,7 +7,8 @@
   F0) and ``KHR_materials_specular`` (``specularColorFactor`` = F0 / that mean), which together
   reproduce the fitted RGB F0.
 * **MaterialX** (``.mtlx``): a ``standard_surface`` node (``base_color``, ``metalness``,
-  ``specular_roughness`` = roughness, ``specular_IOR``, ``specular_color``) and its material;
+  ``specular_roughness`` = roughness, ``specular_IOR``, ``specular_color``: a metal's edge
+  colour, whose Gulbrandsen conductor follows Schlick's curve) and its material;
   a fit with the F82 or the conductor curve becomes an OpenPBR ``open_pbr_surface`` metal
   (``base_metalness`` 1, ``base_color`` = F0, ``specular_color`` = the F82 tint: OpenPBR's
   metal Fresnel is Hoffman's F82-tint curve, the same as pbrfit's; a conductor's tint is its
@@ -216,9 +217,21 @@ def _rgb_text(values) -> str:
     return "(" + ", ".join(f"{v:.4g}" for v in values) + ")"
 
 
+#: The largest F0 a specular-workflow fit exports to ``standard_surface`` as a dielectric: index 3,
+#: ``specular_IOR``'s soft maximum. Above it the fit is a metal (``metalness`` 1, ``base_color`` =
+#: F0), where it was a dielectric of index up to ~4000 with a tint that scaled every angle.
+DIELECTRIC_F0_MAX = 0.25
+
+
 def materialx_document(material: Material, name: str = "pbrfit_material", warnings: list[str] | None = None):
     """A ``MaterialX.Document`` with a ``standard_surface`` shader (or, for a fit with the F82 or
-    conductor curve, an ``open_pbr_surface`` metal) and a surface material."""
+    conductor curve, an ``open_pbr_surface`` metal) and a surface material.
+
+    A metal (``metalness`` above 0, or a specular-workflow F0 above :data:`DIELECTRIC_F0_MAX`)
+    gets the ``specular_color`` that is ``standard_surface``'s edge colour: the edge tint whose
+    Gulbrandsen conductor follows Schlick's curve of the F0 (:func:`pbrfit.edgetint.schlick_edge_tint`,
+    within 0.033 at every angle, 0.009 for F0 above 0.5), where its default 1 was 0.22 too bright
+    at 74 degrees for gold's blue."""
     import MaterialX as mx
 
     warnings = [] if warnings is None else warnings
@@ -228,18 +241,54 @@ def materialx_document(material: Material, name: str = "pbrfit_material", warnin
         return doc
     shader = doc.addNode("standard_surface", f"{name}_surface", "surfaceshader")
     shader.setInputValue("base", 1.0)
-    shader.setInputValue("base_color", mx.Color3(*map(float, material.albedo)))
     shader.setInputValue("specular_roughness", float(material.roughness))
+    metal_f0 = None
     if material.model == "metallic":
+        shader.setInputValue("base_color", mx.Color3(*map(float, material.albedo)))
         shader.setInputValue("metalness", float(material.metallic))
         shader.setInputValue("specular_IOR", 1.5)   # the metallic workflow's F0 = 0.04
+        metal_f0 = np.asarray(material.albedo, np.float64) if material.metallic > 0 else None
+    elif max(material.f0) > DIELECTRIC_F0_MAX:
+        metal_f0 = np.asarray(material.f0, np.float64)
+        warnings.append(f"F0 {_rgb_text(metal_f0)} is past a dielectric's index 3 (F0 {DIELECTRIC_F0_MAX}): "
+                        "exported to standard_surface as a metal (metalness 1, base_color = F0)")
+        if max(material.albedo) > 0.01:
+            warnings.append(f"standard_surface's metal has no diffuse lobe: the fitted diffuse colour "
+                            f"{_rgb_text(material.albedo)} is not written")
+        shader.setInputValue("base_color", mx.Color3(*map(float, metal_f0)))
+        shader.setInputValue("metalness", 1.0)
     else:
         ior, tint = _standard_surface_f0(material, warnings)
+        shader.setInputValue("base_color", mx.Color3(*map(float, material.albedo)))
         shader.setInputValue("metalness", 0.0)
         shader.setInputValue("specular_IOR", ior)
         shader.setInputValue("specular_color", mx.Color3(*map(float, tint)))
+    if metal_f0 is not None:
+        shader.setInputValue("specular_color", mx.Color3(*map(float, _standard_surface_edge(material, metal_f0,
+                                                                                              warnings))))
     doc.addMaterialNode(name, shader)
     return doc
+
+
+def _standard_surface_edge(material: Material, f0: np.ndarray, warnings: list[str]) -> np.ndarray:
+    """The ``specular_color`` of a ``standard_surface`` metal of reflectivity ``f0``: the edge
+    colour of its artistic IOR whose conductor follows Schlick's curve of ``f0``; with what
+    ``standard_surface`` does otherwise than pbrfit said (its clamp of ``f0``, the linear mix of a
+    partly metallic fit)."""
+    from .edgetint import MATERIALX_F0_MAX, schlick_edge_tint
+
+    edge = schlick_edge_tint(f0, MATERIALX_F0_MAX)
+    if f0.max() > MATERIALX_F0_MAX:
+        warnings.append(f"standard_surface's artistic IOR clamps the metal's reflectivity to {MATERIALX_F0_MAX}: "
+                        f"F0 {_rgb_text(f0)} renders as {_rgb_text(np.minimum(f0, MATERIALX_F0_MAX))} head-on")
+    if material.model == "metallic" and 0.0 < material.metallic < 1.0:
+        warnings.append(f"standard_surface mixes a metal and a dielectric linearly by metalness "
+                        f"{material.metallic:.3f}, where pbrfit has one Schlick curve of F0 mix(0.04, albedo, "
+                        "metallic) and weighs the diffuse by (1 - F)(1 - metallic); and specular_color, the metal's "
+                        "edge tint "
+                        f"{_rgb_text(edge)}, also tints the dielectric's reflection: a partly metallic fit renders "
+                        "otherwise than pbrfit's")
+    return edge
 
 
 def _standard_surface_f0(material: Material, warnings: list[str]):

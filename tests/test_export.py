@@ -275,3 +275,52 @@ def test_export_of_a_file_that_is_not_text_is_refused_in_one_line(tmp_path, caps
     err = capsys.readouterr().err
     assert err.startswith(f"pbrfit: error: cannot read result file {tmp_path / 'r.json'}") and err.count("\n") == 1
     assert not (tmp_path / "r.gltf").exists()
+
+
+ANGLES = np.radians([0, 30, 45, 60, 70, 75, 80, 85])
+GOLD_F0 = np.array([1.0, 0.71, 0.29])
+
+
+def _schlick(f0, cos):
+    return f0[:, None] + (1.0 - f0[:, None]) * (1.0 - cos) ** 5
+
+
+def _standard_surface(path):
+    import MaterialX as mx
+
+    doc = mx.createDocument()
+    mx.readFromXmlString(doc, path.read_text())
+    shader = next(n for n in doc.getChildren() if n.getCategory() == "standard_surface")
+    value = lambda name, default: np.array(list(shader.getInputValue(name) or default), float)
+    return shader.getInputValue("metalness"), value("base_color", (0.8, 0.8, 0.8)), value("specular_color", (1, 1, 1))
+
+
+def _materialx_metal_fresnel(base_color, specular_color, cos):
+    """standard_surface's metal as MaterialX renders it: mx_artistic_ior (Gulbrandsen 2014,
+    reflectivity clamped to 0.99, base and specular weights 1) and the conductor's exact Fresnel."""
+    from pbrfit.ior import fresnel_reflectance
+    r = np.clip(base_color, 0.0, 0.99)
+    n_min, n_max = (1 - r) / (1 + r), (1 + np.sqrt(r)) / (1 - np.sqrt(r))
+    n = n_max + (n_min - n_max) * specular_color
+    k = np.sqrt(np.maximum(((n + 1) ** 2 * r - (n - 1) ** 2) / (1 - r), 0.0))
+    return fresnel_reflectance((n + 1j * k)[:, None], cos)
+
+
+@pytest.mark.parametrize("workflow", ["metallic", "specular"])
+def test_a_metal_exports_to_standard_surface_with_the_edge_colour_of_its_schlick_curve(tmp_path, workflow):
+    """standard_surface's metal is the conductor of its artistic IOR, whose edge colour is
+    specular_color: its default 1 made gold's blue 0.21 too bright at 70 degrees (green 0.11). The
+    written edge colour's conductor follows pbrfit's Schlick curve within 0.03 at every angle (the
+    nearest conductor's gap, 0.025 in blue towards 85 degrees; red's 0.01 is MaterialX's clamp of
+    F0 1 to 0.99) and green (F0 0.71) within 0.005. A specular-workflow F0 past index 3 was a
+    dielectric of index 3998 with a constant tint: it is the same metal now."""
+    material = (Material.metallic_workflow(GOLD_F0, 1.0, 0.35) if workflow == "metallic" else
+                Material.specular_workflow(GOLD_F0, (0.0, 0.0, 0.0), 0.35))
+    warnings = export(material, str(tmp_path / "m.mtlx"))
+    metalness, base, edge = _standard_surface(tmp_path / "m.mtlx")
+    assert metalness == 1.0 and np.allclose(base, GOLD_F0, atol=1e-6)
+    gap = np.abs(_materialx_metal_fresnel(base, edge, np.cos(ANGLES)) - _schlick(GOLD_F0, np.cos(ANGLES)))
+    assert gap.max() < 0.03 and gap[1].max() < 0.005, gap.round(4)
+    assert any("clamps the metal's reflectivity to 0.99" in w for w in warnings), warnings
+    assert validate_materialx((tmp_path / "m.mtlx").read_text())[0]
+
