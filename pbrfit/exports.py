@@ -15,7 +15,8 @@
   exact F(82 deg) over Schlick's there), ``specular_roughness`` = roughness.
 * **Mitsuba 3** (``.xml`` whose root is one ``<bsdf version="3.0.0">``, and
   :func:`mitsuba_dict`): ``principled`` (``roughness``; Mitsuba's alpha = roughness^2), or
-  ``roughconductor`` / ``roughplastic`` with ``alpha = max(roughness^2, ALPHA_MIN)`` written
+  ``roughconductor`` (the ``eta``, ``k`` nearest Schlick's curve) / ``roughplastic`` (whose
+  diffuse is not Lambert's: said, with its size) with ``alpha = max(roughness^2, ALPHA_MIN)`` written
   out (:attr:`~pbrfit.material.Material.alpha`, as pbrfit renders it); a fit with the conductor
   curve, or the F82 curve (the conductor of the same reflectance head-on and at 82 degrees), is a
   ``roughconductor`` with its ``eta`` and ``k``.
@@ -223,6 +224,12 @@ def _rgb_text(values) -> str:
 DIELECTRIC_F0_MAX = 0.25
 
 
+#: The largest F0 a specular-workflow fit exports to ``standard_surface`` as a dielectric: index 3,
+#: ``specular_IOR``'s soft maximum. Above it the fit is a metal (``metalness`` 1, ``base_color`` =
+#: F0), where it was a dielectric of index up to ~4000 with a tint that scaled every angle.
+DIELECTRIC_F0_MAX = 0.25
+
+
 def materialx_document(material: Material, name: str = "pbrfit_material", warnings: list[str] | None = None):
     """A ``MaterialX.Document`` with a ``standard_surface`` shader (or, for a fit with the F82 or
     conductor curve, an ``open_pbr_surface`` metal) and a surface material.
@@ -328,7 +335,13 @@ def mitsuba_dict(material: Material, bsdf: str = "principled", warnings: list[st
     ``alpha`` = :attr:`Material.alpha` (``roughness^2`` floored at ``ALPHA_MIN``, as pbrfit renders
     it: these two take alpha as given). A material of the exact conductor curve is always a
     ``roughconductor`` with its ``eta`` and ``k``, and one of the F82 curve with those of the
-    conductor that reflects as it does head-on and at 82 degrees.
+    conductor that reflects as it does head-on and at 82 degrees. A Schlick metal's
+    ``roughconductor`` has the ``eta``, ``k`` whose exact curve is nearest Schlick's of its F0
+    (:func:`pbrfit.edgetint.schlick_edge_tint`: within 0.033 at every angle, 0.025 for gold's blue
+    towards 85 degrees, 0.009 for F0 above 0.5), where ``specular_reflectance`` = F0 had a constant
+    Fresnel (gold's blue 0.29 at 80 degrees, Schlick's 0.56). A specular-workflow F0 above
+    :data:`DIELECTRIC_F0_MAX` (index 3) is a metal in both: principled's ``metallic`` 1 with
+    ``base_color`` = F0, or that ``roughconductor``.
     """
     warnings = [] if warnings is None else warnings
     rgb = lambda v: {"type": "rgb", "value": [float(x) for x in v]}
@@ -342,10 +355,23 @@ def mitsuba_dict(material: Material, bsdf: str = "principled", warnings: list[st
         else:
             eta, k = _conductor_of_f82(material, warnings)
         return {"type": "roughconductor", "distribution": "ggx", "alpha": alpha, "eta": rgb(eta), "k": rgb(k)}
+    metal_f0 = material.model == "specular" and max(material.f0) > DIELECTRIC_F0_MAX
+    if metal_f0:
+        warnings.append(f"F0 {_rgb_text(material.f0)} is past a dielectric's index 3 (F0 {DIELECTRIC_F0_MAX}): "
+                        "exported as a metal" + (f"; its diffuse {_rgb_text(material.albedo)} is lost"
+                                                 if max(material.albedo) > 0.01 else ""))
     if bsdf == "principled":
         d = {"type": "principled", "base_color": rgb(material.albedo), "roughness": float(material.roughness)}
         if material.model == "metallic":
             d.update(metallic=float(material.metallic), specular=0.5)   # specular 0.5: F0 0.04
+            if 0.0 < material.metallic < 1.0:
+                warnings.append(f"Mitsuba's principled BSDF blends a metal and a dielectric by metallic "
+                                f"{material.metallic:.3f} (its diffuse Disney's), where pbrfit has one Schlick curve "
+                                "of F0 mix(0.04, albedo, metallic) and weighs the diffuse by (1 - F)(1 - metallic): a "
+                                "partly metallic fit renders otherwise (albedo (0.9, 0.6, 0.2), metallic 0.5: red "
+                                "1.10x head-on, 1.53x away from the highlight, where the diffuse dominates)")
+        elif metal_f0:
+            d.update(base_color=rgb(material.f0), metallic=1.0)
         else:
             ior, tint, mean = _dielectric_f0(material, warnings)
             if np.ptp(material.f0) > 1e-3:
@@ -354,19 +380,39 @@ def mitsuba_dict(material: Material, bsdf: str = "principled", warnings: list[st
             d.update(metallic=0.0, eta=ior)
         return d
     check("Mitsuba BSDF", bsdf)
-    metallic = 1.0 if material.model == "metallic" and material.metallic >= 0.5 else 0.0
+    metallic = 1.0 if metal_f0 or (material.model == "metallic" and material.metallic >= 0.5) else 0.0
     if material.model == "metallic" and material.metallic not in (0.0, 1.0):
+        lost = (f"its diffuse albedo (1 - metallic) {_rgb_text(material.diffuse)} is lost" if metallic else
+                f"its F0 {_rgb_text(material.f0)} is written as 0.04")
         warnings.append(f"roughconductor/roughplastic cannot mix metal and dielectric: metallic "
-                        f"{material.metallic:.3f} exported as {metallic:g}")
+                        f"{material.metallic:.3f} exported as {metallic:g}: {lost}")
     if metallic:
-        return {"type": "roughconductor", "distribution": "ggx", "alpha": alpha,
-                "material": "none", "specular_reflectance": rgb(material.f0)}
+        from .edgetint import artistic_ior, schlick_edge_tint
+
+        f0 = np.asarray(material.f0, np.float64)
+        eta, k = artistic_ior(f0, schlick_edge_tint(f0))
+        return {"type": "roughconductor", "distribution": "ggx", "alpha": alpha, "eta": rgb(eta), "k": rgb(k)}
     ior, _, mean = _dielectric_f0(material, warnings) if material.model == "specular" else (1.5, None, 0.04)
     if material.model == "specular" and np.ptp(material.f0) > 1e-3:
         warnings.append(f"roughplastic has one index of refraction: the tint of F0 "
                         f"{np.round(material.f0, 4).tolist()} is lost (exported as its mean {mean:.4f})")
+    if max(material.diffuse) > 0.01:
+        warnings.append(_roughplastic_diffuse(material.roughness, ior))
     return {"type": "roughplastic", "distribution": "ggx", "alpha": alpha, "int_ior": ior,
             "diffuse_reflectance": rgb(material.diffuse)}
+
+
+def _roughplastic_diffuse(roughness: float, ior: float) -> str:
+    """The warning that roughplastic's diffuse is not pbrfit's, with its measured size
+    (:func:`pbrfit.roughplastic.diffuse_ratio`): no factor of diffuse_reflectance makes it
+    Lambert's at every angle, so the fitted one is written as it is."""
+    from .roughplastic import diffuse_ratio
+
+    head_on, at_60 = diffuse_ratio(roughness, ior)
+    return (f"roughplastic's diffuse is not pbrfit's Lambert term times (1 - F): Mitsuba adds internal scattering, "
+            f"1/eta^2 and a rough interface's transmittance, so at roughness {roughness:.3g} and int_ior {ior:.3g} "
+            f"it is {head_on:.2f}x pbrfit's head-on and {at_60:.2f}x with light and view at 60 degrees (measured "
+            "with Mitsuba 3.9); diffuse_reflectance is written as fitted")
 
 
 def _conductor_of_f82(material: Material, warnings: list[str]):

@@ -324,3 +324,80 @@ def test_a_metal_exports_to_standard_surface_with_the_edge_colour_of_its_schlick
     assert any("clamps the metal's reflectivity to 0.99" in w for w in warnings), warnings
     assert validate_materialx((tmp_path / "m.mtlx").read_text())[0]
 
+
+def test_a_schlick_metal_exports_to_roughconductor_as_the_conductor_nearest_its_curve(tmp_path):
+    """--mitsuba-bsdf rough wrote a Schlick metal as roughconductor with material "none" and
+    specular_reflectance = F0: a constant Fresnel, gold's blue 0.29 at 80 degrees where Schlick's
+    is 0.56. Now it has the eta, k whose exact curve (Mitsuba's own fresnel_conductor of the
+    written values) follows Schlick's within 0.03 at every angle (0.025 in blue towards 85
+    degrees), green within 0.005 and copper's F0 within 0.01. A specular-workflow F0 past index 3
+    is the same metal in principled (metallic 1, base_color = F0), where it was a dielectric of
+    the mean F0's index."""
+    import xml.etree.ElementTree as ET
+
+    import mitsuba as mi
+    mi.set_variant("scalar_rgb")
+    for f0, tolerance in ((GOLD_F0, 0.03), (np.array([0.955, 0.638, 0.538]), 0.01)):
+        export(Material.metallic_workflow(f0, 1.0, 0.35), str(tmp_path / "m.xml"), mitsuba_bsdf="rough", force=True)
+        values = {e.get("name"): e.get("value") for e in ET.parse(tmp_path / "m.xml").getroot()}
+        eta, k = (np.array([float(v) for v in values[name].split(",")]) for name in ("eta", "k"))
+        theirs = np.array([[mi.fresnel_conductor(float(c), mi.Complex2f(e, kk)) for c in np.cos(ANGLES)]
+                           for e, kk in zip(eta, k)])
+        gap = np.abs(theirs - _schlick(f0, np.cos(ANGLES)))
+        assert gap.max() < tolerance and gap[1].max() < 0.005, gap.round(4)
+        assert mi.load_file(str(tmp_path / "m.xml")) is not None
+    d = mitsuba_dict(Material.specular_workflow(GOLD_F0, (0.0, 0.0, 0.0), 0.35))
+    assert d["metallic"] == 1.0 and np.allclose(d["base_color"]["value"], GOLD_F0)
+
+
+@pytest.mark.parametrize("roughness, f0", [(0.9, 0.04), (0.65, 0.075)])
+def test_roughplastic_export_says_how_far_mitsubas_diffuse_is_from_pbrfits(roughness, f0):
+    """roughplastic's diffuse adds internal scattering, 1/eta^2 and a rough interface's
+    transmittance: Mitsuba renders diffuse_reflectance 0.5 at 0.46x pbrfit's head-on at
+    roughness 0.9. The export said nothing; its warning now gives the ratio, which Mitsuba's own
+    eval confirms within 0.005 at a measured point (rounding to two digits) and 0.03 between them
+    (interpolated linearly in roughness and index: 0.016 off at roughness 0.65, index 1.75)."""
+    import re
+
+    import mitsuba as mi
+    mi.set_variant("scalar_rgb")
+    material = Material.specular_workflow((f0,) * 3, (0.5,) * 3, roughness)
+    warnings = []
+    d = mitsuba_dict(material, "rough", warnings)
+    said = next(w for w in warnings if w.startswith("roughplastic's diffuse is not pbrfit's"))
+    head_on, at_60 = (float(x) for x in re.search(r"it is ([\d.]+)x pbrfit's head-on and ([\d.]+)x", said).groups())
+    bsdf = mi.load_dict({**d, "specular_reflectance": {"type": "rgb", "value": [0.0, 0.0, 0.0]}})
+    tolerance = 0.005 if roughness == 0.9 else 0.03
+    for theta, phi, stated in ((0.0, 0.0, head_on), (60.0, 90.0, at_60)):
+        t, p = np.radians(theta), np.radians(phi)
+        wi = np.array([np.sin(t), 0.0, np.cos(t)])
+        wo = np.array([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)])
+        si = mi.SurfaceInteraction3f()
+        si.wi, si.sh_frame = mi.Vector3f(*wi), mi.Frame3f(mi.Normal3f(0, 0, 1))
+        theirs = bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(*wo))[0]
+        h = (wi + wo) / np.linalg.norm(wi + wo)
+        ours = 0.5 / np.pi * (1 - f0) * (1 - (1 - h @ wi) ** 5) * wo[2]
+        assert theirs / ours == pytest.approx(stated, abs=tolerance), (theta, theirs / ours, said)
+
+
+def test_a_partly_metallic_fit_is_said_to_mix_otherwise_and_what_rough_drops():
+    """pbrfit weighs a partly metallic fit's diffuse by (1 - F(mixed F0))(1 - metallic);
+    principled and standard_surface mix a metal and a dielectric linearly (principled measured
+    1.10x head-on, 1.53x in red off the highlight at metallic 0.5), and --mitsuba-bsdf rough
+    made metallic 0.5 a roughconductor, dropping the diffuse albedo (1 - metallic) = (0.45, 0.3,
+    0.1) without saying so. Each export now says it."""
+    from pbrfit.exports import materialx_document
+    half = Material.metallic_workflow((0.9, 0.6, 0.2), 0.5, 0.5)
+    said = {}
+    for name, write in (("principled", lambda w: mitsuba_dict(half, "principled", w)),
+                        ("rough", lambda w: mitsuba_dict(half, "rough", w)),
+                        ("materialx", lambda w: materialx_document(half, warnings=w))):
+        said[name] = []
+        write(said[name])
+    assert any("principled BSDF blends a metal and a dielectric by metallic 0.500" in w and "1.10x head-on" in w
+               for w in said["principled"]), said
+    assert any("metallic 0.500 exported as 1: its diffuse albedo (1 - metallic) (0.45, 0.3, 0.1) is lost" in w
+               for w in said["rough"]), said
+    assert any("standard_surface mixes a metal and a dielectric linearly by metalness 0.500" in w
+               and "also tints the dielectric's reflection" in w for w in said["materialx"]), said
+

@@ -18,7 +18,7 @@ SOURCES = sorted(PACKAGE.rglob("*.py")) + sorted((REPO / "tests").glob("*.py")) 
 NUMPY_ONLY = ["pbrfit.choices", "pbrfit.errors", "pbrfit.files", "pbrfit.conventions", "pbrfit.scene",
               "pbrfit.scenechecks", "pbrfit.material", "pbrfit.ior", "pbrfit.imageio", "pbrfit.result", "pbrfit.report",
               "pbrfit.calibrate", "pbrfit.photos.sphere", "pbrfit.photos.layouts", "pbrfit.table",
-              "pbrfit.exports", "pbrfit.edgetint", "pbrfit.aot", "pbrfit.cli",
+              "pbrfit.exports", "pbrfit.edgetint", "pbrfit.roughplastic", "pbrfit.aot", "pbrfit.cli",
               "pbrfit.cli.parser", "pbrfit", "pbrfit.lazy", "pbrfit.tracing", "pbrfit.normals", "pbrfit.maps"]
 
 MAX_LINES = 500
