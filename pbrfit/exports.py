@@ -5,7 +5,7 @@
   ``roughnessFactor`` = roughness; glTF's alpha is roughness^2 as pbrfit's). Specular workflow:
   ``metallicFactor`` 0 with ``KHR_materials_ior`` (the index whose F0 is the mean of the fitted
   F0) and ``KHR_materials_specular`` (``specularColorFactor`` = F0 / that mean), which together
-  reproduce the fitted RGB F0.
+  reproduce the fitted RGB F0 (but weigh the diffuse by 1 - F's largest channel: said).
 * **MaterialX** (``.mtlx``): a ``standard_surface`` node (``base_color``, ``metalness``,
   ``specular_roughness`` = roughness, ``specular_IOR``, ``specular_color``: a metal's edge
   colour, whose Gulbrandsen conductor follows Schlick's curve) and its material;
@@ -154,6 +154,11 @@ def gltf_document(material: Material, name: str = "pbrfit material", warnings: l
                       "KHR_materials_specular": {"specularFactor": 1.0,
                                                  "specularColorFactor": [float(v) for v in tint]}}
         used = list(extensions)
+        weight = 1.0 - max(material.f0)        # the extension's diffuse weight head-on: 1 - max_value(F)
+        if max(material.albedo) > 0.01 and np.ptp(material.f0) > 0.01:
+            warnings.append(f"KHR_materials_specular weighs the diffuse by 1 - the largest channel of F, not per "
+                            f"channel: head-on F0 {_rgb_text(material.f0)} scales it by {weight:.3f} in every "
+                            f"channel where pbrfit's scales it by {_rgb_text(1.0 - np.asarray(material.f0))}")
     doc = g.GLTF2(
         asset=g.Asset(version="2.0", generator="pbrfit"),
         scene=0, scenes=[g.Scene(nodes=[0])], nodes=[g.Node(mesh=0, name="sphere")],
@@ -216,12 +221,6 @@ def _rgb_text(values) -> str:
     """Three values to four significant digits: enough to show what a warning is about (an F82
     tint of 1.003 is past 1, which three digits round to 1)."""
     return "(" + ", ".join(f"{v:.4g}" for v in values) + ")"
-
-
-#: The largest F0 a specular-workflow fit exports to ``standard_surface`` as a dielectric: index 3,
-#: ``specular_IOR``'s soft maximum. Above it the fit is a metal (``metalness`` 1, ``base_color`` =
-#: F0), where it was a dielectric of index up to ~4000 with a tint that scaled every angle.
-DIELECTRIC_F0_MAX = 0.25
 
 
 #: The largest F0 a specular-workflow fit exports to ``standard_surface`` as a dielectric: index 3,

@@ -401,3 +401,18 @@ def test_a_partly_metallic_fit_is_said_to_mix_otherwise_and_what_rough_drops():
     assert any("standard_surface mixes a metal and a dielectric linearly by metalness 0.500" in w
                and "also tints the dielectric's reflection" in w for w in said["materialx"]), said
 
+
+def test_gltf_export_says_the_specular_extension_weighs_the_diffuse_by_the_largest_channel(tmp_path):
+    """KHR_materials_specular's fresnel_mix weighs the diffuse base by 1 - max_value(F): the
+    written F0 (0.02, 0.05, 0.10) is exact, but red's diffuse head-on is 0.90 of its colour where
+    pbrfit's is 0.98. The export said nothing (and the README said it reproduced the fit
+    exactly); its warning gives the extension's weight from the written file's values."""
+    import pygltflib
+
+    warnings = export(Material.specular_workflow((0.02, 0.05, 0.10), (0.5, 0.5, 0.5), 0.5), str(tmp_path / "s.gltf"))
+    ext = pygltflib.GLTF2().load(str(tmp_path / "s.gltf")).materials[0].extensions
+    f0 = C.ior_to_f0(ext["KHR_materials_ior"]["ior"]) * np.array(ext["KHR_materials_specular"]["specularColorFactor"])
+    weight = 1.0 - np.minimum(f0, 1.0).max()
+    assert weight == pytest.approx(0.90, abs=1e-9)
+    assert any(f"scales it by {weight:.3f} in every channel where pbrfit's scales it by (0.98, 0.95, 0.9)" in w
+               for w in warnings), warnings
