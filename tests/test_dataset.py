@@ -176,6 +176,19 @@ def test_the_grey_sphere_under_its_own_lights_converges_under_the_linear_loss(ph
     assert linear.holdout["relative_rms"] < 0.9 * linear.holdout["lambertian_relative_rms"]
 
 
+def test_the_specular_workflow_does_at_least_as_well_as_the_metallic_one(photos):
+    """The specular workflow holds the metallic one (F0 tied to the albedo): started from the
+    profile, the grey sphere's specular fit settled on F0 1 and no diffuse colour, held out
+    0.0643 against the metallic fit's 0.0524 (a Lambertian sphere: 0.0646). Started from the
+    metallic fit's solution it can only lower the training cost, and predicts the held-out
+    images as well (within 1 %, the margin by which the simpler is kept)."""
+    r = fit_dataset(load_dataset(photos / "gray"), holdout=0.5)
+    scores = r.model_choice["candidates"]
+    assert scores["specular"]["held_out_relative_rms"] <= 1.01 * scores["metallic"]["held_out_relative_rms"], scores
+    # (the BIC counts its two more parameters: 2 log(residuals) above the same cost)
+    assert scores["specular"]["bic"] <= scores["metallic"]["bic"] + 2 * np.log(3 * r.samples) + 1.0, scores
+
+
 def test_the_photographs_poor_fits_name_their_causes(photos):
     """The chrome ball mirrors its room (light no point light explains: not the encoding, which
     decoding as sRGB would make worse); the grey sphere decoded as sRGB is the encoding, although

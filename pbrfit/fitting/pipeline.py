@@ -86,9 +86,11 @@ class Solution(NamedTuple):
     bread: np.ndarray | None = None  # a robust fit's: the loss's Hessian in the Gauss-Newton sense (None: jtj)
 
 
-def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
+def solve(target, weight, inc: Incidence, coarse, options: Options, initial=None) -> Solution:
     """:func:`solve_batch` of one fit: ``target`` ``(N, 3)``, ``weight`` ``(N, 3)`` (per channel), ``inc`` of
-    ``(N, L)``, the profile start looking at the samples ``coarse``. The samples are padded to
+    ``(N, L)``, the profile start looking at the samples ``coarse``, or ``initial`` ``(P,)`` instead
+    where given (a solution of a narrower model: the fit's cost can then only go down from
+    it). The samples are padded to
     :func:`~pbrfit.aot.padded_size` (weight 0: they add nothing to any sum), and so are the
     start's (with a padded sample), so that another image size or mask mostly runs the programs
     already compiled."""
@@ -98,7 +100,8 @@ def solve(target, weight, inc: Incidence, coarse, options: Options) -> Solution:
     batch = pad_samples([(target, weight, inc if terms is None else None)], size, 1)
     coarse = np.asarray(coarse, np.int32)
     coarse = np.concatenate([coarse, np.full(padded_size(len(coarse)) - len(coarse), n, np.int32)])
-    return first_samples(solve_batch(*batch, coarse, options, terms=terms)[0], n)
+    initial = None if initial is None else np.asarray(initial)[None]
+    return first_samples(solve_batch(*batch, coarse, options, terms=terms, initial=initial)[0], n)
 
 
 #: The shading terms of the last few scenes' samples (:func:`scene_terms`), newest first:
@@ -138,12 +141,14 @@ def first_samples(sol: Solution, m: int) -> Solution:
 
 
 def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: Lanes = Lanes(),
-                terms=None) -> list[Solution]:
+                terms=None, initial=None) -> list[Solution]:
     """The solver core over a batch: ``target`` ``(B, N, 3)``, ``valid`` ``(B, N, 3)`` (0/1 per
     channel; transposed to ``(B, 3, N)`` with the target for the device), ``inc``
     an :class:`~pbrfit.geometry.Incidence` as :func:`~pbrfit.fitting.schedule.pad_samples`
     lays it out (cosines ``(B, L, N)``, radiance ``(B, N, L, 3)``), placed by ``lanes``; or,
-    instead of ``inc``, its shading ``terms`` when already made (:func:`scene_terms`)."""
+    instead of ``inc``, its shading ``terms`` when already made (:func:`scene_terms`); ``initial``
+    ``(B, P)``: each fit's start, taken instead of the profile start's (which still puts the
+    terms in the images' units)."""
     if terms is None and np.shape(inc.n_dot_l)[1:] != np.shape(inc.radiance)[2:0:-1]:
         raise ValueError(f"solve_batch takes the incidence as pad_samples lays it out (cosines (B, L, N), radiance "
                          f"(B, N, L, 3)); got cosines {np.shape(inc.n_dot_l)} and radiance {np.shape(inc.radiance)}")
@@ -175,6 +180,8 @@ def solve_batch(target, valid, inc: Incidence, coarse, options: Options, lanes: 
     # the start puts the terms in the image's units (a scene's terms serve all its images)
     p, terms = in_lanes(start_batch, n, lanes, target, valid, terms, unit, whole=(np.asarray(coarse, np.int32),),
                         host=False, model=model, geometry=options.geometry, scale=options.scale)
+    if initial is not None:
+        p = np.array(initial, dt)
     pinned, values = options.pinned
     if pinned.any():            # the user's holds: the start takes their values, the solves never free them
         p = np.array(p)

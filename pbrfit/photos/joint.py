@@ -215,7 +215,7 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
         fixed_k = metallic.fit.camera_scale
         options = Options(model, **{**base, "scale": "none"})
         target = target / fixed_k
-    sol = solve(target, train.weight, train.incidence, start, options)
+    sol = solve(target, train.weight, train.incidence, start, options, _narrower(options, metallic))
     if fixed_k is not None:         # the residuals of the images, not of the images divided by the scale taken
         sol = sol._replace(residual=sol.residual * fixed_k)
     # the pixels looked at: the clipped ones and those every channel of which is fitted, each standing for
@@ -245,6 +245,19 @@ def _fit_model(model, train, held, start, base, metallic) -> _Candidate:
         limit = fit_binned(train.target, train.weight, train.incidence)
         extra["references"] = {"lambertian": basis * coef, "limit": limit.predict(held.incidence)}
     return _Candidate(fit, score, extra)
+
+
+def _narrower(options: Options, metallic: _Candidate | None) -> np.ndarray | None:
+    """The specular fit's start where the metallic fit is a point of it: that fit's F0, diffuse
+    colour and roughness (under its camera scale, which the specular fit takes), unless a hold
+    names a value of its own. The metallic workflow is the specular one with F0 tied to the albedo, so
+    from there the cost can only go down; from the profile start the CSE 455 grey sphere's
+    specular fit settled on F0 1 with no diffuse colour at all, a held-out error of 0.0645 (a
+    Lambertian sphere's 0.0646) against the metallic fit's 0.0524. None: the profile start."""
+    if metallic is None or options.layout != "specular" or not metallic.fit.converged or options.pinned[0].any():
+        return None
+    m = metallic.fit.material
+    return np.array([*m.f0, *m.diffuse, m.roughness])
 
 
 def _inherited(metallic: FitResult) -> tuple[str, ...]:
