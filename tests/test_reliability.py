@@ -2,6 +2,7 @@
 directions that underflow, NaN written to integer images, black renders (issue: reliability)."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -194,8 +195,33 @@ def test_an_exposure_beyond_float32_is_refused_and_a_wrong_one_is_named(tmp_path
     assert main(["fit", str(tmp_path / "gold.exr"), "--scene", str(tmp_path / "s.json")]) in (0, 3)
     (tmp_path / "s.json").write_text(json.dumps({**scene, "camera": {**scene["camera"], "exposure": -10}}))
     assert main(["fit", str(tmp_path / "gold.exr"), "--scene", str(tmp_path / "s.json")]) == 3
-    assert "times brighter than the best render of any material under these lights: check camera.exposure" \
+    assert "times brighter than these lights predict: with the exposure fitted (--scale exposure; " \
         in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("factor, noise, said", [
+    (2.0, 0.0, "the image is 2 times brighter than these lights predict"),
+    (0.5, 0.01, "the image is 2 times darker than these lights predict"),
+])
+def test_an_image_brighter_or_darker_than_its_lights_is_named(factor, noise, said):
+    """Red plastic rendered twice too bright (64x64) ended, under the scene's exposure, "not
+    converged" at roughness 0.03, a relative RMS of 0.54, and was called "9.2 times darker" (the
+    best scale of that broken render); half as bright under 1 % noise it was "converged" at
+    roughness 0.50 for 0.4, its albedo halved, and said nothing but its residual of 3.6 times the
+    noise. A fit of the exposure explains both (to 1e-7 and to the noise), and is named: the poor
+    fit's cause, or a warning. Its exposure is the factor to 1 % (the noise's share of it)."""
+    from pbrfit import fit
+    from pbrfit.synthetic import add_noise
+    scene = default_scene(64)
+    image = render(Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.4), scene) * factor
+    if noise:
+        image = add_noise(image, noise, seed=2)
+    result = fit(image, scene)
+    text = result.poor_fit if factor > 1 else next(w for w in result.warnings if "these lights predict" in w)
+    assert text is not None and said in text and "check camera.exposure" in text
+    stops = float(re.search(r"\(exposure [\d.e+]+, ([+-][\d.]+) stops\)", text).group(1))
+    assert abs(stops - np.log2(factor)) < 0.015, text
+    assert (result.poor_fit is not None) == (factor > 1)
 
 
 @pytest.fixture(scope="module")

@@ -13,9 +13,9 @@ import numpy as np
 from ..aot import padded_size
 from ..errors import InputError
 from ..imageio import Image
-from ..result import FitFailure, FitResult
+from ..result import FitFailure, FitResult, Stop
 from ..scene import Scene
-from .diagnosis import judge_fit, workflow_hint
+from .diagnosis import MODEL_ERROR_FACTOR, judge_fit, relative, workflow_hint
 from .options import Options
 from .pipeline import NON_FINITE, first_samples, solve, solve_batch, to_result
 from .samples import coarse, image_samples, scene_samples
@@ -94,16 +94,29 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
     sol = solve(samples.target, samples.weight, samples.incidence, coarse(len(samples.target)), options)
     result = to_result(sol, options, n_clipped=samples.n_clipped, seconds=time.perf_counter() - started,
                        incidence=samples.incidence)
-    return diagnosed(result, sol.residual, samples, seen, image, mask, sol.weight)
+    return diagnosed(result, sol.residual, samples, seen, image, mask, sol.weight, options)
 
 
-def diagnosed(result: FitResult, residual, samples, seen, image, mask, weight=None) -> FitResult:
+#: An image fitted under the scene's exposure (``scale="none"``) that a fitted exposure explains
+#: with at most this share of the sum of squares, no longer a poor fit, and at least
+#: :data:`EXPOSURE_STOPS` stops from 1, is said to be that much brighter or darker than its
+#: lights predict: red plastic rendered twice too bright ended "not converged" at roughness 0.03
+#: (a relative RMS of 2.4, worse than a black render) and was called "9.2 times darker" (the
+#: scale of that broken render); half as bright, it was "converged" at roughness 0.50 for 0.4 with
+#: nothing said but its residual of 4 times the noise. Looked at only where the fit is poor or
+#: beyond :data:`~pbrfit.fitting.diagnosis.MODEL_ERROR_FACTOR` times the noise (it costs a fit).
+EXPOSURE_EXPLAINS, EXPOSURE_STOPS = 0.5, 0.1
+
+
+def diagnosed(result: FitResult, residual, samples, seen, image, mask, weight=None, options=None) -> FitResult:
     """``result``, marked as a poor fit (with its likely cause) when its residual is beyond
     what the image's own noise allows (:mod:`pbrfit.fitting.diagnosis`), whether or not its
     solver converged (wrong lights are where a solver wanders), and with its residual against
     that noise (``noise_ratio``). The residual is weighed by the fit's final ``weight`` (a
     robust loss's, which leaves its outliers out of the judgement as out of the fit; the
-    samples' own when None)."""
+    samples' own when None). With the fit's ``options`` (a fit under the scene's exposure), an
+    exposure that explains the image (:data:`EXPOSURE_EXPLAINS`) is named: the cause of a poor
+    fit, or a warning."""
     m = len(samples.target)
     residual = residual[:m]
     weight = samples.weight if weight is None else np.asarray(weight)[:m]
@@ -119,10 +132,39 @@ def diagnosed(result: FitResult, residual, samples, seen, image, mask, weight=No
     def normal():
         return np.asarray(seen.geometry.normal).reshape(-1, 3)[np.flatnonzero(seen.geometry.mask)]
 
-    cause, ratio = judge_fit(residual, samples.target, weight, [pixels], [usable], normal,
-                             n_clipped=samples.n_clipped, encoding=getattr(image, "encoding", None))
+    def judge(res, w):
+        return judge_fit(res, samples.target, w, [pixels], [usable], normal, n_clipped=samples.n_clipped,
+                         encoding=getattr(image, "encoding", None))
+
+    cause, ratio = judge(residual, weight)
     result = dataclasses.replace(result, noise_ratio=ratio)
+    if options is not None and options.scale == "none" and (cause is not None or (ratio or 0) > MODEL_ERROR_FACTOR):
+        exposure = _exposure_explains(residual, weight, samples, options, judge)
+        if exposure is not None and cause is not None:
+            cause = f"relative RMS residual {relative(residual, samples.target, weight):.3f}: {exposure}"
+        elif exposure is not None:
+            said = exposure + workflow_hint(result.material)
+            result = dataclasses.replace(result, warnings=result.warnings + (said,))
     return result if cause is None else result.diagnosed(cause + workflow_hint(result.material))
+
+
+def _exposure_explains(residual, weight, samples, options: Options, judge) -> str | None:
+    """The sentence saying how much brighter or darker than its lights predict an image is,
+    where a fit of its exposure explains it (:data:`EXPOSURE_EXPLAINS`), else None."""
+    with_exposure = dataclasses.replace(options, scale="exposure")
+    sol = solve(samples.target, samples.weight, samples.incidence, coarse(len(samples.target)), with_exposure)
+    m = len(samples.target)
+    w = np.asarray(sol.weight)[:m]
+    k = with_exposure.camera_scale.report(sol.k)[0]
+    rel, rel_k = relative(residual, samples.target, weight), relative(sol.residual[:m], samples.target, w)
+    if not (sol.result == Stop.CONVERGED and k and abs(np.log2(k)) >= EXPOSURE_STOPS
+            and rel_k**2 <= EXPOSURE_EXPLAINS * rel**2 and judge(sol.residual[:m], w)[0] is None):
+        return None
+    how = f"{k:.3g} times brighter" if k > 1 else f"{1 / k:.3g} times darker"
+    return (f"the image is {how} than these lights predict: with the exposure fitted (--scale exposure; "
+            f"scale='exposure' from Python) the relative RMS residual is {rel_k:.3g} where this fit's is {rel:.3g} "
+            f"(exposure {k:.3g}, {np.log2(k):+.2f} stops); check camera.exposure (in stops, 2**exposure) and the "
+            "lights' intensities")
 
 
 @serial_blas
@@ -223,4 +265,4 @@ def _result(sol, samples, options: Options, check):
     sol = first_samples(sol, len(samples.target))
     seen, image, mask = check
     result = to_result(sol, options, n_clipped=samples.n_clipped, seconds=0.0, incidence=samples.incidence)
-    return diagnosed(result, sol.residual, samples, seen, image, mask, sol.weight)
+    return diagnosed(result, sol.residual, samples, seen, image, mask, sol.weight, options)

@@ -256,7 +256,7 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
     if not 0.5 < ratio < 2.0:
         how = f"{ratio:.3g} times brighter" if ratio >= 2.0 else f"{1 / ratio:.3g} times darker" if ratio > 0 else \
             "brighter"
-        return (f"the image is {how} than the best render of any material under these lights: check "
+        return (f"the image is {how} than this fit's render at its best scale: check "
                 "camera.exposure (in stops, 2**exposure) and the lights' intensities, or fit the exposure "
                 "(--scale exposure; scale='exposure' from Python)")
     if len(names) == len(images) >= 3:
