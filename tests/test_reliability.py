@@ -399,3 +399,29 @@ def test_a_table_to_dash_goes_to_standard_output(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["table", "--material", "gold", "-o", "-"]) == 0
     assert "gold" in capsys.readouterr().out.lower() and not (tmp_path / "-").exists()
+
+
+def test_an_image_a_billion_times_darker_than_its_lights():
+    """Red plastic at 1e-9 of its render crashed (numpy's LinAlgError from float32 sums that
+    overflow in the units of the image's mean: exit 1), with or without a fitted exposure. Under
+    a fitted exposure the scene's exposure is moved to the image by whole stops first, and the
+    fit is the one at 1 (F0 and roughness within 1e-4, the exposure within 1e-4 of 1e-9: float32
+    rounding); under the scene's own exposure it is refused, saying how far; a batch fits it as
+    fit() does, beside its other images."""
+    from pbrfit import fit, fit_batch
+    scene = default_scene(64)
+    truth = Material.metallic_workflow((0.8, 0.2, 0.1), 0.0, 0.4)
+    dark = render(truth, scene) * 1e-9
+    r = fit(dark, scene, scale="exposure")
+    assert r.converged and abs(r.material.roughness - 0.4) < 1e-4
+    np.testing.assert_allclose(r.material.albedo, truth.albedo, atol=1e-4)
+    assert abs(r.exposure / 1e-9 - 1) < 1e-4 and r.stderr["exposure"] < 1e-12
+    with pytest.raises(InputError, match=r"the image is 2\.\d+e\+09 times darker than a white sphere under these "
+                                         r"lights \(its mean 1\.\d+e-10\), beyond what float32 fits; check "
+                                         "camera.exposure"):
+        fit(dark, scene)
+    out = fit_batch([dark, render(truth, scene), dark], scene)
+    assert [type(o).__name__ for o in out] == ["FitFailure", "FitResult", "FitFailure"]
+    assert out[0].message.startswith("the image is 2.") and out[1].converged
+    for o in fit_batch([dark, render(truth, scene)], scene, scale="exposure"):
+        assert o.converged and abs(o.material.roughness - 0.4) < 1e-4

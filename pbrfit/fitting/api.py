@@ -91,10 +91,54 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
                       supersample=supersample, hold=hold or {})
     seen = scene_samples(scene, options.dtype, options.supersample, normals, depth)
     samples = image_samples(image, scene, mask, options.dtype, seen)
+    stops = stops_below(samples, options.scale)
+    if stops:       # the scene's exposure moved to the image's, by whole stops (exact), and the result's back
+        camera = dataclasses.replace(scene.camera, exposure=scene.camera.exposure - stops)
+        seen = scene_samples(dataclasses.replace(scene, camera=camera), options.dtype, options.supersample, normals,
+                             depth)
+        samples = samples._replace(incidence=seen.incidence)
     sol = solve(samples.target, samples.weight, samples.incidence, coarse(len(samples.target)), options)
     result = to_result(sol, options, n_clipped=samples.n_clipped, seconds=time.perf_counter() - started,
                        incidence=samples.incidence)
+    if stops:
+        result = _exposure_moved(result, 2.0 ** -stops)
     return diagnosed(result, sol.residual, samples, seen, image, mask, sol.weight, options)
+
+
+#: An image darker than a white sphere under its lights by more than this many stops (a
+#: million times) is beyond what the solver's float32 sums hold in the units of its mean (the
+#: render's squares, a million times the image's, overflow: ``np.linalg.LinAlgError`` from red
+#: plastic at 1e-9 of its render, exit 1): under a fitted exposure the scene's exposure is moved
+#: to it by whole stops first (and the fitted one back), under the scene's own it is refused.
+DARK_STOPS = 20
+
+
+def stops_below(samples, scale: str) -> int:
+    """The whole stops by which an image's samples are darker than a white Lambertian sphere
+    under their lights, where more than :data:`DARK_STOPS` and the exposure is fitted (0 when not
+    as dark); refused under ``scale="none"``, naming how far."""
+    w = (samples.weight > 0).all(-1)
+    inc = samples.incidence
+    white = np.einsum("nl,nlc->nc", np.asarray(inc.n_dot_l, np.float64)[w], np.asarray(inc.radiance, np.float64)[w])
+    image, render = float(np.mean(samples.target[w], dtype=np.float64)), float(np.mean(white)) / np.pi
+    if not (image > 0 and render > 0) or np.log2(image / render) >= -DARK_STOPS:
+        return 0
+    stops = int(round(-np.log2(image / render)))
+    if scale == "none":
+        raise InputError(f"the image is {render / image:.3g} times darker than a white sphere under these lights "
+                         f"(its mean {image:.3g}), beyond what float32 fits; check camera.exposure "
+                         "(in stops, 2**exposure) and the lights' intensities, or fit the exposure (--scale exposure; "
+                         "scale='exposure' from Python)")
+    return stops
+
+
+def _exposure_moved(result: FitResult, factor: float) -> FitResult:
+    """``result`` of a scene whose exposure was moved by ``factor`` (a power of two), its
+    fitted exposure (and the standard error of it) in the scene's own."""
+    stderr = dict(result.stderr)
+    if stderr.get("exposure") is not None:
+        stderr["exposure"] = stderr["exposure"] * factor
+    return dataclasses.replace(result, exposure=result.exposure * factor, stderr=stderr)
 
 
 #: An image fitted under the scene's exposure (``scale="none"``) that a fitted exposure explains
@@ -228,6 +272,11 @@ def fit_batch(images, scenes, *, model: str = "metallic", geometry: str = "schli
                 seen[key[i]] = scene_samples(scenes[i], options.dtype, options.supersample, surfaces[0][i],
                                              surfaces[1][i])
             samples = image_samples(images[i], scenes[i], masks[i], options.dtype, seen[key[i]])
+            if stops_below(samples, options.scale):     # fitted alone: fit() moves its scene's exposure to it
+                out[i] = fit(images[i], scenes[i], model=model, geometry=geometry, mask=masks[i], scale=scale,
+                             loss=loss, max_steps=max_steps, rtol=rtol, atol=atol, dtype=dtype, fresnel=fresnel,
+                             supersample=supersample, normals=surfaces[0][i], depth=surfaces[1][i], hold=hold)
+                continue
         except InputError as e:
             out[i] = FitFailure(str(e))
             continue
