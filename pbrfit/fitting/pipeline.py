@@ -267,8 +267,9 @@ def _to_optimum(sols, grad, held, target, valid, terms, unit, options: Options, 
     for restart in range(RESTARTS + 1):
         short, starts, promised, distances = [], [], [], []
         for i, sol in enumerate(sols):
-            if sol.result != Stop.CONVERGED or settled[i]:
-                continue
+            finite = np.all(np.isfinite(sol.jtj)) and (sol.meat is None or np.all(np.isfinite(sol.meat)))
+            if sol.result != Stop.CONVERGED or settled[i] or not finite:
+                continue        # (non-finite sums: to_result refuses it, NON_FINITE)
             n_res = np.count_nonzero(sol.weight)     # the channels fitted
             g = grad[i] * float(unit[i]) ** 2
             boxed = _held_by_the_box(sol, g, held[i], par, n_res) | options.pinned[0]
