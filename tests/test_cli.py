@@ -207,3 +207,24 @@ def test_a_render_clipped_by_an_integer_file_says_so(tmp_path, scene_file, capsy
                                  ".exr to keep them, or lower the scene's camera.exposure\n")
     code, _, err = run(capsys, *argv, "-o", tmp_path / "g.exr")
     assert code == 0 and err == ""
+
+
+def test_a_dash_is_standard_output(tmp_path, capsys, scene_file, monkeypatch):
+    """`--json -` wrote a file named `-` (and the next run refused: "- already exists"); now the
+    JSON alone is on standard output, to pipe, and the report on standard error. `--jsonl -`
+    streams the lines there; neither can be resumed or take several inputs' one result."""
+    monkeypatch.chdir(tmp_path)
+    write_image(tmp_path / "gold.exr", render(Material.from_table("gold", 0.35), default_scene(64)))
+    code, out, err = run(capsys, "fit", "gold.exr", "--scene", scene_file, "--json", "-")
+    assert code == 0 and not (tmp_path / "-").exists()
+    data = json.loads(out)
+    assert data["image"] == "gold.exr" and abs(data["roughness"] - 0.35) < 1e-4
+    assert err.startswith("gold.exr: model metallic") and "roughness   0.3500" in err
+    code, out, _ = run(capsys, "fit", "gold.exr", "--scene", scene_file, "--jsonl", "-")
+    assert code == 0 and json.loads(out.splitlines()[0])["input"] == "gold.exr" and not (tmp_path / "-").exists()
+    code, _, err = run(capsys, "fit", "gold.exr", "--scene", scene_file, "--jsonl", "-", "--resume")
+    assert code == 2 and err == ("pbrfit: error: --jsonl - writes the lines to standard output, which --resume "
+                                 "cannot continue; pass --jsonl FILE\n")
+    write_image(tmp_path / "gold2.exr", render(Material.from_table("gold", 0.35), default_scene(64)))
+    code, _, err = run(capsys, "fit", "gold.exr", "gold2.exr", "--scene", scene_file, "--json", "-")
+    assert code == 2 and "--json writes one input's result; with several inputs use --jsonl FILE (or --jsonl -" in err

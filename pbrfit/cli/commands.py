@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 
@@ -70,9 +71,14 @@ def _finish_fit(args, image, result, scene, truth=None, image_path=None, known=N
         for w in export(result.material, args.export, result=result.to_dict(), force=args.force):
             print(f"pbrfit: warning: {args.export}: {w}", file=sys.stderr)
         print(f"wrote {args.export}")
-    if args.json:
+    stream = getattr(args, "json_stream", None)
+    if args.json or stream:
         data = {"image": image_path, **result.to_dict()} if image_path else result.to_dict()
-        write_text(args.json, dump_json(data, indent=2) + "\n", force=args.force)
+        if stream:              # --json -: the JSON alone on standard output (the report went to standard error)
+            stream.write(dump_json(data, indent=2) + "\n")
+            stream.flush()
+        else:
+            write_text(args.json, dump_json(data, indent=2) + "\n", force=args.force)
     if args.plot and image is not None:   # a dataset's figure is drawn by plot_dataset_fit
         from ..plot import plot_fit
         fitted = render(result.material, scene, geometry=result.geometry, **(known or {})) * result.camera_scale
@@ -100,12 +106,36 @@ def _check_fit_numbers(args) -> None:
 
 
 def cmd_fit(args) -> int:
+    return _to_standard_output(args, _fit)
+
+
+def cmd_demo(args) -> int:
+    return _to_standard_output(args, _demo)
+
+
+def _to_standard_output(args, command) -> int:
+    """``command(args)``; with ``--json -`` the JSON alone on standard output, the report on
+    standard error (a file named ``-`` was written); with ``--jsonl -`` the lines on standard
+    output, as they are for several inputs without ``--jsonl``."""
+    if getattr(args, "jsonl", None) == "-":
+        if args.resume:
+            raise InputError("--jsonl - writes the lines to standard output, which --resume cannot continue; pass "
+                             "--jsonl FILE")
+        args.jsonl, args.jsonl_stream = None, True
+    if args.json != "-":
+        return command(args)
+    args.json, args.json_stream = None, sys.stdout
+    with contextlib.redirect_stdout(sys.stderr):
+        return command(args)
+
+
+def _fit(args) -> int:
     from ..fitting import fit
     from ..imageio import read_image
 
     _check_fit_numbers(args)
     inputs = expand_inputs(args.image)
-    if len(inputs) > 1 or args.jsonl:
+    if len(inputs) > 1 or args.jsonl or getattr(args, "jsonl_stream", False):
         from .jsonl import fit_many
         return fit_many(args, inputs)
     if args.resume:
@@ -115,7 +145,7 @@ def cmd_fit(args) -> int:
     if args.export:
         from ..exports import format_of
         format_of(args.export, option=None)
-    image_path = None
+    image_path = args.image if getattr(args, "json_stream", None) else None
     if args.json:
         image_path = os.path.relpath(os.path.abspath(args.image), os.path.dirname(os.path.abspath(args.json)))
     if is_dataset(args.image):
@@ -308,7 +338,7 @@ def cmd_calibrate(args) -> int:
     return EXIT_OK
 
 
-def cmd_demo(args) -> int:
+def _demo(args) -> int:
     from ..fitting import fit
     from ..report import demo_table
     from ..scene import default_scene

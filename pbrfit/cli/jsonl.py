@@ -203,8 +203,9 @@ def fit_many(args, inputs) -> int:
     fitted in vectorised batches of ``--batch`` (:func:`pbrfit.fitting.fit_batch`), so that
     lines appear as each batch finishes; datasets one by one."""
     for name in ("json", "plot", "export"):
-        if getattr(args, name):
-            raise InputError(f"--{name} writes one input's result; with several inputs use --jsonl FILE")
+        if getattr(args, name) or (name == "json" and getattr(args, "json_stream", None)):
+            raise InputError(f"--{name} writes one input's result; with several inputs use --jsonl FILE"
+                             + (" (or --jsonl -, standard output)" if name == "json" else ""))
     if args.resume and not args.jsonl:
         raise InputError("--resume continues a --jsonl file of several inputs; pass --jsonl FILE")
     if any(not is_dataset(p) for p in inputs):   # a bad --scene/--model fails before --jsonl is created

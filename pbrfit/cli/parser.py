@@ -220,11 +220,11 @@ def _fit(sub):
                         "(default: every usable pixel)")
     f.add_argument("--edge", type=float, default=0.95,
                    help="datasets: fit pixels within this fraction of the sphere's radius (default 0.95)")
-    f.add_argument("--json", help="write the result as JSON")
+    f.add_argument("--json", help="write the result as JSON (-: to standard output, the report to standard error)")
     f.add_argument("--plot", help="write a figure: input, fit, residual, parameters (.png/.pdf)")
     f.add_argument("--export", help="also write the material as .gltf, .mtlx, .xml (Mitsuba 3) or .json")
     f.add_argument("--jsonl", help="several inputs: write one JSON line per input to this file "
-                                   "(default: standard output)")
+                                   "(default, or -: standard output)")
     f.add_argument("--resume", action="store_true",
                    help="several inputs: keep the lines already in --jsonl and fit only the inputs not in it")
     f.add_argument("--skip-failed", action="store_true",
@@ -244,7 +244,7 @@ def _demo(sub):
                 _EPILOG_DEMO,
                 "No arguments needed: renders gold at roughness 0.35 in the default scene with "
                 "1% noise and fits it.")
-    d.add_argument("--json", help="write the result as JSON")
+    d.add_argument("--json", help="write the result as JSON (-: to standard output, the report to standard error)")
     d.add_argument("--plot", help="write the fit figure")
     _common(d)
 
