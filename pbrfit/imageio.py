@@ -12,7 +12,11 @@
   with an :class:`~pbrfit.errors.InputWarning` that lossy compression biases the fit.
 * One channel (grey) is broadcast to RGB; two channels are grey + alpha and four are RGBA. Alpha
   is ignored: it is neither a mask nor a clipping flag (an opaque alpha at the maximum code
-  value marks nothing clipped); pass a mask image to leave pixels out.
+  value marks nothing clipped); pass a mask image to leave pixels out. Channels a file names
+  (an EXR's) are found by name, not position: the plain R, G, B, else the one layer that holds
+  them (Blender's ``ViewLayer.Combined.R``), else a grey Y, or the ``layer`` asked for; a file
+  where that leaves the colour open is refused (:mod:`pbrfit.channels`). :func:`read_data`
+  takes a normal or depth map's channels by position.
 * A file whose content is another format than its extension says (PNG bytes named ``.exr``),
   or no image at all (text, a Git LFS pointer), is refused with a message that says which.
 * A PNG records its encoding: pbrfit writes a cICP chunk (and gAMA 1.0 when linear, the sRGB
@@ -37,11 +41,12 @@ import warnings
 import numpy as np
 import OpenImageIO as oiio
 
+from .channels import colour_channels
 from .choices import ENCODINGS, check
 from .errors import InputError, InputWarning
 from .files import atomic_output, missing
 
-__all__ = ["ENCODINGS", "Image", "read_image", "read_mask", "write_image"]
+__all__ = ["ENCODINGS", "Image", "read_data", "read_image", "read_mask", "write_image"]
 
 _FLOAT_EXTS = {".exr", ".hdr"}
 _WRITE_EXTS = {".exr", ".hdr", ".png", ".tif", ".tiff"}
@@ -186,12 +191,12 @@ def _choose_encoding(path: str, encoding, default, recorded) -> str:
         warnings.warn(f"{path} records that it is {name[recorded[0]]} ({recorded[1]}) but is read as "
                       f"{name[encoding]}, as asked; to read it as the file says, drop --encoding {encoding} "
                       f"(encoding=\"{encoding}\" in Python, \"encoding\" in a dataset JSON)", InputWarning,
-                      stacklevel=3)
+                      stacklevel=4)
     return encoding
 
 
 def read_image(path: str | os.PathLike, *, encoding: str | None = None,
-               default: str | None = None) -> Image:
+               default: str | None = None, layer: str | None = None) -> Image:
     """Read an image file as linear radiance.
 
     ``encoding`` applies to integer formats (PNG, TIFF, JPEG): ``"srgb"`` or ``"linear"``.
@@ -203,7 +208,24 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None,
     OpenImageIO writes it into every PNG it is not told the encoding of, linear ones too). Float
     formats (EXR, HDR, float TIFF) are always linear: ``"srgb"`` for one is refused (its values
     were never encoded).
+
+    The colour channels are found by name (:func:`pbrfit.channels.colour_channels`): the plain
+    R, G, B, else the one layer of a multi-layer EXR that holds them (``ViewLayer.Combined.R``),
+    else a grey Y; ``layer`` picks one (``"diffuse"`` for ``diffuse.R``, ...).
     """
+    return _read(path, encoding, default, lambda names, p: colour_channels(names, p, layer))
+
+
+def read_data(path: str | os.PathLike, *, encoding: str | None = None, default: str | None = None) -> Image:
+    """An image file whose channels are data, not colour (a normal map, a depth map, a mask), as
+    :func:`read_image` reads it but with its channels taken by position, whatever their names:
+    one or two (grey and alpha) broadcast to three, else the first three."""
+    return _read(path, encoding, default, lambda names, p: [0] if len(names) < 3 else [0, 1, 2])
+
+
+def _read(path, encoding, default, pick) -> Image:
+    """The :class:`Image` of a file, its channels chosen by ``pick(names, path)`` (their indices:
+    three, or one broadcast)."""
     _check_encoding(encoding)
     _check_encoding(default)
     path = os.fspath(path)
@@ -225,6 +247,7 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None,
             is_float = spec.format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
             native = oiio.FLOAT if is_float else (oiio.UINT16 if spec.format.size() >= 2 else oiio.UINT8)
             recorded = None if is_float else _recorded_encoding(spec, inp.format_name())
+            chosen = pick(spec.channelnames, path)
             data = inp.read_image(0, 0, 0, spec.nchannels, native)
             err = _first_line(inp.geterror, "")
         finally:
@@ -235,11 +258,7 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None,
     data = np.asarray(data)
     if data.ndim == 2:
         data = data[..., None]
-    nch = data.shape[-1]
-    if nch in (1, 2):
-        data = np.repeat(data[..., :1], 3, axis=-1)
-    elif nch >= 3:
-        data = data[..., :3]
+    data = data[..., chosen if len(chosen) == 3 else chosen * 3]
     if is_float:
         if encoding == "srgb":
             raise InputError(f"{path} holds float linear radiance, which is never sRGB-encoded; drop "
@@ -252,7 +271,7 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None,
         channels = np.broadcast_to(_jpeg_clipped(data, maxcode)[..., None], data.shape)
         warnings.warn(f"{path} is a JPEG: lossy compression biases highlights and colours; pixels within "
                       f"{JPEG_MARGIN} codes of white and {JPEG_RING} pixels around them are left out as clipped; "
-                      "use PNG, TIFF or EXR for measurement", InputWarning, stacklevel=2)
+                      "use PNG, TIFF or EXR for measurement", InputWarning, stacklevel=3)
     values = data.astype(np.float64) / maxcode
     enc = _choose_encoding(path, encoding, default, recorded)
     if enc == "srgb":
@@ -278,7 +297,7 @@ def read_mask(path: str | os.PathLike, shape=None) -> np.ndarray:
     """A boolean mask from an image file: True where the pixel is more than half white.
     Checks that it has the ``(height, width)`` ``shape`` (when given) and any True pixel."""
     path = os.fspath(path)
-    mask = read_image(path, default="linear").pixels.mean(-1) > 0.5
+    mask = read_data(path, default="linear").pixels.mean(-1) > 0.5
     if shape is not None and mask.shape != tuple(shape):
         raise InputError(f"mask {path} is {mask.shape[1]}x{mask.shape[0]} but the images are "
                          f"{shape[1]}x{shape[0]}; use a mask of the images' size")

@@ -28,7 +28,7 @@ import numpy as np
 
 from .errors import InputError
 from .files import missing
-from .imageio import read_image
+from .imageio import read_data
 
 __all__ = ["DEFAULT_DEPTH", "NORMAL_FILES", "UNIT_TOL", "NormalMap", "normal_geometry_arrays", "read_depth",
            "read_normals"]
@@ -91,7 +91,7 @@ def read_normals(path: str | os.PathLike, shape=None) -> NormalMap:
     if path.lower().endswith(".mat"):
         normals = _read_mat(path)
     else:
-        img = read_image(path, encoding="linear")
+        img = read_data(path, encoding="linear")
         normals = img.pixels.astype(np.float64)
         if img.bits != 32:        # an integer file: n * 0.5 + 0.5 per channel
             normals = normals * 2.0 - 1.0
@@ -125,7 +125,7 @@ def read_depth(path: str | os.PathLike, shape) -> np.ndarray:
     path = os.fspath(path)
     if not os.path.exists(path):
         raise missing(path, "depth map")
-    img = read_image(path, encoding="linear")
+    img = read_data(path, encoding="linear")
     if img.bits != 32:
         raise InputError(f"depth map {path} is a {img.bits}-bit integer image; depth is world z per pixel, "
                          "stored as a float EXR or TIFF")

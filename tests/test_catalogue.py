@@ -184,6 +184,48 @@ def srgb_encoding_for_exr(tmp, good):
     return fit_image(tmp, good, good / "gold.exr", "--encoding", "srgb")
 
 
+# channels by name: a layered EXR whose colour its names leave open, or do not name
+
+def _exr_channels(path, good, names):
+    """gold.exr's pixels in channels of these ``names`` (the first three its R, G, B, then 1s)."""
+    pixels = read_image(good / "gold.exr").pixels
+    data = np.concatenate([pixels, np.ones(pixels.shape[:2] + (len(names) - 3,), np.float32)], -1)
+    spec = oiio.ImageSpec(64, 64, len(names), oiio.FLOAT)
+    spec.channelnames = names
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), spec) and out.write_image(np.ascontiguousarray(data))
+    out.close()
+    return path
+
+
+@case("{tmp}/aovs.exr holds 2 colour layers (diffuse, specular) and no plain R, G, B, so which to fit is unclear "
+      "(its channels: diffuse.R, diffuse.G, diffuse.B, specular.R, specular.G, specular.B); choose one with "
+      "--layer NAME (read_image(path, layer=NAME) in Python), e.g. --layer diffuse")
+def exr_of_two_colour_layers(tmp, good):
+    names = ("diffuse.R", "diffuse.G", "diffuse.B", "specular.R", "specular.G", "specular.B")
+    return fit_image(tmp, good, _exr_channels(tmp / "aovs.exr", good, names))
+
+
+@case("{tmp}/aovs.exr has no layer beauty with R, G, B or Y channels (its colour layers: diffuse, specular; its "
+      "channels: diffuse.R, diffuse.G, diffuse.B, specular.R, specular.G, specular.B); pass --layer with one of "
+      "its colour layers (layer= in Python)")
+def exr_without_the_layer_asked_for(tmp, good):
+    names = ("diffuse.R", "diffuse.G", "diffuse.B", "specular.R", "specular.G", "specular.B")
+    return fit_image(tmp, good, _exr_channels(tmp / "aovs.exr", good, names), "--layer", "beauty")
+
+
+@case("{tmp}/normals.exr has no colour channels by name (R, G, B or Y; its channels: N.X, N.Y, N.Z, depth.Z); "
+      "export the image's colour as R, G, B channels")
+def exr_without_colour_channels(tmp, good):
+    return fit_image(tmp, good, _exr_channels(tmp / "normals.exr", good, ("N.X", "N.Y", "N.Z", "depth.Z")))
+
+
+@case("--layer picks the layer of an image file; a dataset's images are read as their plain R, G, B (or their one "
+      "colour layer): export the layer to fit as each image's R, G, B")
+def layer_for_a_dataset(tmp, good):
+    return [*_dataset(tmp, good), "--layer", "diffuse"]
+
+
 # sizes
 
 @case("{tmp}/one.exr is 1x1 pixels but the scene's camera is 64x64; pass a scene whose camera "

@@ -246,3 +246,80 @@ def test_a_forced_write_goes_through_a_link_and_never_onto_a_pipe(tmp_path):
     with pytest.raises(InputError, match="is not a regular file"):
         write_image(pipe, _ramp(), force=True)
     assert not pipe.is_file() and sorted(p.name for p in tmp_path.iterdir()) == ["link.png", "pipe.png", "target.png"]
+
+
+# --- channels by name, the display window, colour spaces ---------------------------------------
+
+RED = ((0.8, 0.2, 0.1), 0.0, 0.4)       # red plastic: albedo, metallic, roughness
+
+
+@pytest.fixture(scope="module")
+def red():
+    """The 64x64 default scene and its render of red plastic (linear float32)."""
+    from pbrfit import Material, default_scene, render
+    scene = default_scene(64)
+    return scene, np.asarray(render(Material.metallic_workflow(*RED), scene), np.float32)
+
+
+def _write_exr(path, data, names=None):
+    """Float channels written with OpenImageIO as they are, with their names."""
+    h, w, c = data.shape
+    spec = oiio.ImageSpec(w, h, c, oiio.FLOAT)
+    if names:
+        spec.channelnames = names
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), spec), oiio.geterror()
+    assert out.write_image(np.ascontiguousarray(data, np.float32))
+    out.close()
+    return path
+
+
+def _fitted(image, scene):
+    from pbrfit import fit
+    m = fit(image, scene).material
+    return np.array([*m.albedo, m.metallic, m.roughness])
+
+
+def test_a_layered_exr_is_read_by_its_channel_names(tmp_path, red):
+    """Its first channels are not its colour: depth first, Blender's one view layer with a
+    depth pass. Before, the fit took depth as red (albedo 0, 0.84, 0.21, "converged")."""
+    scene, img = red
+    depth = np.full(img.shape[:2] + (1,), 7.0, np.float32)
+    layered = _write_exr(tmp_path / "layered.exr", np.dstack([depth, img]),
+                         ("depth.Z", "diffuse.R", "diffuse.G", "diffuse.B"))
+    blender = _write_exr(tmp_path / "blender.exr", np.dstack([img, depth * 0 + 1, depth]),
+                         ("ViewLayer.Combined.R", "ViewLayer.Combined.G", "ViewLayer.Combined.B",
+                          "ViewLayer.Combined.A", "ViewLayer.Depth.Z"))
+    for path in (layered, blender):
+        assert np.array_equal(read_image(path).pixels, img), path
+    # the truth, to the solver's precision on a noise-free render
+    assert np.allclose(_fitted(read_image(layered), scene), [*RED[0], RED[1], RED[2]], atol=2e-3)
+
+
+def test_a_file_whose_names_leave_its_colour_open_is_refused_or_chosen_by_layer(tmp_path, red):
+    _, img = red
+    two = _write_exr(tmp_path / "two.exr", np.dstack([img * 0.5, img]),
+                     ("diffuse.R", "diffuse.G", "diffuse.B", "specular.R", "specular.G", "specular.B"))
+    with pytest.raises(InputError) as info:
+        read_image(two)
+    assert str(info.value) == (
+        f"{two} holds 2 colour layers (diffuse, specular) and no plain R, G, B, so which to fit is unclear (its "
+        "channels: diffuse.R, diffuse.G, diffuse.B, specular.R, specular.G, specular.B); choose one with --layer "
+        "NAME (read_image(path, layer=NAME) in Python), e.g. --layer diffuse")
+    assert np.array_equal(read_image(two, layer="specular").pixels, img)
+    assert np.array_equal(read_image(two, layer="diffuse").pixels, img * 0.5)
+    with pytest.raises(InputError) as info:
+        read_image(two, layer="beauty")
+    assert str(info.value).startswith(f"{two} has no layer beauty with R, G, B or Y channels (its colour layers: "
+                                      "diffuse, specular; its channels: diffuse.R")
+    normals = _write_exr(tmp_path / "n.exr", img, ("N.X", "N.Y", "N.Z"))
+    with pytest.raises(InputError) as info:
+        read_image(normals)
+    assert str(info.value) == (f"{normals} has no colour channels by name (R, G, B or Y; its channels: N.X, N.Y, "
+                               "N.Z); export the image's colour as R, G, B channels")
+    # plain R, G, B beside other layers are the image's; so are a grey Y and unnamed channels, as before
+    beside = _write_exr(tmp_path / "b.exr", np.dstack([img * 0.5, img]),
+                        ("R", "G", "B", "spec.R", "spec.G", "spec.B"))
+    assert np.array_equal(read_image(beside).pixels, img * 0.5)
+    grey = _write_exr(tmp_path / "y.exr", np.dstack([img[..., 1:2] + 3, img[..., 1:2]]), ("Z", "Y"))
+    assert np.array_equal(read_image(grey).pixels, np.repeat(img[..., 1:2], 3, -1))

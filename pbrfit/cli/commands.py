@@ -126,7 +126,7 @@ def cmd_fit(args) -> int:
         raise InputError("--maps fits every pixel from many images under different lights; pass a dataset "
                          "(a folder or a dataset JSON)")
     scene = load_scene(args.scene)
-    image = read_image(args.image, encoding=args.encoding)
+    image = read_image(args.image, encoding=args.encoding, layer=args.layer)
     mask = None
     if args.mask:
         from ..imageio import read_mask

@@ -181,6 +181,9 @@ def fit_one_dataset(args, path):
 
     if args.scene or args.mask:
         raise InputError("--scene and --mask apply to single images; a dataset carries its lights and mask")
+    if getattr(args, "layer", None):
+        raise InputError("--layer picks the layer of an image file; a dataset's images are read as their plain R, "
+                         "G, B (or their one colour layer): export the layer to fit as each image's R, G, B")
     options = fit_options(args)          # a bad option is named before the photographs are read
     dataset = photos.load_dataset(path, encoding=args.encoding, normals=getattr(args, "normals", None),
                                   depth=getattr(args, "depth", None))

@@ -38,8 +38,8 @@ __all__ = ["LINE_START", "RESULT_OPTIONS", "Progress", "ResultLog", "fit_many", 
 #: The options of ``pbrfit fit`` that change a result (files among them compared as the files
 #: they name): each line records them as ``fit_options``, and ``--resume`` keeps no line fitted
 #: with others. (``--batch`` and ``--strict`` change no result: a batch fits each image as alone.)
-RESULT_OPTIONS = ("scene", "mask", "normals", "depth", "model", "geometry", "fresnel", "encoding", "scale", "loss",
-                  "hold", "supersample", "max_steps", "refine_lights", "holdout", "seed", "edge", "max_samples")
+RESULT_OPTIONS = ("scene", "mask", "normals", "depth", "model", "geometry", "fresnel", "encoding", "layer", "scale",
+                  "loss", "hold", "supersample", "max_steps", "refine_lights", "holdout", "seed", "edge", "max_samples")
 _FILE_OPTIONS = ("scene", "mask", "normals", "depth")
 
 
@@ -263,7 +263,7 @@ def _fit_images(args, paths, emit) -> None:
         chunk, images, masks = [], [], []
         for path in paths[first:first + args.batch]:
             try:
-                image = read_image(path, encoding=args.encoding)
+                image = read_image(path, encoding=args.encoding, layer=args.layer)
                 masks.append(read_mask(args.mask, image.shape) if args.mask else None)
             except InputError as e:
                 emit(path, FitFailure(str(e)).to_dict())

@@ -185,6 +185,9 @@ def _fit(sub):
                         "else the one a PNG records (cICP, or gAMA 1.0), else srgb for an image or a dataset JSON, "
                         "linear for DiLiGenT and CSE 455 folders; "
                         "float EXR/HDR are always linear")
+    f.add_argument("--layer", metavar="NAME",
+                   help="the layer of a multi-layer EXR image to fit, its channels NAME.R, NAME.G, NAME.B (e.g. "
+                        "ViewLayer.Combined); default: the plain R, G, B, else the one layer that holds them")
     f.add_argument("--mask", help="image whose white pixels are fitted (others left out)")
     f.add_argument("--scale", choices=SCALES,
                    help="camera unknowns to fit (default: none for an image, exposure for a dataset)")
