@@ -17,6 +17,9 @@
   them (Blender's ``ViewLayer.Combined.R``), else a grey Y, or the ``layer`` asked for; a file
   where that leaves the colour open is refused (:mod:`pbrfit.channels`). :func:`read_data`
   takes a normal or depth map's channels by position.
+* An image is its display window: an EXR whose data window is smaller (a render cropped to a
+  region) is 0 outside it, and a fit of it leaves those pixels out (``Image.covered``); one
+  that is shifted or larger (overscan) is placed by its coordinates.
 * A file whose content is another format than its extension says (PNG bytes named ``.exr``),
   or no image at all (text, a Git LFS pointer), is refused with a message that says which.
 * A PNG records its encoding: pbrfit writes a cICP chunk (and gAMA 1.0 when linear, the sRGB
@@ -94,8 +97,10 @@ class Image:
     bool, True where any channel of an integer image hit its maximum code value), the ``bits``
     per channel of the file (32 for float), its ``encoding`` and ``path``, and
     ``clipped_channels`` (``(H, W, 3)`` bool: which channels hit it, those a fit leaves out;
-    a JPEG's ring marks all three; None given: every channel of a ``clipped`` pixel).
-    ``clipped`` is always ``clipped_channels.any(-1)``."""
+    a JPEG's ring marks all three; None given: every channel of a ``clipped`` pixel), and
+    ``covered`` (``(H, W)`` bool: the pixels the file holds, its data window within its display
+    window; None: all of them). ``clipped`` is always ``clipped_channels.any(-1)``; a fit of
+    one image leaves out the pixels not ``covered`` (their ``pixels`` are 0)."""
 
     pixels: np.ndarray
     clipped: np.ndarray
@@ -103,6 +108,7 @@ class Image:
     encoding: str
     path: str
     clipped_channels: np.ndarray | None = None
+    covered: np.ndarray | None = None
 
     def __post_init__(self):
         channels = self.clipped_channels
@@ -116,6 +122,11 @@ class Image:
     @property
     def shape(self) -> tuple[int, int]:
         return self.pixels.shape[:2]
+
+    @property
+    def usable(self) -> np.ndarray:
+        """``(H, W)`` bool: the pixels a fit may use, those ``covered`` with no channel clipped."""
+        return ~self.clipped if self.covered is None else self.covered & ~self.clipped
 
 
 def _check_encoding(encoding):
@@ -211,7 +222,9 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None,
 
     The colour channels are found by name (:func:`pbrfit.channels.colour_channels`): the plain
     R, G, B, else the one layer of a multi-layer EXR that holds them (``ViewLayer.Combined.R``),
-    else a grey Y; ``layer`` picks one (``"diffuse"`` for ``diffuse.R``, ...).
+    else a grey Y; ``layer`` picks one (``"diffuse"`` for ``diffuse.R``, ...). The image is its
+    display window; pixels outside the file's data window are 0, and not ``covered`` (a fit
+    leaves them out).
     """
     return _read(path, encoding, default, lambda names, p: colour_channels(names, p, layer))
 
@@ -258,13 +271,13 @@ def _read(path, encoding, default, pick) -> Image:
     data = np.asarray(data)
     if data.ndim == 2:
         data = data[..., None]
-    data = data[..., chosen if len(chosen) == 3 else chosen * 3]
+    data, covered = _display_window(data[..., chosen if len(chosen) == 3 else chosen * 3], spec)
     if is_float:
         if encoding == "srgb":
             raise InputError(f"{path} holds float linear radiance, which is never sRGB-encoded; drop "
                              "--encoding srgb (encoding='srgb' from Python: it applies to PNG and TIFF images)")
         pixels = data.astype(np.float32)
-        return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path)
+        return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path, None, covered)
     maxcode = np.iinfo(data.dtype).max
     channels = data == maxcode
     if jpeg:
@@ -277,7 +290,26 @@ def _read(path, encoding, default, pick) -> Image:
     if enc == "srgb":
         from .conventions import srgb_to_linear
         values = srgb_to_linear(values)
-    return Image(np.asarray(values, np.float32), channels.any(-1), 8 * data.dtype.itemsize, enc, path, channels)
+    return Image(np.asarray(values, np.float32), channels.any(-1), 8 * data.dtype.itemsize, enc, path, channels,
+                 covered)
+
+
+def _display_window(data: np.ndarray, spec) -> tuple[np.ndarray, np.ndarray | None]:
+    """The pixels ``data`` of a file's data window placed in its display window (``full_x``,
+    ``full_y``, ``full_width``, ``full_height``; an EXR's may differ: a render cropped to a
+    region, an overscan), 0 where the data window holds none, and which pixels it holds (None:
+    all)."""
+    x, y, w, h = spec.x, spec.y, spec.width, spec.height
+    fx, fy, fw, fh = spec.full_x, spec.full_y, spec.full_width, spec.full_height
+    if (x, y, w, h) == (fx, fy, fw, fh) or fw <= 0 or fh <= 0:
+        return data, None
+    full = np.zeros((fh, fw, data.shape[-1]), data.dtype)
+    covered = np.zeros((fh, fw), bool)
+    x0, x1, y0, y1 = max(x, fx), min(x + w, fx + fw), max(y, fy), min(y + h, fy + fh)
+    if x0 < x1 and y0 < y1:
+        full[y0 - fy:y1 - fy, x0 - fx:x1 - fx] = data[y0 - y:y1 - y, x0 - x:x1 - x]
+        covered[y0 - fy:y1 - fy, x0 - fx:x1 - fx] = True
+    return full, (None if covered.all() else covered)
 
 
 #: JPEG's ringing around a clipped highlight: codes this close to the maximum count as clipped,

@@ -261,12 +261,18 @@ def red():
     return scene, np.asarray(render(Material.metallic_workflow(*RED), scene), np.float32)
 
 
-def _write_exr(path, data, names=None):
-    """Float channels written with OpenImageIO as they are, with their names."""
+def _write_exr(path, data, names=None, x=0, y=0, full=None, colour_space=None):
+    """Float channels written with OpenImageIO as they are: their names, a data window at
+    (``x``, ``y``) in a display window of ``full`` (width, height), a colour-space attribute."""
     h, w, c = data.shape
     spec = oiio.ImageSpec(w, h, c, oiio.FLOAT)
     if names:
         spec.channelnames = names
+    spec.x, spec.y = x, y
+    if full:
+        spec.full_x, spec.full_y, spec.full_width, spec.full_height = 0, 0, *full
+    if colour_space:
+        spec.attribute("oiio:ColorSpace", colour_space)
     out = oiio.ImageOutput.create(str(path))
     assert out.open(str(path), spec), oiio.geterror()
     assert out.write_image(np.ascontiguousarray(data, np.float32))
@@ -323,3 +329,24 @@ def test_a_file_whose_names_leave_its_colour_open_is_refused_or_chosen_by_layer(
     assert np.array_equal(read_image(beside).pixels, img * 0.5)
     grey = _write_exr(tmp_path / "y.exr", np.dstack([img[..., 1:2] + 3, img[..., 1:2]]), ("Z", "Y"))
     assert np.array_equal(read_image(grey).pixels, np.repeat(img[..., 1:2], 3, -1))
+
+
+def test_an_exr_is_read_in_its_display_window(tmp_path, red):
+    """A data window cropped to (8, 8)-(56, 56) of a 64x64 display window was refused as 48x48
+    pixels; one shifted by 5 pixels was read as if at (0, 0) and fitted a displaced sphere
+    (a poor fit). Pixels outside the data window are 0 and left out of the fit."""
+    scene, img = red
+    crop = _write_exr(tmp_path / "crop.exr", img[8:56, 8:56], x=8, y=8, full=(64, 64))
+    shifted = np.zeros_like(img)
+    shifted[:, :-5] = img[:, 5:]
+    shift = _write_exr(tmp_path / "shift.exr", shifted, x=5, full=(64, 64))
+    over = np.zeros((70, 70, 3), np.float32)
+    over[3:67, 3:67] = img
+    overscan = _write_exr(tmp_path / "over.exr", over, x=-3, y=-3, full=(64, 64))
+    image = read_image(crop)
+    assert image.shape == (64, 64) and np.array_equal(image.pixels[8:56, 8:56], img[8:56, 8:56])
+    assert not image.pixels[:8].any() and image.usable.sum() == 48 * 48
+    assert np.array_equal(read_image(shift).pixels[:, 5:], img[:, 5:])
+    assert np.array_equal(read_image(overscan).pixels, img) and read_image(overscan).covered is None
+    for path in (crop, shift):
+        assert np.allclose(_fitted(read_image(path), scene), [*RED[0], RED[1], RED[2]], atol=2e-3), path

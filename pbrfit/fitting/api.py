@@ -114,7 +114,7 @@ def diagnosed(result: FitResult, residual, samples, seen, image, mask, weight=No
     if mask is not None:
         usable &= np.asarray(mask, bool)
     if isinstance(image, Image):
-        usable &= ~image.clipped
+        usable &= image.usable
 
     def normal():
         return np.asarray(seen.geometry.normal).reshape(-1, 3)[np.flatnonzero(seen.geometry.mask)]

@@ -34,12 +34,13 @@ __all__ = ["image_residuals", "pixel_weights"]
 
 def pixel_weights(image, scene: Scene, mask=None) -> np.ndarray:
     """``(height, width)`` float32: 1 on the pixels a fit may use (on the scene's sphere, not
-    clipped when ``image`` is an :class:`~pbrfit.imageio.Image`, inside ``mask`` when given),
-    0 elsewhere. One weight per pixel: a pixel with any channel clipped is 0 (where
-    :func:`pbrfit.fit` keeps its other channels; pass ``weight`` of your own to do the same)."""
+    clipped nor outside its file's data window when ``image`` is an :class:`~pbrfit.imageio.Image`
+    (its ``usable``), inside ``mask`` when given), 0 elsewhere. One weight per pixel: a pixel with
+    any channel clipped is 0 (where :func:`pbrfit.fit` keeps its other channels; pass ``weight`` of
+    your own to do the same)."""
     weight = pixel_geometry(scene).mask.copy()
     if isinstance(image, Image):
-        weight &= ~image.clipped
+        weight &= image.usable
     if mask is not None:
         weight &= np.asarray(mask, bool)
     return weight.astype(np.float32)
@@ -56,7 +57,7 @@ def image_residuals(material, scene: Scene, image, weight=None, *, geometry: str
     if weight is None and is_traced(scene):
         weight = traced_geometry(scene).mask
         if isinstance(image, Image):
-            weight = weight & ~jnp.asarray(image.clipped)
+            weight = weight & jnp.asarray(image.usable)
         weight = weight.astype(jnp.float32)
     elif weight is None:
         weight = pixel_weights(image, scene)

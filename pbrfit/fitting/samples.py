@@ -261,9 +261,9 @@ def _pixels_to_fit(image, scene: Scene, mask, geom):
     """Linear targets ``(N, 3)``, 0/1 weights per channel ``(N, 3)`` (a clipped channel left
     out) and the count of pixels with a clipped channel, at the sphere pixels ``geom``, after
     checking the image."""
-    clipped = None
+    clipped = covered = None
     if isinstance(image, Image):
-        pixels, clipped, name = image.pixels, image.clipped_channels, image.path
+        pixels, clipped, covered, name = image.pixels, image.clipped_channels, image.covered, image.path
     else:
         check_pixels(image)
         pixels, name = np.asarray(image, dtype=np.float32), "the image"
@@ -283,10 +283,12 @@ def _pixels_to_fit(image, scene: Scene, mask, geom):
         if mask.shape != (h, w):
             raise InputError(f"mask has shape {mask.shape} but the image is {h}x{w}; pass a mask of the image's size")
         keep = mask.ravel()[idx]
+    if covered is not None:         # pixels outside a file's data window: not in the file, left out
+        keep = keep & covered.ravel()[idx]
     values = np.take(pixels.reshape(-1, 3), idx, axis=0)    # (5x faster than indexing by idx)
     check_finite(values, keep, name)
     warn_negative(values, keep, name)
-    target = values.astype(np.float32, copy=False) if mask is None else np.where(keep[:, None], values, 0.0).astype(
+    target = values.astype(np.float32, copy=False) if keep.all() else np.where(keep[:, None], values, 0.0).astype(
         np.float32)
     n_sphere = len(idx)
     if 0 < n_sphere < MIN_PIXELS:
