@@ -1,4 +1,4 @@
-"""Which channels of an image file are its colour.
+"""Which channels of an image file are its colour, and what its colour-space attribute says.
 
 OpenImageIO names every channel of a file: a file that names none gets its defaults (Y; R, G;
 R, G, B; R, G, B, A; then channel4, ...), read by position as ever (one or two channels: grey,
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from .errors import InputError
 
-__all__ = ["colour_channels"]
+__all__ = ["colour_channels", "foreign_primaries"]
 
 _ROLES = {"r": "R", "red": "R", "g": "G", "green": "G", "b": "B", "blue": "B", "y": "Y", "x": "X"}
 #: How many channel names a message lists before it says how many there are.
@@ -74,3 +74,18 @@ def colour_channels(names, path: str, layer: str | None = None) -> list[int]:
     raise InputError(f"{path} has no colour channels by name (R, G, B or Y; {channels}); export the image's "
                      "colour as R, G, B channels")
 
+
+#: Words of a colour-space name that mean primaries other than Rec.709's (sRGB's).
+_OTHER_PRIMARIES = ("ap0", "ap1", "aces", "p3", "2020", "2100", "xyz", "adobe", "prophoto", "awg", "gamut", "dci")
+#: Names that say nothing about primaries, or say Rec.709's without the words 709 or sRGB.
+_NO_PRIMARIES = {"", "linear", "scene_linear", "scene-linear", "raw", "data", "non-color", "default"}
+
+
+def foreign_primaries(colour_space: str) -> bool:
+    """Whether an image's colour-space name (OpenImageIO's ``oiio:ColorSpace``, e.g.
+    ``lin_ap1_scene`` for ACEScg) names primaries other than Rec.709's, or a space pbrfit
+    does not know: a linear sRGB, Rec.709 or unnamed space is not foreign."""
+    low = colour_space.strip().lower()
+    if any(word in low for word in _OTHER_PRIMARIES):
+        return True
+    return not (low in _NO_PRIMARIES or "709" in low or "srgb" in low)

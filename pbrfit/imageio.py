@@ -20,6 +20,9 @@
 * An image is its display window: an EXR whose data window is smaller (a render cropped to a
   region) is 0 outside it, and a fit of it leaves those pixels out (``Image.covered``); one
   that is shifted or larger (overscan) is placed by its coordinates.
+* A colour-space attribute (``oiio:ColorSpace``) of other primaries than Rec.709's (ACEScg's
+  ``lin_ap1_scene``, ...) is not converted: an :class:`~pbrfit.errors.InputWarning` says the
+  fit's colours are in that space.
 * A file whose content is another format than its extension says (PNG bytes named ``.exr``),
   or no image at all (text, a Git LFS pointer), is refused with a message that says which.
 * A PNG records its encoding: pbrfit writes a cICP chunk (and gAMA 1.0 when linear, the sRGB
@@ -44,7 +47,7 @@ import warnings
 import numpy as np
 import OpenImageIO as oiio
 
-from .channels import colour_channels
+from .channels import colour_channels, foreign_primaries
 from .choices import ENCODINGS, check
 from .errors import InputError, InputWarning
 from .files import atomic_output, missing
@@ -224,21 +227,29 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None,
     R, G, B, else the one layer of a multi-layer EXR that holds them (``ViewLayer.Combined.R``),
     else a grey Y; ``layer`` picks one (``"diffuse"`` for ``diffuse.R``, ...). The image is its
     display window; pixels outside the file's data window are 0, and not ``covered`` (a fit
-    leaves them out).
+    leaves them out). A file that records a colour
+    space of other primaries than Rec.709's (ACEScg, ...) is read unconverted, with an
+    :class:`~pbrfit.errors.InputWarning`.
     """
-    return _read(path, encoding, default, lambda names, p: colour_channels(names, p, layer))
+    image, colour_space = _read(path, encoding, default, lambda names, p: colour_channels(names, p, layer))
+    if foreign_primaries(colour_space):
+        warnings.warn(f"{image.path} records the colour space {colour_space}, whose primaries are not Rec.709's "
+                      "(sRGB's): pbrfit does not convert colours, so the fit's colours (albedo, F0) and the "
+                      "scene's light colours are taken in that space's primaries; convert the image to linear "
+                      "Rec.709 first to fit Rec.709 colours", InputWarning, stacklevel=2)
+    return image
 
 
 def read_data(path: str | os.PathLike, *, encoding: str | None = None, default: str | None = None) -> Image:
     """An image file whose channels are data, not colour (a normal map, a depth map, a mask), as
     :func:`read_image` reads it but with its channels taken by position, whatever their names:
     one or two (grey and alpha) broadcast to three, else the first three."""
-    return _read(path, encoding, default, lambda names, p: [0] if len(names) < 3 else [0, 1, 2])
+    return _read(path, encoding, default, lambda names, p: [0] if len(names) < 3 else [0, 1, 2])[0]
 
 
-def _read(path, encoding, default, pick) -> Image:
+def _read(path, encoding, default, pick) -> tuple[Image, str]:
     """The :class:`Image` of a file, its channels chosen by ``pick(names, path)`` (their indices:
-    three, or one broadcast)."""
+    three, or one broadcast), and its colour-space attribute (``""`` if none)."""
     _check_encoding(encoding)
     _check_encoding(default)
     path = os.fspath(path)
@@ -272,12 +283,13 @@ def _read(path, encoding, default, pick) -> Image:
     if data.ndim == 2:
         data = data[..., None]
     data, covered = _display_window(data[..., chosen if len(chosen) == 3 else chosen * 3], spec)
+    colour_space = spec.get_string_attribute("oiio:ColorSpace")
     if is_float:
         if encoding == "srgb":
             raise InputError(f"{path} holds float linear radiance, which is never sRGB-encoded; drop "
                              "--encoding srgb (encoding='srgb' from Python: it applies to PNG and TIFF images)")
         pixels = data.astype(np.float32)
-        return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path, None, covered)
+        return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path, None, covered), colour_space
     maxcode = np.iinfo(data.dtype).max
     channels = data == maxcode
     if jpeg:
@@ -290,8 +302,9 @@ def _read(path, encoding, default, pick) -> Image:
     if enc == "srgb":
         from .conventions import srgb_to_linear
         values = srgb_to_linear(values)
-    return Image(np.asarray(values, np.float32), channels.any(-1), 8 * data.dtype.itemsize, enc, path, channels,
-                 covered)
+    image = Image(np.asarray(values, np.float32), channels.any(-1), 8 * data.dtype.itemsize, enc, path, channels,
+                  covered)
+    return image, colour_space
 
 
 def _display_window(data: np.ndarray, spec) -> tuple[np.ndarray, np.ndarray | None]:

@@ -350,3 +350,20 @@ def test_an_exr_is_read_in_its_display_window(tmp_path, red):
     assert np.array_equal(read_image(overscan).pixels, img) and read_image(overscan).covered is None
     for path in (crop, shift):
         assert np.allclose(_fitted(read_image(path), scene), [*RED[0], RED[1], RED[2]], atol=2e-3), path
+
+
+def test_a_colour_space_of_other_primaries_is_named_not_converted(tmp_path, red):
+    _, img = red
+    aces = _write_exr(tmp_path / "aces.exr", img, colour_space="ACEScg")
+    with pytest.warns(InputWarning) as record:
+        image = read_image(aces)
+    assert [str(w.message) for w in record] == [
+        f"{aces} records the colour space lin_ap1_scene, whose primaries are not Rec.709's (sRGB's): pbrfit does "
+        "not convert colours, so the fit's colours (albedo, F0) and the scene's light colours are taken in that "
+        "space's primaries; convert the image to linear Rec.709 first to fit Rec.709 colours"]
+    assert np.array_equal(image.pixels, img)
+    for space in ("lin_rec709_scene", "linear", None):
+        path = _write_exr(tmp_path / f"{space}.exr", img, colour_space=space)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            read_image(path)
