@@ -426,7 +426,7 @@ def test_images_of_one_scene_fit_each_in_its_own_units(small_scene):
     (lambda img: img[:32], "is 64x32 pixels but the scene's camera is 64x64"),
     (lambda img: np.where(np.arange(64)[:, None, None] == 30, np.nan, img), "has 64 NaN or Inf pixels"),
     (lambda img: np.zeros_like(img), "black on every usable sphere pixel: nothing to fit"),
-    (lambda img: img[..., :2], "pass an RGB image of shape (height, width, 3)"),
+    (lambda img: np.concatenate([img, img[..., :2]], -1), "has shape (64, 64, 5); pass (height, width, 3) RGB"),
 ])
 def test_bad_images_are_named(small_scene, make, message):
     image = render(Material.from_table("gold", 0.5), small_scene)

@@ -367,3 +367,33 @@ def test_a_colour_space_of_other_primaries_is_named_not_converted(tmp_path, red)
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             read_image(path)
+
+
+def test_fit_takes_arrays_of_the_channel_counts_files_have_and_names_a_wrong_dtype(red):
+    """Grey (H, W, 1), grey + alpha (H, W, 2) and RGBA (H, W, 4), as from a file; before, each
+    was refused. A dtype that is not real floats is named with its conversion."""
+    import jax.numpy as jnp
+
+    from pbrfit import fit
+    scene, img = red
+    grey = np.repeat(img[..., 1:2], 3, -1)
+    alpha = np.ones(img.shape[:2] + (1,), np.float32)
+    expected = _fitted(grey, scene)
+    for array in (img[..., 1:2], np.dstack([img[..., 1:2], alpha])):
+        assert np.array_equal(_fitted(array, scene), expected)
+    assert np.allclose(_fitted(np.dstack([img, alpha]), scene), [*RED[0], RED[1], RED[2]], atol=2e-3)
+    with pytest.raises(InputError) as info:
+        fit(np.zeros((64, 64, 5), np.float32), scene)
+    assert str(info.value) == ("the image has shape (64, 64, 5); pass (height, width, 3) RGB, (height, width) or "
+                               "(height, width, 1) grey, (height, width, 2) grey + alpha or (height, width, 4) "
+                               "RGBA (alpha is ignored)")
+    cases = [(jnp.asarray(img, jnp.bfloat16), "fit() takes linear radiance as float16, float32 or float64, got "
+              "bfloat16 values (ArrayImpl); convert it with image.astype(np.float32)"),
+             (img.astype(object), "fit() takes linear radiance as float16, float32 or float64, got object "
+              "values (ndarray); convert it with image.astype(np.float32)"),
+             (img.astype(complex), "fit() takes real linear radiance, got a complex array (complex128); pass the "
+              "radiance as real floats (image.real.astype(np.float32) if the imaginary part is 0)")]
+    for array, message in cases:
+        with pytest.raises(InputError) as info:
+            fit(array, scene)
+        assert str(info.value) == message

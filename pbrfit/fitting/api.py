@@ -18,7 +18,7 @@ from ..scene import Scene
 from .diagnosis import judge_fit, workflow_hint
 from .options import Options
 from .pipeline import NON_FINITE, first_samples, solve, solve_batch, to_result
-from .samples import coarse, image_samples, scene_samples
+from .samples import coarse, image_samples, rgb_pixels, scene_samples
 from .schedule import Lanes, chunk_size, in_threads, pad_samples, serial_blas
 
 __all__ = ["diagnosed", "fit", "fit_batch"]
@@ -107,9 +107,7 @@ def diagnosed(result: FitResult, residual, samples, seen, image, mask, weight=No
     m = len(samples.target)
     residual = residual[:m]
     weight = samples.weight if weight is None else np.asarray(weight)[:m]
-    pixels = image.pixels if isinstance(image, Image) else np.asarray(image)
-    if pixels.ndim == 2:
-        pixels = np.repeat(pixels[..., None], 3, axis=-1)
+    pixels = image.pixels if isinstance(image, Image) else rgb_pixels(image)
     usable = seen.geometry.mask.copy()
     if mask is not None:
         usable &= np.asarray(mask, bool)

@@ -33,7 +33,8 @@ from ..normals import NormalMap
 from ..scene import Scene
 
 __all__ = ["MIN_PIXELS", "NOTHING_LIT", "PLATEAU_MIN", "Samples", "SceneSamples", "any_channel", "boolean_mask",
-           "check_finite", "check_lit", "check_usable", "clipped_plateau", "coarse", "image_samples", "scene_samples"]
+           "check_finite", "check_lit", "check_usable", "clipped_plateau", "coarse", "image_samples", "rgb_pixels",
+           "scene_samples"]
 
 #: The fewest usable sphere pixels a fit accepts.
 MIN_PIXELS = 10
@@ -134,15 +135,34 @@ def check_scene(scene, who: str = "fit()") -> None:
 
 
 def check_pixels(image) -> None:
-    """Refuse a path or an integer array where linear radiance is expected."""
+    """Refuse a path, or an array of anything but real floats, where linear radiance is expected,
+    naming its dtype and the conversion."""
     if isinstance(image, (str, bytes)) or hasattr(image, "__fspath__"):
         raise InputError(f"fit() takes pixels, not the path {image!r}; pass read_image(path)")
-    kind = getattr(np.asarray(image), "dtype", np.dtype(float)).kind
-    if kind in "iub":
-        raise InputError(f"fit() got an integer array ({np.asarray(image).dtype}): pass linear radiance as floats, "
+    try:
+        dtype = np.asarray(image).dtype
+    except (TypeError, ValueError):     # rows of different lengths, or no array at all
+        raise InputError(f"fit() takes an array of linear radiance, got a {type(image).__name__} that is not one "
+                         "array (rows of different lengths?); pass a (height, width, 3) float array") from None
+    if dtype.kind in "iub":
+        raise InputError(f"fit() got an integer array ({dtype}): pass linear radiance as floats, "
                          "or read the file with read_image, which decodes its codes")
-    if kind not in "f":
-        raise InputError(f"fit() takes an array of linear radiance, got {type(image).__name__}")
+    if dtype.kind == "c":
+        raise InputError(f"fit() takes real linear radiance, got a complex array ({dtype}); pass the radiance as "
+                         "real floats (image.real.astype(np.float32) if the imaginary part is 0)")
+    if dtype.kind != "f":
+        raise InputError(f"fit() takes linear radiance as float16, float32 or float64, got {dtype} "
+                         f"values ({type(image).__name__}); convert it with image.astype(np.float32)")
+
+
+def rgb_pixels(image) -> np.ndarray:
+    """An array of linear radiance as a fit takes it, float32, as files' channels are read:
+    ``(H, W)``, ``(H, W, 1)`` and ``(H, W, 2)`` (grey + alpha) grey broadcast to RGB, ``(H, W, 4)``
+    RGBA with alpha ignored; other shapes are returned as they are (for the caller to refuse)."""
+    pixels = np.asarray(image, dtype=np.float32)
+    if pixels.ndim == 3 and pixels.shape[-1] in (1, 2, 4):
+        pixels = pixels[..., :3] if pixels.shape[-1] == 4 else pixels[..., 0]
+    return np.repeat(pixels[..., None], 3, axis=-1) if pixels.ndim == 2 else pixels
 
 
 def boolean_mask(mask) -> np.ndarray:
@@ -266,11 +286,13 @@ def _pixels_to_fit(image, scene: Scene, mask, geom):
         pixels, clipped, covered, name = image.pixels, image.clipped_channels, image.covered, image.path
     else:
         check_pixels(image)
-        pixels, name = np.asarray(image, dtype=np.float32), "the image"
+        pixels, name = rgb_pixels(image), "the image"
     if pixels.ndim == 2:
         pixels = np.repeat(pixels[..., None], 3, axis=-1)
     if pixels.ndim != 3 or pixels.shape[-1] != 3:
-        raise InputError(f"{name} has shape {pixels.shape}; pass an RGB image of shape (height, width, 3)")
+        raise InputError(f"{name} has shape {pixels.shape}; pass (height, width, 3) RGB, (height, width) or "
+                         "(height, width, 1) grey, (height, width, 2) grey + alpha or (height, width, 4) RGBA "
+                         "(alpha is ignored)")
     h, w = scene.shape
     if pixels.shape[:2] != (h, w):
         raise InputError(f"{name} is {pixels.shape[1]}x{pixels.shape[0]} pixels but the scene's camera is "
