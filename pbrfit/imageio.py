@@ -12,7 +12,17 @@
   with an :class:`~pbrfit.errors.InputWarning` that lossy compression biases the fit.
 * One channel (grey) is broadcast to RGB; two channels are grey + alpha and four are RGBA. Alpha
   is ignored: it is neither a mask nor a clipping flag (an opaque alpha at the maximum code
-  value marks nothing clipped); pass a mask image to leave pixels out.
+  value marks nothing clipped); pass a mask image to leave pixels out. Channels a file names
+  (an EXR's) are found by name, not position: the plain R, G, B, else the one layer that holds
+  them (Blender's ``ViewLayer.Combined.R``), else a grey Y, or the ``layer`` asked for; a file
+  where that leaves the colour open is refused (:mod:`pbrfit.channels`). :func:`read_data`
+  takes a normal or depth map's channels by position.
+* An image is its display window: an EXR whose data window is smaller (a render cropped to a
+  region) is 0 outside it, and a fit of it leaves those pixels out (``Image.covered``); one
+  that is shifted or larger (overscan) is placed by its coordinates.
+* A colour-space attribute (``oiio:ColorSpace``) of other primaries than Rec.709's (ACEScg's
+  ``lin_ap1_scene``, ...) is not converted: an :class:`~pbrfit.errors.InputWarning` says the
+  fit's colours are in that space.
 * A file whose content is another format than its extension says (PNG bytes named ``.exr``),
   or no image at all (text, a Git LFS pointer), is refused with a message that says which.
 * A PNG records its encoding: pbrfit writes a cICP chunk (and gAMA 1.0 when linear, the sRGB
@@ -37,11 +47,12 @@ import warnings
 import numpy as np
 import OpenImageIO as oiio
 
+from .channels import colour_channels, foreign_primaries
 from .choices import ENCODINGS, check
 from .errors import InputError, InputWarning
 from .files import atomic_output, missing
 
-__all__ = ["ENCODINGS", "Image", "read_image", "read_mask", "write_image"]
+__all__ = ["ENCODINGS", "Image", "read_data", "read_image", "read_mask", "write_image"]
 
 _FLOAT_EXTS = {".exr", ".hdr"}
 _WRITE_EXTS = {".exr", ".hdr", ".png", ".tif", ".tiff"}
@@ -89,8 +100,10 @@ class Image:
     bool, True where any channel of an integer image hit its maximum code value), the ``bits``
     per channel of the file (32 for float), its ``encoding`` and ``path``, and
     ``clipped_channels`` (``(H, W, 3)`` bool: which channels hit it, those a fit leaves out;
-    a JPEG's ring marks all three; None given: every channel of a ``clipped`` pixel).
-    ``clipped`` is always ``clipped_channels.any(-1)``."""
+    a JPEG's ring marks all three; None given: every channel of a ``clipped`` pixel), and
+    ``covered`` (``(H, W)`` bool: the pixels the file holds, its data window within its display
+    window; None: all of them). ``clipped`` is always ``clipped_channels.any(-1)``; a fit of
+    one image leaves out the pixels not ``covered`` (their ``pixels`` are 0)."""
 
     pixels: np.ndarray
     clipped: np.ndarray
@@ -98,6 +111,7 @@ class Image:
     encoding: str
     path: str
     clipped_channels: np.ndarray | None = None
+    covered: np.ndarray | None = None
 
     def __post_init__(self):
         channels = self.clipped_channels
@@ -111,6 +125,11 @@ class Image:
     @property
     def shape(self) -> tuple[int, int]:
         return self.pixels.shape[:2]
+
+    @property
+    def usable(self) -> np.ndarray:
+        """``(H, W)`` bool: the pixels a fit may use, those ``covered`` with no channel clipped."""
+        return ~self.clipped if self.covered is None else self.covered & ~self.clipped
 
 
 def _check_encoding(encoding):
@@ -186,12 +205,12 @@ def _choose_encoding(path: str, encoding, default, recorded) -> str:
         warnings.warn(f"{path} records that it is {name[recorded[0]]} ({recorded[1]}) but is read as "
                       f"{name[encoding]}, as asked; to read it as the file says, drop --encoding {encoding} "
                       f"(encoding=\"{encoding}\" in Python, \"encoding\" in a dataset JSON)", InputWarning,
-                      stacklevel=3)
+                      stacklevel=4)
     return encoding
 
 
 def read_image(path: str | os.PathLike, *, encoding: str | None = None,
-               default: str | None = None) -> Image:
+               default: str | None = None, layer: str | None = None) -> Image:
     """Read an image file as linear radiance.
 
     ``encoding`` applies to integer formats (PNG, TIFF, JPEG): ``"srgb"`` or ``"linear"``.
@@ -203,7 +222,34 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None,
     OpenImageIO writes it into every PNG it is not told the encoding of, linear ones too). Float
     formats (EXR, HDR, float TIFF) are always linear: ``"srgb"`` for one is refused (its values
     were never encoded).
+
+    The colour channels are found by name (:func:`pbrfit.channels.colour_channels`): the plain
+    R, G, B, else the one layer of a multi-layer EXR that holds them (``ViewLayer.Combined.R``),
+    else a grey Y; ``layer`` picks one (``"diffuse"`` for ``diffuse.R``, ...). The image is its
+    display window; pixels outside the file's data window are 0, and not ``covered`` (a fit
+    leaves them out). A file that records a colour
+    space of other primaries than Rec.709's (ACEScg, ...) is read unconverted, with an
+    :class:`~pbrfit.errors.InputWarning`.
     """
+    image, colour_space = _read(path, encoding, default, lambda names, p: colour_channels(names, p, layer))
+    if foreign_primaries(colour_space):
+        warnings.warn(f"{image.path} records the colour space {colour_space}, whose primaries are not Rec.709's "
+                      "(sRGB's): pbrfit does not convert colours, so the fit's colours (albedo, F0) and the "
+                      "scene's light colours are taken in that space's primaries; convert the image to linear "
+                      "Rec.709 first to fit Rec.709 colours", InputWarning, stacklevel=2)
+    return image
+
+
+def read_data(path: str | os.PathLike, *, encoding: str | None = None, default: str | None = None) -> Image:
+    """An image file whose channels are data, not colour (a normal map, a depth map, a mask), as
+    :func:`read_image` reads it but with its channels taken by position, whatever their names:
+    one or two (grey and alpha) broadcast to three, else the first three."""
+    return _read(path, encoding, default, lambda names, p: [0] if len(names) < 3 else [0, 1, 2])[0]
+
+
+def _read(path, encoding, default, pick) -> tuple[Image, str]:
+    """The :class:`Image` of a file, its channels chosen by ``pick(names, path)`` (their indices:
+    three, or one broadcast), and its colour-space attribute (``""`` if none)."""
     _check_encoding(encoding)
     _check_encoding(default)
     path = os.fspath(path)
@@ -225,6 +271,7 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None,
             is_float = spec.format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
             native = oiio.FLOAT if is_float else (oiio.UINT16 if spec.format.size() >= 2 else oiio.UINT8)
             recorded = None if is_float else _recorded_encoding(spec, inp.format_name())
+            chosen = pick(spec.channelnames, path)
             data = inp.read_image(0, 0, 0, spec.nchannels, native)
             err = _first_line(inp.geterror, "")
         finally:
@@ -235,30 +282,47 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None,
     data = np.asarray(data)
     if data.ndim == 2:
         data = data[..., None]
-    nch = data.shape[-1]
-    if nch in (1, 2):
-        data = np.repeat(data[..., :1], 3, axis=-1)
-    elif nch >= 3:
-        data = data[..., :3]
+    data, covered = _display_window(data[..., chosen if len(chosen) == 3 else chosen * 3], spec)
+    colour_space = spec.get_string_attribute("oiio:ColorSpace")
     if is_float:
         if encoding == "srgb":
             raise InputError(f"{path} holds float linear radiance, which is never sRGB-encoded; drop "
                              "--encoding srgb (encoding='srgb' from Python: it applies to PNG and TIFF images)")
         pixels = data.astype(np.float32)
-        return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path)
+        return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path, None, covered), colour_space
     maxcode = np.iinfo(data.dtype).max
     channels = data == maxcode
     if jpeg:
         channels = np.broadcast_to(_jpeg_clipped(data, maxcode)[..., None], data.shape)
         warnings.warn(f"{path} is a JPEG: lossy compression biases highlights and colours; pixels within "
                       f"{JPEG_MARGIN} codes of white and {JPEG_RING} pixels around them are left out as clipped; "
-                      "use PNG, TIFF or EXR for measurement", InputWarning, stacklevel=2)
+                      "use PNG, TIFF or EXR for measurement", InputWarning, stacklevel=3)
     values = data.astype(np.float64) / maxcode
     enc = _choose_encoding(path, encoding, default, recorded)
     if enc == "srgb":
         from .conventions import srgb_to_linear
         values = srgb_to_linear(values)
-    return Image(np.asarray(values, np.float32), channels.any(-1), 8 * data.dtype.itemsize, enc, path, channels)
+    image = Image(np.asarray(values, np.float32), channels.any(-1), 8 * data.dtype.itemsize, enc, path, channels,
+                  covered)
+    return image, colour_space
+
+
+def _display_window(data: np.ndarray, spec) -> tuple[np.ndarray, np.ndarray | None]:
+    """The pixels ``data`` of a file's data window placed in its display window (``full_x``,
+    ``full_y``, ``full_width``, ``full_height``; an EXR's may differ: a render cropped to a
+    region, an overscan), 0 where the data window holds none, and which pixels it holds (None:
+    all)."""
+    x, y, w, h = spec.x, spec.y, spec.width, spec.height
+    fx, fy, fw, fh = spec.full_x, spec.full_y, spec.full_width, spec.full_height
+    if (x, y, w, h) == (fx, fy, fw, fh) or fw <= 0 or fh <= 0:
+        return data, None
+    full = np.zeros((fh, fw, data.shape[-1]), data.dtype)
+    covered = np.zeros((fh, fw), bool)
+    x0, x1, y0, y1 = max(x, fx), min(x + w, fx + fw), max(y, fy), min(y + h, fy + fh)
+    if x0 < x1 and y0 < y1:
+        full[y0 - fy:y1 - fy, x0 - fx:x1 - fx] = data[y0 - y:y1 - y, x0 - x:x1 - x]
+        covered[y0 - fy:y1 - fy, x0 - fx:x1 - fx] = True
+    return full, (None if covered.all() else covered)
 
 
 #: JPEG's ringing around a clipped highlight: codes this close to the maximum count as clipped,
@@ -278,7 +342,7 @@ def read_mask(path: str | os.PathLike, shape=None) -> np.ndarray:
     """A boolean mask from an image file: True where the pixel is more than half white.
     Checks that it has the ``(height, width)`` ``shape`` (when given) and any True pixel."""
     path = os.fspath(path)
-    mask = read_image(path, default="linear").pixels.mean(-1) > 0.5
+    mask = read_data(path, default="linear").pixels.mean(-1) > 0.5
     if shape is not None and mask.shape != tuple(shape):
         raise InputError(f"mask {path} is {mask.shape[1]}x{mask.shape[0]} but the images are "
                          f"{shape[1]}x{shape[0]}; use a mask of the images' size")

@@ -246,3 +246,154 @@ def test_a_forced_write_goes_through_a_link_and_never_onto_a_pipe(tmp_path):
     with pytest.raises(InputError, match="is not a regular file"):
         write_image(pipe, _ramp(), force=True)
     assert not pipe.is_file() and sorted(p.name for p in tmp_path.iterdir()) == ["link.png", "pipe.png", "target.png"]
+
+
+# --- channels by name, the display window, colour spaces ---------------------------------------
+
+RED = ((0.8, 0.2, 0.1), 0.0, 0.4)       # red plastic: albedo, metallic, roughness
+
+
+@pytest.fixture(scope="module")
+def red():
+    """The 64x64 default scene and its render of red plastic (linear float32)."""
+    from pbrfit import Material, default_scene, render
+    scene = default_scene(64)
+    return scene, np.asarray(render(Material.metallic_workflow(*RED), scene), np.float32)
+
+
+def _write_exr(path, data, names=None, x=0, y=0, full=None, colour_space=None):
+    """Float channels written with OpenImageIO as they are: their names, a data window at
+    (``x``, ``y``) in a display window of ``full`` (width, height), a colour-space attribute."""
+    h, w, c = data.shape
+    spec = oiio.ImageSpec(w, h, c, oiio.FLOAT)
+    if names:
+        spec.channelnames = names
+    spec.x, spec.y = x, y
+    if full:
+        spec.full_x, spec.full_y, spec.full_width, spec.full_height = 0, 0, *full
+    if colour_space:
+        spec.attribute("oiio:ColorSpace", colour_space)
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), spec), oiio.geterror()
+    assert out.write_image(np.ascontiguousarray(data, np.float32))
+    out.close()
+    return path
+
+
+def _fitted(image, scene):
+    from pbrfit import fit
+    m = fit(image, scene).material
+    return np.array([*m.albedo, m.metallic, m.roughness])
+
+
+def test_a_layered_exr_is_read_by_its_channel_names(tmp_path, red):
+    """Its first channels are not its colour: depth first, Blender's one view layer with a
+    depth pass. Before, the fit took depth as red (albedo 0, 0.84, 0.21, "converged")."""
+    scene, img = red
+    depth = np.full(img.shape[:2] + (1,), 7.0, np.float32)
+    layered = _write_exr(tmp_path / "layered.exr", np.dstack([depth, img]),
+                         ("depth.Z", "diffuse.R", "diffuse.G", "diffuse.B"))
+    blender = _write_exr(tmp_path / "blender.exr", np.dstack([img, depth * 0 + 1, depth]),
+                         ("ViewLayer.Combined.R", "ViewLayer.Combined.G", "ViewLayer.Combined.B",
+                          "ViewLayer.Combined.A", "ViewLayer.Depth.Z"))
+    for path in (layered, blender):
+        assert np.array_equal(read_image(path).pixels, img), path
+    # the truth, to the solver's precision on a noise-free render
+    assert np.allclose(_fitted(read_image(layered), scene), [*RED[0], RED[1], RED[2]], atol=2e-3)
+
+
+def test_a_file_whose_names_leave_its_colour_open_is_refused_or_chosen_by_layer(tmp_path, red):
+    _, img = red
+    two = _write_exr(tmp_path / "two.exr", np.dstack([img * 0.5, img]),
+                     ("diffuse.R", "diffuse.G", "diffuse.B", "specular.R", "specular.G", "specular.B"))
+    with pytest.raises(InputError) as info:
+        read_image(two)
+    assert str(info.value) == (
+        f"{two} holds 2 colour layers (diffuse, specular) and no plain R, G, B, so which to fit is unclear (its "
+        "channels: diffuse.R, diffuse.G, diffuse.B, specular.R, specular.G, specular.B); choose one with --layer "
+        "NAME (read_image(path, layer=NAME) in Python), e.g. --layer diffuse")
+    assert np.array_equal(read_image(two, layer="specular").pixels, img)
+    assert np.array_equal(read_image(two, layer="diffuse").pixels, img * 0.5)
+    with pytest.raises(InputError) as info:
+        read_image(two, layer="beauty")
+    assert str(info.value).startswith(f"{two} has no layer beauty with R, G, B or Y channels (its colour layers: "
+                                      "diffuse, specular; its channels: diffuse.R")
+    normals = _write_exr(tmp_path / "n.exr", img, ("N.X", "N.Y", "N.Z"))
+    with pytest.raises(InputError) as info:
+        read_image(normals)
+    assert str(info.value) == (f"{normals} has no colour channels by name (R, G, B or Y; its channels: N.X, N.Y, "
+                               "N.Z); export the image's colour as R, G, B channels")
+    # plain R, G, B beside other layers are the image's; so are a grey Y and unnamed channels, as before
+    beside = _write_exr(tmp_path / "b.exr", np.dstack([img * 0.5, img]),
+                        ("R", "G", "B", "spec.R", "spec.G", "spec.B"))
+    assert np.array_equal(read_image(beside).pixels, img * 0.5)
+    grey = _write_exr(tmp_path / "y.exr", np.dstack([img[..., 1:2] + 3, img[..., 1:2]]), ("Z", "Y"))
+    assert np.array_equal(read_image(grey).pixels, np.repeat(img[..., 1:2], 3, -1))
+
+
+def test_an_exr_is_read_in_its_display_window(tmp_path, red):
+    """A data window cropped to (8, 8)-(56, 56) of a 64x64 display window was refused as 48x48
+    pixels; one shifted by 5 pixels was read as if at (0, 0) and fitted a displaced sphere
+    (a poor fit). Pixels outside the data window are 0 and left out of the fit."""
+    scene, img = red
+    crop = _write_exr(tmp_path / "crop.exr", img[8:56, 8:56], x=8, y=8, full=(64, 64))
+    shifted = np.zeros_like(img)
+    shifted[:, :-5] = img[:, 5:]
+    shift = _write_exr(tmp_path / "shift.exr", shifted, x=5, full=(64, 64))
+    over = np.zeros((70, 70, 3), np.float32)
+    over[3:67, 3:67] = img
+    overscan = _write_exr(tmp_path / "over.exr", over, x=-3, y=-3, full=(64, 64))
+    image = read_image(crop)
+    assert image.shape == (64, 64) and np.array_equal(image.pixels[8:56, 8:56], img[8:56, 8:56])
+    assert not image.pixels[:8].any() and image.usable.sum() == 48 * 48
+    assert np.array_equal(read_image(shift).pixels[:, 5:], img[:, 5:])
+    assert np.array_equal(read_image(overscan).pixels, img) and read_image(overscan).covered is None
+    for path in (crop, shift):
+        assert np.allclose(_fitted(read_image(path), scene), [*RED[0], RED[1], RED[2]], atol=2e-3), path
+
+
+def test_a_colour_space_of_other_primaries_is_named_not_converted(tmp_path, red):
+    _, img = red
+    aces = _write_exr(tmp_path / "aces.exr", img, colour_space="ACEScg")
+    with pytest.warns(InputWarning) as record:
+        image = read_image(aces)
+    assert [str(w.message) for w in record] == [
+        f"{aces} records the colour space lin_ap1_scene, whose primaries are not Rec.709's (sRGB's): pbrfit does "
+        "not convert colours, so the fit's colours (albedo, F0) and the scene's light colours are taken in that "
+        "space's primaries; convert the image to linear Rec.709 first to fit Rec.709 colours"]
+    assert np.array_equal(image.pixels, img)
+    for space in ("lin_rec709_scene", "linear", None):
+        path = _write_exr(tmp_path / f"{space}.exr", img, colour_space=space)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            read_image(path)
+
+
+def test_fit_takes_arrays_of_the_channel_counts_files_have_and_names_a_wrong_dtype(red):
+    """Grey (H, W, 1), grey + alpha (H, W, 2) and RGBA (H, W, 4), as from a file; before, each
+    was refused. A dtype that is not real floats is named with its conversion."""
+    import jax.numpy as jnp
+
+    from pbrfit import fit
+    scene, img = red
+    grey = np.repeat(img[..., 1:2], 3, -1)
+    alpha = np.ones(img.shape[:2] + (1,), np.float32)
+    expected = _fitted(grey, scene)
+    for array in (img[..., 1:2], np.dstack([img[..., 1:2], alpha])):
+        assert np.array_equal(_fitted(array, scene), expected)
+    assert np.allclose(_fitted(np.dstack([img, alpha]), scene), [*RED[0], RED[1], RED[2]], atol=2e-3)
+    with pytest.raises(InputError) as info:
+        fit(np.zeros((64, 64, 5), np.float32), scene)
+    assert str(info.value) == ("the image has shape (64, 64, 5); pass (height, width, 3) RGB, (height, width) or "
+                               "(height, width, 1) grey, (height, width, 2) grey + alpha or (height, width, 4) "
+                               "RGBA (alpha is ignored)")
+    cases = [(jnp.asarray(img, jnp.bfloat16), "fit() takes linear radiance as float16, float32 or float64, got "
+              "bfloat16 values (ArrayImpl); convert it with image.astype(np.float32)"),
+             (img.astype(object), "fit() takes linear radiance as float16, float32 or float64, got object "
+              "values (ndarray); convert it with image.astype(np.float32)"),
+             (img.astype(complex), "fit() takes real linear radiance, got a complex array (complex128); pass the "
+              "radiance as real floats (image.real.astype(np.float32) if the imaginary part is 0)")]
+    for array, message in cases:
+        with pytest.raises(InputError) as info:
+            fit(array, scene)
+        assert str(info.value) == message
