@@ -117,10 +117,10 @@ def stops_below(samples, scale: str) -> int:
     """The whole stops by which an image's samples are darker than a white Lambertian sphere
     under their lights, where more than :data:`DARK_STOPS` and the exposure is fitted (0 when not
     as dark); refused under ``scale="none"``, naming how far."""
-    w = (samples.weight > 0).all(-1)
+    every = slice(None, None, max(1, len(samples.target) // 1024))    # (2^20 apart: a thousand samples say it)
     inc = samples.incidence
-    white = np.einsum("nl,nlc->nc", np.asarray(inc.n_dot_l, np.float64)[w], np.asarray(inc.radiance, np.float64)[w])
-    image, render = float(np.mean(samples.target[w], dtype=np.float64)), float(np.mean(white)) / np.pi
+    white = np.einsum("nl,nlc->nc", inc.n_dot_l[every], inc.radiance[every])
+    image, render = float(np.mean(samples.target[every], dtype=np.float64)), float(np.mean(white)) / np.pi
     if not (image > 0 and render > 0) or np.log2(image / render) >= -DARK_STOPS:
         return 0
     stops = int(round(-np.log2(image / render)))
