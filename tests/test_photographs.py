@@ -275,3 +275,45 @@ def test_light_intensities_in_other_units_leave_the_material_as_it_is(tmp_path):
     assert slipped.converged and abs(slipped.material.roughness - SHINY_PLASTIC.roughness) < 0.01
     np.testing.assert_allclose(slipped.material.albedo, first.material.albedo, rtol=0.01)
     assert slipped.exposure == pytest.approx(64 * first.exposure, rel=0.01)
+
+
+def _cropped(source, folder, columns):
+    """A copy of the DiLiGenT set ``source`` with the first ``columns`` of every image and of its mask cut off."""
+    os.makedirs(folder)
+    for name in os.listdir(source):
+        if name.endswith(".png"):
+            image = read_image(source / name, encoding="linear")
+            write_image(folder / name, image.pixels[:, columns:], encoding="linear",
+                        bits=8 if name == "mask.png" else 16)
+        elif name.endswith(".txt"):
+            os.link(source / name, folder / name)
+    return folder
+
+
+def test_a_sphere_cut_by_the_image_border_is_found_from_the_rest_of_its_rim(small_set, tmp_path, capsys):
+    """The sphere (radius 26 px, centre 39.3 px from the left) with its first 30 columns cut off
+    (222 degrees of its rim left in the image): the mask's pixels on the image border were taken
+    for its rim, so the circle came out 3.2 px off and of radius 23.2, and the fit was poor (exit
+    3, albedo (1.00, 0.34, 0.15) for (0.62, 0.21, 0.09), roughness 0.46 for 0.3, blamed on "light
+    from elsewhere"). The border is left out of the rim: the circle is within 0.2 px and the
+    material is recovered. With the centre outside the image (123 degrees of rim) it is refused."""
+    from pbrfit.photos import fit_circle
+    truth = json.loads((small_set / "truth.json").read_text())
+    (cx, cy), radius = truth["center_px"], truth["radius_px"]
+    folder = _cropped(small_set, tmp_path / "cut", 30)
+    mask = read_image(folder / "mask.png", encoding="linear").pixels[..., 0] > 0.5
+    circle = fit_circle(mask)
+    assert np.abs(np.subtract(circle, [cx - 30, cy, radius])).max() < 0.2, circle
+    code, text = _fit_cli(["fit", str(folder), "--json", str(tmp_path / "r.json")], capsys)
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert code == 0 and r["status"] == "converged", text
+    np.testing.assert_allclose(r["albedo"], truth["material"]["albedo"], atol=0.005)
+    assert abs(r["roughness"] - truth["material"]["roughness"]) < 0.005
+    assert np.abs(np.subtract(r["sphere_px"], [cx - 30, cy, radius])).max() < 0.05
+    # the centre 12.7 px outside the image: a rim of 123 degrees, too little to find the circle from
+    folder = _cropped(small_set, tmp_path / "sliver", 52)
+    code, text = _fit_cli(["fit", str(folder)], capsys)
+    assert code == 2 and text.strip().endswith(
+        "the mask's sphere is cut by the image border and too little of its rim is left in the image to find its "
+        "circle; frame more of the sphere, or give the sphere in pixels (a dataset JSON's \"sphere\": "
+        "{\"center_px\", \"radius_px\"})"), text

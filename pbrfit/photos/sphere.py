@@ -23,6 +23,18 @@ __all__ = ["fit_circle", "fit_cone", "lit_region", "pinhole_scene", "pixel_rays"
 HULL_OFFSET = 0.1
 
 
+#: The least of a circle's rim, in degrees, that must be in the image for :func:`fit_circle` to
+#: fit it where the image border cuts the sphere (ragged masks of radius 26 and 40 px, the worst
+#: of six: within 0.2 px above 240 degrees, 0.5 px above 150, 0.6 px at 140, 1 to 4 px at 90 to 120).
+MIN_ARC = 135.0
+#: How near the image border, in pixels, a hull vertex of a cut sphere's rim is left out.
+BORDER = 3.0
+
+_CUT = ("the mask's sphere is cut by the image border and too little of its rim is left in the image to find "
+        "its circle; frame more of the sphere, or give the sphere in pixels (a dataset JSON's \"sphere\": "
+        "{\"center_px\", \"radius_px\"})")
+
+
 def fit_circle(mask: np.ndarray) -> tuple[float, float, float]:
     """Centre ``(x, y)`` and radius of the disc in a boolean mask, in pixels (x right, y down,
     pixel centres at +0.5).
@@ -33,24 +45,37 @@ def fit_circle(mask: np.ndarray) -> tuple[float, float, float]:
     it gains them, the circle through the vertices of the convex hull of the mask's pixels
     near that circle (bites out of the rim do not move a hull), plus :data:`HULL_OFFSET`: a
     ragged rim that drops 40% of its outer 1.5 px biases the first circle by -0.6 px and this
-    one by -0.1 px."""
+    one by -0.1 px.
+
+    Where the image border cuts the sphere, the mask's pixels on the border are not its rim and
+    are left out, as are the hull's vertices within :data:`BORDER` px of the border (the ends
+    of the arc, a hull's wherever they are); a mask with less than :data:`MIN_ARC` degrees of
+    its rim in the image is refused."""
     from scipy.spatial import ConvexHull, QhullError
 
     inner = mask.copy()
     inner[1:-1, 1:-1] &= mask[:-2, 1:-1] & mask[2:, 1:-1] & mask[1:-1, :-2] & mask[1:-1, 2:]
-    inner[[0, -1], :] = False
-    inner[:, [0, -1]] = False
+    # a mask pixel on the image border is left out (there the border cuts the sphere: its edge is not the sphere's)
+    cut = bool(mask[[0, -1], :].any() or mask[:, [0, -1]].any())
+    inner[[0, -1], :] = True
+    inner[:, [0, -1]] = True
     ys, xs = np.nonzero(mask & ~inner)
     if len(xs) < 8:
-        raise InputError("the mask's sphere is too small to fit a circle to (fewer than 8 edge pixels)")
+        raise InputError(_CUT if cut else
+                         "the mask's sphere is too small to fit a circle to (fewer than 8 edge pixels)")
     x, y = xs + 0.5, ys + 0.5
     cx, cy, r = _robust_circle(x, y)
+    if cut and _arc_degrees(x, y, cx, cy) < MIN_ARC:
+        raise InputError(_CUT)
     near = np.abs(np.hypot(x - cx, y - cy) - r) <= 1.5
     try:
         hull = ConvexHull(np.stack([x[near], y[near]], 1))
     except (QhullError, ValueError):
         return float(cx), float(cy), float(r + 0.5)
     v = hull.points[hull.vertices]
+    if cut:     # the arc's ends are the hull's wherever they are, inside the circle on a ragged rim
+        h, w = mask.shape
+        v = v[(v[:, 0] > BORDER) & (v[:, 0] < w - BORDER) & (v[:, 1] > BORDER) & (v[:, 1] < h - BORDER)]
     if len(v) < 8:
         return float(cx), float(cy), float(r + 0.5)
     hx, hy, hr = _kasa(v[:, 0], v[:, 1])
@@ -122,6 +147,14 @@ def _kasa(x, y):
     a = np.stack([2 * x, 2 * y, np.ones(len(x))], 1)
     (cx, cy, c), *_ = np.linalg.lstsq(a, x ** 2 + y ** 2, rcond=None)
     return cx, cy, math.sqrt(max(c + cx * cx + cy * cy, 1e-12))
+
+
+def _arc_degrees(x, y, cx, cy) -> float:
+    """How much of the circle about ``(cx, cy)`` the points ``x``, ``y`` cover, in degrees: 360
+    less the widest gap between their angles."""
+    a = np.sort(np.arctan2(y - cy, x - cx))
+    gaps = np.diff(np.concatenate([a, a[:1] + 2 * np.pi]))
+    return float(np.degrees(2 * np.pi - gaps.max()))
 
 
 def _robust_circle(x, y):
