@@ -130,6 +130,8 @@ def fit_summary(result) -> str:
     if result.sphere_px is not None:
         x, y, r = result.sphere_px
         lines.append(f"  sphere refined by the images: centre ({x:.2f}, {y:.2f}) px, radius {r:.2f} px")
+    if result.left_out:
+        lines.append("  left out: " + ", ".join(f"{name} ({why})" for name, why in result.left_out.items()))
     if result.scale_from is not None:
         lines.append(f"  camera scale from the {result.scale_from} (the specular workflow cannot tell it from "
                      "its colours)")

@@ -143,6 +143,8 @@ class FitResult:
     #: :data:`~pbrfit.fitting.diagnosis.MODEL_ERROR_FACTOR` the model misses something the images
     #: hold, which the standard errors (of the noise alone) do not count.
     noise_ratio: float | None = None
+    #: A dataset's images left out of the fit, by file, and why (a black image).
+    left_out: dict[str, str] | None = None
 
     @property
     def model(self) -> str:
@@ -213,7 +215,7 @@ class FitResult:
         if self.images is not None:
             d["images"] = list(self.images)
         for key in ("holdout", "samples", "model_choice", "scale_from", "poor_fit", "sphere_px", "on_bounds", "held",
-                    "noise_ratio"):
+                    "noise_ratio", "left_out"):
             if getattr(self, key) is not None:
                 d[key] = getattr(self, key)
         return d

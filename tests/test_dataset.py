@@ -359,28 +359,39 @@ def test_a_set_shot_too_bright_says_how_much_of_the_sphere_it_clipped(tmp_path):
             assert not said and r.n_clipped < 0.05 * r.n_pixels, (r.n_clipped, r.warnings)
 
 
-def test_a_black_image_gives_strict_json_and_says_it_is_black(tmp_path, capsys):
-    """An image of a set that came out black (its light did not fire) has no relative RMS (its
-    pixels sum to 0): the result JSON carried a bare NaN, which strict JSON parsers refuse, and
-    the report printed "relative rms nan". It is null now, and the report says the image is black."""
+def test_a_black_image_is_left_out_of_the_fit_with_a_warning_naming_it(tmp_path, capsys):
+    """An image of a set that came out black (its light did not fire) was fitted with the
+    others: a poor fit (exit 3) blamed on the scene's lights, the albedo pulled 1.5 % off, its
+    JSON row's relative RMS null. It is left out now, with a warning naming it and the JSON's
+    ``left_out``, and the others fit the material (strict JSON, no NaN). A set of black
+    images only is refused."""
     from pbrfit import read_image
     from pbrfit.synthetic import simulate_photos
 
     folder = tmp_path / "set"
-    simulate_photos(folder, n_lights=8, size=64, radius_px=24.0)
+    truth = simulate_photos(folder, n_lights=8, size=64, radius_px=24.0)
     name = sorted(p.name for p in folder.glob("*.png") if p.name != "mask.png")[3]
     shape = read_image(str(folder / name), encoding="linear").shape
     write_image(folder / name, np.zeros(shape, np.float32), encoding="linear", bits=16, force=True)
-    main(["fit", str(folder), "--json", str(tmp_path / "r.json")])
-    out, _ = capsys.readouterr()
+    code = main(["fit", str(folder), "--json", str(tmp_path / "r.json")])
+    out, err = capsys.readouterr()
+    assert code == 0, out + err
+    assert f"pbrfit: warning: {folder}: {name} is black (no pixel above 0 on the sphere: did its light fire?) and " \
+           "left out of the fit; retake it, or remove it and its light from the set" in err.splitlines()
+    assert f"  left out: {name} (a black image: no pixel above 0 on the sphere)" in out.splitlines()
 
     def refuse(constant):
         raise AssertionError(f"{constant} is not JSON")
-    rows = json.loads((tmp_path / "r.json").read_text(), parse_constant=refuse)["images"]
-    black = next(r for r in rows if r["file"] == name)
-    assert black["relative_rms"] is None and black["rms"] is not None
-    assert all(r["relative_rms"] is not None for r in rows if r["file"] != name)
-    assert "relative rms —  (a black image)" in next(line for line in out.splitlines() if name in line)
+    r = json.loads((tmp_path / "r.json").read_text(), parse_constant=refuse)
+    assert r["status"] == "converged" and r["left_out"] == {name: "a black image: no pixel above 0 on the sphere"}
+    assert name not in [row["file"] for row in r["images"]] and len(r["images"]) == 7
+    np.testing.assert_allclose(r["albedo"], truth["material"]["albedo"], rtol=0.005)
+    assert abs(r["roughness"] - truth["material"]["roughness"]) < 0.005
+    for other in sorted(p.name for p in folder.glob("*.png") if p.name != "mask.png"):
+        write_image(folder / other, np.zeros(shape, np.float32), encoding="linear", bits=16, force=True)
+    assert main(["fit", str(folder)]) == 2
+    assert capsys.readouterr().err.strip() == (f"pbrfit: error: {folder}: every image is black (no pixel above 0 on "
+                                               "the sphere); check the exposure and that the lights fired")
 
 
 def test_a_poor_fit_names_the_images_that_alone_do_not_fit(tmp_path):

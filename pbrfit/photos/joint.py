@@ -161,6 +161,8 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
                                  "candidates": {k: v.score for k, v in candidates.items()}}
     if refined is not None:
         extra["sphere_px"] = refined
+    if dataset.left_out:
+        extra["left_out"] = dict(dataset.left_out)
     cause, extra["noise_ratio"] = _diagnose(dataset, train_ids, train, result, _noise_images(noise, train_ids))
     return dataclasses.replace(result.fit, seconds=time.perf_counter() - started, warnings=result.fit.warnings
                                + tuple(caveats), **extra).diagnosed(cause)

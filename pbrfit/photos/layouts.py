@@ -30,7 +30,9 @@ Three layouts are read by :func:`load_dataset` (and ``pbrfit fit DIR``):
 
 A light direction that points away from the camera (z < 0 in camera coordinates) lights at most
 a crescent at the sphere's edge: loading warns of it (an :class:`~pbrfit.errors.InputWarning`
-naming the line), and refuses one that points straight away (it lights nothing visible).
+naming the line), and refuses one that points straight away (it lights nothing visible). An
+image black on the sphere (its light did not fire) is left out with a warning naming it
+(:attr:`Dataset.left_out`).
 
 The sphere is placed, in this order of preference, from ``sphere.center_px``/``radius_px``
 (pixels; x right, y down from the image's top-left corner), from a scene-style ``sphere`` and
@@ -88,6 +90,9 @@ class Dataset:
     #: optionally the world z of each pixel (for point lights).
     normals: NormalMap | None = None
     depth: np.ndarray | None = None
+    #: The images of the set left out of its views, each ``(name, why)``: a black image (its
+    #: light did not fire) fits nothing and pulled the fit off.
+    left_out: tuple[tuple[str, str], ...] = ()
 
     def with_normals(self, normals, depth=None) -> Dataset:
         """The dataset with a known surface: ``normals`` a path (:func:`~pbrfit.normals.read_normals`),
@@ -354,6 +359,30 @@ def _load_json(path: str, encoding) -> Dataset:
     return Dataset(tuple(views), scene, mask, path, sphere_given=data.get("sphere") is not None or intrinsics)
 
 
+BLACK = "a black image: no pixel above 0 on the sphere"
+
+
+def _without_black(dataset: Dataset) -> Dataset:
+    """The dataset without its black images (no pixel above 0 in the mask, or anywhere without
+    one: a light that did not fire), with an :class:`InputWarning` naming them; refused when
+    every image is black."""
+    where = dataset.mask if dataset.mask is not None else slice(None)
+    black = [v.name for v in dataset.views if not np.any(v.image.pixels[where] > 0)]
+    if not black:
+        return dataset
+    if len(black) == len(dataset.views):
+        raise InputError(f"{dataset.source}: every image is black (no pixel above 0 on the sphere); check the "
+                         "exposure and that the lights fired")
+    them = ", ".join(black[:5]) + (f" and {len(black) - 5} more" if len(black) > 5 else "")
+    one = len(black) == 1
+    warnings.warn(f"{dataset.source}: {them} {'is' if one else 'are'} black (no pixel above 0 on the sphere: did "
+                  f"{'its light' if one else 'their lights'} fire?) and left out of the fit; retake "
+                  f"{'it' if one else 'them'}, or remove {'it and its light' if one else 'them and their lights'} "
+                  "from the set", InputWarning, stacklevel=3)
+    return dataclasses.replace(dataset, views=tuple(v for v in dataset.views if v.name not in black),
+                               left_out=tuple((name, BLACK) for name in black))
+
+
 def numbered_images(folder: str) -> tuple[list[str], str] | None:
     """The CSE 455 layout: ``NAME.0.EXT``, ``NAME.1.EXT``, ... in order of their number, and
     ``NAME.mask.EXT``; None when the folder has no ``NAME.mask.EXT``."""
@@ -415,6 +444,7 @@ def load_dataset(path: str | os.PathLike, *, encoding: str | None = None, normal
         raise missing(path, "dataset", "pass a DiLiGenT folder or a dataset JSON")
     else:
         out = _load_json(path, encoding)
+    out = _without_black(out)
     if normals is None and depth is not None:
         if out.normals is None:
             raise InputError("--depth places the surface of a normal map; pass --normals FILE too")
