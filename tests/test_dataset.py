@@ -3,6 +3,7 @@ calibration, robust fits and held-out validation."""
 
 import json
 import os
+import re
 import warnings
 
 import numpy as np
@@ -411,6 +412,37 @@ def test_a_poor_fit_names_the_images_that_alone_do_not_fit(tmp_path):
     said = r.poor_fit.split("do not fit where the rest do: ")[1]
     assert said.index(names[3]) >= 0 and said.index(names[9]) >= 0
     assert sum(name in said for name in names) == 2, said
+
+
+def test_one_image_recorded_as_srgb_in_a_linear_set_is_named_on_loading_and_in_the_cause(tmp_path, capsys):
+    """One PNG of a linear DiLiGenT set tagged sRGB (a cICP chunk) over the same linear codes:
+    each file is read as it records, so that one is decoded as sRGB, and the poor fit blamed its
+    lights ("their lights are likely wrong or swapped"). Loading now warns that the set is read
+    in two encodings, naming it, and the cause names the encoding; read as linear, as the cause
+    says, the set fits the material."""
+    from pbrfit import read_image
+    from pbrfit.conventions import srgb_to_linear
+    from pbrfit.synthetic import simulate_photos
+
+    folder = tmp_path / "set"
+    truth = simulate_photos(folder, n_lights=8, size=64, radius_px=24.0)
+    name = sorted(p.name for p in folder.glob("*.png") if p.name != "mask.png")[3]
+    codes = read_image(folder / name, encoding="linear").pixels          # its linear codes, recorded as sRGB
+    write_image(folder / name, srgb_to_linear(codes), encoding="srgb", bits=16, force=True)
+    assert main(["fit", str(folder)]) == 3
+    out, err = capsys.readouterr()
+    assert f"pbrfit: warning: {folder}: the images are not all read in one encoding: {name} as sRGB, the other 7 " \
+           "as linear (as each file records, else the layout's default); if they were all saved alike, pass " \
+           "--encoding linear (or --encoding srgb)" in err.splitlines()
+    cause = next(line for line in out.splitlines() if "POOR FIT" in line)
+    assert re.fullmatch(rf"  POOR FIT: relative RMS residual [\d.]+: 1 of the 8 images do not fit where the rest do: "
+                        rf"{re.escape(name)} \([\d.]+\), against a median relative RMS of [\d.]+: they are read as "
+                        "sRGB and the rest as linear: their encoding is likely wrong; pass --encoding linear to read "
+                        "them as the rest", cause), cause
+    assert main(["fit", str(folder), "--encoding", "linear", "--json", str(tmp_path / "r.json")]) == 0
+    r = json.loads((tmp_path / "r.json").read_text())
+    np.testing.assert_allclose(r["albedo"], truth["material"]["albedo"], rtol=0.005)
+    assert abs(r["roughness"] - truth["material"]["roughness"]) < 0.005
 
 
 def test_hold_on_the_command_line(tmp_path, capsys):

@@ -169,7 +169,7 @@ def noise_ratio(residual, weight, images, usables, values) -> float | None:
 
 
 def judge_fit(residual, target, weight, images, usables, normal, *, as_sampled=None, n_clipped: int = 0,
-              encoding: str | None = None, slices=(), names=()) -> tuple[str | None, float | None]:
+              encoding: str | None = None, slices=(), names=(), encodings=()) -> tuple[str | None, float | None]:
     """``(cause, noise ratio)`` of a fit's ``residual`` ``(N, 3)`` at samples ``target``
     weighed by the fit's final ``weight``: the line ``"relative RMS residual R: why"`` where
     the fit does not explain its images (above :data:`POOR_FIT` and :func:`poor_fit`'s noise of
@@ -178,7 +178,8 @@ def judge_fit(residual, target, weight, images, usables, normal, *, as_sampled=N
     called only then), else None; and :func:`noise_ratio`. The cause is judged on the residual
     weighed by ``as_sampled`` where given (the samples' own weights: a photo set's, whose
     robust loss sets aside the highlight pixels of wrong lights as it does specks), else by
-    ``weight`` (one image under a robust loss: its specks are no poor fit)."""
+    ``weight`` (one image under a robust loss: its specks are no poor fit). ``encodings``: as
+    :func:`likely_cause`'s."""
     ratio = noise_ratio(residual, weight, images, usables, target)
     judged = weight if as_sampled is None else as_sampled
     rel = relative(residual, target, judged)
@@ -188,7 +189,7 @@ def judge_fit(residual, target, weight, images, usables, normal, *, as_sampled=N
     if not poor_fit(rel, noise, target, judged):
         return None, ratio
     cause = likely_cause(target, residual, judged, normal() if callable(normal) else normal, n_clipped, encoding,
-                         slices, names)
+                         slices, names, encodings)
     return f"relative RMS residual {rel:.3f}: {cause}", ratio
 
 
@@ -235,7 +236,7 @@ def poor_fit(rel_rms: float, noise: float, target, weight) -> bool:
 
 
 def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding: str | None = None,
-                 images=(), names=()) -> str:
+                 images=(), names=(), encodings=()) -> str:
     """One line on why a fit does not explain its images: ``target`` and ``residual``
     ``(N, 3)`` (render minus image), ``weight`` ``(N,)``, the samples' unit normals ``(N, 3)``
     (x right, y up, z towards the camera), looked at where every channel is fitted (``weight``
@@ -243,7 +244,8 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
     the slices of the samples that are one
     image each (a dataset), lets the images' brightest regions be followed from one light to
     the next, and with their ``names`` the few images that alone do not fit be named
-    (:func:`_outlier_images`)."""
+    (:func:`_outlier_images`; with each image's ``encodings``, the few read in another encoding
+    than the rest are said to be so)."""
     weight = _per_pixel(weight)
     w = weight > 0
     t, r, n = np.asarray(target, np.float64)[w], np.asarray(residual, np.float64)[w], np.asarray(normal)[w]
@@ -260,7 +262,7 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
                 "camera.exposure (in stops, 2**exposure) and the lights' intensities, or fit the exposure "
                 "(--scale exposure; scale='exposure' from Python)")
     if len(names) == len(images) >= 3:
-        outliers = _outlier_images(target, residual, weight, images, names)
+        outliers = _outlier_images(target, residual, weight, images, names, encodings)
         if outliers:
             return outliers
     if len(images) >= 4:
@@ -313,9 +315,10 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
 OUTLIER_FACTOR = 5.0
 
 
-def _outlier_images(target, residual, weight, images, names) -> str | None:
+def _outlier_images(target, residual, weight, images, names, encodings=()) -> str | None:
     """The sentence naming the images of a set (at most a third of them) that alone do not fit
-    (:data:`OUTLIER_FACTOR`), else None."""
+    (:data:`OUTLIER_FACTOR`), else None: their lights, unless they are all read in another of
+    the ``encodings`` (one per image, when given; None for a float image) than the rest."""
     rel = np.array([relative(residual[sl], target[sl], weight[sl]) for sl in images])
     with np.errstate(invalid="ignore"):
         bad = np.flatnonzero((rel > OUTLIER_FACTOR * np.nanmedian(rel)) & (rel > POOR_FIT))
@@ -323,9 +326,17 @@ def _outlier_images(target, residual, weight, images, names) -> str | None:
         return None
     shown = ", ".join(f"{names[i]} ({rel[i]:.2f})" for i in bad[:5]) + (f" and {len(bad) - 5} more" if len(bad) > 5
                                                                        else "")
-    return (f"{len(bad)} of the {len(images)} images do not fit where the rest do: {shown}, against a median "
-            f"relative RMS of {np.nanmedian(rel):.3f}: their lights are likely wrong or swapped (check their lines "
-            "in the lights file), or leave them out")
+    said = (f"{len(bad)} of the {len(images)} images do not fit where the rest do: {shown}, against a median "
+            f"relative RMS of {np.nanmedian(rel):.3f}: ")
+    theirs = {encodings[i] for i in bad} if len(encodings) == len(images) else set()
+    rest = {e for i, e in enumerate(encodings) if i not in set(bad) and e is not None} if theirs else set()
+    if len(theirs) == 1 and len(rest) == 1 and None not in theirs and theirs != rest:
+        name = {"srgb": "sRGB", "linear": "linear"}
+        (other,), (usual,) = theirs, rest
+        return said + (f"they are read as {name[other]} and the rest as {name[usual]}: their encoding is likely "
+                       f"wrong; pass --encoding {usual} to read them as the rest")
+    return said + ("their lights are likely wrong or swapped (check their lines in the lights file), or leave them "
+                   "out")
 
 
 #: A metallic-workflow fit at most this metallic is a dielectric, whose F0 that workflow fixes at 0.04.

@@ -181,7 +181,9 @@ def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result, noise) 
     return judge_fit(result.extra["train_residual"], train.target, result.extra["train_weight"],
                      *noise, train.normal, as_sampled=train.weight,
                      n_clipped=int(sum(train.clipped)), encoding=dataset.views[view_ids[0]].image.encoding,
-                     slices=train.slices, names=train.views)
+                     slices=train.slices, names=train.views,
+                     encodings=[dataset.views[v].image.encoding if dataset.views[v].image.bits < 32 else None
+                                for v in view_ids])
 
 
 def _usable(dataset: Dataset) -> tuple[list, list]:

@@ -32,7 +32,8 @@ A light direction that points away from the camera (z < 0 in camera coordinates)
 a crescent at the sphere's edge: loading warns of it (an :class:`~pbrfit.errors.InputWarning`
 naming the line), and refuses one that points straight away (it lights nothing visible). An
 image black on the sphere (its light did not fire) is left out with a warning naming it
-(:attr:`Dataset.left_out`).
+(:attr:`Dataset.left_out`); a set whose integer images are not all read in one encoding (each
+as its file records, else in the layout's default) warns, naming the fewer.
 
 The sphere is placed, in this order of preference, from ``sphere.center_px``/``radius_px``
 (pixels; x right, y down from the image's top-left corner), from a scene-style ``sphere`` and
@@ -383,6 +384,23 @@ def _without_black(dataset: Dataset) -> Dataset:
                                left_out=tuple((name, BLACK) for name in black))
 
 
+def _warn_mixed(dataset: Dataset) -> None:
+    """An :class:`InputWarning` where the set's integer images are not all read in one encoding
+    (as each file records, else in the layout's default): the fewer named."""
+    groups: dict[str, list[str]] = {}
+    for v in dataset.views:
+        if v.image.bits < 32:
+            groups.setdefault(v.image.encoding, []).append(v.name)
+    if len(groups) < 2:
+        return
+    few, most = sorted(groups, key=lambda e: (len(groups[e]), e != "srgb"))
+    name = {"srgb": "sRGB", "linear": "linear"}
+    them = ", ".join(groups[few][:5]) + (f" and {len(groups[few]) - 5} more" if len(groups[few]) > 5 else "")
+    warnings.warn(f"{dataset.source}: the images are not all read in one encoding: {them} as {name[few]}, the other "
+                  f"{len(groups[most])} as {name[most]} (as each file records, else the layout's default); if they "
+                  f"were all saved alike, pass --encoding {most} (or --encoding {few})", InputWarning, stacklevel=3)
+
+
 def numbered_images(folder: str) -> tuple[list[str], str] | None:
     """The CSE 455 layout: ``NAME.0.EXT``, ``NAME.1.EXT``, ... in order of their number, and
     ``NAME.mask.EXT``; None when the folder has no ``NAME.mask.EXT``."""
@@ -445,6 +463,7 @@ def load_dataset(path: str | os.PathLike, *, encoding: str | None = None, normal
     else:
         out = _load_json(path, encoding)
     out = _without_black(out)
+    _warn_mixed(out)
     if normals is None and depth is not None:
         if out.normals is None:
             raise InputError("--depth places the surface of a normal map; pass --normals FILE too")
