@@ -509,6 +509,14 @@ def cse455_gap_in_the_numbering(tmp, good):
     return _cse455(tmp, good, (0, 2), "2\n0 0 1\n0.5 0.5 0.7\n")
 
 
+@case("{tmp}/ball: gray.1.exr is missing, but gray.1.png is there: the images are read with the mask's extension "
+      "(gray.mask.exr); save it as gray.1.exr like the others")
+def cse455_one_image_of_another_extension(tmp, good):
+    argv = _cse455(tmp, good, (0, 2), "3\n0 0 1\n0.5 0.5 0.7\n0.3 0.2 0.9\n")
+    write_image(tmp / "ball" / "gray.1.png", np.full((64, 64, 3), 0.2, np.float32))
+    return argv
+
+
 @case("{tmp}/ball: gray.01.exr and gray.1.exr are both image number 1; keep one of them")
 def cse455_two_images_of_one_number(tmp, good):
     argv = _cse455(tmp, good, (0, 1), "2\n0 0 1\n0.5 0.5 0.7\n")

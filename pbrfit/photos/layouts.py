@@ -417,6 +417,11 @@ def numbered_images(folder: str) -> tuple[list[str], str] | None:
         if m:
             numbered[int(m.group(1))] = path
     gaps = sorted(set(range(max(numbered, default=-1) + 1)) - set(numbered))
+    other = sorted(glob.glob(os.path.join(folder, f"{glob.escape(stem)}.{gaps[0]}.*"))) if gaps else []
+    if other:
+        raise InputError(f"{folder}: {stem}.{gaps[0]}.{ext} is missing, but {os.path.basename(other[0])} is there: "
+                         f"the images are read with the mask's extension ({stem}.mask.{ext}); save it as "
+                         f"{stem}.{gaps[0]}.{ext} like the others")
     if gaps:
         more = f" (and {len(gaps) - 1} more numbers)" if len(gaps) > 1 else ""
         raise InputError(f"{folder}: {stem}.{gaps[0]}.{ext} is missing{more}: the images are numbered 0 to "
