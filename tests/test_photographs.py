@@ -12,6 +12,7 @@ a free exposure) the 96-light DiLiGenT set predicted its held-out images at 2.0x
 import dataclasses
 import json
 import os
+import re
 
 import numpy as np
 import pytest
@@ -317,3 +318,22 @@ def test_a_sphere_cut_by_the_image_border_is_found_from_the_rest_of_its_rim(smal
         "the mask's sphere is cut by the image border and too little of its rim is left in the image to find its "
         "circle; frame more of the sphere, or give the sphere in pixels (a dataset JSON's \"sphere\": "
         "{\"center_px\", \"radius_px\"})"), text
+
+
+def test_an_inverted_mask_is_refused(small_set, tmp_path, capsys):
+    """A mask drawn the wrong way round (the sphere black, the rest white) touches the image
+    border everywhere. Taking the border for rim, the code before fitted a circle about the
+    frame and a poor fit blamed on the exposure (exit 3: "2.03 times brighter"); with the border
+    left out of the rim its circle is the sphere's, and the few rim pixels the mask leaves on
+    the sphere fitted a material with exit 0 (368 pixels, roughness 0.57, on the reviewer's
+    40 px set). It is refused, saying it looks inverted."""
+    folder = tmp_path / "inverted"
+    os.makedirs(folder)
+    for name in os.listdir(small_set):
+        os.link(small_set / name, folder / name) if name != "mask.png" else None
+    mask = read_image(small_set / "mask.png", encoding="linear").pixels
+    write_image(folder / "mask.png", 1.0 - mask, encoding="linear", bits=8)
+    code, text = _fit_cli(["fit", str(folder)], capsys)
+    assert code == 2 and re.fullmatch(r"pbrfit: error: the mask is white around its circle, not in it \(\d+ % of its "
+                                      r"pixels are outside it\): is it inverted\? draw the sphere white and the rest "
+                                      r"black", text.strip()), text

@@ -50,7 +50,8 @@ def fit_circle(mask: np.ndarray) -> tuple[float, float, float]:
     Where the image border cuts the sphere, the mask's pixels on the border are not its rim and
     are left out, as are the hull's vertices within :data:`BORDER` px of the border (the ends
     of the arc, a hull's wherever they are); a mask with less than :data:`MIN_ARC` degrees of
-    its rim in the image is refused."""
+    its rim in the image is refused, and so is one mostly outside its circle (inverted: the
+    sphere black, the rest white)."""
     from scipy.spatial import ConvexHull, QhullError
 
     inner = mask.copy()
@@ -67,6 +68,12 @@ def fit_circle(mask: np.ndarray) -> tuple[float, float, float]:
     cx, cy, r = _robust_circle(x, y)
     if cut and _arc_degrees(x, y, cx, cy) < MIN_ARC:
         raise InputError(_CUT)
+    if cut:
+        my, mx = np.nonzero(mask)
+        inside = float(np.mean(np.hypot(mx + 0.5 - cx, my + 0.5 - cy) <= r + 1.5))
+        if inside < 0.5:
+            raise InputError(f"the mask is white around its circle, not in it ({100 * (1 - inside):.0f} % of its "
+                             "pixels are outside it): is it inverted? draw the sphere white and the rest black")
     near = np.abs(np.hypot(x - cx, y - cy) - r) <= 1.5
     try:
         hull = ConvexHull(np.stack([x[near], y[near]], 1))
