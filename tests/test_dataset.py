@@ -3,6 +3,7 @@ calibration, robust fits and held-out validation."""
 
 import json
 import os
+import re
 import warnings
 
 import numpy as np
@@ -359,28 +360,39 @@ def test_a_set_shot_too_bright_says_how_much_of_the_sphere_it_clipped(tmp_path):
             assert not said and r.n_clipped < 0.05 * r.n_pixels, (r.n_clipped, r.warnings)
 
 
-def test_a_black_image_gives_strict_json_and_says_it_is_black(tmp_path, capsys):
-    """An image of a set that came out black (its light did not fire) has no relative RMS (its
-    pixels sum to 0): the result JSON carried a bare NaN, which strict JSON parsers refuse, and
-    the report printed "relative rms nan". It is null now, and the report says the image is black."""
+def test_a_black_image_is_left_out_of_the_fit_with_a_warning_naming_it(tmp_path, capsys):
+    """An image of a set that came out black (its light did not fire) was fitted with the
+    others: a poor fit (exit 3) blamed on the scene's lights, the albedo pulled 1.5 % off, its
+    JSON row's relative RMS null. It is left out now, with a warning naming it and the JSON's
+    ``left_out``, and the others fit the material (strict JSON, no NaN). A set of black
+    images only is refused."""
     from pbrfit import read_image
     from pbrfit.synthetic import simulate_photos
 
     folder = tmp_path / "set"
-    simulate_photos(folder, n_lights=8, size=64, radius_px=24.0)
+    truth = simulate_photos(folder, n_lights=8, size=64, radius_px=24.0)
     name = sorted(p.name for p in folder.glob("*.png") if p.name != "mask.png")[3]
     shape = read_image(str(folder / name), encoding="linear").shape
     write_image(folder / name, np.zeros(shape, np.float32), encoding="linear", bits=16, force=True)
-    main(["fit", str(folder), "--json", str(tmp_path / "r.json")])
-    out, _ = capsys.readouterr()
+    code = main(["fit", str(folder), "--json", str(tmp_path / "r.json")])
+    out, err = capsys.readouterr()
+    assert code == 0, out + err
+    assert f"pbrfit: warning: {folder}: {name} is black (no pixel above 0 on the sphere: did its light fire?) and " \
+           "left out of the fit; retake it, or remove it and its light from the set" in err.splitlines()
+    assert f"  left out: {name} (a black image: no pixel above 0 on the sphere)" in out.splitlines()
 
     def refuse(constant):
         raise AssertionError(f"{constant} is not JSON")
-    rows = json.loads((tmp_path / "r.json").read_text(), parse_constant=refuse)["images"]
-    black = next(r for r in rows if r["file"] == name)
-    assert black["relative_rms"] is None and black["rms"] is not None
-    assert all(r["relative_rms"] is not None for r in rows if r["file"] != name)
-    assert "relative rms —  (a black image)" in next(line for line in out.splitlines() if name in line)
+    r = json.loads((tmp_path / "r.json").read_text(), parse_constant=refuse)
+    assert r["status"] == "converged" and r["left_out"] == {name: "a black image: no pixel above 0 on the sphere"}
+    assert name not in [row["file"] for row in r["images"]] and len(r["images"]) == 7
+    np.testing.assert_allclose(r["albedo"], truth["material"]["albedo"], rtol=0.005)
+    assert abs(r["roughness"] - truth["material"]["roughness"]) < 0.005
+    for other in sorted(p.name for p in folder.glob("*.png") if p.name != "mask.png"):
+        write_image(folder / other, np.zeros(shape, np.float32), encoding="linear", bits=16, force=True)
+    assert main(["fit", str(folder)]) == 2
+    assert capsys.readouterr().err.strip() == (f"pbrfit: error: {folder}: every image is black (no pixel above 0 on "
+                                               "the sphere); check the exposure and that the lights fired")
 
 
 def test_a_poor_fit_names_the_images_that_alone_do_not_fit(tmp_path):
@@ -400,6 +412,37 @@ def test_a_poor_fit_names_the_images_that_alone_do_not_fit(tmp_path):
     said = r.poor_fit.split("do not fit where the rest do: ")[1]
     assert said.index(names[3]) >= 0 and said.index(names[9]) >= 0
     assert sum(name in said for name in names) == 2, said
+
+
+def test_one_image_recorded_as_srgb_in_a_linear_set_is_named_on_loading_and_in_the_cause(tmp_path, capsys):
+    """One PNG of a linear DiLiGenT set tagged sRGB (a cICP chunk) over the same linear codes:
+    each file is read as it records, so that one is decoded as sRGB, and the poor fit blamed its
+    lights ("their lights are likely wrong or swapped"). Loading now warns that the set is read
+    in two encodings, naming it, and the cause names the encoding; read as linear, as the cause
+    says, the set fits the material."""
+    from pbrfit import read_image
+    from pbrfit.conventions import srgb_to_linear
+    from pbrfit.synthetic import simulate_photos
+
+    folder = tmp_path / "set"
+    truth = simulate_photos(folder, n_lights=8, size=64, radius_px=24.0)
+    name = sorted(p.name for p in folder.glob("*.png") if p.name != "mask.png")[3]
+    codes = read_image(folder / name, encoding="linear").pixels          # its linear codes, recorded as sRGB
+    write_image(folder / name, srgb_to_linear(codes), encoding="srgb", bits=16, force=True)
+    assert main(["fit", str(folder)]) == 3
+    out, err = capsys.readouterr()
+    assert f"pbrfit: warning: {folder}: the images are not all read in one encoding: {name} as sRGB, the other 7 " \
+           "as linear (as each file records, else the layout's default); if they were all saved alike, pass " \
+           "--encoding linear (or --encoding srgb)" in err.splitlines()
+    cause = next(line for line in out.splitlines() if "POOR FIT" in line)
+    assert re.fullmatch(rf"  POOR FIT: relative RMS residual [\d.]+: 1 of the 8 images do not fit where the rest do: "
+                        rf"{re.escape(name)} \([\d.]+\), against a median relative RMS of [\d.]+: they are read as "
+                        "sRGB and the rest as linear: their encoding is likely wrong; pass --encoding linear to read "
+                        "them as the rest", cause), cause
+    assert main(["fit", str(folder), "--encoding", "linear", "--json", str(tmp_path / "r.json")]) == 0
+    r = json.loads((tmp_path / "r.json").read_text())
+    np.testing.assert_allclose(r["albedo"], truth["material"]["albedo"], rtol=0.005)
+    assert abs(r["roughness"] - truth["material"]["roughness"]) < 0.005
 
 
 def test_hold_on_the_command_line(tmp_path, capsys):

@@ -161,6 +161,8 @@ def fit_dataset(dataset: Dataset, *, model: str = "auto", geometry: str = "schli
                                  "candidates": {k: v.score for k, v in candidates.items()}}
     if refined is not None:
         extra["sphere_px"] = refined
+    if dataset.left_out:
+        extra["left_out"] = dict(dataset.left_out)
     cause, extra["noise_ratio"] = _diagnose(dataset, train_ids, train, result, _noise_images(noise, train_ids))
     return dataclasses.replace(result.fit, seconds=time.perf_counter() - started, warnings=result.fit.warnings
                                + tuple(caveats), **extra).diagnosed(cause)
@@ -179,7 +181,9 @@ def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result, noise) 
     return judge_fit(result.extra["train_residual"], train.target, result.extra["train_weight"],
                      *noise, train.normal, as_sampled=train.weight,
                      n_clipped=int(sum(train.clipped)), encoding=dataset.views[view_ids[0]].image.encoding,
-                     slices=train.slices, names=train.views)
+                     slices=train.slices, names=train.views,
+                     encodings=[dataset.views[v].image.encoding if dataset.views[v].image.bits < 32 else None
+                                for v in view_ids])
 
 
 def _usable(dataset: Dataset) -> tuple[list, list]:

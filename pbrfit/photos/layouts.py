@@ -30,7 +30,10 @@ Three layouts are read by :func:`load_dataset` (and ``pbrfit fit DIR``):
 
 A light direction that points away from the camera (z < 0 in camera coordinates) lights at most
 a crescent at the sphere's edge: loading warns of it (an :class:`~pbrfit.errors.InputWarning`
-naming the line), and refuses one that points straight away (it lights nothing visible).
+naming the line), and refuses one that points straight away (it lights nothing visible). An
+image black on the sphere (its light did not fire) is left out with a warning naming it
+(:attr:`Dataset.left_out`); a set whose integer images are not all read in one encoding (each
+as its file records, else in the layout's default) warns, naming the fewer.
 
 The sphere is placed, in this order of preference, from ``sphere.center_px``/``radius_px``
 (pixels; x right, y down from the image's top-left corner), from a scene-style ``sphere`` and
@@ -88,6 +91,9 @@ class Dataset:
     #: optionally the world z of each pixel (for point lights).
     normals: NormalMap | None = None
     depth: np.ndarray | None = None
+    #: The images of the set left out of its views, each ``(name, why)``: a black image (its
+    #: light did not fire) fits nothing and pulled the fit off.
+    left_out: tuple[tuple[str, str], ...] = ()
 
     def with_normals(self, normals, depth=None) -> Dataset:
         """The dataset with a known surface: ``normals`` a path (:func:`~pbrfit.normals.read_normals`),
@@ -354,6 +360,47 @@ def _load_json(path: str, encoding) -> Dataset:
     return Dataset(tuple(views), scene, mask, path, sphere_given=data.get("sphere") is not None or intrinsics)
 
 
+BLACK = "a black image: no pixel above 0 on the sphere"
+
+
+def _without_black(dataset: Dataset) -> Dataset:
+    """The dataset without its black images (no pixel above 0 in the mask, or anywhere without
+    one: a light that did not fire), with an :class:`InputWarning` naming them; refused when
+    every image is black."""
+    where = dataset.mask if dataset.mask is not None else slice(None)
+    black = [v.name for v in dataset.views if not np.any(v.image.pixels[where] > 0)]
+    if not black:
+        return dataset
+    if len(black) == len(dataset.views):
+        raise InputError(f"{dataset.source}: every image is black (no pixel above 0 on the sphere); check the "
+                         "exposure and that the lights fired")
+    them = ", ".join(black[:5]) + (f" and {len(black) - 5} more" if len(black) > 5 else "")
+    one = len(black) == 1
+    warnings.warn(f"{dataset.source}: {them} {'is' if one else 'are'} black (no pixel above 0 on the sphere: did "
+                  f"{'its light' if one else 'their lights'} fire?) and left out of the fit; retake "
+                  f"{'it' if one else 'them'}, or remove {'it and its light' if one else 'them and their lights'} "
+                  "from the set", InputWarning, stacklevel=3)
+    return dataclasses.replace(dataset, views=tuple(v for v in dataset.views if v.name not in black),
+                               left_out=tuple((name, BLACK) for name in black))
+
+
+def _warn_mixed(dataset: Dataset) -> None:
+    """An :class:`InputWarning` where the set's integer images are not all read in one encoding
+    (as each file records, else in the layout's default): the fewer named."""
+    groups: dict[str, list[str]] = {}
+    for v in dataset.views:
+        if v.image.bits < 32:
+            groups.setdefault(v.image.encoding, []).append(v.name)
+    if len(groups) < 2:
+        return
+    few, most = sorted(groups, key=lambda e: (len(groups[e]), e != "srgb"))
+    name = {"srgb": "sRGB", "linear": "linear"}
+    them = ", ".join(groups[few][:5]) + (f" and {len(groups[few]) - 5} more" if len(groups[few]) > 5 else "")
+    warnings.warn(f"{dataset.source}: the images are not all read in one encoding: {them} as {name[few]}, the other "
+                  f"{len(groups[most])} as {name[most]} (as each file records, else the layout's default); if they "
+                  f"were all saved alike, pass --encoding {most} (or --encoding {few})", InputWarning, stacklevel=3)
+
+
 def numbered_images(folder: str) -> tuple[list[str], str] | None:
     """The CSE 455 layout: ``NAME.0.EXT``, ``NAME.1.EXT``, ... in order of their number, and
     ``NAME.mask.EXT``; None when the folder has no ``NAME.mask.EXT``."""
@@ -370,6 +417,11 @@ def numbered_images(folder: str) -> tuple[list[str], str] | None:
         if m:
             numbered[int(m.group(1))] = path
     gaps = sorted(set(range(max(numbered, default=-1) + 1)) - set(numbered))
+    other = sorted(glob.glob(os.path.join(folder, f"{glob.escape(stem)}.{gaps[0]}.*"))) if gaps else []
+    if other:
+        raise InputError(f"{folder}: {stem}.{gaps[0]}.{ext} is missing, but {os.path.basename(other[0])} is there: "
+                         f"the images are read with the mask's extension ({stem}.mask.{ext}); save it as "
+                         f"{stem}.{gaps[0]}.{ext} like the others")
     if gaps:
         more = f" (and {len(gaps) - 1} more numbers)" if len(gaps) > 1 else ""
         raise InputError(f"{folder}: {stem}.{gaps[0]}.{ext} is missing{more}: the images are numbered 0 to "
@@ -415,6 +467,8 @@ def load_dataset(path: str | os.PathLike, *, encoding: str | None = None, normal
         raise missing(path, "dataset", "pass a DiLiGenT folder or a dataset JSON")
     else:
         out = _load_json(path, encoding)
+    out = _without_black(out)
+    _warn_mixed(out)
     if normals is None and depth is not None:
         if out.normals is None:
             raise InputError("--depth places the surface of a normal map; pass --normals FILE too")
