@@ -103,6 +103,25 @@ def test_a_diligent_folder_with_normal_gt_is_fitted_on_its_normals(tmp_path):
     assert result.material.roughness == pytest.approx(0.35, abs=0.01)
 
 
+def test_a_normal_map_of_the_other_green_convention_is_named(tmp_path):
+    """A normal map written with DirectX's green (y down) where pbrfit's y points up makes the
+    bright side move against the lights' y from image to image: the cause named it the lights'
+    alone ("the light directions' y looks flipped"), sending the user to flip correct lights;
+    with a normal map given it names the map's green too."""
+    from pbrfit import read_image
+    from pbrfit.maps.objects import simulate_object, uniform, write_diligent
+
+    data, _ = simulate_object(bumps(40, seed=3), uniform(PLASTIC, 40), n_lights=24, noise=0.01, seed=5)
+    write_diligent(data, tmp_path)
+    n = read_image(tmp_path / "normals.exr").pixels * np.array([1.0, -1.0, 1.0], np.float32)
+    write_image(tmp_path / "normals.exr", n, force=True)
+    result = fit_dataset(load_dataset(tmp_path), model="metallic", scale="none")
+    assert result.poor_fit is not None and "the bright side of the surface moves opposite to the lights' y (up)" \
+        in result.poor_fit
+    assert "the light directions' y or the normal map's looks flipped (a normal map's green: OpenGL's y up, " \
+        "DirectX's y down)" in result.poor_fit
+
+
 def test_fit_batch_takes_known_surfaces_as_fit_does():
     """fit_batch's results are fit's image by image, known normals included: one normal map
     for all images, or one per image (None: that image's sphere)."""

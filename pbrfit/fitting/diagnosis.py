@@ -169,7 +169,8 @@ def noise_ratio(residual, weight, images, usables, values) -> float | None:
 
 
 def judge_fit(residual, target, weight, images, usables, normal, *, as_sampled=None, n_clipped: int = 0,
-              encoding: str | None = None, slices=(), names=(), encodings=()) -> tuple[str | None, float | None]:
+              encoding: str | None = None, slices=(), names=(), encodings=(),
+              normal_map: bool = False) -> tuple[str | None, float | None]:
     """``(cause, noise ratio)`` of a fit's ``residual`` ``(N, 3)`` at samples ``target``
     weighed by the fit's final ``weight``: the line ``"relative RMS residual R: why"`` where
     the fit does not explain its images (above :data:`POOR_FIT` and :func:`poor_fit`'s noise of
@@ -178,8 +179,8 @@ def judge_fit(residual, target, weight, images, usables, normal, *, as_sampled=N
     called only then), else None; and :func:`noise_ratio`. The cause is judged on the residual
     weighed by ``as_sampled`` where given (the samples' own weights: a photo set's, whose
     robust loss sets aside the highlight pixels of wrong lights as it does specks), else by
-    ``weight`` (one image under a robust loss: its specks are no poor fit). ``encodings``: as
-    :func:`likely_cause`'s."""
+    ``weight`` (one image under a robust loss: its specks are no poor fit). ``encodings`` and
+    ``normal_map``: as :func:`likely_cause`'s."""
     ratio = noise_ratio(residual, weight, images, usables, target)
     judged = weight if as_sampled is None else as_sampled
     rel = relative(residual, target, judged)
@@ -189,7 +190,7 @@ def judge_fit(residual, target, weight, images, usables, normal, *, as_sampled=N
     if not poor_fit(rel, noise, target, judged):
         return None, ratio
     cause = likely_cause(target, residual, judged, normal() if callable(normal) else normal, n_clipped, encoding,
-                         slices, names, encodings)
+                         slices, names, encodings, normal_map)
     return f"relative RMS residual {rel:.3f}: {cause}", ratio
 
 
@@ -236,7 +237,7 @@ def poor_fit(rel_rms: float, noise: float, target, weight) -> bool:
 
 
 def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding: str | None = None,
-                 images=(), names=(), encodings=()) -> str:
+                 images=(), names=(), encodings=(), normal_map: bool = False) -> str:
     """One line on why a fit does not explain its images: ``target`` and ``residual``
     ``(N, 3)`` (render minus image), ``weight`` ``(N,)``, the samples' unit normals ``(N, 3)``
     (x right, y up, z towards the camera), looked at where every channel is fitted (``weight``
@@ -266,7 +267,7 @@ def likely_cause(target, residual, weight, normal, n_clipped: int = 0, encoding:
         if outliers:
             return outliers
     if len(images) >= 4:
-        flipped = _flipped_axis(target, residual, weight, normal, images)
+        flipped = _flipped_axis(target, residual, weight, normal, images, normal_map)
         if flipped:
             return flipped
     # image ~ render^gamma, closely (log-log correlation above POWER_LAW_CORRELATION): the
@@ -398,9 +399,10 @@ def _offset(t, pred, power):
     return float(a), float(b)
 
 
-def _flipped_axis(target, residual, weight, normal, images) -> str | None:
+def _flipped_axis(target, residual, weight, normal, images, normal_map: bool = False) -> str | None:
     """Where each image's light-weighted centroid on the sphere (its bright side) goes, against
-    where the render's goes: opposite, over the images, along an axis whose sign is wrong."""
+    where the render's goes: opposite, over the images, along an axis whose sign is wrong: the
+    lights', or (``normal_map``: a surface of given normals) the normal map's."""
     t, pred = np.asarray(target, np.float64), np.asarray(target, np.float64) + np.asarray(residual, np.float64)
     w = (np.asarray(weight) > 0)[:, None]
     n = np.asarray(normal, np.float64)
@@ -417,10 +419,13 @@ def _flipped_axis(target, residual, weight, normal, images) -> str | None:
         if np.std(seen[:, axis]) > 0 and np.std(shown[:, axis]) > 0:
             c = np.corrcoef(seen[:, axis], shown[:, axis])[0, 1]
             if c < -0.5:
-                return (f"from image to image the bright side of the sphere moves opposite to the lights' {name} "
-                        f"(correlation {c:+.2f} over {len(seen)} images): the light directions' {name[0]} looks "
-                        "flipped; pbrfit's x points right, y up, z towards the camera, and a direction points "
-                        "towards the light")
+                which = (f"the light directions' {name[0]} or the normal map's looks flipped (a normal map's "
+                         + ("green: OpenGL's y up, DirectX's y down" if axis == 1 else "red") + ")" if normal_map
+                         else f"the light directions' {name[0]} looks flipped")
+                return (f"from image to image the bright side of the {'surface' if normal_map else 'sphere'} moves "
+                        f"opposite to the lights' {name} (correlation {c:+.2f} over {len(seen)} images): {which}; "
+                        "pbrfit's x points right, y up, z towards the camera, and a direction points towards the "
+                        "light")
     return None
 
 

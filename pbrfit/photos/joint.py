@@ -183,7 +183,7 @@ def _diagnose(dataset: Dataset, view_ids, train: DatasetSamples, result, noise) 
                      n_clipped=int(sum(train.clipped)), encoding=dataset.views[view_ids[0]].image.encoding,
                      slices=train.slices, names=train.views,
                      encodings=[dataset.views[v].image.encoding if dataset.views[v].image.bits < 32 else None
-                                for v in view_ids])
+                                for v in view_ids], normal_map=dataset.normals is not None)
 
 
 def _usable(dataset: Dataset) -> tuple[list, list]:
