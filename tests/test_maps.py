@@ -103,6 +103,25 @@ def test_noise_free_maps_are_exact_and_unsure_pixels_are_filled():
     assert err(filled, 0) < err(kept, 0) + 0.005
 
 
+def test_no_free_parameter_has_a_standard_error_of_zero():
+    """A near-white plastic (albedo 0.85, 0.85, 0.8, roughness 0.25) on a height field, 24
+    lights, 1% noise: albedo and metallic trade off (J^T J's smallest eigenvalue 1e-8 of its
+    largest), and the sandwich, multiplied out in float32, cancelled to negative variances: 40
+    pixels' albedo (and 14 pixels' roughness) stood at a standard error of exactly 0 off their
+    bounds, and where metallic is off its bound only 92-95% of the values were within 3 standard
+    errors of the truth. Now no such error is 0 and 97-100% are."""
+    truth = np.array([0.85, 0.85, 0.8, 0.0, 0.25])
+    material = Material.metallic_workflow(truth[:3], truth[3], truth[4])
+    data, _ = simulate_object(bumps(32, seed=1), uniform(material, 32), n_lights=24, noise=0.01, seed=3)
+    maps = fit_maps(data, scale="none", fill="none", occam=False)
+    v, se = maps.values[maps.mask], maps.stderr[maps.mask]
+    inside = (v > 1e-6) & (v < 1 - 1e-6)
+    assert (se[inside] > 0).all() and np.isfinite(se).all()
+    off = inside[:, 3]
+    assert off.sum() > 100
+    assert ((np.abs(v - truth)[off] < 3 * se[off] + 1e-4).mean(0) >= 0.97).all()
+
+
 @pytest.fixture(scope="module")
 def object_folder(tmp_path_factory):
     """A DiLiGenT-style folder of a painted height field: EXR images, lights, mask, normals.exr."""

@@ -11,7 +11,8 @@
    the true scale): calibrate the lights (``scale="none"``) for the maps of such objects.
 2. **Every pixel on its own** (:func:`pbrfit.maps.solve.solve_pixels`): its values in all
    images, the profile start, Levenberg-Marquardt, standard errors from the Jacobian with the
-   noise of its own residuals.
+   noise of its own residuals (never 0 for a free parameter; one no sample sees, every one
+   clipped, is unknown: :data:`SE_CAP`, as unsure as any, so the fill takes its roughness).
 3. **The fill** (:func:`fill`): a pixel none of whose images holds a highlight cannot tell its
    roughness well: where its standard error exceeds :data:`SURE`, its value becomes the
    inverse-variance mean of its own and a prior's: the mean and spread of the sure pixels
@@ -336,6 +337,7 @@ def _derived(p, cov, par, samples: MapSamples) -> dict:
     values = np.asarray(jax.vmap(shade)(jnp.asarray(p, jnp.float32)), np.float64)
     var = np.einsum("bij,bjk,bik->bi", jac, cov, jac)
     se = np.minimum(np.sqrt(np.clip(var, 0.0, None)), SE_CAP)
+    se = np.where(np.isfinite(se), se, SE_CAP)      # unknown (a parameter no sample sees): as unsure as any
     return {"f0": (_image(samples, values[:, :3]), _image(samples, se[:, :3])),
             "diffuse": (_image(samples, values[:, 3:]), _image(samples, se[:, 3:]))}
 

@@ -41,7 +41,7 @@ class PixelSolution(NamedTuple):
     """Per pixel: ``p`` ``(B, P)``, ``cost`` (sum of squared residuals, in the pixel's
     units), ``n_res`` (residuals that count), ``cov`` ``(B, P, P)`` (the parameters'
     covariance: the sandwich of the Jacobian and the residuals, for noise that varies between
-    samples), ``pred`` ``(B, 3, V)`` (the render, in the targets' units) and ``penalty``
+    samples; NaN for a free parameter no sample sees), ``pred`` ``(B, 3, V)`` (the render, in the targets' units) and ``penalty``
     (Takeuchi's ``tr(H^-1 M)``: the cost the fit's own parameters take off, in the targets'
     units squared)."""
 
@@ -105,8 +105,15 @@ def _one(target, weight, inc, p0, free, *, model, geometry, start, steps):
     # the sandwich (HC3): noise whose variance changes from sample to sample (a camera's grows
     # with the signal, a highlight's is the largest) is weighted as it is, not pooled, and a
     # sample that alone decides a parameter (the one highlight of a sharp lobe) by its leverage
-    meat = jac.T @ (sandwich_weights(r, jnp.einsum("ip,pq,iq->i", jac, inv, jac))[:, None] * jac)
-    cov = (inv @ meat @ inv + jnp.diag(jnp.square(p - other) / 4.0)) * free[:, None] * free[None, :]
+    root = jnp.sqrt(sandwich_weights(r, jnp.einsum("ip,pq,iq->i", jac, inv, jac)))[:, None] * jac
+    meat = root.T @ root
+    # the sandwich as A A^T (A = H^-1 J^T W^1/2): never a negative variance. inv @ meat @ inv in
+    # float32 cancelled to negative ones where two parameters trade off (albedo and metallic of a
+    # near-white pixel: J^T J's smallest eigenvalue 1e-8 of its largest), which read as 0
+    half = inv @ root.T
+    cov = (half @ half.T + jnp.diag(jnp.square(p - other) / 4.0)) * free[:, None] * free[None, :]
+    # a free parameter the images do not see (every sample clipped): its variance is unknown
+    cov = jnp.where(jnp.diag(free & (jnp.diagonal(jac.T @ jac) <= 0)), jnp.nan, cov)
     # Takeuchi's penalty tr(H^-1 M): what a fit's own parameters take off its cost on average
     # (P noise variances for equal noise; more where the noisiest samples decide the fit), at
     # most 4 P noise variances: where one sample decides a parameter, HC3's leverage and an
