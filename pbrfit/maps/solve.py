@@ -41,9 +41,9 @@ class PixelSolution(NamedTuple):
     """Per pixel: ``p`` ``(B, P)``, ``cost`` (sum of squared residuals, in the pixel's
     units), ``n_res`` (residuals that count), ``cov`` ``(B, P, P)`` (the parameters'
     covariance: the sandwich of the Jacobian and the residuals, for noise that varies between
-    samples; NaN for a free parameter no sample sees), ``pred`` ``(B, 3, V)`` (the render, in the targets' units) and ``penalty``
-    (Takeuchi's ``tr(H^-1 M)``: the cost the fit's own parameters take off, in the targets'
-    units squared)."""
+    samples; NaN for a free parameter no sample sees), ``pred`` ``(B, 3, V)`` (the render, in
+    the targets' units) and ``penalty`` (Takeuchi's ``tr(H^-1 M)``: the cost the fit's own
+    parameters take off, in the targets' units squared)."""
 
     p: np.ndarray
     cost: np.ndarray
