@@ -181,6 +181,21 @@ def test_a_maps_folder_in_a_missing_folder_is_refused_before_the_fit(object_fold
     assert f"cannot write --maps {out}: folder {out.parent} does not exist; create it first" in captured.err
 
 
+def test_maps_onto_a_file_are_refused_before_the_fit(object_folder, tmp_path, capsys):
+    """``--maps OUT --force`` where OUT is a file: the uniform fit and the maps ran, then it
+    failed "OUT already exists; pass --force to replace it" with --force given. Refused at once
+    now, saying it is a file, and the file is left alone."""
+    out = tmp_path / "afile"
+    out.write_text("mine")
+    assert main(["fit", str(object_folder), "--maps", str(out), "--force"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and out.read_text() == "mine"
+    assert captured.err == (f"pbrfit: error: --maps {out} is a file, not a folder; the maps are a folder of files: "
+                            "name a new folder (--force replaces a folder of maps, never a file)\n")
+    with pytest.raises(InputError, match="is a file, not a folder"):
+        write_maps(None, str(out), force=True)
+
+
 @pytest.mark.skipif(shutil.which("node") is None or not (NODE_MODULES / "gltf-validator").is_dir(),
                     reason="Khronos glTF-Validator not installed (npm install --prefix .ci/node gltf-validator)")
 def test_the_maps_gltf_passes_the_khronos_validator(object_folder, tmp_path):

@@ -178,6 +178,9 @@ def _fit_dataset(args, image_path) -> int:
 
     if args.maps and (args.fresnel != "schlick" or args.refine_lights):
         raise InputError("--maps fits Schlick's Fresnel with the dataset's lights; drop --fresnel and --refine-lights")
+    if args.maps and os.path.exists(args.maps) and not os.path.isdir(args.maps):
+        raise InputError(f"--maps {args.maps} is a file, not a folder; the maps are a folder of files: name a new "
+                         "folder (--force replaces a folder of maps, never a file)")
     if args.maps and os.path.exists(args.maps) and not args.force:
         raise InputError(f"{args.maps} already exists; pass --force to replace it")
     if args.maps and not os.path.isdir(os.path.dirname(os.path.abspath(args.maps))):

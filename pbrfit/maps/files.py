@@ -53,7 +53,10 @@ def write_maps(maps: Maps, folder: str | os.PathLike, *, normals=None, dataset=N
     array, camera coordinates) for the glTF's normal texture; with the ``dataset`` they were
     fitted to, also ``maps.png`` (:func:`pbrfit.plot.plot_maps`). Returns the files written."""
     folder = os.fspath(folder)
-    if os.path.exists(folder) and not (force and os.path.isdir(folder)):
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise InputError(f"{folder} is a file, not a folder; the maps are a folder of files: name a new folder "
+                         "(force replaces a folder of maps, never a file)")
+    if os.path.exists(folder) and not force:
         raise InputError(f"{folder} already exists; pass --force to replace it (force=True from Python)")
     for view in dataset.views if dataset is not None and os.path.isdir(folder) else ():
         if view.image.path and holds(folder, view.image.path):
