@@ -52,7 +52,7 @@ from .choices import ENCODINGS, check
 from .errors import InputError, InputWarning
 from .files import atomic_output, missing
 
-__all__ = ["ENCODINGS", "Image", "read_data", "read_image", "read_mask", "write_image"]
+__all__ = ["ENCODINGS", "Image", "read_codes", "read_data", "read_image", "read_mask", "write_image"]
 
 _FLOAT_EXTS = {".exr", ".hdr"}
 _WRITE_EXTS = {".exr", ".hdr", ".png", ".tif", ".tiff"}
@@ -231,7 +231,7 @@ def read_image(path: str | os.PathLike, *, encoding: str | None = None,
     space of other primaries than Rec.709's (ACEScg, ...) is read unconverted, with an
     :class:`~pbrfit.errors.InputWarning`.
     """
-    image, colour_space = _read(path, encoding, default, lambda names, p: colour_channels(names, p, layer))
+    image, colour_space, _ = _read(path, encoding, default, lambda names, p: colour_channels(names, p, layer))
     if foreign_primaries(colour_space):
         warnings.warn(f"{image.path} records the colour space {colour_space}, whose primaries are not Rec.709's "
                       "(sRGB's): pbrfit does not convert colours, so the fit's colours (albedo, F0) and the "
@@ -244,12 +244,26 @@ def read_data(path: str | os.PathLike, *, encoding: str | None = None, default: 
     """An image file whose channels are data, not colour (a normal map, a depth map, a mask), as
     :func:`read_image` reads it but with its channels taken by position, whatever their names:
     one or two (grey and alpha) broadcast to three, else the first three."""
-    return _read(path, encoding, default, lambda names, p: [0] if len(names) < 3 else [0, 1, 2])[0]
+    return _read(path, encoding, default, _by_position)[0]
 
 
-def _read(path, encoding, default, pick) -> tuple[Image, str]:
+def read_codes(path: str | os.PathLike) -> tuple[Image, str | None]:
+    """A data file as :func:`read_data` reads it, an integer file's codes taken as they are
+    (``code / max``: a normal-map texture's ``n * 0.5 + 0.5``), whatever encoding it records and
+    without a warning, and the encoding it records (``"srgb"``, ``"linear"``; None: none, or a
+    float file), for the caller to judge."""
+    image, _, recorded = _read(path, None, None, _by_position, codes=True)
+    return image, recorded
+
+
+def _by_position(names, path):
+    return [0] if len(names) < 3 else [0, 1, 2]
+
+
+def _read(path, encoding, default, pick, codes: bool = False) -> tuple[Image, str, str | None]:
     """The :class:`Image` of a file, its channels chosen by ``pick(names, path)`` (their indices:
-    three, or one broadcast), and its colour-space attribute (``""`` if none)."""
+    three, or one broadcast), its colour-space attribute (``""`` if none) and the encoding it
+    records (None if none); with ``codes``, an integer file is read as linear codes, silently."""
     _check_encoding(encoding)
     _check_encoding(default)
     path = os.fspath(path)
@@ -289,7 +303,7 @@ def _read(path, encoding, default, pick) -> tuple[Image, str]:
             raise InputError(f"{path} holds float linear radiance, which is never sRGB-encoded; drop "
                              "--encoding srgb (encoding='srgb' from Python: it applies to PNG and TIFF images)")
         pixels = data.astype(np.float32)
-        return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path, None, covered), colour_space
+        return Image(pixels, np.zeros(pixels.shape[:2], bool), 32, "linear", path, None, covered), colour_space, None
     maxcode = np.iinfo(data.dtype).max
     channels = data == maxcode
     if jpeg:
@@ -298,13 +312,13 @@ def _read(path, encoding, default, pick) -> tuple[Image, str]:
                       f"{JPEG_MARGIN} codes of white and {JPEG_RING} pixels around them are left out as clipped; "
                       "use PNG, TIFF or EXR for measurement", InputWarning, stacklevel=3)
     values = data.astype(np.float64) / maxcode
-    enc = _choose_encoding(path, encoding, default, recorded)
+    enc = "linear" if codes else _choose_encoding(path, encoding, default, recorded)
     if enc == "srgb":
         from .conventions import srgb_to_linear
         values = srgb_to_linear(values)
     image = Image(np.asarray(values, np.float32), channels.any(-1), 8 * data.dtype.itemsize, enc, path, channels,
                   covered)
-    return image, colour_space
+    return image, colour_space, recorded and recorded[0]
 
 
 def _display_window(data: np.ndarray, spec) -> tuple[np.ndarray, np.ndarray | None]:

@@ -5,12 +5,14 @@ y up, z towards the camera (the scene's world axes for the orthographic camera, 
 DiLiGenT's). It is read from
 
 * a float EXR or TIFF of the unit vectors themselves;
-* an 8- or 16-bit PNG or TIFF encoding ``n * 0.5 + 0.5`` per channel (as normal-map textures do);
+* an 8- or 16-bit PNG or TIFF encoding ``n * 0.5 + 0.5`` per channel (as normal-map textures do),
+  its codes read as they are whatever encoding the file records (a normal map is data; one
+  whose codes are unit normals only decoded from sRGB is refused, saying so);
 * DiLiGenT's ``Normal_gt.mat`` (the array ``Normal_gt``, height x width x 3).
 
 A pixel's normal is valid where it is finite, of length within :data:`UNIT_TOL` of 1 before
 it is normalised (zero vectors mark the background in DiLiGenT and in most renderers; a map
-most of whose vectors are not unit is refused) and faces the camera
+most of whose vectors are not unit, or that is all zero, is refused) and faces the camera
 (``n_z > 0``); the fit uses only valid pixels (and the mask, when there is one).
 
 The surface points themselves matter only for point lights. They lie under each pixel
@@ -28,7 +30,7 @@ import numpy as np
 
 from .errors import InputError
 from .files import missing
-from .imageio import read_data
+from .imageio import read_codes, read_data
 
 __all__ = ["DEFAULT_DEPTH", "NORMAL_FILES", "UNIT_TOL", "NormalMap", "normal_geometry_arrays", "read_depth",
            "read_normals"]
@@ -64,6 +66,10 @@ class NormalMap(NamedTuple):
         length = np.linalg.norm(n, axis=-1)
         valid = finite & (np.abs(length - 1.0) < UNIT_TOL)
         unit = n / np.where(valid, length, 1.0)[..., None]
+        if not (finite & (length > 0)).any():
+            nothing = "zero" if finite.all() else "zero or not finite"
+            raise InputError(f"{source} holds no normals: every pixel is {nothing}; write the unit normals (x right, "
+                             "y up, z towards the camera), zero only off the object")
         if valid.sum() < 0.5 * (finite & (length > 0)).sum():
             hint = (" (its values lie in [0, 1]: an encoded n * 0.5 + 0.5 map stored as float; store it as an "
                     "8/16-bit PNG or decode it)") if n.min() >= 0 and n.max() <= 1 else ""
@@ -91,15 +97,35 @@ def read_normals(path: str | os.PathLike, shape=None) -> NormalMap:
     if path.lower().endswith(".mat"):
         normals = _read_mat(path)
     else:
-        img = read_data(path, encoding="linear")
+        img, recorded = read_codes(path)      # codes are data: n * 0.5 + 0.5, whatever the file records
         normals = img.pixels.astype(np.float64)
         if img.bits != 32:        # an integer file: n * 0.5 + 0.5 per channel
             normals = normals * 2.0 - 1.0
             normals[(img.pixels == 0).all(-1)] = 0.0      # black background: no normal
+            if recorded == "srgb" and not _mostly_unit(normals) and _mostly_unit(_srgb_decoded(img.pixels)):
+                raise InputError(f"{path} records that it is sRGB-encoded, and its codes are unit normals only "
+                                 "decoded from sRGB; a normal map is data, not colour: write its n * 0.5 + 0.5 "
+                                 "codes linear (no sRGB transfer)")
     out = NormalMap.from_array(normals, path)
     if shape is not None:
         out.check_shape(shape)
     return out
+
+
+def _mostly_unit(n) -> bool:
+    """Whether most nonzero vectors of ``n`` ``(H, W, 3)`` are unit (:data:`UNIT_TOL`), as
+    :meth:`NormalMap.from_array` asks."""
+    length = np.linalg.norm(n, axis=-1)
+    return bool((np.abs(length - 1.0) < UNIT_TOL).sum() >= 0.5 * (length > 0).sum())
+
+
+def _srgb_decoded(codes) -> np.ndarray:
+    """The normals of a PNG's codes ``(H, W, 3)`` in [0, 1] decoded from sRGB first (0: black background)."""
+    from .conventions import srgb_to_linear
+
+    n = np.asarray(srgb_to_linear(np.asarray(codes, np.float64)), np.float64) * 2.0 - 1.0
+    n[(np.asarray(codes) == 0).all(-1)] = 0.0
+    return n
 
 
 def _read_mat(path: str) -> np.ndarray:

@@ -750,6 +750,22 @@ def encoded_normal_map_stored_as_float(tmp, good):
     return fit_image(tmp, good, good / "gold.exr", "--normals", tmp / "n.exr")
 
 
+@case("{tmp}/n.exr holds no normals: every pixel is zero; write the unit normals (x right, y up, z towards the "
+      "camera), zero only off the object")
+def normal_map_of_zeros(tmp, good):       # said "every normal faces away from the camera (z <= 0)... flip z"
+    write_image(tmp / "n.exr", np.zeros((64, 64, 3), np.float32))
+    return fit_image(tmp, good, good / "gold.exr", "--normals", tmp / "n.exr")
+
+
+@case("{tmp}/n.png records that it is sRGB-encoded, and its codes are unit normals only decoded from sRGB; a normal "
+      "map is data, not colour: write its n * 0.5 + 0.5 codes linear (no sRGB transfer)")
+def normal_map_png_written_srgb(tmp, good):     # warned "read as linear, as asked" (none was), then "mostly no unit"
+    from pbrfit.maps.objects import bumps
+    nm = bumps(64)
+    write_image(tmp / "n.png", np.where(nm.valid[..., None], nm.normal * 0.5 + 0.5, 0.0), bits=8, encoding="srgb")
+    return fit_image(tmp, good, good / "gold.exr", "--normals", tmp / "n.png")
+
+
 @case("--depth places the surface of a normal map; pass --normals FILE too")
 def depth_without_normals(tmp, good):
     return fit_image(tmp, good, good / "gold.exr", "--depth", good / "gold.exr")

@@ -38,6 +38,20 @@ def test_normal_maps_read_back_from_float_and_encoded_files(tmp_path, ext, bits,
     assert _angle_deg(back.normal, nm.normal)[nm.valid].max() < tol_deg
 
 
+def test_a_normal_map_png_tagged_srgb_is_read_as_its_codes_without_a_warning(tmp_path, recwarn):
+    """A texture tool tags most PNGs sRGB, a normal map's too, while its codes are n * 0.5 + 0.5:
+    data, read as they are. It warned "records that it is sRGB ... but is read as linear, as
+    asked; ... drop --encoding linear" though no encoding was asked for; now it is read silently,
+    to the 8-bit codes' 0.9 degree."""
+    from pbrfit.conventions import srgb_to_linear
+    nm = bumps(32)
+    codes = np.where(nm.valid[..., None], nm.normal * 0.5 + 0.5, 0.0)
+    write_image(tmp_path / "n.png", np.asarray(srgb_to_linear(codes)), bits=8, encoding="srgb")  # codes as above
+    back = read_normals(tmp_path / "n.png", (32, 32))
+    assert not recwarn.list, [str(w.message) for w in recwarn.list]
+    assert np.array_equal(back.valid, nm.valid) and _angle_deg(back.normal, nm.normal)[nm.valid].max() < 0.9
+
+
 def test_diligent_mat_normals_and_bad_maps_are_named(tmp_path):
     nm = bumps(24)
     scipy.io.savemat(tmp_path / "Normal_gt.mat", {"Normal_gt": np.where(nm.valid[..., None], nm.normal, 0.0)})
