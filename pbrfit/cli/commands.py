@@ -332,12 +332,15 @@ def cmd_calibrate(args) -> int:
     check_outputs(args, "output")
     if args.principal_px is not None and args.focal_px is None:
         raise InputError("--principal-px goes with --focal-px (the perspective model); add --focal-px")
-    directions, images, spread = calibrate_lights(args.folder, encoding=args.encoding, uncertainty=True,
-                                                  focal_px=args.focal_px, principal_px=args.principal_px)
+    directions, images, spread, mask_deg = calibrate_lights(args.folder, encoding=args.encoding, uncertainty=True,
+                                                            focal_px=args.focal_px, principal_px=args.principal_px)
     for path, d, u in zip(images, directions, spread):
         print(f"  {os.path.basename(path):<24} {d[0]:+.4f} {d[1]:+.4f} {d[2]:+.4f}   +- {u:.2f} deg")
-    write_directions(args.output, directions, force=args.force, uncertainty=spread, names=images)
+    write_directions(args.output, directions, force=args.force, uncertainty=spread, names=images, mask_deg=mask_deg)
     print(f"wrote {args.output} ({len(directions)} light directions, camera coordinates)")
+    print(f"  +- is the blob's own uncertainty (its threshold's sensitivity, or the angle to a rival blob); a mask "
+          f"1 px off would move them by {float(np.median(mask_deg)):.1f} deg (median; up to "
+          f"{float(np.max(mask_deg)):.1f}), and a perspective camera read as orthographic by degrees (--focal-px)")
     return EXIT_OK
 
 
