@@ -142,6 +142,10 @@ def test_fit_dir_maps_writes_the_textures_json_and_gltf(object_folder, tmp_path)
     assert info["model"] == "metallic" and info["pixels"] == int(np.sum(bumps(32, seed=2).valid))
     assert info["median_relative_residual"] < 0.02 and info["relative_rms"] < 0.03      # the noise is 1%
     assert info["pixels_shared"] < 0.02 * info["pixels"]     # painted: the average explains almost no pixel
+    encodings = info["png_encoding"]      # which PNGs are colour (sRGB) and which data (linear), as each records
+    assert encodings["albedo.png"] == "srgb" and encodings["roughness.png"] == encodings["normal.png"] == "linear"
+    from pbrfit import read_image
+    assert all(read_image(out / name).encoding == enc for name, enc in encodings.items())
     import pygltflib
     doc = pygltflib.GLTF2().load(str(out / "material.gltf"))
     pbr = doc.materials[0].pbrMetallicRoughness

@@ -3,12 +3,15 @@
 ``write_maps(maps, folder)`` writes, for each map NAME (``albedo``, ``metallic``, ``roughness``
 of the metallic workflow, ``f0``, ``diffuse`` of both):
 
-* ``NAME.exr`` (linear float, NaN-free: 0 off the mask) and ``NAME.png`` (8-bit; colour maps
+* ``NAME.exr`` (linear float, NaN-free: 0 off the mask; one channel, Y, for the single-value
+  maps: metallic, roughness, their standard errors, the residual) and ``NAME.png`` (8-bit; colour maps
   sRGB-encoded, ``metallic`` and ``roughness`` linear, as glTF expects), ``NAME_stderr.exr``;
 * ``residual.exr`` (each pixel's relative RMS residual), ``mask.png``, ``filled.png`` (white
   where the fill gave the roughness) and ``shared.png`` (white where the pixel took the
   uniform material; :mod:`pbrfit.maps.fit`);
-* ``maps.json``: model, geometry, camera scale, the uniform fit, pixel counts and file names;
+* ``maps.json``: model, geometry, camera scale, the uniform fit, pixel counts, file names and
+  each PNG's encoding (``png_encoding``: ``"srgb"`` for the colour maps, ``"linear"`` for the
+  others);
 * ``maps.png`` (given the dataset): the maps side by side, and photo / render / residual for
   three of its images;
 * ``material.gltf`` (with ``quad.bin``): a quad the size of the image whose
@@ -111,10 +114,16 @@ def _write_all(maps: Maps, out: str, normals) -> list[str]:
             "size": [int(maps.mask.shape[1]), int(maps.mask.shape[0])],
             "median_relative_residual": float(np.nanmedian(maps.residual)),
             "seconds": maps.seconds, "holdout": maps.holdout, "uniform_fit": u.to_dict(),
+            "png_encoding": {name: _png_encoding(name) for name in files if name.endswith(".png")},
             "files": sorted(files + ["maps.json"])}
     with open(os.path.join(out, "maps.json"), "w", encoding="utf-8") as f:
         f.write(dump_json(data, indent=2) + "\n")
     return sorted(files + ["maps.json"])
+
+
+def _png_encoding(name: str) -> str:
+    """How a PNG of the folder stores its values: sRGB-encoded colour, or linear (data)."""
+    return "linear" if name[:-4] in _LINEAR_PNG + ("mask", "filled", "shared", "metal_rough", "normal") else "srgb"
 
 
 def _gltf(maps: Maps, out: str, normals, image) -> list[str]:
