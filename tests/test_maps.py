@@ -103,6 +103,25 @@ def test_noise_free_maps_are_exact_and_unsure_pixels_are_filled():
     assert err(filled, 0) < err(kept, 0) + 0.005
 
 
+def test_no_free_parameter_has_a_standard_error_of_zero():
+    """A near-white plastic (albedo 0.85, 0.85, 0.8, roughness 0.25) on a height field, 24
+    lights, 1% noise: albedo and metallic trade off (J^T J's smallest eigenvalue 1e-8 of its
+    largest), and the sandwich, multiplied out in float32, cancelled to negative variances: 40
+    pixels' albedo (and 14 pixels' roughness) stood at a standard error of exactly 0 off their
+    bounds, and where metallic is off its bound only 92-95% of the values were within 3 standard
+    errors of the truth. Now no such error is 0 and 97-100% are."""
+    truth = np.array([0.85, 0.85, 0.8, 0.0, 0.25])
+    material = Material.metallic_workflow(truth[:3], truth[3], truth[4])
+    data, _ = simulate_object(bumps(32, seed=1), uniform(material, 32), n_lights=24, noise=0.01, seed=3)
+    maps = fit_maps(data, scale="none", fill="none", occam=False)
+    v, se = maps.values[maps.mask], maps.stderr[maps.mask]
+    inside = (v > 1e-6) & (v < 1 - 1e-6)
+    assert (se[inside] > 0).all() and np.isfinite(se).all()
+    off = inside[:, 3]
+    assert off.sum() > 100
+    assert ((np.abs(v - truth)[off] < 3 * se[off] + 1e-4).mean(0) >= 0.97).all()
+
+
 @pytest.fixture(scope="module")
 def object_folder(tmp_path_factory):
     """A DiLiGenT-style folder of a painted height field: EXR images, lights, mask, normals.exr."""
@@ -123,6 +142,10 @@ def test_fit_dir_maps_writes_the_textures_json_and_gltf(object_folder, tmp_path)
     assert info["model"] == "metallic" and info["pixels"] == int(np.sum(bumps(32, seed=2).valid))
     assert info["median_relative_residual"] < 0.02 and info["relative_rms"] < 0.03      # the noise is 1%
     assert info["pixels_shared"] < 0.02 * info["pixels"]     # painted: the average explains almost no pixel
+    encodings = info["png_encoding"]      # which PNGs are colour (sRGB) and which data (linear), as each records
+    assert encodings["albedo.png"] == "srgb" and encodings["roughness.png"] == encodings["normal.png"] == "linear"
+    from pbrfit import read_image
+    assert all(read_image(out / name).encoding == enc for name, enc in encodings.items())
     import pygltflib
     doc = pygltflib.GLTF2().load(str(out / "material.gltf"))
     pbr = doc.materials[0].pbrMetallicRoughness
@@ -160,6 +183,21 @@ def test_a_maps_folder_in_a_missing_folder_is_refused_before_the_fit(object_fold
     captured = capsys.readouterr()
     assert captured.out == "" and not out.parent.exists()
     assert f"cannot write --maps {out}: folder {out.parent} does not exist; create it first" in captured.err
+
+
+def test_maps_onto_a_file_are_refused_before_the_fit(object_folder, tmp_path, capsys):
+    """``--maps OUT --force`` where OUT is a file: the uniform fit and the maps ran, then it
+    failed "OUT already exists; pass --force to replace it" with --force given. Refused at once
+    now, saying it is a file, and the file is left alone."""
+    out = tmp_path / "afile"
+    out.write_text("mine")
+    assert main(["fit", str(object_folder), "--maps", str(out), "--force"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and out.read_text() == "mine"
+    assert captured.err == (f"pbrfit: error: --maps {out} is a file, not a folder; the maps are a folder of files: "
+                            "name a new folder (--force replaces a folder of maps, never a file)\n")
+    with pytest.raises(InputError, match="is a file, not a folder"):
+        write_maps(None, str(out), force=True)
 
 
 @pytest.mark.skipif(shutil.which("node") is None or not (NODE_MODULES / "gltf-validator").is_dir(),
