@@ -142,8 +142,9 @@ def test_refusals_before_any_work(tmp_path, capsys, files, cache):
     for flag, value in (("--json", "r.json"), ("--plot", "r.png"), ("--export", "r.gltf")):
         code, _, err = run(capsys, "fit", *two, "--scene", files["scene"], flag, tmp_path / value)
         assert code == 2
+        also = " (or --jsonl -, standard output)" if flag == "--json" else ""
         assert err == (f"pbrfit: error: {flag} writes one input's result; with several inputs "
-                       "use --jsonl FILE\n")
+                       f"use --jsonl FILE{also}\n")
         assert not (tmp_path / value).exists()
 
     # a bad scene is reported before --jsonl is created, so that the corrected command runs

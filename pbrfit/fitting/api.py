@@ -142,14 +142,19 @@ def _exposure_moved(result: FitResult, factor: float) -> FitResult:
 
 
 #: An image fitted under the scene's exposure (``scale="none"``) that a fitted exposure explains
-#: with at most this share of the sum of squares, no longer a poor fit, and at least
-#: :data:`EXPOSURE_STOPS` stops from 1, is said to be that much brighter or darker than its
-#: lights predict: red plastic rendered twice too bright ended "not converged" at roughness 0.03
-#: (a relative RMS of 2.4, worse than a black render) and was called "9.2 times darker" (the
-#: scale of that broken render); half as bright, it was "converged" at roughness 0.50 for 0.4 with
-#: nothing said but its residual of 4 times the noise. Looked at only where the fit is poor or
-#: beyond :data:`~pbrfit.fitting.diagnosis.MODEL_ERROR_FACTOR` times the noise (it costs a fit).
+#: with at most this share of the sum of squares, down to its noise (within
+#: :data:`~pbrfit.fitting.diagnosis.MODEL_ERROR_FACTOR`; sRGB gold read as linear, or a mirror
+#: reflecting its room, fit closer under an exposure too, but not to their noise: their causes
+#: are others), and at least :data:`EXPOSURE_STOPS` stops from 1, is said to be that much
+#: brighter or darker than its lights predict: red plastic rendered twice too bright ended "not
+#: converged" at roughness 0.03 (a relative RMS of 2.4, worse than a black render) and was called
+#: "9.2 times darker" (the scale of that broken render); half as bright, it was "converged" at
+#: roughness 0.50 for 0.4 with nothing said but its residual of 4 times the noise. Looked at only
+#: where the fit is poor or beyond :data:`~pbrfit.fitting.diagnosis.MODEL_ERROR_FACTOR` times the
+#: noise (it costs a fit).
 EXPOSURE_EXPLAINS, EXPOSURE_STOPS = 0.5, 0.1
+#: The relative RMS residual under which an image with no noise to measure counts as explained.
+EXACT = 1e-3
 
 
 def diagnosed(result: FitResult, residual, samples, seen, image, mask, weight=None, options=None) -> FitResult:
@@ -200,7 +205,11 @@ def _exposure_explains(residual, weight, samples, options: Options, judge) -> st
     k = with_exposure.camera_scale.report(sol.k)[0]
     rel, rel_k = relative(residual, samples.target, weight), relative(sol.residual[:m], samples.target, w)
     if not (sol.result == Stop.CONVERGED and k and abs(np.log2(k)) >= EXPOSURE_STOPS
-            and rel_k**2 <= EXPOSURE_EXPLAINS * rel**2 and judge(sol.residual[:m], w)[0] is None):
+            and rel_k**2 <= EXPOSURE_EXPLAINS * rel**2):
+        return None
+    cause, ratio = judge(sol.residual[:m], w)
+    # it must explain the image to its noise (an image without measurable noise, a render: almost exactly)
+    if cause is not None or (rel_k > EXACT if ratio is None else ratio > MODEL_ERROR_FACTOR):
         return None
     how = f"{k:.3g} times brighter" if k > 1 else f"{1 / k:.3g} times darker"
     return (f"the image is {how} than these lights predict: with the exposure fitted (--scale exposure; "
