@@ -46,6 +46,10 @@ def colour_channels(names, path: str, layer: str | None = None) -> list[int]:
     names = tuple(names)
     if layer is None and names == _default_names(len(names)):
         return [0] if len(names) < 3 else [0, 1, 2]
+    # one channel, or one and an alpha, is grey whatever its name (R, V, L: as files of one channel were read)
+    solid = [i for i, name in enumerate(names) if name.rpartition(".")[2].upper() != "A"]
+    if layer is None and len(names) <= 2 and len(solid) == 1:
+        return solid
     layers: dict[str, dict[str, int]] = {}
     for i, name in enumerate(names):
         prefix, _, suffix = name.rpartition(".")

@@ -397,3 +397,22 @@ def test_fit_takes_arrays_of_the_channel_counts_files_have_and_names_a_wrong_dty
         with pytest.raises(InputError) as info:
             fit(array, scene)
         assert str(info.value) == message
+
+
+@pytest.mark.parametrize("names", [("R",), ("V",), ("L", "A")])
+def test_a_lone_channel_is_grey_whatever_its_name(tmp_path, names):
+    """One channel (or one and an alpha) is unambiguous: an EXR whose channel is named R or V
+    (Blender's BW output), or L with an alpha, was read as grey before channels were found by
+    name, and was then refused as having "no colour channels by name"."""
+    path = str(tmp_path / "grey.exr")
+    spec = oiio.ImageSpec(8, 8, len(names), "float")
+    spec.channelnames = names
+    values = np.zeros((8, 8, len(names)), np.float32)
+    values[..., 0] = 0.5
+    if len(names) == 2:
+        values[..., 1] = 0.25          # the alpha, which is ignored
+    out = oiio.ImageOutput.create(path)
+    out.open(path, spec)
+    out.write_image(values)
+    out.close()
+    np.testing.assert_array_equal(read_image(path).pixels, np.full((8, 8, 3), 0.5, np.float32))

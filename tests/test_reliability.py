@@ -420,6 +420,8 @@ def test_an_image_a_billion_times_darker_than_its_lights():
                                          r"lights \(its mean 1\.\d+e-10\), beyond what float32 fits; check "
                                          "camera.exposure"):
         fit(dark, scene)
+    with pytest.raises(InputError, match=r"the image is 2\.\d+e\+21 times darker than a white sphere"):
+        fit(render(truth, scene) * 1e-21, scene, scale="exposure")     # (beyond the 64 stops of a camera's exposure)
     out = fit_batch([dark, render(truth, scene), dark], scene)
     assert [type(o).__name__ for o in out] == ["FitFailure", "FitResult", "FitFailure"]
     assert out[0].message.startswith("the image is 2.") and out[1].converged

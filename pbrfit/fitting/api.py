@@ -111,6 +111,8 @@ def fit(image, scene: Scene, *, model: str = "metallic", geometry: str = "schlic
 #: plastic at 1e-9 of its render, exit 1): under a fitted exposure the scene's exposure is moved
 #: to it by whole stops first (and the fitted one back), under the scene's own it is refused.
 DARK_STOPS = 20
+#: The most stops the scene's exposure is moved (a camera's exposure is refused beyond 64).
+MOVABLE_STOPS = 60
 
 
 def stops_below(samples, scale: str) -> int:
@@ -124,7 +126,7 @@ def stops_below(samples, scale: str) -> int:
     if not (image > 0 and render > 0) or np.log2(image / render) >= -DARK_STOPS:
         return 0
     stops = int(round(-np.log2(image / render)))
-    if scale == "none":
+    if scale == "none" or stops > MOVABLE_STOPS:
         raise InputError(f"the image is {render / image:.3g} times darker than a white sphere under these lights "
                          f"(its mean {image:.3g}), beyond what float32 fits; check camera.exposure "
                          "(in stops, 2**exposure) and the lights' intensities, or fit the exposure (--scale exposure; "
