@@ -9,7 +9,7 @@ import warnings
 import numpy as np
 import pytest
 
-from pbrfit import Material, Scene, render, write_image
+from pbrfit import InputError, Material, Scene, read_image, render, write_image
 from pbrfit.cli import main
 from pbrfit.geometry import pixel_geometry
 from pbrfit.photos import fit_circle, fit_dataset, load_dataset, read_directions, sphere_scene
@@ -200,6 +200,27 @@ def test_the_photographs_poor_fits_name_their_causes(photos):
     grey = fit_dataset(load_dataset(photos / "gray", encoding="srgb"), max_samples=20000)
     assert grey.poor_fit.endswith("it looks linear but was decoded as sRGB; pass --encoding linear "
                                   "(encoding='linear' from Python)")
+
+
+def test_a_cropped_exr_in_a_set_is_refused_not_fitted_as_black(tmp_path):
+    """An EXR whose data window holds only part of its display window is read whole, 0 outside
+    its data (a single image's fit leaves those pixels out); a photo set's samples, refinement
+    and maps took the zeros as black pixels: 003 cut to its left half made the set a poor fit
+    blamed on that image's light. It is refused, as the smaller image was before."""
+    import OpenImageIO as oiio
+    folder = write_diligent(tmp_path / "d", PLASTIC, exposure=1.0)
+    half = np.ascontiguousarray(read_image(folder / "003.png", encoding="linear").pixels[:, :W // 2])
+    spec = oiio.ImageSpec(W // 2, H, 3, "float")
+    spec.full_x, spec.full_y, spec.full_width, spec.full_height = 0, 0, W, H
+    out = oiio.ImageOutput.create(str(folder / "003.exr"))
+    out.open(str(folder / "003.exr"), spec)
+    out.write_image(half)
+    out.close()
+    (folder / "filenames.txt").write_text((folder / "filenames.txt").read_text().replace("003.png", "003.exr"))
+    with pytest.raises(InputError, match=f"image 003.exr holds {H * (W // 2)} of its {W}x{H} pixels \\(its "
+                                         "data window is smaller than its display window\\); a photo set takes "
+                                         "whole images"):
+        load_dataset(folder)
 
 
 # --- bad input --------------------------------------------------------------------------------

@@ -384,6 +384,18 @@ def _without_black(dataset: Dataset) -> Dataset:
                                left_out=tuple((name, BLACK) for name in black))
 
 
+def _whole_images(dataset: Dataset) -> None:
+    """Refuse a set with an image that holds only part of its display window (an EXR whose data
+    window is smaller): a set's samples, its sphere's refinement and its maps take every pixel
+    of every image, and the pixels it lacks would be fitted as black."""
+    for v in dataset.views:
+        if v.image.covered is not None:
+            h, w = v.image.shape
+            raise InputError(f"{dataset.source}: image {v.name} holds {int(v.image.covered.sum())} of its {w}x{h} "
+                             "pixels (its data window is smaller than its display window); a photo set takes whole "
+                             "images: write it uncropped")
+
+
 def _warn_mixed(dataset: Dataset) -> None:
     """An :class:`InputWarning` where the set's integer images are not all read in one encoding
     (as each file records, else in the layout's default): the fewer named."""
@@ -467,6 +479,7 @@ def load_dataset(path: str | os.PathLike, *, encoding: str | None = None, normal
         raise missing(path, "dataset", "pass a DiLiGenT folder or a dataset JSON")
     else:
         out = _load_json(path, encoding)
+    _whole_images(out)
     out = _without_black(out)
     _warn_mixed(out)
     if normals is None and depth is not None:
