@@ -22,7 +22,9 @@ each pixel really has. A sphere 4 radii away, read as orthographic, is off by de
 view turns by up to 15 degrees across it): measured in tests.
 
 A ball may show more than its light. Pixels above the threshold in at least half of the images
-(and 3) are a fixed reflection (a window, a lamp): left out of every image, with a warning.
+(and 3), counted where their image has another blob besides, are a fixed reflection (a window,
+a lamp): left out of every image, with a warning (lights close together, or one shot again,
+light the same pixels in their images alone, and are no reflection).
 An image with separate blobs (connected regions) takes the strongest (the largest sum of
 values above the threshold: which blob holds the brightest pixel says nothing once several
 are clipped at 1.0); a rival at least :data:`RIVAL` as strong is named in a warning and its
@@ -257,12 +259,23 @@ RIVAL = 0.25
 
 def _fixed_reflections(pixels, mask, n: int) -> np.ndarray | None:
     """The sphere's pixels above :data:`CORE` of their image's peak in at least half of the
-    images (and 3): what no one light lights (a window, a lamp, a glint of the stand),
-    left out of every image's blobs, with a warning. None where there are none."""
+    images (and 3), each counted where its image has another blob besides: what no one light
+    lights (a window, a lamp, a glint of the stand), left out of every image's blobs, with a
+    warning. None where there are none. (Bright in half the images alone is no reflection:
+    lights close together light overlapping highlights, and a light shot twice the same one;
+    counted so, their own highlights were left out, 4-8 degrees off. A fixed reflection may be
+    the strongest blob of its images: a clipped disc was, beside a ball's real highlights.)"""
+    from scipy import ndimage
+
     if n < 3:
         return None
-    lit = sum((np.where(mask, g[..., 0], 0.0) >= CORE * np.max(np.where(mask, g[..., 0], 0.0))).astype(int)
-              for g in pixels)
+    apart = np.zeros(mask.shape, int)
+    for g in pixels:
+        value = np.where(mask, g[..., 0], 0.0)
+        labels, count = ndimage.label(value >= CORE * value.max())
+        if count >= 2:
+            apart += labels > 0
+    lit = apart
     fixed = lit >= max(3, n / 2)
     if not fixed.any():
         return None

@@ -102,3 +102,27 @@ def test_the_stated_mask_allowance_covers_a_mask_one_pixel_off(chrome, tmp_path,
     assert np.median(error) > 5 * np.median(threshold)        # the threshold alone says far too little
     assert (error <= np.hypot(threshold, allowance)).all(), (error, threshold, allowance)
     assert json.dumps(allowance.tolist())     # finite numbers
+
+
+def test_a_light_shot_again_is_no_fixed_reflection(chrome, tmp_path):
+    """The same light in five of eight images lights the same pixels in half the images; counted
+    as a fixed reflection they were left out of its own images, which then took 8.1 degrees off
+    (with 'two bright blobs' warned). A fixed reflection's pixels count only where their image
+    has another blob besides: here each image has one, and every light is as the ball gives it
+    (within 0.55 degree of the truth, as test_a_fixed_reflection_on_every_image_is_left_out's)."""
+    import shutil
+    import warnings
+    folder, truth = chrome
+    names = (folder / "filenames.txt").read_text().split()
+    again = tmp_path / "again"
+    again.mkdir()
+    for name in names + ["filenames.txt", "mask.png"]:
+        shutil.copy(folder / name, again / name)
+    for name in names[4:]:
+        shutil.copy(folder / names[0], again / name)
+    expected = truth.copy()
+    expected[4:] = truth[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")          # nothing to warn of
+        directions, _ = calibrate_lights(again)
+    assert _angles(directions, expected).max() < 0.55
