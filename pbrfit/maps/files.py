@@ -86,10 +86,13 @@ def write_maps(maps: Maps, folder: str | os.PathLike, *, normals=None, dataset=N
 
 def _write_all(maps: Maps, out: str, normals) -> list[str]:
     files = []
+    png_encoding = {}       # as each PNG is written (write_image's default: sRGB)
 
     def image(name, pixels, **kw):
         write_image(os.path.join(out, name), pixels, **kw)
         files.append(name)
+        if name.endswith(".png"):
+            png_encoding[name] = kw.get("encoding") or "srgb"
 
     for name in maps.map_names():
         values, se = maps[name], maps[name + "_stderr"]
@@ -114,16 +117,11 @@ def _write_all(maps: Maps, out: str, normals) -> list[str]:
             "size": [int(maps.mask.shape[1]), int(maps.mask.shape[0])],
             "median_relative_residual": float(np.nanmedian(maps.residual)),
             "seconds": maps.seconds, "holdout": maps.holdout, "uniform_fit": u.to_dict(),
-            "png_encoding": {name: _png_encoding(name) for name in files if name.endswith(".png")},
+            "png_encoding": png_encoding,
             "files": sorted(files + ["maps.json"])}
     with open(os.path.join(out, "maps.json"), "w", encoding="utf-8") as f:
         f.write(dump_json(data, indent=2) + "\n")
     return sorted(files + ["maps.json"])
-
-
-def _png_encoding(name: str) -> str:
-    """How a PNG of the folder stores its values: sRGB-encoded colour, or linear (data)."""
-    return "linear" if name[:-4] in _LINEAR_PNG + ("mask", "filled", "shared", "metal_rough", "normal") else "srgb"
 
 
 def _gltf(maps: Maps, out: str, normals, image) -> list[str]:
