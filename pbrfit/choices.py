@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from .errors import InputError
 
-__all__ = ["ALPHA_MIN", "DTYPES", "ENCODINGS", "F82_COS", "FRESNELS", "GEOMETRIES", "LOSSES", "MAX_SUPERSAMPLE",
-           "MITSUBA_BSDFS", "MODELS", "SCALES", "TABLE_FORMATS", "check", "check_supersample"]
+__all__ = ["ALPHA_MIN", "DTYPES", "ENCODINGS", "ENCODING_NAMES", "F82_COS", "FRESNELS", "GEOMETRIES", "LOSSES",
+           "MAX_SUPERSAMPLE", "MITSUBA_BSDFS", "MODELS", "SCALES", "TABLE_FORMATS", "check", "check_supersample"]
 
 #: Parametrisations of a material: albedo/metallic/roughness or F0/diffuse/roughness.
 MODELS = ("metallic", "specular")
@@ -26,6 +26,8 @@ SCALES = ("none", "exposure", "white-balance")
 LOSSES = ("linear", "huber", "cauchy")
 #: How integer image files encode their values.
 ENCODINGS = ("srgb", "linear")
+#: Each encoding as messages name it.
+ENCODING_NAMES = {"srgb": "sRGB", "linear": "linear"}
 #: The float widths of a fit.
 DTYPES = ("float32", "float64")
 #: The Mitsuba 3 BSDFs an export chooses between (pbrfit.exports.mitsuba_dict).

@@ -48,7 +48,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from .channels import colour_channels, foreign_primaries
-from .choices import ENCODINGS, check
+from .choices import ENCODING_NAMES, ENCODINGS, check
 from .errors import InputError, InputWarning
 from .files import atomic_output, missing
 
@@ -201,9 +201,8 @@ def _choose_encoding(path: str, encoding, default, recorded) -> str:
     if encoding is None:
         return recorded[0] if recorded else (default or "srgb")
     if recorded and recorded[0] != encoding:
-        name = {"srgb": "sRGB", "linear": "linear"}
-        warnings.warn(f"{path} records that it is {name[recorded[0]]} ({recorded[1]}) but is read as "
-                      f"{name[encoding]}, as asked; to read it as the file says, drop --encoding {encoding} "
+        warnings.warn(f"{path} records that it is {ENCODING_NAMES[recorded[0]]} ({recorded[1]}) but is read as "
+                      f"{ENCODING_NAMES[encoding]}, as asked; to read it as the file says, drop --encoding {encoding} "
                       f"(encoding=\"{encoding}\" in Python, \"encoding\" in a dataset JSON)", InputWarning,
                       stacklevel=4)
     return encoding

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..choices import ENCODING_NAMES
+
 __all__ = ["CLIPPED_SHARE", "DIELECTRIC_F0", "DIELECTRIC_METALLIC", "F82_DEPARTS", "F82_SHARE", "MODEL_ERROR_FACTOR",
            "MODEL_ERROR_FLOOR", "NOISE_BINS", "NOISE_FACTOR", "NOISE_IMAGES", "NOISE_TRIPLES", "OFFSET_CLOSER",
            "OUTLIER_FACTOR", "POOR_FIT", "POWER_LAW_CORRELATION", "TINT_RATIO", "clipped_caveat", "f82_caveat",
@@ -332,10 +334,9 @@ def _outlier_images(target, residual, weight, images, names, encodings=()) -> st
     theirs = {encodings[i] for i in bad} if len(encodings) == len(images) else set()
     rest = {e for i, e in enumerate(encodings) if i not in set(bad) and e is not None} if theirs else set()
     if len(theirs) == 1 and len(rest) == 1 and None not in theirs and theirs != rest:
-        name = {"srgb": "sRGB", "linear": "linear"}
         (other,), (usual,) = theirs, rest
-        return said + (f"they are read as {name[other]} and the rest as {name[usual]}: their encoding is likely "
-                       f"wrong; pass --encoding {usual} to read them as the rest")
+        return said + (f"they are read as {ENCODING_NAMES[other]} and the rest as {ENCODING_NAMES[usual]}: their "
+                       f"encoding is likely wrong; pass --encoding {usual} to read them as the rest")
     return said + ("their lights are likely wrong or swapped (check their lines in the lights file), or leave them "
                    "out")
 

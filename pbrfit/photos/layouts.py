@@ -55,6 +55,7 @@ import warnings
 
 import numpy as np
 
+from ..choices import ENCODING_NAMES
 from ..errors import InputError, InputWarning
 from ..files import missing, numbered_lines, read_lines
 from ..imageio import Image, read_image, read_mask
@@ -406,11 +407,11 @@ def _warn_mixed(dataset: Dataset) -> None:
     if len(groups) < 2:
         return
     few, most = sorted(groups, key=lambda e: (len(groups[e]), e != "srgb"))
-    name = {"srgb": "sRGB", "linear": "linear"}
     them = ", ".join(groups[few][:5]) + (f" and {len(groups[few]) - 5} more" if len(groups[few]) > 5 else "")
-    warnings.warn(f"{dataset.source}: the images are not all read in one encoding: {them} as {name[few]}, the other "
-                  f"{len(groups[most])} as {name[most]} (as each file records, else the layout's default); if they "
-                  f"were all saved alike, pass --encoding {most} (or --encoding {few})", InputWarning, stacklevel=3)
+    warnings.warn(f"{dataset.source}: the images are not all read in one encoding: {them} as {ENCODING_NAMES[few]}, "
+                  f"the other {len(groups[most])} as {ENCODING_NAMES[most]} (as each file records, else the layout's "
+                  f"default); if they were all saved alike, pass --encoding {most} (or --encoding {few})", InputWarning,
+                  stacklevel=3)
 
 
 def numbered_images(folder: str) -> tuple[list[str], str] | None:
