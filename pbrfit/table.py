@@ -85,6 +85,7 @@ def reflectance_to_rgb(reflectance, colourspace: str = "sRGB") -> np.ndarray:
     return np.asarray(rgb / white_rgb, float)
 
 
+@functools.cache
 def _from_xyz(colourspace: str) -> np.ndarray:
     """The 3x3 matrix that :func:`reflectance_to_rgb` applies to a reflectance's XYZ (the
     colour space's own matrix from XYZ, CAT02, the normalisation to a perfect reflector)."""
